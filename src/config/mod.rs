@@ -1,0 +1,405 @@
+//! The TOML configuration: typed, unknown keys rejected, every value range
+//! checked, and every error reported as `FILE:LINE: KEY = VALUE: PROBLEM`
+//! so an installer can fix the file without reading code.
+//!
+//! The top-level `config.toml` of the repository is the documented default;
+//! a test keeps it identical to [`Config::default`].
+
+mod locate;
+pub mod secret;
+
+use crate::controller::{ControllerConfig, Prompts, Timings};
+use locate::SpanIndex;
+use secret::{Secret, SecretSource};
+use serde::Deserialize;
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// `sysexits.h` EX_CONFIG: what systemd and installers expect for "your
+/// configuration is wrong", distinct from a crash.
+pub const EXIT_CONFIG: i32 = 78;
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub perception: Perception,
+    pub controller: Controller,
+    pub prompts: Prompts,
+    pub camera: Camera,
+    pub api: Api,
+    pub alerts: Alerts,
+}
+
+/// SPEC §3: the pose path's thresholds.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Perception {
+    pub keypoint_min_confidence: f64,
+    pub window_frames: u32,
+    pub collapse_aspect_ratio: f64,
+    pub collapse_window_s: f64,
+    pub confirm_skeleton_cues: u32,
+    pub confirm_gestures_collapse: u32,
+}
+
+impl Default for Perception {
+    fn default() -> Self {
+        Perception {
+            keypoint_min_confidence: 0.35,
+            window_frames: 48,
+            collapse_aspect_ratio: 1.35,
+            collapse_window_s: 4.0,
+            confirm_skeleton_cues: 5,
+            confirm_gestures_collapse: 2,
+        }
+    }
+}
+
+/// SPEC §5: the controller's timings, in seconds.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Controller {
+    pub ask_s: f64,
+    pub wait_s: f64,
+    pub standdown_s: f64,
+    pub alert_cooldown_s: f64,
+    pub attend_absent_s: f64,
+    pub stay_timeout_s: f64,
+    pub privacy_timeout_s: f64,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        let t = Timings::default();
+        Controller {
+            ask_s: t.ask.as_secs_f64(),
+            wait_s: t.wait.as_secs_f64(),
+            standdown_s: t.standdown.as_secs_f64(),
+            alert_cooldown_s: t.alert_cooldown.as_secs_f64(),
+            attend_absent_s: t.attend_absent.as_secs_f64(),
+            stay_timeout_s: t.stay_timeout.as_secs_f64(),
+            privacy_timeout_s: t.privacy.as_secs_f64(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraBackend {
+    /// A fixed camera: behaviours are logged, not performed.
+    #[default]
+    None,
+    Tapo,
+    Onvif,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Camera {
+    pub backend: CameraBackend,
+    pub host: Option<String>,
+    pub username: Option<String>,
+    pub password: Option<SecretSource>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Api {
+    pub listen: String,
+    pub token: Option<SecretSource>,
+}
+
+impl Default for Api {
+    fn default() -> Self {
+        Api {
+            listen: "127.0.0.1:8080".into(),
+            token: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Alerts {
+    pub webhook: Vec<Webhook>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Webhook {
+    pub name: String,
+    pub url: String,
+    pub secret: SecretSource,
+}
+
+/// One thing wrong with the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    pub line: Option<usize>,
+    pub key: Option<String>,
+    /// The value as written in the file, when there is one.
+    pub value: Option<String>,
+    pub message: String,
+}
+
+/// Everything wrong with one file, each line as `FILE:LINE: KEY = VALUE: PROBLEM`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub struct ConfigError {
+    pub file: PathBuf,
+    pub problems: Vec<Problem>,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, p) in self.problems.iter().enumerate() {
+            if i > 0 {
+                writeln!(f)?;
+            }
+            write!(f, "{}", self.file.display())?;
+            if let Some(line) = p.line {
+                write!(f, ":{line}")?;
+            }
+            f.write_str(": ")?;
+            match (&p.key, &p.value) {
+                (Some(k), Some(v)) => write!(f, "{k} = {v}: ")?,
+                (Some(k), None) => write!(f, "{k}: ")?,
+                _ => {}
+            }
+            f.write_str(&p.message)?;
+        }
+        Ok(())
+    }
+}
+
+/// Secrets resolved from their sources; held only by the running daemon.
+#[derive(Debug, Clone, Default)]
+pub struct Secrets {
+    pub camera_password: Option<Secret>,
+    pub api_token: Option<Secret>,
+    /// In the order of `alerts.webhook`.
+    pub webhooks: Vec<Secret>,
+}
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_owned(),
+            problems: vec![Problem {
+                line: None,
+                key: None,
+                value: None,
+                message: format!("cannot read: {e}"),
+            }],
+        })?;
+        Config::parse(path, &text)
+    }
+
+    /// Parses and validates `text`; `file` only names it in errors.
+    pub fn parse(file: &Path, text: &str) -> Result<Config, ConfigError> {
+        let index = SpanIndex::new(text);
+        let fail = |problems| ConfigError {
+            file: file.to_owned(),
+            problems,
+        };
+        let config: Config = toml::from_str(text).map_err(|e| fail(vec![serde_problem(&e, &index, text)]))?;
+        let problems = config.validate(&index, text);
+        if problems.is_empty() { Ok(config) } else { Err(fail(problems)) }
+    }
+
+    fn validate(&self, index: &SpanIndex, text: &str) -> Vec<Problem> {
+        let mut v = Validator {
+            index,
+            text,
+            problems: Vec::new(),
+        };
+        let p = &self.perception;
+        v.range("perception.keypoint_min_confidence", p.keypoint_min_confidence, 0.0, 1.0, "must be between 0 and 1");
+        v.int_range("perception.window_frames", p.window_frames, 8, 300);
+        v.range(
+            "perception.collapse_aspect_ratio",
+            p.collapse_aspect_ratio,
+            1.0 + f64::EPSILON,
+            10.0,
+            "must be > 1 (wider than tall) and at most 10",
+        );
+        v.seconds("perception.collapse_window_s", p.collapse_window_s, 60.0);
+        v.int_range("perception.confirm_skeleton_cues", p.confirm_skeleton_cues, 1, 100);
+        v.int_range("perception.confirm_gestures_collapse", p.confirm_gestures_collapse, 1, 100);
+
+        let c = &self.controller;
+        v.seconds("controller.ask_s", c.ask_s, 60.0);
+        v.seconds("controller.wait_s", c.wait_s, 600.0);
+        v.seconds("controller.standdown_s", c.standdown_s, 60.0);
+        v.range(
+            "controller.alert_cooldown_s",
+            c.alert_cooldown_s,
+            0.0,
+            86_400.0,
+            "must be between 0 and 86400 seconds",
+        );
+        v.seconds("controller.attend_absent_s", c.attend_absent_s, 3_600.0);
+        v.seconds("controller.stay_timeout_s", c.stay_timeout_s, 86_400.0);
+        v.seconds("controller.privacy_timeout_s", c.privacy_timeout_s, 86_400.0);
+
+        for (key, text) in [
+            ("prompts.ask1", &self.prompts.ask1),
+            ("prompts.ask2", &self.prompts.ask2),
+            ("prompts.standdown", &self.prompts.standdown),
+            ("prompts.stay", &self.prompts.stay),
+        ] {
+            if text.trim().is_empty() {
+                v.problem(key, "must not be empty");
+            } else if text.chars().count() > 120 {
+                v.problem(key, "must be at most 120 characters (it is read from across the room)");
+            }
+        }
+
+        let cam = &self.camera;
+        if cam.backend != CameraBackend::None {
+            if cam.host.as_deref().is_none_or(|h| h.trim().is_empty()) {
+                v.problem("camera.backend", "needs camera.host (the camera's IP address or name)");
+            }
+            if cam.password.is_none() {
+                v.problem("camera.backend", "needs camera.password (a file, env or credential source)");
+            }
+        }
+
+        if let Err(e) = self.api.listen.parse::<SocketAddr>() {
+            v.problem("api.listen", &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"));
+        }
+
+        for (i, w) in self.alerts.webhook.iter().enumerate() {
+            if w.name.trim().is_empty() {
+                v.problem(&format!("alerts.webhook[{i}].name"), "must not be empty");
+            }
+            if !(w.url.starts_with("http://") || w.url.starts_with("https://")) {
+                v.problem(&format!("alerts.webhook[{i}].url"), "must start with http:// or https://");
+            }
+            if self.alerts.webhook[..i].iter().any(|o| o.name == w.name) {
+                v.problem(&format!("alerts.webhook[{i}].name"), "is used by another webhook");
+            }
+        }
+        v.problems
+    }
+
+    pub fn controller_config(&self) -> ControllerConfig {
+        let c = &self.controller;
+        let d = Duration::from_secs_f64;
+        ControllerConfig {
+            timings: Timings {
+                ask: d(c.ask_s),
+                wait: d(c.wait_s),
+                standdown: d(c.standdown_s),
+                alert_cooldown: d(c.alert_cooldown_s),
+                attend_absent: d(c.attend_absent_s),
+                stay_timeout: d(c.stay_timeout_s),
+                privacy: d(c.privacy_timeout_s),
+            },
+            prompts: self.prompts.clone(),
+        }
+    }
+
+    /// Reads every configured secret. Errors name the key and the source,
+    /// never the secret.
+    pub fn resolve_secrets(&self, file: &Path, credentials_dir: Option<&Path>) -> Result<Secrets, ConfigError> {
+        let index = std::fs::read_to_string(file).map(|t| SpanIndex::new(&t)).unwrap_or_default();
+        let mut problems = Vec::new();
+        let mut get = |key: String, src: &SecretSource| match src.resolve(credentials_dir) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                problems.push(Problem {
+                    line: index.line_of_key(&key),
+                    key: Some(key),
+                    value: None,
+                    message: e.to_string(),
+                });
+                None
+            }
+        };
+        let camera_password = self.camera.password.as_ref().and_then(|s| get("camera.password".into(), s));
+        let api_token = self.api.token.as_ref().and_then(|s| get("api.token".into(), s));
+        let webhooks: Vec<_> = self
+            .alerts
+            .webhook
+            .iter()
+            .enumerate()
+            .filter_map(|(i, w)| get(format!("alerts.webhook[{i}].secret"), &w.secret))
+            .collect();
+        if problems.is_empty() {
+            Ok(Secrets {
+                camera_password,
+                api_token,
+                webhooks,
+            })
+        } else {
+            Err(ConfigError {
+                file: file.to_owned(),
+                problems,
+            })
+        }
+    }
+}
+
+struct Validator<'a> {
+    index: &'a SpanIndex,
+    text: &'a str,
+    problems: Vec<Problem>,
+}
+
+impl Validator<'_> {
+    fn problem(&mut self, key: &str, message: &str) {
+        self.problems.push(Problem {
+            line: self.index.line_of_key(key),
+            key: Some(key.to_owned()),
+            value: self.index.value_text(key, self.text).map(str::to_owned),
+            message: message.to_owned(),
+        });
+    }
+
+    fn range(&mut self, key: &str, x: f64, lo: f64, hi: f64, message: &str) {
+        if !(x.is_finite() && x >= lo && x <= hi) {
+            self.problem(key, message);
+        }
+    }
+
+    fn seconds(&mut self, key: &str, x: f64, max: f64) {
+        if !(x.is_finite() && x > 0.0) {
+            self.problem(key, "must be > 0");
+        } else if x < 0.001 {
+            self.problem(key, "must be at least 0.001 (the controller counts in milliseconds)");
+        } else if x > max {
+            self.problem(key, &format!("must be at most {max} seconds"));
+        }
+    }
+
+    fn int_range(&mut self, key: &str, x: u32, lo: u32, hi: u32) {
+        if x < lo || x > hi {
+            self.problem(key, &format!("must be between {lo} and {hi}"));
+        }
+    }
+}
+
+/// Turns serde's error (syntax, type, unknown key) into a located problem.
+fn serde_problem(e: &toml::de::Error, index: &SpanIndex, text: &str) -> Problem {
+    let span = e.span();
+    let key = span.as_ref().and_then(|s| index.path_at(s.start)).map(str::to_owned);
+    let mut message = e.message().trim().replace('\n', " ");
+    if message.starts_with("unknown field") {
+        message = message.replacen("unknown field", "unknown key", 1);
+    }
+    Problem {
+        line: span.as_ref().map(|s| index.line_of(s.start)),
+        value: key
+            .as_deref()
+            .and_then(|k| index.value_text(k, text))
+            .filter(|v| !v.starts_with('{') && v.len() <= 60)
+            .map(str::to_owned),
+        key,
+        message,
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,171 @@
+use super::*;
+
+fn parse(text: &str) -> Result<Config, ConfigError> {
+    Config::parse(Path::new("config.toml"), text)
+}
+
+fn err(text: &str) -> String {
+    parse(text).unwrap_err().to_string()
+}
+
+#[test]
+fn the_shipped_config_toml_is_exactly_the_default() {
+    let text = include_str!("../../config.toml");
+    assert_eq!(parse(text).unwrap(), Config::default());
+    // And every key it documents is a key the parser knows: dropping a
+    // field from the struct would make this file fail, not silently pass.
+    let doc: toml::Table = toml::from_str(text).unwrap();
+    for section in ["perception", "controller", "prompts", "camera", "api"] {
+        assert!(doc.contains_key(section), "{section} missing from config.toml");
+    }
+}
+
+#[test]
+fn the_paper_numbers_are_the_defaults() {
+    let c = Config::default();
+    assert_eq!(c.perception.keypoint_min_confidence, 0.35);
+    assert_eq!(c.perception.window_frames, 48);
+    assert_eq!(c.perception.collapse_aspect_ratio, 1.35);
+    assert_eq!(c.perception.collapse_window_s, 4.0);
+    assert_eq!((c.perception.confirm_skeleton_cues, c.perception.confirm_gestures_collapse), (5, 2));
+    let t = c.controller_config().timings;
+    assert_eq!(t.ask, Duration::from_millis(2500));
+    assert_eq!(t.wait, Duration::from_secs(8));
+    assert_eq!(t.standdown, Duration::from_secs(2));
+    assert_eq!(t.alert_cooldown, Duration::from_secs(15));
+    assert_eq!(c.prompts.ask1, "Are you okay?");
+    assert_eq!(c.prompts.stay, "I've told them. I'll stay with you.");
+}
+
+#[test]
+fn an_empty_file_is_the_default_and_integers_are_accepted_for_seconds() {
+    assert_eq!(parse("").unwrap(), Config::default());
+    let c = parse("[controller]\nwait_s = 10\n").unwrap();
+    assert_eq!(c.controller_config().timings.wait, Duration::from_secs(10));
+}
+
+#[test]
+fn out_of_range_value_names_file_line_key_value_and_rule() {
+    let text = "# comment\n\n[controller]\nask_s = 2.5\nwait_s = -3\n";
+    assert_eq!(err(text), "config.toml:5: controller.wait_s = -3: must be > 0");
+    assert_eq!(
+        err("[perception]\nkeypoint_min_confidence = 1.5\n"),
+        "config.toml:2: perception.keypoint_min_confidence = 1.5: must be between 0 and 1"
+    );
+    assert_eq!(
+        err("[perception]\nwindow_frames = 2\n"),
+        "config.toml:2: perception.window_frames = 2: must be between 8 and 300"
+    );
+    assert_eq!(
+        err("[perception]\ncollapse_aspect_ratio = 0.9\n"),
+        "config.toml:2: perception.collapse_aspect_ratio = 0.9: must be > 1 (wider than tall) and at most 10"
+    );
+    assert_eq!(
+        err("[controller]\nstay_timeout_s = 1e9\n"),
+        "config.toml:2: controller.stay_timeout_s = 1e9: must be at most 86400 seconds"
+    );
+    assert_eq!(
+        err("[controller]\nwait_s = nan\n"),
+        "config.toml:2: controller.wait_s = nan: must be > 0"
+    );
+}
+
+#[test]
+fn every_problem_is_reported_not_just_the_first() {
+    let e = parse("[controller]\nask_s = 0\nwait_s = 0\n[prompts]\nask1 = \"  \"\n").unwrap_err();
+    let lines: Vec<String> = e.to_string().lines().map(str::to_owned).collect();
+    assert_eq!(
+        lines,
+        [
+            "config.toml:2: controller.ask_s = 0: must be > 0",
+            "config.toml:3: controller.wait_s = 0: must be > 0",
+            "config.toml:5: prompts.ask1 = \"  \": must not be empty",
+        ]
+    );
+}
+
+#[test]
+fn unknown_keys_are_rejected_with_their_line() {
+    let e = err("[controller]\nask_s = 2.5\nwiat_s = 8\n");
+    assert!(e.starts_with("config.toml:3: controller.wiat_s = 8: unknown key `wiat_s`, expected one of"), "{e}");
+    assert!(e.contains("`wait_s`"), "{e}");
+    let e = err("[controler]\nask_s = 2.5\n");
+    assert!(e.starts_with("config.toml:1: controler"), "{e}");
+    assert!(e.contains("unknown key `controler`"), "{e}");
+}
+
+#[test]
+fn wrong_types_and_bad_syntax_are_located() {
+    let e = err("[controller]\n\nwait_s = \"eight\"\n");
+    assert!(e.starts_with("config.toml:3: controller.wait_s = \"eight\": invalid type: string \"eight\""), "{e}");
+    let e = err("[controller]\nwait_s = 8\nask_s = = 2\n");
+    assert!(e.starts_with("config.toml:3: "), "{e}");
+    let e = err("[camera]\nbackend = \"hikvision\"\n");
+    assert!(e.starts_with("config.toml:2: camera.backend = \"hikvision\": unknown variant `hikvision`"), "{e}");
+}
+
+#[test]
+fn secrets_must_name_a_source_and_a_camera_needs_host_and_password() {
+    let e = err("[api]\ntoken = \"hunter2\"\n");
+    assert!(e.starts_with("config.toml:2: api.token"), "{e}");
+    let e = err("[api]\ntoken = { path = \"/x\" }\n");
+    assert!(e.contains("unknown variant `path`"), "{e}");
+    assert_eq!(
+        err("[camera]\nbackend = \"tapo\"\n"),
+        "config.toml:2: camera.backend = \"tapo\": needs camera.host (the camera's IP address or name)\n\
+         config.toml:2: camera.backend = \"tapo\": needs camera.password (a file, env or credential source)"
+    );
+    let c = parse("[camera]\nbackend = \"tapo\"\nhost = \"10.0.0.5\"\npassword = { env = \"CAM_PW\" }\n").unwrap();
+    assert_eq!(c.camera.password, Some(SecretSource::Env("CAM_PW".into())));
+}
+
+#[test]
+fn webhooks_are_checked_per_entry() {
+    let text = "[[alerts.webhook]]\nname = \"a\"\nurl = \"https://x/h\"\nsecret = { env = \"A\" }\n\
+                [[alerts.webhook]]\nname = \"a\"\nurl = \"ftp://x\"\nsecret = { env = \"B\" }\n";
+    assert_eq!(
+        err(text),
+        "config.toml:7: alerts.webhook[1].url = \"ftp://x\": must start with http:// or https://\n\
+         config.toml:6: alerts.webhook[1].name = \"a\": is used by another webhook"
+    );
+}
+
+#[test]
+fn api_listen_must_be_an_address() {
+    assert_eq!(
+        err("[api]\nlisten = \"localhost\"\n"),
+        "config.toml:2: api.listen = \"localhost\": must be IP:PORT, like 127.0.0.1:8080 (invalid socket address syntax)"
+    );
+}
+
+#[test]
+fn secrets_resolve_with_located_errors_that_never_show_the_secret() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nuni.toml");
+    std::fs::write(dir.path().join("tok"), "tok-123\n").unwrap();
+    let text = format!(
+        "[api]\ntoken = {{ file = \"{}\" }}\n\n[[alerts.webhook]]\nname = \"family\"\nurl = \"https://x/h\"\nsecret = {{ credential = \"wh\" }}\n",
+        dir.path().join("tok").display()
+    );
+    std::fs::write(&path, &text).unwrap();
+    let c = Config::load(&path).unwrap();
+    let e = c.resolve_secrets(&path, None).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}:7: alerts.webhook[0].secret: systemd credential wh asked for, but CREDENTIALS_DIRECTORY is not set (not running under systemd with LoadCredential=?)",
+            path.display()
+        )
+    );
+    std::fs::write(dir.path().join("wh"), "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw\n").unwrap();
+    let s = c.resolve_secrets(&path, Some(dir.path())).unwrap();
+    assert_eq!(s.api_token.as_ref().unwrap().expose(), "tok-123");
+    assert_eq!(s.webhooks.len(), 1);
+    assert!(!format!("{s:?}").contains("tok-123"));
+}
+
+#[test]
+fn unreadable_file_is_a_config_error() {
+    let e = Config::load(Path::new("/nonexistent/nuni.toml")).unwrap_err().to_string();
+    assert!(e.starts_with("/nonexistent/nuni.toml: cannot read: "), "{e}");
+}

@@ -1,0 +1,222 @@
+//! The thin tokio shell around the pure [`Controller`].
+//!
+//! It owns the controller, feeds it events from one channel, turns
+//! [`Controller::next_deadline`] into a single `sleep_until`, and hands every
+//! action out, stamped, on an unbounded channel. Unbounded on purpose: the
+//! controller must never wait for a slow edge (camera, display, network),
+//! and an episode produces a few dozen actions at most, so the queue is
+//! bounded by behaviour rather than by capacity.
+//!
+//! All time comes from `tokio::time`, so `tokio::time::pause()` makes every
+//! test exact; wall-clock stamps come from a [`WallClock`] so they can be
+//! made consistent with paused time too.
+
+use super::{Action, Controller, ControllerConfig, Event, Mono, Now, View};
+use chrono::{DateTime, Utc};
+use std::sync::Arc;
+use tokio::sync::{mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+
+/// Where wall-clock stamps come from.
+pub trait WallClock: Send + Sync + 'static {
+    fn now(&self) -> DateTime<Utc>;
+}
+
+/// The real clock. Read at each event rather than derived once at start,
+/// because a Jetson without an RTC battery may boot in 1970 and be corrected
+/// by NTP later; alerts must carry the corrected time.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SystemWall;
+
+impl WallClock for SystemWall {
+    fn now(&self) -> DateTime<Utc> {
+        Utc::now()
+    }
+}
+
+/// Wall time that advances with tokio's clock (paused or not), from a fixed
+/// starting point: deterministic stamps for tests and trials.
+#[derive(Debug, Clone, Copy)]
+pub struct TokioWall {
+    origin: Instant,
+    origin_wall: DateTime<Utc>,
+}
+
+impl TokioWall {
+    pub fn new(origin_wall: DateTime<Utc>) -> TokioWall {
+        TokioWall {
+            origin: Instant::now(),
+            origin_wall,
+        }
+    }
+}
+
+impl WallClock for TokioWall {
+    fn now(&self) -> DateTime<Utc> {
+        let elapsed = Instant::now().saturating_duration_since(self.origin);
+        self.origin_wall + chrono::Duration::from_std(elapsed).unwrap_or(chrono::Duration::MAX)
+    }
+}
+
+/// One action as it left the controller.
+#[derive(Debug, Clone)]
+pub struct Output {
+    /// Monotonic time since the driver's origin.
+    pub mono: Mono,
+    pub wall: DateTime<Utc>,
+    pub action: Action,
+}
+
+enum Input {
+    Event(Event),
+    Ping(oneshot::Sender<()>),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DriverError {
+    #[error("the controller has stopped")]
+    Stopped,
+}
+
+/// The way in: cheap to clone, one per producer.
+#[derive(Clone)]
+pub struct DriverHandle {
+    tx: mpsc::Sender<Input>,
+    view: watch::Receiver<View>,
+}
+
+impl DriverHandle {
+    /// Queues an event. Waits only if 1024 events are already queued, which
+    /// means the controller task is wedged; producers treat that as fatal.
+    pub async fn send(&self, event: Event) -> Result<(), DriverError> {
+        self.tx
+            .send(Input::Event(event))
+            .await
+            .map_err(|_| DriverError::Stopped)
+    }
+
+    /// Round trip through the controller task: proves it is still turning
+    /// (the systemd watchdog is fed only when this answers).
+    pub async fn ping(&self) -> Result<(), DriverError> {
+        let (tx, rx) = oneshot::channel();
+        self.tx
+            .send(Input::Ping(tx))
+            .await
+            .map_err(|_| DriverError::Stopped)?;
+        rx.await.map_err(|_| DriverError::Stopped)
+    }
+
+    /// The latest state, prompt and episode, for the display and the API.
+    pub fn view(&self) -> watch::Receiver<View> {
+        self.view.clone()
+    }
+}
+
+pub struct Spawned {
+    pub handle: DriverHandle,
+    pub outputs: mpsc::UnboundedReceiver<Output>,
+    pub task: JoinHandle<Controller>,
+}
+
+/// Starts the controller task. It runs until `shutdown` is cancelled (then
+/// it drains what was already queued, so an answer sent just before a
+/// SIGTERM is not lost) or every handle is dropped. The task returns the
+/// controller so callers can inspect its final state.
+pub fn spawn(
+    cfg: ControllerConfig,
+    wall: Arc<dyn WallClock>,
+    first_episode: u64,
+    shutdown: CancellationToken,
+) -> Spawned {
+    let origin = Instant::now();
+    let now = Now {
+        mono: Mono::ZERO,
+        wall: wall.now(),
+    };
+    let controller = Controller::new(cfg, now, first_episode);
+    let (tx, rx) = mpsc::channel(1024);
+    let (out_tx, outputs) = mpsc::unbounded_channel();
+    let (view_tx, view) = watch::channel(controller.view());
+    let driver = Driver {
+        controller,
+        origin,
+        wall,
+        rx,
+        out: out_tx,
+        view: view_tx,
+    };
+    let task = tokio::spawn(driver.run(shutdown));
+    Spawned {
+        handle: DriverHandle { tx, view },
+        outputs,
+        task,
+    }
+}
+
+struct Driver {
+    controller: Controller,
+    origin: Instant,
+    wall: Arc<dyn WallClock>,
+    rx: mpsc::Receiver<Input>,
+    out: mpsc::UnboundedSender<Output>,
+    view: watch::Sender<View>,
+}
+
+impl Driver {
+    async fn run(mut self, shutdown: CancellationToken) -> Controller {
+        loop {
+            let deadline = self.controller.next_deadline().map(|d| self.origin + d);
+            tokio::select! {
+                // Deadlines first: a flood of events must never postpone an
+                // escalation. The price is that an answer arriving in the
+                // same millisecond as a window's end is too late, which is
+                // what the window means anyway.
+                biased;
+                () = sleep_until_opt(deadline) => self.step(Event::DeadlineReached),
+                input = self.rx.recv() => match input {
+                    Some(input) => self.input(input),
+                    None => break,
+                },
+                () = shutdown.cancelled() => {
+                    while let Ok(input) = self.rx.try_recv() {
+                        self.input(input);
+                    }
+                    break;
+                }
+            }
+        }
+        self.controller
+    }
+
+    fn input(&mut self, input: Input) {
+        match input {
+            Input::Event(event) => self.step(event),
+            Input::Ping(reply) => {
+                let _ = reply.send(());
+            }
+        }
+    }
+
+    fn step(&mut self, event: Event) {
+        let mono = Instant::now().saturating_duration_since(self.origin);
+        let wall = self.wall.now();
+        let actions = self.controller.handle(Now { mono, wall }, event);
+        if actions.is_empty() {
+            return;
+        }
+        for action in actions {
+            // Nobody listening is not the controller's problem.
+            let _ = self.out.send(Output { mono, wall, action });
+        }
+        self.view.send_replace(self.controller.view());
+    }
+}
+
+async fn sleep_until_opt(deadline: Option<Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d).await,
+        None => std::future::pending().await,
+    }
+}

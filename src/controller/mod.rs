@@ -1,0 +1,774 @@
+//! The question-first controller (SPEC §5, paper §II-B).
+//!
+//! A pure state machine: [`Controller::handle`] takes an [`Event`] and the
+//! current time and returns the [`Action`]s the edges must carry out;
+//! [`Controller::next_deadline`] says when it next needs a
+//! [`Event::DeadlineReached`]. It never sleeps, reads no clock and does no
+//! I/O, so every timing property can be checked exactly, and the same code
+//! runs under the tokio [`driver`] in the daemon, in `nuni trials` and in
+//! the property tests.
+//!
+//! The decisions the paper leaves open are written down in ARCHITECTURE.md
+//! ("Controller semantics"); the short version sits next to each rule below.
+
+pub mod driver;
+
+use crate::cue::{CuePath, DistressCue};
+use chrono::{DateTime, Utc};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::time::Duration;
+
+/// Monotonic time since the driver's origin. The controller only compares
+/// and adds these; it never asks what time it is.
+pub type Mono = Duration;
+
+/// "Now", as the driver hands it in: monotonic time for deadlines, wall time
+/// for anything a person or another system will read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Now {
+    pub mono: Mono,
+    pub wall: DateTime<Utc>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum State {
+    Idle,
+    Attend,
+    Ask1,
+    Wait1,
+    Ask2,
+    Wait2,
+    Standdown,
+    Stay,
+    Privacy,
+}
+
+impl State {
+    pub const ALL: [State; 9] = [
+        State::Idle,
+        State::Attend,
+        State::Ask1,
+        State::Wait1,
+        State::Ask2,
+        State::Wait2,
+        State::Standdown,
+        State::Stay,
+        State::Privacy,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Attend => "attend",
+            State::Ask1 => "ask1",
+            State::Wait1 => "wait1",
+            State::Ask2 => "ask2",
+            State::Wait2 => "wait2",
+            State::Standdown => "standdown",
+            State::Stay => "stay",
+            State::Privacy => "privacy",
+        }
+    }
+
+    /// The only states in which an answer counts.
+    pub fn accepts_response(self) -> bool {
+        matches!(self, State::Wait1 | State::Wait2)
+    }
+
+    /// States that belong to a distress episode.
+    pub fn in_episode(self) -> bool {
+        matches!(
+            self,
+            State::Ask1 | State::Wait1 | State::Ask2 | State::Wait2 | State::Standdown | State::Stay
+        )
+    }
+}
+
+impl fmt::Display for State {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Who answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResponseSource {
+    /// The "I'm okay" button on the bedside page.
+    Button,
+    /// A confirmed `waving` gesture.
+    Waving,
+    /// The local API (`POST /api/v1/response` or injection).
+    Api,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// A confirmed distress cue from one perception path.
+    Cue { cue: DistressCue, path: CuePath },
+    /// The person answered.
+    Response { source: ResponseSource },
+    PersonPresent,
+    PersonAbsent,
+    /// A confirmed `palm` gesture: "please don't watch me now".
+    PrivacyGesture,
+    /// A caregiver acknowledged the alert.
+    CaregiverAck,
+    /// The driver's timer for [`Controller::next_deadline`] fired.
+    DeadlineReached,
+}
+
+impl Event {
+    /// Maps a confirmed cue of either path onto the controller's events:
+    /// distress cues open episodes, `waving` is an answer, `palm` asks for
+    /// privacy, `normal` is no event at all.
+    pub fn from_cue(cue: crate::cue::Cue, path: CuePath) -> Option<Event> {
+        use crate::cue::Cue;
+        match cue {
+            Cue::Waving => Some(Event::Response {
+                source: ResponseSource::Waving,
+            }),
+            Cue::Palm => Some(Event::PrivacyGesture),
+            Cue::Normal => None,
+            other => other.distress().map(|cue| Event::Cue { cue, path }),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct EpisodeId(pub u64);
+
+impl fmt::Display for EpisodeId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// The four things the device says, in the order of an escalation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PromptKind {
+    Ask1,
+    Ask2,
+    Standdown,
+    Stay,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Prompts {
+    pub ask1: String,
+    pub ask2: String,
+    pub standdown: String,
+    pub stay: String,
+}
+
+impl Prompts {
+    pub fn text(&self, kind: PromptKind) -> &str {
+        match kind {
+            PromptKind::Ask1 => &self.ask1,
+            PromptKind::Ask2 => &self.ask2,
+            PromptKind::Standdown => &self.standdown,
+            PromptKind::Stay => &self.stay,
+        }
+    }
+}
+
+impl Default for Prompts {
+    fn default() -> Self {
+        Prompts {
+            ask1: "Are you okay?".into(),
+            ask2: "Can you hear me?".into(),
+            standdown: "Okay. Rest well.".into(),
+            stay: "I've told them. I'll stay with you.".into(),
+        }
+    }
+}
+
+/// Every duration the controller uses. All must be non-zero (the config
+/// layer checks), which is what guarantees the machine always makes
+/// progress and never spins on a deadline that is already due.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Timings {
+    pub ask: Duration,
+    pub wait: Duration,
+    pub standdown: Duration,
+    pub alert_cooldown: Duration,
+    pub attend_absent: Duration,
+    pub stay_timeout: Duration,
+    pub privacy: Duration,
+}
+
+impl Default for Timings {
+    /// The paper's numbers (2.5 s, 8 s, 2 s, 15 s) and ours for the points
+    /// it leaves open.
+    fn default() -> Self {
+        Timings {
+            ask: Duration::from_millis(2500),
+            wait: Duration::from_secs(8),
+            standdown: Duration::from_secs(2),
+            alert_cooldown: Duration::from_secs(15),
+            attend_absent: Duration::from_secs(30),
+            stay_timeout: Duration::from_secs(600),
+            privacy: Duration::from_secs(600),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ControllerConfig {
+    pub timings: Timings,
+    pub prompts: Prompts,
+}
+
+/// Table IV's behaviour vocabulary; the camera module turns each into PTZ
+/// motion for the installed camera.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Behaviour {
+    /// Toward the room, near-still; a slow sweep.
+    Ambient,
+    /// Turn to the person (greeting nod), lean in.
+    Attending,
+    /// Brief pan away-and-back, a pause, a forward tilt.
+    HesitateThenAsk,
+    /// Hold the attending pose, near-still.
+    Waiting,
+    /// Single nod, slow return to home.
+    StandDown,
+    /// Steady gaze, slow rhythmic nods.
+    Reassurance,
+    /// Pan to the wall, lens mask on.
+    Privacy,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PromptShown {
+    pub prompt: PromptKind,
+    pub at: DateTime<Utc>,
+}
+
+/// What goes to caregivers. No image or video ever does.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Alert {
+    pub alert_id: String,
+    pub episode_id: EpisodeId,
+    /// Always [`Alert::LABEL`]: the alert means "distress that nobody
+    /// answered", not "the model saw X".
+    pub label: String,
+    pub cue: DistressCue,
+    pub path: CuePath,
+    pub cue_at: DateTime<Utc>,
+    pub alert_at: DateTime<Utc>,
+    pub prompts: Vec<PromptShown>,
+}
+
+impl Alert {
+    pub const LABEL: &'static str = "unresolved_distress";
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// A valid answer in a wait window spared the alert.
+    StoodDown,
+    /// Silence; one alert was published.
+    Alerted,
+    /// Silence, but an alert had gone out less than the cooldown before.
+    DuplicateSuppressed,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndedBy {
+    StanddownElapsed,
+    CaregiverAck,
+    StayTimeout,
+}
+
+/// One line of an episode's history, for the records database and the
+/// nightly report. Emitted in the order things happened.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum RecordKind {
+    EpisodeStarted {
+        cue: DistressCue,
+        path: CuePath,
+    },
+    StateEntered {
+        state: State,
+    },
+    /// A distress cue that arrived while an episode or privacy was already
+    /// running: it changes nothing but is kept for the false-intervention log.
+    CueIgnored {
+        cue: DistressCue,
+        path: CuePath,
+        state: State,
+    },
+    /// A gesture (palm) that has no meaning in the current state.
+    GestureIgnored {
+        state: State,
+    },
+    ResponseAccepted {
+        source: ResponseSource,
+        /// From the moment the question being answered was first shown.
+        latency_ms: u64,
+        prompt: PromptKind,
+    },
+    ResponseIgnored {
+        source: ResponseSource,
+        state: State,
+    },
+    AckIgnored {
+        state: State,
+    },
+    AlertPublished {
+        alert_id: String,
+    },
+    /// No alert because one had gone out within the cooldown; `duplicate_of`
+    /// names it. Used both for a whole escalation and for a repeat cue in
+    /// `Stay`.
+    DuplicateSuppressed {
+        duplicate_of: String,
+    },
+    EpisodeEnded {
+        outcome: Outcome,
+        ended_by: EndedBy,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Record {
+    pub episode: Option<EpisodeId>,
+    pub at: DateTime<Utc>,
+    #[serde(flatten)]
+    pub kind: RecordKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "action", rename_all = "snake_case")]
+pub enum Action {
+    Transition {
+        from: State,
+        to: State,
+        episode: Option<EpisodeId>,
+        at: DateTime<Utc>,
+    },
+    ShowPrompt {
+        prompt: PromptKind,
+        text: String,
+        /// Whether the "I'm okay" button is live.
+        accepts_response: bool,
+    },
+    ClearPrompt,
+    Speak {
+        text: String,
+    },
+    Behave {
+        behaviour: Behaviour,
+    },
+    PublishAlert {
+        alert: Alert,
+    },
+    Record {
+        record: Record,
+    },
+}
+
+/// What the bedside page and `GET /api/v1/state` show.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct View {
+    pub state: State,
+    pub since: DateTime<Utc>,
+    pub episode: Option<EpisodeId>,
+    pub prompt: Option<PromptKind>,
+    pub prompt_text: Option<String>,
+    pub accepts_response: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Episode {
+    id: EpisodeId,
+    cue: DistressCue,
+    path: CuePath,
+    cue_at: DateTime<Utc>,
+    prompts: Vec<PromptShown>,
+    /// When the question now on screen was first shown (for latency).
+    question_mono: Mono,
+    /// Set once the escalation ended in `Stay`.
+    outcome: Option<Outcome>,
+}
+
+#[derive(Debug, Clone)]
+struct LastAlert {
+    mono: Mono,
+    id: String,
+}
+
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    state: State,
+    since_mono: Mono,
+    since_wall: DateTime<Utc>,
+    deadline: Option<Mono>,
+    episode: Option<Episode>,
+    next_episode: u64,
+    last_alert: Option<LastAlert>,
+    present: bool,
+    absent_since: Option<Mono>,
+}
+
+impl Controller {
+    /// `first_episode` seeds episode ids; the daemon passes a value that
+    /// cannot repeat across restarts.
+    pub fn new(cfg: ControllerConfig, now: Now, first_episode: u64) -> Controller {
+        Controller {
+            cfg,
+            state: State::Idle,
+            since_mono: now.mono,
+            since_wall: now.wall,
+            deadline: None,
+            episode: None,
+            next_episode: first_episode,
+            last_alert: None,
+            present: false,
+            absent_since: None,
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    pub fn episode(&self) -> Option<EpisodeId> {
+        self.episode.as_ref().map(|e| e.id)
+    }
+
+    /// When the driver must next call `handle(DeadlineReached)`.
+    pub fn next_deadline(&self) -> Option<Mono> {
+        self.deadline
+    }
+
+    pub fn view(&self) -> View {
+        let prompt = match self.state {
+            State::Ask1 | State::Wait1 => Some(PromptKind::Ask1),
+            State::Ask2 | State::Wait2 => Some(PromptKind::Ask2),
+            State::Standdown => Some(PromptKind::Standdown),
+            State::Stay => Some(PromptKind::Stay),
+            State::Idle | State::Attend | State::Privacy => None,
+        };
+        View {
+            state: self.state,
+            since: self.since_wall,
+            episode: self.episode(),
+            prompt,
+            prompt_text: prompt.map(|p| self.cfg.prompts.text(p).to_owned()),
+            accepts_response: self.state.accepts_response(),
+        }
+    }
+
+    pub fn handle(&mut self, now: Now, event: Event) -> Vec<Action> {
+        let mut out = Vec::new();
+        match event {
+            Event::DeadlineReached => self.on_deadline(now, &mut out),
+            Event::Cue { cue, path } => self.on_cue(now, cue, path, &mut out),
+            Event::Response { source } => self.on_response(now, source, &mut out),
+            Event::PersonPresent => self.on_presence(now, true, &mut out),
+            Event::PersonAbsent => self.on_presence(now, false, &mut out),
+            Event::PrivacyGesture => self.on_privacy(now, &mut out),
+            Event::CaregiverAck => self.on_ack(now, &mut out),
+        }
+        out
+    }
+
+    fn on_deadline(&mut self, now: Now, out: &mut Vec<Action>) {
+        // A timer that wakes early (or twice) must not move the machine.
+        match self.deadline {
+            Some(d) if now.mono >= d => {}
+            _ => return,
+        }
+        match self.state {
+            State::Idle => self.deadline = None,
+            // Only armed while the person is away: the grace period ran out.
+            State::Attend => {
+                self.absent_since = None;
+                self.enter(now, State::Idle, None, out);
+                out.push(behave(Behaviour::Ambient));
+            }
+            State::Ask1 => self.open_window(now, State::Wait1, PromptKind::Ask1, out),
+            State::Wait1 => self.ask(now, State::Ask2, PromptKind::Ask2, out),
+            State::Ask2 => self.open_window(now, State::Wait2, PromptKind::Ask2, out),
+            State::Wait2 => self.escalate(now, out),
+            State::Standdown => self.end_episode(now, EndedBy::StanddownElapsed, out),
+            State::Stay => self.end_episode(now, EndedBy::StayTimeout, out),
+            State::Privacy => {
+                // The lens was shut, so nothing is known about presence.
+                self.present = false;
+                self.absent_since = None;
+                self.enter(now, State::Idle, None, out);
+                out.push(behave(Behaviour::Ambient));
+            }
+        }
+    }
+
+    fn on_cue(&mut self, now: Now, cue: DistressCue, path: CuePath, out: &mut Vec<Action>) {
+        match self.state {
+            State::Idle | State::Attend => {
+                let id = EpisodeId(self.next_episode);
+                self.next_episode += 1;
+                self.episode = Some(Episode {
+                    id,
+                    cue,
+                    path,
+                    cue_at: now.wall,
+                    prompts: Vec::new(),
+                    question_mono: now.mono,
+                    outcome: None,
+                });
+                self.record(now, RecordKind::EpisodeStarted { cue, path }, out);
+                self.ask(now, State::Ask1, PromptKind::Ask1, out);
+            }
+            State::Stay => {
+                // The caregivers have just been told; a repeat of the cue
+                // within the cooldown is the same emergency.
+                let kind = match &self.last_alert {
+                    Some(last) if now.mono.saturating_sub(last.mono) < self.cfg.timings.alert_cooldown => {
+                        RecordKind::DuplicateSuppressed {
+                            duplicate_of: last.id.clone(),
+                        }
+                    }
+                    _ => RecordKind::CueIgnored {
+                        cue,
+                        path,
+                        state: self.state,
+                    },
+                };
+                self.record(now, kind, out);
+            }
+            state => self.record(now, RecordKind::CueIgnored { cue, path, state }, out),
+        }
+    }
+
+    fn on_response(&mut self, now: Now, source: ResponseSource, out: &mut Vec<Action>) {
+        if !self.state.accepts_response() {
+            let state = self.state;
+            self.record(now, RecordKind::ResponseIgnored { source, state }, out);
+            return;
+        }
+        let (prompt, question_mono) = match (&self.episode, self.state) {
+            (Some(ep), State::Wait1) => (PromptKind::Ask1, ep.question_mono),
+            (Some(ep), _) => (PromptKind::Ask2, ep.question_mono),
+            (None, _) => unreachable!("wait states always carry an episode"),
+        };
+        let latency_ms = now.mono.saturating_sub(question_mono).as_millis() as u64;
+        self.record(
+            now,
+            RecordKind::ResponseAccepted {
+                source,
+                latency_ms,
+                prompt,
+            },
+            out,
+        );
+        if let Some(ep) = self.episode.as_mut() {
+            ep.outcome = Some(Outcome::StoodDown);
+        }
+        self.enter(now, State::Standdown, Some(self.cfg.timings.standdown), out);
+        self.show(PromptKind::Standdown, false, out);
+        self.speak(PromptKind::Standdown, out);
+        out.push(behave(Behaviour::StandDown));
+    }
+
+    fn on_presence(&mut self, now: Now, present: bool, out: &mut Vec<Action>) {
+        if self.state == State::Privacy {
+            // Nothing reliable can be seen through a closed lens.
+            return;
+        }
+        let was = self.present;
+        self.present = present;
+        match (self.state, present) {
+            (State::Idle, true) => {
+                self.enter(now, State::Attend, None, out);
+                out.push(behave(Behaviour::Attending));
+            }
+            (State::Attend, false) if was => {
+                self.absent_since = Some(now.mono);
+                self.deadline = Some(now.mono + self.cfg.timings.attend_absent);
+            }
+            (State::Attend, true) => {
+                self.absent_since = None;
+                self.deadline = None;
+            }
+            _ => {
+                self.absent_since = if present {
+                    None
+                } else {
+                    self.absent_since.or(Some(now.mono))
+                };
+            }
+        }
+    }
+
+    fn on_privacy(&mut self, now: Now, out: &mut Vec<Action>) {
+        match self.state {
+            State::Idle | State::Attend => {
+                self.present = false;
+                self.absent_since = None;
+                self.enter(now, State::Privacy, Some(self.cfg.timings.privacy), out);
+                out.push(Action::ClearPrompt);
+                out.push(behave(Behaviour::Privacy));
+            }
+            // Never let a gesture blind the monitor during an episode.
+            state => self.record(now, RecordKind::GestureIgnored { state }, out),
+        }
+    }
+
+    fn on_ack(&mut self, now: Now, out: &mut Vec<Action>) {
+        if self.state == State::Stay {
+            self.end_episode(now, EndedBy::CaregiverAck, out);
+        } else {
+            // An ack must never cancel an escalation that is still asking.
+            let state = self.state;
+            self.record(now, RecordKind::AckIgnored { state }, out);
+        }
+    }
+
+    fn ask(&mut self, now: Now, state: State, prompt: PromptKind, out: &mut Vec<Action>) {
+        if let Some(ep) = self.episode.as_mut() {
+            ep.prompts.push(PromptShown {
+                prompt,
+                at: now.wall,
+            });
+            ep.question_mono = now.mono;
+        }
+        self.enter(now, state, Some(self.cfg.timings.ask), out);
+        self.show(prompt, false, out);
+        self.speak(prompt, out);
+        out.push(behave(Behaviour::HesitateThenAsk));
+    }
+
+    fn open_window(&mut self, now: Now, state: State, prompt: PromptKind, out: &mut Vec<Action>) {
+        self.enter(now, state, Some(self.cfg.timings.wait), out);
+        self.show(prompt, true, out);
+        out.push(behave(Behaviour::Waiting));
+    }
+
+    fn escalate(&mut self, now: Now, out: &mut Vec<Action>) {
+        let Some(ep) = self.episode.as_mut() else {
+            unreachable!("wait2 always carries an episode");
+        };
+        let duplicate_of = match &self.last_alert {
+            Some(last) if now.mono.saturating_sub(last.mono) < self.cfg.timings.alert_cooldown => {
+                Some(last.id.clone())
+            }
+            _ => None,
+        };
+        let kind = match duplicate_of {
+            Some(duplicate_of) => {
+                ep.outcome = Some(Outcome::DuplicateSuppressed);
+                RecordKind::DuplicateSuppressed { duplicate_of }
+            }
+            None => {
+                ep.outcome = Some(Outcome::Alerted);
+                let alert = Alert {
+                    alert_id: format!("nuni-ep{}", ep.id),
+                    episode_id: ep.id,
+                    label: Alert::LABEL.to_owned(),
+                    cue: ep.cue,
+                    path: ep.path,
+                    cue_at: ep.cue_at,
+                    alert_at: now.wall,
+                    prompts: ep.prompts.clone(),
+                };
+                self.last_alert = Some(LastAlert {
+                    mono: now.mono,
+                    id: alert.alert_id.clone(),
+                });
+                let alert_id = alert.alert_id.clone();
+                out.push(Action::PublishAlert { alert });
+                RecordKind::AlertPublished { alert_id }
+            }
+        };
+        self.record(now, kind, out);
+        self.enter(now, State::Stay, Some(self.cfg.timings.stay_timeout), out);
+        self.show(PromptKind::Stay, false, out);
+        self.speak(PromptKind::Stay, out);
+        out.push(behave(Behaviour::Reassurance));
+    }
+
+    fn end_episode(&mut self, now: Now, ended_by: EndedBy, out: &mut Vec<Action>) {
+        let outcome = self
+            .episode
+            .as_ref()
+            .and_then(|e| e.outcome)
+            .unwrap_or(Outcome::StoodDown);
+        self.record(now, RecordKind::EpisodeEnded { outcome, ended_by }, out);
+        out.push(Action::ClearPrompt);
+        self.enter(now, State::Idle, None, out);
+        self.episode = None;
+        if self.present {
+            self.enter(now, State::Attend, None, out);
+            out.push(behave(Behaviour::Attending));
+        } else {
+            out.push(behave(Behaviour::Ambient));
+        }
+    }
+
+    /// Changes state, arms (or disarms) the state's deadline, and reports it.
+    fn enter(&mut self, now: Now, to: State, timeout: Option<Duration>, out: &mut Vec<Action>) {
+        let from = self.state;
+        self.state = to;
+        self.since_mono = now.mono;
+        self.since_wall = now.wall;
+        self.deadline = timeout.map(|t| now.mono + t);
+        out.push(Action::Transition {
+            from,
+            to,
+            episode: self.episode(),
+            at: now.wall,
+        });
+        if to.in_episode() {
+            self.record(now, RecordKind::StateEntered { state: to }, out);
+        }
+    }
+
+    fn show(&self, prompt: PromptKind, accepts_response: bool, out: &mut Vec<Action>) {
+        out.push(Action::ShowPrompt {
+            prompt,
+            text: self.cfg.prompts.text(prompt).to_owned(),
+            accepts_response,
+        });
+    }
+
+    fn speak(&self, prompt: PromptKind, out: &mut Vec<Action>) {
+        out.push(Action::Speak {
+            text: self.cfg.prompts.text(prompt).to_owned(),
+        });
+    }
+
+    fn record(&self, now: Now, kind: RecordKind, out: &mut Vec<Action>) {
+        out.push(Action::Record {
+            record: Record {
+                episode: self.episode(),
+                at: now.wall,
+                kind,
+            },
+        });
+    }
+}
+
+fn behave(behaviour: Behaviour) -> Action {
+    Action::Behave { behaviour }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,282 @@
+//! Unit tests of the pure machine on hand-picked sequences. The protocol
+//! trials (tests/trials.rs) and the property tests (tests/controller_props.rs)
+//! cover the rest.
+
+use super::*;
+use crate::cue::{Cue, CuePath, DistressCue};
+use chrono::TimeZone;
+
+fn at(ms: u64) -> Now {
+    Now {
+        mono: Duration::from_millis(ms),
+        wall: Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap() + chrono::Duration::milliseconds(ms as i64),
+    }
+}
+
+fn ctl() -> Controller {
+    Controller::new(ControllerConfig::default(), at(0), 100)
+}
+
+const CUE: Event = Event::Cue {
+    cue: DistressCue::PossibleCollapse,
+    path: CuePath::Pose,
+};
+const BUTTON: Event = Event::Response {
+    source: ResponseSource::Button,
+};
+
+/// Feeds the deadlines that fall strictly before `t`, as the driver would.
+fn advance(c: &mut Controller, t: u64, out: &mut Vec<Action>) {
+    while let Some(d) = c.next_deadline() {
+        if d >= Duration::from_millis(t) {
+            break;
+        }
+        out.extend(c.handle(at(d.as_millis() as u64), Event::DeadlineReached));
+    }
+}
+
+fn run(c: &mut Controller, script: &[(u64, Event)]) -> Vec<Action> {
+    let mut out = Vec::new();
+    for &(t, ev) in script {
+        advance(c, t, &mut out);
+        out.extend(c.handle(at(t), ev));
+    }
+    out
+}
+
+fn transitions(actions: &[Action]) -> Vec<State> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Transition { to, .. } => Some(*to),
+            _ => None,
+        })
+        .collect()
+}
+
+fn alerts(actions: &[Action]) -> Vec<&Alert> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::PublishAlert { alert } => Some(alert),
+            _ => None,
+        })
+        .collect()
+}
+
+fn records(actions: &[Action]) -> Vec<&RecordKind> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Record { record } => Some(&record.kind),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn silence_escalates_to_one_alert_at_21_s_with_full_payload() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(1_000, CUE), (40_000, Event::CaregiverAck)]);
+    assert_eq!(
+        transitions(&out),
+        [State::Ask1, State::Wait1, State::Ask2, State::Wait2, State::Stay, State::Idle]
+    );
+    let a = alerts(&out);
+    assert_eq!(a.len(), 1);
+    let a = a[0];
+    assert_eq!(a.label, "unresolved_distress");
+    assert_eq!(a.cue, DistressCue::PossibleCollapse);
+    assert_eq!(a.path, CuePath::Pose);
+    assert_eq!(a.episode_id, EpisodeId(100));
+    assert_eq!(a.cue_at, at(1_000).wall);
+    assert_eq!(a.alert_at, at(22_000).wall);
+    let shown: Vec<_> = a.prompts.iter().map(|p| (p.prompt, p.at)).collect();
+    assert_eq!(shown, [(PromptKind::Ask1, at(1_000).wall), (PromptKind::Ask2, at(11_500).wall)]);
+    assert!(records(&out).contains(&&RecordKind::EpisodeEnded {
+        outcome: Outcome::Alerted,
+        ended_by: EndedBy::CaregiverAck
+    }));
+}
+
+#[test]
+fn answer_in_wait1_stands_down_and_records_latency_from_the_question() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, CUE), (4_000, BUTTON), (30_000, Event::PersonAbsent)]);
+    assert_eq!(transitions(&out), [State::Ask1, State::Wait1, State::Standdown, State::Idle]);
+    assert!(alerts(&out).is_empty());
+    assert!(records(&out).contains(&&RecordKind::ResponseAccepted {
+        source: ResponseSource::Button,
+        latency_ms: 4_000,
+        prompt: PromptKind::Ask1
+    }));
+    assert!(out.contains(&Action::ShowPrompt {
+        prompt: PromptKind::Standdown,
+        text: "Okay. Rest well.".into(),
+        accepts_response: false
+    }));
+}
+
+#[test]
+fn answer_during_ask_is_ignored_and_the_window_still_opens() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, CUE), (1_000, BUTTON)]);
+    assert_eq!(c.state(), State::Ask1);
+    assert!(records(&out).contains(&&RecordKind::ResponseIgnored {
+        source: ResponseSource::Button,
+        state: State::Ask1
+    }));
+    let out = run(&mut c, &[(2_600, Event::PersonPresent)]);
+    assert_eq!(transitions(&out), [State::Wait1]);
+    assert!(out.contains(&Action::ShowPrompt {
+        prompt: PromptKind::Ask1,
+        text: "Are you okay?".into(),
+        accepts_response: true
+    }));
+}
+
+#[test]
+fn waving_in_wait2_is_an_answer() {
+    let mut c = ctl();
+    let wave = Event::from_cue(Cue::Waving, CuePath::Pose).unwrap();
+    let out = run(&mut c, &[(0, CUE), (15_000, wave)]);
+    assert_eq!(c.state(), State::Standdown);
+    assert!(alerts(&out).is_empty());
+    assert!(records(&out).contains(&&RecordKind::ResponseAccepted {
+        source: ResponseSource::Waving,
+        latency_ms: 15_000 - 10_500,
+        prompt: PromptKind::Ask2
+    }));
+}
+
+#[test]
+fn escalation_inside_the_cooldown_is_suppressed_and_still_stays() {
+    let mut cfg = ControllerConfig::default();
+    // Short windows so that a second escalation can finish inside 15 s.
+    cfg.timings.ask = Duration::from_millis(500);
+    cfg.timings.wait = Duration::from_secs(1);
+    let mut c = Controller::new(cfg, at(0), 1);
+    let out = run(&mut c, &[(0, CUE), (4_000, Event::CaregiverAck), (5_000, CUE), (9_000, Event::CaregiverAck)]);
+    assert_eq!(alerts(&out).len(), 1);
+    let recs = records(&out);
+    assert!(recs.contains(&&RecordKind::DuplicateSuppressed {
+        duplicate_of: "nuni-ep1".into()
+    }));
+    assert!(recs.contains(&&RecordKind::EpisodeEnded {
+        outcome: Outcome::DuplicateSuppressed,
+        ended_by: EndedBy::CaregiverAck
+    }));
+    // The suppressed escalation still ends in Stay: the person is still silent.
+    assert_eq!(
+        transitions(&out).iter().filter(|s| **s == State::Stay).count(),
+        2
+    );
+    // Past the cooldown a new escalation alerts again.
+    let out = run(&mut c, &[(30_000, CUE), (40_000, Event::CaregiverAck)]);
+    assert_eq!(alerts(&out).len(), 1);
+    assert_eq!(alerts(&out)[0].alert_id, "nuni-ep3");
+}
+
+#[test]
+fn repeat_cue_in_stay_is_a_suppressed_duplicate_then_just_ignored() {
+    let mut c = ctl();
+    let staggering = Event::Cue {
+        cue: DistressCue::Staggering,
+        path: CuePath::Rgb,
+    };
+    let out = run(&mut c, &[(0, CUE), (25_000, staggering), (40_000, staggering)]);
+    assert_eq!(alerts(&out).len(), 1);
+    let recs = records(&out);
+    assert!(recs.contains(&&RecordKind::DuplicateSuppressed {
+        duplicate_of: "nuni-ep100".into()
+    }));
+    assert!(recs.contains(&&RecordKind::CueIgnored {
+        cue: DistressCue::Staggering,
+        path: CuePath::Rgb,
+        state: State::Stay
+    }));
+    assert_eq!(c.state(), State::Stay);
+}
+
+#[test]
+fn stay_times_out_back_to_idle_or_attend() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, Event::PersonPresent), (1_000, CUE), (700_000, Event::PersonPresent)]);
+    assert_eq!(*transitions(&out).last().unwrap(), State::Attend);
+    assert!(records(&out).contains(&&RecordKind::EpisodeEnded {
+        outcome: Outcome::Alerted,
+        ended_by: EndedBy::StayTimeout
+    }));
+    assert_eq!(c.episode(), None);
+}
+
+#[test]
+fn attend_returns_to_idle_only_after_the_grace_period() {
+    let mut c = ctl();
+    run(&mut c, &[(0, Event::PersonPresent), (1_000, Event::PersonAbsent)]);
+    assert_eq!(c.state(), State::Attend);
+    assert_eq!(c.next_deadline(), Some(Duration::from_secs(31)));
+    // Back within the grace period: stays attending, timer disarmed.
+    run(&mut c, &[(20_000, Event::PersonPresent)]);
+    assert_eq!(c.next_deadline(), None);
+    let out = run(&mut c, &[(21_000, Event::PersonAbsent), (60_000, Event::PersonAbsent)]);
+    assert_eq!(transitions(&out), [State::Idle]);
+    assert!(out.contains(&Action::Behave {
+        behaviour: Behaviour::Ambient
+    }));
+}
+
+#[test]
+fn privacy_from_attend_times_out_and_ignores_cues_meanwhile() {
+    let mut c = ctl();
+    let palm = Event::from_cue(Cue::Palm, CuePath::Pose).unwrap();
+    let out = run(&mut c, &[(0, Event::PersonPresent), (1_000, palm), (2_000, CUE)]);
+    assert_eq!(c.state(), State::Privacy);
+    assert!(out.contains(&Action::Behave {
+        behaviour: Behaviour::Privacy
+    }));
+    assert!(records(&out).contains(&&RecordKind::CueIgnored {
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Pose,
+        state: State::Privacy
+    }));
+    let out = run(&mut c, &[(602_000, Event::PersonAbsent)]);
+    assert_eq!(transitions(&out), [State::Idle]);
+}
+
+#[test]
+fn palm_during_an_episode_never_blinds_the_monitor() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, CUE), (3_000, Event::PrivacyGesture)]);
+    assert_eq!(c.state(), State::Wait1);
+    assert!(records(&out).contains(&&RecordKind::GestureIgnored { state: State::Wait1 }));
+}
+
+#[test]
+fn ack_outside_stay_changes_nothing() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, CUE), (3_000, Event::CaregiverAck)]);
+    assert_eq!(c.state(), State::Wait1);
+    assert!(records(&out).contains(&&RecordKind::AckIgnored { state: State::Wait1 }));
+}
+
+#[test]
+fn early_deadline_event_is_a_no_op() {
+    let mut c = ctl();
+    c.handle(at(0), CUE);
+    let out = c.handle(at(1_000), Event::DeadlineReached);
+    assert!(out.is_empty());
+    assert_eq!(c.state(), State::Ask1);
+}
+
+#[test]
+fn view_follows_the_prompt() {
+    let mut c = ctl();
+    run(&mut c, &[(0, CUE), (3_000, Event::PersonPresent)]);
+    let v = c.view();
+    assert_eq!(v.state, State::Wait1);
+    assert_eq!(v.prompt_text.as_deref(), Some("Are you okay?"));
+    assert!(v.accepts_response);
+    assert_eq!(v.episode, Some(EpisodeId(100)));
+    assert_eq!(v.since, at(2_500).wall);
+}

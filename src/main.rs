@@ -1,0 +1,150 @@
+//! The `nuni` command line. Everything below this file returns typed
+//! errors; here they become messages and exit codes (0 ok, 1 failure,
+//! 2 bad usage, 78 invalid configuration).
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use nuni::config::{self, Config, ConfigError};
+use nuni::logging::{self, LogFormat};
+use nuni::{daemon, script, trials};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(name = "nuni", version, about = "Question-first bedside monitor: asks before it alerts")]
+struct Cli {
+    /// Log line format: human (default) or json (for journald or a collector).
+    #[arg(long, global = true, value_enum, default_value = "human")]
+    log_format: LogFormat,
+    /// Log filter in RUST_LOG syntax, e.g. "info" or "nuni=debug". Overrides RUST_LOG.
+    #[arg(long, global = true, value_name = "FILTER")]
+    log: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the daemon. Without --config it runs the embedded demo.
+    Run {
+        /// Configuration file (the documented default is config.toml).
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+        /// Replay timed events from a JSON-lines file (see src/demo-events.jsonl).
+        #[arg(long, value_name = "PATH")]
+        events: Option<PathBuf>,
+    },
+    /// Validate a configuration file and its secrets; exit 78 if invalid.
+    CheckConfig {
+        #[arg(value_name = "PATH")]
+        path: PathBuf,
+    },
+    /// Run the paper's 13 controller trials (Table III) on the real clock.
+    Trials {
+        /// Take the controller timings from this file instead of the defaults.
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+        /// Print the full report as JSON.
+        #[arg(long)]
+        json: bool,
+        /// How late (in seconds) a timing may be and still count as correct.
+        #[arg(long, default_value_t = 0.05, value_name = "SECONDS")]
+        tolerance: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Err(e) = logging::init(cli.log_format, cli.log.as_deref()) {
+        eprintln!("nuni: {e}");
+        return ExitCode::from(2);
+    }
+    match real_main(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            if let Some(ce) = e.downcast_ref::<ConfigError>() {
+                eprintln!("{ce}");
+                return ExitCode::from(config::EXIT_CONFIG as u8);
+            }
+            eprintln!("nuni: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
+        Command::CheckConfig { path } => {
+            let cfg = Config::load(&path)?;
+            cfg.resolve_secrets(&path, credentials_dir().as_deref())?;
+            println!("{}: valid", path.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Run { config, events } => {
+            let (cfg, mode, mut events_script) = match &config {
+                Some(path) => {
+                    let cfg = Config::load(path)?;
+                    // Secrets are checked at start, not at first use, so a
+                    // typo fails the service start instead of the first alert.
+                    cfg.resolve_secrets(path, credentials_dir().as_deref())?;
+                    (cfg, format!("config {}", path.display()), Vec::new())
+                }
+                None => (
+                    Config::default(),
+                    "DEMO (no --config): replaying the embedded demo events; this is not monitoring anyone".to_owned(),
+                    script::parse("embedded demo", script::DEMO)?,
+                ),
+            };
+            if let Some(path) = events {
+                events_script = script::load(&path)?;
+            }
+            runtime()?.block_on(daemon::run(daemon::RunOptions {
+                config: cfg,
+                script: events_script,
+                mode,
+            }))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Trials {
+            config,
+            json,
+            tolerance,
+        } => {
+            let cfg = match &config {
+                Some(path) => Config::load(path)?,
+                None => Config::default(),
+            };
+            if !(tolerance.is_finite() && tolerance >= 0.0) {
+                anyhow::bail!("--tolerance must be a number of seconds >= 0");
+            }
+            let report = runtime()?.block_on(trials::run_all(
+                cfg.controller_config(),
+                Duration::from_secs_f64(tolerance),
+            ));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.table());
+            }
+            Ok(if report.all_correct() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+    }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+}
+
+fn credentials_dir() -> Option<PathBuf> {
+    std::env::var_os("CREDENTIALS_DIRECTORY")
+        .map(PathBuf::from)
+        .filter(|p| Path::new(p).is_dir())
+}
