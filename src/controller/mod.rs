@@ -23,6 +23,9 @@ use std::time::Duration;
 /// and adds these; it never asks what time it is.
 pub type Mono = Duration;
 
+/// How late a timer may fire and still count as on time (see `on_deadline`).
+pub const TIMER_SLACK: Duration = Duration::from_millis(20);
+
 /// "Now", as the driver hands it in: monotonic time for deadlines, wall time
 /// for anything a person or another system will read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -492,10 +495,20 @@ impl Controller {
 
     fn on_deadline(&mut self, now: Now, out: &mut Vec<Action>) {
         // A timer that wakes early (or twice) must not move the machine.
-        match self.deadline {
-            Some(d) if now.mono >= d => {}
+        let due = match self.deadline {
+            Some(d) if now.mono >= d => d,
             _ => return,
-        }
+        };
+        // Timers fire a little late (tokio rounds up to the millisecond).
+        // Scheduling the next phase from the deadline rather than from the
+        // wake-up keeps that jitter from adding up over four phases; a real
+        // stall (beyond the slack) is not absorbed, so it can never shorten
+        // the window a person has to answer in.
+        let now = if now.mono - due <= TIMER_SLACK {
+            Now { mono: due, ..now }
+        } else {
+            now
+        };
         match self.state {
             State::Idle => self.deadline = None,
             // Only armed while the person is away: the grace period ran out.

@@ -280,3 +280,16 @@ fn view_follows_the_prompt() {
     assert_eq!(v.episode, Some(EpisodeId(100)));
     assert_eq!(v.since, at(2_500).wall);
 }
+
+#[test]
+fn timer_jitter_does_not_accumulate_but_a_stall_never_shortens_a_window() {
+    let mut c = ctl();
+    c.handle(at(0), CUE);
+    // Each timer fires 3 ms late: the schedule stays on the nominal grid.
+    c.handle(at(2_503), Event::DeadlineReached);
+    assert_eq!(c.next_deadline(), Some(Duration::from_millis(10_500)));
+    // A 5 s stall: the window that opens now still lasts the full ask time.
+    c.handle(at(15_500), Event::DeadlineReached);
+    assert_eq!(c.state(), State::Ask2);
+    assert_eq!(c.next_deadline(), Some(Duration::from_millis(18_000)));
+}

@@ -1,0 +1,191 @@
+//! The `nuni` binary as an installer and systemd see it: exit codes,
+//! messages, readiness and watchdog notifications, clean shutdown.
+
+use std::io::{BufRead, BufReader};
+use std::os::unix::net::UnixDatagram;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+fn nuni() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_nuni"));
+    c.env_remove("RUST_LOG")
+        .env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .env_remove("CREDENTIALS_DIRECTORY");
+    c
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn check_config_accepts_the_shipped_default() {
+    let out = nuni()
+        .args(["check-config", concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml")])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).ends_with("config.toml: valid\n"));
+}
+
+#[test]
+fn invalid_config_exits_78_naming_file_line_key_and_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "nuni.toml", "[controller]\nask_s = 2.5\nwait_s = -3\n");
+    for args in [vec!["check-config", p.to_str().unwrap()], vec!["run", "--config", p.to_str().unwrap()]] {
+        let out = nuni().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(78), "{args:?}");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stderr),
+            format!("{}:3: controller.wait_s = -3: must be > 0\n", p.display())
+        );
+    }
+}
+
+#[test]
+fn a_missing_secret_fails_the_start_with_exit_78() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "nuni.toml", "[api]\ntoken = { env = \"NUNI_TEST_TOKEN\" }\n");
+    let out = nuni().args(["run", "--config", p.to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    assert_eq!(
+        String::from_utf8_lossy(&out.stderr),
+        format!("{}:2: api.token: environment variable NUNI_TEST_TOKEN is not set\n", p.display())
+    );
+    let out = nuni()
+        .args(["check-config", p.to_str().unwrap()])
+        .env("NUNI_TEST_TOKEN", "very-secret-value")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!all.contains("very-secret-value"));
+}
+
+#[test]
+fn bad_usage_exits_2_and_help_lists_the_commands() {
+    assert_eq!(nuni().arg("frobnicate").output().unwrap().status.code(), Some(2));
+    assert_eq!(nuni().args(["--log", "nuni=[", "check-config", "x"]).output().unwrap().status.code(), Some(2));
+    let help = nuni().arg("--help").output().unwrap();
+    let text = String::from_utf8_lossy(&help.stdout);
+    for cmd in ["run", "check-config", "trials"] {
+        assert!(text.contains(cmd), "{text}");
+    }
+    let v = nuni().arg("--version").output().unwrap();
+    assert_eq!(String::from_utf8_lossy(&v.stdout), format!("nuni {}\n", env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn a_bad_events_script_is_refused_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(dir.path(), "nuni.toml", "");
+    let ev = write(dir.path(), "ev.jsonl", "{\"t\": 1, \"event\": \"person_present\"}\n{\"t\": 2, \"event\": \"explode\"}\n");
+    let out = nuni()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--events", ev.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ev.jsonl:2: unknown variant `explode`"), "{err}");
+}
+
+/// The daemon under a stand-in for systemd: READY, WATCHDOG, then on
+/// SIGTERM, STOPPING and exit 0 after logging the state changes it made.
+#[test]
+fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let sock_path = dir.path().join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let cfg = write(dir.path(), "nuni.toml", "");
+    let ev = write(
+        dir.path(),
+        "ev.jsonl",
+        "{\"t\": 0, \"event\": \"person_present\"}\n{\"t\": 0, \"event\": \"cue\", \"cue\": \"staggering\", \"path\": \"pose\"}\n",
+    );
+    let mut child = nuni()
+        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap(), "--events", ev.to_str().unwrap()])
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "200000")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+
+    // Log lines arrive on a thread so the test can wait for one of them.
+    let (tx, lines) = mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+
+    let mut buf = [0u8; 512];
+    let mut recv = || {
+        let n = sock.recv(&mut buf).expect("no notification from nuni");
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    };
+    let first = recv();
+    assert!(first.contains("READY=1"), "{first}");
+    assert!(recv().contains("WATCHDOG=1"));
+
+    // Wait until the controller has asked, then stop it mid-episode.
+    let mut seen = Vec::new();
+    loop {
+        let line = lines.recv_timeout(Duration::from_secs(20)).expect("daemon went quiet");
+        let asked = line.contains("\"to\":\"ask1\"");
+        seen.push(line);
+        if asked {
+            break;
+        }
+    }
+    let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let status = child.wait().unwrap();
+    let _ = reader.join();
+    seen.extend(lines.try_iter());
+    assert_eq!(status.code(), Some(0), "{seen:#?}");
+    let mut stopping = false;
+    while let Ok(n) = sock.recv(&mut buf) {
+        if String::from_utf8_lossy(&buf[..n]).contains("STOPPING=1") {
+            stopping = true;
+            break;
+        }
+    }
+    assert!(stopping, "no STOPPING=1");
+    let log = seen.join("\n");
+    for needle in ["\"to\":\"attend\"", "\"to\":\"ask1\"", "SIGTERM received", "shutdown complete", "\"final_state\":\"ask1\""] {
+        assert!(log.contains(needle), "missing {needle} in\n{log}");
+    }
+    // JSON format means every line is an object a collector can parse.
+    for line in &seen {
+        assert!(line.starts_with('{') && line.ends_with('}'), "{line}");
+    }
+}
+
+#[test]
+fn trials_command_reports_thirteen_of_thirteen_as_json() {
+    // Short timings keep this plumbing check quick; the exact timings are
+    // asserted on a paused clock in tests/trials.rs.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "fast.toml",
+        "[controller]\nask_s = 0.1\nwait_s = 0.3\nstanddown_s = 0.1\nalert_cooldown_s = 2\n",
+    );
+    let out = nuni()
+        .args(["trials", "--json", "--tolerance", "1.0", "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stdout));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["correct"], 13);
+    assert_eq!(v["trials"].as_array().unwrap().len(), 13);
+    assert_eq!(v["cue_to_alert"]["n"], 7);
+    assert_eq!(v["cue_to_alert"]["nominal_s"], 0.8);
+}
