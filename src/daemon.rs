@@ -148,7 +148,13 @@ async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>) {
             }
             Action::ShowPrompt {
                 text, accepts_response, ..
-            } => info!(prompt = %text, accepts_response, "prompt"),
+            } => {
+                if *accepts_response {
+                    info!(prompt = %text, "answer window open");
+                } else {
+                    info!(prompt = %text, "prompt");
+                }
+            }
             Action::ClearPrompt => debug!("prompt cleared"),
             Action::Speak { text } => debug!(text = %text, "speak"),
             Action::Behave { behaviour } => debug!(?behaviour, "behaviour"),

@@ -26,8 +26,10 @@ pub fn init(format: LogFormat, filter: Option<&str>) -> Result<(), FilterError> 
         filter: spec.clone(),
         reason: e.to_string(),
     })?;
+    use std::io::IsTerminal as _;
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr);
     // A second init (tests calling main twice) is harmless; ignore it.
     let _ = match format {

@@ -1,0 +1,30 @@
+# The two front-door commands (see README.md):
+#   make run    set up, build and run the daemon on its embedded demo
+#   make test   set up and run the whole test suite
+# and for developers: make lint, make bench, make trials.
+
+CARGO ?= cargo
+
+.PHONY: setup build run test lint bench trials
+
+setup:
+	@scripts/setup
+
+build: setup
+	$(CARGO) build --release --locked
+
+run: build
+	$(CARGO) run --release --locked -- run
+
+test: setup
+	$(CARGO) test --locked --all-targets
+
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --locked --all-targets -- -D warnings
+
+bench: setup
+	$(CARGO) bench --locked --bench controller
+
+trials: build
+	$(CARGO) run --release --locked -- trials
