@@ -30,7 +30,13 @@ fn episode_pair(c: &mut Controller, t0: Duration) -> usize {
     feed(c, 0, Event::PersonPresent);
     feed(c, 0, cue);
     feed(c, 2_500, Event::DeadlineReached);
-    feed(c, 4_000, Event::Response { source: ResponseSource::Button });
+    feed(
+        c,
+        4_000,
+        Event::Response {
+            source: ResponseSource::Button,
+        },
+    );
     feed(c, 6_000, Event::DeadlineReached);
     feed(c, 100_000, cue);
     for ms in [102_500, 110_500, 113_000, 121_000] {
@@ -46,7 +52,14 @@ fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let rounds: u32 = if full { 200_000 } else { 200 };
     let samples = if full { 50_000 } else { 100 };
-    let mut c = Controller::new(ControllerConfig::default(), Now { mono: Duration::ZERO, wall: Utc::now() }, 1);
+    let mut c = Controller::new(
+        ControllerConfig::default(),
+        Now {
+            mono: Duration::ZERO,
+            wall: Utc::now(),
+        },
+        1,
+    );
     let mut actions = 0;
     let start = Instant::now();
     for i in 0..rounds {
@@ -62,14 +75,25 @@ fn main() {
         el.as_secs_f64()
     );
 
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async {
         let shutdown = tokio_util::sync::CancellationToken::new();
-        let mut s = driver::spawn(ControllerConfig::default(), Arc::new(SystemWall), 1, shutdown.clone());
+        let mut s = driver::spawn(
+            ControllerConfig::default(),
+            Arc::new(SystemWall),
+            1,
+            shutdown.clone(),
+        );
         let mut lat = Vec::with_capacity(samples);
         // An answer while idle yields exactly one action (its record), so
         // each round trip is one event in and one action out.
-        let answer = Event::Response { source: ResponseSource::Api };
+        let answer = Event::Response {
+            source: ResponseSource::Api,
+        };
         for _ in 0..samples {
             let t = Instant::now();
             s.handle.send(answer).await.unwrap();

@@ -106,7 +106,9 @@ impl fmt::Display for DistressCue {
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown cue `{0}` (expected one of clutching_chest, headache, possible_collapse, staggering, waving, palm, normal)")]
+#[error(
+    "unknown cue `{0}` (expected one of clutching_chest, headache, possible_collapse, staggering, waving, palm, normal)"
+)]
 pub struct UnknownCue(pub String);
 
 impl FromStr for Cue {

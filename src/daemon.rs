@@ -40,13 +40,18 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         shutdown.clone(),
     );
     let dispatcher = tokio::spawn(dispatch(outputs));
-    let script = (!opts.script.is_empty()).then(|| tokio::spawn(replay(handle.clone(), opts.script, shutdown.clone())));
+    let script = (!opts.script.is_empty())
+        .then(|| tokio::spawn(replay(handle.clone(), opts.script, shutdown.clone())));
 
     // Make sure the controller answers before telling systemd we are up.
-    handle.ping().await.context("the controller did not start")?;
+    handle
+        .ping()
+        .await
+        .context("the controller did not start")?;
     info!(mode = %opts.mode, state = %handle.view().borrow().state, "nuni is watching");
     notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
-    let watchdog = watchdog_interval().map(|every| tokio::spawn(feed_watchdog(handle.clone(), every, shutdown.clone())));
+    let watchdog = watchdog_interval()
+        .map(|every| tokio::spawn(feed_watchdog(handle.clone(), every, shutdown.clone())));
 
     shutdown.cancelled().await;
     info!("shutting down");
@@ -143,11 +148,15 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
 async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>) {
     while let Some(out) = outputs.recv().await {
         match &out.action {
-            Action::Transition { from, to, episode, .. } => {
+            Action::Transition {
+                from, to, episode, ..
+            } => {
                 info!(from = %from, to = %to, episode = episode.map(|e| e.0), "state change");
             }
             Action::ShowPrompt {
-                text, accepts_response, ..
+                text,
+                accepts_response,
+                ..
             } => {
                 if *accepts_response {
                     info!(prompt = %text, "answer window open");

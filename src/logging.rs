@@ -34,7 +34,11 @@ pub fn init(format: LogFormat, filter: Option<&str>) -> Result<(), FilterError> 
     // A second init (tests calling main twice) is harmless; ignore it.
     let _ = match format {
         LogFormat::Human => builder.try_init(),
-        LogFormat::Json => builder.json().flatten_event(true).with_current_span(false).try_init(),
+        LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(false)
+            .try_init(),
     };
     Ok(())
 }

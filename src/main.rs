@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 #[derive(Parser)]
-#[command(name = "nuni", version, about = "Question-first bedside monitor: asks before it alerts")]
+#[command(
+    name = "nuni",
+    version,
+    about = "Question-first bedside monitor: asks before it alerts"
+)]
 struct Cli {
     /// Log line format: human (default) or json (for journald or a collector).
     #[arg(long, global = true, value_enum, default_value = "human")]

@@ -45,13 +45,21 @@ pub fn parse(file: &str, text: &str) -> Result<Vec<(Duration, Event)>, ScriptErr
         };
         let line: Line = serde_json::from_str(raw).map_err(|e| err(e.to_string()))?;
         if !(line.t.is_finite() && line.t >= 0.0) {
-            return Err(err(format!("t = {}: must be a number of seconds >= 0", line.t)));
+            return Err(err(format!(
+                "t = {}: must be a number of seconds >= 0",
+                line.t
+            )));
         }
         if line.t < last {
-            return Err(err(format!("t = {}: earlier than the line before ({last})", line.t)));
+            return Err(err(format!(
+                "t = {}: earlier than the line before ({last})",
+                line.t
+            )));
         }
         if line.event == Event::DeadlineReached {
-            return Err(err("deadline_reached is the controller's own timer, not an event to inject".into()));
+            return Err(err(
+                "deadline_reached is the controller's own timer, not an event to inject".into(),
+            ));
         }
         last = line.t;
         out.push((Duration::from_secs_f64(line.t), line.event));
@@ -103,6 +111,9 @@ mod tests {
         let e = parse("s", "{\"t\": 1, \"event\": \"deadline_reached\"}").unwrap_err();
         assert!(e.message.contains("controller's own timer"), "{e}");
         let e = parse("s", "{\"t\": -1, \"event\": \"caregiver_ack\"}").unwrap_err();
-        assert!(e.message.contains("must be a number of seconds >= 0"), "{e}");
+        assert!(
+            e.message.contains("must be a number of seconds >= 0"),
+            "{e}"
+        );
     }
 }

@@ -8,9 +8,7 @@
 //! paused and asserts the nominal timings exactly.
 
 use crate::controller::driver::{self, TokioWall};
-use crate::controller::{
-    Action, ControllerConfig, Event, RecordKind, ResponseSource, State,
-};
+use crate::controller::{Action, ControllerConfig, Event, RecordKind, ResponseSource, State};
 use crate::cue::{CuePath, DistressCue};
 use chrono::{TimeZone, Utc};
 use serde::Serialize;
@@ -64,10 +62,21 @@ pub struct Trial {
 pub fn protocol(cfg: &ControllerConfig) -> Vec<Trial> {
     let t = cfg.timings;
     let alert_at = 2 * (t.ask + t.wait);
-    let escalation = vec![State::Ask1, State::Wait1, State::Ask2, State::Wait2, State::Stay, State::Idle];
+    let escalation = vec![
+        State::Ask1,
+        State::Wait1,
+        State::Ask2,
+        State::Wait2,
+        State::Stay,
+        State::Idle,
+    ];
     let cue = |i: usize| Event::Cue {
         cue: DistressCue::ALL[i % 4],
-        path: if i % 2 == 0 { CuePath::Pose } else { CuePath::Rgb },
+        path: if i % 2 == 0 {
+            CuePath::Pose
+        } else {
+            CuePath::Rgb
+        },
     };
     let answer = |source| Event::Response { source };
     let sources = [
@@ -124,7 +133,10 @@ pub fn protocol(cfg: &ControllerConfig) -> Vec<Trial> {
     trials.push(Trial {
         name: "response-in-wait2".into(),
         scenario: Scenario::Boundary,
-        steps: vec![(Duration::ZERO, cue(1)), (in_wait2, answer(ResponseSource::Button))],
+        steps: vec![
+            (Duration::ZERO, cue(1)),
+            (in_wait2, answer(ResponseSource::Button)),
+        ],
         valid_response: Some(1),
         end: in_wait2 + t.standdown + Duration::from_millis(500),
         states: vec![
@@ -143,7 +155,11 @@ pub fn protocol(cfg: &ControllerConfig) -> Vec<Trial> {
     trials.push(Trial {
         name: "duplicate-alert-in-cooldown".into(),
         scenario: Scenario::Boundary,
-        steps: vec![(Duration::ZERO, cue(2)), (repeat, cue(2)), (ack, Event::CaregiverAck)],
+        steps: vec![
+            (Duration::ZERO, cue(2)),
+            (repeat, cue(2)),
+            (ack, Event::CaregiverAck),
+        ],
         valid_response: None,
         end: ack + Duration::from_millis(500),
         states: escalation,
@@ -183,7 +199,9 @@ fn secs_opt<S: serde::Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S
 /// observed timing may be and still count as correct.
 pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration) -> TrialResult {
     let shutdown = CancellationToken::new();
-    let wall = Arc::new(TokioWall::new(Utc.with_ymd_and_hms(2026, 1, 1, 3, 0, 0).unwrap()));
+    let wall = Arc::new(TokioWall::new(
+        Utc.with_ymd_and_hms(2026, 1, 1, 3, 0, 0).unwrap(),
+    ));
     let timings = cfg.timings;
     let driver::Spawned {
         handle,
@@ -233,11 +251,22 @@ pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration)
         })
         .collect();
     if alerts.len() != trial.alerts {
-        failures.push(format!("{} alerts, expected {}", alerts.len(), trial.alerts));
+        failures.push(format!(
+            "{} alerts, expected {}",
+            alerts.len(),
+            trial.alerts
+        ));
     }
-    if let (Some((_, alert)), Some((_, Event::Cue { cue, path }))) = (alerts.first(), trial.steps.first()) {
-        if alert.cue != *cue || alert.path != *path || alert.label != crate::controller::Alert::LABEL {
-            failures.push(format!("alert payload {alert:?} does not carry cue {cue} from {path}"));
+    if let (Some((_, alert)), Some((_, Event::Cue { cue, path }))) =
+        (alerts.first(), trial.steps.first())
+    {
+        if alert.cue != *cue
+            || alert.path != *path
+            || alert.label != crate::controller::Alert::LABEL
+        {
+            failures.push(format!(
+                "alert payload {alert:?} does not carry cue {cue} from {path}"
+            ));
         }
     }
     for want in &trial.records {
@@ -256,7 +285,11 @@ pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration)
     }
     match controller {
         Some(c) if c.state() == State::Idle && c.episode().is_none() => {}
-        Some(c) => failures.push(format!("ended in {} with episode {:?}", c.state(), c.episode())),
+        Some(c) => failures.push(format!(
+            "ended in {} with episode {:?}",
+            c.state(),
+            c.episode()
+        )),
         None => failures.push("controller task panicked".into()),
     }
 
@@ -347,14 +380,22 @@ impl Report {
     /// The paper's Table III, then the timings.
     pub fn table(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "{:<30} {:>6} {:>8}  Alerts", "Scenario", "Trials", "Correct");
+        let _ = writeln!(
+            s,
+            "{:<30} {:>6} {:>8}  Alerts",
+            "Scenario", "Trials", "Correct"
+        );
         let _ = writeln!(s, "{}", "-".repeat(62));
         for scenario in [
             Scenario::ResponseAfterFirstPrompt,
             Scenario::SilenceAfterBothPrompts,
             Scenario::Boundary,
         ] {
-            let rows: Vec<_> = self.trials.iter().filter(|t| t.scenario == scenario).collect();
+            let rows: Vec<_> = self
+                .trials
+                .iter()
+                .filter(|t| t.scenario == scenario)
+                .collect();
             let ok = rows.iter().filter(|t| t.correct).count();
             let alerts: usize = rows.iter().map(|t| t.alerts).sum();
             let alerts = match scenario {
@@ -381,7 +422,11 @@ impl Report {
             "Total",
             self.total,
             format!("{}/{}", self.correct, self.total),
-            if dup_free { "no duplicates" } else { "DUPLICATES" }
+            if dup_free {
+                "no duplicates"
+            } else {
+                "DUPLICATES"
+            }
         );
         let _ = writeln!(s);
         let _ = writeln!(
@@ -405,7 +450,11 @@ impl Report {
         for t in self.trials.iter().filter(|t| !t.correct) {
             let _ = writeln!(s, "FAILED {}: {}", t.name, t.failures.join("; "));
         }
-        let _ = writeln!(s, "(all trials ran concurrently in {:.1} s)", self.wall_time_s);
+        let _ = writeln!(
+            s,
+            "(all trials ran concurrently in {:.1} s)",
+            self.wall_time_s
+        );
         s
     }
 }
@@ -434,7 +483,10 @@ pub async fn run_all(cfg: ControllerConfig, tolerance: Duration) -> Report {
         total,
         window_open: Stats::of(trials.iter().filter_map(|r| r.window_open), t.ask),
         standdown: Stats::of(trials.iter().filter_map(|r| r.standdown), Duration::ZERO),
-        cue_to_alert: Stats::of(trials.iter().filter_map(|r| r.cue_to_alert), 2 * (t.ask + t.wait)),
+        cue_to_alert: Stats::of(
+            trials.iter().filter_map(|r| r.cue_to_alert),
+            2 * (t.ask + t.wait),
+        ),
         wall_time_s: started.elapsed().as_secs_f64(),
         trials,
     }

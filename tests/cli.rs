@@ -26,18 +26,33 @@ fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
 #[test]
 fn check_config_accepts_the_shipped_default() {
     let out = nuni()
-        .args(["check-config", concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml")])
+        .args([
+            "check-config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml"),
+        ])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).ends_with("config.toml: valid\n"));
 }
 
 #[test]
 fn invalid_config_exits_78_naming_file_line_key_and_problem() {
     let dir = tempfile::tempdir().unwrap();
-    let p = write(dir.path(), "nuni.toml", "[controller]\nask_s = 2.5\nwait_s = -3\n");
-    for args in [vec!["check-config", p.to_str().unwrap()], vec!["run", "--config", p.to_str().unwrap()]] {
+    let p = write(
+        dir.path(),
+        "nuni.toml",
+        "[controller]\nask_s = 2.5\nwait_s = -3\n",
+    );
+    for args in [
+        vec!["check-config", p.to_str().unwrap()],
+        vec!["run", "--config", p.to_str().unwrap()],
+    ] {
         let out = nuni().args(&args).output().unwrap();
         assert_eq!(out.status.code(), Some(78), "{args:?}");
         assert_eq!(
@@ -50,12 +65,22 @@ fn invalid_config_exits_78_naming_file_line_key_and_problem() {
 #[test]
 fn a_missing_secret_fails_the_start_with_exit_78() {
     let dir = tempfile::tempdir().unwrap();
-    let p = write(dir.path(), "nuni.toml", "[api]\ntoken = { env = \"NUNI_TEST_TOKEN\" }\n");
-    let out = nuni().args(["run", "--config", p.to_str().unwrap()]).output().unwrap();
+    let p = write(
+        dir.path(),
+        "nuni.toml",
+        "[api]\ntoken = { env = \"NUNI_TEST_TOKEN\" }\n",
+    );
+    let out = nuni()
+        .args(["run", "--config", p.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(78));
     assert_eq!(
         String::from_utf8_lossy(&out.stderr),
-        format!("{}:2: api.token: environment variable NUNI_TEST_TOKEN is not set\n", p.display())
+        format!(
+            "{}:2: api.token: environment variable NUNI_TEST_TOKEN is not set\n",
+            p.display()
+        )
     );
     let out = nuni()
         .args(["check-config", p.to_str().unwrap()])
@@ -63,35 +88,66 @@ fn a_missing_secret_fails_the_start_with_exit_78() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(0));
-    let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(!all.contains("very-secret-value"));
 }
 
 #[test]
 fn bad_usage_exits_2_and_help_lists_the_commands() {
-    assert_eq!(nuni().arg("frobnicate").output().unwrap().status.code(), Some(2));
-    assert_eq!(nuni().args(["--log", "nuni=[", "check-config", "x"]).output().unwrap().status.code(), Some(2));
+    assert_eq!(
+        nuni().arg("frobnicate").output().unwrap().status.code(),
+        Some(2)
+    );
+    assert_eq!(
+        nuni()
+            .args(["--log", "nuni=[", "check-config", "x"])
+            .output()
+            .unwrap()
+            .status
+            .code(),
+        Some(2)
+    );
     let help = nuni().arg("--help").output().unwrap();
     let text = String::from_utf8_lossy(&help.stdout);
     for cmd in ["run", "check-config", "trials"] {
         assert!(text.contains(cmd), "{text}");
     }
     let v = nuni().arg("--version").output().unwrap();
-    assert_eq!(String::from_utf8_lossy(&v.stdout), format!("nuni {}\n", env!("CARGO_PKG_VERSION")));
+    assert_eq!(
+        String::from_utf8_lossy(&v.stdout),
+        format!("nuni {}\n", env!("CARGO_PKG_VERSION"))
+    );
 }
 
 #[test]
 fn a_bad_events_script_is_refused_with_its_line() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = write(dir.path(), "nuni.toml", "");
-    let ev = write(dir.path(), "ev.jsonl", "{\"t\": 1, \"event\": \"person_present\"}\n{\"t\": 2, \"event\": \"explode\"}\n");
+    let ev = write(
+        dir.path(),
+        "ev.jsonl",
+        "{\"t\": 1, \"event\": \"person_present\"}\n{\"t\": 2, \"event\": \"explode\"}\n",
+    );
     let out = nuni()
-        .args(["run", "--config", cfg.to_str().unwrap(), "--events", ev.to_str().unwrap()])
+        .args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--events",
+            ev.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("ev.jsonl:2: unknown variant `explode`"), "{err}");
+    assert!(
+        err.contains("ev.jsonl:2: unknown variant `explode`"),
+        "{err}"
+    );
 }
 
 /// The daemon under a stand-in for systemd: READY, WATCHDOG, then on
@@ -101,7 +157,8 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     let dir = tempfile::tempdir().unwrap();
     let sock_path = dir.path().join("notify.sock");
     let sock = UnixDatagram::bind(&sock_path).unwrap();
-    sock.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
     let cfg = write(dir.path(), "nuni.toml", "");
     let ev = write(
         dir.path(),
@@ -109,7 +166,15 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
         "{\"t\": 0, \"event\": \"person_present\"}\n{\"t\": 0, \"event\": \"cue\", \"cue\": \"staggering\", \"path\": \"pose\"}\n",
     );
     let mut child = nuni()
-        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap(), "--events", ev.to_str().unwrap()])
+        .args([
+            "--log-format",
+            "json",
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--events",
+            ev.to_str().unwrap(),
+        ])
         .env("NOTIFY_SOCKET", &sock_path)
         .env("WATCHDOG_USEC", "200000")
         .stderr(Stdio::piped())
@@ -137,14 +202,19 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     // Wait until the controller has asked, then stop it mid-episode.
     let mut seen = Vec::new();
     loop {
-        let line = lines.recv_timeout(Duration::from_secs(20)).expect("daemon went quiet");
+        let line = lines
+            .recv_timeout(Duration::from_secs(20))
+            .expect("daemon went quiet");
         let asked = line.contains("\"to\":\"ask1\"");
         seen.push(line);
         if asked {
             break;
         }
     }
-    let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(kill.success());
     let status = child.wait().unwrap();
     let _ = reader.join();
@@ -159,7 +229,13 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     }
     assert!(stopping, "no STOPPING=1");
     let log = seen.join("\n");
-    for needle in ["\"to\":\"attend\"", "\"to\":\"ask1\"", "SIGTERM received", "shutdown complete", "\"final_state\":\"ask1\""] {
+    for needle in [
+        "\"to\":\"attend\"",
+        "\"to\":\"ask1\"",
+        "SIGTERM received",
+        "shutdown complete",
+        "\"final_state\":\"ask1\"",
+    ] {
         assert!(log.contains(needle), "missing {needle} in\n{log}");
     }
     // JSON format means every line is an object a collector can parse.
@@ -179,10 +255,22 @@ fn trials_command_reports_thirteen_of_thirteen_as_json() {
         "[controller]\nask_s = 0.1\nwait_s = 0.3\nstanddown_s = 0.1\nalert_cooldown_s = 2\n",
     );
     let out = nuni()
-        .args(["trials", "--json", "--tolerance", "1.0", "--config", cfg.to_str().unwrap()])
+        .args([
+            "trials",
+            "--json",
+            "--tolerance",
+            "1.0",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stdout));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["correct"], 13);
     assert_eq!(v["trials"].as_array().unwrap().len(), 13);

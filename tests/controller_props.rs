@@ -4,7 +4,8 @@
 
 use chrono::{TimeZone, Utc};
 use nuni::controller::{
-    Action, Controller, ControllerConfig, EpisodeId, Event, Now, RecordKind, ResponseSource, State, Timings,
+    Action, Controller, ControllerConfig, EpisodeId, Event, Now, RecordKind, ResponseSource, State,
+    Timings,
 };
 use nuni::cue::{CuePath, DistressCue};
 use proptest::prelude::*;
@@ -14,7 +15,8 @@ use std::time::Duration;
 fn now(ms: u64) -> Now {
     Now {
         mono: Duration::from_millis(ms),
-        wall: Utc.with_ymd_and_hms(2026, 12, 13, 2, 0, 0).unwrap() + chrono::Duration::milliseconds(ms as i64),
+        wall: Utc.with_ymd_and_hms(2026, 12, 13, 2, 0, 0).unwrap()
+            + chrono::Duration::milliseconds(ms as i64),
     }
 }
 
@@ -38,21 +40,23 @@ fn config() -> impl Strategy<Value = ControllerConfig> {
         (1u64..3_000, 1u64..10_000, 1u64..3_000, 0u64..40_000),
         (1u64..20_000, 1u64..60_000, 1u64..60_000),
     )
-        .prop_map(|((ask, wait, standdown, cooldown), (absent, stay, privacy))| {
-            let ms = Duration::from_millis;
-            ControllerConfig {
-                timings: Timings {
-                    ask: ms(ask),
-                    wait: ms(wait),
-                    standdown: ms(standdown),
-                    alert_cooldown: ms(cooldown),
-                    attend_absent: ms(absent),
-                    stay_timeout: ms(stay),
-                    privacy: ms(privacy),
-                },
-                ..ControllerConfig::default()
-            }
-        })
+        .prop_map(
+            |((ask, wait, standdown, cooldown), (absent, stay, privacy))| {
+                let ms = Duration::from_millis;
+                ControllerConfig {
+                    timings: Timings {
+                        ask: ms(ask),
+                        wait: ms(wait),
+                        standdown: ms(standdown),
+                        alert_cooldown: ms(cooldown),
+                        attend_absent: ms(absent),
+                        stay_timeout: ms(stay),
+                        privacy: ms(privacy),
+                    },
+                    ..ControllerConfig::default()
+                }
+            },
+        )
 }
 
 /// Everything the checks need to remember while the sequence runs.
@@ -66,7 +70,12 @@ struct Log {
 }
 
 impl Log {
-    fn take(&mut self, at: Duration, episode_before: Option<EpisodeId>, actions: &[Action]) -> Result<(), TestCaseError> {
+    fn take(
+        &mut self,
+        at: Duration,
+        episode_before: Option<EpisodeId>,
+        actions: &[Action],
+    ) -> Result<(), TestCaseError> {
         for a in actions {
             match a {
                 Action::PublishAlert { alert } => {
@@ -75,19 +84,27 @@ impl Log {
                         "alert for episode {} that got a valid answer",
                         alert.episode_id
                     );
-                    prop_assert!(self.alerted.insert(alert.episode_id), "two alerts in one episode");
+                    prop_assert!(
+                        self.alerted.insert(alert.episode_id),
+                        "two alerts in one episode"
+                    );
                     self.alert_times.push(at);
                 }
                 Action::Record { record } => match &record.kind {
                     RecordKind::EpisodeStarted { .. } => {
                         prop_assert_eq!(episode_before, None, "episode started inside another");
-                        self.started.push(record.episode.expect("started record names its episode"));
+                        self.started
+                            .push(record.episode.expect("started record names its episode"));
                     }
                     RecordKind::EpisodeEnded { .. } => {
-                        *self.ended.entry(record.episode.expect("ended record names its episode")).or_default() += 1;
+                        *self
+                            .ended
+                            .entry(record.episode.expect("ended record names its episode"))
+                            .or_default() += 1;
                     }
                     RecordKind::ResponseAccepted { .. } => {
-                        self.answered.insert(record.episode.expect("accepted answer has an episode"));
+                        self.answered
+                            .insert(record.episode.expect("accepted answer has an episode"));
                     }
                     _ => {}
                 },
@@ -98,7 +115,12 @@ impl Log {
     }
 }
 
-fn step(c: &mut Controller, log: &mut Log, t: u64, event: Event) -> Result<Vec<Action>, TestCaseError> {
+fn step(
+    c: &mut Controller,
+    log: &mut Log,
+    t: u64,
+    event: Event,
+) -> Result<Vec<Action>, TestCaseError> {
     let before = c.episode();
     let out = c.handle(now(t), event);
     log.take(Duration::from_millis(t), before, &out)?;
@@ -115,7 +137,11 @@ fn run_deadlines(c: &mut Controller, log: &mut Log, t: u64) -> Result<(), TestCa
         }
         step(c, log, d, Event::DeadlineReached)?;
         guard += 1;
-        prop_assert!(guard < 1_000, "deadlines never settle: stuck in {}", c.state());
+        prop_assert!(
+            guard < 1_000,
+            "deadlines never settle: stuck in {}",
+            c.state()
+        );
     }
     Ok(())
 }

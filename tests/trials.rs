@@ -20,7 +20,12 @@ async fn all_thirteen_trials_pass_with_exact_nominal_timings() {
 
     for t in &report.trials {
         // The first response window opens exactly 2.5 s after every cue.
-        assert_eq!(t.window_open, Some(Duration::from_millis(2500)), "{}", t.name);
+        assert_eq!(
+            t.window_open,
+            Some(Duration::from_millis(2500)),
+            "{}",
+            t.name
+        );
         match (t.scenario, t.name.as_str()) {
             (Scenario::ResponseAfterFirstPrompt, _) | (_, "response-in-wait2") => {
                 assert_eq!(t.alerts, 0, "{}", t.name);
@@ -49,10 +54,19 @@ async fn trials_catch_a_controller_that_does_not_suppress_duplicates() {
     let mut cfg = ControllerConfig::default();
     cfg.timings.alert_cooldown = Duration::ZERO;
     let report = trials::run_all(cfg, Duration::ZERO).await;
-    let failed: Vec<_> = report.trials.iter().filter(|t| !t.correct).map(|t| t.name.as_str()).collect();
+    let failed: Vec<_> = report
+        .trials
+        .iter()
+        .filter(|t| !t.correct)
+        .map(|t| t.name.as_str())
+        .collect();
     assert_eq!(failed, ["duplicate-alert-in-cooldown"]);
     assert!(!report.all_correct());
-    assert!(report.table().contains("FAILED duplicate-alert-in-cooldown"));
+    assert!(
+        report
+            .table()
+            .contains("FAILED duplicate-alert-in-cooldown")
+    );
 }
 
 #[tokio::test(start_paused = true)]

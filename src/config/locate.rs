@@ -54,7 +54,10 @@ impl SpanIndex {
 
     /// The innermost key whose key or value covers `offset`.
     pub fn path_at(&self, offset: usize) -> Option<&str> {
-        let covers = |r: &Option<Range<usize>>| r.as_ref().is_some_and(|r| r.start <= offset && offset < r.end.max(r.start + 1));
+        let covers = |r: &Option<Range<usize>>| {
+            r.as_ref()
+                .is_some_and(|r| r.start <= offset && offset < r.end.max(r.start + 1))
+        };
         self.entries
             .iter()
             .filter(|e| covers(&e.key) || covers(&e.value))

@@ -203,9 +203,14 @@ impl Config {
             file: file.to_owned(),
             problems,
         };
-        let config: Config = toml::from_str(text).map_err(|e| fail(vec![serde_problem(&e, &index, text)]))?;
+        let config: Config =
+            toml::from_str(text).map_err(|e| fail(vec![serde_problem(&e, &index, text)]))?;
         let problems = config.validate(&index, text);
-        if problems.is_empty() { Ok(config) } else { Err(fail(problems)) }
+        if problems.is_empty() {
+            Ok(config)
+        } else {
+            Err(fail(problems))
+        }
     }
 
     fn validate(&self, index: &SpanIndex, text: &str) -> Vec<Problem> {
@@ -215,7 +220,13 @@ impl Config {
             problems: Vec::new(),
         };
         let p = &self.perception;
-        v.range("perception.keypoint_min_confidence", p.keypoint_min_confidence, 0.0, 1.0, "must be between 0 and 1");
+        v.range(
+            "perception.keypoint_min_confidence",
+            p.keypoint_min_confidence,
+            0.0,
+            1.0,
+            "must be between 0 and 1",
+        );
         v.int_range("perception.window_frames", p.window_frames, 8, 300);
         v.range(
             "perception.collapse_aspect_ratio",
@@ -225,8 +236,18 @@ impl Config {
             "must be > 1 (wider than tall) and at most 10",
         );
         v.seconds("perception.collapse_window_s", p.collapse_window_s, 60.0);
-        v.int_range("perception.confirm_skeleton_cues", p.confirm_skeleton_cues, 1, 100);
-        v.int_range("perception.confirm_gestures_collapse", p.confirm_gestures_collapse, 1, 100);
+        v.int_range(
+            "perception.confirm_skeleton_cues",
+            p.confirm_skeleton_cues,
+            1,
+            100,
+        );
+        v.int_range(
+            "perception.confirm_gestures_collapse",
+            p.confirm_gestures_collapse,
+            1,
+            100,
+        );
 
         let c = &self.controller;
         v.seconds("controller.ask_s", c.ask_s, 60.0);
@@ -241,7 +262,11 @@ impl Config {
         );
         v.seconds("controller.attend_absent_s", c.attend_absent_s, 3_600.0);
         v.seconds("controller.stay_timeout_s", c.stay_timeout_s, 86_400.0);
-        v.seconds("controller.privacy_timeout_s", c.privacy_timeout_s, 86_400.0);
+        v.seconds(
+            "controller.privacy_timeout_s",
+            c.privacy_timeout_s,
+            86_400.0,
+        );
 
         for (key, text) in [
             ("prompts.ask1", &self.prompts.ask1),
@@ -252,22 +277,34 @@ impl Config {
             if text.trim().is_empty() {
                 v.problem(key, "must not be empty");
             } else if text.chars().count() > 120 {
-                v.problem(key, "must be at most 120 characters (it is read from across the room)");
+                v.problem(
+                    key,
+                    "must be at most 120 characters (it is read from across the room)",
+                );
             }
         }
 
         let cam = &self.camera;
         if cam.backend != CameraBackend::None {
             if cam.host.as_deref().is_none_or(|h| h.trim().is_empty()) {
-                v.problem("camera.backend", "needs camera.host (the camera's IP address or name)");
+                v.problem(
+                    "camera.backend",
+                    "needs camera.host (the camera's IP address or name)",
+                );
             }
             if cam.password.is_none() {
-                v.problem("camera.backend", "needs camera.password (a file, env or credential source)");
+                v.problem(
+                    "camera.backend",
+                    "needs camera.password (a file, env or credential source)",
+                );
             }
         }
 
         if let Err(e) = self.api.listen.parse::<SocketAddr>() {
-            v.problem("api.listen", &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"));
+            v.problem(
+                "api.listen",
+                &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"),
+            );
         }
 
         for (i, w) in self.alerts.webhook.iter().enumerate() {
@@ -275,10 +312,16 @@ impl Config {
                 v.problem(&format!("alerts.webhook[{i}].name"), "must not be empty");
             }
             if !(w.url.starts_with("http://") || w.url.starts_with("https://")) {
-                v.problem(&format!("alerts.webhook[{i}].url"), "must start with http:// or https://");
+                v.problem(
+                    &format!("alerts.webhook[{i}].url"),
+                    "must start with http:// or https://",
+                );
             }
             if self.alerts.webhook[..i].iter().any(|o| o.name == w.name) {
-                v.problem(&format!("alerts.webhook[{i}].name"), "is used by another webhook");
+                v.problem(
+                    &format!("alerts.webhook[{i}].name"),
+                    "is used by another webhook",
+                );
             }
         }
         v.problems
@@ -303,8 +346,14 @@ impl Config {
 
     /// Reads every configured secret. Errors name the key and the source,
     /// never the secret.
-    pub fn resolve_secrets(&self, file: &Path, credentials_dir: Option<&Path>) -> Result<Secrets, ConfigError> {
-        let index = std::fs::read_to_string(file).map(|t| SpanIndex::new(&t)).unwrap_or_default();
+    pub fn resolve_secrets(
+        &self,
+        file: &Path,
+        credentials_dir: Option<&Path>,
+    ) -> Result<Secrets, ConfigError> {
+        let index = std::fs::read_to_string(file)
+            .map(|t| SpanIndex::new(&t))
+            .unwrap_or_default();
         let mut problems = Vec::new();
         let mut get = |key: String, src: &SecretSource| match src.resolve(credentials_dir) {
             Ok(s) => Some(s),
@@ -318,8 +367,16 @@ impl Config {
                 None
             }
         };
-        let camera_password = self.camera.password.as_ref().and_then(|s| get("camera.password".into(), s));
-        let api_token = self.api.token.as_ref().and_then(|s| get("api.token".into(), s));
+        let camera_password = self
+            .camera
+            .password
+            .as_ref()
+            .and_then(|s| get("camera.password".into(), s));
+        let api_token = self
+            .api
+            .token
+            .as_ref()
+            .and_then(|s| get("api.token".into(), s));
         let webhooks: Vec<_> = self
             .alerts
             .webhook
@@ -368,7 +425,10 @@ impl Validator<'_> {
         if !(x.is_finite() && x > 0.0) {
             self.problem(key, "must be > 0");
         } else if x < 0.001 {
-            self.problem(key, "must be at least 0.001 (the controller counts in milliseconds)");
+            self.problem(
+                key,
+                "must be at least 0.001 (the controller counts in milliseconds)",
+            );
         } else if x > max {
             self.problem(key, &format!("must be at most {max} seconds"));
         }
@@ -384,7 +444,10 @@ impl Validator<'_> {
 /// Turns serde's error (syntax, type, unknown key) into a located problem.
 fn serde_problem(e: &toml::de::Error, index: &SpanIndex, text: &str) -> Problem {
     let span = e.span();
-    let key = span.as_ref().and_then(|s| index.path_at(s.start)).map(str::to_owned);
+    let key = span
+        .as_ref()
+        .and_then(|s| index.path_at(s.start))
+        .map(str::to_owned);
     let mut message = e.message().trim().replace('\n', " ");
     if message.starts_with("unknown field") {
         message = message.replacen("unknown field", "unknown key", 1);

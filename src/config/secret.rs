@@ -47,7 +47,8 @@ impl SecretSource {
             })?,
             SecretSource::File(path) => read(path)?,
             SecretSource::Credential(name) => {
-                let dir = credentials_dir.ok_or_else(|| SecretError::NoCredentialsDirectory(name.clone()))?;
+                let dir = credentials_dir
+                    .ok_or_else(|| SecretError::NoCredentialsDirectory(name.clone()))?;
                 if name.contains('/') || name == ".." {
                     return Err(SecretError::BadCredentialName(name.clone()));
                 }
@@ -79,7 +80,9 @@ pub enum SecretError {
     EnvNotUnicode(String),
     #[error("cannot read {path}: {reason}", path = .path.display())]
     Read { path: PathBuf, reason: String },
-    #[error("systemd credential {0} asked for, but CREDENTIALS_DIRECTORY is not set (not running under systemd with LoadCredential=?)")]
+    #[error(
+        "systemd credential {0} asked for, but CREDENTIALS_DIRECTORY is not set (not running under systemd with LoadCredential=?)"
+    )]
     NoCredentialsDirectory(String),
     #[error("credential name {0:?} must be a plain file name")]
     BadCredentialName(String),
@@ -117,9 +120,13 @@ mod tests {
     fn file_and_credential_sources_trim_the_newline_and_never_print() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("api-token"), "s3cret-token\n").unwrap();
-        let from_file = SecretSource::File(dir.path().join("api-token")).resolve(None).unwrap();
+        let from_file = SecretSource::File(dir.path().join("api-token"))
+            .resolve(None)
+            .unwrap();
         assert_eq!(from_file.expose(), "s3cret-token");
-        let from_cred = SecretSource::Credential("api-token".into()).resolve(Some(dir.path())).unwrap();
+        let from_cred = SecretSource::Credential("api-token".into())
+            .resolve(Some(dir.path()))
+            .unwrap();
         assert_eq!(from_cred, from_file);
         assert_eq!(format!("{from_file:?} {from_file}"), "Secret(***) ***");
         let inline = SecretSource::Value("hunter2".into());
@@ -128,17 +135,37 @@ mod tests {
 
     #[test]
     fn missing_sources_say_what_is_missing() {
-        let err = SecretSource::Env("NUNI_TEST_SURELY_UNSET_VAR".into()).resolve(None).unwrap_err();
-        assert_eq!(err.to_string(), "environment variable NUNI_TEST_SURELY_UNSET_VAR is not set");
-        let err = SecretSource::File("/nonexistent/nuni/token".into()).resolve(None).unwrap_err();
-        assert!(err.to_string().starts_with("cannot read /nonexistent/nuni/token: "), "{err}");
-        let err = SecretSource::Credential("x".into()).resolve(None).unwrap_err();
-        assert!(err.to_string().contains("CREDENTIALS_DIRECTORY is not set"), "{err}");
+        let err = SecretSource::Env("NUNI_TEST_SURELY_UNSET_VAR".into())
+            .resolve(None)
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "environment variable NUNI_TEST_SURELY_UNSET_VAR is not set"
+        );
+        let err = SecretSource::File("/nonexistent/nuni/token".into())
+            .resolve(None)
+            .unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("cannot read /nonexistent/nuni/token: "),
+            "{err}"
+        );
+        let err = SecretSource::Credential("x".into())
+            .resolve(None)
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("CREDENTIALS_DIRECTORY is not set"),
+            "{err}"
+        );
         let dir = tempfile::tempdir().unwrap();
-        let err = SecretSource::Credential("../etc/shadow".into()).resolve(Some(dir.path())).unwrap_err();
+        let err = SecretSource::Credential("../etc/shadow".into())
+            .resolve(Some(dir.path()))
+            .unwrap_err();
         assert_eq!(err, SecretError::BadCredentialName("../etc/shadow".into()));
         std::fs::write(dir.path().join("empty"), "\n").unwrap();
-        let err = SecretSource::File(dir.path().join("empty")).resolve(None).unwrap_err();
+        let err = SecretSource::File(dir.path().join("empty"))
+            .resolve(None)
+            .unwrap_err();
         assert!(matches!(err, SecretError::Empty(_)));
     }
 }

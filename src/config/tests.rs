@@ -16,7 +16,10 @@ fn the_shipped_config_toml_is_exactly_the_default() {
     // field from the struct would make this file fail, not silently pass.
     let doc: toml::Table = toml::from_str(text).unwrap();
     for section in ["perception", "controller", "prompts", "camera", "api"] {
-        assert!(doc.contains_key(section), "{section} missing from config.toml");
+        assert!(
+            doc.contains_key(section),
+            "{section} missing from config.toml"
+        );
     }
 }
 
@@ -27,7 +30,13 @@ fn the_paper_numbers_are_the_defaults() {
     assert_eq!(c.perception.window_frames, 48);
     assert_eq!(c.perception.collapse_aspect_ratio, 1.35);
     assert_eq!(c.perception.collapse_window_s, 4.0);
-    assert_eq!((c.perception.confirm_skeleton_cues, c.perception.confirm_gestures_collapse), (5, 2));
+    assert_eq!(
+        (
+            c.perception.confirm_skeleton_cues,
+            c.perception.confirm_gestures_collapse
+        ),
+        (5, 2)
+    );
     let t = c.controller_config().timings;
     assert_eq!(t.ask, Duration::from_millis(2500));
     assert_eq!(t.wait, Duration::from_secs(8));
@@ -47,7 +56,10 @@ fn an_empty_file_is_the_default_and_integers_are_accepted_for_seconds() {
 #[test]
 fn out_of_range_value_names_file_line_key_value_and_rule() {
     let text = "# comment\n\n[controller]\nask_s = 2.5\nwait_s = -3\n";
-    assert_eq!(err(text), "config.toml:5: controller.wait_s = -3: must be > 0");
+    assert_eq!(
+        err(text),
+        "config.toml:5: controller.wait_s = -3: must be > 0"
+    );
     assert_eq!(
         err("[perception]\nkeypoint_min_confidence = 1.5\n"),
         "config.toml:2: perception.keypoint_min_confidence = 1.5: must be between 0 and 1"
@@ -87,7 +99,12 @@ fn every_problem_is_reported_not_just_the_first() {
 #[test]
 fn unknown_keys_are_rejected_with_their_line() {
     let e = err("[controller]\nask_s = 2.5\nwiat_s = 8\n");
-    assert!(e.starts_with("config.toml:3: controller.wiat_s = 8: unknown key `wiat_s`, expected one of"), "{e}");
+    assert!(
+        e.starts_with(
+            "config.toml:3: controller.wiat_s = 8: unknown key `wiat_s`, expected one of"
+        ),
+        "{e}"
+    );
     assert!(e.contains("`wait_s`"), "{e}");
     let e = err("[controler]\nask_s = 2.5\n");
     assert!(e.starts_with("config.toml:1: controler"), "{e}");
@@ -97,11 +114,19 @@ fn unknown_keys_are_rejected_with_their_line() {
 #[test]
 fn wrong_types_and_bad_syntax_are_located() {
     let e = err("[controller]\n\nwait_s = \"eight\"\n");
-    assert!(e.starts_with("config.toml:3: controller.wait_s = \"eight\": invalid type: string \"eight\""), "{e}");
+    assert!(
+        e.starts_with(
+            "config.toml:3: controller.wait_s = \"eight\": invalid type: string \"eight\""
+        ),
+        "{e}"
+    );
     let e = err("[controller]\nwait_s = 8\nask_s = = 2\n");
     assert!(e.starts_with("config.toml:3: "), "{e}");
     let e = err("[camera]\nbackend = \"hikvision\"\n");
-    assert!(e.starts_with("config.toml:2: camera.backend = \"hikvision\": unknown variant `hikvision`"), "{e}");
+    assert!(
+        e.starts_with("config.toml:2: camera.backend = \"hikvision\": unknown variant `hikvision`"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -115,7 +140,10 @@ fn secrets_must_name_a_source_and_a_camera_needs_host_and_password() {
         "config.toml:2: camera.backend = \"tapo\": needs camera.host (the camera's IP address or name)\n\
          config.toml:2: camera.backend = \"tapo\": needs camera.password (a file, env or credential source)"
     );
-    let c = parse("[camera]\nbackend = \"tapo\"\nhost = \"10.0.0.5\"\npassword = { env = \"CAM_PW\" }\n").unwrap();
+    let c = parse(
+        "[camera]\nbackend = \"tapo\"\nhost = \"10.0.0.5\"\npassword = { env = \"CAM_PW\" }\n",
+    )
+    .unwrap();
     assert_eq!(c.camera.password, Some(SecretSource::Env("CAM_PW".into())));
 }
 
@@ -157,7 +185,11 @@ fn secrets_resolve_with_located_errors_that_never_show_the_secret() {
             path.display()
         )
     );
-    std::fs::write(dir.path().join("wh"), "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw\n").unwrap();
+    std::fs::write(
+        dir.path().join("wh"),
+        "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw\n",
+    )
+    .unwrap();
     let s = c.resolve_secrets(&path, Some(dir.path())).unwrap();
     assert_eq!(s.api_token.as_ref().unwrap().expose(), "tok-123");
     assert_eq!(s.webhooks.len(), 1);
@@ -166,6 +198,11 @@ fn secrets_resolve_with_located_errors_that_never_show_the_secret() {
 
 #[test]
 fn unreadable_file_is_a_config_error() {
-    let e = Config::load(Path::new("/nonexistent/nuni.toml")).unwrap_err().to_string();
-    assert!(e.starts_with("/nonexistent/nuni.toml: cannot read: "), "{e}");
+    let e = Config::load(Path::new("/nonexistent/nuni.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("/nonexistent/nuni.toml: cannot read: "),
+        "{e}"
+    );
 }

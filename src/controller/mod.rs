@@ -84,7 +84,12 @@ impl State {
     pub fn in_episode(self) -> bool {
         matches!(
             self,
-            State::Ask1 | State::Wait1 | State::Ask2 | State::Wait2 | State::Standdown | State::Stay
+            State::Ask1
+                | State::Wait1
+                | State::Ask2
+                | State::Wait2
+                | State::Standdown
+                | State::Stay
         )
     }
 }
@@ -111,9 +116,14 @@ pub enum ResponseSource {
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
     /// A confirmed distress cue from one perception path.
-    Cue { cue: DistressCue, path: CuePath },
+    Cue {
+        cue: DistressCue,
+        path: CuePath,
+    },
     /// The person answered.
-    Response { source: ResponseSource },
+    Response {
+        source: ResponseSource,
+    },
     PersonPresent,
     PersonAbsent,
     /// A confirmed `palm` gesture: "please don't watch me now".
@@ -554,7 +564,9 @@ impl Controller {
                 // The caregivers have just been told; a repeat of the cue
                 // within the cooldown is the same emergency.
                 let kind = match &self.last_alert {
-                    Some(last) if now.mono.saturating_sub(last.mono) < self.cfg.timings.alert_cooldown => {
+                    Some(last)
+                        if now.mono.saturating_sub(last.mono) < self.cfg.timings.alert_cooldown =>
+                    {
                         RecordKind::DuplicateSuppressed {
                             duplicate_of: last.id.clone(),
                         }

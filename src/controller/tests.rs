@@ -9,7 +9,8 @@ use chrono::TimeZone;
 fn at(ms: u64) -> Now {
     Now {
         mono: Duration::from_millis(ms),
-        wall: Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap() + chrono::Duration::milliseconds(ms as i64),
+        wall: Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap()
+            + chrono::Duration::milliseconds(ms as i64),
     }
 }
 
@@ -80,7 +81,14 @@ fn silence_escalates_to_one_alert_at_21_s_with_full_payload() {
     let out = run(&mut c, &[(1_000, CUE), (40_000, Event::CaregiverAck)]);
     assert_eq!(
         transitions(&out),
-        [State::Ask1, State::Wait1, State::Ask2, State::Wait2, State::Stay, State::Idle]
+        [
+            State::Ask1,
+            State::Wait1,
+            State::Ask2,
+            State::Wait2,
+            State::Stay,
+            State::Idle
+        ]
     );
     let a = alerts(&out);
     assert_eq!(a.len(), 1);
@@ -92,7 +100,13 @@ fn silence_escalates_to_one_alert_at_21_s_with_full_payload() {
     assert_eq!(a.cue_at, at(1_000).wall);
     assert_eq!(a.alert_at, at(22_000).wall);
     let shown: Vec<_> = a.prompts.iter().map(|p| (p.prompt, p.at)).collect();
-    assert_eq!(shown, [(PromptKind::Ask1, at(1_000).wall), (PromptKind::Ask2, at(11_500).wall)]);
+    assert_eq!(
+        shown,
+        [
+            (PromptKind::Ask1, at(1_000).wall),
+            (PromptKind::Ask2, at(11_500).wall)
+        ]
+    );
     assert!(records(&out).contains(&&RecordKind::EpisodeEnded {
         outcome: Outcome::Alerted,
         ended_by: EndedBy::CaregiverAck
@@ -102,8 +116,14 @@ fn silence_escalates_to_one_alert_at_21_s_with_full_payload() {
 #[test]
 fn answer_in_wait1_stands_down_and_records_latency_from_the_question() {
     let mut c = ctl();
-    let out = run(&mut c, &[(0, CUE), (4_000, BUTTON), (30_000, Event::PersonAbsent)]);
-    assert_eq!(transitions(&out), [State::Ask1, State::Wait1, State::Standdown, State::Idle]);
+    let out = run(
+        &mut c,
+        &[(0, CUE), (4_000, BUTTON), (30_000, Event::PersonAbsent)],
+    );
+    assert_eq!(
+        transitions(&out),
+        [State::Ask1, State::Wait1, State::Standdown, State::Idle]
+    );
     assert!(alerts(&out).is_empty());
     assert!(records(&out).contains(&&RecordKind::ResponseAccepted {
         source: ResponseSource::Button,
@@ -156,7 +176,15 @@ fn escalation_inside_the_cooldown_is_suppressed_and_still_stays() {
     cfg.timings.ask = Duration::from_millis(500);
     cfg.timings.wait = Duration::from_secs(1);
     let mut c = Controller::new(cfg, at(0), 1);
-    let out = run(&mut c, &[(0, CUE), (4_000, Event::CaregiverAck), (5_000, CUE), (9_000, Event::CaregiverAck)]);
+    let out = run(
+        &mut c,
+        &[
+            (0, CUE),
+            (4_000, Event::CaregiverAck),
+            (5_000, CUE),
+            (9_000, Event::CaregiverAck),
+        ],
+    );
     assert_eq!(alerts(&out).len(), 1);
     let recs = records(&out);
     assert!(recs.contains(&&RecordKind::DuplicateSuppressed {
@@ -168,7 +196,10 @@ fn escalation_inside_the_cooldown_is_suppressed_and_still_stays() {
     }));
     // The suppressed escalation still ends in Stay: the person is still silent.
     assert_eq!(
-        transitions(&out).iter().filter(|s| **s == State::Stay).count(),
+        transitions(&out)
+            .iter()
+            .filter(|s| **s == State::Stay)
+            .count(),
         2
     );
     // Past the cooldown a new escalation alerts again.
@@ -184,7 +215,10 @@ fn repeat_cue_in_stay_is_a_suppressed_duplicate_then_just_ignored() {
         cue: DistressCue::Staggering,
         path: CuePath::Rgb,
     };
-    let out = run(&mut c, &[(0, CUE), (25_000, staggering), (40_000, staggering)]);
+    let out = run(
+        &mut c,
+        &[(0, CUE), (25_000, staggering), (40_000, staggering)],
+    );
     assert_eq!(alerts(&out).len(), 1);
     let recs = records(&out);
     assert!(recs.contains(&&RecordKind::DuplicateSuppressed {
@@ -201,7 +235,14 @@ fn repeat_cue_in_stay_is_a_suppressed_duplicate_then_just_ignored() {
 #[test]
 fn stay_times_out_back_to_idle_or_attend() {
     let mut c = ctl();
-    let out = run(&mut c, &[(0, Event::PersonPresent), (1_000, CUE), (700_000, Event::PersonPresent)]);
+    let out = run(
+        &mut c,
+        &[
+            (0, Event::PersonPresent),
+            (1_000, CUE),
+            (700_000, Event::PersonPresent),
+        ],
+    );
     assert_eq!(*transitions(&out).last().unwrap(), State::Attend);
     assert!(records(&out).contains(&&RecordKind::EpisodeEnded {
         outcome: Outcome::Alerted,
@@ -213,13 +254,19 @@ fn stay_times_out_back_to_idle_or_attend() {
 #[test]
 fn attend_returns_to_idle_only_after_the_grace_period() {
     let mut c = ctl();
-    run(&mut c, &[(0, Event::PersonPresent), (1_000, Event::PersonAbsent)]);
+    run(
+        &mut c,
+        &[(0, Event::PersonPresent), (1_000, Event::PersonAbsent)],
+    );
     assert_eq!(c.state(), State::Attend);
     assert_eq!(c.next_deadline(), Some(Duration::from_secs(31)));
     // Back within the grace period: stays attending, timer disarmed.
     run(&mut c, &[(20_000, Event::PersonPresent)]);
     assert_eq!(c.next_deadline(), None);
-    let out = run(&mut c, &[(21_000, Event::PersonAbsent), (60_000, Event::PersonAbsent)]);
+    let out = run(
+        &mut c,
+        &[(21_000, Event::PersonAbsent), (60_000, Event::PersonAbsent)],
+    );
     assert_eq!(transitions(&out), [State::Idle]);
     assert!(out.contains(&Action::Behave {
         behaviour: Behaviour::Ambient
@@ -230,7 +277,10 @@ fn attend_returns_to_idle_only_after_the_grace_period() {
 fn privacy_from_attend_times_out_and_ignores_cues_meanwhile() {
     let mut c = ctl();
     let palm = Event::from_cue(Cue::Palm, CuePath::Pose).unwrap();
-    let out = run(&mut c, &[(0, Event::PersonPresent), (1_000, palm), (2_000, CUE)]);
+    let out = run(
+        &mut c,
+        &[(0, Event::PersonPresent), (1_000, palm), (2_000, CUE)],
+    );
     assert_eq!(c.state(), State::Privacy);
     assert!(out.contains(&Action::Behave {
         behaviour: Behaviour::Privacy
@@ -249,7 +299,9 @@ fn palm_during_an_episode_never_blinds_the_monitor() {
     let mut c = ctl();
     let out = run(&mut c, &[(0, CUE), (3_000, Event::PrivacyGesture)]);
     assert_eq!(c.state(), State::Wait1);
-    assert!(records(&out).contains(&&RecordKind::GestureIgnored { state: State::Wait1 }));
+    assert!(records(&out).contains(&&RecordKind::GestureIgnored {
+        state: State::Wait1
+    }));
 }
 
 #[test]
@@ -257,7 +309,9 @@ fn ack_outside_stay_changes_nothing() {
     let mut c = ctl();
     let out = run(&mut c, &[(0, CUE), (3_000, Event::CaregiverAck)]);
     assert_eq!(c.state(), State::Wait1);
-    assert!(records(&out).contains(&&RecordKind::AckIgnored { state: State::Wait1 }));
+    assert!(records(&out).contains(&&RecordKind::AckIgnored {
+        state: State::Wait1
+    }));
 }
 
 #[test]
