@@ -6,19 +6,28 @@
 //! controller; the script task (if any) only sends events; this function
 //! owns the shutdown token and the systemd conversation.
 
-use crate::config::Config;
+use crate::alert::sender::{self, Counters, Policy, Sender, Target};
+use crate::alert::{self, Outbox};
+use crate::clock::SystemClock;
+use crate::config::{Config, Secrets};
 use crate::controller::driver::{self, DriverHandle, Output, SystemWall};
 use crate::controller::{Action, Event, RecordKind};
+use crate::records;
+use crate::store::{Store, offload};
 use anyhow::Context as _;
 use sd_notify::NotifyState;
+use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::mpsc;
+use tokio::sync::{Notify, mpsc};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
-use tracing::{debug, info, warn};
+use tracing::{debug, error, info, warn};
 
 pub struct RunOptions {
     pub config: Config,
+    pub secrets: Secrets,
+    pub state_dir: PathBuf,
     /// Events to replay from daemon start (the demo, or `--events`).
     pub script: Vec<(Duration, Event)>,
     /// Printed once at start so nobody mistakes a demo for monitoring.
@@ -26,6 +35,33 @@ pub struct RunOptions {
 }
 
 pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
+    // No outbox, no monitoring: an alert that cannot be kept must not be
+    // promised (see ARCHITECTURE.md, "When the outbox is broken").
+    let store = Store::open_in(&opts.state_dir)?;
+    info!(database = %store.path().display(), "outbox ready");
+    let targets = Target::from_config(&opts.config.alerts, &opts.secrets.webhooks)?;
+    if targets.is_empty() {
+        warn!(
+            "no alert targets configured ([[alerts.webhook]]): alerts are recorded but reach nobody"
+        );
+    }
+    let policy = Policy::from_config(&opts.config.alerts);
+    let outbox = Outbox::new(store.clone());
+    let wake = Arc::new(Notify::new());
+    let counters = Arc::new(Counters::default());
+    let sender_stop = CancellationToken::new();
+    let sender_task = tokio::spawn(
+        Sender {
+            outbox: outbox.clone(),
+            targets: targets.clone(),
+            policy,
+            clock: Arc::new(SystemClock),
+            wake: wake.clone(),
+            counters,
+        }
+        .run(sender_stop.clone()),
+    );
+
     let shutdown = CancellationToken::new();
     spawn_signal_listener(shutdown.clone())?;
 
@@ -39,7 +75,15 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         first_episode_id(),
         shutdown.clone(),
     );
-    let dispatcher = tokio::spawn(dispatch(outputs));
+    let edges = Edges {
+        outbox,
+        wake,
+        targets,
+        policy,
+        device: opts.config.daemon.device_name.clone(),
+        room: opts.config.daemon.room.clone(),
+    };
+    let dispatcher = tokio::spawn(dispatch(outputs, edges));
     let script = (!opts.script.is_empty())
         .then(|| tokio::spawn(replay(handle.clone(), opts.script, shutdown.clone())));
 
@@ -67,6 +111,8 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     // the dispatcher finishes the rest.
     let controller = task.await.context("controller task failed")?;
     dispatcher.await.context("dispatcher task failed")?;
+    sender_stop.cancel();
+    let _ = sender_task.await;
     info!(final_state = %controller.state(), "shutdown complete");
     Ok(())
 }
@@ -143,9 +189,60 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
     }
 }
 
-/// The edge for actions. Today it logs them; the display, camera, outbox and
-/// records subscribe here as they arrive.
-async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>) {
+/// What the dispatcher hands actions to.
+struct Edges {
+    outbox: Outbox,
+    wake: Arc<Notify>,
+    targets: Vec<Target>,
+    policy: Policy,
+    device: String,
+    room: String,
+}
+
+impl Edges {
+    /// Commits the alert before the dispatcher looks at the next action.
+    async fn alert(&self, out: &Output, alert: &crate::controller::Alert) {
+        let payload = alert::body(alert, &self.device, &self.room);
+        warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
+        let names: Vec<String> = self.targets.iter().map(|t| t.name.clone()).collect();
+        let (ob, a, body) = (self.outbox.clone(), alert.clone(), payload.clone());
+        let committed = offload(move || ob.commit(&a, &body, &names, chrono::Utc::now())).await;
+        let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
+        match committed {
+            Ok(_) => {
+                info!(alert_id = %alert.alert_id, decision_to_commit_ms = elapsed_ms, "alert committed to the outbox");
+                self.wake.notify_one();
+            }
+            Err(e) => {
+                // The disk failed under us. Do not drop the alert: send it
+                // from memory, retrying, while the log shouts.
+                error!(alert_id = %alert.alert_id, error = %e, "cannot commit the alert; delivering it from memory without persistence");
+                for t in self.targets.clone() {
+                    let (id, body, policy) = (alert.alert_id.clone(), payload.clone(), self.policy);
+                    tokio::spawn(sender::deliver_unpersisted(t, id, body, policy));
+                }
+            }
+        }
+    }
+
+    async fn record(&self, record: &crate::controller::Record) {
+        let r = record.clone();
+        if let Err(e) = self
+            .outbox
+            .store()
+            .call(move |c| records::apply(c, &r))
+            .await
+        {
+            // Records are the nightly log, not the safety path: log and go on.
+            error!(error = %e, "cannot store an episode record");
+        }
+    }
+}
+
+/// The edge for actions, taken strictly in order: an alert is committed to
+/// the outbox before the next action is even looked at. The display and
+/// camera subscribe here as they arrive.
+async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
     while let Some(out) = outputs.recv().await {
         match &out.action {
             Action::Transition {
@@ -167,19 +264,23 @@ async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>) {
             Action::ClearPrompt => debug!("prompt cleared"),
             Action::Speak { text } => debug!(text = %text, "speak"),
             Action::Behave { behaviour } => debug!(?behaviour, "behaviour"),
-            Action::PublishAlert { alert } => {
-                let payload = serde_json::to_string(alert).unwrap_or_default();
-                warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
+            Action::PublishAlert { alert } => edges.alert(&out, alert).await,
+            Action::Record { record } => {
+                edges.record(record).await;
+                log_record(record);
             }
-            Action::Record { record } => match &record.kind {
-                RecordKind::DuplicateSuppressed { duplicate_of } => {
-                    info!(duplicate_of = %duplicate_of, "duplicate alert suppressed");
-                }
-                RecordKind::ResponseAccepted {
-                    source, latency_ms, ..
-                } => info!(?source, latency_ms, "answer accepted"),
-                kind => debug!(?kind, episode = record.episode.map(|e| e.0), "record"),
-            },
         }
+    }
+}
+
+fn log_record(record: &crate::controller::Record) {
+    match &record.kind {
+        RecordKind::DuplicateSuppressed { duplicate_of } => {
+            info!(duplicate_of = %duplicate_of, "duplicate alert suppressed");
+        }
+        RecordKind::ResponseAccepted {
+            source, latency_ms, ..
+        } => info!(?source, latency_ms, "answer accepted"),
+        kind => debug!(?kind, episode = record.episode.map(|e| e.0), "record"),
     }
 }

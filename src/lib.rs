@@ -1,9 +1,13 @@
 //! Nuni: a question-first bedside monitor. See ARCHITECTURE.md for the map.
 
+pub mod alert;
+pub mod clock;
 pub mod config;
 pub mod controller;
 pub mod cue;
 pub mod daemon;
 pub mod logging;
+pub mod records;
 pub mod script;
+pub mod store;
 pub mod trials;

@@ -6,7 +6,8 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use nuni::config::{self, Config, ConfigError};
 use nuni::logging::{self, LogFormat};
-use nuni::{daemon, script, trials};
+use nuni::store::{Store, StoreError};
+use nuni::{alert, daemon, records, script, trials};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -44,6 +45,26 @@ enum Command {
         #[arg(value_name = "PATH")]
         path: PathBuf,
     },
+    /// List recent alerts and their delivery state per target.
+    Alerts {
+        #[command(flatten)]
+        db: DbArgs,
+        /// How many alerts to show.
+        #[arg(long, default_value_t = 20)]
+        limit: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Summarise episodes per night: stand-downs, alerts, answer latency, cues.
+    Report {
+        #[command(flatten)]
+        db: DbArgs,
+        /// From when: a date (2026-12-01), an RFC 3339 time, or 7d / 12h ago.
+        #[arg(long)]
+        since: Option<String>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Run the paper's 13 controller trials (Table III) on the real clock.
     Trials {
         /// Take the controller timings from this file instead of the defaults.
@@ -56,6 +77,32 @@ enum Command {
         #[arg(long, default_value_t = 0.05, value_name = "SECONDS")]
         tolerance: f64,
     },
+}
+
+/// Where `alerts` and `report` find the database.
+#[derive(clap::Args)]
+struct DbArgs {
+    /// The daemon's configuration (for its state directory).
+    #[arg(long, value_name = "PATH", default_value = "/etc/nuni/config.toml")]
+    config: PathBuf,
+    /// The state directory, overriding the configuration.
+    #[arg(long, value_name = "DIR")]
+    state_dir: Option<PathBuf>,
+}
+
+impl DbArgs {
+    fn open(&self) -> anyhow::Result<Store> {
+        let dir = match &self.state_dir {
+            Some(d) => d.clone(),
+            None if self.config.exists() => Config::load(&self.config)?.daemon.state_dir(),
+            None => Config::default().daemon.state_dir(),
+        };
+        let path = dir.join(nuni::store::DB_FILE);
+        if !path.exists() {
+            anyhow::bail!("no database at {} (has the daemon run? see --state-dir)", path.display());
+        }
+        Ok(Store::open_read_only(&path)?)
+    }
 }
 
 fn main() -> ExitCode {
@@ -71,11 +118,18 @@ fn main() -> ExitCode {
                 eprintln!("{ce}");
                 return ExitCode::from(config::EXIT_CONFIG as u8);
             }
+            if let Some(se) = e.downcast_ref::<StoreError>() {
+                eprintln!("nuni: {se}");
+                return ExitCode::from(EXIT_IOERR);
+            }
             eprintln!("nuni: {e:#}");
             ExitCode::FAILURE
         }
     }
 }
+
+/// `sysexits.h` EX_IOERR: the state directory or database is unusable.
+const EXIT_IOERR: u8 = 74;
 
 fn real_main(command: Command) -> anyhow::Result<ExitCode> {
     match command {
@@ -86,28 +140,61 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run { config, events } => {
-            let (cfg, mode, mut events_script) = match &config {
+            let (cfg, secrets, mode, state_dir, mut events_script) = match &config {
                 Some(path) => {
                     let cfg = Config::load(path)?;
                     // Secrets are checked at start, not at first use, so a
                     // typo fails the service start instead of the first alert.
-                    cfg.resolve_secrets(path, credentials_dir().as_deref())?;
-                    (cfg, format!("config {}", path.display()), Vec::new())
+                    let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
+                    let dir = cfg.daemon.state_dir();
+                    (cfg, secrets, format!("config {}", path.display()), dir, Vec::new())
                 }
-                None => (
-                    Config::default(),
-                    "DEMO (no --config): replaying the embedded demo events; this is not monitoring anyone".to_owned(),
-                    script::parse("embedded demo", script::DEMO)?,
-                ),
+                None => {
+                    // The demo keeps its outbox apart from any real one.
+                    let dir = std::env::temp_dir().join(format!("nuni-demo-{}", std::process::id()));
+                    (
+                        Config::default(),
+                        Default::default(),
+                        "DEMO (no --config): replaying the embedded demo events; this is not monitoring anyone".to_owned(),
+                        dir,
+                        script::parse("embedded demo", script::DEMO)?,
+                    )
+                }
             };
             if let Some(path) = events {
                 events_script = script::load(&path)?;
             }
             runtime()?.block_on(daemon::run(daemon::RunOptions {
                 config: cfg,
+                secrets,
+                state_dir,
                 script: events_script,
                 mode,
             }))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Alerts { db, limit, json } => {
+            let list = alert::Outbox::new(db.open()?).recent(limit)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&list)?);
+            } else {
+                print!("{}", alert::render(&list));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { db, since, json } => {
+            let store = db.open()?;
+            let now = chrono::Utc::now();
+            let since = since
+                .map(|s| records::parse_since(&s, now, &chrono::Local))
+                .transpose()
+                .map_err(anyhow::Error::msg)?;
+            let nights = records::report(&store, since, &chrono::Local)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&nights)?);
+            } else {
+                print!("{}", records::render(&nights));
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Trials {

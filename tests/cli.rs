@@ -126,7 +126,11 @@ fn bad_usage_exits_2_and_help_lists_the_commands() {
 #[test]
 fn a_bad_events_script_is_refused_with_its_line() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write(dir.path(), "nuni.toml", "");
+    let cfg = write(
+        dir.path(),
+        "nuni.toml",
+        &format!("[daemon]\nstate_dir = \"{}\"\n", dir.path().join("state").display()),
+    );
     let ev = write(
         dir.path(),
         "ev.jsonl",
@@ -159,7 +163,11 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     let sock = UnixDatagram::bind(&sock_path).unwrap();
     sock.set_read_timeout(Some(Duration::from_secs(20)))
         .unwrap();
-    let cfg = write(dir.path(), "nuni.toml", "");
+    let cfg = write(
+        dir.path(),
+        "nuni.toml",
+        &format!("[daemon]\nstate_dir = \"{}\"\n", dir.path().join("state").display()),
+    );
     let ev = write(
         dir.path(),
         "ev.jsonl",

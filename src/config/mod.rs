@@ -24,12 +24,46 @@ pub const EXIT_CONFIG: i32 = 78;
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    pub daemon: Daemon,
     pub perception: Perception,
     pub controller: Controller,
     pub prompts: Prompts,
     pub camera: Camera,
     pub api: Api,
     pub alerts: Alerts,
+}
+
+/// Identity and storage of this device.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Daemon {
+    /// Empty: `$STATE_DIRECTORY` (set by systemd) or `/var/lib/nuni`.
+    pub state_dir: String,
+    pub device_name: String,
+    pub room: String,
+}
+
+impl Default for Daemon {
+    fn default() -> Self {
+        Daemon {
+            state_dir: String::new(),
+            device_name: "nuni".into(),
+            room: "bedroom".into(),
+        }
+    }
+}
+
+impl Daemon {
+    pub fn state_dir(&self) -> PathBuf {
+        if !self.state_dir.is_empty() {
+            return PathBuf::from(&self.state_dir);
+        }
+        // systemd may pass several colon-separated directories; ours is first.
+        match std::env::var("STATE_DIRECTORY") {
+            Ok(dirs) if !dirs.is_empty() => PathBuf::from(dirs.split(':').next().unwrap_or(&dirs)),
+            _ => PathBuf::from("/var/lib/nuni"),
+        }
+    }
 }
 
 /// SPEC §3: the pose path's thresholds.
@@ -120,18 +154,47 @@ impl Default for Api {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Alerts {
+    pub timeout_s: f64,
+    pub retry_initial_s: f64,
+    pub retry_max_s: f64,
+    pub max_age_s: f64,
     pub webhook: Vec<Webhook>,
+}
+
+impl Default for Alerts {
+    fn default() -> Self {
+        Alerts {
+            timeout_s: 10.0,
+            retry_initial_s: 1.0,
+            retry_max_s: 300.0,
+            max_age_s: 86_400.0,
+            webhook: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum WebhookKind {
+    /// A JSON POST signed per the Standard Webhooks specification.
+    #[default]
+    Standard,
+    /// An ntfy topic URL: a plain-text push notification, optional token.
+    Ntfy,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Webhook {
     pub name: String,
+    #[serde(default)]
+    pub kind: WebhookKind,
     pub url: String,
-    pub secret: SecretSource,
+    /// `whsec_...` signing secret (standard), or access token (ntfy).
+    pub secret: Option<SecretSource>,
 }
 
 /// One thing wrong with the file.
@@ -178,8 +241,8 @@ impl fmt::Display for ConfigError {
 pub struct Secrets {
     pub camera_password: Option<Secret>,
     pub api_token: Option<Secret>,
-    /// In the order of `alerts.webhook`.
-    pub webhooks: Vec<Secret>,
+    /// In the order of `alerts.webhook`; `None` where none is configured.
+    pub webhooks: Vec<Option<Secret>>,
 }
 
 impl Config {
@@ -307,7 +370,32 @@ impl Config {
             );
         }
 
+        let a = &self.alerts;
+        v.seconds("alerts.timeout_s", a.timeout_s, 300.0);
+        v.seconds("alerts.retry_initial_s", a.retry_initial_s, 3_600.0);
+        v.seconds("alerts.retry_max_s", a.retry_max_s, 86_400.0);
+        if a.retry_max_s < a.retry_initial_s {
+            v.problem("alerts.retry_max_s", "must be >= alerts.retry_initial_s");
+        }
+        v.seconds("alerts.max_age_s", a.max_age_s, 30.0 * 86_400.0);
+        for (key, text) in [
+            ("daemon.device_name", &self.daemon.device_name),
+            ("daemon.room", &self.daemon.room),
+        ] {
+            if text.trim().is_empty() {
+                v.problem(
+                    key,
+                    "must not be empty (it tells caregivers which device is calling)",
+                );
+            }
+        }
         for (i, w) in self.alerts.webhook.iter().enumerate() {
+            if w.kind == WebhookKind::Standard && w.secret.is_none() {
+                v.problem(
+                    &format!("alerts.webhook[{i}].name"),
+                    "needs a secret (the whsec_... signing secret the receiver verifies)",
+                );
+            }
             if w.name.trim().is_empty() {
                 v.problem(&format!("alerts.webhook[{i}].name"), "must not be empty");
             }
@@ -355,34 +443,55 @@ impl Config {
             .map(|t| SpanIndex::new(&t))
             .unwrap_or_default();
         let mut problems = Vec::new();
-        let mut get = |key: String, src: &SecretSource| match src.resolve(credentials_dir) {
-            Ok(s) => Some(s),
-            Err(e) => {
-                problems.push(Problem {
-                    line: index.line_of_key(&key),
-                    key: Some(key),
-                    value: None,
-                    message: e.to_string(),
-                });
-                None
-            }
+        let mut get =
+            |key: String, src: &SecretSource, check: fn(&str) -> Result<(), String>| match src
+                .resolve(credentials_dir)
+                .map_err(|e| e.to_string())
+                .and_then(|s| {
+                    check(s.expose())?;
+                    Ok(s)
+                }) {
+                Ok(s) => Some(s),
+                Err(message) => {
+                    problems.push(Problem {
+                        line: index.line_of_key(&key),
+                        key: Some(key),
+                        value: None,
+                        message,
+                    });
+                    None
+                }
+            };
+        let any = |_: &str| Ok(());
+        let signing_key = |s: &str| {
+            crate::alert::sign::WebhookKey::parse(s)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         };
         let camera_password = self
             .camera
             .password
             .as_ref()
-            .and_then(|s| get("camera.password".into(), s));
+            .and_then(|s| get("camera.password".into(), s, any));
         let api_token = self
             .api
             .token
             .as_ref()
-            .and_then(|s| get("api.token".into(), s));
-        let webhooks: Vec<_> = self
+            .and_then(|s| get("api.token".into(), s, any));
+        let webhooks = self
             .alerts
             .webhook
             .iter()
             .enumerate()
-            .filter_map(|(i, w)| get(format!("alerts.webhook[{i}].secret"), &w.secret))
+            .map(|(i, w)| {
+                let check: fn(&str) -> Result<(), String> = match w.kind {
+                    WebhookKind::Standard => signing_key,
+                    WebhookKind::Ntfy => any,
+                };
+                w.secret
+                    .as_ref()
+                    .and_then(|s| get(format!("alerts.webhook[{i}].secret"), s, check))
+            })
             .collect();
         if problems.is_empty() {
             Ok(Secrets {

@@ -65,6 +65,8 @@ impl WallClock for TokioWall {
 pub struct Output {
     /// Monotonic time since the driver's origin.
     pub mono: Mono,
+    /// The same moment as an instant, for measuring how long edges take.
+    pub instant: Instant,
     pub wall: DateTime<Utc>,
     pub action: Action,
 }
@@ -200,7 +202,8 @@ impl Driver {
     }
 
     fn step(&mut self, event: Event) {
-        let mono = Instant::now().saturating_duration_since(self.origin);
+        let instant = Instant::now();
+        let mono = instant.saturating_duration_since(self.origin);
         let wall = self.wall.now();
         let actions = self.controller.handle(Now { mono, wall }, event);
         if actions.is_empty() {
@@ -208,7 +211,12 @@ impl Driver {
         }
         for action in actions {
             // Nobody listening is not the controller's problem.
-            let _ = self.out.send(Output { mono, wall, action });
+            let _ = self.out.send(Output {
+                mono,
+                instant,
+                wall,
+                action,
+            });
         }
         self.view.send_replace(self.controller.view());
     }

@@ -1,0 +1,416 @@
+//! Caregiver alerts that are never lost.
+//!
+//! An alert from the controller is first committed to the outbox (one
+//! SQLite transaction: the alert row and one pending delivery per target),
+//! and only then handed to the [`sender`], which delivers it, retrying with
+//! backoff until it is delivered, refused for good, or too old. Every
+//! attempt is written back, so a restart resumes exactly where the last
+//! process stopped, and every retry carries the same `webhook-id`.
+
+pub mod sender;
+pub mod sign;
+
+use crate::controller::{Alert, PromptShown};
+use crate::store::{Store, StoreError};
+use chrono::{DateTime, Utc};
+use rusqlite::{OptionalExtension as _, params};
+use serde::Serialize;
+
+/// The JSON body caregivers' receivers get. Built once, stored, and sent
+/// byte-for-byte identical on every retry (the signature covers it).
+#[derive(Debug, Serialize)]
+struct Body<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    timestamp: DateTime<Utc>,
+    data: Data<'a>,
+}
+
+#[derive(Debug, Serialize)]
+struct Data<'a> {
+    alert_id: &'a str,
+    episode_id: u64,
+    label: &'a str,
+    cue: &'a str,
+    path: String,
+    cue_at: DateTime<Utc>,
+    alert_at: DateTime<Utc>,
+    prompts: &'a [PromptShown],
+    device: &'a str,
+    room: &'a str,
+}
+
+/// The event type in the body, for receivers that route on it.
+pub const EVENT_TYPE: &str = "nuni.alert.unresolved_distress";
+
+/// Serialises the payload. No image, video or keypoint ever goes in it.
+pub fn body(alert: &Alert, device: &str, room: &str) -> String {
+    let b = Body {
+        kind: EVENT_TYPE,
+        timestamp: alert.alert_at,
+        data: Data {
+            alert_id: &alert.alert_id,
+            episode_id: alert.episode_id.0,
+            label: &alert.label,
+            cue: alert.cue.as_str(),
+            path: alert.path.to_string(),
+            cue_at: alert.cue_at,
+            alert_at: alert.alert_at,
+            prompts: &alert.prompts,
+            device,
+            room,
+        },
+    };
+    serde_json::to_string(&b).expect("the payload is plain data")
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeliveryState {
+    Pending,
+    Delivered,
+    /// Refused for good (a 4xx other than 408/429, a redirect, or the target
+    /// was removed from the configuration).
+    Failed,
+    /// Still undelivered after `alerts.max_age_s`.
+    Expired,
+}
+
+impl DeliveryState {
+    fn as_str(self) -> &'static str {
+        match self {
+            DeliveryState::Pending => "pending",
+            DeliveryState::Delivered => "delivered",
+            DeliveryState::Failed => "failed",
+            DeliveryState::Expired => "expired",
+        }
+    }
+
+    fn parse(s: &str) -> DeliveryState {
+        match s {
+            "delivered" => DeliveryState::Delivered,
+            "failed" => DeliveryState::Failed,
+            "expired" => DeliveryState::Expired,
+            _ => DeliveryState::Pending,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Delivery {
+    pub alert_id: String,
+    pub target: String,
+    pub state: DeliveryState,
+    pub attempts: u32,
+    pub next_attempt: DateTime<Utc>,
+    pub last_attempt: Option<DateTime<Utc>>,
+    pub last_status: Option<u16>,
+    pub last_error: Option<String>,
+    pub done: Option<DateTime<Utc>>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct AlertStatus {
+    pub alert_id: String,
+    pub episode_id: u64,
+    pub created: DateTime<Utc>,
+    pub body: serde_json::Value,
+    pub deliveries: Vec<Delivery>,
+}
+
+/// A delivery that is due, with what is needed to attempt it.
+#[derive(Debug, Clone)]
+pub struct Due {
+    pub alert_id: String,
+    pub target: String,
+    pub attempts: u32,
+    pub created: DateTime<Utc>,
+    /// When the controller decided to alert.
+    pub decided: DateTime<Utc>,
+    pub body: String,
+}
+
+/// What one attempt came to, as stored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttemptRecord {
+    pub at: DateTime<Utc>,
+    pub state: DeliveryState,
+    pub next: DateTime<Utc>,
+    pub status: Option<u16>,
+    pub error: Option<String>,
+}
+
+fn ms(t: DateTime<Utc>) -> i64 {
+    t.timestamp_millis()
+}
+
+fn from_ms(ms: i64) -> DateTime<Utc> {
+    DateTime::from_timestamp_millis(ms).unwrap_or_default()
+}
+
+/// The outbox's queries. Blocking: call through [`Store::call`] on the
+/// runtime.
+#[derive(Debug, Clone)]
+pub struct Outbox {
+    store: Store,
+}
+
+impl Outbox {
+    pub fn new(store: Store) -> Outbox {
+        Outbox { store }
+    }
+
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    /// Commits the alert and a pending delivery per target in one durable
+    /// transaction. Committing the same alert twice is a no-op (so a
+    /// replayed action can never send twice).
+    pub fn commit(
+        &self,
+        alert: &Alert,
+        body: &str,
+        targets: &[String],
+        now: DateTime<Utc>,
+    ) -> Result<bool, StoreError> {
+        let (id, episode, decided) = (
+            alert.alert_id.clone(),
+            alert.episode_id.0 as i64,
+            ms(alert.alert_at),
+        );
+        let body = body.to_owned();
+        let targets = targets.to_vec();
+        self.store.with(move |c| {
+            let tx = c.transaction()?;
+            let inserted = tx.execute(
+                "INSERT INTO alerts (id, episode_id, created_ms, decided_ms, body) VALUES (?1, ?2, ?3, ?4, ?5)
+                 ON CONFLICT (id) DO NOTHING",
+                params![id, episode, ms(now), decided, body],
+            )?;
+            if inserted == 1 {
+                for t in &targets {
+                    tx.execute(
+                        "INSERT INTO deliveries (alert_id, target, state, next_ms) VALUES (?1, ?2, 'pending', ?3)",
+                        params![id, t, ms(now)],
+                    )?;
+                }
+            }
+            tx.commit()?;
+            Ok(inserted == 1)
+        })
+    }
+
+    /// Pending deliveries due at `now`. A `next_ms` further ahead than
+    /// `horizon` can only come from a wall clock that was stepped back
+    /// after it was written; such deliveries are due now rather than in
+    /// years.
+    pub fn due(
+        &self,
+        now: DateTime<Utc>,
+        horizon: chrono::Duration,
+    ) -> Result<Vec<Due>, StoreError> {
+        let (now_ms, far) = (ms(now), ms(now + horizon));
+        self.store.with(move |c| {
+            let mut st = c.prepare(
+                "SELECT d.alert_id, d.target, d.attempts, a.created_ms, a.body, a.decided_ms
+                 FROM deliveries d JOIN alerts a ON a.id = d.alert_id
+                 WHERE d.state = 'pending' AND (d.next_ms <= ?1 OR d.next_ms > ?2)
+                 ORDER BY d.next_ms, d.alert_id, d.target",
+            )?;
+            let rows = st.query_map(params![now_ms, far], |r| {
+                Ok(Due {
+                    alert_id: r.get(0)?,
+                    target: r.get(1)?,
+                    attempts: r.get(2)?,
+                    created: from_ms(r.get(3)?),
+                    body: r.get(4)?,
+                    decided: from_ms(r.get(5)?),
+                })
+            })?;
+            rows.collect()
+        })
+    }
+
+    /// When the earliest pending delivery is due.
+    pub fn next_due(&self) -> Result<Option<DateTime<Utc>>, StoreError> {
+        let next: Option<i64> = self.store.with(|c| {
+            c.query_row(
+                "SELECT MIN(next_ms) FROM deliveries WHERE state = 'pending'",
+                [],
+                |r| r.get(0),
+            )
+            .optional()
+            .map(Option::flatten)
+        })?;
+        Ok(next.map(from_ms))
+    }
+
+    /// Stores one attempt's result.
+    pub fn record(
+        &self,
+        alert_id: &str,
+        target: &str,
+        rec: &AttemptRecord,
+    ) -> Result<(), StoreError> {
+        let done = (rec.state != DeliveryState::Pending).then(|| ms(rec.at));
+        let (a, t, rec) = (alert_id.to_owned(), target.to_owned(), rec.clone());
+        self.store.with(move |c| {
+            c.execute(
+                "UPDATE deliveries SET attempts = attempts + 1, state = ?3, next_ms = ?4, last_ms = ?5,
+                        last_status = ?6, last_error = ?7, done_ms = ?8
+                 WHERE alert_id = ?1 AND target = ?2",
+                params![
+                    a,
+                    t,
+                    rec.state.as_str(),
+                    ms(rec.next),
+                    ms(rec.at),
+                    rec.status,
+                    rec.error,
+                    done
+                ],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// Pushes a delivery's due time past an attempt in flight, so it is not
+    /// picked again meanwhile; if the process dies mid-attempt, the lease
+    /// simply runs out and the attempt is repeated (same `webhook-id`).
+    pub fn lease(
+        &self,
+        alert_id: &str,
+        target: &str,
+        until: DateTime<Utc>,
+    ) -> Result<(), StoreError> {
+        let (a, t) = (alert_id.to_owned(), target.to_owned());
+        self.store.with(move |c| {
+            c.execute(
+                "UPDATE deliveries SET next_ms = ?3 WHERE alert_id = ?1 AND target = ?2 AND state = 'pending'",
+                params![a, t, ms(until)],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// Closes a delivery without an attempt (expired, target removed).
+    pub fn close(
+        &self,
+        alert_id: &str,
+        target: &str,
+        state: DeliveryState,
+        why: &str,
+        now: DateTime<Utc>,
+    ) -> Result<(), StoreError> {
+        let (a, t, why) = (alert_id.to_owned(), target.to_owned(), why.to_owned());
+        self.store.with(move |c| {
+            c.execute(
+                "UPDATE deliveries SET state = ?3, last_error = ?4, done_ms = ?5
+                 WHERE alert_id = ?1 AND target = ?2 AND state = 'pending'",
+                params![a, t, state.as_str(), why, ms(now)],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// Number of deliveries still pending (the metrics' outbox backlog).
+    pub fn backlog(&self) -> Result<u64, StoreError> {
+        let n: i64 = self.store.with(|c| {
+            c.query_row(
+                "SELECT COUNT(*) FROM deliveries WHERE state = 'pending'",
+                [],
+                |r| r.get(0),
+            )
+        })?;
+        Ok(n as u64)
+    }
+
+    /// The most recent alerts with their per-target delivery state.
+    pub fn recent(&self, limit: usize) -> Result<Vec<AlertStatus>, StoreError> {
+        self.store.with(move |c| {
+            let mut alerts: Vec<AlertStatus> = c
+                .prepare("SELECT id, episode_id, created_ms, body FROM alerts ORDER BY created_ms DESC, id DESC LIMIT ?1")?
+                .query_map([limit as i64], |r| {
+                    let body: String = r.get(3)?;
+                    Ok(AlertStatus {
+                        alert_id: r.get(0)?,
+                        episode_id: r.get::<_, i64>(1)? as u64,
+                        created: from_ms(r.get(2)?),
+                        body: serde_json::from_str(&body).unwrap_or(serde_json::Value::String(body)),
+                        deliveries: Vec::new(),
+                    })
+                })?
+                .collect::<Result<_, _>>()?;
+            let mut st = c.prepare(
+                "SELECT target, state, attempts, next_ms, last_ms, last_status, last_error, done_ms
+                 FROM deliveries WHERE alert_id = ?1 ORDER BY target",
+            )?;
+            for a in &mut alerts {
+                a.deliveries = st
+                    .query_map([&a.alert_id], |r| {
+                        Ok(Delivery {
+                            alert_id: a.alert_id.clone(),
+                            target: r.get(0)?,
+                            state: DeliveryState::parse(&r.get::<_, String>(1)?),
+                            attempts: r.get(2)?,
+                            next_attempt: from_ms(r.get(3)?),
+                            last_attempt: r.get::<_, Option<i64>>(4)?.map(from_ms),
+                            last_status: r.get(5)?,
+                            last_error: r.get(6)?,
+                            done: r.get::<_, Option<i64>>(7)?.map(from_ms),
+                        })
+                    })?
+                    .collect::<Result<_, _>>()?;
+            }
+            Ok(alerts)
+        })
+    }
+}
+
+/// `nuni alerts` as text.
+pub fn render(alerts: &[AlertStatus]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    if alerts.is_empty() {
+        s.push_str("no alerts recorded\n");
+    }
+    for a in alerts {
+        let cue = a.body["data"]["cue"].as_str().unwrap_or("?");
+        let path = a.body["data"]["path"].as_str().unwrap_or("?");
+        let _ = writeln!(
+            s,
+            "{}  {}  {cue} ({path})",
+            a.created.to_rfc3339_opts(chrono::SecondsFormat::Secs, true),
+            a.alert_id
+        );
+        if a.deliveries.is_empty() {
+            let _ = writeln!(s, "    (no targets were configured)");
+        }
+        for d in &a.deliveries {
+            let _ = write!(
+                s,
+                "    {:<16} {:<9} attempts {}",
+                d.target,
+                d.state.as_str(),
+                d.attempts
+            );
+            if let Some(code) = d.last_status {
+                let _ = write!(s, ", last HTTP {code}");
+            }
+            if let Some(e) = &d.last_error {
+                let _ = write!(s, ", {e}");
+            }
+            if d.state == DeliveryState::Pending {
+                let _ = write!(
+                    s,
+                    ", next {}",
+                    d.next_attempt
+                        .to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
+                );
+            }
+            s.push('\n');
+        }
+    }
+    s
+}

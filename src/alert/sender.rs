@@ -1,0 +1,604 @@
+//! The delivery task: takes due deliveries from the outbox, attempts them
+//! concurrently, and writes every result back.
+//!
+//! Scheduling is by a [`Clock`] (wall time, because due times live in the
+//! database across restarts), so tests move time by hand; the HTTP itself
+//! is real.
+
+use super::sign::WebhookKey;
+use super::{AttemptRecord, DeliveryState, Due, Outbox};
+use crate::clock::SharedClock;
+use crate::config::secret::Secret;
+use crate::config::{self, WebhookKind};
+use crate::store::offload;
+use chrono::{DateTime, Utc};
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::{Notify, mpsc};
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, error, info, warn};
+
+/// A `Retry-After` longer than this is not believed: an alert must not be
+/// parked for a day because a receiver said so.
+const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
+
+const RESCAN: Duration = Duration::from_secs(30);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Policy {
+    pub timeout: Duration,
+    pub initial: Duration,
+    pub max: Duration,
+    pub max_age: Duration,
+}
+
+impl Policy {
+    pub fn from_config(a: &config::Alerts) -> Policy {
+        Policy {
+            timeout: Duration::from_secs_f64(a.timeout_s),
+            initial: Duration::from_secs_f64(a.retry_initial_s),
+            max: Duration::from_secs_f64(a.retry_max_s),
+            max_age: Duration::from_secs_f64(a.max_age_s),
+        }
+    }
+
+    /// The wait after the `attempts`-th failed attempt: `initial` doubling
+    /// up to `max`, with "equal jitter" (a uniformly random half), so that
+    /// several devices behind one flaky receiver do not retry in lockstep.
+    /// `jitter` is in `[0, 1)`.
+    pub fn backoff(&self, attempts: u32, jitter: f64) -> Duration {
+        let exp = attempts.saturating_sub(1).min(30);
+        let base = self.initial.saturating_mul(1 << exp).min(self.max);
+        base / 2 + base.mul_f64(jitter.clamp(0.0, 1.0) / 2.0)
+    }
+
+    /// The next attempt after a retryable failure: the backoff, or the
+    /// receiver's `Retry-After` if that is longer (within reason).
+    pub fn next_delay(
+        &self,
+        attempts: u32,
+        jitter: f64,
+        retry_after: Option<Duration>,
+    ) -> Duration {
+        let b = self.backoff(attempts, jitter);
+        retry_after.map_or(b, |r| r.min(MAX_RETRY_AFTER).max(b))
+    }
+}
+
+/// One place alerts go.
+#[derive(Debug, Clone)]
+pub struct Target {
+    pub name: String,
+    pub kind: WebhookKind,
+    pub url: reqwest::Url,
+    pub key: Option<WebhookKey>,
+    pub token: Option<Secret>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TargetError {
+    #[error("alerts.webhook[{index}].url: {reason}")]
+    Url { index: usize, reason: String },
+    #[error("alerts.webhook[{index}].secret: {reason}")]
+    Secret { index: usize, reason: String },
+}
+
+impl Target {
+    /// Builds targets from the validated config and its resolved secrets.
+    pub fn from_config(
+        cfg: &config::Alerts,
+        secrets: &[Option<Secret>],
+    ) -> Result<Vec<Target>, TargetError> {
+        cfg.webhook
+            .iter()
+            .enumerate()
+            .map(|(index, w)| {
+                let url = reqwest::Url::parse(&w.url).map_err(|e| TargetError::Url {
+                    index,
+                    reason: e.to_string(),
+                })?;
+                let secret = secrets.get(index).cloned().flatten();
+                let (key, token) = match w.kind {
+                    WebhookKind::Standard => {
+                        let s = secret.ok_or_else(|| TargetError::Secret {
+                            index,
+                            reason: "missing".into(),
+                        })?;
+                        let key =
+                            WebhookKey::parse(s.expose()).map_err(|e| TargetError::Secret {
+                                index,
+                                reason: e.to_string(),
+                            })?;
+                        (Some(key), None)
+                    }
+                    WebhookKind::Ntfy => (None, secret),
+                };
+                Ok(Target {
+                    name: w.name.clone(),
+                    kind: w.kind,
+                    url,
+                    key,
+                    token,
+                })
+            })
+            .collect()
+    }
+}
+
+/// What one attempt came to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    Delivered(u16),
+    Retry {
+        status: Option<u16>,
+        error: String,
+        retry_after: Option<Duration>,
+    },
+    Refused {
+        status: Option<u16>,
+        error: String,
+    },
+}
+
+/// Counters for the metrics endpoint.
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub attempts: AtomicU64,
+    pub delivered: AtomicU64,
+    pub retries: AtomicU64,
+    pub failed: AtomicU64,
+    pub expired: AtomicU64,
+}
+
+pub struct Sender {
+    pub outbox: Outbox,
+    pub targets: Vec<Target>,
+    pub policy: Policy,
+    pub clock: SharedClock,
+    /// Poked after each commit so a new alert goes out at once.
+    pub wake: Arc<Notify>,
+    pub counters: Arc<Counters>,
+}
+
+impl Sender {
+    pub fn client(policy: &Policy) -> reqwest::Client {
+        reqwest::Client::builder()
+            .timeout(policy.timeout)
+            .connect_timeout(policy.timeout)
+            // A webhook that redirects is misconfigured; following a POST
+            // redirect would change it into a GET elsewhere.
+            .redirect(reqwest::redirect::Policy::none())
+            .user_agent(concat!("nuni/", env!("CARGO_PKG_VERSION")))
+            .build()
+            .expect("a client with these settings always builds")
+    }
+
+    /// Runs until `shutdown`. Attempts in flight are abandoned then; their
+    /// lease runs out and the next start repeats them.
+    pub async fn run(self, shutdown: CancellationToken) {
+        let client = Self::client(&self.policy);
+        let targets: Arc<HashMap<String, Target>> = Arc::new(
+            self.targets
+                .iter()
+                .map(|t| (t.name.clone(), t.clone()))
+                .collect(),
+        );
+        let (done_tx, mut done_rx) = mpsc::unbounded_channel::<()>();
+        let mut in_flight: JoinSet<()> = JoinSet::new();
+        let mut reported: HashSet<(String, String)> = HashSet::new();
+        let lease = chrono::Duration::from_std(self.policy.timeout * 2 + Duration::from_secs(5))
+            .unwrap_or_default();
+        let horizon = chrono::Duration::from_std(self.policy.max.max(MAX_RETRY_AFTER) * 2)
+            .unwrap_or_default();
+        loop {
+            let now = self.clock.now();
+            let ob = self.outbox.clone();
+            let due = match offload(move || ob.due(now, horizon)).await {
+                Ok(d) => d,
+                Err(e) => {
+                    error!(error = %e, "cannot read the outbox; will retry");
+                    Vec::new()
+                }
+            };
+            for d in due {
+                let Some(target) = targets.get(&d.target).cloned() else {
+                    self.close(
+                        &d,
+                        DeliveryState::Failed,
+                        "target no longer in the configuration",
+                        now,
+                    )
+                    .await;
+                    continue;
+                };
+                let age = (now - d.created).to_std().unwrap_or_default();
+                if age > self.policy.max_age {
+                    self.counters.expired.fetch_add(1, Ordering::Relaxed);
+                    error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, "alert expired undelivered");
+                    self.close(
+                        &d,
+                        DeliveryState::Expired,
+                        "not delivered within alerts.max_age_s",
+                        now,
+                    )
+                    .await;
+                    continue;
+                }
+                let ob = self.outbox.clone();
+                let (a, t) = (d.alert_id.clone(), d.target.clone());
+                if let Err(e) = offload(move || ob.lease(&a, &t, now + lease)).await {
+                    error!(error = %e, "cannot lease a delivery");
+                    continue;
+                }
+                if d.attempts == 0 {
+                    let since = (now - d.decided).num_microseconds().unwrap_or(0) as f64 / 1000.0;
+                    info!(alert_id = %d.alert_id, target = %d.target, since_decision_ms = since, "delivering alert");
+                }
+                let first_failure = reported.insert((d.alert_id.clone(), d.target.clone()));
+                let job = Attempt {
+                    client: client.clone(),
+                    target,
+                    due: d,
+                    outbox: self.outbox.clone(),
+                    policy: self.policy,
+                    clock: self.clock.clone(),
+                    counters: self.counters.clone(),
+                    quiet: !first_failure,
+                };
+                let done = done_tx.clone();
+                in_flight.spawn(async move {
+                    job.run().await;
+                    let _ = done.send(());
+                });
+            }
+            while in_flight.try_join_next().is_some() {}
+
+            let ob = self.outbox.clone();
+            let next = offload(move || ob.next_due()).await.ok().flatten();
+            let sleep = match next {
+                Some(at) => self.clock.sleep_until(at),
+                None => Box::pin(std::future::pending()),
+            };
+            tokio::select! {
+                () = sleep => {}
+                () = self.wake.notified() => {}
+                Some(()) = done_rx.recv() => {}
+                // A safety net: re-scan now and then even if nothing woke us
+                // (a failed outbox read, a lost notification).
+                () = tokio::time::sleep(RESCAN) => {}
+                () = shutdown.cancelled() => {
+                    in_flight.abort_all();
+                    return;
+                }
+            }
+        }
+    }
+
+    async fn close(&self, d: &Due, state: DeliveryState, why: &'static str, now: DateTime<Utc>) {
+        let ob = self.outbox.clone();
+        let (a, t) = (d.alert_id.clone(), d.target.clone());
+        if let Err(e) = offload(move || ob.close(&a, &t, state, why, now)).await {
+            error!(error = %e, "cannot update the outbox");
+        }
+    }
+}
+
+/// The fallback when an alert could not be committed (the disk failed):
+/// deliver it from memory with the same policy, so a broken disk delays
+/// nothing. Lost if the process dies meanwhile, which is why this is only
+/// the fallback.
+pub async fn deliver_unpersisted(target: Target, alert_id: String, body: String, policy: Policy) {
+    let client = Sender::client(&policy);
+    let now = Utc::now();
+    let due = Due {
+        alert_id,
+        target: target.name.clone(),
+        attempts: 0,
+        created: now,
+        decided: now,
+        body,
+    };
+    let started = tokio::time::Instant::now();
+    for attempts in 1u32.. {
+        match send(&client, &target, &due, Utc::now()).await {
+            Verdict::Delivered(status) => {
+                info!(alert_id = %due.alert_id, target = %target.name, status, attempts, "unpersisted alert delivered");
+                return;
+            }
+            Verdict::Refused { error, .. } => {
+                error!(alert_id = %due.alert_id, target = %target.name, error = %error, "unpersisted alert refused");
+                return;
+            }
+            Verdict::Retry { retry_after, error, .. } => {
+                if started.elapsed() > policy.max_age {
+                    error!(alert_id = %due.alert_id, target = %target.name, error = %error, "unpersisted alert expired");
+                    return;
+                }
+                tokio::time::sleep(policy.next_delay(attempts, fastrand::f64(), retry_after)).await;
+            }
+        }
+    }
+}
+
+struct Attempt {
+    client: reqwest::Client,
+    target: Target,
+    due: Due,
+    outbox: Outbox,
+    policy: Policy,
+    clock: SharedClock,
+    counters: Arc<Counters>,
+    quiet: bool,
+}
+
+impl Attempt {
+    async fn run(self) {
+        let at = self.clock.now();
+        self.counters.attempts.fetch_add(1, Ordering::Relaxed);
+        let verdict = send(&self.client, &self.target, &self.due, at).await;
+        let attempts = self.due.attempts + 1;
+        let (alert, target) = (&self.due.alert_id, &self.target.name);
+        let rec = match &verdict {
+            Verdict::Delivered(status) => {
+                self.counters.delivered.fetch_add(1, Ordering::Relaxed);
+                info!(alert_id = %alert, target = %target, status, attempts, "alert delivered");
+                AttemptRecord {
+                    at,
+                    state: DeliveryState::Delivered,
+                    next: at,
+                    status: Some(*status),
+                    error: None,
+                }
+            }
+            Verdict::Retry {
+                status,
+                error,
+                retry_after,
+            } => {
+                self.counters.retries.fetch_add(1, Ordering::Relaxed);
+                let delay = self
+                    .policy
+                    .next_delay(attempts, fastrand::f64(), *retry_after);
+                if self.quiet {
+                    debug!(alert_id = %alert, target = %target, attempts, error = %error, "delivery failed again");
+                } else {
+                    warn!(alert_id = %alert, target = %target, error = %error, retry_in_s = delay.as_secs_f64(), "alert delivery failed; retrying until delivered");
+                }
+                AttemptRecord {
+                    at,
+                    state: DeliveryState::Pending,
+                    next: at + chrono::Duration::from_std(delay).unwrap_or_default(),
+                    status: *status,
+                    error: Some(error.clone()),
+                }
+            }
+            Verdict::Refused { status, error } => {
+                self.counters.failed.fetch_add(1, Ordering::Relaxed);
+                error!(alert_id = %alert, target = %target, error = %error, "alert refused by the receiver; not retrying");
+                AttemptRecord {
+                    at,
+                    state: DeliveryState::Failed,
+                    next: at,
+                    status: *status,
+                    error: Some(error.clone()),
+                }
+            }
+        };
+        let (ob, a, t) = (self.outbox.clone(), alert.clone(), target.clone());
+        if let Err(e) = offload(move || ob.record(&a, &t, &rec)).await {
+            error!(error = %e, "cannot store the delivery result; the lease will repeat the attempt");
+        }
+    }
+}
+
+/// One HTTP attempt, classified.
+pub async fn send(
+    client: &reqwest::Client,
+    target: &Target,
+    due: &Due,
+    now: DateTime<Utc>,
+) -> Verdict {
+    let req = match target.kind {
+        WebhookKind::Standard => {
+            let ts = now.timestamp();
+            let mut r = client
+                .post(target.url.clone())
+                .header("content-type", "application/json")
+                .header("webhook-id", &due.alert_id)
+                .header("webhook-timestamp", ts.to_string())
+                .body(due.body.clone());
+            if let Some(key) = &target.key {
+                r = r.header(
+                    "webhook-signature",
+                    key.sign(&due.alert_id, ts, due.body.as_bytes()),
+                );
+            }
+            r
+        }
+        WebhookKind::Ntfy => {
+            let (title, message) = ntfy_text(&due.body);
+            let mut r = client
+                .post(target.url.clone())
+                .header("Title", title)
+                .header("Priority", "urgent")
+                .header("Tags", "rotating_light")
+                .header("X-Nuni-Alert-Id", &due.alert_id)
+                .body(message);
+            if let Some(token) = &target.token {
+                r = r.bearer_auth(token.expose());
+            }
+            r
+        }
+    };
+    match req.send().await {
+        Ok(resp) => classify(
+            resp.status().as_u16(),
+            resp.headers()
+                .get("retry-after")
+                .and_then(|v| v.to_str().ok()),
+            now,
+        ),
+        Err(e) => Verdict::Retry {
+            status: None,
+            error: describe(&e),
+            retry_after: None,
+        },
+    }
+}
+
+/// Sorts an HTTP status into delivered, retry later, or refused for good.
+pub fn classify(status: u16, retry_after: Option<&str>, now: DateTime<Utc>) -> Verdict {
+    match status {
+        200..=299 => Verdict::Delivered(status),
+        408 | 425 | 429 | 500..=599 => Verdict::Retry {
+            status: Some(status),
+            error: format!("HTTP {status}"),
+            retry_after: retry_after.and_then(|v| parse_retry_after(v, now)),
+        },
+        300..=399 => Verdict::Refused {
+            status: Some(status),
+            error: format!("HTTP {status}: the URL redirects; configure the final URL"),
+        },
+        _ => Verdict::Refused {
+            status: Some(status),
+            error: format!("HTTP {status}"),
+        },
+    }
+}
+
+/// `Retry-After` is either seconds or an HTTP date.
+pub fn parse_retry_after(v: &str, now: DateTime<Utc>) -> Option<Duration> {
+    let v = v.trim();
+    if let Ok(secs) = v.parse::<u64>() {
+        return Some(Duration::from_secs(secs));
+    }
+    let at = DateTime::parse_from_rfc2822(v).ok()?;
+    Some(
+        (at.with_timezone(&Utc) - now)
+            .to_std()
+            .unwrap_or(Duration::ZERO),
+    )
+}
+
+/// The root cause in plain words ("connection refused", "timed out").
+fn describe(e: &reqwest::Error) -> String {
+    let kind = if e.is_timeout() {
+        "timed out"
+    } else if e.is_connect() {
+        "cannot connect"
+    } else {
+        "request failed"
+    };
+    let mut root: &dyn std::error::Error = e;
+    while let Some(next) = root.source() {
+        root = next;
+    }
+    format!("{kind}: {root}")
+}
+
+/// An ntfy notification's title and text, from the stored JSON body.
+fn ntfy_text(body: &str) -> (String, String) {
+    let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
+    let d = &v["data"];
+    let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
+    let title = format!("Nuni ({}): no answer", s("room"));
+    let message = format!(
+        "{} asked twice after seeing {} ({} path) and got no answer. Cue at {}, alert at {}. Alert {}.",
+        s("device"),
+        s("cue").replace('_', " "),
+        s("path"),
+        s("cue_at"),
+        s("alert_at"),
+        s("alert_id")
+    );
+    (title, message)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use chrono::TimeZone;
+
+    fn policy() -> Policy {
+        Policy {
+            timeout: Duration::from_secs(10),
+            initial: Duration::from_secs(1),
+            max: Duration::from_secs(300),
+            max_age: Duration::from_secs(86_400),
+        }
+    }
+
+    #[test]
+    fn backoff_doubles_to_the_cap_with_equal_jitter() {
+        let p = policy();
+        assert_eq!(p.backoff(1, 0.0), Duration::from_millis(500));
+        assert_eq!(
+            p.backoff(1, 0.999_999),
+            Duration::from_millis(999) + Duration::from_nanos(999_999)
+        );
+        assert_eq!(p.backoff(2, 0.0), Duration::from_secs(1));
+        assert_eq!(p.backoff(4, 0.5), Duration::from_secs(6));
+        assert_eq!(p.backoff(9, 0.0), Duration::from_secs(128));
+        assert_eq!(p.backoff(40, 0.0), Duration::from_secs(150));
+        assert_eq!(p.backoff(u32::MAX, 1.0), Duration::from_secs(300));
+    }
+
+    #[test]
+    fn retry_after_wins_when_longer_but_is_capped() {
+        let p = policy();
+        assert_eq!(
+            p.next_delay(1, 0.0, Some(Duration::from_secs(30))),
+            Duration::from_secs(30)
+        );
+        assert_eq!(
+            p.next_delay(9, 0.0, Some(Duration::from_secs(1))),
+            Duration::from_secs(150)
+        );
+        assert_eq!(
+            p.next_delay(1, 0.0, Some(Duration::from_secs(86_400))),
+            MAX_RETRY_AFTER
+        );
+    }
+
+    #[test]
+    fn statuses_are_sorted_as_the_issue_says() {
+        let now = Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap();
+        assert_eq!(classify(204, None, now), Verdict::Delivered(204));
+        for s in [429, 500, 502, 503, 408] {
+            assert!(
+                matches!(classify(s, None, now), Verdict::Retry { .. }),
+                "{s}"
+            );
+        }
+        for s in [400, 401, 403, 404, 410, 301] {
+            assert!(
+                matches!(classify(s, None, now), Verdict::Refused { .. }),
+                "{s}"
+            );
+        }
+        assert_eq!(
+            classify(429, Some("7"), now),
+            Verdict::Retry {
+                status: Some(429),
+                error: "HTTP 429".into(),
+                retry_after: Some(Duration::from_secs(7))
+            }
+        );
+        assert_eq!(
+            parse_retry_after("Sun, 13 Dec 2026 03:01:00 GMT", now),
+            Some(Duration::from_secs(60))
+        );
+        assert_eq!(parse_retry_after("soon", now), None);
+    }
+
+    #[test]
+    fn ntfy_text_names_room_cue_and_path() {
+        let body = r#"{"data":{"room":"bedroom","device":"nuni","cue":"possible_collapse","path":"pose","cue_at":"a","alert_at":"b","alert_id":"nuni-ep1"}}"#;
+        let (title, msg) = ntfy_text(body);
+        assert_eq!(title, "Nuni (bedroom): no answer");
+        assert!(msg.contains("possible collapse (pose path)"), "{msg}");
+    }
+}

@@ -1,0 +1,119 @@
+//! Standard Webhooks signing (https://www.standardwebhooks.com): the
+//! signature is `v1,` + base64(HMAC-SHA256(key, "{id}.{timestamp}.{body}")),
+//! the key is the base64 part of a `whsec_...` secret.
+
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as B64;
+use hmac::{Hmac, KeyInit, Mac};
+use sha2::Sha256;
+
+#[derive(Clone)]
+pub struct WebhookKey(Vec<u8>);
+
+impl std::fmt::Debug for WebhookKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("WebhookKey(***)")
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeyError {
+    #[error(
+        "a signing secret must look like whsec_ followed by base64 (as the receiver's dashboard shows it)"
+    )]
+    NotBase64,
+    #[error(
+        "the signing secret decodes to {0} bytes; use at least 24 (Standard Webhooks recommends 24 to 64)"
+    )]
+    TooShort(usize),
+}
+
+impl WebhookKey {
+    /// Accepts `whsec_<base64>` (the specification's form) or bare base64,
+    /// as the reference libraries do.
+    pub fn parse(secret: &str) -> Result<WebhookKey, KeyError> {
+        let b64 = secret
+            .trim()
+            .strip_prefix("whsec_")
+            .unwrap_or(secret.trim());
+        let key = B64.decode(b64).map_err(|_| KeyError::NotBase64)?;
+        if key.len() < 24 {
+            return Err(KeyError::TooShort(key.len()));
+        }
+        Ok(WebhookKey(key))
+    }
+
+    fn mac(&self, id: &str, timestamp: i64, body: &[u8]) -> Hmac<Sha256> {
+        let mut mac = <Hmac<Sha256> as KeyInit>::new_from_slice(&self.0)
+            .expect("HMAC takes keys of any length");
+        mac.update(id.as_bytes());
+        mac.update(b".");
+        mac.update(timestamp.to_string().as_bytes());
+        mac.update(b".");
+        mac.update(body);
+        mac
+    }
+
+    /// The `webhook-signature` header value.
+    pub fn sign(&self, id: &str, timestamp: i64, body: &[u8]) -> String {
+        format!(
+            "v1,{}",
+            B64.encode(self.mac(id, timestamp, body).finalize().into_bytes())
+        )
+    }
+
+    /// Checks a `webhook-signature` header (space-separated `v1,...`
+    /// entries) in constant time per entry.
+    pub fn verify(&self, id: &str, timestamp: i64, body: &[u8], header: &str) -> bool {
+        header
+            .split(' ')
+            .filter_map(|s| s.strip_prefix("v1,"))
+            .any(|sig| {
+                B64.decode(sig)
+                    .map(|sig| self.mac(id, timestamp, body).verify_slice(&sig).is_ok())
+                    .unwrap_or(false)
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_the_specification_example() {
+        // The example from the Standard Webhooks specification / reference
+        // test suite.
+        let key = WebhookKey::parse("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw").unwrap();
+        let body = br#"{"test": 2432232314}"#;
+        let sig = key.sign("msg_p5jXN8AQM9LWM0D4loKWxJek", 1614265330, body);
+        assert_eq!(sig, "v1,g0hM9SsE+OTPJTGt/tmIKtSyZlE3uFJELVlNIOLJ1OE=");
+        assert!(key.verify(
+            "msg_p5jXN8AQM9LWM0D4loKWxJek",
+            1614265330,
+            body,
+            &format!("v1,bogus {sig}")
+        ));
+        assert!(!key.verify("msg_p5jXN8AQM9LWM0D4loKWxJek", 1614265331, body, &sig));
+        assert!(!key.verify("msg_other", 1614265330, body, &sig));
+    }
+
+    #[test]
+    fn bad_secrets_are_refused_with_a_reason() {
+        assert_eq!(
+            WebhookKey::parse("whsec_not base64!").unwrap_err(),
+            KeyError::NotBase64
+        );
+        assert_eq!(
+            WebhookKey::parse("whsec_c2hvcnQ=").unwrap_err(),
+            KeyError::TooShort(5)
+        );
+        assert!(
+            !format!(
+                "{:?}",
+                WebhookKey::parse("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw").unwrap()
+            )
+            .contains("MfKQ")
+        );
+    }
+}

@@ -1,0 +1,230 @@
+//! Episode records: every distress episode, each state change, the answer
+//! or the alert, and the outcome, in the same database as the outbox; and
+//! `nuni report`, the nightly false-intervention log the paper planned.
+
+use crate::controller::{Outcome, Record, RecordKind};
+use crate::store::{Store, StoreError};
+use chrono::{DateTime, NaiveDate, TimeZone, Utc};
+use rusqlite::params;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+fn snake<T: Serialize>(v: &T) -> String {
+    serde_json::to_value(v)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
+}
+
+/// Writes one record. Blocking; the daemon calls it through [`Store::call`].
+pub fn apply(c: &mut rusqlite::Connection, r: &Record) -> rusqlite::Result<()> {
+    let tx = c.transaction()?;
+    let at = r.at.timestamp_millis();
+    let ep = r.episode.map(|e| e.0 as i64);
+    let detail = serde_json::to_value(&r.kind).unwrap_or_default();
+    let kind = detail["kind"].as_str().unwrap_or("unknown").to_owned();
+    if let Some(ep) = ep {
+        match &r.kind {
+            RecordKind::EpisodeStarted { cue, path } => {
+                tx.execute(
+                    "INSERT INTO episodes (id, cue, path, started_ms) VALUES (?1, ?2, ?3, ?4) ON CONFLICT (id) DO NOTHING",
+                    params![ep, cue.as_str(), path.to_string(), at],
+                )?;
+            }
+            RecordKind::ResponseAccepted {
+                source,
+                latency_ms,
+                prompt,
+            } => {
+                tx.execute(
+                    "UPDATE episodes SET response_source = ?2, response_latency_ms = ?3, response_prompt = ?4 WHERE id = ?1",
+                    params![ep, snake(source), *latency_ms as i64, snake(prompt)],
+                )?;
+            }
+            RecordKind::AlertPublished { alert_id } => {
+                tx.execute(
+                    "UPDATE episodes SET alert_id = ?2 WHERE id = ?1",
+                    params![ep, alert_id],
+                )?;
+            }
+            RecordKind::DuplicateSuppressed { duplicate_of } => {
+                tx.execute(
+                    "UPDATE episodes SET duplicate_of = ?2 WHERE id = ?1 AND alert_id IS NULL",
+                    params![ep, duplicate_of],
+                )?;
+            }
+            RecordKind::EpisodeEnded { outcome, ended_by } => {
+                tx.execute(
+                    "UPDATE episodes SET outcome = ?2, ended_by = ?3, ended_ms = ?4 WHERE id = ?1",
+                    params![ep, snake(outcome), snake(ended_by), at],
+                )?;
+            }
+            _ => {}
+        }
+    }
+    tx.execute(
+        "INSERT INTO episode_events (episode_id, at_ms, kind, detail) VALUES (?1, ?2, ?3, ?4)",
+        params![ep, at, kind, detail.to_string()],
+    )?;
+    tx.commit()
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Night {
+    /// The evening's date: a night runs from noon to noon, local time.
+    pub night: NaiveDate,
+    pub episodes: u32,
+    /// Questions that spared an alert.
+    pub stood_down: u32,
+    pub alerted: u32,
+    pub duplicates_suppressed: u32,
+    /// Episodes still running when the report was made.
+    pub open: u32,
+    pub median_response_ms: Option<u64>,
+    pub by_cue: BTreeMap<String, u32>,
+    pub by_path: BTreeMap<String, u32>,
+    pub responses_by_source: BTreeMap<String, u32>,
+}
+
+/// Summarises episodes started at or after `since`, per night in `tz`.
+pub fn report<Tz: TimeZone>(
+    store: &Store,
+    since: Option<DateTime<Utc>>,
+    tz: &Tz,
+) -> Result<Vec<Night>, StoreError> {
+    let since = since.map_or(i64::MIN, |s| s.timestamp_millis());
+    type Row = (
+        String,
+        String,
+        i64,
+        Option<String>,
+        Option<String>,
+        Option<i64>,
+    );
+    let rows: Vec<Row> = store.with(|c| {
+        c.prepare(
+            "SELECT cue, path, started_ms, outcome, response_source, response_latency_ms
+             FROM episodes WHERE started_ms >= ?1 ORDER BY started_ms",
+        )?
+        .query_map([since], |r| {
+            Ok((
+                r.get(0)?,
+                r.get(1)?,
+                r.get(2)?,
+                r.get(3)?,
+                r.get(4)?,
+                r.get(5)?,
+            ))
+        })?
+        .collect()
+    })?;
+    let mut nights: BTreeMap<NaiveDate, (Night, Vec<u64>)> = BTreeMap::new();
+    for (cue, path, started, outcome, source, latency) in rows {
+        let local = DateTime::from_timestamp_millis(started)
+            .unwrap_or_default()
+            .with_timezone(tz);
+        let night = (local - chrono::Duration::hours(12)).date_naive();
+        let (n, latencies) = nights.entry(night).or_insert_with(|| {
+            (
+                Night {
+                    night,
+                    ..Night::default()
+                },
+                Vec::new(),
+            )
+        });
+        n.episodes += 1;
+        *n.by_cue.entry(cue).or_default() += 1;
+        *n.by_path.entry(path).or_default() += 1;
+        match outcome
+            .as_deref()
+            .map(|o| serde_json::from_value::<Outcome>(serde_json::Value::String(o.into())))
+        {
+            Some(Ok(Outcome::StoodDown)) => n.stood_down += 1,
+            Some(Ok(Outcome::Alerted)) => n.alerted += 1,
+            Some(Ok(Outcome::DuplicateSuppressed)) => n.duplicates_suppressed += 1,
+            _ => n.open += 1,
+        }
+        if let Some(s) = source {
+            *n.responses_by_source.entry(s).or_default() += 1;
+        }
+        if let Some(l) = latency {
+            latencies.push(l as u64);
+        }
+    }
+    Ok(nights
+        .into_values()
+        .map(|(mut n, mut l)| {
+            l.sort_unstable();
+            n.median_response_ms = match l.len() {
+                0 => None,
+                k if k % 2 == 1 => Some(l[k / 2]),
+                k => Some((l[k / 2 - 1] + l[k / 2]) / 2),
+            };
+            n
+        })
+        .collect())
+}
+
+pub fn render(nights: &[Night]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    if nights.is_empty() {
+        s.push_str("no episodes recorded\n");
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  cues (path)",
+        "night of", "episodes", "stood down", "alerts", "duplicates", "median answer"
+    );
+    for n in nights {
+        let median = n
+            .median_response_ms
+            .map_or("-".to_owned(), |m| format!("{:.1} s", m as f64 / 1000.0));
+        let cues: Vec<String> = n.by_cue.iter().map(|(c, k)| format!("{c} {k}")).collect();
+        let paths: Vec<String> = n.by_path.iter().map(|(p, k)| format!("{p} {k}")).collect();
+        let _ = writeln!(
+            s,
+            "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  {} ({})",
+            n.night.to_string(),
+            n.episodes,
+            n.stood_down,
+            n.alerted,
+            n.duplicates_suppressed,
+            median,
+            cues.join(", "),
+            paths.join(", ")
+        );
+    }
+    s
+}
+
+/// `--since`: a date (local midnight), an RFC 3339 time, or `Nd` / `Nh` ago.
+pub fn parse_since<Tz: TimeZone>(
+    s: &str,
+    now: DateTime<Utc>,
+    tz: &Tz,
+) -> Result<DateTime<Utc>, String> {
+    let s = s.trim();
+    if let Some(n) = s.strip_suffix('d').and_then(|n| n.parse::<i64>().ok()) {
+        return Ok(now - chrono::Duration::days(n));
+    }
+    if let Some(n) = s.strip_suffix('h').and_then(|n| n.parse::<i64>().ok()) {
+        return Ok(now - chrono::Duration::hours(n));
+    }
+    if let Ok(t) = DateTime::parse_from_rfc3339(s) {
+        return Ok(t.with_timezone(&Utc));
+    }
+    if let Ok(d) = NaiveDate::parse_from_str(s, "%Y-%m-%d") {
+        if let Some(t) = tz
+            .from_local_datetime(&d.and_hms_opt(0, 0, 0).unwrap_or_default())
+            .earliest()
+        {
+            return Ok(t.with_timezone(&Utc));
+        }
+    }
+    Err(format!(
+        "--since {s:?}: expected a date (2026-12-01), an RFC 3339 time, or 7d / 12h"
+    ))
+}

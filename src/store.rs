@@ -1,0 +1,328 @@
+//! The one SQLite database under the state directory: the alert outbox and
+//! the episode records. This module owns opening it, checking it and
+//! migrating it; `alert` and `records` own their tables' queries.
+//!
+//! Durability: WAL with `synchronous = FULL`, so a transaction that has
+//! returned from COMMIT survives `kill -9` and power loss (NORMAL would only
+//! survive the former).
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// File name inside the state directory.
+pub const DB_FILE: &str = "nuni.db";
+
+/// Each entry migrates from version `i` to `i + 1`. Never edit a released
+/// entry: add a new one.
+const MIGRATIONS: &[&str] = &[
+    // 1: outbox and records.
+    r#"
+    CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    CREATE TABLE alerts (
+        id            TEXT PRIMARY KEY,
+        episode_id    INTEGER NOT NULL,
+        created_ms    INTEGER NOT NULL,
+        decided_ms    INTEGER NOT NULL,
+        body          TEXT NOT NULL
+    );
+    CREATE TABLE deliveries (
+        alert_id      TEXT NOT NULL REFERENCES alerts(id),
+        target        TEXT NOT NULL,
+        state         TEXT NOT NULL CHECK (state IN ('pending', 'delivered', 'failed', 'expired')),
+        attempts      INTEGER NOT NULL DEFAULT 0,
+        next_ms       INTEGER NOT NULL,
+        last_ms       INTEGER,
+        last_status   INTEGER,
+        last_error    TEXT,
+        done_ms       INTEGER,
+        PRIMARY KEY (alert_id, target)
+    );
+    CREATE INDEX deliveries_pending ON deliveries (next_ms) WHERE state = 'pending';
+    CREATE TABLE episodes (
+        id                   INTEGER PRIMARY KEY,
+        cue                  TEXT NOT NULL,
+        path                 TEXT NOT NULL,
+        started_ms           INTEGER NOT NULL,
+        ended_ms             INTEGER,
+        outcome              TEXT,
+        ended_by             TEXT,
+        alert_id             TEXT,
+        duplicate_of         TEXT,
+        response_source      TEXT,
+        response_latency_ms  INTEGER,
+        response_prompt      TEXT
+    );
+    CREATE INDEX episodes_started ON episodes (started_ms);
+    CREATE TABLE episode_events (
+        seq         INTEGER PRIMARY KEY AUTOINCREMENT,
+        episode_id  INTEGER,
+        at_ms       INTEGER NOT NULL,
+        kind        TEXT NOT NULL,
+        detail      TEXT NOT NULL
+    );
+    CREATE INDEX episode_events_episode ON episode_events (episode_id, seq);
+    "#,
+];
+
+pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: cannot open the database: {source}", path = .path.display())]
+    Open {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("{path}: the database is damaged ({detail}); move it aside to start a new one, pending alerts in it will not be sent", path = .path.display())]
+    Corrupt { path: PathBuf, detail: String },
+    #[error("{path}: the database is not writable ({source}); nuni will not run without a working outbox", path = .path.display())]
+    ReadOnly {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("{path}: schema version {found} is newer than this build knows ({known}); run a newer nuni", path = .path.display())]
+    TooNew {
+        path: PathBuf,
+        found: i64,
+        known: i64,
+    },
+    #[error("{path}: cannot create the state directory: {source}", path = .path.display())]
+    StateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("database error: {0}")]
+    Sql(#[from] rusqlite::Error),
+}
+
+/// A shared handle. SQLite calls are short (single-row writes, small
+/// reads), so callers on the async runtime run them through
+/// [`Store::call`], which moves them to the blocking pool.
+#[derive(Clone)]
+pub struct Store {
+    conn: Arc<Mutex<rusqlite::Connection>>,
+    path: PathBuf,
+}
+
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Store").field("path", &self.path).finish()
+    }
+}
+
+impl Store {
+    /// Opens (creating if needed) `state_dir/nuni.db`, checks it, migrates it
+    /// and proves it is writable. Any failure here stops the daemon: it
+    /// will not watch someone while unable to keep an alert.
+    pub fn open_in(state_dir: &Path) -> Result<Store, StoreError> {
+        std::fs::create_dir_all(state_dir).map_err(|source| StoreError::StateDir {
+            path: state_dir.to_owned(),
+            source,
+        })?;
+        Store::open(&state_dir.join(DB_FILE))
+    }
+
+    pub fn open(path: &Path) -> Result<Store, StoreError> {
+        let p = path.to_owned();
+        let mut conn = rusqlite::Connection::open(path).map_err(|source| StoreError::Open {
+            path: p.clone(),
+            source,
+        })?;
+        let corrupt = |e: rusqlite::Error| classify(&p, e);
+        conn.busy_timeout(std::time::Duration::from_secs(5))
+            .map_err(corrupt)?;
+        // Reading the schema is the first thing that touches the file: a
+        // file that is not a database fails here.
+        let check: String = conn
+            .query_row("PRAGMA quick_check", [], |r| r.get(0))
+            .map_err(corrupt)?;
+        if check != "ok" {
+            return Err(StoreError::Corrupt {
+                path: p,
+                detail: check,
+            });
+        }
+        let mode: String = conn
+            .query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))
+            .map_err(corrupt)?;
+        if !mode.eq_ignore_ascii_case("wal") {
+            // A read-only file cannot switch to WAL.
+            return Err(StoreError::ReadOnly {
+                path: p,
+                source: rusqlite::Error::InvalidQuery,
+            });
+        }
+        conn.execute_batch("PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;")
+            .map_err(corrupt)?;
+        let found: i64 = conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(corrupt)?;
+        if found > SCHEMA_VERSION {
+            return Err(StoreError::TooNew {
+                path: p,
+                found,
+                known: SCHEMA_VERSION,
+            });
+        }
+        let tx = conn.transaction().map_err(corrupt)?;
+        for (i, sql) in MIGRATIONS.iter().enumerate().skip(found as usize) {
+            tx.execute_batch(sql).map_err(corrupt)?;
+            tx.pragma_update(None, "user_version", (i + 1) as i64)
+                .map_err(corrupt)?;
+        }
+        // Prove the file takes writes now, not at the first alert.
+        tx.execute(
+            "INSERT INTO meta (key, value) VALUES ('last_open', ?1)
+             ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+            [chrono::Utc::now().to_rfc3339()],
+        )
+        .map_err(corrupt)?;
+        tx.commit().map_err(corrupt)?;
+        Ok(Store {
+            conn: Arc::new(Mutex::new(conn)),
+            path: p,
+        })
+    }
+
+    /// Opens an existing database for reading only (the `alerts` and
+    /// `report` commands): no migration, no write, no file created.
+    pub fn open_read_only(path: &Path) -> Result<Store, StoreError> {
+        let p = path.to_owned();
+        let conn = rusqlite::Connection::open_with_flags(
+            path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(|source| StoreError::Open {
+            path: p.clone(),
+            source,
+        })?;
+        let found: i64 = conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(|e| classify(&p, e))?;
+        if found > SCHEMA_VERSION {
+            return Err(StoreError::TooNew {
+                path: p,
+                found,
+                known: SCHEMA_VERSION,
+            });
+        }
+        if found == 0 {
+            return Err(StoreError::Corrupt {
+                path: p,
+                detail: "no nuni tables in it".into(),
+            });
+        }
+        Ok(Store {
+            conn: Arc::new(Mutex::new(conn)),
+            path: p,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs `f` with the connection on the current thread. For callers that
+    /// are not on the async runtime (CLI commands, tests).
+    pub fn with<T>(
+        &self,
+        f: impl FnOnce(&mut rusqlite::Connection) -> rusqlite::Result<T>,
+    ) -> Result<T, StoreError> {
+        let mut guard = self.lock();
+        Ok(f(&mut guard)?)
+    }
+
+    /// Runs `f` on the blocking pool so the async runtime never waits on disk.
+    pub async fn call<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&mut rusqlite::Connection) -> rusqlite::Result<T> + Send + 'static,
+    ) -> Result<T, StoreError> {
+        let store = self.clone();
+        offload(move || store.with(f)).await
+    }
+
+    fn lock(&self) -> MutexGuard<'_, rusqlite::Connection> {
+        // A panic while holding the lock leaves SQLite itself consistent
+        // (the transaction rolls back); keep using the connection.
+        self.conn.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// Runs blocking database work on the blocking pool, so the async runtime
+/// never waits on the disk. A panic inside is re-raised here.
+pub async fn offload<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    tokio::task::spawn_blocking(f)
+        .await
+        .unwrap_or_else(|e| std::panic::resume_unwind(e.into_panic()))
+}
+
+fn classify(path: &Path, e: rusqlite::Error) -> StoreError {
+    use rusqlite::ErrorCode;
+    match e.sqlite_error_code() {
+        Some(ErrorCode::NotADatabase | ErrorCode::DatabaseCorrupt) => StoreError::Corrupt {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        },
+        Some(ErrorCode::ReadOnly | ErrorCode::CannotOpen | ErrorCode::PermissionDenied) => {
+            StoreError::ReadOnly {
+                path: path.to_owned(),
+                source: e,
+            }
+        }
+        _ => StoreError::Open {
+            path: path.to_owned(),
+            source: e,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn opens_migrates_and_reopens() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open_in(&dir.path().join("state")).unwrap();
+        let v: i64 = s
+            .with(|c| c.query_row("PRAGMA user_version", [], |r| r.get(0)))
+            .unwrap();
+        assert_eq!(v, SCHEMA_VERSION);
+        let mode: String = s
+            .with(|c| c.query_row("PRAGMA journal_mode", [], |r| r.get(0)))
+            .unwrap();
+        assert_eq!(mode, "wal");
+        let sync: i64 = s
+            .with(|c| c.query_row("PRAGMA synchronous", [], |r| r.get(0)))
+            .unwrap();
+        assert_eq!(sync, 2, "synchronous = FULL");
+        drop(s);
+        Store::open_in(&dir.path().join("state")).unwrap();
+    }
+
+    #[test]
+    fn garbage_file_is_reported_as_damaged() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(DB_FILE);
+        std::fs::write(&path, vec![0x5a; 8192]).unwrap();
+        let e = Store::open(&path).unwrap_err();
+        assert!(matches!(e, StoreError::Corrupt { .. }), "{e:?}");
+        assert!(e.to_string().contains("the database is damaged"), "{e}");
+        // Nothing was overwritten: the evidence is still there.
+        assert_eq!(std::fs::read(&path).unwrap(), vec![0x5a; 8192]);
+    }
+
+    #[test]
+    fn a_database_from_a_newer_build_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(DB_FILE);
+        let c = rusqlite::Connection::open(&path).unwrap();
+        c.pragma_update(None, "user_version", 99).unwrap();
+        drop(c);
+        let e = Store::open(&path).unwrap_err().to_string();
+        assert!(e.ends_with(&format!("schema version 99 is newer than this build knows ({SCHEMA_VERSION}); run a newer nuni")), "{e}");
+    }
+}
