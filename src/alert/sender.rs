@@ -537,7 +537,7 @@ mod tests {
         assert_eq!(p.backoff(1, 0.0), Duration::from_millis(500));
         assert_eq!(
             p.backoff(1, 0.999_999),
-            Duration::from_millis(999) + Duration::from_nanos(999_999)
+            Duration::from_nanos(999_999_500)
         );
         assert_eq!(p.backoff(2, 0.0), Duration::from_secs(1));
         assert_eq!(p.backoff(4, 0.5), Duration::from_secs(6));
@@ -555,7 +555,7 @@ mod tests {
         );
         assert_eq!(
             p.next_delay(9, 0.0, Some(Duration::from_secs(1))),
-            Duration::from_secs(150)
+            Duration::from_secs(128)
         );
         assert_eq!(
             p.next_delay(1, 0.0, Some(Duration::from_secs(86_400))),
