@@ -39,6 +39,15 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     // promised (see ARCHITECTURE.md, "When the outbox is broken").
     let store = Store::open_in(&opts.state_dir)?;
     info!(database = %store.path().display(), "outbox ready");
+    let closed = store
+        .call(|c| records::close_dangling(c, chrono::Utc::now()))
+        .await?;
+    if closed > 0 {
+        warn!(
+            episodes = closed,
+            "closed episodes left open by the previous run"
+        );
+    }
     let targets = Target::from_config(&opts.config.alerts, &opts.secrets.webhooks)?;
     if targets.is_empty() {
         warn!(

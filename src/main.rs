@@ -99,7 +99,10 @@ impl DbArgs {
         };
         let path = dir.join(nuni::store::DB_FILE);
         if !path.exists() {
-            anyhow::bail!("no database at {} (has the daemon run? see --state-dir)", path.display());
+            anyhow::bail!(
+                "no database at {} (has the daemon run? see --state-dir)",
+                path.display()
+            );
         }
         Ok(Store::open_read_only(&path)?)
     }
@@ -147,11 +150,18 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                     // typo fails the service start instead of the first alert.
                     let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
                     let dir = cfg.daemon.state_dir();
-                    (cfg, secrets, format!("config {}", path.display()), dir, Vec::new())
+                    (
+                        cfg,
+                        secrets,
+                        format!("config {}", path.display()),
+                        dir,
+                        Vec::new(),
+                    )
                 }
                 None => {
                     // The demo keeps its outbox apart from any real one.
-                    let dir = std::env::temp_dir().join(format!("nuni-demo-{}", std::process::id()));
+                    let dir =
+                        std::env::temp_dir().join(format!("nuni-demo-{}", std::process::id()));
                     (
                         Config::default(),
                         Default::default(),

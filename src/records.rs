@@ -69,6 +69,18 @@ pub fn apply(c: &mut rusqlite::Connection, r: &Record) -> rusqlite::Result<()> {
     tx.commit()
 }
 
+/// Closes episodes a previous process left open (it died or was stopped
+/// mid-episode): one that had alerted counts as alerted; any other as
+/// interrupted. Returns how many were closed.
+pub fn close_dangling(c: &mut rusqlite::Connection, now: DateTime<Utc>) -> rusqlite::Result<usize> {
+    c.execute(
+        "UPDATE episodes SET ended_ms = ?1, ended_by = 'restart',
+                outcome = COALESCE(outcome, CASE WHEN alert_id IS NOT NULL THEN 'alerted' ELSE 'interrupted' END)
+         WHERE ended_ms IS NULL",
+        [now.timestamp_millis()],
+    )
+}
+
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Night {
     /// The evening's date: a night runs from noon to noon, local time.
@@ -78,6 +90,8 @@ pub struct Night {
     pub stood_down: u32,
     pub alerted: u32,
     pub duplicates_suppressed: u32,
+    /// Cut short by a restart before they could end.
+    pub interrupted: u32,
     /// Episodes still running when the report was made.
     pub open: u32,
     pub median_response_ms: Option<u64>,
@@ -143,7 +157,8 @@ pub fn report<Tz: TimeZone>(
             Some(Ok(Outcome::StoodDown)) => n.stood_down += 1,
             Some(Ok(Outcome::Alerted)) => n.alerted += 1,
             Some(Ok(Outcome::DuplicateSuppressed)) => n.duplicates_suppressed += 1,
-            _ => n.open += 1,
+            Some(Err(_)) => n.interrupted += 1,
+            None => n.open += 1,
         }
         if let Some(s) = source {
             *n.responses_by_source.entry(s).or_default() += 1;
@@ -227,4 +242,122 @@ pub fn parse_since<Tz: TimeZone>(
     Err(format!(
         "--since {s:?}: expected a date (2026-12-01), an RFC 3339 time, or 7d / 12h"
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{Action, Controller, ControllerConfig, Event, Now, ResponseSource};
+    use crate::cue::{CuePath, DistressCue};
+    use std::time::Duration;
+
+    /// Runs the real controller through a night and stores what it records.
+    fn night(store: &Store, start: DateTime<Utc>) {
+        let at = |s: f64| Now {
+            mono: Duration::from_secs_f64(s),
+            wall: start + chrono::Duration::milliseconds((s * 1000.0) as i64),
+        };
+        let mut c = Controller::new(ControllerConfig::default(), at(0.0), 10);
+        let cue = |cue, path| Event::Cue { cue, path };
+        let script = [
+            (0.0, cue(DistressCue::Staggering, CuePath::Pose)),
+            (
+                4.0,
+                Event::Response {
+                    source: ResponseSource::Button,
+                },
+            ),
+            (100.0, cue(DistressCue::Headache, CuePath::Rgb)),
+            (
+                115.0,
+                Event::Response {
+                    source: ResponseSource::Waving,
+                },
+            ),
+            (200.0, cue(DistressCue::PossibleCollapse, CuePath::Pose)),
+            (230.0, Event::CaregiverAck),
+            (300.0, cue(DistressCue::Staggering, CuePath::Pose)),
+        ];
+        let mut actions = Vec::new();
+        for (t, ev) in script {
+            while let Some(d) = c.next_deadline() {
+                if d.as_secs_f64() >= t {
+                    break;
+                }
+                actions.extend(c.handle(at(d.as_secs_f64()), Event::DeadlineReached));
+            }
+            actions.extend(c.handle(at(t), ev));
+        }
+        for a in actions {
+            if let Action::Record { record } = a {
+                store.with(|conn| apply(conn, &record)).unwrap();
+            }
+        }
+    }
+
+    #[test]
+    fn a_night_of_episodes_is_summarised() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_in(dir.path()).unwrap();
+        let start = Utc.with_ymd_and_hms(2026, 12, 13, 2, 0, 0).unwrap();
+        night(&store, start);
+        let nights = report(&store, None, &Utc).unwrap();
+        assert_eq!(nights.len(), 1);
+        let n = &nights[0];
+        // 02:00 on the 13th belongs to the night of the 12th.
+        assert_eq!(n.night, NaiveDate::from_ymd_opt(2026, 12, 12).unwrap());
+        assert_eq!((n.episodes, n.stood_down, n.alerted, n.open), (4, 2, 1, 1));
+        // Answers 4 s after the first question, and 115 - 110.5 = 4.5 s
+        // after the second: median of the two.
+        assert_eq!(n.median_response_ms, Some(4_250));
+        assert_eq!(n.by_cue["staggering"], 2);
+        assert_eq!(n.by_path["rgb"], 1);
+        assert_eq!(n.responses_by_source["waving"], 1);
+        let text = render(&nights);
+        assert!(text.contains("2026-12-12"), "{text}");
+        assert!(text.contains("4.2 s"), "{text}");
+
+        // The open episode is closed as interrupted by the next start.
+        assert_eq!(store.with(|c| close_dangling(c, start)).unwrap(), 1);
+        let n = &report(&store, None, &Utc).unwrap()[0];
+        assert_eq!((n.open, n.interrupted), (0, 1));
+
+        // Every state change was kept, in order, for the episode timeline.
+        let kinds: Vec<String> = store
+            .with(|c| {
+                c.prepare("SELECT kind FROM episode_events WHERE episode_id = 12 ORDER BY seq")?
+                    .query_map([], |r| r.get(0))?
+                    .collect()
+            })
+            .unwrap();
+        assert_eq!(kinds.first().map(String::as_str), Some("episode_started"));
+        assert!(kinds.contains(&"alert_published".to_owned()), "{kinds:?}");
+        assert_eq!(kinds.last().map(String::as_str), Some("episode_ended"));
+    }
+
+    #[test]
+    fn since_accepts_dates_times_and_relative_spans() {
+        let now = Utc.with_ymd_and_hms(2026, 12, 13, 12, 0, 0).unwrap();
+        assert_eq!(
+            parse_since("7d", now, &Utc).unwrap(),
+            now - chrono::Duration::days(7)
+        );
+        assert_eq!(
+            parse_since("12h", now, &Utc).unwrap(),
+            now - chrono::Duration::hours(12)
+        );
+        assert_eq!(
+            parse_since("2026-12-01", now, &Utc).unwrap(),
+            Utc.with_ymd_and_hms(2026, 12, 1, 0, 0, 0).unwrap()
+        );
+        assert_eq!(
+            parse_since("2026-12-01T03:00:00Z", now, &Utc).unwrap(),
+            Utc.with_ymd_and_hms(2026, 12, 1, 3, 0, 0).unwrap()
+        );
+        assert!(
+            parse_since("last tuesday", now, &Utc)
+                .unwrap_err()
+                .contains("expected a date")
+        );
+    }
 }

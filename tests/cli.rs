@@ -129,7 +129,10 @@ fn a_bad_events_script_is_refused_with_its_line() {
     let cfg = write(
         dir.path(),
         "nuni.toml",
-        &format!("[daemon]\nstate_dir = \"{}\"\n", dir.path().join("state").display()),
+        &format!(
+            "[daemon]\nstate_dir = \"{}\"\n",
+            dir.path().join("state").display()
+        ),
     );
     let ev = write(
         dir.path(),
@@ -166,7 +169,10 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     let cfg = write(
         dir.path(),
         "nuni.toml",
-        &format!("[daemon]\nstate_dir = \"{}\"\n", dir.path().join("state").display()),
+        &format!(
+            "[daemon]\nstate_dir = \"{}\"\n",
+            dir.path().join("state").display()
+        ),
     );
     let ev = write(
         dir.path(),

@@ -275,6 +275,18 @@ impl Outbox {
         })
     }
 
+    /// Makes every pending delivery due now. Called once when the sender
+    /// starts: no attempt can be in flight in a process that just started,
+    /// so a lease left by a killed process must not delay the retry.
+    pub fn resume_all(&self, now: DateTime<Utc>) -> Result<usize, StoreError> {
+        self.store.with(move |c| {
+            c.execute(
+                "UPDATE deliveries SET next_ms = MIN(next_ms, ?1) WHERE state = 'pending'",
+                [ms(now)],
+            )
+        })
+    }
+
     /// Pushes a delivery's due time past an attempt in flight, so it is not
     /// picked again meanwhile; if the process dies mid-attempt, the lease
     /// simply runs out and the attempt is repeated (same `webhook-id`).

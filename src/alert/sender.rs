@@ -312,7 +312,9 @@ pub async fn deliver_unpersisted(target: Target, alert_id: String, body: String,
                 error!(alert_id = %due.alert_id, target = %target.name, error = %error, "unpersisted alert refused");
                 return;
             }
-            Verdict::Retry { retry_after, error, .. } => {
+            Verdict::Retry {
+                retry_after, error, ..
+            } => {
                 if started.elapsed() > policy.max_age {
                     error!(alert_id = %due.alert_id, target = %target.name, error = %error, "unpersisted alert expired");
                     return;
@@ -535,10 +537,7 @@ mod tests {
     fn backoff_doubles_to_the_cap_with_equal_jitter() {
         let p = policy();
         assert_eq!(p.backoff(1, 0.0), Duration::from_millis(500));
-        assert_eq!(
-            p.backoff(1, 0.999_999),
-            Duration::from_nanos(999_999_500)
-        );
+        assert_eq!(p.backoff(1, 0.999_999), Duration::from_nanos(999_999_500));
         assert_eq!(p.backoff(2, 0.0), Duration::from_secs(1));
         assert_eq!(p.backoff(4, 0.5), Duration::from_secs(6));
         assert_eq!(p.backoff(9, 0.0), Duration::from_secs(128));

@@ -11,7 +11,7 @@ pub mod secret;
 use crate::controller::{ControllerConfig, Prompts, Timings};
 use locate::SpanIndex;
 use secret::{Secret, SecretSource};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -21,7 +21,7 @@ use std::time::Duration;
 /// configuration is wrong", distinct from a crash.
 pub const EXIT_CONFIG: i32 = 78;
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub daemon: Daemon,
@@ -34,7 +34,7 @@ pub struct Config {
 }
 
 /// Identity and storage of this device.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Daemon {
     /// Empty: `$STATE_DIRECTORY` (set by systemd) or `/var/lib/nuni`.
@@ -67,7 +67,7 @@ impl Daemon {
 }
 
 /// SPEC §3: the pose path's thresholds.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Perception {
     pub keypoint_min_confidence: f64,
@@ -92,7 +92,7 @@ impl Default for Perception {
 }
 
 /// SPEC §5: the controller's timings, in seconds.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Controller {
     pub ask_s: f64,
@@ -119,7 +119,7 @@ impl Default for Controller {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum CameraBackend {
     /// A fixed camera: behaviours are logged, not performed.
@@ -129,7 +129,7 @@ pub enum CameraBackend {
     Onvif,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Camera {
     pub backend: CameraBackend,
@@ -138,7 +138,7 @@ pub struct Camera {
     pub password: Option<SecretSource>,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Api {
     pub listen: String,
@@ -154,7 +154,7 @@ impl Default for Api {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Alerts {
     pub timeout_s: f64,
@@ -176,7 +176,7 @@ impl Default for Alerts {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum WebhookKind {
     /// A JSON POST signed per the Standard Webhooks specification.
@@ -186,7 +186,7 @@ pub enum WebhookKind {
     Ntfy,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Webhook {
     pub name: String,

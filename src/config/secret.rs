@@ -25,6 +25,13 @@ impl fmt::Debug for SecretSource {
     }
 }
 
+/// Serialised as where it comes from, so dumping a config never leaks one.
+impl serde::Serialize for SecretSource {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.describe())
+    }
+}
+
 impl SecretSource {
     /// Where it comes from, never what it is.
     pub fn describe(&self) -> String {

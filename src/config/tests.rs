@@ -15,7 +15,15 @@ fn the_shipped_config_toml_is_exactly_the_default() {
     // And every key it documents is a key the parser knows: dropping a
     // field from the struct would make this file fail, not silently pass.
     let doc: toml::Table = toml::from_str(text).unwrap();
-    for section in ["perception", "controller", "prompts", "camera", "api"] {
+    for section in [
+        "daemon",
+        "perception",
+        "controller",
+        "prompts",
+        "camera",
+        "api",
+        "alerts",
+    ] {
         assert!(
             doc.contains_key(section),
             "{section} missing from config.toml"

@@ -1,0 +1,469 @@
+//! The alert sender against real HTTP receivers on 127.0.0.1, with the
+//! scheduling clock in the test's hand: every retry time is asserted, and
+//! time moves only when the test moves it.
+
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use chrono::{DateTime, TimeZone, Utc};
+use nuni::alert::sender::{Counters, Policy, Sender, Target};
+use nuni::alert::sign::WebhookKey;
+use nuni::alert::{self, Delivery, DeliveryState, Outbox};
+use nuni::clock::{Clock, ManualClock};
+use nuni::config::WebhookKind;
+use nuni::controller::{Alert, EpisodeId, PromptKind, PromptShown};
+use nuni::cue::{CuePath, DistressCue};
+use nuni::store::Store;
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::Notify;
+use tokio_util::sync::CancellationToken;
+
+const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
+
+#[derive(Clone, Copy)]
+enum Reply {
+    Status(u16),
+    RetryAfter(u16, u64),
+    Hang,
+}
+
+#[derive(Debug, Clone)]
+struct Hit {
+    headers: HeaderMap,
+    body: String,
+}
+
+#[derive(Clone)]
+struct Receiver {
+    addr: SocketAddr,
+    hits: Arc<Mutex<Vec<Hit>>>,
+}
+
+type Script = Arc<dyn Fn(usize) -> Reply + Send + Sync>;
+
+async fn hook(
+    State((hits, script)): State<(Arc<Mutex<Vec<Hit>>>, Script)>,
+    headers: HeaderMap,
+    body: String,
+) -> Response {
+    let n = {
+        let mut h = hits.lock().unwrap();
+        h.push(Hit { headers, body });
+        h.len() - 1
+    };
+    match script(n) {
+        Reply::Status(s) => StatusCode::from_u16(s).unwrap().into_response(),
+        Reply::RetryAfter(s, secs) => (
+            StatusCode::from_u16(s).unwrap(),
+            [("retry-after", secs.to_string())],
+        )
+            .into_response(),
+        Reply::Hang => std::future::pending().await,
+    }
+}
+
+impl Receiver {
+    async fn start_on(
+        addr: SocketAddr,
+        script: impl Fn(usize) -> Reply + Send + Sync + 'static,
+    ) -> Receiver {
+        let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let hits = Arc::new(Mutex::new(Vec::new()));
+        let script: Script = Arc::new(script);
+        let app = axum::Router::new()
+            .route("/hook", axum::routing::post(hook))
+            .with_state((hits.clone(), script));
+        tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+        Receiver { addr, hits }
+    }
+
+    async fn start(script: impl Fn(usize) -> Reply + Send + Sync + 'static) -> Receiver {
+        Receiver::start_on("127.0.0.1:0".parse().unwrap(), script).await
+    }
+
+    fn url(&self) -> String {
+        format!("http://{}/hook", self.addr)
+    }
+
+    fn hits(&self) -> Vec<Hit> {
+        self.hits.lock().unwrap().clone()
+    }
+}
+
+fn t0() -> DateTime<Utc> {
+    Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap()
+}
+
+fn alert(id: u64) -> Alert {
+    Alert {
+        alert_id: format!("nuni-ep{id}"),
+        episode_id: EpisodeId(id),
+        label: Alert::LABEL.into(),
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Pose,
+        cue_at: t0() - chrono::Duration::seconds(21),
+        alert_at: t0(),
+        prompts: vec![
+            PromptShown {
+                prompt: PromptKind::Ask1,
+                at: t0() - chrono::Duration::seconds(21),
+            },
+            PromptShown {
+                prompt: PromptKind::Ask2,
+                at: t0() - chrono::Duration::milliseconds(10_500),
+            },
+        ],
+    }
+}
+
+fn policy() -> Policy {
+    Policy {
+        timeout: Duration::from_millis(500),
+        initial: Duration::from_secs(1),
+        max: Duration::from_secs(300),
+        max_age: Duration::from_secs(86_400),
+    }
+}
+
+struct Rig {
+    outbox: Outbox,
+    clock: ManualClock,
+    wake: Arc<Notify>,
+    counters: Arc<Counters>,
+    stop: CancellationToken,
+    _dir: tempfile::TempDir,
+}
+
+impl Rig {
+    fn new(targets: &[(&str, String)], policy: Policy) -> Rig {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_in(dir.path()).unwrap();
+        let outbox = Outbox::new(store);
+        let clock = ManualClock::new(t0());
+        let wake = Arc::new(Notify::new());
+        let counters = Arc::new(Counters::default());
+        let stop = CancellationToken::new();
+        let targets = targets
+            .iter()
+            .map(|(name, url)| Target {
+                name: (*name).into(),
+                kind: WebhookKind::Standard,
+                url: url.parse().unwrap(),
+                key: Some(WebhookKey::parse(SECRET).unwrap()),
+                token: None,
+            })
+            .collect();
+        tokio::spawn(
+            Sender {
+                outbox: outbox.clone(),
+                targets,
+                policy,
+                clock: Arc::new(clock.clone()),
+                wake: wake.clone(),
+                counters: counters.clone(),
+            }
+            .run(stop.clone()),
+        );
+        Rig {
+            outbox,
+            clock,
+            wake,
+            counters,
+            stop,
+            _dir: dir,
+        }
+    }
+
+    /// What the daemon's dispatcher does with a published alert.
+    fn publish(&self, a: &Alert, targets: &[&str]) -> String {
+        let body = alert::body(a, "nuni-test", "bedroom");
+        let names: Vec<String> = targets.iter().map(|s| s.to_string()).collect();
+        assert!(
+            self.outbox
+                .commit(a, &body, &names, self.clock.now())
+                .unwrap()
+        );
+        self.wake.notify_one();
+        body
+    }
+
+    fn delivery(&self, target: &str) -> Delivery {
+        let all = self.outbox.recent(10).unwrap();
+        all.iter()
+            .flat_map(|a| a.deliveries.iter())
+            .find(|d| d.target == target)
+            .cloned()
+            .unwrap()
+    }
+
+    /// Waits (real time, bounded) until the sender has done what `f` wants.
+    async fn until(&self, what: &str, target: &str, f: impl Fn(&Delivery) -> bool) -> Delivery {
+        for _ in 0..1_000 {
+            let d = self.delivery(target);
+            if f(&d) {
+                return d;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        panic!("timed out waiting for {what}: {:?}", self.delivery(target));
+    }
+
+    fn advance_to(&self, t: DateTime<Utc>) {
+        self.clock.set(t.max(self.clock.now()));
+    }
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
+}
+
+fn verify(hit: &Hit) -> (String, i64) {
+    let id = hit.headers["webhook-id"].to_str().unwrap().to_owned();
+    let ts: i64 = hit.headers["webhook-timestamp"]
+        .to_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let sig = hit.headers["webhook-signature"].to_str().unwrap();
+    assert!(
+        WebhookKey::parse(SECRET)
+            .unwrap()
+            .verify(&id, ts, hit.body.as_bytes(), sig),
+        "bad signature on {hit:?}"
+    );
+    assert_eq!(hit.headers["content-type"], "application/json");
+    (id, ts)
+}
+
+fn within(got: DateTime<Utc>, from: DateTime<Utc>, lo_ms: i64, hi_ms: i64) {
+    let d = (got - from).num_milliseconds();
+    assert!(
+        (lo_ms..=hi_ms).contains(&d),
+        "retry after {d} ms, expected {lo_ms}..={hi_ms}"
+    );
+}
+
+#[tokio::test]
+async fn a_receiver_that_is_down_gets_the_alert_once_it_is_back() {
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let url = format!("http://{addr}/hook");
+    let rig = Rig::new(&[("family", url)], policy());
+    let body = rig.publish(&alert(1), &["family"]);
+    let d = rig
+        .until("a failed attempt", "family", |d| d.attempts == 1)
+        .await;
+    assert_eq!(d.state, DeliveryState::Pending);
+    assert!(
+        d.last_error
+            .as_deref()
+            .unwrap()
+            .starts_with("cannot connect"),
+        "{d:?}"
+    );
+    assert_eq!(d.last_status, None);
+    // First retry: 1 s with equal jitter, so between 0.5 s and 1 s.
+    within(d.next_attempt, t0(), 500, 1_000);
+
+    let rx = Receiver::start_on(addr, |_| Reply::Status(204)).await;
+    rig.advance_to(d.next_attempt);
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!((d.attempts, d.last_status), (2, Some(204)));
+    let hits = rx.hits();
+    assert_eq!(hits.len(), 1);
+    let (id, ts) = verify(&hits[0]);
+    assert_eq!(id, "nuni-ep1");
+    assert_eq!(
+        ts,
+        d.next_attempt.timestamp(),
+        "signed with the attempt's time"
+    );
+    assert_eq!(hits[0].body, body, "the stored body is what is sent");
+    let v: serde_json::Value = serde_json::from_str(&hits[0].body).unwrap();
+    assert_eq!(v["type"], "nuni.alert.unresolved_distress");
+    assert_eq!(v["data"]["label"], "unresolved_distress");
+    assert_eq!(v["data"]["cue"], "possible_collapse");
+    assert_eq!(v["data"]["path"], "pose");
+    assert_eq!(v["data"]["room"], "bedroom");
+    assert_eq!(v["data"]["cue_at"], "2026-12-13T02:59:39Z");
+    assert_eq!(v["data"]["prompts"][1]["prompt"], "ask2");
+    assert_eq!(rig.counters.delivered.load(Ordering::Relaxed), 1);
+    assert_eq!(rig.outbox.backlog().unwrap(), 0);
+}
+
+#[tokio::test]
+async fn server_errors_are_retried_with_doubling_backoff_and_the_same_id() {
+    let rx = Receiver::start(|n| {
+        if n < 3 {
+            Reply::Status(500)
+        } else {
+            Reply::Status(200)
+        }
+    })
+    .await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(2), &["family"]);
+    let mut last = t0();
+    for (i, base_ms) in [(1u32, 1_000i64), (2, 2_000), (3, 4_000)] {
+        let d = rig.until("a 500", "family", |d| d.attempts == i).await;
+        assert_eq!(d.last_status, Some(500));
+        assert_eq!(d.last_error.as_deref(), Some("HTTP 500"));
+        within(d.next_attempt, last, base_ms / 2, base_ms);
+        last = d.next_attempt;
+        rig.advance_to(d.next_attempt);
+    }
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.attempts, 4);
+    let hits = rx.hits();
+    assert_eq!(hits.len(), 4);
+    let stamps: Vec<(String, i64)> = hits.iter().map(verify).collect();
+    assert!(stamps.iter().all(|(id, _)| id == "nuni-ep2"), "{stamps:?}");
+    assert!(stamps.windows(2).all(|w| w[0].1 <= w[1].1));
+    assert_eq!(rig.counters.retries.load(Ordering::Relaxed), 3);
+}
+
+#[tokio::test]
+async fn too_many_requests_waits_for_retry_after() {
+    let rx = Receiver::start(|n| {
+        if n == 0 {
+            Reply::RetryAfter(429, 120)
+        } else {
+            Reply::Status(202)
+        }
+    })
+    .await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(3), &["family"]);
+    let d = rig.until("a 429", "family", |d| d.attempts == 1).await;
+    assert_eq!(d.last_status, Some(429));
+    assert_eq!(d.next_attempt, t0() + chrono::Duration::seconds(120));
+    // Half-way there and poked: still not due.
+    rig.advance_to(t0() + chrono::Duration::seconds(60));
+    rig.wake.notify_one();
+    rig.advance_to(d.next_attempt);
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.last_status, Some(202));
+    assert_eq!(d.last_attempt, Some(t0() + chrono::Duration::seconds(120)));
+    assert_eq!(rx.hits().len(), 2);
+}
+
+#[tokio::test]
+async fn a_hanging_receiver_times_out_and_is_retried() {
+    let rx = Receiver::start(|n| {
+        if n == 0 {
+            Reply::Hang
+        } else {
+            Reply::Status(200)
+        }
+    })
+    .await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(4), &["family"]);
+    let d = rig.until("a timeout", "family", |d| d.attempts == 1).await;
+    assert_eq!(d.state, DeliveryState::Pending);
+    assert!(
+        d.last_error.as_deref().unwrap().starts_with("timed out"),
+        "{d:?}"
+    );
+    rig.advance_to(d.next_attempt);
+    rig.until("delivery", "family", |d| {
+        d.state == DeliveryState::Delivered
+    })
+    .await;
+    assert_eq!(rx.hits().len(), 2);
+}
+
+#[tokio::test]
+async fn a_client_error_is_a_permanent_failure_kept_in_the_database() {
+    let rx = Receiver::start(|_| Reply::Status(400)).await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(5), &["family"]);
+    let d = rig
+        .until("a refusal", "family", |d| d.state == DeliveryState::Failed)
+        .await;
+    assert_eq!((d.attempts, d.last_status), (1, Some(400)));
+    assert_eq!(rig.counters.failed.load(Ordering::Relaxed), 1);
+    // A day later, poked: nothing more is sent.
+    rig.advance_to(t0() + chrono::Duration::days(1));
+    rig.wake.notify_one();
+    tokio::task::yield_now().await;
+    assert_eq!(rig.delivery("family").state, DeliveryState::Failed);
+    assert_eq!(rx.hits().len(), 1);
+    let text = alert::render(&rig.outbox.recent(5).unwrap());
+    assert!(
+        text.contains("family           failed    attempts 1, last HTTP 400, HTTP 400"),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn an_alert_older_than_max_age_expires() {
+    let rx = Receiver::start(|_| Reply::Status(503)).await;
+    let mut p = policy();
+    p.max_age = Duration::from_secs(10);
+    let rig = Rig::new(&[("family", rx.url())], p);
+    rig.publish(&alert(6), &["family"]);
+    rig.until("a 503", "family", |d| d.attempts == 1).await;
+    rig.advance_to(t0() + chrono::Duration::seconds(11));
+    let d = rig
+        .until("expiry", "family", |d| d.state == DeliveryState::Expired)
+        .await;
+    assert_eq!(d.attempts, 1);
+    assert_eq!(
+        d.last_error.as_deref(),
+        Some("not delivered within alerts.max_age_s")
+    );
+    assert_eq!(rig.counters.expired.load(Ordering::Relaxed), 1);
+}
+
+#[tokio::test]
+async fn one_dead_target_does_not_hold_up_another() {
+    let ok = Receiver::start(|_| Reply::Status(200)).await;
+    let hang = Receiver::start(|_| Reply::Hang).await;
+    let rig = Rig::new(&[("nurse", hang.url()), ("family", ok.url())], policy());
+    rig.publish(&alert(7), &["nurse", "family"]);
+    rig.until("delivery", "family", |d| {
+        d.state == DeliveryState::Delivered
+    })
+    .await;
+    assert_eq!(ok.hits().len(), 1);
+    assert_eq!(rig.delivery("nurse").state, DeliveryState::Pending);
+}
+
+#[tokio::test]
+async fn committing_the_same_alert_twice_sends_it_once() {
+    let rx = Receiver::start(|_| Reply::Status(200)).await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(8), &["family"]);
+    let body = alert::body(&alert(8), "nuni-test", "bedroom");
+    assert!(
+        !rig.outbox
+            .commit(&alert(8), &body, &["family".into()], rig.clock.now())
+            .unwrap()
+    );
+    rig.until("delivery", "family", |d| {
+        d.state == DeliveryState::Delivered
+    })
+    .await;
+    assert_eq!(rx.hits().len(), 1);
+}

@@ -1,0 +1,169 @@
+//! Delivery checked by an independent implementation (the PyPI
+//! `standardwebhooks` package) and crash safety with real processes.
+
+mod common;
+
+use common::*;
+use nuni::alert::sender::{self, Policy, Sender, Target, Verdict};
+use nuni::alert::sign::WebhookKey;
+use nuni::alert::{DeliveryState, Due, Outbox};
+use nuni::config::WebhookKind;
+use nuni::store::Store;
+use std::time::Duration;
+
+fn target(url: &str, secret: &str) -> Target {
+    Target {
+        name: "family".into(),
+        kind: WebhookKind::Standard,
+        url: url.parse().unwrap(),
+        key: Some(WebhookKey::parse(secret).unwrap()),
+        token: None,
+    }
+}
+
+#[tokio::test]
+async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
+    let rx = PyReceiver::start(0, SECRET);
+    let policy = Policy {
+        timeout: Duration::from_secs(5),
+        initial: Duration::from_secs(1),
+        max: Duration::from_secs(1),
+        max_age: Duration::from_secs(60),
+    };
+    let client = Sender::client(&policy);
+    let now = chrono::Utc::now();
+    let due = Due {
+        alert_id: "nuni-ep42".into(),
+        target: "family".into(),
+        attempts: 0,
+        created: now,
+        decided: now,
+        body: r#"{"type":"nuni.alert.unresolved_distress","data":{"cue":"headache"}}"#.into(),
+    };
+    let v = sender::send(&client, &target(&rx.url(), SECRET), &due, now).await;
+    assert_eq!(v, Verdict::Delivered(204));
+    let line = rx.lines.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert_eq!(line["ok"], true, "{line}");
+    assert_eq!(line["id"], "nuni-ep42");
+    assert_eq!(line["body"], due.body);
+
+    // Signed with another key: the receiver must refuse, and 400 is final.
+    let other = "whsec_AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA";
+    let v = sender::send(&client, &target(&rx.url(), other), &due, now).await;
+    assert!(
+        matches!(
+            v,
+            Verdict::Refused {
+                status: Some(400),
+                ..
+            }
+        ),
+        "{v:?}"
+    );
+    let line = rx.lines.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert_eq!(line["ok"], false, "{line}");
+}
+
+fn delivery(state_dir: &std::path::Path) -> Option<nuni::alert::Delivery> {
+    let path = state_dir.join(nuni::store::DB_FILE);
+    let store = Store::open_read_only(&path).ok()?;
+    Outbox::new(store).recent(1).ok()?.pop()?.deliveries.pop()
+}
+
+/// The daemon decides to alert while the receiver is down, is killed with
+/// SIGKILL, and is started again: the receiver gets that alert exactly once,
+/// with the webhook-id the first process stored.
+#[test]
+fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    let port = free_port();
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\nroom = \"bedroom 2\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+             [alerts]\nretry_initial_s = 0.2\nretry_max_s = 0.4\n\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{port}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
+            state.display()
+        ),
+    )
+    .unwrap();
+    let events = dir.path().join("ev.jsonl");
+    std::fs::write(
+        &events,
+        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"possible_collapse\", \"path\": \"pose\"}\n",
+    )
+    .unwrap();
+
+    let mut first = nuni()
+        .args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--events",
+            events.to_str().unwrap(),
+        ])
+        .env("NUNI_TEST_WHSEC", SECRET)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let failed = eventually("a failed first attempt", || {
+        delivery(&state).filter(|d| d.attempts >= 1)
+    });
+    assert_eq!(failed.state, DeliveryState::Pending);
+    assert!(
+        failed
+            .last_error
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("cannot connect"),
+        "{failed:?}"
+    );
+    first.kill().unwrap(); // SIGKILL: no chance to clean up
+    first.wait().unwrap();
+
+    let rx = PyReceiver::start(port, SECRET);
+    let mut second = nuni()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .env("NUNI_TEST_WHSEC", SECRET)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let got = rx
+        .lines
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the alert never arrived");
+    eventually("delivered state", || {
+        delivery(&state).filter(|d| d.state == DeliveryState::Delivered)
+    });
+    sigterm(&second);
+    assert_eq!(second.wait().unwrap().code(), Some(0));
+
+    assert_eq!(got["ok"], true, "{got}");
+    assert_eq!(got["id"], serde_json::json!(failed.alert_id));
+    let body: serde_json::Value = serde_json::from_str(got["body"].as_str().unwrap()).unwrap();
+    assert_eq!(body["data"]["cue"], "possible_collapse");
+    assert_eq!(body["data"]["room"], "bedroom 2");
+    assert_eq!(rx.lines.try_iter().count(), 0, "delivered more than once");
+
+    let out = nuni()
+        .args(["alerts", "--state-dir", state.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains(&failed.alert_id) && text.contains("delivered"),
+        "{text}"
+    );
+
+    // The first process died mid-episode; the second closed it on start.
+    let out = nuni()
+        .args(["report", "--json", "--state-dir", state.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let nights: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(nights[0]["episodes"], 1, "{nights}");
+    assert_eq!(nights[0]["alerted"], 1, "{nights}");
+    assert_eq!(nights[0]["by_cue"]["possible_collapse"], 1, "{nights}");
+}
