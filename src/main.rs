@@ -174,13 +174,18 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             if let Some(path) = events {
                 events_script = script::load(&path)?;
             }
-            runtime()?.block_on(daemon::run(daemon::RunOptions {
+            let demo_dir = config.is_none().then(|| state_dir.clone());
+            let result = runtime()?.block_on(daemon::run(daemon::RunOptions {
                 config: cfg,
                 secrets,
                 state_dir,
                 script: events_script,
                 mode,
-            }))?;
+            }));
+            if let Some(dir) = demo_dir {
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            result?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Alerts { db, limit, json } => {

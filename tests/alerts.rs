@@ -467,3 +467,40 @@ async fn committing_the_same_alert_twice_sends_it_once() {
     .await;
     assert_eq!(rx.hits().len(), 1);
 }
+
+#[tokio::test]
+async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
+    let rx = Receiver::start(|_| Reply::Status(200)).await;
+    let target = Target {
+        name: "phone".into(),
+        kind: WebhookKind::Ntfy,
+        url: rx.url().parse().unwrap(),
+        key: None,
+        token: Some(
+            nuni::config::secret::SecretSource::Value("tk_abc".into())
+                .resolve(None)
+                .unwrap(),
+        ),
+    };
+    let a = alert(9);
+    let due = alert::Due {
+        alert_id: a.alert_id.clone(),
+        target: "phone".into(),
+        attempts: 0,
+        created: t0(),
+        decided: t0(),
+        body: alert::body(&a, "nuni-test", "bedroom"),
+    };
+    let v = nuni::alert::sender::send(&Sender::client(&policy()), &target, &due, t0()).await;
+    assert_eq!(v, nuni::alert::sender::Verdict::Delivered(200));
+    let hit = &rx.hits()[0];
+    assert_eq!(hit.headers["title"], "Nuni (bedroom): no answer");
+    assert_eq!(hit.headers["priority"], "urgent");
+    assert_eq!(hit.headers["authorization"], "Bearer tk_abc");
+    assert!(
+        hit.body
+            .starts_with("nuni-test asked twice after seeing possible collapse (pose path)"),
+        "{}",
+        hit.body
+    );
+}
