@@ -1,6 +1,7 @@
 //! Nuni: a question-first bedside monitor. See ARCHITECTURE.md for the map.
 
 pub mod alert;
+pub mod backoff;
 pub mod clock;
 pub mod config;
 pub mod controller;
@@ -9,5 +10,6 @@ pub mod daemon;
 pub mod logging;
 pub mod records;
 pub mod script;
+pub mod source;
 pub mod store;
 pub mod trials;

@@ -6,6 +6,7 @@
 //! is real.
 
 use super::sign::WebhookKey;
+use crate::backoff::Backoff;
 use super::{AttemptRecord, DeliveryState, Due, Outbox};
 use crate::clock::SharedClock;
 use crate::config::secret::Secret;
@@ -45,14 +46,13 @@ impl Policy {
         }
     }
 
-    /// The wait after the `attempts`-th failed attempt: `initial` doubling
-    /// up to `max`, with "equal jitter" (a uniformly random half), so that
-    /// several devices behind one flaky receiver do not retry in lockstep.
-    /// `jitter` is in `[0, 1)`.
+    /// The wait after the `attempts`-th failed attempt (see [`Backoff`]).
     pub fn backoff(&self, attempts: u32, jitter: f64) -> Duration {
-        let exp = attempts.saturating_sub(1).min(30);
-        let base = self.initial.saturating_mul(1 << exp).min(self.max);
-        base / 2 + base.mul_f64(jitter.clamp(0.0, 1.0) / 2.0)
+        Backoff {
+            initial: self.initial,
+            max: self.max,
+        }
+        .delay(attempts, jitter)
     }
 
     /// The next attempt after a retryable failure: the backoff, or the

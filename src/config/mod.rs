@@ -25,6 +25,7 @@ pub const EXIT_CONFIG: i32 = 78;
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub daemon: Daemon,
+    pub source: Source,
     pub perception: Perception,
     pub controller: Controller,
     pub prompts: Prompts,
@@ -62,6 +63,51 @@ impl Daemon {
         match std::env::var("STATE_DIRECTORY") {
             Ok(dirs) if !dirs.is_empty() => PathBuf::from(dirs.split(':').next().unwrap_or(&dirs)),
             _ => PathBuf::from("/var/lib/nuni"),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RtspTransport {
+    #[default]
+    Tcp,
+    Udp,
+}
+
+/// The camera stream (or file) perception watches.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Source {
+    pub url: String,
+    pub password: Option<SecretSource>,
+    pub transport: RtspTransport,
+    pub io_timeout_s: f64,
+    pub watchdog_s: f64,
+    pub max_width: u32,
+    pub max_height: u32,
+    pub pace: bool,
+    pub decode_threads: u32,
+    pub reconnect_initial_s: f64,
+    pub reconnect_max_s: f64,
+    pub healthy_after_s: f64,
+}
+
+impl Default for Source {
+    fn default() -> Self {
+        Source {
+            url: String::new(),
+            password: None,
+            transport: RtspTransport::Tcp,
+            io_timeout_s: 5.0,
+            watchdog_s: 5.0,
+            max_width: 0,
+            max_height: 0,
+            pace: true,
+            decode_threads: 1,
+            reconnect_initial_s: 0.5,
+            reconnect_max_s: 10.0,
+            healthy_after_s: 30.0,
         }
     }
 }
@@ -240,6 +286,7 @@ impl fmt::Display for ConfigError {
 #[derive(Debug, Clone, Default)]
 pub struct Secrets {
     pub camera_password: Option<Secret>,
+    pub source_password: Option<Secret>,
     pub api_token: Option<Secret>,
     /// In the order of `alerts.webhook`; `None` where none is configured.
     pub webhooks: Vec<Option<Secret>>,
@@ -370,6 +417,38 @@ impl Config {
             );
         }
 
+        let src = &self.source;
+        v.seconds("source.io_timeout_s", src.io_timeout_s, 300.0);
+        v.seconds("source.watchdog_s", src.watchdog_s, 300.0);
+        v.seconds("source.reconnect_initial_s", src.reconnect_initial_s, 300.0);
+        v.seconds("source.reconnect_max_s", src.reconnect_max_s, 3_600.0);
+        if src.reconnect_max_s < src.reconnect_initial_s {
+            v.problem("source.reconnect_max_s", "must be >= source.reconnect_initial_s");
+        }
+        v.seconds("source.healthy_after_s", src.healthy_after_s, 86_400.0);
+        for (key, x) in [("source.max_width", src.max_width), ("source.max_height", src.max_height)] {
+            if x != 0 && !(16..=8192).contains(&x) {
+                v.problem(key, "must be 0 (the stream's own size) or between 16 and 8192");
+            }
+        }
+        v.int_range("source.decode_threads", src.decode_threads, 0, 16);
+        if src.password.is_some() && src.url.is_empty() {
+            v.problem("source.password", "is set but source.url is empty");
+        }
+        if src.url.contains("://") && !src.url.starts_with("file:") {
+            match reqwest::Url::parse(&src.url) {
+                Err(e) => v.problem("source.url", &format!("is not a URL: {e}")),
+                Ok(u) if u.password().is_some() => v.problem(
+                    "source.url",
+                    "must not contain the password; use source.password = { file = ... } or { env = ... }",
+                ),
+                Ok(u) if src.password.is_some() && u.username().is_empty() => {
+                    v.problem("source.url", "names no user for source.password (rtsp://USER@host/stream2)")
+                }
+                Ok(_) => {}
+            }
+        }
+
         let a = &self.alerts;
         v.seconds("alerts.timeout_s", a.timeout_s, 300.0);
         v.seconds("alerts.retry_initial_s", a.retry_initial_s, 3_600.0);
@@ -478,6 +557,11 @@ impl Config {
             .token
             .as_ref()
             .and_then(|s| get("api.token".into(), s, any));
+        let source_password = self
+            .source
+            .password
+            .as_ref()
+            .and_then(|s| get("source.password".into(), s, any));
         let webhooks = self
             .alerts
             .webhook
@@ -496,6 +580,7 @@ impl Config {
         if problems.is_empty() {
             Ok(Secrets {
                 camera_password,
+                source_password,
                 api_token,
                 webhooks,
             })

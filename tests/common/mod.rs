@@ -103,9 +103,85 @@ impl Drop for PyReceiver {
 }
 
 pub fn sigterm(child: &Child) {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
+    signal(child, "-TERM");
+}
+
+pub fn signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap();
     assert!(ok.success());
+}
+
+/// Makes (once per test binary) a test video with FFmpeg's CLI:
+/// `testsrc` at 640x360, 15 fps, one keyframe a second.
+pub fn test_video(name: &str, codec: &str, seconds: u32) -> PathBuf {
+    // Tests run in parallel threads: one maker at a time.
+    static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = MAKING.lock().unwrap_or_else(|p| p.into_inner());
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    if path.exists() {
+        return path;
+    }
+    let tmp = path.with_extension(format!("{}.part.mp4", std::process::id()));
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "lavfi", "-i"])
+        .arg(format!("testsrc=size=640x360:rate=15:duration={seconds}"))
+        .args(["-c:v", codec, "-preset", "ultrafast", "-g", "15", "-pix_fmt", "yuv420p"])
+        .arg(&tmp)
+        .status()
+        .expect("ffmpeg not found: run scripts/setup");
+    assert!(status.success(), "ffmpeg could not make {name}");
+    std::fs::rename(&tmp, &path).unwrap();
+    path
+}
+
+/// GStreamer's RTSP server (tests/support/rtsp_server.py) as a child.
+pub struct RtspServer {
+    child: Child,
+    pub port: u16,
+}
+
+impl RtspServer {
+    pub fn start(video: &Path, port: u16, auth: Option<(&str, &str)>) -> RtspServer {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rtsp_server.py");
+        // Debian's interpreter: it has the `gi` bindings.
+        let mut cmd = Command::new("/usr/bin/python3");
+        cmd.arg(script).arg(video).arg(port.to_string()).arg("/stream2");
+        if let Some((u, p)) = auth {
+            cmd.args([u, p]);
+        }
+        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+        let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
+        let first = out.next().expect("RTSP server said nothing").unwrap();
+        let port = first.strip_prefix("listening ").expect(&first).parse().unwrap();
+        RtspServer { child, port }
+    }
+
+    pub fn url(&self, user: Option<&str>) -> String {
+        match user {
+            Some(u) => format!("rtsp://{u}@127.0.0.1:{}/stream2", self.port),
+            None => format!("rtsp://127.0.0.1:{}/stream2", self.port),
+        }
+    }
+
+    /// SIGSTOP: the connection stays open but nothing more arrives, like
+    /// a camera that froze.
+    pub fn freeze(&self) {
+        signal(&self.child, "-STOP");
+    }
+
+    pub fn thaw(&self) {
+        signal(&self.child, "-CONT");
+    }
+
+    pub fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for RtspServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }

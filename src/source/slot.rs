@@ -1,0 +1,155 @@
+//! The newest-only hand-over between the decoding thread and perception.
+//! A slow consumer always gets the most recent frame and never a backlog:
+//! publishing over a frame nobody took counts it as dropped.
+
+use super::Frame;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(Default)]
+struct Inner {
+    latest: Option<Arc<Frame>>,
+    /// Whether `latest` has been handed out.
+    taken: bool,
+    closed: bool,
+}
+
+#[derive(Default)]
+pub struct Slot {
+    inner: Mutex<Inner>,
+    ready: Condvar,
+    notify: tokio::sync::Notify,
+    dropped: AtomicU64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RecvError {
+    #[error("the source has ended")]
+    Closed,
+    #[error("no frame within the timeout")]
+    Timeout,
+}
+
+impl Slot {
+    pub fn new() -> Arc<Slot> {
+        Arc::new(Slot::default())
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Replaces the frame on offer. Never blocks on the consumer.
+    pub fn publish(&self, frame: Frame) {
+        let mut g = self.lock();
+        if g.latest.is_some() && !g.taken {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        g.latest = Some(Arc::new(frame));
+        g.taken = false;
+        drop(g);
+        self.ready.notify_all();
+        self.notify.notify_waiters();
+        self.notify.notify_one();
+    }
+
+    /// No more frames will come; waiting consumers return `Closed`.
+    pub fn close(&self) {
+        self.lock().closed = true;
+        self.ready.notify_all();
+        self.notify.notify_waiters();
+        self.notify.notify_one();
+    }
+
+    /// Frames published over one that was never taken.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    fn try_take(&self, g: &mut Inner) -> Option<Result<Arc<Frame>, RecvError>> {
+        if !g.taken {
+            if let Some(f) = &g.latest {
+                g.taken = true;
+                return Some(Ok(f.clone()));
+            }
+        }
+        g.closed.then_some(Err(RecvError::Closed))
+    }
+
+    /// Waits (blocking the thread) for a frame newer than the last one
+    /// taken. For perception's inference thread.
+    pub fn recv_blocking(&self, timeout: Duration) -> Result<Arc<Frame>, RecvError> {
+        let end = Instant::now() + timeout;
+        let mut g = self.lock();
+        loop {
+            if let Some(r) = self.try_take(&mut g) {
+                return r;
+            }
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(RecvError::Timeout);
+            }
+            g = self.ready.wait_timeout(g, left).unwrap_or_else(|p| p.into_inner()).0;
+        }
+    }
+
+    /// Waits (asynchronously) for a frame newer than the last one taken.
+    pub async fn recv(&self) -> Result<Arc<Frame>, RecvError> {
+        loop {
+            let notified = self.notify.notified();
+            if let Some(r) = self.try_take(&mut self.lock()) {
+                return r;
+            }
+            notified.await;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(seq: u64) -> Frame {
+        Frame {
+            seq,
+            captured: Instant::now(),
+            pts: None,
+            width: 2,
+            height: 1,
+            rgb: vec![0; 6],
+        }
+    }
+
+    #[test]
+    fn a_slow_consumer_gets_only_the_newest_and_drops_are_counted() {
+        let slot = Slot::new();
+        for s in 1..=5 {
+            slot.publish(frame(s));
+        }
+        assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap().seq, 5);
+        assert_eq!(slot.dropped(), 4);
+        // Nothing newer yet.
+        assert_eq!(slot.recv_blocking(Duration::from_millis(1)).unwrap_err(), RecvError::Timeout);
+        slot.publish(frame(6));
+        assert_eq!(slot.dropped(), 4, "5 was taken, so replacing it drops nothing");
+        slot.close();
+        assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap().seq, 6, "the last frame is still delivered");
+        assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap_err(), RecvError::Closed);
+    }
+
+    #[tokio::test]
+    async fn async_consumers_are_woken_by_publish_and_close() {
+        let slot = Slot::new();
+        let s2 = slot.clone();
+        let waiter = tokio::spawn(async move { s2.recv().await.map(|f| f.seq) });
+        tokio::task::yield_now().await;
+        slot.publish(frame(7));
+        assert_eq!(waiter.await.unwrap(), Ok(7));
+        let s3 = slot.clone();
+        let waiter = tokio::spawn(async move { s3.recv().await.map(|f| f.seq) });
+        tokio::task::yield_now().await;
+        slot.close();
+        assert_eq!(waiter.await.unwrap(), Err(RecvError::Closed));
+    }
+}

@@ -1,0 +1,269 @@
+//! The FFmpeg source against a real RTSP server (GStreamer's, on
+//! 127.0.0.1) and real files: no mock of FFmpeg anywhere.
+
+mod common;
+
+use common::*;
+use nuni::source::{Cause, RecvError, Settings, Source, SourceError};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+fn video() -> std::path::PathBuf {
+    test_video("testsrc-640x360-h264-40s.mp4", "libx264", 40)
+}
+
+fn settings(url: &str) -> Settings {
+    let mut s = Settings::for_url(url);
+    s.io_timeout = Duration::from_secs(2);
+    s.watchdog = Duration::from_secs(2);
+    s
+}
+
+fn take(src: &Source, n: usize) -> Vec<std::sync::Arc<nuni::source::Frame>> {
+    let slot = src.frames();
+    (0..n)
+        .map(|_| slot.recv_blocking(Duration::from_secs(20)).expect("no frame"))
+        .collect()
+}
+
+#[test]
+fn rtsp_frames_arrive_at_size_with_increasing_sequence_and_time() {
+    let server = RtspServer::start(&video(), 0, None);
+    let src = Source::spawn(settings(&server.url(None))).unwrap();
+    let frames = take(&src, 20);
+    for f in &frames {
+        assert_eq!((f.width, f.height), (640, 360));
+        assert_eq!(f.rgb.len(), 640 * 360 * 3);
+    }
+    assert!(frames.windows(2).all(|w| w[1].seq > w[0].seq));
+    assert!(frames.windows(2).all(|w| w[1].captured >= w[0].captured));
+    let pts: Vec<_> = frames.iter().filter_map(|f| f.pts).collect();
+    assert!(pts.windows(2).all(|w| w[1] >= w[0]), "{pts:?}");
+    // testsrc is colourful: real pixels, not a zeroed buffer.
+    let distinct: std::collections::HashSet<&[u8]> = frames[10].rgb.chunks(3).collect();
+    assert!(distinct.len() > 50, "only {} colours", distinct.len());
+    let stats = src.stats();
+    assert!(stats.connected.load(Ordering::Relaxed));
+    assert!(stats.last_frame_age().unwrap() < Duration::from_secs(5));
+    assert!(stats.frames_decoded.load(Ordering::Relaxed) >= 20);
+    src.stop().unwrap();
+}
+
+#[test]
+fn frames_are_scaled_down_keeping_the_aspect_ratio() {
+    let mut s = settings(video().to_str().unwrap());
+    s.max_width = 320;
+    s.pace = false;
+    let src = Source::spawn(s).unwrap();
+    let f = &take(&src, 1)[0];
+    assert_eq!((f.width, f.height, f.rgb.len()), (320, 180, 320 * 180 * 3));
+}
+
+#[test]
+fn killed_server_is_reconnected_and_frames_resume() {
+    let server = RtspServer::start(&video(), 0, None);
+    let port = server.port;
+    let mut s = settings(&server.url(None));
+    s.reconnect.initial = Duration::from_millis(250);
+    s.reconnect.max = Duration::from_secs(1);
+    let src = Source::spawn(s).unwrap();
+    let before = take(&src, 5).last().unwrap().seq;
+    server.kill();
+    let stats = src.stats();
+    eventually("the outage to be noticed", || (!stats.connected.load(Ordering::Relaxed)).then_some(()));
+    assert!(stats.last_cause().is_some());
+    let server = RtspServer::start(&video(), port, None);
+    let back = Instant::now();
+    let slot = src.frames();
+    let after = loop {
+        let f = slot.recv_blocking(Duration::from_secs(20)).expect("frames never resumed");
+        if f.captured > back {
+            break f;
+        }
+    };
+    let gap = after.captured - back;
+    eprintln!("frames resumed {:.0} ms after the server was back", gap.as_secs_f64() * 1000.0);
+    assert!(gap < Duration::from_secs(3), "gap {gap:?}");
+    assert!(after.seq > before);
+    assert!(stats.reconnects.load(Ordering::Relaxed) >= 1);
+    assert!(stats.connected.load(Ordering::Relaxed));
+    assert_eq!(stats.last_cause(), None);
+    drop(server);
+}
+
+#[test]
+fn wrong_credentials_are_classified_and_retried_with_backoff() {
+    let server = RtspServer::start(&video(), 0, Some(("admin", "right")));
+    let mut s = settings(&server.url(Some("admin")));
+    s.password = Some("wrong".into());
+    let src = Source::spawn(s).unwrap();
+    let stats = src.stats();
+    eventually("a classified failure", || stats.last_cause());
+    assert_eq!(stats.last_cause(), Some(Cause::AuthenticationFailed));
+    let t = Instant::now();
+    let a0 = stats.connect_attempts.load(Ordering::Relaxed);
+    std::thread::sleep(Duration::from_secs(5));
+    let attempts = stats.connect_attempts.load(Ordering::Relaxed) - a0;
+    // 0.5 s doubling with jitter: a handful in 5 s, never a busy loop.
+    assert!((1..=6).contains(&attempts), "{attempts} attempts in {:?}", t.elapsed());
+    assert!(!src.is_finished(), "a live source never gives up");
+    assert_eq!(src.frames().recv_blocking(Duration::ZERO).unwrap_err(), RecvError::Timeout);
+
+    // The right password works, and is never shown.
+    let mut s = settings(&server.url(Some("admin")));
+    s.password = Some("right".into());
+    let ok = Source::spawn(s).unwrap();
+    take(&ok, 2);
+}
+
+#[test]
+fn a_wrong_path_is_stream_not_found() {
+    let server = RtspServer::start(&video(), 0, None);
+    let url = format!("rtsp://127.0.0.1:{}/nope", server.port);
+    let src = Source::spawn(settings(&url)).unwrap();
+    let stats = src.stats();
+    assert_eq!(eventually("a classified failure", || stats.last_cause()), Cause::StreamNotFound);
+}
+
+#[test]
+fn nothing_listening_is_connection_refused() {
+    let url = format!("rtsp://127.0.0.1:{}/stream2", free_port());
+    let src = Source::spawn(settings(&url)).unwrap();
+    let stats = src.stats();
+    assert_eq!(eventually("a classified failure", || stats.last_cause()), Cause::ConnectionRefused);
+}
+
+#[test]
+fn a_slow_consumer_only_ever_sees_newer_frames() {
+    let server = RtspServer::start(&video(), 0, None);
+    let src = Source::spawn(settings(&server.url(None))).unwrap();
+    let slot = src.frames();
+    let mut seqs = Vec::new();
+    for _ in 0..6 {
+        seqs.push(slot.recv_blocking(Duration::from_secs(20)).unwrap().seq);
+        std::thread::sleep(Duration::from_millis(300)); // a slow model
+    }
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
+    assert!(seqs.windows(2).any(|w| w[1] > w[0] + 1), "no frame was skipped: {seqs:?}");
+    assert!(src.dropped() > 0);
+}
+
+#[test]
+fn a_stop_abandons_a_read_that_would_block() {
+    // A server that accepts and then says nothing, with a long I/O timeout:
+    // only the interrupt callback can get the thread out.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("rtsp://{}/stream2", listener.local_addr().unwrap());
+    let mut s = settings(&url);
+    s.io_timeout = Duration::from_secs(60);
+    s.watchdog = Duration::from_secs(60);
+    let src = Source::spawn(s).unwrap();
+    let (_conn, _) = listener.accept().unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let t = Instant::now();
+    src.stop().unwrap();
+    assert!(t.elapsed() < Duration::from_secs(2), "stop took {:?}", t.elapsed());
+}
+
+#[test]
+fn the_watchdog_reopens_a_stream_that_goes_silent() {
+    let server = RtspServer::start(&video(), 0, None);
+    let mut s = settings(&server.url(None));
+    s.io_timeout = Duration::from_secs(3);
+    s.watchdog = Duration::from_millis(800);
+    s.reconnect.initial = Duration::from_millis(200);
+    s.reconnect.max = Duration::from_millis(400);
+    let src = Source::spawn(s).unwrap();
+    take(&src, 3);
+    // The camera freezes: the TCP connection stays up, nothing arrives.
+    server.freeze();
+    let stats = src.stats();
+    eventually("the watchdog", || (!stats.connected.load(Ordering::Relaxed)).then_some(()));
+    assert_eq!(stats.last_cause(), Some(Cause::Timeout));
+    server.thaw();
+    let t = Instant::now();
+    let slot = src.frames();
+    loop {
+        let f = slot.recv_blocking(Duration::from_secs(20)).expect("frames never resumed");
+        if f.captured > t {
+            break;
+        }
+    }
+    assert!(stats.connected.load(Ordering::Relaxed));
+}
+
+#[test]
+fn files_end_cleanly_fast_or_paced() {
+    let path = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
+    let mut s = settings(path.to_str().unwrap());
+    s.pace = false;
+    let src = Source::spawn(s).unwrap();
+    let slot = src.frames();
+    let mut last = 0;
+    while let Ok(f) = slot.recv_blocking(Duration::from_secs(20)) {
+        last = f.seq;
+    }
+    assert!(last > 0);
+    assert_eq!(src.stats().frames_decoded.load(Ordering::Relaxed), 30);
+    src.join().unwrap();
+
+    // Paced: 15 frames at 15 fps cannot come out faster than ~1 s.
+    let mut s = settings(path.to_str().unwrap());
+    s.pace = true;
+    let t = Instant::now();
+    let src = Source::spawn(s).unwrap();
+    let frames = take(&src, 16);
+    assert!(t.elapsed() >= Duration::from_millis(900), "{:?}", t.elapsed());
+    assert_eq!(frames.last().unwrap().seq, 16);
+}
+
+#[test]
+fn h265_decodes_too() {
+    let path = test_video("testsrc-640x360-h265-1s.mp4", "libx265", 1);
+    let mut s = settings(path.to_str().unwrap());
+    s.pace = false;
+    let src = Source::spawn(s).unwrap();
+    let f = &take(&src, 1)[0];
+    assert_eq!((f.width, f.height), (640, 360));
+}
+
+#[test]
+fn garbage_and_truncated_files_give_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.mp4");
+    std::fs::write(&junk, (0..200_000u32).map(|i| (i * 31 % 256) as u8).collect::<Vec<_>>()).unwrap();
+    let src = Source::spawn(settings(junk.to_str().unwrap())).unwrap();
+    match src.join() {
+        Err(SourceError::Failed { cause: Cause::DecodeError(_), url }) => assert!(url.ends_with("junk.mp4")),
+        other => panic!("{other:?}"),
+    }
+
+    let whole = std::fs::read(video()).unwrap();
+    let cut = dir.path().join("cut.mp4");
+    std::fs::write(&cut, &whole[..whole.len() / 3]).unwrap();
+    let mut s = settings(cut.to_str().unwrap());
+    s.pace = false;
+    let src = Source::spawn(s).unwrap();
+    // The moov atom sits at the end of an ffmpeg MP4: cut, nothing decodes.
+    let err = src.join().unwrap_err().to_string();
+    assert!(err.contains("cut.mp4: decode error"), "{err}");
+}
+
+#[test]
+fn passwords_never_appear_in_errors() {
+    let url = format!("rtsp://admin@127.0.0.1:{}/stream2", free_port());
+    let mut s = settings(&url);
+    s.password = Some("hunter2-secret".into());
+    let err = nuni::source::probe(&s).unwrap_err().to_string();
+    assert!(err.contains("rtsp://admin@127.0.0.1"), "{err}");
+    assert!(!err.contains("hunter2"), "{err}");
+}
+
+#[test]
+fn probe_describes_the_stream() {
+    let server = RtspServer::start(&video(), 0, None);
+    let p = nuni::source::probe(&settings(&server.url(None))).unwrap();
+    assert_eq!((p.codec.as_str(), p.width, p.height), ("h264", 640, 360));
+    assert_eq!(p.format, "rtsp");
+    assert!(p.first_frame_ms >= p.open_ms);
+}
