@@ -26,6 +26,8 @@ use tracing::{debug, error, info, warn};
 
 pub struct RunOptions {
     pub config: Config,
+    /// The camera stream, when one is configured.
+    pub source: Option<crate::source::Settings>,
     pub secrets: Secrets,
     pub state_dir: PathBuf,
     /// Events to replay from daemon start (the demo, or `--events`).
@@ -73,6 +75,20 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
 
     let shutdown = CancellationToken::new();
     spawn_signal_listener(shutdown.clone())?;
+
+    let source = match opts.source {
+        Some(settings) => {
+            let shown = crate::source::url::redact(&settings.url);
+            let src = crate::source::Source::spawn(settings)?;
+            info!(url = %shown, "camera source started");
+            let consumer = tokio::spawn(consume_frames(src.frames()));
+            Some((src, consumer))
+        }
+        None => {
+            info!("no camera source configured (source.url is empty)");
+            None
+        }
+    };
 
     let driver::Spawned {
         handle,
@@ -122,6 +138,13 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     dispatcher.await.context("dispatcher task failed")?;
     sender_stop.cancel();
     let _ = sender_task.await;
+    if let Some((src, consumer)) = source {
+        let stopped = tokio::task::spawn_blocking(move || src.stop()).await;
+        consumer.abort();
+        if let Ok(Err(e)) = stopped {
+            warn!(error = %e, "camera source had failed");
+        }
+    }
     info!(final_state = %controller.state(), "shutdown complete");
     Ok(())
 }
@@ -196,6 +219,23 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
             return;
         }
     }
+}
+
+/// Takes frames as fast as they come (newest only). Perception plugs in
+/// here; until then the daemon only proves the stream is alive.
+async fn consume_frames(slot: Arc<crate::source::Slot>) {
+    let mut first = true;
+    while let Ok(frame) = slot.recv().await {
+        if first {
+            info!(
+                width = frame.width,
+                height = frame.height,
+                "first camera frame"
+            );
+            first = false;
+        }
+    }
+    info!("camera source ended");
 }
 
 /// What the dispatcher hands actions to.

@@ -45,6 +45,20 @@ enum Command {
         #[arg(value_name = "PATH")]
         path: PathBuf,
     },
+    /// Open a camera stream (or file) once and say what it is: codec, size,
+    /// frame rate, time to the first frame.
+    ProbeSource {
+        /// rtsp://USER@HOST:554/stream2, a file, or any URL FFmpeg opens.
+        url: String,
+        /// Read the password for the URL's user from this environment variable.
+        #[arg(long, value_name = "VAR")]
+        password_env: Option<String>,
+        /// Read the password for the URL's user from this file.
+        #[arg(long, value_name = "PATH")]
+        password_file: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// List recent alerts and their delivery state per target.
     Alerts {
         #[command(flatten)]
@@ -143,7 +157,7 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run { config, events } => {
-            let (cfg, secrets, mode, state_dir, mut events_script) = match &config {
+            let (cfg, mut secrets, mode, state_dir, mut events_script) = match &config {
                 Some(path) => {
                     let cfg = Config::load(path)?;
                     // Secrets are checked at start, not at first use, so a
@@ -175,8 +189,16 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 events_script = script::load(&path)?;
             }
             let demo_dir = config.is_none().then(|| state_dir.clone());
+            let source = (!cfg.source.url.is_empty()).then(|| {
+                let pw = secrets
+                    .source_password
+                    .take()
+                    .map(|s| s.expose().to_owned());
+                nuni::source::Settings::from_config(&cfg.source, pw)
+            });
             let result = runtime()?.block_on(daemon::run(daemon::RunOptions {
                 config: cfg,
+                source,
                 secrets,
                 state_dir,
                 script: events_script,
@@ -186,6 +208,38 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 let _ = std::fs::remove_dir_all(dir);
             }
             result?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::ProbeSource {
+            url,
+            password_env,
+            password_file,
+            json,
+        } => {
+            use nuni::config::secret::SecretSource;
+            let pw = match (password_env, password_file) {
+                (Some(v), _) => Some(SecretSource::Env(v)),
+                (None, Some(f)) => Some(SecretSource::File(f)),
+                (None, None) => None,
+            }
+            .map(|s| s.resolve(None))
+            .transpose()?;
+            let mut settings = nuni::source::Settings::for_url(&url);
+            settings.password = pw.map(|p| p.expose().to_owned());
+            let p = nuni::source::probe(&settings)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&p)?);
+            } else {
+                println!("{}", p.url);
+                println!("  format       {}", p.format);
+                println!("  video        {} {}x{}", p.codec, p.width, p.height);
+                match p.fps {
+                    Some(f) => println!("  frame rate   {f:.2} fps"),
+                    None => println!("  frame rate   unknown"),
+                }
+                println!("  opened in    {:.0} ms", p.open_ms);
+                println!("  first frame  {:.0} ms after connecting", p.first_frame_ms);
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Alerts { db, limit, json } => {

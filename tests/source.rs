@@ -22,7 +22,10 @@ fn settings(url: &str) -> Settings {
 fn take(src: &Source, n: usize) -> Vec<std::sync::Arc<nuni::source::Frame>> {
     let slot = src.frames();
     (0..n)
-        .map(|_| slot.recv_blocking(Duration::from_secs(20)).expect("no frame"))
+        .map(|_| {
+            slot.recv_blocking(Duration::from_secs(20))
+                .expect("no frame")
+        })
         .collect()
 }
 
@@ -70,19 +73,26 @@ fn killed_server_is_reconnected_and_frames_resume() {
     let before = take(&src, 5).last().unwrap().seq;
     server.kill();
     let stats = src.stats();
-    eventually("the outage to be noticed", || (!stats.connected.load(Ordering::Relaxed)).then_some(()));
+    eventually("the outage to be noticed", || {
+        (!stats.connected.load(Ordering::Relaxed)).then_some(())
+    });
     assert!(stats.last_cause().is_some());
     let server = RtspServer::start(&video(), port, None);
     let back = Instant::now();
     let slot = src.frames();
     let after = loop {
-        let f = slot.recv_blocking(Duration::from_secs(20)).expect("frames never resumed");
+        let f = slot
+            .recv_blocking(Duration::from_secs(20))
+            .expect("frames never resumed");
         if f.captured > back {
             break f;
         }
     };
     let gap = after.captured - back;
-    eprintln!("frames resumed {:.0} ms after the server was back", gap.as_secs_f64() * 1000.0);
+    eprintln!(
+        "frames resumed {:.0} ms after the server was back",
+        gap.as_secs_f64() * 1000.0
+    );
     assert!(gap < Duration::from_secs(3), "gap {gap:?}");
     assert!(after.seq > before);
     assert!(stats.reconnects.load(Ordering::Relaxed) >= 1);
@@ -105,9 +115,16 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
     std::thread::sleep(Duration::from_secs(5));
     let attempts = stats.connect_attempts.load(Ordering::Relaxed) - a0;
     // 0.5 s doubling with jitter: a handful in 5 s, never a busy loop.
-    assert!((1..=6).contains(&attempts), "{attempts} attempts in {:?}", t.elapsed());
+    assert!(
+        (1..=6).contains(&attempts),
+        "{attempts} attempts in {:?}",
+        t.elapsed()
+    );
     assert!(!src.is_finished(), "a live source never gives up");
-    assert_eq!(src.frames().recv_blocking(Duration::ZERO).unwrap_err(), RecvError::Timeout);
+    assert_eq!(
+        src.frames().recv_blocking(Duration::ZERO).unwrap_err(),
+        RecvError::Timeout
+    );
 
     // The right password works, and is never shown.
     let mut s = settings(&server.url(Some("admin")));
@@ -122,7 +139,10 @@ fn a_wrong_path_is_stream_not_found() {
     let url = format!("rtsp://127.0.0.1:{}/nope", server.port);
     let src = Source::spawn(settings(&url)).unwrap();
     let stats = src.stats();
-    assert_eq!(eventually("a classified failure", || stats.last_cause()), Cause::StreamNotFound);
+    assert_eq!(
+        eventually("a classified failure", || stats.last_cause()),
+        Cause::StreamNotFound
+    );
 }
 
 #[test]
@@ -130,7 +150,10 @@ fn nothing_listening_is_connection_refused() {
     let url = format!("rtsp://127.0.0.1:{}/stream2", free_port());
     let src = Source::spawn(settings(&url)).unwrap();
     let stats = src.stats();
-    assert_eq!(eventually("a classified failure", || stats.last_cause()), Cause::ConnectionRefused);
+    assert_eq!(
+        eventually("a classified failure", || stats.last_cause()),
+        Cause::ConnectionRefused
+    );
 }
 
 #[test]
@@ -144,7 +167,10 @@ fn a_slow_consumer_only_ever_sees_newer_frames() {
         std::thread::sleep(Duration::from_millis(300)); // a slow model
     }
     assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
-    assert!(seqs.windows(2).any(|w| w[1] > w[0] + 1), "no frame was skipped: {seqs:?}");
+    assert!(
+        seqs.windows(2).any(|w| w[1] > w[0] + 1),
+        "no frame was skipped: {seqs:?}"
+    );
     assert!(src.dropped() > 0);
 }
 
@@ -162,7 +188,11 @@ fn a_stop_abandons_a_read_that_would_block() {
     std::thread::sleep(Duration::from_millis(200));
     let t = Instant::now();
     src.stop().unwrap();
-    assert!(t.elapsed() < Duration::from_secs(2), "stop took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_secs(2),
+        "stop took {:?}",
+        t.elapsed()
+    );
 }
 
 #[test]
@@ -178,13 +208,17 @@ fn the_watchdog_reopens_a_stream_that_goes_silent() {
     // The camera freezes: the TCP connection stays up, nothing arrives.
     server.freeze();
     let stats = src.stats();
-    eventually("the watchdog", || (!stats.connected.load(Ordering::Relaxed)).then_some(()));
+    eventually("the watchdog", || {
+        (!stats.connected.load(Ordering::Relaxed)).then_some(())
+    });
     assert_eq!(stats.last_cause(), Some(Cause::Timeout));
     server.thaw();
     let t = Instant::now();
     let slot = src.frames();
     loop {
-        let f = slot.recv_blocking(Duration::from_secs(20)).expect("frames never resumed");
+        let f = slot
+            .recv_blocking(Duration::from_secs(20))
+            .expect("frames never resumed");
         if f.captured > t {
             break;
         }
@@ -213,7 +247,11 @@ fn files_end_cleanly_fast_or_paced() {
     let t = Instant::now();
     let src = Source::spawn(s).unwrap();
     let frames = take(&src, 16);
-    assert!(t.elapsed() >= Duration::from_millis(900), "{:?}", t.elapsed());
+    assert!(
+        t.elapsed() >= Duration::from_millis(900),
+        "{:?}",
+        t.elapsed()
+    );
     assert_eq!(frames.last().unwrap().seq, 16);
 }
 
@@ -231,10 +269,19 @@ fn h265_decodes_too() {
 fn garbage_and_truncated_files_give_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let junk = dir.path().join("junk.mp4");
-    std::fs::write(&junk, (0..200_000u32).map(|i| (i * 31 % 256) as u8).collect::<Vec<_>>()).unwrap();
+    std::fs::write(
+        &junk,
+        (0..200_000u32)
+            .map(|i| (i * 31 % 256) as u8)
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
     let src = Source::spawn(settings(junk.to_str().unwrap())).unwrap();
     match src.join() {
-        Err(SourceError::Failed { cause: Cause::DecodeError(_), url }) => assert!(url.ends_with("junk.mp4")),
+        Err(SourceError::Failed {
+            cause: Cause::DecodeError(_),
+            url,
+        }) => assert!(url.ends_with("junk.mp4")),
         other => panic!("{other:?}"),
     }
 
@@ -266,4 +313,89 @@ fn probe_describes_the_stream() {
     assert_eq!((p.codec.as_str(), p.width, p.height), ("h264", 640, 360));
     assert_eq!(p.format, "rtsp");
     assert!(p.first_frame_ms >= p.open_ms);
+}
+
+#[test]
+fn probe_source_command_tells_an_installer_what_the_stream_is() {
+    let out = nuni()
+        .args(["probe-source", video().to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("video        h264 640x360"), "{text}");
+    assert!(text.contains("frame rate   15.00 fps"), "{text}");
+
+    let url = format!("rtsp://127.0.0.1:{}/stream2", free_port());
+    let out = nuni().args(["probe-source", &url]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("connection refused (is the camera on and the address right?)"),
+        "{err}"
+    );
+}
+
+/// With the wrong camera password the daemon says so, once, and keeps
+/// running (and retrying) until stopped.
+#[test]
+fn the_daemon_keeps_running_with_wrong_camera_credentials() {
+    use std::io::BufRead as _;
+    let server = RtspServer::start(&video(), 0, Some(("admin", "right")));
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npassword = {{ env = \"NUNI_TEST_RTSP_PW\" }}\n",
+            dir.path().join("state").display(),
+            server.url(Some("admin"))
+        ),
+    )
+    .unwrap();
+    let mut child = nuni()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .env("NUNI_TEST_RTSP_PW", "wrong-pw-xyz")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, lines) = std::sync::mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(l);
+        }
+    });
+    let lost = loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(20))
+            .expect("no outage reported");
+        if l.contains("camera stream lost") {
+            break l;
+        }
+    };
+    assert!(lost.contains("authentication failed"), "{lost}");
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(child.try_wait().unwrap().is_none(), "the daemon exited");
+    sigterm(&child);
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    let rest: Vec<String> = lines.try_iter().collect();
+    assert!(
+        !rest.iter().any(|l| l.contains("camera stream lost")),
+        "one line per outage: {rest:#?}"
+    );
+    assert!(
+        !rest
+            .iter()
+            .chain([&lost])
+            .any(|l| l.contains("wrong-pw-xyz"))
+    );
 }

@@ -6,8 +6,8 @@
 //! is real.
 
 use super::sign::WebhookKey;
-use crate::backoff::Backoff;
 use super::{AttemptRecord, DeliveryState, Due, Outbox};
+use crate::backoff::Backoff;
 use crate::clock::SharedClock;
 use crate::config::secret::Secret;
 use crate::config::{self, WebhookKind};

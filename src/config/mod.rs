@@ -423,12 +423,21 @@ impl Config {
         v.seconds("source.reconnect_initial_s", src.reconnect_initial_s, 300.0);
         v.seconds("source.reconnect_max_s", src.reconnect_max_s, 3_600.0);
         if src.reconnect_max_s < src.reconnect_initial_s {
-            v.problem("source.reconnect_max_s", "must be >= source.reconnect_initial_s");
+            v.problem(
+                "source.reconnect_max_s",
+                "must be >= source.reconnect_initial_s",
+            );
         }
         v.seconds("source.healthy_after_s", src.healthy_after_s, 86_400.0);
-        for (key, x) in [("source.max_width", src.max_width), ("source.max_height", src.max_height)] {
+        for (key, x) in [
+            ("source.max_width", src.max_width),
+            ("source.max_height", src.max_height),
+        ] {
             if x != 0 && !(16..=8192).contains(&x) {
-                v.problem(key, "must be 0 (the stream's own size) or between 16 and 8192");
+                v.problem(
+                    key,
+                    "must be 0 (the stream's own size) or between 16 and 8192",
+                );
             }
         }
         v.int_range("source.decode_threads", src.decode_threads, 0, 16);

@@ -113,12 +113,16 @@ pub enum Cause {
 impl std::fmt::Display for Cause {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Cause::ConnectionRefused => f.write_str("connection refused (is the camera on and the address right?)"),
-            Cause::Timeout => f.write_str("timed out (no data from the camera)"),
-            Cause::AuthenticationFailed => {
-                f.write_str("authentication failed (check the camera account's user name and password)")
+            Cause::ConnectionRefused => {
+                f.write_str("connection refused (is the camera on and the address right?)")
             }
-            Cause::StreamNotFound => f.write_str("stream not found (check the path, e.g. /stream2)"),
+            Cause::Timeout => f.write_str("timed out (no data from the camera)"),
+            Cause::AuthenticationFailed => f.write_str(
+                "authentication failed (check the camera account's user name and password)",
+            ),
+            Cause::StreamNotFound => {
+                f.write_str("stream not found (check the path, e.g. /stream2)")
+            }
             Cause::DecodeError(e) => write!(f, "decode error: {e}"),
             Cause::NoVideoStream => f.write_str("no video stream in the input"),
             Cause::EndOfStream => f.write_str("the stream ended"),
@@ -133,7 +137,9 @@ impl Cause {
         match e {
             _ if watchdog_fired => Cause::Timeout,
             E::Other { errno } if *errno == libc::ECONNREFUSED => Cause::ConnectionRefused,
-            E::Other { errno } if *errno == libc::ETIMEDOUT || *errno == libc::EAGAIN => Cause::Timeout,
+            E::Other { errno } if *errno == libc::ETIMEDOUT || *errno == libc::EAGAIN => {
+                Cause::Timeout
+            }
             E::Other { errno } if *errno == libc::ENOENT => Cause::StreamNotFound,
             E::HttpUnauthorized | E::HttpForbidden => Cause::AuthenticationFailed,
             E::HttpNotFound | E::StreamNotFound | E::ProtocolNotFound => Cause::StreamNotFound,
@@ -181,13 +187,20 @@ impl Stats {
     pub fn last_frame_age(&self) -> Option<Duration> {
         match self.last_frame_ns.load(Ordering::Relaxed) {
             0 => None,
-            ns => Some(self.epoch().elapsed().saturating_sub(Duration::from_nanos(ns))),
+            ns => Some(
+                self.epoch()
+                    .elapsed()
+                    .saturating_sub(Duration::from_nanos(ns)),
+            ),
         }
     }
 
     /// Why the stream last failed, if it did.
     pub fn last_cause(&self) -> Option<Cause> {
-        self.last_cause.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        self.last_cause
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     fn set_cause(&self, c: Option<Cause>) {
@@ -217,7 +230,8 @@ impl Source {
     pub fn spawn(settings: Settings) -> Result<Source, SourceError> {
         init_ffmpeg();
         // Fail early on a password that cannot go into this URL.
-        url::with_password(&settings.url, settings.password.as_deref()).map_err(SourceError::Password)?;
+        url::with_password(&settings.url, settings.password.as_deref())
+            .map_err(SourceError::Password)?;
         let slot = Slot::new();
         let stats = Arc::new(Stats::default());
         stats.epoch();
@@ -262,12 +276,16 @@ impl Source {
     /// for a file that could not be read.
     pub fn stop(mut self) -> Result<(), SourceError> {
         self.stop.store(true, Ordering::Relaxed);
-        self.thread.take().map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
+        self.thread
+            .take()
+            .map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
     }
 
     /// Waits for a file source to end by itself.
     pub fn join(mut self) -> Result<(), SourceError> {
-        self.thread.take().map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
+        self.thread
+            .take()
+            .map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
     }
 }
 
@@ -287,7 +305,11 @@ enum Ended {
     /// A file read to its end: leave cleanly.
     FileDone,
     /// Reconnect (live) or give up (file), for this cause.
-    Failed { cause: Cause, delivered: bool, up_for: Duration },
+    Failed {
+        cause: Cause,
+        delivered: bool,
+        up_for: Duration,
+    },
 }
 
 struct Worker {
@@ -338,7 +360,9 @@ impl Worker {
                             warn!(url = %shown, cause = %cause, "camera stream still down, now: {cause}");
                             outage = outage.map(|(t, _)| (t, cause));
                         }
-                        Some(_) => debug!(url = %shown, cause = %cause, failures, "reconnect failed"),
+                        Some(_) => {
+                            debug!(url = %shown, cause = %cause, failures, "reconnect failed")
+                        }
                     }
                     self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
                     let wait = self.settings.reconnect.delay(failures, fastrand::f64());
@@ -376,7 +400,10 @@ impl Worker {
             // FFmpeg >= 5 calls the RTSP socket I/O timeout `timeout` (µs).
             o.set("timeout", &self.settings.io_timeout.as_micros().to_string());
         } else if !url::is_file(&self.settings.url) {
-            o.set("rw_timeout", &self.settings.io_timeout.as_micros().to_string());
+            o.set(
+                "rw_timeout",
+                &self.settings.io_timeout.as_micros().to_string(),
+            );
         }
         if url::is_file(&self.settings.url) {
             o.set("fflags", "discardcorrupt");
@@ -390,16 +417,17 @@ impl Worker {
 
     fn connect_and_decode(&mut self, outage: &mut Option<(Instant, Cause)>, shown: &str) -> Ended {
         let started = Instant::now();
-        let full_url = match url::with_password(&self.settings.url, self.settings.password.as_deref()) {
-            Ok(u) => u,
-            Err(e) => {
-                return Ended::Failed {
-                    cause: Cause::Other(e),
-                    delivered: false,
-                    up_for: Duration::ZERO,
-                };
-            }
-        };
+        let full_url =
+            match url::with_password(&self.settings.url, self.settings.password.as_deref()) {
+                Ok(u) => u,
+                Err(e) => {
+                    return Ended::Failed {
+                        cause: Cause::Other(e),
+                        delivered: false,
+                        up_for: Duration::ZERO,
+                    };
+                }
+            };
         // The interrupt callback: shutdown, or the watchdog (no progress
         // for watchdog_s; before the first frame, the I/O timeout plus the
         // watchdog, so a slow DESCRIBE is not cut short).
@@ -427,7 +455,11 @@ impl Worker {
             delivered,
             up_for: started.elapsed(),
         };
-        let mut input = match ff::format::input_with_interrupt_and_dictionary(&full_url, interrupt, self.options()) {
+        let mut input = match ff::format::input_with_interrupt_and_dictionary(
+            &full_url,
+            interrupt,
+            self.options(),
+        ) {
             Ok(i) => i,
             Err(_) if self.stop.load(Ordering::Relaxed) => return Ended::Stopped,
             Err(e) => return fail(&e, &fired, false),
@@ -445,13 +477,17 @@ impl Worker {
             Ok(d) => d,
             Err(e) => return fail(&e, &fired, false),
         };
-        let mut scaler: Option<(ff::software::scaling::Context, (u32, u32, ff::format::Pixel))> = None;
+        let mut scaler: Option<(
+            ff::software::scaling::Context,
+            (u32, u32, ff::format::Pixel),
+        )> = None;
         let mut decoded = ff::frame::Video::empty();
         let mut rgb = ff::frame::Video::empty();
         let mut delivered = false;
         let pace = self.settings.pace && url::is_file(&self.settings.url);
         let mut pace_origin: Option<(Instant, Duration)> = None;
-        let mark = |p: &AtomicU64| p.store((base.elapsed().as_nanos() as u64).max(1), Ordering::Relaxed);
+        let mark =
+            |p: &AtomicU64| p.store((base.elapsed().as_nanos() as u64).max(1), Ordering::Relaxed);
 
         loop {
             let mut packet = ff::Packet::empty();
@@ -501,20 +537,25 @@ impl Worker {
                         Ok(s) => scaler = Some((s, (w, h, fmt))),
                         Err(e) => {
                             return Ended::Failed {
-                                cause: Cause::DecodeError(format!("cannot convert {fmt:?} {w}x{h} to RGB: {e}")),
+                                cause: Cause::DecodeError(format!(
+                                    "cannot convert {fmt:?} {w}x{h} to RGB: {e}"
+                                )),
                                 delivered,
                                 up_for: started.elapsed(),
                             };
                         }
                     }
                 }
-                let Some((sws, _)) = scaler.as_mut() else { continue };
+                let Some((sws, _)) = scaler.as_mut() else {
+                    continue;
+                };
                 if sws.run(&decoded, &mut rgb).is_err() {
                     self.stats.decode_errors.fetch_add(1, Ordering::Relaxed);
                     continue;
                 }
                 let pts = decoded.timestamp().map(|t| {
-                    let secs = t as f64 * f64::from(time_base.numerator()) / f64::from(time_base.denominator().max(1));
+                    let secs = t as f64 * f64::from(time_base.numerator())
+                        / f64::from(time_base.denominator().max(1));
                     Duration::from_secs_f64(secs.max(0.0))
                 });
                 if pace {
@@ -571,7 +612,10 @@ impl Worker {
     }
 }
 
-fn open_decoder(stream: &ff::format::stream::Stream<'_>, threads: usize) -> Result<ff::decoder::Video, ff::Error> {
+fn open_decoder(
+    stream: &ff::format::stream::Stream<'_>,
+    threads: usize,
+) -> Result<ff::decoder::Video, ff::Error> {
     let mut ctx = ff::codec::context::Context::from_parameters(stream.parameters())?;
     let mut threading = ff::threading::Config::kind(ff::threading::Type::Frame);
     threading.count = threads;
@@ -583,8 +627,16 @@ fn open_decoder(stream: &ff::format::stream::Stream<'_>, threads: usize) -> Resu
 /// Fits `w`x`h` inside the maximum (0 = no limit), keeping the aspect
 /// ratio, in even sizes (what swscale and most models like).
 pub fn fit(w: u32, h: u32, max_w: u32, max_h: u32) -> (u32, u32) {
-    let sx = if max_w == 0 { 1.0 } else { f64::from(max_w) / f64::from(w) };
-    let sy = if max_h == 0 { 1.0 } else { f64::from(max_h) / f64::from(h) };
+    let sx = if max_w == 0 {
+        1.0
+    } else {
+        f64::from(max_w) / f64::from(w)
+    };
+    let sy = if max_h == 0 {
+        1.0
+    } else {
+        f64::from(max_h) / f64::from(h)
+    };
     let s = sx.min(sy).min(1.0);
     if s >= 1.0 {
         return (w, h);
@@ -621,7 +673,8 @@ pub struct Probe {
 pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
     init_ffmpeg();
     let shown = url::redact(&settings.url);
-    let full = url::with_password(&settings.url, settings.password.as_deref()).map_err(SourceError::Password)?;
+    let full = url::with_password(&settings.url, settings.password.as_deref())
+        .map_err(SourceError::Password)?;
     let failed = |cause| SourceError::Failed {
         url: shown.clone(),
         cause,
@@ -648,12 +701,18 @@ pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
         .map_err(|e| failed(Cause::of(&e, fired.load(Ordering::Relaxed))))?;
     let open_ms = t0.elapsed().as_secs_f64() * 1000.0;
     let format = input.format().name().to_owned();
-    let stream = input.streams().best(ff::media::Type::Video).ok_or_else(|| failed(Cause::NoVideoStream))?;
+    let stream = input
+        .streams()
+        .best(ff::media::Type::Video)
+        .ok_or_else(|| failed(Cause::NoVideoStream))?;
     let index = stream.index();
     let rate = stream.avg_frame_rate();
     let fps = (rate.denominator() != 0 && rate.numerator() != 0).then(|| f64::from(rate));
     let mut decoder = open_decoder(&stream, 1).map_err(|e| failed(Cause::of(&e, false)))?;
-    let codec = decoder.codec().map(|c| c.name().to_owned()).unwrap_or_else(|| "?".into());
+    let codec = decoder
+        .codec()
+        .map(|c| c.name().to_owned())
+        .unwrap_or_else(|| "?".into());
     let mut frame = ff::frame::Video::empty();
     loop {
         let mut packet = ff::Packet::empty();
@@ -693,10 +752,28 @@ mod tests {
 
     #[test]
     fn causes_read_like_advice() {
-        assert_eq!(Cause::of(&ff::Error::HttpUnauthorized, false), Cause::AuthenticationFailed);
-        assert_eq!(Cause::of(&ff::Error::HttpNotFound, false), Cause::StreamNotFound);
-        assert_eq!(Cause::of(&ff::Error::Other { errno: libc::ECONNREFUSED }, false), Cause::ConnectionRefused);
+        assert_eq!(
+            Cause::of(&ff::Error::HttpUnauthorized, false),
+            Cause::AuthenticationFailed
+        );
+        assert_eq!(
+            Cause::of(&ff::Error::HttpNotFound, false),
+            Cause::StreamNotFound
+        );
+        assert_eq!(
+            Cause::of(
+                &ff::Error::Other {
+                    errno: libc::ECONNREFUSED
+                },
+                false
+            ),
+            Cause::ConnectionRefused
+        );
         assert_eq!(Cause::of(&ff::Error::Exit, true), Cause::Timeout);
-        assert!(Cause::AuthenticationFailed.to_string().contains("user name and password"));
+        assert!(
+            Cause::AuthenticationFailed
+                .to_string()
+                .contains("user name and password")
+        );
     }
 }

@@ -90,7 +90,11 @@ impl Slot {
             if left.is_zero() {
                 return Err(RecvError::Timeout);
             }
-            g = self.ready.wait_timeout(g, left).unwrap_or_else(|p| p.into_inner()).0;
+            g = self
+                .ready
+                .wait_timeout(g, left)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
     }
 
@@ -130,12 +134,26 @@ mod tests {
         assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap().seq, 5);
         assert_eq!(slot.dropped(), 4);
         // Nothing newer yet.
-        assert_eq!(slot.recv_blocking(Duration::from_millis(1)).unwrap_err(), RecvError::Timeout);
+        assert_eq!(
+            slot.recv_blocking(Duration::from_millis(1)).unwrap_err(),
+            RecvError::Timeout
+        );
         slot.publish(frame(6));
-        assert_eq!(slot.dropped(), 4, "5 was taken, so replacing it drops nothing");
+        assert_eq!(
+            slot.dropped(),
+            4,
+            "5 was taken, so replacing it drops nothing"
+        );
         slot.close();
-        assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap().seq, 6, "the last frame is still delivered");
-        assert_eq!(slot.recv_blocking(Duration::ZERO).unwrap_err(), RecvError::Closed);
+        assert_eq!(
+            slot.recv_blocking(Duration::ZERO).unwrap().seq,
+            6,
+            "the last frame is still delivered"
+        );
+        assert_eq!(
+            slot.recv_blocking(Duration::ZERO).unwrap_err(),
+            RecvError::Closed
+        );
     }
 
     #[tokio::test]

@@ -9,9 +9,12 @@ pub fn with_password(url: &str, password: Option<&str>) -> Result<String, String
     };
     let mut u = reqwest::Url::parse(url).map_err(|e| format!("not a URL: {e}"))?;
     if u.username().is_empty() {
-        return Err("a password is configured but the URL names no user (rtsp://USER@host/...)".into());
+        return Err(
+            "a password is configured but the URL names no user (rtsp://USER@host/...)".into(),
+        );
     }
-    u.set_password(Some(pw)).map_err(|()| "this URL cannot carry a password".to_owned())?;
+    u.set_password(Some(pw))
+        .map_err(|()| "this URL cannot carry a password".to_owned())?;
     Ok(u.to_string())
 }
 
@@ -43,7 +46,11 @@ mod tests {
         assert_eq!(redact(&u), "rtsp://admin:***@192.0.2.5:554/stream2");
         assert_eq!(redact("rtsp://cam/stream2"), "rtsp://cam/stream2");
         assert_eq!(redact("/var/video/clip.mp4"), "/var/video/clip.mp4");
-        assert!(with_password("rtsp://cam/stream2", Some("x")).unwrap_err().contains("names no user"));
+        assert!(
+            with_password("rtsp://cam/stream2", Some("x"))
+                .unwrap_err()
+                .contains("names no user")
+        );
         assert_eq!(with_password("rtsp://cam/s", None).unwrap(), "rtsp://cam/s");
         assert!(is_file("/tmp/a.mp4") && is_file("file:/tmp/a.mp4") && !is_file("rtsp://cam/s"));
     }

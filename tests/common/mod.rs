@@ -107,7 +107,10 @@ pub fn sigterm(child: &Child) {
 }
 
 pub fn signal(child: &Child, sig: &str) {
-    let ok = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap();
+    let ok = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(ok.success());
 }
 
@@ -125,7 +128,16 @@ pub fn test_video(name: &str, codec: &str, seconds: u32) -> PathBuf {
     let status = Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-f", "lavfi", "-i"])
         .arg(format!("testsrc=size=640x360:rate=15:duration={seconds}"))
-        .args(["-c:v", codec, "-preset", "ultrafast", "-g", "15", "-pix_fmt", "yuv420p"])
+        .args([
+            "-c:v",
+            codec,
+            "-preset",
+            "ultrafast",
+            "-g",
+            "15",
+            "-pix_fmt",
+            "yuv420p",
+        ])
         .arg(&tmp)
         .status()
         .expect("ffmpeg not found: run scripts/setup");
@@ -145,14 +157,25 @@ impl RtspServer {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rtsp_server.py");
         // Debian's interpreter: it has the `gi` bindings.
         let mut cmd = Command::new("/usr/bin/python3");
-        cmd.arg(script).arg(video).arg(port.to_string()).arg("/stream2");
+        cmd.arg(script)
+            .arg(video)
+            .arg(port.to_string())
+            .arg("/stream2");
         if let Some((u, p)) = auth {
             cmd.args([u, p]);
         }
-        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+        let mut child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
         let first = out.next().expect("RTSP server said nothing").unwrap();
-        let port = first.strip_prefix("listening ").expect(&first).parse().unwrap();
+        let port = first
+            .strip_prefix("listening ")
+            .expect(&first)
+            .parse()
+            .unwrap();
         RtspServer { child, port }
     }
 
