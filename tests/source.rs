@@ -93,7 +93,9 @@ fn killed_server_is_reconnected_and_frames_resume() {
         "frames resumed {:.0} ms after the server was back",
         gap.as_secs_f64() * 1000.0
     );
-    assert!(gap < Duration::from_secs(3), "gap {gap:?}");
+    // Goal: under 2 s (the next reconnect attempt, at most 1 s away here,
+    // plus RTSP set-up and the first keyframe).
+    assert!(gap < Duration::from_secs(2), "gap {gap:?}");
     assert!(after.seq > before);
     assert!(stats.reconnects.load(Ordering::Relaxed) >= 1);
     assert!(stats.connected.load(Ordering::Relaxed));

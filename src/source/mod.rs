@@ -405,12 +405,14 @@ impl Worker {
                 &self.settings.io_timeout.as_micros().to_string(),
             );
         }
-        if url::is_file(&self.settings.url) {
-            o.set("fflags", "discardcorrupt");
-        } else {
-            // No probe buffering on a live stream: latency matters more than
-            // the packets read while probing (a file needs every frame).
-            o.set("fflags", "nobuffer+discardcorrupt");
+        o.set("fflags", "discardcorrupt");
+        if !url::is_file(&self.settings.url) {
+            // Probing a live stream for FFmpeg's default 5 s budget costs
+            // about 2 s per (re)connect; the SDP already names the codec,
+            // so 0.3 s is plenty. (`nobuffer` is not used: it throws away
+            // the probed packets, keyframe included, which costs a whole
+            // GOP on every reconnect.)
+            o.set("analyzeduration", "300000");
         }
         o
     }
