@@ -8,6 +8,7 @@ pub mod controller;
 pub mod cue;
 pub mod daemon;
 pub mod logging;
+pub mod perception;
 pub mod records;
 pub mod script;
 pub mod source;

@@ -27,6 +27,7 @@ pub struct Config {
     pub daemon: Daemon,
     pub source: Source,
     pub perception: Perception,
+    pub inference: Inference,
     pub controller: Controller,
     pub prompts: Prompts,
     pub camera: Camera,
@@ -133,6 +134,41 @@ impl Default for Perception {
             collapse_window_s: 4.0,
             confirm_skeleton_cues: 5,
             confirm_gestures_collapse: 2,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Provider {
+    Tensorrt,
+    Cuda,
+    Cpu,
+}
+
+/// ONNX Runtime and the pose model.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Inference {
+    pub library: String,
+    pub providers: Vec<Provider>,
+    pub require_gpu: bool,
+    pub intra_threads: u32,
+    pub pose_model: String,
+    pub box_threshold: f64,
+    pub nms_iou: f64,
+}
+
+impl Default for Inference {
+    fn default() -> Self {
+        Inference {
+            library: String::new(),
+            providers: vec![Provider::Tensorrt, Provider::Cuda, Provider::Cpu],
+            require_gpu: false,
+            intra_threads: 2,
+            pose_model: "models/yolo11n-pose.onnx".into(),
+            box_threshold: 0.25,
+            nms_iou: 0.7,
         }
     }
 }
@@ -415,6 +451,32 @@ impl Config {
                 "api.listen",
                 &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"),
             );
+        }
+
+        let inf = &self.inference;
+        if inf.providers.is_empty() {
+            v.problem(
+                "inference.providers",
+                "must name at least one of \"tensorrt\", \"cuda\", \"cpu\"",
+            );
+        }
+        v.int_range("inference.intra_threads", inf.intra_threads, 1, 64);
+        v.range(
+            "inference.box_threshold",
+            inf.box_threshold,
+            0.0,
+            1.0,
+            "must be between 0 and 1",
+        );
+        v.range(
+            "inference.nms_iou",
+            inf.nms_iou,
+            0.0,
+            1.0,
+            "must be between 0 and 1",
+        );
+        if inf.pose_model.trim().is_empty() {
+            v.problem("inference.pose_model", "must name the pose model file");
         }
 
         let src = &self.source;

@@ -106,7 +106,10 @@ pub fn parse_jsonl(file: &str, text: &str) -> Result<Vec<PoseFrame>, JsonlError>
             return Err(err(format!("t = {}: earlier than the line before", f.t)));
         }
         if let Some(p) = f.persons.iter().find(|p| p.keypoints.len() != kp::COUNT) {
-            return Err(err(format!("a person has {} keypoints; expected 17 (COCO order)", p.keypoints.len())));
+            return Err(err(format!(
+                "a person has {} keypoints; expected 17 (COCO order)",
+                p.keypoints.len()
+            )));
         }
         out.push(f);
     }
@@ -139,7 +142,10 @@ mod tests {
         };
         let line = serde_json::to_string(&f).unwrap();
         assert!(line.starts_with(r#"{"t":0.0667,"width":640,"height":360,"persons":[{"bbox":[1.0,2.0,3.0,4.0],"score":0.91"#));
-        assert_eq!(parse_jsonl("k", &format!("{line}\n\n{line}\n")).unwrap(), vec![f.clone(), f]);
+        assert_eq!(
+            parse_jsonl("k", &format!("{line}\n\n{line}\n")).unwrap(),
+            vec![f.clone(), f]
+        );
         let bad = r#"{"t":1,"width":640,"height":360,"persons":[{"bbox":[0,0,1,1],"score":1,"keypoints":[[0,0,1]]}]}"#;
         assert_eq!(
             parse_jsonl("k", bad).unwrap_err().to_string(),

@@ -77,7 +77,10 @@ impl Tracker {
     }
 
     pub fn update(&mut self, t: f64, persons: &[Person]) -> Observation {
-        let people: Vec<&Person> = persons.iter().filter(|p| p.score >= self.cfg.min_score).collect();
+        let people: Vec<&Person> = persons
+            .iter()
+            .filter(|p| p.score >= self.cfg.min_score)
+            .collect();
         let mut out = Observation::default();
         let mut matched: Option<&Person> = None;
         if let Some(m) = &self.main {
@@ -89,7 +92,10 @@ impl Tracker {
                 Some((o, p)) if o >= self.cfg.min_iou => Some(p),
                 // Alone in view and recently seen: a fast change of shape
                 // (a fall) must not lose the person.
-                _ if people.len() == 1 && t - m.last_seen <= self.cfg.lost_after_s && near(&m.bbox, &people[0].bbox) => {
+                _ if people.len() == 1
+                    && t - m.last_seen <= self.cfg.lost_after_s
+                    && near(&m.bbox, &people[0].bbox) =>
+                {
                     Some(people[0])
                 }
                 _ => None,
@@ -101,7 +107,10 @@ impl Tracker {
         if self.main.is_none() {
             // Whoever is largest in view: the person nearest the camera,
             // which on a nightstand is the person in bed.
-            matched = people.iter().copied().max_by(|a, b| a.area().total_cmp(&b.area()));
+            matched = people
+                .iter()
+                .copied()
+                .max_by(|a, b| a.area().total_cmp(&b.area()));
             if let Some(p) = matched {
                 self.main = Some(Track {
                     id: self.next_id,
@@ -124,7 +133,10 @@ impl Tracker {
             out.main = Some((m.id, p.clone()));
         }
         let last_seen = self.main.as_ref().map(|m| m.last_seen);
-        if self.present && out.main.is_none() && last_seen.is_none_or(|s| t - s > self.cfg.absent_after_s) {
+        if self.present
+            && out.main.is_none()
+            && last_seen.is_none_or(|s| t - s > self.cfg.absent_after_s)
+        {
             self.present = false;
             out.presence = Some(Presence::Absent);
         }
@@ -158,7 +170,10 @@ mod tests {
         let p = person(100.0, 50.0, 80.0, 200.0);
         assert_eq!(t.update(0.0, std::slice::from_ref(&p)).presence, None);
         assert_eq!(t.update(0.1, std::slice::from_ref(&p)).presence, None);
-        assert_eq!(t.update(0.2, std::slice::from_ref(&p)).presence, Some(Presence::Present));
+        assert_eq!(
+            t.update(0.2, std::slice::from_ref(&p)).presence,
+            Some(Presence::Present)
+        );
         // A brief occlusion: same identity, no absence.
         assert_eq!(t.update(1.0, &[]).presence, None);
         let o = t.update(1.2, std::slice::from_ref(&p));

@@ -1,0 +1,9 @@
+//! The pose-centric perception path (SPEC §3, paper §II-A): YOLO-pose on
+//! ONNX Runtime, the main person's track, gesture rules, the skeleton
+//! classifier, collapse geometry and debounce, turning frames into
+//! confirmed cues for the controller.
+
+pub mod pose;
+pub mod runtime;
+pub mod track;
+pub mod yolo;
