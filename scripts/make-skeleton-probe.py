@@ -27,7 +27,7 @@ def main() -> None:
     y = helper.make_tensor_value_info("logits", TensorProto.FLOAT, [1, len(picks)])
     nodes = [
         helper.make_node("Reshape", ["skeleton", "shape"], ["flat"]),
-        helper.make_node("Gather", ["flat", "picks"], ["picked"], axis=1),
+        helper.make_node("Gather", ["flat", "picks"], ["logits"], axis=1),
     ]
     inits = [
         helper.make_tensor("shape", TensorProto.INT64, [2], [1, T * V * C]),
