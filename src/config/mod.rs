@@ -120,6 +120,7 @@ pub struct Perception {
     pub keypoint_min_confidence: f64,
     pub window_frames: u32,
     pub collapse_aspect_ratio: f64,
+    pub collapse_upright_ratio: f64,
     pub collapse_window_s: f64,
     pub confirm_skeleton_cues: u32,
     pub confirm_gestures_collapse: u32,
@@ -131,6 +132,7 @@ impl Default for Perception {
             keypoint_min_confidence: 0.35,
             window_frames: 48,
             collapse_aspect_ratio: 1.35,
+            collapse_upright_ratio: 0.5,
             collapse_window_s: 4.0,
             confirm_skeleton_cues: 5,
             confirm_gestures_collapse: 2,
@@ -382,6 +384,12 @@ impl Config {
             "must be > 1 (wider than tall) and at most 10",
         );
         v.seconds("perception.collapse_window_s", p.collapse_window_s, 60.0);
+        if !(p.collapse_upright_ratio > 0.0 && p.collapse_upright_ratio < p.collapse_aspect_ratio) {
+            v.problem(
+                "perception.collapse_upright_ratio",
+                "must be > 0 and below perception.collapse_aspect_ratio",
+            );
+        }
         v.int_range(
             "perception.confirm_skeleton_cues",
             p.confirm_skeleton_cues,

@@ -3,7 +3,10 @@
 //! classifier, collapse geometry and debounce, turning frames into
 //! confirmed cues for the controller.
 
+pub mod classifier;
+pub mod pipeline;
 pub mod pose;
+pub mod rules;
 pub mod runtime;
 pub mod track;
 pub mod yolo;

@@ -64,6 +64,8 @@ pub struct Tracker {
     main: Option<Track>,
     next_id: u64,
     present: bool,
+    /// When the main person (whoever it was) was last seen.
+    last_seen: Option<f64>,
 }
 
 impl Tracker {
@@ -73,6 +75,7 @@ impl Tracker {
             main: None,
             next_id: 1,
             present: false,
+            last_seen: None,
         }
     }
 
@@ -131,11 +134,13 @@ impl Tracker {
                 out.presence = Some(Presence::Present);
             }
             out.main = Some((m.id, p.clone()));
+            self.last_seen = Some(t);
         }
-        let last_seen = self.main.as_ref().map(|m| m.last_seen);
         if self.present
             && out.main.is_none()
-            && last_seen.is_none_or(|s| t - s > self.cfg.absent_after_s)
+            && self
+                .last_seen
+                .is_none_or(|s| t - s > self.cfg.absent_after_s)
         {
             self.present = false;
             out.presence = Some(Presence::Absent);

@@ -1,0 +1,154 @@
+//! From poses to confirmed cues: track the main person, run the gesture
+//! rules, the collapse geometry and the skeleton classifier on them, and
+//! debounce each cue (SPEC §3 persistence). Everything after the pose model
+//! is here, so the daemon, `nuni replay` and the tests share one path.
+
+use super::classifier::{Debounce, SkeletonClassifier, Window};
+use super::pose::{Person, PoseFrame};
+use super::rules::{Body, CollapseConfig, CollapseRule, GestureConfig, GestureRules};
+use super::runtime::RuntimeError;
+use super::track::{Presence, Tracker, TrackerConfig};
+use crate::config;
+use crate::cue::Cue;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    pub min_conf: f32,
+    pub window_frames: usize,
+    pub confirm_skeleton: u32,
+    pub confirm_gesture_collapse: u32,
+    pub collapse: CollapseConfig,
+    pub gestures: GestureConfig,
+    pub tracker: TrackerConfig,
+}
+
+impl Settings {
+    pub fn from_config(p: &config::Perception) -> Settings {
+        Settings {
+            min_conf: p.keypoint_min_confidence as f32,
+            window_frames: p.window_frames as usize,
+            confirm_skeleton: p.confirm_skeleton_cues,
+            confirm_gesture_collapse: p.confirm_gestures_collapse,
+            collapse: CollapseConfig {
+                ratio: p.collapse_aspect_ratio as f32,
+                upright_ratio: p.collapse_upright_ratio as f32,
+                window_s: p.collapse_window_s,
+            },
+            gestures: GestureConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
+    }
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings::from_config(&config::Perception::default())
+    }
+}
+
+/// What perception tells the rest of the daemon.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Observed {
+    /// A confirmed cue: the cues JSONL line of SPEC §6.
+    Cue {
+        t: f64,
+        cue: Cue,
+        path: crate::cue::CuePath,
+    },
+    #[serde(skip)]
+    Presence { t: f64, presence: Presence },
+}
+
+pub struct Pipeline {
+    s: Settings,
+    tracker: Tracker,
+    gestures: GestureRules,
+    collapse: CollapseRule,
+    window: VecDeque<Option<Person>>,
+    classifier: Box<dyn SkeletonClassifier>,
+    debounce: Debounce,
+}
+
+impl Pipeline {
+    pub fn new(s: Settings, classifier: Box<dyn SkeletonClassifier>) -> Pipeline {
+        Pipeline {
+            s,
+            tracker: Tracker::new(s.tracker),
+            gestures: GestureRules::new(s.gestures),
+            collapse: CollapseRule::new(s.collapse),
+            window: VecDeque::with_capacity(s.window_frames),
+            classifier,
+            debounce: Debounce::default(),
+        }
+    }
+
+    /// One frame in, what it confirmed out.
+    pub fn push(&mut self, f: &PoseFrame) -> Result<Vec<Observed>, RuntimeError> {
+        let mut out = Vec::new();
+        let obs = self.tracker.update(f.t, &f.persons);
+        if obs.new_identity {
+            // Someone else's history must not complete this person's cue.
+            self.gestures.reset();
+            self.collapse.reset();
+            self.window.clear();
+            self.debounce.reset();
+        }
+        if let Some(presence) = obs.presence {
+            out.push(Observed::Presence { t: f.t, presence });
+        }
+        let person = obs.main.map(|(_, p)| p);
+        let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));
+        let g = self.gestures.update(f.t, body.as_ref());
+        let fell = self.collapse.update(f.t, person.as_ref());
+
+        if self.window.len() == self.s.window_frames {
+            self.window.pop_front();
+        }
+        self.window.push_back(person);
+        let skeleton = if self.window.len() == self.s.window_frames {
+            self.classifier.classify(&Window {
+                frames: &self.window,
+                width: f.width,
+                height: f.height,
+                min_conf: self.s.min_conf,
+            })?
+        } else {
+            None
+        };
+
+        let (fast, slow) = (self.s.confirm_gesture_collapse, self.s.confirm_skeleton);
+        let verdicts = [
+            (Cue::Waving, g.waving, fast),
+            (Cue::Palm, g.palm, fast),
+            (Cue::PossibleCollapse, fell, fast),
+            (
+                Cue::ClutchingChest,
+                skeleton == Some(crate::cue::DistressCue::ClutchingChest),
+                slow,
+            ),
+            (
+                Cue::Headache,
+                skeleton == Some(crate::cue::DistressCue::Headache),
+                slow,
+            ),
+            (
+                Cue::Staggering,
+                skeleton == Some(crate::cue::DistressCue::Staggering),
+                slow,
+            ),
+        ];
+        for (cue, positive, needed) in verdicts {
+            if self.debounce.feed(cue, positive, needed) {
+                out.push(Observed::Cue {
+                    t: f.t,
+                    cue,
+                    path: crate::cue::CuePath::Pose,
+                });
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,276 @@
+//! Instantaneous pose rules (SPEC §3): the `waving` and `palm` gestures and
+//! the `possible_collapse` geometry. Pure: a person's pose and a time in,
+//! a yes or no out, with a few seconds of history.
+//!
+//! Lengths are measured in shoulder widths, so the rules do not depend on
+//! how far the person is from the camera.
+
+use super::pose::{Person, kp};
+use std::collections::VecDeque;
+
+/// Body geometry of one frame, with missing keypoints as `None`.
+#[derive(Debug, Clone, Copy)]
+pub struct Body {
+    pub shoulder_mid: (f32, f32),
+    pub shoulder_width: f32,
+    pub hip_mid: Option<(f32, f32)>,
+    pub nose: Option<(f32, f32)>,
+    pub ears: [Option<(f32, f32)>; 2],
+    pub eyes: [Option<(f32, f32)>; 2],
+    pub wrists: [Option<(f32, f32)>; 2],
+    pub elbows: [Option<(f32, f32)>; 2],
+}
+
+fn mid(a: (f32, f32), b: (f32, f32)) -> (f32, f32) {
+    ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0)
+}
+
+pub fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
+    ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
+}
+
+impl Body {
+    /// Needs both shoulders; everything else may be missing.
+    pub fn of(p: &Person, min_conf: f32) -> Option<Body> {
+        let ls = p.point(kp::LEFT_SHOULDER, min_conf)?;
+        let rs = p.point(kp::RIGHT_SHOULDER, min_conf)?;
+        let sw = dist(ls, rs).max(p.width() * 0.25).max(1.0);
+        let pt = |i| p.point(i, min_conf);
+        let hip_mid = match (pt(kp::LEFT_HIP), pt(kp::RIGHT_HIP)) {
+            (Some(a), Some(b)) => Some(mid(a, b)),
+            (a, b) => a.or(b),
+        };
+        Some(Body {
+            shoulder_mid: mid(ls, rs),
+            shoulder_width: sw,
+            hip_mid,
+            nose: pt(kp::NOSE),
+            ears: [pt(kp::LEFT_EAR), pt(kp::RIGHT_EAR)],
+            eyes: [pt(kp::LEFT_EYE), pt(kp::RIGHT_EYE)],
+            wrists: [pt(kp::LEFT_WRIST), pt(kp::RIGHT_WRIST)],
+            elbows: [pt(kp::LEFT_ELBOW), pt(kp::RIGHT_ELBOW)],
+        })
+    }
+
+    /// Where the head is: the nose, or the eyes or ears around it.
+    pub fn head(&self) -> Option<(f32, f32)> {
+        self.nose
+            .or_else(|| match self.eyes {
+                [Some(a), Some(b)] => Some(mid(a, b)),
+                [a, b] => a.or(b),
+            })
+            .or_else(|| self.ears[0].or(self.ears[1]))
+    }
+
+    /// Whether the torso is roughly vertical (within 45 degrees), so that
+    /// "up" in the image is up for the person. Lying down, a hand "above"
+    /// the shoulders in the image is nothing of the sort.
+    pub fn upright(&self) -> bool {
+        match self.hip_mid {
+            Some(h) => {
+                let (dx, dy) = (h.0 - self.shoulder_mid.0, h.1 - self.shoulder_mid.1);
+                dy > 0.0 && dx.abs() <= dy
+            }
+            None => self
+                .head()
+                .is_some_and(|h| h.1 < self.shoulder_mid.1 - 0.3 * self.shoulder_width),
+        }
+    }
+
+    /// A wrist up at shoulder height or above, away from the face (a hand
+    /// at the face is scratching, drinking or holding the head, not a
+    /// gesture to the device), on an upright torso.
+    pub fn raised_hand(&self, side: usize) -> Option<(f32, f32)> {
+        if !self.upright() {
+            return None;
+        }
+        let w = self.wrists[side]?;
+        let above = w.1 < self.shoulder_mid.1 - 0.1 * self.shoulder_width;
+        let face_clear = self
+            .head()
+            .is_none_or(|h| dist(w, h) > 0.6 * self.shoulder_width);
+        (above && face_clear).then_some(w)
+    }
+}
+
+/// Recent positions of one raised hand, in shoulder widths from the
+/// shoulder midpoint.
+#[derive(Debug, Clone, Default)]
+struct HandTrace {
+    samples: VecDeque<(f64, f32, f32)>,
+}
+
+impl HandTrace {
+    fn push(&mut self, t: f64, pos: Option<(f32, f32)>, horizon: f64) {
+        match pos {
+            Some((x, y)) => self.samples.push_back((t, x, y)),
+            // Lowering the hand ends the gesture.
+            None => self.samples.clear(),
+        }
+        while self.samples.front().is_some_and(|s| t - s.0 > horizon) {
+            self.samples.pop_front();
+        }
+    }
+
+    fn span(&self) -> f64 {
+        match (self.samples.front(), self.samples.back()) {
+            (Some(a), Some(b)) => b.0 - a.0,
+            _ => 0.0,
+        }
+    }
+
+    /// Side-to-side reversals whose swing is at least `amp` (a zig-zag
+    /// with hysteresis, so jitter smaller than `amp` never counts).
+    fn reversals(&self, amp: f32) -> usize {
+        let mut xs = self.samples.iter().map(|s| s.1);
+        let Some(first) = xs.next() else { return 0 };
+        let (mut dir, mut extreme, mut count) = (0i8, first, 0);
+        for x in xs {
+            match dir {
+                0 if x - first >= amp => (dir, extreme) = (1, x),
+                0 if first - x >= amp => (dir, extreme) = (-1, x),
+                1 if x > extreme => extreme = x,
+                1 if extreme - x >= amp => (dir, extreme, count) = (-1, x, count + 1),
+                -1 if x < extreme => extreme = x,
+                -1 if x - extreme >= amp => (dir, extreme, count) = (1, x, count + 1),
+                _ => {}
+            }
+        }
+        count
+    }
+
+    /// How far the hand strayed from where it was on average.
+    fn wander(&self) -> f32 {
+        let n = self.samples.len().max(1) as f32;
+        let (mx, my) = self
+            .samples
+            .iter()
+            .fold((0.0, 0.0), |a, s| (a.0 + s.1, a.1 + s.2));
+        let (mx, my) = (mx / n, my / n);
+        self.samples
+            .iter()
+            .map(|s| dist((s.1, s.2), (mx, my)))
+            .fold(0.0, f32::max)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GestureConfig {
+    /// Seconds of hand history the waving rule looks at.
+    pub wave_window_s: f64,
+    /// Side-to-side reversals needed in that window.
+    pub wave_reversals: usize,
+    /// The smallest swing that counts, in shoulder widths.
+    pub wave_amplitude: f32,
+    /// How long a raised open hand must stay still to be `palm`.
+    pub palm_hold_s: f64,
+    /// How still, in shoulder widths.
+    pub palm_stillness: f32,
+}
+
+impl Default for GestureConfig {
+    fn default() -> Self {
+        GestureConfig {
+            wave_window_s: 1.5,
+            wave_reversals: 2,
+            wave_amplitude: 0.25,
+            palm_hold_s: 1.0,
+            palm_stillness: 0.15,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Gestures {
+    pub waving: bool,
+    pub palm: bool,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct GestureRules {
+    cfg: GestureConfig,
+    hands: [HandTrace; 2],
+}
+
+impl GestureRules {
+    pub fn new(cfg: GestureConfig) -> GestureRules {
+        GestureRules {
+            cfg,
+            hands: Default::default(),
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.hands = Default::default();
+    }
+
+    pub fn update(&mut self, t: f64, body: Option<&Body>) -> Gestures {
+        let horizon = self.cfg.wave_window_s.max(self.cfg.palm_hold_s);
+        let mut g = Gestures::default();
+        for side in 0..2 {
+            let rel = body.and_then(|b| {
+                b.raised_hand(side).map(|w| {
+                    (
+                        (w.0 - b.shoulder_mid.0) / b.shoulder_width,
+                        (w.1 - b.shoulder_mid.1) / b.shoulder_width,
+                    )
+                })
+            });
+            let h = &mut self.hands[side];
+            h.push(t, rel, horizon);
+            let waving = h.reversals(self.cfg.wave_amplitude) >= self.cfg.wave_reversals;
+            let still =
+                h.span() >= self.cfg.palm_hold_s * 0.95 && h.wander() <= self.cfg.palm_stillness;
+            g.waving |= waving;
+            g.palm |= still && !waving;
+        }
+        g
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CollapseConfig {
+    /// Width/height at or above which the person is lying (paper: 1.35).
+    pub ratio: f32,
+    /// Width/height at or below which the person is upright. 0.5 is a
+    /// body tilted about 12 degrees: a person lying down deliberately over
+    /// 10 s takes more than 4 s from here to 1.35, a fall well under one.
+    pub upright_ratio: f32,
+    /// Seconds from last upright to lying that still count as a fall
+    /// (paper: 4).
+    pub window_s: f64,
+}
+
+/// `possible_collapse`: a recent vertical-to-horizontal transition of the
+/// person's box. Lying still, however long, never fires.
+#[derive(Debug, Clone)]
+pub struct CollapseRule {
+    cfg: CollapseConfig,
+    last_upright: Option<f64>,
+}
+
+impl CollapseRule {
+    pub fn new(cfg: CollapseConfig) -> CollapseRule {
+        CollapseRule {
+            cfg,
+            last_upright: None,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.last_upright = None;
+    }
+
+    pub fn update(&mut self, t: f64, person: Option<&Person>) -> bool {
+        let Some(p) = person else { return false };
+        let r = p.width() / p.height().max(1.0);
+        if r <= self.cfg.upright_ratio {
+            self.last_upright = Some(t);
+            return false;
+        }
+        r >= self.cfg.ratio
+            && self
+                .last_upright
+                .is_some_and(|u| t - u <= self.cfg.window_s)
+    }
+}

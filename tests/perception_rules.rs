@@ -1,0 +1,317 @@
+//! Every cue rule on synthetic keypoint sequences, positive and negative,
+//! through the same pipeline the daemon runs (tracker, rules, rule
+//! classifier, debounce). 15 frames a second, like the camera.
+
+use nuni::cue::Cue;
+use nuni::perception::classifier::RuleClassifier;
+use nuni::perception::pipeline::{Observed, Pipeline, Settings};
+use nuni::perception::pose::{Person, PoseFrame};
+use nuni::perception::track::Presence;
+
+const FPS: f64 = 15.0;
+const S: f32 = 30.0; // shoulder width in pixels
+const CX: f32 = 320.0;
+const TOP: f32 = 20.0;
+
+type Pts = [(f32, f32); 17];
+
+/// An upright person facing the camera, hands hanging.
+fn standing() -> Pts {
+    let (c, t) = (CX, TOP);
+    [
+        (c, t + 0.5 * S),
+        (c - 0.15 * S, t + 0.4 * S),
+        (c + 0.15 * S, t + 0.4 * S),
+        (c - 0.3 * S, t + 0.45 * S),
+        (c + 0.3 * S, t + 0.45 * S),
+        (c - 0.5 * S, t + 1.2 * S),
+        (c + 0.5 * S, t + 1.2 * S),
+        (c - 0.6 * S, t + 2.0 * S),
+        (c + 0.6 * S, t + 2.0 * S),
+        (c - 0.6 * S, t + 2.7 * S),
+        (c + 0.6 * S, t + 2.7 * S),
+        (c - 0.35 * S, t + 3.0 * S),
+        (c + 0.35 * S, t + 3.0 * S),
+        (c - 0.35 * S, t + 4.2 * S),
+        (c + 0.35 * S, t + 4.2 * S),
+        (c - 0.35 * S, t + 5.4 * S),
+        (c + 0.35 * S, t + 5.4 * S),
+    ]
+}
+
+/// The person tilted by `deg` degrees about their feet (90: lying).
+fn tilted(deg: f64) -> Pts {
+    let (fx, fy) = (CX, TOP + 5.4 * S);
+    let (s, c) = (deg.to_radians().sin() as f32, deg.to_radians().cos() as f32);
+    let mut p = standing();
+    for k in &mut p {
+        let (dx, dy) = (k.0 - fx, k.1 - fy);
+        *k = (fx + dx * c - dy * s, fy + dx * s + dy * c);
+    }
+    p
+}
+
+fn lying() -> Pts {
+    tilted(90.0)
+}
+
+fn person(k: &Pts) -> Person {
+    let (mut x1, mut y1, mut x2, mut y2) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+    for p in k {
+        x1 = x1.min(p.0);
+        y1 = y1.min(p.1);
+        x2 = x2.max(p.0);
+        y2 = y2.max(p.1);
+    }
+    // A box a little larger than the joints, as a detector draws it.
+    let pad = 0.3 * S;
+    Person {
+        bbox: [x1 - pad, y1 - pad, x2 + pad, y2 + pad],
+        score: 0.9,
+        keypoints: k.iter().map(|p| [p.0, p.1, 0.9]).collect(),
+    }
+}
+
+/// Runs `secs` seconds of poses made by `pose(t)` and returns the cues.
+fn run(secs: f64, pose: impl Fn(f64) -> Option<Pts>) -> Vec<Observed> {
+    let mut pl = Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()));
+    let mut out = Vec::new();
+    let frames = (secs * FPS) as usize;
+    for i in 0..frames {
+        let t = i as f64 / FPS;
+        let persons = pose(t).map(|k| vec![person(&k)]).unwrap_or_default();
+        out.extend(
+            pl.push(&PoseFrame {
+                t,
+                width: 640,
+                height: 360,
+                persons,
+            })
+            .unwrap(),
+        );
+    }
+    out
+}
+
+fn cues(obs: &[Observed]) -> Vec<(f64, Cue)> {
+    obs.iter()
+        .filter_map(|o| match o {
+            Observed::Cue { t, cue, .. } => Some((*t, *cue)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn only(obs: &[Observed]) -> Vec<Cue> {
+    cues(obs).into_iter().map(|(_, c)| c).collect()
+}
+
+/// A tiny deterministic wobble, as real keypoints have.
+fn jitter(k: &mut Pts, t: f64, amp: f32) {
+    for (i, p) in k.iter_mut().enumerate() {
+        let ph = t * 7.3 + i as f64 * 1.7;
+        p.0 += amp * (ph.sin() as f32);
+        p.1 += amp * ((ph * 1.3).cos() as f32);
+    }
+}
+
+#[test]
+fn a_fall_from_standing_within_a_second_is_a_possible_collapse() {
+    let obs = run(8.0, |t| {
+        Some(tilted(90.0 * ((t - 3.0) / 0.8).clamp(0.0, 1.0)))
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    // Confirmed within a second of reaching the floor.
+    assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
+}
+
+#[test]
+fn lying_in_bed_for_ten_minutes_never_fires() {
+    let obs = run(600.0, |t| {
+        let mut k = lying();
+        jitter(&mut k, t, 1.5);
+        Some(k)
+    });
+    assert_eq!(only(&obs), []);
+}
+
+#[test]
+fn lying_down_slowly_over_ten_seconds_does_not_fire() {
+    let obs = run(16.0, |t| {
+        Some(tilted(90.0 * ((t - 2.0) / 10.0).clamp(0.0, 1.0)))
+    });
+    assert_eq!(only(&obs), []);
+}
+
+fn waving(hz: f64) -> impl Fn(f64) -> Option<Pts> {
+    move |t| {
+        let mut k = standing();
+        // Right hand up beside the head, swinging side to side.
+        let swing = 0.45 * S * (2.0 * std::f64::consts::PI * hz * t).sin() as f32;
+        k[8] = (CX + 1.0 * S, TOP + 1.0 * S);
+        k[10] = (CX + 1.25 * S + swing, TOP + 0.5 * S);
+        Some(k)
+    }
+}
+
+#[test]
+fn waving_at_one_to_three_hertz_is_waving() {
+    for hz in [1.0, 2.0, 3.0] {
+        let obs = run(4.0, waving(hz));
+        let c = only(&obs);
+        assert!(c.contains(&Cue::Waving), "{hz} Hz: {c:?}");
+        assert!(!c.contains(&Cue::Palm), "{hz} Hz: {c:?}");
+        // Once per gesture, not once per frame.
+        assert_eq!(
+            c.iter().filter(|&&x| x == Cue::Waving).count(),
+            1,
+            "{hz} Hz: {c:?}"
+        );
+    }
+}
+
+#[test]
+fn a_palm_held_for_a_second_is_palm() {
+    let obs = run(3.0, |t| {
+        let mut k = standing();
+        if t >= 0.5 {
+            k[8] = (CX + 0.9 * S, TOP + 1.1 * S);
+            k[10] = (CX + 1.1 * S, TOP + 0.55 * S);
+            jitter(&mut k, t, 0.5);
+        }
+        Some(k)
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::Palm], "{c:?}");
+    assert!(c[0].0 >= 1.4 && c[0].0 <= 2.0, "{c:?}");
+}
+
+#[test]
+fn hands_at_rest_scratching_the_nose_and_drinking_fire_nothing() {
+    // Resting, with natural wobble.
+    let obs = run(20.0, |t| {
+        let mut k = standing();
+        jitter(&mut k, t, 1.0);
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "resting");
+
+    // Scratching the nose for 2 s, twice.
+    let obs = run(10.0, |t| {
+        let mut k = standing();
+        if (2.0..4.0).contains(&t) || (6.0..8.0).contains(&t) {
+            let rub = 0.08 * S * ((t * 25.0).sin() as f32);
+            k[8] = (CX + 0.5 * S, TOP + 1.6 * S);
+            k[10] = (CX + 0.05 * S + rub, TOP + 0.7 * S);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "scratching the nose");
+
+    // Drinking: hand to the mouth, held 4 s, and down again.
+    let obs = run(10.0, |t| {
+        let mut k = standing();
+        let f = if t < 2.0 {
+            0.0
+        } else if t < 3.0 {
+            (t - 2.0) as f32
+        } else if t < 7.0 {
+            1.0
+        } else {
+            (1.0 - (t - 7.0)).max(0.0) as f32
+        };
+        let rest = k[10];
+        let mouth = (CX + 0.1 * S, TOP + 0.85 * S);
+        k[10] = (
+            rest.0 + (mouth.0 - rest.0) * f,
+            rest.1 + (mouth.1 - rest.1) * f,
+        );
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "drinking");
+}
+
+#[test]
+fn a_hand_held_to_the_chest_is_clutching_chest() {
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        if t >= 1.0 {
+            k[10] = (CX + 0.1 * S, TOP + 1.7 * S);
+        }
+        Some(k)
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::ClutchingChest], "{c:?}");
+}
+
+#[test]
+fn a_hand_held_to_the_forehead_is_a_headache() {
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        if t >= 1.0 {
+            k[8] = (CX + 0.7 * S, TOP + 1.2 * S);
+            k[10] = (CX + 0.2 * S, TOP + 0.3 * S);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [Cue::Headache]);
+}
+
+#[test]
+fn swaying_from_side_to_side_while_standing_is_staggering() {
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        let lean = 0.6 * S * ((2.0 * std::f64::consts::PI * 0.7 * t).sin() as f32);
+        // Shoulders and head over the hips, swinging left and right.
+        for p in k.iter_mut().take(11) {
+            p.0 += lean;
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [Cue::Staggering]);
+
+    // Standing still is not staggering.
+    let obs = run(8.0, |_| Some(standing()));
+    assert_eq!(only(&obs), []);
+}
+
+#[test]
+fn presence_comes_and_goes_with_the_person() {
+    let obs = run(12.0, |t| (2.0..6.0).contains(&t).then(standing));
+    let p: Vec<(f64, Presence)> = obs
+        .iter()
+        .filter_map(|o| match o {
+            Observed::Presence { t, presence } => Some((*t, *presence)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(p.len(), 2, "{p:?}");
+    assert_eq!(p[0].1, Presence::Present);
+    assert!(p[0].0 < 2.3);
+    assert_eq!(p[1].1, Presence::Absent);
+    assert!(p[1].0 > 8.0 && p[1].0 < 9.5, "{p:?}");
+}
+
+#[test]
+fn missing_keypoints_count_as_missing() {
+    // Shoulders below 0.35 confidence: no body, so no gesture can fire.
+    let mut pl = Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()));
+    let mut out = Vec::new();
+    for i in 0..60 {
+        let t = i as f64 / FPS;
+        let mut p = person(&waving(2.0)(t).unwrap());
+        p.keypoints[5][2] = 0.3;
+        p.keypoints[6][2] = 0.3;
+        out.extend(
+            pl.push(&PoseFrame {
+                t,
+                width: 640,
+                height: 360,
+                persons: vec![p],
+            })
+            .unwrap(),
+        );
+    }
+    assert_eq!(only(&out), []);
+}
