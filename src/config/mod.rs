@@ -124,6 +124,9 @@ pub struct Perception {
     pub collapse_window_s: f64,
     pub confirm_skeleton_cues: u32,
     pub confirm_gestures_collapse: u32,
+    pub skeleton_model: String,
+    pub skeleton_labels: Vec<String>,
+    pub skeleton_min_prob: f64,
 }
 
 impl Default for Perception {
@@ -136,6 +139,11 @@ impl Default for Perception {
             collapse_window_s: 4.0,
             confirm_skeleton_cues: 5,
             confirm_gestures_collapse: 2,
+            skeleton_model: String::new(),
+            skeleton_labels: ["normal", "clutching_chest", "headache", "staggering", "waving", "possible_collapse"]
+                .map(String::from)
+                .to_vec(),
+            skeleton_min_prob: 0.5,
         }
     }
 }
