@@ -26,14 +26,29 @@ use tracing::{debug, error, info, warn};
 
 pub struct RunOptions {
     pub config: Config,
-    /// The camera stream, when one is configured.
-    pub source: Option<crate::source::Settings>,
+    /// What perception watches, when a source is configured.
+    pub input: Option<Input>,
     pub secrets: Secrets,
     pub state_dir: PathBuf,
     /// Events to replay from daemon start (the demo, or `--events`).
     pub script: Vec<(Duration, Event)>,
     /// Printed once at start so nobody mistakes a demo for monitoring.
     pub mode: String,
+}
+
+/// Where perception's poses come from.
+pub enum Input {
+    /// A camera stream or video: decoded, then the pose model.
+    Camera {
+        source: crate::source::Settings,
+        model: crate::perception::yolo::PoseModel,
+        pipeline: crate::perception::pipeline::Pipeline,
+    },
+    /// A keypoints JSONL file (demos, tests): poses at their recorded times.
+    Keypoints {
+        frames: Vec<crate::perception::pose::PoseFrame>,
+        pipeline: crate::perception::pipeline::Pipeline,
+    },
 }
 
 pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
@@ -76,20 +91,6 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     let shutdown = CancellationToken::new();
     spawn_signal_listener(shutdown.clone())?;
 
-    let source = match opts.source {
-        Some(settings) => {
-            let shown = crate::source::url::redact(&settings.url);
-            let src = crate::source::Source::spawn(settings)?;
-            info!(url = %shown, "camera source started");
-            let consumer = tokio::spawn(consume_frames(src.frames()));
-            Some((src, consumer))
-        }
-        None => {
-            info!("no camera source configured (source.url is empty)");
-            None
-        }
-    };
-
     let driver::Spawned {
         handle,
         outputs,
@@ -100,6 +101,39 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         first_episode_id(),
         shutdown.clone(),
     );
+
+    let stop_perception = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (source, perception) = match opts.input {
+        Some(Input::Camera {
+            source,
+            model,
+            pipeline,
+        }) => {
+            let shown = crate::source::url::redact(&source.url);
+            let src = crate::source::Source::spawn(source)?;
+            info!(url = %shown, "camera source started");
+            let (slot, h, stop) = (src.frames(), handle.clone(), stop_perception.clone());
+            let t = std::thread::Builder::new()
+                .name("nuni-perception".into())
+                .spawn(move || crate::perception::run::run_on_frames(slot, model, pipeline, h, stop))
+                .context("cannot start the perception thread")?;
+            (Some(src), Some(t))
+        }
+        Some(Input::Keypoints { frames, pipeline }) => {
+            info!(frames = frames.len(), "keypoints source started");
+            let (h, stop) = (handle.clone(), stop_perception.clone());
+            let t = std::thread::Builder::new()
+                .name("nuni-perception".into())
+                .spawn(move || crate::perception::run::run_on_jsonl(frames, pipeline, h, stop))
+                .context("cannot start the perception thread")?;
+            (None, Some(t))
+        }
+        None => {
+            info!("no camera source configured (source.url is empty)");
+            (None, None)
+        }
+    };
+
     let edges = Edges {
         outbox,
         wake,
@@ -131,6 +165,19 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     if let Some(s) = script {
         s.abort();
     }
+    // Perception first: no new cue after the decision to stop.
+    stop_perception.store(true, std::sync::atomic::Ordering::Relaxed);
+    let stopped = tokio::task::spawn_blocking(move || {
+        let src = source.map(|s| s.stop());
+        if let Some(t) = perception {
+            let _ = t.join();
+        }
+        src
+    })
+    .await;
+    if let Ok(Some(Err(e))) = stopped {
+        warn!(error = %e, "camera source had failed");
+    }
     drop(handle);
     // The driver drains what was queued; then its output channel closes and
     // the dispatcher finishes the rest.
@@ -138,13 +185,6 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     dispatcher.await.context("dispatcher task failed")?;
     sender_stop.cancel();
     let _ = sender_task.await;
-    if let Some((src, consumer)) = source {
-        let stopped = tokio::task::spawn_blocking(move || src.stop()).await;
-        consumer.abort();
-        if let Ok(Err(e)) = stopped {
-            warn!(error = %e, "camera source had failed");
-        }
-    }
     info!(final_state = %controller.state(), "shutdown complete");
     Ok(())
 }
@@ -219,23 +259,6 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
             return;
         }
     }
-}
-
-/// Takes frames as fast as they come (newest only). Perception plugs in
-/// here; until then the daemon only proves the stream is alive.
-async fn consume_frames(slot: Arc<crate::source::Slot>) {
-    let mut first = true;
-    while let Ok(frame) = slot.recv().await {
-        if first {
-            info!(
-                width = frame.width,
-                height = frame.height,
-                "first camera frame"
-            );
-            first = false;
-        }
-    }
-    info!("camera source ended");
 }
 
 /// What the dispatcher hands actions to.

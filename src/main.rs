@@ -59,6 +59,25 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the pose model over a video: keypoints JSONL (SPEC §6), one line per frame.
+    Extract {
+        /// A video file or stream URL.
+        video: String,
+        /// Where to write the JSONL.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Model and inference settings from this file.
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+    },
+    /// Run the cue pipeline over keypoints JSONL: confirmed cues as JSONL on stdout.
+    Replay {
+        /// Keypoints JSONL (from `nuni extract`).
+        keypoints: PathBuf,
+        /// Thresholds from this file.
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+    },
     /// List recent alerts and their delivery state per target.
     Alerts {
         #[command(flatten)]
@@ -189,16 +208,10 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 events_script = script::load(&path)?;
             }
             let demo_dir = config.is_none().then(|| state_dir.clone());
-            let source = (!cfg.source.url.is_empty()).then(|| {
-                let pw = secrets
-                    .source_password
-                    .take()
-                    .map(|s| s.expose().to_owned());
-                nuni::source::Settings::from_config(&cfg.source, pw)
-            });
+            let input = perception_input(&cfg, secrets.source_password.take())?;
             let result = runtime()?.block_on(daemon::run(daemon::RunOptions {
                 config: cfg,
-                source,
+                input,
                 secrets,
                 state_dir,
                 script: events_script,
@@ -239,6 +252,62 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 }
                 println!("  opened in    {:.0} ms", p.open_ms);
                 println!("  first frame  {:.0} ms after connecting", p.first_frame_ms);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Extract { video, out, config } => {
+            use nuni::perception::{pose::PoseFrame, run, runtime::Runtime};
+            use std::io::Write as _;
+            let cfg = match &config {
+                Some(p) => Config::load(p)?,
+                None => Config::default(),
+            };
+            let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
+            let mut model = run::pose_model(&cfg, &rt)?;
+            let mut settings = nuni::source::Settings::for_url(&video);
+            settings.pace = false;
+            settings.lossless = true;
+            let src = nuni::source::Source::spawn(settings)?;
+            let slot = src.frames();
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?,
+            );
+            let mut n = 0u64;
+            // Every frame, in order: the source waits for each to be taken.
+            while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
+                let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
+                let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
+                let line = serde_json::to_string(&PoseFrame {
+                    t: (t * 10_000.0).round() / 10_000.0,
+                    width: frame.width,
+                    height: frame.height,
+                    persons,
+                })?;
+                writeln!(w, "{line}")?;
+                n += 1;
+            }
+            w.flush()?;
+            let dropped = src.dropped();
+            src.join()?;
+            eprintln!("{n} frames -> {}{}", out.display(), if dropped > 0 { format!(" ({dropped} frames skipped while the model was busy)") } else { String::new() });
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { keypoints, config } => {
+            use nuni::perception::{pipeline::Observed, pose, run};
+            let cfg = match &config {
+                Some(p) => Config::load(p)?,
+                None => Config::default(),
+            };
+            let name = keypoints.display().to_string();
+            let text = std::fs::read_to_string(&keypoints).with_context(|| format!("cannot read {name}"))?;
+            let frames = pose::parse_jsonl(&name, &text)?;
+            let mut pl = run::pipeline(&cfg, None)?;
+            for f in &frames {
+                for o in pl.push(f)? {
+                    if let Observed::Cue { .. } = o {
+                        println!("{}", serde_json::to_string(&o)?);
+                    }
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -294,6 +363,32 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             })
         }
     }
+}
+
+/// What `run` watches: nothing, a keypoints JSONL file, or a camera stream
+/// or video through the pose model. Models load here, before READY, so a
+/// bad model stops the start with its shapes named.
+fn perception_input(cfg: &Config, password: Option<nuni::config::secret::Secret>) -> anyhow::Result<Option<daemon::Input>> {
+    use nuni::perception::{pose, run, runtime::Runtime};
+    let url = &cfg.source.url;
+    if url.is_empty() {
+        return Ok(None);
+    }
+    if url.ends_with(".jsonl") {
+        let text = std::fs::read_to_string(url).with_context(|| format!("source.url: cannot read {url}"))?;
+        let frames = pose::parse_jsonl(url, &text)?;
+        return Ok(Some(daemon::Input::Keypoints {
+            frames,
+            pipeline: run::pipeline(cfg, None)?,
+        }));
+    }
+    let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
+    let model = run::pose_model(cfg, &rt)?;
+    Ok(Some(daemon::Input::Camera {
+        source: nuni::source::Settings::from_config(&cfg.source, password.map(|s| s.expose().to_owned())),
+        model,
+        pipeline: run::pipeline(cfg, Some(&rt))?,
+    }))
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

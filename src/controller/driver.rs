@@ -99,6 +99,13 @@ impl DriverHandle {
             .map_err(|_| DriverError::Stopped)
     }
 
+    /// Queues an event from a plain thread (perception runs on one).
+    pub fn send_blocking(&self, event: Event) -> Result<(), DriverError> {
+        self.tx
+            .blocking_send(Input::Event(event))
+            .map_err(|_| DriverError::Stopped)
+    }
+
     /// Round trip through the controller task: proves it is still turning
     /// (the systemd watchdog is fed only when this answers).
     pub async fn ping(&self) -> Result<(), DriverError> {

@@ -10,3 +10,4 @@ pub mod rules;
 pub mod runtime;
 pub mod track;
 pub mod yolo;
+pub mod run;

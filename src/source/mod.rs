@@ -55,6 +55,9 @@ pub struct Settings {
     pub max_height: u32,
     /// Files only: deliver frames at their timestamps, as a camera would.
     pub pace: bool,
+    /// Wait for the consumer instead of dropping frames (offline
+    /// extraction and benchmarks; never for a live camera).
+    pub lossless: bool,
     pub decode_threads: usize,
     pub reconnect: Backoff,
     /// A connection that stayed up this long resets the backoff.
@@ -76,6 +79,7 @@ impl Settings {
             max_width: c.max_width,
             max_height: c.max_height,
             pace: c.pace,
+            lossless: false,
             decode_threads: c.decode_threads as usize,
             reconnect: Backoff {
                 initial: s(c.reconnect_initial_s),
@@ -589,7 +593,11 @@ impl Worker {
                         info!(url = %shown, down_s = since.elapsed().as_secs_f64(), "camera stream back");
                     }
                 }
-                self.slot.publish(frame);
+                if self.settings.lossless {
+                    self.slot.publish_lossless(frame, &self.stop);
+                } else {
+                    self.slot.publish(frame);
+                }
             }
             if flush {
                 return if url::is_file(&self.settings.url) {

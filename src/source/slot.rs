@@ -54,6 +54,22 @@ impl Slot {
         self.notify.notify_one();
     }
 
+    /// Offers a frame and waits until the previous one was taken (or
+    /// `stop` is set): for offline extraction, where no frame may be
+    /// skipped. Never used on a live camera.
+    pub fn publish_lossless(&self, frame: Frame, stop: &std::sync::atomic::AtomicBool) {
+        let mut g = self.lock();
+        while g.latest.is_some() && !g.taken && !g.closed && !stop.load(Ordering::Relaxed) {
+            g = self
+                .ready
+                .wait_timeout(g, Duration::from_millis(50))
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
+        drop(g);
+        self.publish(frame);
+    }
+
     /// No more frames will come; waiting consumers return `Closed`.
     pub fn close(&self) {
         self.lock().closed = true;
@@ -71,6 +87,8 @@ impl Slot {
         if !g.taken {
             if let Some(f) = &g.latest {
                 g.taken = true;
+                // A lossless producer may be waiting for this.
+                self.ready.notify_all();
                 return Some(Ok(f.clone()));
             }
         }
