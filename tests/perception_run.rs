@@ -1,0 +1,162 @@
+//! The daemon with perception in the loop: a keypoints JSONL source (a
+//! person stands, falls, and stays silent) through the real pipeline and
+//! controller to one alert; and a real video through the real pose model.
+
+mod common;
+
+use common::*;
+use std::io::{BufRead, BufReader};
+use std::process::Stdio;
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// Keypoints JSONL of a standing person who falls at 2 s and lies still.
+fn fall_jsonl(secs: f64) -> String {
+    let s = 30.0f64;
+    let (cx, top) = (320.0f64, 20.0f64);
+    let stand: [(f64, f64); 17] = [
+        (0.0, 0.5), (-0.15, 0.4), (0.15, 0.4), (-0.3, 0.45), (0.3, 0.45), (-0.5, 1.2), (0.5, 1.2),
+        (-0.6, 2.0), (0.6, 2.0), (-0.6, 2.7), (0.6, 2.7), (-0.35, 3.0), (0.35, 3.0), (-0.35, 4.2),
+        (0.35, 4.2), (-0.35, 5.4), (0.35, 5.4),
+    ];
+    let mut out = String::new();
+    for i in 0..(secs * 15.0) as usize {
+        let t = i as f64 / 15.0;
+        let deg = 90.0 * ((t - 2.0) / 0.8).clamp(0.0, 1.0);
+        let (sn, cs) = (deg.to_radians().sin(), deg.to_radians().cos());
+        let (fx, fy) = (cx, top + 5.4 * s);
+        let pts: Vec<(f64, f64)> = stand
+            .iter()
+            .map(|&(x, y)| {
+                let (dx, dy) = (x * s, top + y * s - fy);
+                (fx + dx * cs - dy * sn, fy + dx * sn + dy * cs)
+            })
+            .collect();
+        let (x1, y1) = pts.iter().fold((f64::MAX, f64::MAX), |a, p| (a.0.min(p.0), a.1.min(p.1)));
+        let (x2, y2) = pts.iter().fold((f64::MIN, f64::MIN), |a, p| (a.0.max(p.0), a.1.max(p.1)));
+        let kps: Vec<String> = pts.iter().map(|p| format!("[{:.2},{:.2},0.9]", p.0, p.1)).collect();
+        out.push_str(&format!(
+            "{{\"t\":{t:.4},\"width\":640,\"height\":360,\"persons\":[{{\"bbox\":[{:.2},{:.2},{:.2},{:.2}],\"score\":0.9,\"keypoints\":[{}]}}]}}\n",
+            x1 - 9.0,
+            y1 - 9.0,
+            x2 + 9.0,
+            y2 + 9.0,
+            kps.join(",")
+        ));
+    }
+    out
+}
+
+fn daemon_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    rx
+}
+
+fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
+    loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|_| panic!("never saw {needle:?} in\n{}", seen.join("\n")));
+        seen.push(l.clone());
+        if l.contains(needle) {
+            return l;
+        }
+    }
+}
+
+#[test]
+fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
+    let dir = tempfile::tempdir().unwrap();
+    let kp = dir.path().join("fall.jsonl");
+    std::fs::write(&kp, fall_jsonl(8.0)).unwrap();
+    // replay: the same pipeline, cues on stdout.
+    let out = nuni().args(["replay", kp.to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let cues: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(cues.len(), 1, "{cues:?}");
+    assert_eq!((cues[0]["cue"].as_str(), cues[0]["path"].as_str()), (Some("possible_collapse"), Some("pose")));
+
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[controller]\nask_s = 0.2\nwait_s = 0.4\n",
+            dir.path().join("state").display(),
+            kp.display()
+        ),
+    )
+    .unwrap();
+    let mut child = nuni()
+        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = daemon_lines(&mut child);
+    let mut seen = Vec::new();
+    wait_for(&lines, "\"to\":\"attend\"", &mut seen);
+    wait_for(&lines, "\"to\":\"ask1\"", &mut seen);
+    let alert = wait_for(&lines, "ALERT: unresolved distress", &mut seen);
+    assert!(alert.contains("\"cue\":\"possible_collapse\"") && alert.contains("\"path\":\"pose\""), "{alert}");
+    wait_for(&lines, "\"to\":\"stay\"", &mut seen);
+    sigterm(&child);
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    let rest: Vec<String> = lines.try_iter().collect();
+    assert_eq!(seen.iter().chain(&rest).filter(|l| l.contains("ALERT")).count(), 1);
+}
+
+#[test]
+fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
+    let video = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
+            dir.path().join("state").display(),
+            video.display(),
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .unwrap();
+    let mut child = nuni()
+        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = daemon_lines(&mut child);
+    let mut seen = Vec::new();
+    let loaded = wait_for(&lines, "model loaded", &mut seen);
+    assert!(loaded.contains("\"provider\":\"Cpu\""), "{loaded}");
+    wait_for(&lines, "first frame through the pose path", &mut seen);
+    wait_for(&lines, "perception stopped", &mut seen);
+    sigterm(&child);
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+}
+
+#[test]
+fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
+            dir.path().join("state").display()
+        ),
+    )
+    .unwrap();
+    let out = nuni().args(["run", "--config", cfg.to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/pose.onnx: cannot load the model: no such file"), "{err}");
+}
