@@ -41,7 +41,7 @@ pub enum Input {
     /// A camera stream or video: decoded, then the pose model.
     Camera {
         source: crate::source::Settings,
-        model: crate::perception::yolo::PoseModel,
+        model: Box<crate::perception::yolo::PoseModel>,
         pipeline: crate::perception::pipeline::Pipeline,
     },
     /// A keypoints JSONL file (demos, tests): poses at their recorded times.
@@ -115,7 +115,9 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             let (slot, h, stop) = (src.frames(), handle.clone(), stop_perception.clone());
             let t = std::thread::Builder::new()
                 .name("nuni-perception".into())
-                .spawn(move || crate::perception::run::run_on_frames(slot, model, pipeline, h, stop))
+                .spawn(move || {
+                    crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop)
+                })
                 .context("cannot start the perception thread")?;
             (Some(src), Some(t))
         }

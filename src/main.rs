@@ -270,12 +270,14 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             let src = nuni::source::Source::spawn(settings)?;
             let slot = src.frames();
             let mut w = std::io::BufWriter::new(
-                std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?,
+                std::fs::File::create(&out)
+                    .with_context(|| format!("cannot create {}", out.display()))?,
             );
             let mut n = 0u64;
             // Every frame, in order: the source waits for each to be taken.
             while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
-                let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
+                let persons =
+                    model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
                 let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
                 let line = serde_json::to_string(&PoseFrame {
                     t: (t * 10_000.0).round() / 10_000.0,
@@ -289,7 +291,15 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             w.flush()?;
             let dropped = src.dropped();
             src.join()?;
-            eprintln!("{n} frames -> {}{}", out.display(), if dropped > 0 { format!(" ({dropped} frames skipped while the model was busy)") } else { String::new() });
+            eprintln!(
+                "{n} frames -> {}{}",
+                out.display(),
+                if dropped > 0 {
+                    format!(" ({dropped} frames skipped while the model was busy)")
+                } else {
+                    String::new()
+                }
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Replay { keypoints, config } => {
@@ -299,7 +309,8 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 None => Config::default(),
             };
             let name = keypoints.display().to_string();
-            let text = std::fs::read_to_string(&keypoints).with_context(|| format!("cannot read {name}"))?;
+            let text = std::fs::read_to_string(&keypoints)
+                .with_context(|| format!("cannot read {name}"))?;
             let frames = pose::parse_jsonl(&name, &text)?;
             let mut pl = run::pipeline(&cfg, None)?;
             for f in &frames {
@@ -368,14 +379,18 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
 /// What `run` watches: nothing, a keypoints JSONL file, or a camera stream
 /// or video through the pose model. Models load here, before READY, so a
 /// bad model stops the start with its shapes named.
-fn perception_input(cfg: &Config, password: Option<nuni::config::secret::Secret>) -> anyhow::Result<Option<daemon::Input>> {
+fn perception_input(
+    cfg: &Config,
+    password: Option<nuni::config::secret::Secret>,
+) -> anyhow::Result<Option<daemon::Input>> {
     use nuni::perception::{pose, run, runtime::Runtime};
     let url = &cfg.source.url;
     if url.is_empty() {
         return Ok(None);
     }
     if url.ends_with(".jsonl") {
-        let text = std::fs::read_to_string(url).with_context(|| format!("source.url: cannot read {url}"))?;
+        let text = std::fs::read_to_string(url)
+            .with_context(|| format!("source.url: cannot read {url}"))?;
         let frames = pose::parse_jsonl(url, &text)?;
         return Ok(Some(daemon::Input::Keypoints {
             frames,
@@ -383,9 +398,12 @@ fn perception_input(cfg: &Config, password: Option<nuni::config::secret::Secret>
         }));
     }
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
-    let model = run::pose_model(cfg, &rt)?;
+    let model = Box::new(run::pose_model(cfg, &rt)?);
     Ok(Some(daemon::Input::Camera {
-        source: nuni::source::Settings::from_config(&cfg.source, password.map(|s| s.expose().to_owned())),
+        source: nuni::source::Settings::from_config(
+            &cfg.source,
+            password.map(|s| s.expose().to_owned()),
+        ),
         model,
         pipeline: run::pipeline(cfg, Some(&rt))?,
     }))

@@ -15,9 +15,23 @@ fn fall_jsonl(secs: f64) -> String {
     let s = 30.0f64;
     let (cx, top) = (320.0f64, 20.0f64);
     let stand: [(f64, f64); 17] = [
-        (0.0, 0.5), (-0.15, 0.4), (0.15, 0.4), (-0.3, 0.45), (0.3, 0.45), (-0.5, 1.2), (0.5, 1.2),
-        (-0.6, 2.0), (0.6, 2.0), (-0.6, 2.7), (0.6, 2.7), (-0.35, 3.0), (0.35, 3.0), (-0.35, 4.2),
-        (0.35, 4.2), (-0.35, 5.4), (0.35, 5.4),
+        (0.0, 0.5),
+        (-0.15, 0.4),
+        (0.15, 0.4),
+        (-0.3, 0.45),
+        (0.3, 0.45),
+        (-0.5, 1.2),
+        (0.5, 1.2),
+        (-0.6, 2.0),
+        (0.6, 2.0),
+        (-0.6, 2.7),
+        (0.6, 2.7),
+        (-0.35, 3.0),
+        (0.35, 3.0),
+        (-0.35, 4.2),
+        (0.35, 4.2),
+        (-0.35, 5.4),
+        (0.35, 5.4),
     ];
     let mut out = String::new();
     for i in 0..(secs * 15.0) as usize {
@@ -32,9 +46,16 @@ fn fall_jsonl(secs: f64) -> String {
                 (fx + dx * cs - dy * sn, fy + dx * sn + dy * cs)
             })
             .collect();
-        let (x1, y1) = pts.iter().fold((f64::MAX, f64::MAX), |a, p| (a.0.min(p.0), a.1.min(p.1)));
-        let (x2, y2) = pts.iter().fold((f64::MIN, f64::MIN), |a, p| (a.0.max(p.0), a.1.max(p.1)));
-        let kps: Vec<String> = pts.iter().map(|p| format!("[{:.2},{:.2},0.9]", p.0, p.1)).collect();
+        let (x1, y1) = pts
+            .iter()
+            .fold((f64::MAX, f64::MAX), |a, p| (a.0.min(p.0), a.1.min(p.1)));
+        let (x2, y2) = pts
+            .iter()
+            .fold((f64::MIN, f64::MIN), |a, p| (a.0.max(p.0), a.1.max(p.1)));
+        let kps: Vec<String> = pts
+            .iter()
+            .map(|p| format!("[{:.2},{:.2},0.9]", p.0, p.1))
+            .collect();
         out.push_str(&format!(
             "{{\"t\":{t:.4},\"width\":640,\"height\":360,\"persons\":[{{\"bbox\":[{:.2},{:.2},{:.2},{:.2}],\"score\":0.9,\"keypoints\":[{}]}}]}}\n",
             x1 - 9.0,
@@ -76,14 +97,25 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
     let kp = dir.path().join("fall.jsonl");
     std::fs::write(&kp, fall_jsonl(8.0)).unwrap();
     // replay: the same pipeline, cues on stdout.
-    let out = nuni().args(["replay", kp.to_str().unwrap()]).output().unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = nuni()
+        .args(["replay", kp.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let cues: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(cues.len(), 1, "{cues:?}");
-    assert_eq!((cues[0]["cue"].as_str(), cues[0]["path"].as_str()), (Some("possible_collapse"), Some("pose")));
+    assert_eq!(
+        (cues[0]["cue"].as_str(), cues[0]["path"].as_str()),
+        (Some("possible_collapse"), Some("pose"))
+    );
 
     let cfg = dir.path().join("nuni.toml");
     std::fs::write(
@@ -96,7 +128,13 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
     )
     .unwrap();
     let mut child = nuni()
-        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap()])
+        .args([
+            "--log-format",
+            "json",
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -105,12 +143,21 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
     wait_for(&lines, "\"to\":\"attend\"", &mut seen);
     wait_for(&lines, "\"to\":\"ask1\"", &mut seen);
     let alert = wait_for(&lines, "ALERT: unresolved distress", &mut seen);
-    assert!(alert.contains("\"cue\":\"possible_collapse\"") && alert.contains("\"path\":\"pose\""), "{alert}");
+    assert!(
+        alert.contains("\"cue\":\"possible_collapse\"") && alert.contains("\"path\":\"pose\""),
+        "{alert}"
+    );
     wait_for(&lines, "\"to\":\"stay\"", &mut seen);
     sigterm(&child);
     assert_eq!(child.wait().unwrap().code(), Some(0));
     let rest: Vec<String> = lines.try_iter().collect();
-    assert_eq!(seen.iter().chain(&rest).filter(|l| l.contains("ALERT")).count(), 1);
+    assert_eq!(
+        seen.iter()
+            .chain(&rest)
+            .filter(|l| l.contains("ALERT"))
+            .count(),
+        1
+    );
 }
 
 #[test]
@@ -129,7 +176,13 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
     )
     .unwrap();
     let mut child = nuni()
-        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap()])
+        .args([
+            "--log-format",
+            "json",
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -155,8 +208,14 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
         ),
     )
     .unwrap();
-    let out = nuni().args(["run", "--config", cfg.to_str().unwrap()]).output().unwrap();
+    let out = nuni()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("/nonexistent/pose.onnx: cannot load the model: no such file"), "{err}");
+    assert!(
+        err.contains("/nonexistent/pose.onnx: cannot load the model: no such file"),
+        "{err}"
+    );
 }

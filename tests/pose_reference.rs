@@ -128,3 +128,25 @@ fn a_model_with_the_wrong_shape_is_refused_naming_both_shapes() {
         .to_string();
     assert!(missing.contains("no such file"), "{missing}");
 }
+
+#[test]
+fn require_gpu_refuses_a_cpu_only_runtime() {
+    let mut rt = Runtime::cpu(1).unwrap();
+    rt.providers = vec![
+        nuni::config::Provider::Tensorrt,
+        nuni::config::Provider::Cuda,
+        nuni::config::Provider::Cpu,
+    ];
+    rt.require_gpu = true;
+    let err = PoseModel::load(&rt, &model_path(), 0.25, 0.7)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("inference.require_gpu is set but neither TensorRT nor CUDA is available"),
+        "{err}"
+    );
+    // Without the flag the same runtime falls back to the CPU and works.
+    rt.require_gpu = false;
+    assert!(PoseModel::load(&rt, &model_path(), 0.25, 0.7).is_ok());
+}

@@ -31,7 +31,13 @@ fn labels(l: [&str; 6]) -> Vec<String> {
 #[test]
 fn the_input_tensor_is_pyskl_normalised_with_missing_points_as_zeros() {
     let rt = Runtime::cpu(1).unwrap();
-    let mut c = OnnxClassifier::load(&rt, &probe(), labels(["a", "b", "c", "d", "e", "f"].map(|_| "normal")), 0.5).unwrap();
+    let mut c = OnnxClassifier::load(
+        &rt,
+        &probe(),
+        labels(["a", "b", "c", "d", "e", "f"].map(|_| "normal")),
+        0.5,
+    )
+    .unwrap();
     assert_eq!(c.frames(), 48);
     // 50 frames: the window uses the newest 48, oldest first.
     let mut frames: VecDeque<Option<Person>> = VecDeque::new();
@@ -55,7 +61,10 @@ fn the_input_tensor_is_pyskl_normalised_with_missing_points_as_zeros() {
     let mut frames2 = frames.clone();
     frames2.pop_back();
     frames2.push_back(Some(person([5.0, 5.0, 0.9], [480.0, 270.0, 0.7])));
-    let w = Window { frames: &frames2, ..w };
+    let w = Window {
+        frames: &frames2,
+        ..w
+    };
     assert_eq!(c.logits(&w).unwrap(), [0.2, -0.5, 0.8, 0.5, 0.5, 0.7]);
 }
 
@@ -82,15 +91,32 @@ fn the_arg_max_label_is_the_cue_when_probable_enough() {
         height: 360,
         min_conf: 0.35,
     };
-    assert_eq!(c.classify(&w).unwrap(), Some(nuni::cue::DistressCue::Headache));
+    assert_eq!(
+        c.classify(&w).unwrap(),
+        Some(nuni::cue::DistressCue::Headache)
+    );
     // Too uncertain: no cue.
-    let mut strict = OnnxClassifier::load(&rt, &probe(), labels(["normal", "normal", "normal", "headache", "normal", "normal"]), 0.9).unwrap();
+    let mut strict = OnnxClassifier::load(
+        &rt,
+        &probe(),
+        labels(["normal", "normal", "normal", "headache", "normal", "normal"]),
+        0.9,
+    )
+    .unwrap();
     assert_eq!(strict.classify(&w).unwrap(), None);
 }
 
 #[test]
 fn a_label_count_that_does_not_match_the_model_is_refused() {
     let rt = Runtime::cpu(1).unwrap();
-    let err = OnnxClassifier::load(&rt, &probe(), vec!["normal".into(); 4], 0.5).err().unwrap().to_string();
-    assert!(err.contains("output: expected [1, 4] (one logit per configured label), the model has [1, 6]"), "{err}");
+    let err = OnnxClassifier::load(&rt, &probe(), vec!["normal".into(); 4], 0.5)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains(
+            "output: expected [1, 4] (one logit per configured label), the model has [1, 6]"
+        ),
+        "{err}"
+    );
 }

@@ -140,9 +140,16 @@ impl Default for Perception {
             confirm_skeleton_cues: 5,
             confirm_gestures_collapse: 2,
             skeleton_model: String::new(),
-            skeleton_labels: ["normal", "clutching_chest", "headache", "staggering", "waving", "possible_collapse"]
-                .map(String::from)
-                .to_vec(),
+            skeleton_labels: [
+                "normal",
+                "clutching_chest",
+                "headache",
+                "staggering",
+                "waving",
+                "possible_collapse",
+            ]
+            .map(String::from)
+            .to_vec(),
             skeleton_min_prob: 0.5,
         }
     }

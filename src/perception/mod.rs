@@ -7,7 +7,7 @@ pub mod classifier;
 pub mod pipeline;
 pub mod pose;
 pub mod rules;
+pub mod run;
 pub mod runtime;
 pub mod track;
 pub mod yolo;
-pub mod run;

@@ -19,7 +19,10 @@ use std::time::{Duration, Instant};
 use tracing::{error, info, warn};
 
 /// The skeleton classifier the configuration asks for.
-pub fn classifier(cfg: &Config, rt: Option<&Runtime>) -> Result<Box<dyn SkeletonClassifier>, RuntimeError> {
+pub fn classifier(
+    cfg: &Config,
+    rt: Option<&Runtime>,
+) -> Result<Box<dyn SkeletonClassifier>, RuntimeError> {
     let p = &cfg.perception;
     if p.skeleton_model.is_empty() {
         return Ok(Box::new(RuleClassifier::default()));
@@ -37,7 +40,10 @@ pub fn classifier(cfg: &Config, rt: Option<&Runtime>) -> Result<Box<dyn Skeleton
 }
 
 pub fn pipeline(cfg: &Config, rt: Option<&Runtime>) -> Result<Pipeline, RuntimeError> {
-    Ok(Pipeline::new(Settings::from_config(&cfg.perception), classifier(cfg, rt)?))
+    Ok(Pipeline::new(
+        Settings::from_config(&cfg.perception),
+        classifier(cfg, rt)?,
+    ))
 }
 
 pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<PoseModel, RuntimeError> {
@@ -76,7 +82,13 @@ fn deliver(handle: &DriverHandle, observed: Vec<Observed>) -> bool {
 
 /// Camera frames → pose → cues → controller, until the slot closes or
 /// `stop` is set. Counts inference time for the metrics.
-pub fn run_on_frames(slot: Arc<Slot>, mut model: PoseModel, mut pl: Pipeline, handle: DriverHandle, stop: Arc<AtomicBool>) {
+pub fn run_on_frames(
+    slot: Arc<Slot>,
+    mut model: PoseModel,
+    mut pl: Pipeline,
+    handle: DriverHandle,
+    stop: Arc<AtomicBool>,
+) {
     let start = Instant::now();
     let mut frames = 0u64;
     let mut busy = Duration::ZERO;
@@ -97,7 +109,10 @@ pub fn run_on_frames(slot: Arc<Slot>, mut model: PoseModel, mut pl: Pipeline, ha
                 continue;
             }
         };
-        let t = frame.captured.saturating_duration_since(start).as_secs_f64();
+        let t = frame
+            .captured
+            .saturating_duration_since(start)
+            .as_secs_f64();
         let pf = PoseFrame {
             t,
             width: frame.width,
@@ -114,20 +129,32 @@ pub fn run_on_frames(slot: Arc<Slot>, mut model: PoseModel, mut pl: Pipeline, ha
         busy += t0.elapsed();
         frames += 1;
         if frames == 1 {
-            info!(ms = t0.elapsed().as_secs_f64() * 1000.0, "first frame through the pose path");
+            info!(
+                ms = t0.elapsed().as_secs_f64() * 1000.0,
+                "first frame through the pose path"
+            );
         }
         if !deliver(&handle, observed) {
             break;
         }
     }
     if frames > 0 {
-        info!(frames, mean_ms = busy.as_secs_f64() * 1000.0 / frames as f64, "perception stopped");
+        info!(
+            frames,
+            mean_ms = busy.as_secs_f64() * 1000.0 / frames as f64,
+            "perception stopped"
+        );
     }
 }
 
 /// A keypoints JSONL file as the source: frames at their `t` (paced like a
 /// camera), through the same pipeline.
-pub fn run_on_jsonl(frames: Vec<PoseFrame>, mut pl: Pipeline, handle: DriverHandle, stop: Arc<AtomicBool>) {
+pub fn run_on_jsonl(
+    frames: Vec<PoseFrame>,
+    mut pl: Pipeline,
+    handle: DriverHandle,
+    stop: Arc<AtomicBool>,
+) {
     let start = Instant::now();
     for f in frames {
         let due = start + Duration::from_secs_f64(f.t);

@@ -126,17 +126,28 @@ pub fn preprocess(rgb: &[u8], w: usize, h: usize, input: &mut Array4<f32>) -> Le
 
 /// Decodes the raw `[56, N]` output (row-major) into people in frame
 /// pixels: score threshold, class-agnostic NMS, at most `max_det`.
+/// Detection thresholds, as Ultralytics names them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Thresholds {
+    pub conf: f32,
+    pub iou: f32,
+    pub max_det: usize,
+}
+
 pub fn decode(
     out: &[f32],
     n: usize,
     lb: &Letterbox,
     w: usize,
     h: usize,
-    conf: f32,
-    iou_thr: f32,
-    max_det: usize,
+    th: Thresholds,
 ) -> Vec<Person> {
     let at = |row: usize, i: usize| out[row * n + i];
+    let Thresholds {
+        conf,
+        iou: iou_thr,
+        max_det,
+    } = th;
     let mut cands: Vec<(f32, usize)> = (0..n)
         .filter(|&i| at(4, i) > conf)
         .map(|i| (at(4, i), i))
@@ -254,16 +265,12 @@ impl PoseModel {
     pub fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
         let lb = self.prepare(rgb, w, h);
         let out = self.infer()?;
-        Ok(decode(
-            &out,
-            self.anchors,
-            &lb,
-            w,
-            h,
-            self.conf,
-            self.iou,
-            self.max_det,
-        ))
+        let th = Thresholds {
+            conf: self.conf,
+            iou: self.iou,
+            max_det: self.max_det,
+        };
+        Ok(decode(&out, self.anchors, &lb, w, h, th))
     }
 }
 
@@ -324,7 +331,12 @@ mod tests {
             set(7, i, 0.95);
         }
         let lb = Letterbox::new(640, 360, 640, 384);
-        let people = decode(&out, n, &lb, 640, 360, 0.25, 0.7, 300);
+        let th = Thresholds {
+            conf: 0.25,
+            iou: 0.7,
+            max_det: 300,
+        };
+        let people = decode(&out, n, &lb, 640, 360, th);
         assert_eq!(people.len(), 1);
         let p = &people[0];
         assert_eq!(p.score, 0.9);

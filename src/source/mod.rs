@@ -593,7 +593,8 @@ impl Worker {
                         info!(url = %shown, down_s = since.elapsed().as_secs_f64(), "camera stream back");
                     }
                 }
-                if self.settings.lossless {
+                // An unpaced file is an evaluation run: every frame counts.
+                if self.settings.lossless || (pace_file_fast(&self.settings)) {
                     self.slot.publish_lossless(frame, &self.stop);
                 } else {
                     self.slot.publish(frame);
@@ -620,6 +621,10 @@ impl Worker {
             }
         }
     }
+}
+
+fn pace_file_fast(s: &Settings) -> bool {
+    !s.pace && url::is_file(&s.url)
 }
 
 fn open_decoder(

@@ -1,0 +1,253 @@
+//! The pose path's cost on this machine (384x640 YOLO11n-pose, ONNX Runtime
+//! CPU, 2 intra-op threads). `cargo bench --bench pose` prints:
+//! - model-only time per frame (the ONNX Runtime call);
+//! - the whole pose path per frame (letterbox + model + decode + tracking +
+//!   rules + classifier + debounce) and its overhead beyond the model;
+//! - `nuni run` end to end on a 640x360 H.264 file read as fast as possible:
+//!   frames through perception per second, CPU %, peak RSS;
+//! - the same video through Ultralytics' own Python pipeline with the same
+//!   model, side by side, when its venv exists (scripts/prepare-models).
+//!
+//! Goals: overhead <= 10 % of the model time, >= 15 fps, <= 250 MB RSS.
+
+use nuni::perception::classifier::RuleClassifier;
+use nuni::perception::pipeline::{Pipeline, Settings};
+use nuni::perception::pose::PoseFrame;
+use nuni::perception::runtime::Runtime;
+use nuni::perception::yolo::PoseModel;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// 640x360 frames of people, as the Tapo substream delivers them.
+fn frames(video: &Path, n: usize) -> Vec<(Vec<u8>, usize, usize)> {
+    let mut s = nuni::source::Settings::for_url(video.to_str().unwrap());
+    s.pace = false;
+    let src = nuni::source::Source::spawn(s).unwrap();
+    let slot = src.frames();
+    let mut out = Vec::new();
+    while out.len() < n {
+        let Ok(f) = slot.recv_blocking(Duration::from_secs(10)) else {
+            break;
+        };
+        // Every 15th frame: a second apart, different poses.
+        if f.seq % 15 == 1 {
+            out.push((f.rgb.clone(), f.width as usize, f.height as usize));
+        }
+    }
+    out
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1000.0
+}
+
+fn proc_stat(pid: u32) -> Option<(f64, f64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = 100.0; // USER_HZ
+    let cpu = (f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / tick;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let hwm = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = hwm.split_whitespace().nth(1)?.parse().ok()?;
+    Some((cpu, kb / 1024.0))
+}
+
+fn bench_video(secs: u32) -> PathBuf {
+    let p = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("people-640x360-{secs}s.mp4"));
+    if !p.exists() {
+        let src = "/usr/share/doc/opencv-doc/examples/data/vtest.avi";
+        let input: Vec<String> = if Path::new(src).exists() {
+            vec![
+                "-i".into(),
+                src.into(),
+                "-vf".into(),
+                "scale=640:480,crop=640:360".into(),
+            ]
+        } else {
+            vec![
+                "-f".into(),
+                "lavfi".into(),
+                "-i".into(),
+                "testsrc2=size=640x360:rate=15".into(),
+            ]
+        };
+        let ok = Command::new("ffmpeg")
+            .args(["-v", "error", "-y"])
+            .args(&input)
+            .args([
+                "-t",
+                &secs.to_string(),
+                "-r",
+                "15",
+                "-c:v",
+                "libx264",
+                "-preset",
+                "veryfast",
+                "-g",
+                "15",
+                "-pix_fmt",
+                "yuv420p",
+            ])
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(ok.success());
+    }
+    p
+}
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let rounds = if full { 100 } else { 2 };
+    let model_path = root().join("models/yolo11n-pose.onnx");
+    let rt = Runtime::cpu(2).unwrap();
+    let mut model = PoseModel::load(&rt, &model_path, 0.25, 0.7).unwrap();
+    let video = bench_video(if full { 20 } else { 2 });
+    let imgs = frames(&video, 2);
+
+    // Warm up (first calls allocate and tune).
+    for (rgb, w, h) in &imgs {
+        model.detect(rgb, *w, *h).unwrap();
+    }
+    let mut model_time = Duration::ZERO;
+    let mut path_time = Duration::ZERO;
+    let mut pl = Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()));
+    let mut n = 0u32;
+    for r in 0..rounds {
+        for (rgb, w, h) in &imgs {
+            model.prepare(rgb, *w, *h);
+            let t = Instant::now();
+            model.infer().unwrap();
+            model_time += t.elapsed();
+
+            let t = Instant::now();
+            let persons = model.detect(rgb, *w, *h).unwrap();
+            pl.push(&PoseFrame {
+                t: f64::from(n) / 15.0 + f64::from(r),
+                width: *w as u32,
+                height: *h as u32,
+                persons,
+            })
+            .unwrap();
+            path_time += t.elapsed();
+            n += 1;
+        }
+    }
+    let (m, p) = (ms(model_time) / f64::from(n), ms(path_time) / f64::from(n));
+    println!("model only: {m:.2} ms/frame ({n} frames, 384x640, CPU, 2 threads)");
+    println!(
+        "whole pose path: {p:.2} ms/frame; overhead beyond the model {:.2} ms = {:.1} %",
+        p - m,
+        100.0 * (p - m) / m
+    );
+
+    if !full {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bench.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npace = false\n[inference]\npose_model = \"{}\"\nproviders = [\"cpu\"]\n",
+            dir.path().join("state").display(),
+            video.display(),
+            model_path.display()
+        ),
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_nuni"))
+        .args([
+            "--log-format",
+            "json",
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let (tx, lines) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    let mut frames_done = 0u64;
+    let mut started = None;
+    while let Ok(line) = lines.recv_timeout(Duration::from_secs(120)) {
+        if line.contains("camera source started") {
+            started = Some(Instant::now());
+        }
+        if line.contains("perception stopped") {
+            let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
+            frames_done = v["frames"].as_u64().unwrap_or(0);
+            break;
+        }
+    }
+    let wall = started.map_or(t0.elapsed(), |s| s.elapsed());
+    let (cpu, rss) = proc_stat(pid).unwrap_or((0.0, 0.0));
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    for _ in 0..50 {
+        if child.try_wait().ok().flatten().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let total = t0.elapsed().as_secs_f64();
+    println!(
+        "nuni run end to end: {frames_done} frames through perception in {:.1} s = {:.1} fps; CPU {:.0} % of one core; peak RSS {rss:.0} MB",
+        wall.as_secs_f64(),
+        frames_done as f64 / wall.as_secs_f64(),
+        100.0 * cpu / total
+    );
+
+    let py = std::env::var_os("NUNI_ULTRALYTICS_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
+                .join(".cache/nuni/export-venv/bin/python")
+        });
+    if !py.exists() {
+        println!(
+            "ultralytics: not installed ({}), side-by-side skipped",
+            py.display()
+        );
+        return;
+    }
+    let out = Command::new(&py)
+        .arg(root().join("scripts/ultralytics-pose-bench.py"))
+        .arg(&model_path)
+        .arg(&video)
+        .env("YOLO_OFFLINE", "1")
+        .env("OMP_NUM_THREADS", "2")
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    let line = String::from_utf8_lossy(&out.stdout);
+    match serde_json::from_str::<serde_json::Value>(line.lines().last().unwrap_or("")) {
+        Ok(v) => println!(
+            "ultralytics (same model, same video): {} frames in {:.1} s = {:.1} fps; CPU {:.0} %; peak RSS {:.0} MB",
+            v["frames"],
+            v["seconds"].as_f64().unwrap_or(0.0),
+            v["fps"].as_f64().unwrap_or(0.0),
+            v["cpu_percent"].as_f64().unwrap_or(0.0),
+            v["peak_rss_mb"].as_f64().unwrap_or(0.0)
+        ),
+        Err(_) => println!("ultralytics run failed: {line}"),
+    }
+}
