@@ -1,21 +1,14 @@
 //! The `nuni` binary as an installer and systemd see it: exit codes,
 //! messages, readiness and watchdog notifications, clean shutdown.
 
-use std::io::{BufRead, BufReader};
+mod common;
+
+use common::{nuni, stderr_lines};
+
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
 use std::time::Duration;
-
-fn nuni() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_nuni"));
-    c.env_remove("RUST_LOG")
-        .env_remove("NOTIFY_SOCKET")
-        .env_remove("WATCHDOG_USEC")
-        .env_remove("CREDENTIALS_DIRECTORY");
-    c
-}
 
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(name);
@@ -195,14 +188,7 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
         .spawn()
         .unwrap();
 
-    // Log lines arrive on a thread so the test can wait for one of them.
-    let (tx, lines) = mpsc::channel::<String>();
-    let stderr = child.stderr.take().unwrap();
-    let reader = std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+    let lines = stderr_lines(&mut child);
 
     let mut buf = [0u8; 512];
     let mut recv = || {
@@ -231,7 +217,6 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
         .unwrap();
     assert!(kill.success());
     let status = child.wait().unwrap();
-    let _ = reader.join();
     seen.extend(lines.try_iter());
     assert_eq!(status.code(), Some(0), "{seen:#?}");
     let mut stopping = false;

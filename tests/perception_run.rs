@@ -5,7 +5,6 @@
 mod common;
 
 use common::*;
-use std::io::{BufRead, BufReader};
 use std::process::Stdio;
 use std::sync::mpsc;
 use std::time::Duration;
@@ -68,17 +67,6 @@ fn fall_jsonl(secs: f64) -> String {
     out
 }
 
-fn daemon_lines(child: &mut std::process::Child) -> mpsc::Receiver<String> {
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for l in BufReader::new(err).lines().map_while(Result::ok) {
-            let _ = tx.send(l);
-        }
-    });
-    rx
-}
-
 fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
     loop {
         let l = lines
@@ -138,7 +126,7 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let lines = daemon_lines(&mut child);
+    let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
     wait_for(&lines, "\"to\":\"attend\"", &mut seen);
     wait_for(&lines, "\"to\":\"ask1\"", &mut seen);
@@ -186,7 +174,7 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let lines = daemon_lines(&mut child);
+    let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
     let loaded = wait_for(&lines, "model loaded", &mut seen);
     assert!(loaded.contains("\"provider\":\"Cpu\""), "{loaded}");

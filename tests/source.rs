@@ -347,7 +347,6 @@ fn probe_source_command_tells_an_installer_what_the_stream_is() {
 /// running (and retrying) until stopped.
 #[test]
 fn the_daemon_keeps_running_with_wrong_camera_credentials() {
-    use std::io::BufRead as _;
     let server = RtspServer::start(&video(), 0, Some(("admin", "right")));
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("nuni.toml");
@@ -366,16 +365,7 @@ fn the_daemon_keeps_running_with_wrong_camera_credentials() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let (tx, lines) = std::sync::mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(l);
-        }
-    });
+    let lines = stderr_lines(&mut child);
     let lost = loop {
         let l = lines
             .recv_timeout(Duration::from_secs(20))

@@ -208,3 +208,16 @@ impl Drop for RtspServer {
         let _ = self.child.wait();
     }
 }
+
+/// A child's stderr, line by line, on a channel (so a test can wait for a
+/// line with a timeout while the child keeps writing).
+pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().expect("stderr must be piped");
+    std::thread::spawn(move || {
+        for l in BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    rx
+}
