@@ -156,7 +156,7 @@ fn main() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npace = false\n[inference]\npose_model = \"{}\"\nproviders = [\"cpu\"]\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npace = false\n[inference]\npose_model = \"{}\"\nproviders = [\"cpu\"]\n",
             dir.path().join("state").display(),
             video.display(),
             model_path.display()

@@ -83,7 +83,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             policy,
             clock: Arc::new(SystemClock),
             wake: wake.clone(),
-            counters,
+            counters: counters.clone(),
         }
         .run(sender_stop.clone()),
     );
@@ -136,6 +136,17 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         }
     };
 
+    let api_addr: std::net::SocketAddr = opts.config.api.listen.parse().context("api.listen")?;
+    let api_ctx = crate::api::Context {
+        handle: handle.clone(),
+        token: opts.secrets.api_token.clone(),
+        outbox: Some(outbox.clone()),
+        sender: Some(counters.clone()),
+        source: source.as_ref().map(|s| s.stats()),
+    };
+    let (bound, api_task) = crate::api::serve(api_addr, api_ctx, shutdown.clone()).await?;
+    info!(address = %bound, "local API listening");
+
     let edges = Edges {
         outbox,
         wake,
@@ -187,6 +198,9 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     dispatcher.await.context("dispatcher task failed")?;
     sender_stop.cancel();
     let _ = sender_task.await;
+    // Event streams end when the controller does; do not wait forever on
+    // a client that never reads.
+    let _ = tokio::time::timeout(Duration::from_secs(3), api_task).await;
     info!(final_state = %controller.state(), "shutdown complete");
     Ok(())
 }

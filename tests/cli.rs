@@ -123,7 +123,7 @@ fn a_bad_events_script_is_refused_with_its_line() {
         dir.path(),
         "nuni.toml",
         &format!(
-            "[daemon]\nstate_dir = \"{}\"\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n",
             dir.path().join("state").display()
         ),
     );
@@ -163,7 +163,7 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
         dir.path(),
         "nuni.toml",
         &format!(
-            "[daemon]\nstate_dir = \"{}\"\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n",
             dir.path().join("state").display()
         ),
     );

@@ -109,7 +109,7 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[controller]\nask_s = 0.2\nwait_s = 0.4\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[controller]\nask_s = 0.2\nwait_s = 0.4\n",
             dir.path().join("state").display(),
             kp.display()
         ),
@@ -156,7 +156,7 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
             dir.path().join("state").display(),
             video.display(),
             env!("CARGO_MANIFEST_DIR")
@@ -191,7 +191,7 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
             dir.path().join("state").display()
         ),
     )

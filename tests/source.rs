@@ -353,7 +353,7 @@ fn the_daemon_keeps_running_with_wrong_camera_credentials() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npassword = {{ env = \"NUNI_TEST_RTSP_PW\" }}\n",
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npassword = {{ env = \"NUNI_TEST_RTSP_PW\" }}\n",
             dir.path().join("state").display(),
             server.url(Some("admin"))
         ),

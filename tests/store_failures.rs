@@ -12,7 +12,10 @@ fn config(dir: &Path, state: &Path) -> std::path::PathBuf {
     let p = dir.join("nuni.toml");
     std::fs::write(
         &p,
-        format!("[daemon]\nstate_dir = \"{}\"\n", state.display()),
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n",
+            state.display()
+        ),
     )
     .unwrap();
     std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();

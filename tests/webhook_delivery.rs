@@ -82,7 +82,7 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
     std::fs::write(
         &cfg,
         format!(
-            "[daemon]\nstate_dir = \"{}\"\nroom = \"bedroom 2\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\nroom = \"bedroom 2\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
              [alerts]\nretry_initial_s = 0.2\nretry_max_s = 0.4\n\n\
              [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{port}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
             state.display()

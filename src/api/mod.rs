@@ -1,0 +1,368 @@
+//! The local HTTP API (SPEC §6): state, a server-sent event stream of it,
+//! the person's answer, token-protected injection and acknowledgment,
+//! Prometheus metrics and health.
+//!
+//! Who may do what (the threat model is in ARCHITECTURE.md): an answer
+//! cancels an escalation, so `POST response` is accepted from the device
+//! itself (loopback, where the bedside display runs) or with the API token;
+//! injection and acknowledgment always need the token. Listening beyond
+//! loopback without a token is refused at start-up.
+
+use crate::alert::Outbox;
+use crate::alert::sender::Counters;
+use crate::config::secret::Secret;
+use crate::controller::driver::DriverHandle;
+use crate::controller::{Event, ResponseSource, State};
+use crate::source::Stats;
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{ConnectInfo, DefaultBodyLimit, State as AxState};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use serde::Deserialize;
+use std::fmt::Write as _;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// Larger bodies are refused: nothing the API takes needs more.
+pub const MAX_BODY: usize = 16 * 1024;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    #[error(
+        "api.listen = {0} is reachable from the network but api.token is not set; set a token or listen on 127.0.0.1"
+    )]
+    OpenWithoutToken(SocketAddr),
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// What the handlers can see.
+#[derive(Clone)]
+pub struct Context {
+    pub handle: DriverHandle,
+    pub token: Option<Secret>,
+    pub outbox: Option<Outbox>,
+    pub sender: Option<Arc<Counters>>,
+    pub source: Option<Arc<Stats>>,
+}
+
+/// A JSON error with a plain message: never a 500 for bad input.
+fn error(status: StatusCode, message: impl Into<String>) -> Response {
+    let body = serde_json::json!({ "error": message.into() });
+    (
+        status,
+        [(header::CONTENT_TYPE, "application/json")],
+        body.to_string(),
+    )
+        .into_response()
+}
+
+fn json(value: &impl serde::Serialize) -> Response {
+    let body = serde_json::to_string(value).unwrap_or_else(|_| "{}".into());
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+fn authorized(ctx: &Context, headers: &HeaderMap) -> bool {
+    let Some(token) = &ctx.token else {
+        return false;
+    };
+    let Some(given) = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+    else {
+        return false;
+    };
+    // Constant time in the token's length: no byte-by-byte oracle.
+    let (a, b) = (given.as_bytes(), token.expose().as_bytes());
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+fn need_token(ctx: &Context, headers: &HeaderMap) -> Option<Response> {
+    if ctx.token.is_none() {
+        return Some(error(
+            StatusCode::FORBIDDEN,
+            "disabled: no api.token is configured",
+        ));
+    }
+    (!authorized(ctx, headers))
+        .then(|| error(StatusCode::UNAUTHORIZED, "a valid bearer token is required"))
+}
+
+fn body_json<T: serde::de::DeserializeOwned>(
+    body: Result<Bytes, BytesRejection>,
+) -> Result<T, Response> {
+    let bytes = body.map_err(|e| match e {
+        BytesRejection::FailedToBufferBody(_) => error(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("the body is larger than {MAX_BODY} bytes"),
+        ),
+        other => error(StatusCode::BAD_REQUEST, other.body_text()),
+    })?;
+    let bytes = if bytes.is_empty() {
+        Bytes::from_static(b"{}")
+    } else {
+        bytes
+    };
+    serde_json::from_slice(&bytes)
+        .map_err(|e| error(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}")))
+}
+
+/// Queues the event, then waits for a ping behind it, so the view returned
+/// already shows the event's effect.
+async fn send(ctx: &Context, event: Event) -> Response {
+    let done = async {
+        ctx.handle.send(event).await?;
+        ctx.handle.ping().await
+    };
+    match done.await {
+        Ok(()) => json(&ctx.handle.view().borrow().clone()),
+        Err(e) => error(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
+    }
+}
+
+async fn state(AxState(ctx): AxState<Context>) -> Response {
+    json(&ctx.handle.view().borrow().clone())
+}
+
+async fn events(AxState(ctx): AxState<Context>) -> Response {
+    let rx = ctx.handle.view();
+    // The current view first, then every change.
+    let stream = futures_util::stream::unfold((rx, true), |(mut rx, first)| async move {
+        if !first && rx.changed().await.is_err() {
+            return None;
+        }
+        let view = rx.borrow_and_update().clone();
+        let ev = SseEvent::default()
+            .event("state")
+            .data(serde_json::to_string(&view).unwrap_or_default());
+        Some((Ok::<_, std::convert::Infallible>(ev), (rx, false)))
+    });
+    Sse::new(stream)
+        .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
+        .into_response()
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ResponseBody {
+    #[serde(default)]
+    source: Option<ResponseSource>,
+}
+
+async fn response(
+    AxState(ctx): AxState<Context>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    if !peer.ip().is_loopback() && !authorized(&ctx, &headers) {
+        return error(
+            StatusCode::FORBIDDEN,
+            "answers are taken from the bedside display on this device, or with the API token",
+        );
+    }
+    let b: ResponseBody = match body_json(body) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    let source = b.source.unwrap_or(ResponseSource::Button);
+    if source == ResponseSource::Waving {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "source must be \"button\" or \"api\"; waving comes from perception",
+        );
+    }
+    send(&ctx, Event::Response { source }).await
+}
+
+async fn inject(
+    AxState(ctx): AxState<Context>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    if let Some(r) = need_token(&ctx, &headers) {
+        return r;
+    }
+    let event: Event = match body_json(body) {
+        Ok(e) => e,
+        Err(r) => return r,
+    };
+    if event == Event::DeadlineReached {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "deadline_reached is the controller's own timer",
+        );
+    }
+    send(&ctx, event).await
+}
+
+async fn ack(AxState(ctx): AxState<Context>, headers: HeaderMap) -> Response {
+    if let Some(r) = need_token(&ctx, &headers) {
+        return r;
+    }
+    send(&ctx, Event::CaregiverAck).await
+}
+
+async fn metrics(AxState(ctx): AxState<Context>) -> Response {
+    let mut m = String::new();
+    let view = ctx.handle.view().borrow().clone();
+    let _ = writeln!(
+        m,
+        "# HELP nuni_controller_state 1 for the state the controller is in."
+    );
+    let _ = writeln!(m, "# TYPE nuni_controller_state gauge");
+    for s in State::ALL {
+        let _ = writeln!(
+            m,
+            "nuni_controller_state{{state=\"{s}\"}} {}",
+            u8::from(view.state == s)
+        );
+    }
+    let mut counter = |name: &str, help: &str, v: u64| {
+        let _ = writeln!(m, "# HELP {name} {help}\n# TYPE {name} counter\n{name} {v}");
+    };
+    if let Some(c) = &ctx.sender {
+        counter(
+            "nuni_webhook_attempts_total",
+            "Webhook delivery attempts.",
+            c.attempts.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_webhook_delivered_total",
+            "Webhook deliveries that succeeded.",
+            c.delivered.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_webhook_retries_total",
+            "Webhook attempts that will be retried.",
+            c.retries.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_webhook_failed_total",
+            "Webhook deliveries refused for good.",
+            c.failed.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_webhook_expired_total",
+            "Alerts not delivered in time.",
+            c.expired.load(Ordering::Relaxed),
+        );
+    }
+    if let Some(s) = &ctx.source {
+        counter(
+            "nuni_frames_decoded_total",
+            "Frames decoded from the camera.",
+            s.frames_decoded.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_source_reconnects_total",
+            "Camera stream reconnects.",
+            s.reconnects.load(Ordering::Relaxed),
+        );
+        counter(
+            "nuni_decode_errors_total",
+            "Camera stream decode errors.",
+            s.decode_errors.load(Ordering::Relaxed),
+        );
+    }
+    if let Some(o) = ctx.outbox.clone() {
+        if let Ok(Ok(n)) = tokio::task::spawn_blocking(move || o.backlog()).await {
+            let _ = writeln!(
+                m,
+                "# HELP nuni_outbox_backlog Deliveries still pending.\n# TYPE nuni_outbox_backlog gauge\nnuni_outbox_backlog {n}"
+            );
+        }
+    }
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], m).into_response()
+}
+
+async fn healthz(AxState(ctx): AxState<Context>) -> Response {
+    let controller = ctx.handle.ping().await.is_ok();
+    let source = ctx.source.as_ref().map(|s| {
+        serde_json::json!({
+            "connected": s.connected.load(Ordering::Relaxed),
+            "last_frame_age_s": s.last_frame_age().map(|d| d.as_secs_f64()),
+            "problem": s.last_cause().map(|c| c.to_string()),
+        })
+    });
+    let outbox = match ctx.outbox.clone() {
+        Some(o) => match tokio::task::spawn_blocking(move || o.backlog()).await {
+            Ok(Ok(n)) => serde_json::json!({ "ok": true, "backlog": n }),
+            _ => serde_json::json!({ "ok": false }),
+        },
+        None => serde_json::Value::Null,
+    };
+    let ok = controller && outbox["ok"].as_bool().is_none_or(|b| b);
+    let body = serde_json::json!({ "ok": ok, "controller": controller, "source": source, "outbox": outbox });
+    let status = if ok {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, json(&body)).into_response()
+}
+
+async fn not_found() -> Response {
+    error(
+        StatusCode::NOT_FOUND,
+        "no such endpoint (see /api/v1/state)",
+    )
+}
+
+async fn wrong_method() -> Response {
+    error(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method not allowed for this endpoint",
+    )
+}
+
+pub fn router(ctx: Context) -> Router {
+    Router::new()
+        .route("/api/v1/state", get(state))
+        .route("/api/v1/events", get(events))
+        .route("/api/v1/response", post(response))
+        .route("/api/v1/inject", post(inject))
+        .route("/api/v1/ack", post(ack))
+        .route("/metrics", get(metrics))
+        .route("/healthz", get(healthz))
+        .method_not_allowed_fallback(wrong_method)
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .with_state(ctx)
+}
+
+/// Binds (refusing an open address without a token) and serves until
+/// `shutdown`.
+pub async fn serve(
+    addr: SocketAddr,
+    ctx: Context,
+    shutdown: tokio_util::sync::CancellationToken,
+) -> Result<(SocketAddr, tokio::task::JoinHandle<()>), ApiError> {
+    if !addr.ip().is_loopback() && ctx.token.is_none() {
+        return Err(ApiError::OpenWithoutToken(addr));
+    }
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|source| ApiError::Bind { addr, source })?;
+    let bound = listener
+        .local_addr()
+        .map_err(|source| ApiError::Bind { addr, source })?;
+    let app = router(ctx).into_make_service_with_connect_info::<SocketAddr>();
+    let task = tokio::spawn(async move {
+        let _ = axum::serve(listener, app)
+            .with_graceful_shutdown(async move { shutdown.cancelled().await })
+            .await;
+    });
+    Ok((bound, task))
+}

@@ -1,0 +1,257 @@
+//! The local HTTP API over real HTTP on 127.0.0.1, against a real
+//! controller task: every endpoint, the token rules, and bad input.
+
+use nuni::api::{self, ApiError, Context};
+use nuni::config::secret::SecretSource;
+use nuni::controller::ControllerConfig;
+use nuni::controller::driver::{self, SystemWall};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+struct Rig {
+    base: String,
+    http: reqwest::Client,
+    stop: CancellationToken,
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
+}
+
+async fn rig(token: Option<&str>) -> Rig {
+    let mut cfg = ControllerConfig::default();
+    cfg.timings.ask = Duration::from_millis(50);
+    cfg.timings.wait = Duration::from_millis(1500);
+    cfg.timings.standdown = Duration::from_millis(50);
+    let stop = CancellationToken::new();
+    let d = driver::spawn(cfg, Arc::new(SystemWall), 1, stop.clone());
+    // Nobody else consumes the actions here.
+    let mut outputs = d.outputs;
+    tokio::spawn(async move { while outputs.recv().await.is_some() {} });
+    let ctx = Context {
+        handle: d.handle,
+        token: token.map(|t| SecretSource::Value(t.into()).resolve(None).unwrap()),
+        outbox: None,
+        sender: None,
+        source: None,
+    };
+    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+    Rig {
+        base: format!("http://{addr}"),
+        http: reqwest::Client::new(),
+        stop,
+    }
+}
+
+impl Rig {
+    async fn get(&self, path: &str) -> (u16, String) {
+        let r = self
+            .http
+            .get(format!("{}{path}", self.base))
+            .send()
+            .await
+            .unwrap();
+        (r.status().as_u16(), r.text().await.unwrap())
+    }
+
+    async fn post(&self, path: &str, body: &str, token: Option<&str>) -> (u16, serde_json::Value) {
+        let mut req = self
+            .http
+            .post(format!("{}{path}", self.base))
+            .body(body.to_owned());
+        if let Some(t) = token {
+            req = req.bearer_auth(t);
+        }
+        let r = req.send().await.unwrap();
+        let status = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        (
+            status,
+            serde_json::from_str(&text).unwrap_or(serde_json::Value::String(text)),
+        )
+    }
+
+    async fn state(&self) -> String {
+        let (_, body) = self.get("/api/v1/state").await;
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        v["state"].as_str().unwrap().to_owned()
+    }
+
+    async fn until_state(&self, want: &str) {
+        for _ in 0..200 {
+            if self.state().await == want {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        panic!("never reached {want}, still {}", self.state().await);
+    }
+}
+
+const CUE: &str = r#"{"event": "cue", "cue": "possible_collapse", "path": "injected"}"#;
+
+#[tokio::test]
+async fn state_inject_response_and_ack_work_with_the_token_rules() {
+    let r = rig(Some("tok")).await;
+    let (status, body) = r.get("/api/v1/state").await;
+    assert_eq!(status, 200);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (v["state"].as_str(), v["accepts_response"].as_bool()),
+        (Some("idle"), Some(false))
+    );
+
+    // Injection needs the token.
+    assert_eq!(r.post("/api/v1/inject", CUE, None).await.0, 401);
+    assert_eq!(r.post("/api/v1/inject", CUE, Some("nope")).await.0, 401);
+    let (status, v) = r.post("/api/v1/inject", CUE, Some("tok")).await;
+    assert_eq!(status, 200, "{v}");
+    r.until_state("wait1").await;
+
+    // The person answers from the bedside display (loopback, no token).
+    let (status, v) = r
+        .post("/api/v1/response", r#"{"source": "button"}"#, None)
+        .await;
+    assert_eq!(status, 200, "{v}");
+    assert_eq!(v["state"], "standdown");
+    r.until_state("idle").await;
+
+    // Ack needs the token, and ends Stay only.
+    assert_eq!(r.post("/api/v1/ack", "", None).await.0, 401);
+    let (status, v) = r.post("/api/v1/ack", "", Some("tok")).await;
+    assert_eq!((status, v["state"].as_str()), (200, Some("idle")));
+}
+
+#[tokio::test]
+async fn without_a_token_injection_and_ack_are_disabled() {
+    let r = rig(None).await;
+    let (status, v) = r.post("/api/v1/inject", CUE, Some("anything")).await;
+    assert_eq!(status, 403);
+    assert_eq!(v["error"], "disabled: no api.token is configured");
+    assert_eq!(r.post("/api/v1/ack", "", None).await.0, 403);
+    // An answer from this device still works.
+    assert_eq!(r.post("/api/v1/response", "", None).await.0, 200);
+}
+
+#[tokio::test]
+async fn bad_input_gets_a_json_error_never_a_500() {
+    let r = rig(Some("tok")).await;
+    let cases = [
+        ("/api/v1/inject", "{not json", 400, "invalid JSON"),
+        (
+            "/api/v1/inject",
+            r#"{"event": "explode"}"#,
+            400,
+            "unknown variant `explode`",
+        ),
+        (
+            "/api/v1/inject",
+            r#"{"event": "deadline_reached"}"#,
+            400,
+            "controller's own timer",
+        ),
+        (
+            "/api/v1/response",
+            r#"{"source": "button", "extra": 1}"#,
+            400,
+            "unknown field `extra`",
+        ),
+        (
+            "/api/v1/response",
+            r#"{"source": "waving"}"#,
+            400,
+            "waving comes from perception",
+        ),
+    ];
+    for (path, body, want, text) in cases {
+        let (status, v) = r.post(path, body, Some("tok")).await;
+        assert_eq!(status, want, "{path} {body}: {v}");
+        assert!(
+            v["error"].as_str().unwrap().contains(text),
+            "{path} {body}: {v}"
+        );
+    }
+    let huge = format!("{{\"source\": \"{}\"}}", "x".repeat(api::MAX_BODY + 10));
+    let (status, v) = r.post("/api/v1/response", &huge, None).await;
+    assert_eq!(status, 413, "{v}");
+    let (status, body) = r.get("/api/v1/inject").await;
+    assert_eq!(status, 405);
+    assert!(body.contains("method not allowed"), "{body}");
+    let (status, body) = r.get("/api/v1/nothing").await;
+    assert_eq!(status, 404);
+    assert!(body.contains("no such endpoint"), "{body}");
+}
+
+#[tokio::test]
+async fn metrics_and_health_report_the_controller() {
+    let r = rig(Some("tok")).await;
+    let (status, m) = r.get("/metrics").await;
+    assert_eq!(status, 200);
+    assert!(m.contains("nuni_controller_state{state=\"idle\"} 1"), "{m}");
+    assert!(m.contains("nuni_controller_state{state=\"stay\"} 0"), "{m}");
+    let (status, h) = r.get("/healthz").await;
+    assert_eq!(status, 200);
+    let v: serde_json::Value = serde_json::from_str(&h).unwrap();
+    assert_eq!(
+        (v["ok"].as_bool(), v["controller"].as_bool()),
+        (Some(true), Some(true))
+    );
+}
+
+#[tokio::test]
+async fn the_event_stream_sends_the_state_and_every_change() {
+    let r = rig(Some("tok")).await;
+    let mut resp = r
+        .http
+        .get(format!("{}/api/v1/events", r.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.headers()["content-type"], "text/event-stream");
+    let first = String::from_utf8(resp.chunk().await.unwrap().unwrap().to_vec()).unwrap();
+    assert!(first.starts_with("event: state\ndata: {"), "{first}");
+    assert!(first.contains("\"state\":\"idle\""), "{first}");
+    r.post("/api/v1/inject", CUE, Some("tok")).await;
+    let mut seen = String::new();
+    while !seen.contains("\"state\":\"ask1\"") || !seen.contains("Are you okay?") {
+        let c = tokio::time::timeout(Duration::from_secs(5), resp.chunk())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        seen.push_str(&String::from_utf8_lossy(&c));
+    }
+}
+
+#[tokio::test]
+async fn an_open_address_without_a_token_is_refused() {
+    let stop = CancellationToken::new();
+    let d = driver::spawn(
+        ControllerConfig::default(),
+        Arc::new(SystemWall),
+        1,
+        stop.clone(),
+    );
+    let ctx = Context {
+        handle: d.handle,
+        token: None,
+        outbox: None,
+        sender: None,
+        source: None,
+    };
+    let err = api::serve("0.0.0.0:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .err()
+        .unwrap();
+    assert!(matches!(err, ApiError::OpenWithoutToken(_)));
+    assert!(
+        err.to_string()
+            .contains("set a token or listen on 127.0.0.1")
+    );
+    stop.cancel();
+}
