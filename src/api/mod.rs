@@ -313,6 +313,20 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
     (status, json(&body)).into_response()
 }
 
+/// The bedside page: one self-contained file, no CDN, works offline.
+const PAGE: &str = include_str!("page.html");
+
+async fn page() -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        PAGE,
+    )
+        .into_response()
+}
+
 async fn not_found() -> Response {
     error(
         StatusCode::NOT_FOUND,
@@ -329,6 +343,7 @@ async fn wrong_method() -> Response {
 
 pub fn router(ctx: Context) -> Router {
     Router::new()
+        .route("/", get(page))
         .route("/api/v1/state", get(state))
         .route("/api/v1/events", get(events))
         .route("/api/v1/response", post(response))

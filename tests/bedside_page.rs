@@ -1,0 +1,223 @@
+//! The bedside page in a real browser (Debian's headless Chromium, driven
+//! over WebDriver by chromedriver) against a real controller and API.
+
+mod common;
+
+use nuni::api::{self, Context};
+use nuni::config::secret::SecretSource;
+use nuni::controller::ControllerConfig;
+use nuni::controller::driver::{self, SystemWall};
+use serde_json::{Value, json};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+struct Driver {
+    http: reqwest::Client,
+    base: String,
+    child: std::process::Child,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Driver {
+    async fn start() -> (Driver, String) {
+        let port = common::free_port();
+        let child = Command::new("chromedriver")
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("chromedriver not found: run scripts/setup");
+        let d = Driver {
+            http: reqwest::Client::new(),
+            base: format!("http://127.0.0.1:{port}"),
+            child,
+        };
+        let profile = tempfile::tempdir().unwrap().keep();
+        let caps = json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
+            "binary": "/usr/bin/chromium",
+            "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                     "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                     "--window-size=1280,800", format!("--user-data-dir={}", profile.display())]}}}});
+        let mut session = Value::Null;
+        for _ in 0..100 {
+            if let Ok(r) = d
+                .http
+                .post(format!("{}/session", d.base))
+                .body(caps.to_string())
+                .send()
+                .await
+            {
+                session = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let id = session["value"]["sessionId"]
+            .as_str()
+            .expect("no WebDriver session")
+            .to_owned();
+        (d, id)
+    }
+
+    async fn cmd(&self, method: reqwest::Method, path: &str, body: Value) -> Value {
+        let mut req = self
+            .http
+            .request(method.clone(), format!("{}{path}", self.base));
+        if method != reqwest::Method::GET {
+            req = req
+                .header("content-type", "application/json")
+                .body(body.to_string());
+        }
+        let text = req.send().await.unwrap().text().await.unwrap();
+        serde_json::from_str::<Value>(&text).unwrap()["value"].clone()
+    }
+
+    async fn element(&self, s: &str, css: &str) -> String {
+        let v = self
+            .cmd(
+                reqwest::Method::POST,
+                &format!("/session/{s}/element"),
+                json!({"using": "css selector", "value": css}),
+            )
+            .await;
+        v.as_object()
+            .unwrap()
+            .values()
+            .next()
+            .unwrap()
+            .as_str()
+            .unwrap()
+            .to_owned()
+    }
+
+    async fn text(&self, s: &str, el: &str) -> String {
+        self.cmd(
+            reqwest::Method::GET,
+            &format!("/session/{s}/element/{el}/text"),
+            Value::Null,
+        )
+        .await
+        .as_str()
+        .unwrap_or_default()
+        .to_owned()
+    }
+
+    async fn until_text(&self, s: &str, el: &str, want: &str) {
+        for _ in 0..200 {
+            if self.text(s, el).await == want {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        panic!(
+            "page never showed {want:?}, shows {:?}",
+            self.text(s, el).await
+        );
+    }
+}
+
+#[tokio::test]
+async fn the_page_shows_the_question_and_the_button_answers_it() {
+    let mut cfg = ControllerConfig::default();
+    cfg.timings.ask = Duration::from_millis(300);
+    cfg.timings.wait = Duration::from_secs(20);
+    let stop = CancellationToken::new();
+    let d = driver::spawn(cfg, Arc::new(SystemWall), 1, stop.clone());
+    let mut outputs = d.outputs;
+    tokio::spawn(async move { while outputs.recv().await.is_some() {} });
+    let handle = d.handle.clone();
+    let ctx = Context {
+        handle: d.handle,
+        token: Some(SecretSource::Value("tok".into()).resolve(None).unwrap()),
+        outbox: None,
+        sender: None,
+        source: None,
+    };
+    let (addr, _t) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+
+    let (wd, s) = Driver::start().await;
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{s}/url"),
+        json!({"url": format!("http://{addr}/")}),
+    )
+    .await;
+    let status = wd.element(&s, "#status").await;
+    wd.until_text(&s, &status, "Watching").await;
+    let prompt = wd.element(&s, "#prompt").await;
+    let live = wd
+        .cmd(
+            reqwest::Method::GET,
+            &format!("/session/{s}/element/{prompt}/attribute/aria-live"),
+            Value::Null,
+        )
+        .await;
+    assert_eq!(live, "assertive");
+    let button = wd.element(&s, "#okay").await;
+    let shown = |v: Value| v.as_bool().unwrap_or(false);
+    assert!(!shown(
+        wd.cmd(
+            reqwest::Method::GET,
+            &format!("/session/{s}/element/{button}/displayed"),
+            Value::Null
+        )
+        .await
+    ));
+
+    // A cue: the question appears at once, the button when the window opens.
+    handle
+        .send(nuni::controller::Event::Cue {
+            cue: nuni::cue::DistressCue::Headache,
+            path: nuni::cue::CuePath::Injected,
+        })
+        .await
+        .unwrap();
+    wd.until_text(&s, &prompt, "Are you okay?").await;
+    wd.until_text(&s, &button, "I'm okay").await;
+    wd.until_text(&s, &status, "Waiting for your answer").await;
+    let png = wd
+        .cmd(
+            reqwest::Method::GET,
+            &format!("/session/{s}/screenshot"),
+            Value::Null,
+        )
+        .await;
+    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("bedside-asking.png");
+    use base64::Engine as _;
+    std::fs::write(
+        &shot,
+        base64::engine::general_purpose::STANDARD
+            .decode(png.as_str().unwrap())
+            .unwrap(),
+    )
+    .unwrap();
+
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{s}/element/{button}/click"),
+        json!({}),
+    )
+    .await;
+    wd.until_text(&s, &prompt, "Okay. Rest well.").await;
+    assert_eq!(
+        handle.view().borrow().state,
+        nuni::controller::State::Standdown
+    );
+    wd.cmd(
+        reqwest::Method::DELETE,
+        &format!("/session/{s}"),
+        Value::Null,
+    )
+    .await;
+    stop.cancel();
+}
