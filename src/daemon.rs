@@ -102,6 +102,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         shutdown.clone(),
     );
 
+    let metrics = Arc::new(crate::metrics::Metrics::default());
     let stop_perception = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (source, perception) = match opts.input {
         Some(Input::Camera {
@@ -112,11 +113,16 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             let shown = crate::source::url::redact(&source.url);
             let src = crate::source::Source::spawn(source)?;
             info!(url = %shown, "camera source started");
-            let (slot, h, stop) = (src.frames(), handle.clone(), stop_perception.clone());
+            let (slot, h, stop, m) = (
+                src.frames(),
+                handle.clone(),
+                stop_perception.clone(),
+                metrics.clone(),
+            );
             let t = std::thread::Builder::new()
                 .name("nuni-perception".into())
                 .spawn(move || {
-                    crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop)
+                    crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop, m)
                 })
                 .context("cannot start the perception thread")?;
             (Some(src), Some(t))
@@ -143,11 +149,13 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         outbox: Some(outbox.clone()),
         sender: Some(counters.clone()),
         source: source.as_ref().map(|s| s.stats()),
+        metrics: Some(metrics.clone()),
     };
     let (bound, api_task) = crate::api::serve(api_addr, api_ctx, shutdown.clone()).await?;
     info!(address = %bound, "local API listening");
 
     let edges = Edges {
+        metrics: metrics.clone(),
         outbox,
         wake,
         targets,
@@ -279,6 +287,7 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
 
 /// What the dispatcher hands actions to.
 struct Edges {
+    metrics: Arc<crate::metrics::Metrics>,
     outbox: Outbox,
     wake: Arc<Notify>,
     targets: Vec<Target>,
@@ -288,6 +297,31 @@ struct Edges {
 }
 
 impl Edges {
+    fn count(&self, action: &Action) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let m = &self.metrics;
+        match action {
+            Action::Transition { to, .. } => m.transition(*to),
+            Action::ShowPrompt {
+                accepts_response: false,
+                ..
+            } => {
+                m.prompts.fetch_add(1, Relaxed);
+            }
+            Action::PublishAlert { .. } => {
+                m.alerts.fetch_add(1, Relaxed);
+            }
+            Action::Record { record } => match &record.kind {
+                RecordKind::ResponseAccepted { source, .. } => m.response(*source),
+                RecordKind::DuplicateSuppressed { .. } => {
+                    m.duplicates_suppressed.fetch_add(1, Relaxed);
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+
     /// Commits the alert before the dispatcher looks at the next action.
     async fn alert(&self, out: &Output, alert: &crate::controller::Alert) {
         let payload = alert::body(alert, &self.device, &self.room);
@@ -332,6 +366,7 @@ impl Edges {
 /// camera subscribe here as they arrive.
 async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
     while let Some(out) = outputs.recv().await {
+        edges.count(&out.action);
         match &out.action {
             Action::Transition {
                 from, to, episode, ..

@@ -39,6 +39,9 @@ enum Command {
         /// Replay timed events from a JSON-lines file (see src/demo-events.jsonl).
         #[arg(long, value_name = "PATH")]
         events: Option<PathBuf>,
+        /// Serve the API and bedside page here instead of api.listen.
+        #[arg(long, value_name = "ADDR")]
+        listen: Option<String>,
     },
     /// Validate a configuration file and its secrets; exit 78 if invalid.
     CheckConfig {
@@ -175,7 +178,11 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             println!("{}: valid", path.display());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run { config, events } => {
+        Command::Run {
+            config,
+            events,
+            listen,
+        } => {
             let (cfg, mut secrets, mode, state_dir, mut events_script) = match &config {
                 Some(path) => {
                     let cfg = Config::load(path)?;
@@ -198,25 +205,60 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                     (
                         Config::default(),
                         Default::default(),
-                        "DEMO (no --config): replaying the embedded demo events; this is not monitoring anyone".to_owned(),
+                        "DEMO (no --config): a recorded person staggers and collapses; this is not monitoring anyone"
+                            .to_owned(),
                         dir,
-                        script::parse("embedded demo", script::DEMO)?,
+                        Vec::new(),
                     )
                 }
             };
+            let mut cfg = cfg;
+            if let Some(l) = listen {
+                cfg.api.listen = l;
+            }
             if let Some(path) = events {
                 events_script = script::load(&path)?;
             }
             let demo_dir = config.is_none().then(|| state_dir.clone());
-            let input = perception_input(&cfg, secrets.source_password.take())?;
-            let result = runtime()?.block_on(daemon::run(daemon::RunOptions {
-                config: cfg,
-                input,
-                secrets,
-                state_dir,
-                script: events_script,
-                mode,
-            }));
+            let input = match config {
+                Some(_) => perception_input(&cfg, secrets.source_password.take())?,
+                None => Some(daemon::Input::Keypoints {
+                    frames: nuni::demo::frames(),
+                    pipeline: nuni::perception::run::pipeline(&cfg, None)?,
+                }),
+            };
+            let demo = config.is_none();
+            let result = runtime()?.block_on(async move {
+                if demo {
+                    // A local caregiver that verifies and prints the alert.
+                    use base64::Engine as _;
+                    let raw: Vec<u8> = (0..32).map(|_| fastrand::u8(..)).collect();
+                    let secret = format!(
+                        "whsec_{}",
+                        base64::engine::general_purpose::STANDARD.encode(raw)
+                    );
+                    let key = nuni::alert::sign::WebhookKey::parse(&secret)?;
+                    let url = nuni::demo::caregiver(key).await?;
+                    cfg.alerts.webhook.push(nuni::config::Webhook {
+                        name: "demo-caregiver".into(),
+                        kind: nuni::config::WebhookKind::Standard,
+                        url,
+                        secret: None,
+                    });
+                    secrets.webhooks.push(Some(
+                        nuni::config::secret::SecretSource::Value(secret).resolve(None)?,
+                    ));
+                }
+                daemon::run(daemon::RunOptions {
+                    config: cfg,
+                    input,
+                    secrets,
+                    state_dir,
+                    script: events_script,
+                    mode,
+                })
+                .await
+            });
             if let Some(dir) = demo_dir {
                 let _ = std::fs::remove_dir_all(dir);
             }

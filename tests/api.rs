@@ -37,6 +37,7 @@ async fn rig(token: Option<&str>) -> Rig {
         outbox: None,
         sender: None,
         source: None,
+        metrics: None,
     };
     let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
@@ -243,6 +244,7 @@ async fn an_open_address_without_a_token_is_refused() {
         outbox: None,
         sender: None,
         source: None,
+        metrics: None,
     };
     let err = api::serve("0.0.0.0:0".parse().unwrap(), ctx, stop.clone())
         .await

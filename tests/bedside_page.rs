@@ -140,6 +140,7 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         outbox: None,
         sender: None,
         source: None,
+        metrics: None,
     };
     let (addr, _t) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await

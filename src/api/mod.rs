@@ -54,6 +54,7 @@ pub struct Context {
     pub outbox: Option<Outbox>,
     pub sender: Option<Arc<Counters>>,
     pub source: Option<Arc<Stats>>,
+    pub metrics: Option<Arc<crate::metrics::Metrics>>,
 }
 
 /// A JSON error with a plain message: never a 500 for bad input.
@@ -275,6 +276,9 @@ async fn metrics(AxState(ctx): AxState<Context>) -> Response {
             "Camera stream decode errors.",
             s.decode_errors.load(Ordering::Relaxed),
         );
+    }
+    if let Some(mm) = &ctx.metrics {
+        mm.render(&mut m);
     }
     if let Some(o) = ctx.outbox.clone() {
         if let Ok(Ok(n)) = tokio::task::spawn_blocking(move || o.backlog()).await {

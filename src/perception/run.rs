@@ -88,6 +88,7 @@ pub fn run_on_frames(
     mut pl: Pipeline,
     handle: DriverHandle,
     stop: Arc<AtomicBool>,
+    metrics: Arc<crate::metrics::Metrics>,
 ) {
     let start = Instant::now();
     let mut frames = 0u64;
@@ -128,6 +129,12 @@ pub fn run_on_frames(
         };
         busy += t0.elapsed();
         frames += 1;
+        metrics
+            .pose_inference
+            .observe(t0.elapsed().as_secs_f64() * 1000.0);
+        metrics
+            .frames_dropped
+            .store(slot.dropped(), Ordering::Relaxed);
         if frames == 1 {
             info!(
                 ms = t0.elapsed().as_secs_f64() * 1000.0,
