@@ -155,6 +155,11 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     info!(address = %bound, "local API listening");
 
     let edges = Edges {
+        speech: opts
+            .config
+            .display
+            .speech
+            .then(|| opts.config.display.speech_command.clone()),
         metrics: metrics.clone(),
         outbox,
         wake,
@@ -287,6 +292,8 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
 
 /// What the dispatcher hands actions to.
 struct Edges {
+    /// The speech program and its arguments, when speech is on.
+    speech: Option<Vec<String>>,
     metrics: Arc<crate::metrics::Metrics>,
     outbox: Outbox,
     wake: Arc<Notify>,
@@ -347,6 +354,31 @@ impl Edges {
         }
     }
 
+    /// Speaks in a child process that nobody waits for: a slow or missing
+    /// speech engine never holds up the next action.
+    fn speak(&self, text: &str) {
+        let Some(cmd) = &self.speech else { return };
+        let Some((prog, args)) = cmd.split_first() else {
+            return;
+        };
+        match tokio::process::Command::new(prog)
+            .args(args)
+            .arg(text)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .kill_on_drop(false)
+            .spawn()
+        {
+            Ok(mut child) => {
+                tokio::spawn(async move {
+                    let _ = child.wait().await;
+                });
+            }
+            Err(e) => warn!(program = %prog, error = %e, "cannot speak the prompt"),
+        }
+    }
+
     async fn record(&self, record: &crate::controller::Record) {
         let r = record.clone();
         if let Err(e) = self
@@ -385,7 +417,7 @@ async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
                 }
             }
             Action::ClearPrompt => debug!("prompt cleared"),
-            Action::Speak { text } => debug!(text = %text, "speak"),
+            Action::Speak { text } => edges.speak(text),
             Action::Behave { behaviour } => debug!(?behaviour, "behaviour"),
             Action::PublishAlert { alert } => edges.alert(&out, alert).await,
             Action::Record { record } => {

@@ -207,3 +207,45 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
         "{err}"
     );
 }
+
+#[test]
+fn prompts_are_spoken_by_the_speech_engine_when_speech_is_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("said.wav");
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[display]\nspeech = true\nspeech_command = [\"espeak-ng\", \"-w\", \"{}\"]\n",
+            dir.path().join("state").display(),
+            wav.display()
+        ),
+    )
+    .unwrap();
+    let ev = dir.path().join("ev.jsonl");
+    std::fs::write(
+        &ev,
+        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"headache\", \"path\": \"injected\"}\n",
+    )
+    .unwrap();
+    let mut child = nuni()
+        .args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--events",
+            ev.to_str().unwrap(),
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Real espeak-ng renders "Are you okay?" to a WAV file.
+    let bytes = eventually("the spoken prompt", || {
+        std::fs::read(&wav)
+            .ok()
+            .filter(|b| b.len() > 4_000 && b.starts_with(b"RIFF"))
+    });
+    assert_eq!(&bytes[8..12], b"WAVE");
+    sigterm(&child);
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+}

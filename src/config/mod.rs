@@ -32,7 +32,31 @@ pub struct Config {
     pub prompts: Prompts,
     pub camera: Camera,
     pub api: Api,
+    pub display: Display,
     pub alerts: Alerts,
+}
+
+/// The bedside display's voice.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Display {
+    pub speech: bool,
+    pub speech_command: Vec<String>,
+}
+
+impl Default for Display {
+    fn default() -> Self {
+        Display {
+            speech: false,
+            speech_command: vec![
+                "espeak-ng".into(),
+                "-v".into(),
+                "en".into(),
+                "-s".into(),
+                "140".into(),
+            ],
+        }
+    }
 }
 
 /// Identity and storage of this device.
@@ -473,6 +497,13 @@ impl Config {
             v.problem(
                 "api.listen",
                 &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"),
+            );
+        }
+
+        if self.display.speech && self.display.speech_command.is_empty() {
+            v.problem(
+                "display.speech_command",
+                "must name a program when display.speech is on",
             );
         }
 
