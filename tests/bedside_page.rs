@@ -21,6 +21,8 @@ struct Driver {
 
 impl Drop for Driver {
     fn drop(&mut self) {
+        let group = format!("-{}", self.child.id());
+        let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
@@ -29,8 +31,11 @@ impl Drop for Driver {
 impl Driver {
     async fn start() -> (Driver, String) {
         let port = common::free_port();
+        use std::os::unix::process::CommandExt as _;
+        // Its own process group, so the browser it starts dies with it.
         let child = Command::new("chromedriver")
             .arg(format!("--port={port}"))
+            .process_group(0)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -124,15 +129,35 @@ impl Driver {
     }
 }
 
-#[tokio::test]
-async fn the_page_shows_the_question_and_the_button_answers_it() {
+struct Page {
+    wd: Driver,
+    s: String,
+    handle: nuni::controller::driver::DriverHandle,
+    alerts: Arc<std::sync::atomic::AtomicUsize>,
+    stop: CancellationToken,
+}
+
+impl Drop for Page {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
+}
+
+async fn open_page(wait: Duration) -> Page {
     let mut cfg = ControllerConfig::default();
     cfg.timings.ask = Duration::from_millis(300);
-    cfg.timings.wait = Duration::from_secs(20);
+    cfg.timings.wait = wait;
     let stop = CancellationToken::new();
     let d = driver::spawn(cfg, Arc::new(SystemWall), 1, stop.clone());
-    let mut outputs = d.outputs;
-    tokio::spawn(async move { while outputs.recv().await.is_some() {} });
+    let alerts = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let (mut outputs, count) = (d.outputs, alerts.clone());
+    tokio::spawn(async move {
+        while let Some(o) = outputs.recv().await {
+            if let nuni::controller::Action::PublishAlert { .. } = o.action {
+                count.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            }
+        }
+    });
     let handle = d.handle.clone();
     let ctx = Context {
         handle: d.handle,
@@ -145,7 +170,6 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
     let (addr, _t) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
         .unwrap();
-
     let (wd, s) = Driver::start().await;
     wd.cmd(
         reqwest::Method::POST,
@@ -153,9 +177,54 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         json!({"url": format!("http://{addr}/")}),
     )
     .await;
-    let status = wd.element(&s, "#status").await;
-    wd.until_text(&s, &status, "Watching").await;
-    let prompt = wd.element(&s, "#prompt").await;
+    Page {
+        wd,
+        s,
+        handle,
+        alerts,
+        stop,
+    }
+}
+
+impl Page {
+    async fn screenshot(&self, name: &str) {
+        use base64::Engine as _;
+        let png = self
+            .wd
+            .cmd(
+                reqwest::Method::GET,
+                &format!("/session/{}/screenshot", self.s),
+                Value::Null,
+            )
+            .await;
+        let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+        std::fs::write(
+            &path,
+            base64::engine::general_purpose::STANDARD
+                .decode(png.as_str().unwrap())
+                .unwrap(),
+        )
+        .unwrap();
+    }
+
+    async fn cue(&self) {
+        self.handle
+            .send(nuni::controller::Event::Cue {
+                cue: nuni::cue::DistressCue::Headache,
+                path: nuni::cue::CuePath::Injected,
+            })
+            .await
+            .unwrap();
+    }
+}
+
+#[tokio::test]
+async fn the_page_shows_the_question_and_the_button_answers_it() {
+    let p = open_page(Duration::from_secs(20)).await;
+    let (wd, s) = (&p.wd, p.s.as_str());
+    let status = wd.element(s, "#status").await;
+    wd.until_text(s, &status, "Watching").await;
+    let prompt = wd.element(s, "#prompt").await;
     let live = wd
         .cmd(
             reqwest::Method::GET,
@@ -164,44 +233,22 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         )
         .await;
     assert_eq!(live, "assertive");
-    let button = wd.element(&s, "#okay").await;
-    let shown = |v: Value| v.as_bool().unwrap_or(false);
-    assert!(!shown(
-        wd.cmd(
-            reqwest::Method::GET,
-            &format!("/session/{s}/element/{button}/displayed"),
-            Value::Null
-        )
-        .await
+    let button = wd.element(s, "#okay").await;
+    let displayed = |v: Value| v.as_bool().unwrap_or(false);
+    let path = format!("/session/{s}/element/{button}/displayed");
+    assert!(!displayed(
+        wd.cmd(reqwest::Method::GET, &path, Value::Null).await
     ));
 
-    // A cue: the question appears at once, the button when the window opens.
-    handle
-        .send(nuni::controller::Event::Cue {
-            cue: nuni::cue::DistressCue::Headache,
-            path: nuni::cue::CuePath::Injected,
-        })
-        .await
-        .unwrap();
-    wd.until_text(&s, &prompt, "Are you okay?").await;
-    wd.until_text(&s, &button, "I'm okay").await;
-    wd.until_text(&s, &status, "Waiting for your answer").await;
-    let png = wd
-        .cmd(
-            reqwest::Method::GET,
-            &format!("/session/{s}/screenshot"),
-            Value::Null,
-        )
-        .await;
-    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("bedside-asking.png");
-    use base64::Engine as _;
-    std::fs::write(
-        &shot,
-        base64::engine::general_purpose::STANDARD
-            .decode(png.as_str().unwrap())
-            .unwrap(),
-    )
-    .unwrap();
+    // A cue: the question appears at once, the button when Wait1 opens.
+    p.cue().await;
+    wd.until_text(s, &prompt, "Are you okay?").await;
+    wd.until_text(s, &button, "I'm okay").await;
+    assert!(displayed(
+        wd.cmd(reqwest::Method::GET, &path, Value::Null).await
+    ));
+    wd.until_text(s, &status, "Waiting for your answer").await;
+    p.screenshot("bedside-asking.png").await;
 
     wd.cmd(
         reqwest::Method::POST,
@@ -209,10 +256,17 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         json!({}),
     )
     .await;
-    wd.until_text(&s, &prompt, "Okay. Rest well.").await;
+    wd.until_text(s, &prompt, "Okay. Rest well.").await;
     assert_eq!(
-        handle.view().borrow().state,
+        p.handle.view().borrow().state,
         nuni::controller::State::Standdown
+    );
+    p.screenshot("bedside-standdown.png").await;
+    wd.until_text(s, &status, "Watching").await;
+    assert_eq!(
+        p.alerts.load(std::sync::atomic::Ordering::SeqCst),
+        0,
+        "an answered episode sends no alert"
     );
     wd.cmd(
         reqwest::Method::DELETE,
@@ -220,5 +274,27 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         Value::Null,
     )
     .await;
-    stop.cancel();
+}
+
+#[tokio::test]
+async fn silence_ends_in_the_alert_state_on_the_page() {
+    let p = open_page(Duration::from_millis(800)).await;
+    let (wd, s) = (&p.wd, p.s.as_str());
+    let status = wd.element(s, "#status").await;
+    wd.until_text(s, &status, "Watching").await;
+    let prompt = wd.element(s, "#prompt").await;
+    p.cue().await;
+    wd.until_text(s, &prompt, "Can you hear me?").await;
+    wd.until_text(s, &prompt, "I've told them. I'll stay with you.")
+        .await;
+    wd.until_text(s, &status, "Alert sent: help has been told")
+        .await;
+    p.screenshot("bedside-alert-sent.png").await;
+    assert_eq!(p.alerts.load(std::sync::atomic::Ordering::SeqCst), 1);
+    wd.cmd(
+        reqwest::Method::DELETE,
+        &format!("/session/{s}"),
+        Value::Null,
+    )
+    .await;
 }

@@ -246,6 +246,19 @@ fn prompts_are_spoken_by_the_speech_engine_when_speech_is_on() {
             .filter(|b| b.len() > 4_000 && b.starts_with(b"RIFF"))
     });
     assert_eq!(&bytes[8..12], b"WAVE");
+    // A plausible length for "Are you okay?" at 140 words a minute:
+    // bytes of audio over bytes per second (from the header).
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap());
+    let byte_rate = u32_at(28) as f64;
+    let data = bytes
+        .windows(4)
+        .position(|w| w == b"data")
+        .expect("no data chunk");
+    let secs = u32_at(data + 4).min((bytes.len() - data - 8) as u32) as f64 / byte_rate;
+    assert!(
+        (0.5..4.0).contains(&secs),
+        "spoken prompt lasts {secs:.2} s"
+    );
     sigterm(&child);
     assert_eq!(child.wait().unwrap().code(), Some(0));
 }
