@@ -16,8 +16,9 @@ const FPS: f64 = 15.0;
 const S: f64 = 30.0;
 
 /// A standing person facing the camera, at `cx`, tilted `deg` about the
-/// feet and swayed `lean` (pixels) at the shoulders.
-fn pose(cx: f64, deg: f64, lean: f64) -> Person {
+/// feet and swayed `lean` (pixels) at the shoulders. Also used by tests to
+/// script falls.
+pub fn pose(cx: f64, deg: f64, lean: f64) -> Person {
     let top = 40.0;
     let stand: [(f64, f64); 17] = [
         (0.0, 0.5),

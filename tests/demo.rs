@@ -5,23 +5,6 @@ mod common;
 
 use common::*;
 use std::process::Stdio;
-use std::time::Duration;
-
-fn wait_for(
-    lines: &std::sync::mpsc::Receiver<String>,
-    needle: &str,
-    seen: &mut Vec<String>,
-) -> String {
-    loop {
-        let l = lines
-            .recv_timeout(Duration::from_secs(60))
-            .unwrap_or_else(|_| panic!("never saw {needle:?} in\n{}", seen.join("\n")));
-        seen.push(l.clone());
-        if l.contains(needle) {
-            return l;
-        }
-    }
-}
 
 /// Kills the daemon if the test fails half-way.
 struct Daemon(std::process::Child);

@@ -6,77 +6,23 @@ mod common;
 
 use common::*;
 use std::process::Stdio;
-use std::sync::mpsc;
-use std::time::Duration;
 
-/// Keypoints JSONL of a standing person who falls at 2 s and lies still.
+/// Keypoints JSONL of a standing person who falls at 2 s and lies still
+/// (the demo's pose generator, tilted about the feet).
 fn fall_jsonl(secs: f64) -> String {
-    let s = 30.0f64;
-    let (cx, top) = (320.0f64, 20.0f64);
-    let stand: [(f64, f64); 17] = [
-        (0.0, 0.5),
-        (-0.15, 0.4),
-        (0.15, 0.4),
-        (-0.3, 0.45),
-        (0.3, 0.45),
-        (-0.5, 1.2),
-        (0.5, 1.2),
-        (-0.6, 2.0),
-        (0.6, 2.0),
-        (-0.6, 2.7),
-        (0.6, 2.7),
-        (-0.35, 3.0),
-        (0.35, 3.0),
-        (-0.35, 4.2),
-        (0.35, 4.2),
-        (-0.35, 5.4),
-        (0.35, 5.4),
-    ];
-    let mut out = String::new();
-    for i in 0..(secs * 15.0) as usize {
-        let t = i as f64 / 15.0;
-        let deg = 90.0 * ((t - 2.0) / 0.8).clamp(0.0, 1.0);
-        let (sn, cs) = (deg.to_radians().sin(), deg.to_radians().cos());
-        let (fx, fy) = (cx, top + 5.4 * s);
-        let pts: Vec<(f64, f64)> = stand
-            .iter()
-            .map(|&(x, y)| {
-                let (dx, dy) = (x * s, top + y * s - fy);
-                (fx + dx * cs - dy * sn, fy + dx * sn + dy * cs)
-            })
-            .collect();
-        let (x1, y1) = pts
-            .iter()
-            .fold((f64::MAX, f64::MAX), |a, p| (a.0.min(p.0), a.1.min(p.1)));
-        let (x2, y2) = pts
-            .iter()
-            .fold((f64::MIN, f64::MIN), |a, p| (a.0.max(p.0), a.1.max(p.1)));
-        let kps: Vec<String> = pts
-            .iter()
-            .map(|p| format!("[{:.2},{:.2},0.9]", p.0, p.1))
-            .collect();
-        out.push_str(&format!(
-            "{{\"t\":{t:.4},\"width\":640,\"height\":360,\"persons\":[{{\"bbox\":[{:.2},{:.2},{:.2},{:.2}],\"score\":0.9,\"keypoints\":[{}]}}]}}\n",
-            x1 - 9.0,
-            y1 - 9.0,
-            x2 + 9.0,
-            y2 + 9.0,
-            kps.join(",")
-        ));
-    }
-    out
-}
-
-fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
-    loop {
-        let l = lines
-            .recv_timeout(Duration::from_secs(30))
-            .unwrap_or_else(|_| panic!("never saw {needle:?} in\n{}", seen.join("\n")));
-        seen.push(l.clone());
-        if l.contains(needle) {
-            return l;
-        }
-    }
+    (0..(secs * 15.0) as usize)
+        .map(|i| {
+            let t = i as f64 / 15.0;
+            let deg = 90.0 * ((t - 2.0) / 0.8).clamp(0.0, 1.0);
+            let frame = nuni::perception::pose::PoseFrame {
+                t,
+                width: 640,
+                height: 360,
+                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
+            };
+            serde_json::to_string(&frame).unwrap() + "\n"
+        })
+        .collect()
 }
 
 #[test]

@@ -221,3 +221,17 @@ pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
     });
     rx
 }
+
+/// Waits (up to 60 s) for a line containing `needle`, keeping every line
+/// seen for the failure message.
+pub fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
+    loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("never saw {needle:?} in\n{}", seen.join("\n")));
+        seen.push(l.clone());
+        if l.contains(needle) {
+            return l;
+        }
+    }
+}
