@@ -3,6 +3,7 @@
 pub mod alert;
 pub mod api;
 pub mod backoff;
+pub mod camera;
 pub mod clock;
 pub mod config;
 pub mod controller;

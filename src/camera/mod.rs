@@ -1,0 +1,5 @@
+//! Camera actuation: the Tapo local API and ONVIF PTZ clients, and the
+//! behaviour executor that turns the controller's Table IV behaviours into
+//! pan/tilt motion and privacy.
+
+pub mod crypto;
