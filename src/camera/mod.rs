@@ -2,4 +2,7 @@
 //! behaviour executor that turns the controller's Table IV behaviours into
 //! pan/tilt motion and privacy.
 
+pub mod breaker;
 pub mod crypto;
+pub mod tapo;
+pub mod transport;

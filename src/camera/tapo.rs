@@ -1,0 +1,826 @@
+//! The Tapo local API client (C220 and the C2xx family): login detection
+//! across the three generations (TPAP, encrypt_type 3, legacy MD5), one
+//! reused session, serialized requests with a strictly increasing `seq`,
+//! re-login at most once per command, and the login circuit breaker.
+//!
+//! One `tokio::sync::Mutex` owns the session: holding it across the whole
+//! exchange is what keeps one request in flight and `seq` monotonic.
+
+use std::time::Duration;
+
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as B64;
+use serde_json::{Value, json};
+use tokio::sync::Mutex;
+use tokio::time::Instant;
+use tracing::{debug, info, warn};
+
+use super::breaker::{Breaker, Refusal};
+use super::crypto::{self, SecureKeys, TpapKeys};
+use super::transport::{Https, Reply, TransportError};
+
+/// Which login the camera speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoginKind {
+    /// SPAKE2+ then AES-128-CCM frames (newest firmware).
+    Tpap,
+    /// encrypt_type 3: digests then AES-128-CBC `securePassthrough`.
+    Secure,
+    /// `hashed: true` MD5 login, plain JSON (old firmware).
+    Legacy,
+}
+
+impl std::fmt::Display for LoginKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LoginKind::Tpap => "TPAP (SPAKE2+)",
+            LoginKind::Secure => "secure (encrypt_type 3)",
+            LoginKind::Legacy => "legacy (MD5)",
+        })
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TapoError {
+    #[error("{0}")]
+    Transport(#[from] TransportError),
+    #[error("privacy mode is on, so the camera refuses to move (-64324); turn it off first")]
+    PrivacyOn,
+    #[error("the camera is at its pan/tilt limit (-64304)")]
+    AtLimit,
+    #[error(
+        "the motor is busy with a patrol or auto-tracking (-64303); turn those off in the Tapo app"
+    )]
+    MotorBusy,
+    #[error("no preset with id {0} (-64302); list them with `nuni camera presets`")]
+    NoSuchPreset(String),
+    #[error(
+        "the camera refuses third-party logins (-40211): in the Tapo app turn on Me → Tapo Lab → Third-Party Compatibility"
+    )]
+    ThirdPartyOff,
+    #[error(
+        "the camera refused the password: camera.username must be \"admin\" and camera.password the TP-Link cloud account password (the Tapo app login), not the camera account; if it is right, toggle Third-Party Compatibility off and on in the app"
+    )]
+    BadPassword,
+    #[error("the camera does not know user {0:?}: set camera.username = \"admin\"")]
+    BadUsername(String),
+    #[error(
+        "the camera blocks logins for {0} s after too many attempts; nuni waits, do not restart it"
+    )]
+    LockedOut(u64),
+    #[error("nuni holds back logins for {0} s to stay clear of the camera's lockout")]
+    LoginPaused(u64),
+    #[error(
+        "logged in as a {0:?} account; local control needs the owner account (admin + cloud password)"
+    )]
+    NotOwner(String),
+    #[error("this camera does not support {0} (-40210)")]
+    Unsupported(String),
+    #[error("{method} failed on the camera: error {code}{}", msg.as_deref().map(|m| format!(" ({m})")).unwrap_or_default())]
+    Device {
+        method: String,
+        code: i64,
+        msg: Option<String>,
+    },
+    #[error("the camera dropped the session again right after a new login ({0})")]
+    SessionLost(String),
+    #[error("unexpected answer from the camera: {0}")]
+    Protocol(String),
+    #[error("the system random generator failed: {0}")]
+    Random(String),
+}
+
+impl TapoError {
+    /// Would retrying later plausibly help, without a person changing
+    /// anything? (The executor's backoff is for these.)
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            TapoError::Transport(_)
+                | TapoError::MotorBusy
+                | TapoError::LockedOut(_)
+                | TapoError::LoginPaused(_)
+                | TapoError::SessionLost(_)
+                | TapoError::Protocol(_)
+        )
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct TapoConfig {
+    pub host: String,
+    pub port: u16,
+    pub username: String,
+    pub password: String,
+    /// `None` detects.
+    pub login: Option<LoginKind>,
+    pub timeout: Duration,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DeviceInfo {
+    pub model: String,
+    pub firmware: String,
+    pub hardware: String,
+    pub name: String,
+    pub mac: String,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MotorCapability {
+    pub x_min: f64,
+    pub x_max: f64,
+    pub y_min: f64,
+    pub y_max: f64,
+    /// Motor commands are refused while the lens mask is on.
+    pub lens_mask_no_moving: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Preset {
+    pub id: String,
+    pub name: String,
+}
+
+struct Session {
+    kind: LoginKind,
+    stok: String,
+    seq: u32,
+    secure: Option<SecureKeys>,
+    tpap: Option<TpapKeys>,
+}
+
+#[derive(Default)]
+struct State {
+    session: Option<Session>,
+    /// What the last successful login used; detection runs only once.
+    kind: Option<LoginKind>,
+    /// Which TPAP passcode form this camera accepted.
+    tpap_passcode: Option<usize>,
+    breaker: Breaker,
+}
+
+pub struct Tapo {
+    cfg: TapoConfig,
+    https: Https,
+    state: Mutex<State>,
+}
+
+/// Codes that mean "this session is gone: log in again" at the top level.
+const STALE_CODES: [i64; 6] = [-40401, -40421, -1, -2203, -40409, 1002];
+
+/// One request's outcome before session handling.
+enum Sent {
+    Answer(Value),
+    Stale(String),
+}
+
+fn code(v: &Value) -> i64 {
+    v["error_code"].as_i64().unwrap_or(0)
+}
+
+fn sec_left(v: &Value) -> Option<u64> {
+    [
+        &v["result"]["data"]["sec_left"],
+        &v["data"]["sec_left"],
+        &v["error_info"]["sec_left"],
+    ]
+    .into_iter()
+    .find_map(|s| s.as_u64().filter(|n| *n > 0))
+}
+
+fn parse(body: &[u8]) -> Result<Value, TapoError> {
+    serde_json::from_slice(body).map_err(|e| TapoError::Protocol(format!("not JSON ({e})")))
+}
+
+fn sub_error(method: &str, code: i64, item: &Value, params: &Value) -> TapoError {
+    match code {
+        -64324 => TapoError::PrivacyOn,
+        -64304 => TapoError::AtLimit,
+        -64303 => TapoError::MotorBusy,
+        -64302 => TapoError::NoSuchPreset(
+            params["preset"]["goto_preset"]["id"]
+                .as_str()
+                .unwrap_or("?")
+                .to_string(),
+        ),
+        -40210 => TapoError::Unsupported(method.to_string()),
+        _ => TapoError::Device {
+            method: method.to_string(),
+            code,
+            msg: item["err_msg"]
+                .as_str()
+                .or(item["msg"].as_str())
+                .map(str::to_string),
+        },
+    }
+}
+
+impl Tapo {
+    pub fn new(cfg: TapoConfig) -> Result<Tapo, TapoError> {
+        let https = Https::new(&cfg.host, cfg.port, cfg.timeout)?;
+        Ok(Tapo {
+            cfg,
+            https,
+            state: Mutex::new(State::default()),
+        })
+    }
+
+    pub fn addr(&self) -> String {
+        self.https.addr()
+    }
+
+    /// The login the current (or last) session used.
+    pub async fn login_kind(&self) -> Option<LoginKind> {
+        self.state.lock().await.kind
+    }
+
+    /// Runs `requests` (method, params) as one `multipleRequest`; each
+    /// sub-request's result or typed error, in order.
+    pub async fn multi(
+        &self,
+        requests: &[(&str, Value)],
+    ) -> Result<Vec<Result<Value, TapoError>>, TapoError> {
+        let inner = json!({"method": "multipleRequest", "params": {"requests":
+            requests.iter().map(|(m, p)| json!({"method": m, "params": p})).collect::<Vec<_>>()}});
+        let answer = self.command(&inner).await?;
+        let responses = answer["result"]["responses"]
+            .as_array()
+            .ok_or_else(|| TapoError::Protocol(format!("no responses in {answer}")))?;
+        Ok(requests
+            .iter()
+            .enumerate()
+            .map(|(i, (method, params))| {
+                let item = responses
+                    .iter()
+                    .find(|r| r["method"] == *method)
+                    .or_else(|| responses.get(i))
+                    .ok_or_else(|| TapoError::Protocol(format!("no answer for {method}")))?;
+                match code(item) {
+                    0 => Ok(item.get("result").cloned().unwrap_or(Value::Null)),
+                    c => Err(sub_error(method, c, item, params)),
+                }
+            })
+            .collect())
+    }
+
+    async fn one(&self, method: &str, params: Value) -> Result<Value, TapoError> {
+        self.multi(&[(method, params)])
+            .await?
+            .pop()
+            .unwrap_or_else(|| Err(TapoError::Protocol("empty answer".into())))
+    }
+
+    pub async fn device_info(&self) -> Result<DeviceInfo, TapoError> {
+        let r = self
+            .one(
+                "getDeviceInfo",
+                json!({"device_info": {"name": ["basic_info"]}}),
+            )
+            .await?;
+        let b = &r["device_info"]["basic_info"];
+        let s = |k: &str| b[k].as_str().unwrap_or("").to_string();
+        if b.is_null() {
+            return Err(TapoError::Protocol(
+                "getDeviceInfo without basic_info".into(),
+            ));
+        }
+        Ok(DeviceInfo {
+            model: s("device_model"),
+            firmware: s("sw_version"),
+            hardware: s("hw_version"),
+            name: s("device_alias"),
+            mac: s("mac"),
+        })
+    }
+
+    /// Only the single-method form carries this (TPAP refuses that form).
+    pub async fn motor_capability(&self) -> Result<MotorCapability, TapoError> {
+        let r = self
+            .command(&json!({"method": "get", "motor": {"name": ["capability"]}}))
+            .await?;
+        if code(&r) != 0 {
+            return Err(sub_error("getMotorCapability", code(&r), &r, &Value::Null));
+        }
+        let c = &r["motor"]["capability"];
+        let f = |k: &str| -> Result<f64, TapoError> {
+            c[k].as_str()
+                .and_then(|s| s.trim().parse().ok())
+                .or_else(|| c[k].as_f64())
+                .ok_or_else(|| TapoError::Protocol(format!("motor capability without {k}")))
+        };
+        Ok(MotorCapability {
+            x_min: f("x_coord_min")?,
+            x_max: f("x_coord_max")?,
+            y_min: f("y_coord_min")?,
+            y_max: f("y_coord_max")?,
+            lens_mask_no_moving: c["lens_mask_no_moving"].as_str() != Some("0"),
+        })
+    }
+
+    /// Relative move, roughly degrees: +x pans right, +y tilts up.
+    pub async fn move_by(&self, x: i32, y: i32) -> Result<(), TapoError> {
+        self.one(
+            "motorMove",
+            json!({"motor": {"move": {"x_coord": x.to_string(), "y_coord": y.to_string()}}}),
+        )
+        .await
+        .map(drop)
+    }
+
+    /// Step move towards `direction` degrees (0 ≤ d < 360).
+    pub async fn step(&self, direction: u16) -> Result<(), TapoError> {
+        self.one(
+            "relativeMove",
+            json!({"motor": {"movestep": {"direction": (direction % 360).to_string()}}}),
+        )
+        .await
+        .map(drop)
+    }
+
+    pub async fn presets(&self) -> Result<Vec<Preset>, TapoError> {
+        let r = self
+            .one("getPresetConfig", json!({"preset": {"name": ["preset"]}}))
+            .await?;
+        let p = &r["preset"]["preset"];
+        let strings = |k: &str| -> Vec<String> {
+            p[k].as_array()
+                .map(|a| {
+                    a.iter()
+                        .map(|v| v.as_str().unwrap_or("").to_string())
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        Ok(strings("id")
+            .into_iter()
+            .zip(strings("name"))
+            .map(|(id, name)| Preset { id, name })
+            .collect())
+    }
+
+    pub async fn goto_preset(&self, id: &str) -> Result<(), TapoError> {
+        self.one(
+            "motorMoveToPreset",
+            json!({"preset": {"goto_preset": {"id": id}}}),
+        )
+        .await
+        .map(drop)
+    }
+
+    /// Saves the current position; the camera picks the id, so this
+    /// re-reads the list to return it.
+    pub async fn save_preset(&self, name: &str) -> Result<Preset, TapoError> {
+        self.one(
+            "addMotorPostion",
+            json!({"preset": {"set_preset": {"name": name, "save_ptz": "1"}}}),
+        )
+        .await?;
+        self.presets()
+            .await?
+            .into_iter()
+            .rev()
+            .find(|p| p.name == name)
+            .ok_or_else(|| TapoError::Protocol(format!("preset {name:?} not listed after saving")))
+    }
+
+    pub async fn delete_preset(&self, id: &str) -> Result<(), TapoError> {
+        self.one(
+            "deletePreset",
+            json!({"preset": {"remove_preset": {"id": [id]}}}),
+        )
+        .await
+        .map(drop)
+    }
+
+    pub async fn lens_mask(&self) -> Result<bool, TapoError> {
+        let r = self
+            .one(
+                "getLensMaskConfig",
+                json!({"lens_mask": {"name": ["lens_mask_info"]}}),
+            )
+            .await?;
+        match r["lens_mask"]["lens_mask_info"]["enabled"].as_str() {
+            Some("on") => Ok(true),
+            Some("off") => Ok(false),
+            _ => Err(TapoError::Protocol(format!(
+                "lens mask state missing in {r}"
+            ))),
+        }
+    }
+
+    pub async fn set_lens_mask(&self, on: bool) -> Result<(), TapoError> {
+        let v = if on { "on" } else { "off" };
+        self.one(
+            "setLensMaskConfig",
+            json!({"lens_mask": {"lens_mask_info": {"enabled": v}}}),
+        )
+        .await
+        .map(drop)
+    }
+
+    pub async fn led(&self) -> Result<bool, TapoError> {
+        let r = self
+            .one("getLedStatus", json!({"led": {"name": ["config"]}}))
+            .await?;
+        Ok(r["led"]["config"]["enabled"].as_str() == Some("on"))
+    }
+
+    pub async fn set_led(&self, on: bool) -> Result<(), TapoError> {
+        let v = if on { "on" } else { "off" };
+        self.one("setLedStatus", json!({"led": {"config": {"enabled": v}}}))
+            .await
+            .map(drop)
+    }
+
+    /// Logs in if needed, sends, and on a stale session logs in again and
+    /// resends — once.
+    async fn command(&self, inner: &Value) -> Result<Value, TapoError> {
+        let mut st = self.state.lock().await;
+        let mut relogged = None;
+        loop {
+            if st.session.is_none() {
+                let s = self.login(&mut st).await?;
+                st.kind = Some(s.kind);
+                st.session = Some(s);
+            }
+            let session = st.session.as_mut().expect("just ensured");
+            match self.send(session, inner).await? {
+                Sent::Answer(v) => return Ok(v),
+                Sent::Stale(why) => {
+                    st.session = None;
+                    if let Some(first) = relogged {
+                        return Err(TapoError::SessionLost(format!("{first}, then {why}")));
+                    }
+                    debug!(reason = %why, "camera session expired; logging in again");
+                    relogged = Some(why);
+                }
+            }
+        }
+    }
+
+    async fn send(&self, s: &mut Session, inner: &Value) -> Result<Sent, TapoError> {
+        let path = format!("/stok={}/ds", s.stok);
+        let plain = serde_json::to_vec(inner).expect("JSON values serialize");
+        let seq = s.seq;
+        // Used up even if the send fails, as the camera may have seen it.
+        s.seq = s.seq.wrapping_add(1);
+        match s.kind {
+            LoginKind::Legacy => {
+                let r = self
+                    .https
+                    .post(&path, "application/json; charset=UTF-8", &[], plain)
+                    .await?;
+                Self::plain_answer(&r)
+            }
+            LoginKind::Secure => {
+                let keys = s.secure.as_ref().expect("secure session has keys");
+                let body = serde_json::to_vec(&json!({"method": "securePassthrough",
+                    "params": {"request": keys.seal(&plain)}}))
+                .expect("JSON values serialize");
+                let headers = [("Seq", seq.to_string()), ("Tapo_tag", keys.tag(&body, seq))];
+                let r = self
+                    .https
+                    .post(&path, "application/json; charset=UTF-8", &headers, body)
+                    .await?;
+                if matches!(r.status, 401 | 500) {
+                    return Ok(Sent::Stale(format!("HTTP {}", r.status)));
+                }
+                let v = match Self::plain_answer(&r)? {
+                    Sent::Answer(v) => v,
+                    stale => return Ok(stale),
+                };
+                match v["result"]["response"].as_str() {
+                    Some(sealed) => match keys.open(sealed) {
+                        Some(p) => Self::classify(parse(&p)?),
+                        None => Ok(Sent::Stale("undecryptable answer".into())),
+                    },
+                    // Single-method requests are answered in plain JSON.
+                    None => Ok(Sent::Answer(v)),
+                }
+            }
+            LoginKind::Tpap => {
+                let keys = s.tpap.as_ref().expect("TPAP session has keys");
+                let r = self
+                    .https
+                    .post(
+                        &path,
+                        "application/octet-stream",
+                        &[],
+                        keys.seal(seq, &plain),
+                    )
+                    .await?;
+                if r.status == 401 {
+                    return Ok(Sent::Stale("HTTP 401".into()));
+                }
+                if r.body.first() == Some(&b'{') {
+                    // A plain-JSON refusal rather than a frame.
+                    let v = parse(&r.body)?;
+                    return Ok(Sent::Stale(format!("error {}", code(&v))));
+                }
+                match keys.open(&r.body) {
+                    Some((_, p)) => Self::classify(parse(&p)?),
+                    None => Ok(Sent::Stale(format!("unreadable frame (HTTP {})", r.status))),
+                }
+            }
+        }
+    }
+
+    fn plain_answer(r: &Reply) -> Result<Sent, TapoError> {
+        if r.status == 401 {
+            return Ok(Sent::Stale("HTTP 401".into()));
+        }
+        Self::classify(parse(&r.body)?)
+    }
+
+    fn classify(v: Value) -> Result<Sent, TapoError> {
+        let c = code(&v);
+        if STALE_CODES.contains(&c) {
+            Ok(Sent::Stale(format!("error {c}")))
+        } else {
+            Ok(Sent::Answer(v))
+        }
+    }
+
+    // -------------------------------------------------------------------
+    // Login
+
+    /// One login-phase POST to `/`, through the breaker.
+    async fn login_post(&self, st: &mut State, body: Value) -> Result<(u16, Value), TapoError> {
+        let now = Instant::now();
+        st.breaker.permit(now).map_err(|r| match r {
+            Refusal::LockedOut(d) => TapoError::LockedOut(d.as_secs().max(1)),
+            Refusal::Paused(d) => TapoError::LoginPaused(d.as_secs().max(1)),
+        })?;
+        let r = self
+            .https
+            .post(
+                "/",
+                "application/json; charset=UTF-8",
+                &[],
+                serde_json::to_vec(&body).expect("JSON values serialize"),
+            )
+            .await?;
+        let v = if r.body.is_empty() {
+            json!({"error_code": if r.status == 200 { 0 } else { -(r.status as i64) }})
+        } else {
+            parse(&r.body)?
+        };
+        if let Some(secs) = sec_left(&v) {
+            st.breaker.locked_out(Instant::now(), secs);
+            warn!(seconds = secs, "the camera is blocking logins");
+            return Err(TapoError::LockedOut(secs));
+        }
+        Ok((r.status, v))
+    }
+
+    async fn login(&self, st: &mut State) -> Result<Session, TapoError> {
+        let result = match st.kind.or(self.cfg.login) {
+            Some(LoginKind::Tpap) => self.tpap_login(st, None).await,
+            Some(LoginKind::Secure) => self.secure_login(st).await,
+            Some(LoginKind::Legacy) => self.legacy_login(st).await,
+            None => self.detect_and_login(st).await,
+        };
+        match &result {
+            Ok(s) => {
+                st.breaker.succeeded();
+                info!(camera = %self.addr(), login = %s.kind, "logged in to the camera");
+            }
+            Err(TapoError::Transport(_) | TapoError::LockedOut(_) | TapoError::LoginPaused(_)) => {}
+            Err(_) => st.breaker.failed(Instant::now()),
+        }
+        result
+    }
+
+    /// Discover, then the encrypt_type 3 challenge (which doubles as the
+    /// first step of that login): two requests before the real login.
+    async fn detect_and_login(&self, st: &mut State) -> Result<Session, TapoError> {
+        let (_, d) = self
+            .login_post(
+                st,
+                json!({"method": "login", "params": {"sub_method": "discover"}}),
+            )
+            .await?;
+        let tpap = &d["result"]["tpap"];
+        if tpap["pake"]
+            .as_array()
+            .is_some_and(|p| p.iter().any(|x| x == 2))
+        {
+            return self.tpap_login(st, tpap["user_hash_type"].as_i64()).await;
+        }
+        let cnonce = self.cnonce()?;
+        let (_, c) = self.login_post(st, self.challenge(&cnonce)).await?;
+        if Self::offers_secure(&c) {
+            return self.secure_finish(st, &cnonce, &c).await;
+        }
+        if code(&c) == -40211 {
+            return self.tpap_login(st, None).await;
+        }
+        if matches!(c["result"]["data"]["code"].as_i64(), Some(-40411 | -60502)) {
+            return Err(TapoError::BadUsername(self.cfg.username.clone()));
+        }
+        self.legacy_login(st).await
+    }
+
+    fn cnonce(&self) -> Result<String, TapoError> {
+        crypto::random(8)
+            .map(|b| crypto::hex_upper(&b))
+            .map_err(|e| TapoError::Random(e.to_string()))
+    }
+
+    fn challenge(&self, cnonce: &str) -> Value {
+        json!({"method": "login", "params": {"cnonce": cnonce, "encrypt_type": "3",
+            "username": self.cfg.username}})
+    }
+
+    fn offers_secure(c: &Value) -> bool {
+        code(c) == -40413
+            && c["result"]["data"]["encrypt_type"]
+                .as_array()
+                .is_some_and(|a| a.iter().any(|t| t == "3"))
+    }
+
+    async fn secure_login(&self, st: &mut State) -> Result<Session, TapoError> {
+        let cnonce = self.cnonce()?;
+        let (_, c) = self.login_post(st, self.challenge(&cnonce)).await?;
+        if code(&c) == -40211 {
+            return Err(TapoError::ThirdPartyOff);
+        }
+        if !Self::offers_secure(&c) {
+            return Err(Self::refusal(&c, &self.cfg.username));
+        }
+        self.secure_finish(st, &cnonce, &c).await
+    }
+
+    async fn secure_finish(
+        &self,
+        st: &mut State,
+        cnonce: &str,
+        c: &Value,
+    ) -> Result<Session, TapoError> {
+        let data = &c["result"]["data"];
+        let nonce = data["nonce"]
+            .as_str()
+            .ok_or_else(|| TapoError::Protocol("challenge without nonce".into()))?;
+        let confirm = data["device_confirm"].as_str().unwrap_or("");
+        let Some(h) = crypto::matching_hash(&self.cfg.password, cnonce, nonce, confirm) else {
+            return Err(TapoError::BadPassword);
+        };
+        let body = json!({"method": "login", "params": {"cnonce": cnonce, "encrypt_type": "3",
+            "digest_passwd": crypto::digest_passwd(cnonce, &h, nonce), "username": self.cfg.username}});
+        let (_, r) = self.login_post(st, body).await?;
+        if code(&r) != 0 {
+            return Err(Self::refusal(&r, &self.cfg.username));
+        }
+        let res = &r["result"];
+        Self::owner(res)?;
+        Ok(Session {
+            kind: LoginKind::Secure,
+            stok: Self::stok(res)?,
+            seq: res["start_seq"].as_u64().unwrap_or(1) as u32,
+            secure: Some(SecureKeys::derive(cnonce, &h, nonce)),
+            tpap: None,
+        })
+    }
+
+    async fn legacy_login(&self, st: &mut State) -> Result<Session, TapoError> {
+        let body = json!({"method": "login", "params": {"hashed": true,
+            "password": crypto::md5_hex(&self.cfg.password), "username": self.cfg.username}});
+        let (status, r) = self.login_post(st, body).await?;
+        if code(&r) == -40211 {
+            return Err(TapoError::ThirdPartyOff);
+        }
+        if code(&r) != 0 || status == 401 {
+            return Err(Self::refusal(&r, &self.cfg.username));
+        }
+        let res = &r["result"];
+        Self::owner(res)?;
+        Ok(Session {
+            kind: LoginKind::Legacy,
+            stok: Self::stok(res)?,
+            seq: 0,
+            secure: None,
+            tpap: None,
+        })
+    }
+
+    async fn tpap_login(
+        &self,
+        st: &mut State,
+        hash_type: Option<i64>,
+    ) -> Result<Session, TapoError> {
+        let user = if hash_type == Some(1) {
+            crypto::sha256_hex("admin")
+        } else {
+            crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(b"admin"))
+        };
+        let passcodes = [
+            crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(
+                self.cfg.password.as_bytes(),
+            )),
+            crypto::sha256_hex(&self.cfg.password),
+        ];
+        let order: Vec<usize> = match st.tpap_passcode {
+            Some(i) => vec![i],
+            None => vec![0, 1],
+        };
+        let rnd = |e: getrandom::Error| TapoError::Random(e.to_string());
+        for i in order {
+            let user_random = crypto::random(32).map_err(rnd)?;
+            let (_, reg) = self
+                .login_post(
+                    st,
+                    json!({"method": "login", "params": {"sub_method": "pake_register",
+                        "username": user, "user_random": B64.encode(&user_random),
+                        "cipher_suites": [1], "encryption": ["aes_128_ccm"], "passcode_type": "userpw"}}),
+                )
+                .await?;
+            if code(&reg) == -40211 {
+                return Err(TapoError::ThirdPartyOff);
+            }
+            if code(&reg) != 0 {
+                return Err(Self::refusal(&reg, &self.cfg.username));
+            }
+            let r = &reg["result"];
+            let b64 = |k: &str| -> Result<Vec<u8>, TapoError> {
+                r[k].as_str()
+                    .and_then(|s| B64.decode(s).ok())
+                    .ok_or_else(|| TapoError::Protocol(format!("pake_register without {k}")))
+            };
+            let (salt, dev_share, dev_random) =
+                (b64("dev_salt")?, b64("dev_share")?, b64("dev_random")?);
+            let iterations = r["iterations"]
+                .as_u64()
+                .filter(|n| (1..=10_000_000).contains(n))
+                .ok_or_else(|| {
+                    TapoError::Protocol("pake_register without sane iterations".into())
+                })? as u32;
+            let credential = crypto::tpap_credential(&passcodes[i], r.get("extra_crypt"))
+                .map_err(|e| TapoError::Protocol(e.to_string()))?;
+            let (w0, w1) = crypto::tpap_w(&credential, &salt, iterations);
+            let prover = crypto::Prover::new(w0, w1, crypto::random_scalar().map_err(rnd)?);
+            let keys = prover
+                .finish(&user_random, &dev_random, &dev_share)
+                .map_err(|e| TapoError::Protocol(e.to_string()))?;
+            let (_, share) = self
+                .login_post(
+                    st,
+                    json!({"method": "login", "params": {"sub_method": "pake_share",
+                        "user_share": B64.encode(crypto::encode(&prover.share)),
+                        "user_confirm": B64.encode(&keys.user_confirm)}}),
+                )
+                .await?;
+            if code(&share) == -40401 || share.get("result").is_none() {
+                debug!(candidate = i, code = code(&share), "TPAP passcode refused");
+                continue;
+            }
+            let res = &share["result"];
+            let confirm = res["dev_confirm"].as_str().and_then(|s| B64.decode(s).ok());
+            if confirm.as_deref() != Some(keys.dev_confirm.as_slice()) {
+                return Err(TapoError::Protocol(
+                    "the camera's SPAKE2+ confirmation does not match; not the camera we expect"
+                        .into(),
+                ));
+            }
+            st.tpap_passcode = Some(i);
+            return Ok(Session {
+                kind: LoginKind::Tpap,
+                stok: Self::stok(res)?,
+                seq: res["start_seq"].as_u64().unwrap_or(1) as u32,
+                secure: None,
+                tpap: Some(keys.session),
+            });
+        }
+        Err(TapoError::BadPassword)
+    }
+
+    fn stok(res: &Value) -> Result<String, TapoError> {
+        res["stok"]
+            .as_str()
+            .filter(|s| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric()))
+            .map(str::to_string)
+            .ok_or_else(|| TapoError::Protocol("login answer without a usable stok".into()))
+    }
+
+    fn owner(res: &Value) -> Result<(), TapoError> {
+        match res["user_group"].as_str() {
+            None | Some("root") => Ok(()),
+            Some(g) => Err(TapoError::NotOwner(g.to_string())),
+        }
+    }
+
+    fn refusal(v: &Value, user: &str) -> TapoError {
+        let inner = v["result"]["data"]["code"].as_i64();
+        match (code(v), inner) {
+            (_, Some(-40411)) | (_, Some(-60502)) => TapoError::BadUsername(user.to_string()),
+            (-40211, _) => TapoError::ThirdPartyOff,
+            (-40401 | -40413 | -40209 | -40418 | -40420, _) => TapoError::BadPassword,
+            (c, _) => TapoError::Device {
+                method: "login".into(),
+                code: c,
+                msg: v["msg"].as_str().map(str::to_string),
+            },
+        }
+    }
+}
