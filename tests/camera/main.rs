@@ -6,5 +6,6 @@
 #[path = "../common/mod.rs"]
 #[allow(dead_code)]
 mod common;
+mod pytapo;
 mod tapo;
 mod tapo_emu;

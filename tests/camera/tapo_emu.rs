@@ -717,7 +717,10 @@ impl Device {
                     return (-40106, None);
                 };
                 let r = d.to_radians();
-                (self.nudge(15.0 * r.cos(), 15.0 * r.sin()), None)
+                (
+                    self.nudge((15.0 * r.cos()).round(), (15.0 * r.sin()).round()),
+                    None,
+                )
             }
             "manualCalibrate" => {
                 self.pan = 0.0;

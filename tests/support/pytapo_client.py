@@ -19,7 +19,7 @@ Output contract (stdout, one JSON object per line, nothing else on stdout):
   "Error: Privacy mode is ON, not able to execute, Response: {...}".
 
 Scenarios: info | move:X,Y | step:ANGLE | privacy:on|off | privacy? | presets |
-goto:ID | save:NAME | delete:ID | led:on|off | led? | capability
+goto:ID | save:NAME | delete:ID | led:on|off | led? | capability | sleep:SECONDS
 
 Modes (the camera/emulator, not this script, decides which login really happens;
 the script checks that pytapo ended up where the mode says and fails "connect" if not):
@@ -149,6 +149,12 @@ def run_scenario(tapo, scenario):
         return tapo.setLEDEnabled(_on_off(arg))
     if name == "led?":
         return tapo.getLED()  # e.g. {"enabled": "on"}
+    if name == "sleep":
+        # Lets a short emulator session lifetime pass between two steps.
+        import time
+
+        time.sleep(float(arg))
+        return None
     if name == "capability":
         # Single-method {"method":"get","motor":{"name":["capability"]}}; the reply
         # shape differs by transport (flat over secure/legacy, a sub-response over TPAP).
