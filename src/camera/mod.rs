@@ -6,3 +6,4 @@ pub mod breaker;
 pub mod crypto;
 pub mod tapo;
 pub mod transport;
+pub mod onvif;

@@ -6,6 +6,8 @@
 #[path = "../common/mod.rs"]
 #[allow(dead_code)]
 mod common;
+mod onvif;
+mod onvif_emu;
 mod pytapo;
 mod tapo;
 mod tapo_emu;

@@ -1,0 +1,147 @@
+//! The ONVIF fallback: our client and the PyPI client onvif-zeep-async
+//! 4.3.0 against the same emulator, whose clock is two hours off (so both
+//! must take the offset from GetSystemDateAndTime to authenticate).
+
+use std::time::Duration;
+
+use nuni::camera::onvif::{Onvif, OnvifConfig, OnvifError};
+use serde_json::Value;
+
+use crate::common;
+use crate::onvif_emu::OnvifEmulator;
+
+const USER: &str = "camuser";
+const PW: &str = "cam-Pass-9";
+
+fn skew() -> chrono::Duration {
+    chrono::Duration::hours(2)
+}
+
+fn client(emu: &OnvifEmulator, password: &str) -> Onvif {
+    Onvif::new(OnvifConfig {
+        host: "127.0.0.1".into(),
+        port: emu.addr.port(),
+        username: USER.into(),
+        password: password.into(),
+        profile: None,
+        timeout: Duration::from_secs(5),
+    })
+    .unwrap()
+}
+
+#[tokio::test]
+async fn our_client_moves_stops_and_uses_presets() {
+    let emu = OnvifEmulator::start(USER, PW, skew()).await;
+    let cam = client(&emu, PW);
+    let off = cam.clock_offset().await.unwrap();
+    assert!((off - 7200).abs() <= 2, "offset {off}");
+    let profiles = cam.profiles().await.unwrap();
+    assert_eq!(profiles[0].token, "profile_1");
+    assert!(profiles[0].ptz && !profiles[1].ptz);
+    assert_eq!(cam.information().await.unwrap().model, "C220");
+
+    cam.relative_move(0.1, -0.05).await.unwrap();
+    let st = cam.status().await.unwrap();
+    assert!((st.pan - 0.1).abs() < 1e-9 && (st.tilt + 0.05).abs() < 1e-9, "{st:?}");
+    cam.continuous_move(0.5, 0.0, Duration::from_secs(1)).await.unwrap();
+    assert!(cam.status().await.unwrap().moving);
+    cam.stop().await.unwrap();
+    assert!(!cam.status().await.unwrap().moving);
+
+    let presets = cam.presets().await.unwrap();
+    assert_eq!(presets.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(), ["bed", "wall"]);
+    cam.goto_preset("2").await.unwrap();
+    assert_eq!(emu.ptz().pan, 0.9);
+    assert!(matches!(cam.goto_preset("9").await, Err(OnvifError::Fault { .. })));
+    // First the clock, then the services; nothing refused.
+    let ops = emu.ptz().ops.clone();
+    assert_eq!(&ops[..3], ["GetSystemDateAndTime", "GetServices", "GetProfiles"]);
+    assert_eq!(emu.ptz().refused, 0);
+}
+
+#[tokio::test]
+async fn a_wrong_camera_account_password_names_the_account() {
+    let emu = OnvifEmulator::start(USER, PW, skew()).await;
+    let err = client(&emu, "nope").relative_move(0.1, 0.0).await.unwrap_err();
+    assert!(matches!(err, OnvifError::NotAuthorized), "{err:?}");
+    assert!(err.to_string().contains("Camera Account"), "{err}");
+}
+
+#[tokio::test]
+async fn an_unreachable_camera_is_a_transport_error() {
+    let port = common::free_port();
+    let cam = Onvif::new(OnvifConfig {
+        host: "127.0.0.1".into(),
+        port,
+        username: USER.into(),
+        password: PW.into(),
+        profile: None,
+        timeout: Duration::from_secs(2),
+    })
+    .unwrap();
+    let err = cam.stop().await.unwrap_err();
+    assert!(matches!(err, OnvifError::Transport { .. }) && err.is_transient(), "{err:?}");
+}
+
+async fn zeep(emu: &OnvifEmulator, password: &str, scenarios: &[&str]) -> Vec<(String, bool, Value, String)> {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/onvif_client.py");
+    let out = tokio::process::Command::new(common::python())
+        .arg(script)
+        .args(["--host", "127.0.0.1", "--port", &emu.addr.port().to_string()])
+        .args(["--user", USER, "--password", password])
+        .args(scenarios)
+        .env("HOME", std::env::temp_dir())
+        .kill_on_drop(true)
+        .output()
+        .await
+        .expect("run onvif_client.py");
+    let steps: Vec<_> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+            (
+                v["step"].as_str().unwrap_or("").to_string(),
+                v["ok"].as_bool().unwrap_or(false),
+                v["result"].clone(),
+                v["error"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    assert!(!steps.is_empty(), "no output; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+    steps
+}
+
+#[tokio::test]
+async fn onvif_zeep_async_passes_the_same_scenario() {
+    let emu = OnvifEmulator::start(USER, PW, skew()).await;
+    let steps = zeep(
+        &emu,
+        PW,
+        &["info", "profiles", "relative:0.1,-0.05", "status", "continuous:0.5,0,1", "stop", "presets", "goto:2"],
+    )
+    .await;
+    for (name, ok, _, error) in &steps {
+        assert!(ok, "{name}: {error}");
+    }
+    let get = |n: &str| steps.iter().find(|s| s.0 == n).map(|s| s.2.clone()).unwrap();
+    assert_eq!(get("info")["Model"], "C220");
+    assert_eq!(get("profiles")[0]["token"], "profile_1");
+    assert_eq!(get("status")["pan"].as_f64(), Some(0.1));
+    assert_eq!(get("status")["move_status"], "IDLE");
+    assert_eq!(get("presets")[1]["name"], "wall");
+    let p = emu.ptz();
+    assert_eq!((p.pan, p.tilt), (0.9, 0.0), "GotoPreset wall");
+    assert_eq!(p.velocity, None, "Stop after ContinuousMove");
+    assert_eq!(p.refused, 0, "zeep authenticated every call despite the skewed clock");
+    assert!(p.ops.contains(&"ContinuousMove".to_string()));
+}
+
+#[tokio::test]
+async fn onvif_zeep_async_is_refused_with_a_wrong_password() {
+    let emu = OnvifEmulator::start(USER, PW, skew()).await;
+    let steps = zeep(&emu, "nope", &["stop"]).await;
+    let (name, ok, _, error) = &steps[0];
+    assert_eq!(name, "connect");
+    assert!(!ok);
+    assert!(error.contains("not Authorized"), "{error}");
+}
