@@ -142,6 +142,24 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         }
     };
 
+    let (camera, camera_health) = match crate::camera::ptz::Ptz::from_config(
+        &opts.config.camera,
+        opts.secrets.camera_password.as_ref().map(|s| s.expose()),
+    )? {
+        Some(ptz) => {
+            let health = Arc::new(crate::camera::executor::CameraHealth::default());
+            let (tx, _task) = crate::camera::executor::spawn(
+                ptz,
+                crate::camera::executor::Recipes::from_config(&opts.config.camera),
+                health.clone(),
+                metrics.clone(),
+            );
+            info!(backend = ?opts.config.camera.backend, "camera actuation on");
+            (Some(tx), Some(health))
+        }
+        None => (None, None),
+    };
+
     let api_addr: std::net::SocketAddr = opts.config.api.listen.parse().context("api.listen")?;
     let api_ctx = crate::api::Context {
         handle: handle.clone(),
@@ -150,6 +168,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         sender: Some(counters.clone()),
         source: source.as_ref().map(|s| s.stats()),
         metrics: Some(metrics.clone()),
+        camera: camera_health,
     };
     let (bound, api_task) = crate::api::serve(api_addr, api_ctx, shutdown.clone()).await?;
     info!(address = %bound, "local API listening");
@@ -167,6 +186,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         policy,
         device: opts.config.daemon.device_name.clone(),
         room: opts.config.daemon.room.clone(),
+        camera,
     };
     let dispatcher = tokio::spawn(dispatch(outputs, edges));
     let script = (!opts.script.is_empty())
@@ -301,6 +321,8 @@ struct Edges {
     policy: Policy,
     device: String,
     room: String,
+    /// The behaviour executor's slot; `None` for a fixed camera.
+    camera: Option<crate::camera::executor::BehaviourTx>,
 }
 
 impl Edges {
@@ -418,7 +440,12 @@ async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
             }
             Action::ClearPrompt => debug!("prompt cleared"),
             Action::Speak { text } => edges.speak(text),
-            Action::Behave { behaviour } => debug!(?behaviour, "behaviour"),
+            Action::Behave { behaviour } => {
+                debug!(?behaviour, "behaviour");
+                if let Some(c) = &edges.camera {
+                    c.send(*behaviour);
+                }
+            }
             Action::PublishAlert { alert } => edges.alert(&out, alert).await,
             Action::Record { record } => {
                 edges.record(record).await;

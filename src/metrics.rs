@@ -56,6 +56,8 @@ pub struct Metrics {
     pub alerts: AtomicU64,
     pub duplicates_suppressed: AtomicU64,
     pub frames_dropped: AtomicU64,
+    pub camera_commands: AtomicU64,
+    pub camera_failures: AtomicU64,
     pub pose_inference: Histogram,
 }
 
@@ -114,6 +116,16 @@ impl Metrics {
                 "nuni_frames_dropped_total",
                 "Camera frames replaced before perception took them.",
                 &self.frames_dropped,
+            ),
+            (
+                "nuni_camera_commands_total",
+                "Pan/tilt, preset and privacy commands the camera accepted.",
+                &self.camera_commands,
+            ),
+            (
+                "nuni_camera_failures_total",
+                "Camera commands that failed (each retried with backoff).",
+                &self.camera_failures,
             ),
         ];
         for (name, help, v) in simple {

@@ -38,6 +38,7 @@ async fn rig(token: Option<&str>) -> Rig {
         sender: None,
         source: None,
         metrics: None,
+        camera: None,
     };
     let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
@@ -245,6 +246,7 @@ async fn an_open_address_without_a_token_is_refused() {
         sender: None,
         source: None,
         metrics: None,
+        camera: None,
     };
     let err = api::serve("0.0.0.0:0".parse().unwrap(), ctx, stop.clone())
         .await

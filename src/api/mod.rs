@@ -55,6 +55,8 @@ pub struct Context {
     pub sender: Option<Arc<Counters>>,
     pub source: Option<Arc<Stats>>,
     pub metrics: Option<Arc<crate::metrics::Metrics>>,
+    /// `None` for a fixed camera (backend "none").
+    pub camera: Option<Arc<crate::camera::executor::CameraHealth>>,
 }
 
 /// A JSON error with a plain message: never a 500 for bad input.
@@ -307,8 +309,11 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
         },
         None => serde_json::Value::Null,
     };
+    // A camera that cannot move is reported but does not fail the check:
+    // asking and alerting work without it.
+    let camera = ctx.camera.as_ref().map(|c| c.to_json());
     let ok = controller && outbox["ok"].as_bool().is_none_or(|b| b);
-    let body = serde_json::json!({ "ok": ok, "controller": controller, "source": source, "outbox": outbox });
+    let body = serde_json::json!({ "ok": ok, "controller": controller, "source": source, "outbox": outbox, "camera": camera });
     let status = if ok {
         StatusCode::OK
     } else {

@@ -4,6 +4,8 @@
 
 pub mod breaker;
 pub mod crypto;
+pub mod executor;
+pub mod onvif;
+pub mod ptz;
 pub mod tapo;
 pub mod transport;
-pub mod onvif;

@@ -22,12 +22,12 @@ const TDS: &str = "http://www.onvif.org/ver10/device/wsdl";
 const TRT: &str = "http://www.onvif.org/ver10/media/wsdl";
 const TPTZ: &str = "http://www.onvif.org/ver20/ptz/wsdl";
 const TT: &str = "http://www.onvif.org/ver10/schema";
-const WSSE: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-secext-1.0.xsd";
-const WSU: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-utility-1.0.xsd";
-const DIGEST: &str =
-    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-username-token-profile-1.0#PasswordDigest";
-const B64BIN: &str =
-    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-soap-message-security-1.0#Base64Binary";
+const WSSE: &str =
+    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-secext-1.0.xsd";
+const WSU: &str =
+    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-utility-1.0.xsd";
+const DIGEST: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-username-token-profile-1.0#PasswordDigest";
+const B64BIN: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-soap-message-security-1.0#Base64Binary";
 
 #[derive(Debug, thiserror::Error)]
 pub enum OnvifError {
@@ -47,7 +47,10 @@ pub enum OnvifError {
 
 impl OnvifError {
     pub fn is_transient(&self) -> bool {
-        matches!(self, OnvifError::Transport { .. } | OnvifError::Protocol { .. })
+        matches!(
+            self,
+            OnvifError::Transport { .. } | OnvifError::Protocol { .. }
+        )
     }
 }
 
@@ -131,9 +134,14 @@ pub fn envelope(body: &str, auth: Option<(&str, &str, DateTime<Utc>, &[u8])>) ->
     )
 }
 
-fn find<'a, 'i>(n: roxmltree::Node<'a, 'i>, ns: &str, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
-    n.descendants()
-        .find(|d| d.is_element() && d.tag_name().name() == name && d.tag_name().namespace() == Some(ns))
+fn find<'a, 'i>(
+    n: roxmltree::Node<'a, 'i>,
+    ns: &str,
+    name: &str,
+) -> Option<roxmltree::Node<'a, 'i>> {
+    n.descendants().find(|d| {
+        d.is_element() && d.tag_name().name() == name && d.tag_name().namespace() == Some(ns)
+    })
 }
 
 fn text(n: Option<roxmltree::Node<'_, '_>>) -> String {
@@ -158,11 +166,21 @@ impl Onvif {
     }
 
     fn device_url(&self) -> String {
-        format!("http://{}:{}/onvif/device_service", self.cfg.host, self.cfg.port)
+        format!(
+            "http://{}:{}/onvif/device_service",
+            self.cfg.host, self.cfg.port
+        )
     }
 
     /// POSTs one operation and returns the whole reply document's text.
-    async fn call(&self, url: &str, ns: &str, op: &str, body: &str, offset: Option<i64>) -> Result<String, OnvifError> {
+    async fn call(
+        &self,
+        url: &str,
+        ns: &str,
+        op: &str,
+        body: &str,
+        offset: Option<i64>,
+    ) -> Result<String, OnvifError> {
         let auth_nonce = crypto::random(16).map_err(|e| OnvifError::Protocol {
             op: op.into(),
             detail: format!("random generator: {e}"),
@@ -170,7 +188,14 @@ impl Onvif {
         let now = Utc::now() + chrono::Duration::seconds(offset.unwrap_or(0));
         let xml = envelope(
             body,
-            offset.map(|_| (self.cfg.username.as_str(), self.cfg.password.as_str(), now, auth_nonce.as_slice())),
+            offset.map(|_| {
+                (
+                    self.cfg.username.as_str(),
+                    self.cfg.password.as_str(),
+                    now,
+                    auth_nonce.as_slice(),
+                )
+            }),
         );
         let transport = |e: reqwest::Error| OnvifError::Transport {
             url: url.to_string(),
@@ -204,7 +229,10 @@ impl Onvif {
             if sub.contains("NotAuthorized") || reason.contains("not Authorized") || status == 401 {
                 return Err(OnvifError::NotAuthorized);
             }
-            return Err(OnvifError::Fault { op: op.into(), reason });
+            return Err(OnvifError::Fault {
+                op: op.into(),
+                reason,
+            });
         }
         if status == 401 {
             return Err(OnvifError::NotAuthorized);
@@ -230,7 +258,13 @@ impl Onvif {
     async fn connect(&self) -> Result<Ready, OnvifError> {
         let device = self.device_url();
         let t = self
-            .call(&device, TDS, "GetSystemDateAndTime", "<tds:GetSystemDateAndTime/>", None)
+            .call(
+                &device,
+                TDS,
+                "GetSystemDateAndTime",
+                "<tds:GetSystemDateAndTime/>",
+                None,
+            )
             .await?;
         let offset = camera_offset(&t, Utc::now()).unwrap_or(0);
         let mut ready = Ready {
@@ -249,7 +283,10 @@ impl Onvif {
         match services {
             Ok(xml) => {
                 let doc = parse(&xml, "GetServices")?;
-                for s in doc.descendants().filter(|n| n.tag_name().name() == "Service") {
+                for s in doc
+                    .descendants()
+                    .filter(|n| n.tag_name().name() == "Service")
+                {
                     let ns = text(find(s, TDS, "Namespace"));
                     let addr = text(find(s, TDS, "XAddr"));
                     if ns == TRT {
@@ -304,7 +341,13 @@ impl Onvif {
 
     async fn profiles_at(&self, media: &str, offset: i64) -> Result<Vec<Profile>, OnvifError> {
         let xml = self
-            .call(media, TRT, "GetProfiles", "<trt:GetProfiles/>", Some(offset))
+            .call(
+                media,
+                TRT,
+                "GetProfiles",
+                "<trt:GetProfiles/>",
+                Some(offset),
+            )
             .await?;
         let doc = parse(&xml, "GetProfiles")?;
         Ok(doc
@@ -364,7 +407,12 @@ impl Onvif {
     }
 
     /// Velocity move that the camera stops by itself after `timeout`.
-    pub async fn continuous_move(&self, x: f64, y: f64, timeout: Duration) -> Result<(), OnvifError> {
+    pub async fn continuous_move(
+        &self,
+        x: f64,
+        y: f64,
+        timeout: Duration,
+    ) -> Result<(), OnvifError> {
         let inner = format!(
             r#"<tptz:Velocity><tt:PanTilt x="{:.4}" y="{:.4}"/></tptz:Velocity><tptz:Timeout>PT{:.1}S</tptz:Timeout>"#,
             x.clamp(-1.0, 1.0),
@@ -375,9 +423,12 @@ impl Onvif {
     }
 
     pub async fn stop(&self) -> Result<(), OnvifError> {
-        self.ptz("Stop", "<tptz:PanTilt>true</tptz:PanTilt><tptz:Zoom>false</tptz:Zoom>")
-            .await
-            .map(drop)
+        self.ptz(
+            "Stop",
+            "<tptz:PanTilt>true</tptz:PanTilt><tptz:Zoom>false</tptz:Zoom>",
+        )
+        .await
+        .map(drop)
     }
 
     pub async fn presets(&self) -> Result<Vec<OnvifPreset>, OnvifError> {
@@ -439,7 +490,9 @@ pub fn camera_offset(xml: &str, now: DateTime<Utc>) -> Option<i64> {
     let utc = find(doc.root(), TT, "UTCDateTime")?;
     let n = |name: &str| -> Option<u32> { text(find(utc, TT, name)).parse().ok() };
     let date = NaiveDate::from_ymd_opt(n("Year")? as i32, n("Month")?, n("Day")?)?;
-    let t = date.and_hms_opt(n("Hour")?, n("Minute")?, n("Second")?)?.and_utc();
+    let t = date
+        .and_hms_opt(n("Hour")?, n("Minute")?, n("Second")?)?
+        .and_utc();
     Some((t - now).num_seconds())
 }
 
@@ -450,12 +503,20 @@ mod tests {
     #[test]
     fn envelope_carries_a_verifiable_digest() {
         let nonce = B64.decode("AAECAwQFBgcICQoLDA0ODw==").unwrap();
-        let now = DateTime::parse_from_rfc3339("2026-01-02T03:04:05Z").unwrap().to_utc();
+        let now = DateTime::parse_from_rfc3339("2026-01-02T03:04:05Z")
+            .unwrap()
+            .to_utc();
         let xml = envelope("<tptz:Stop/>", Some(("cam<user>", "campass", now, &nonce)));
         let doc = roxmltree::Document::parse(&xml).unwrap();
-        assert_eq!(text(find(doc.root(), WSSE, "Password")), "az+eDSscS0UGzAjPRY7gIhtF0xg=");
+        assert_eq!(
+            text(find(doc.root(), WSSE, "Password")),
+            "az+eDSscS0UGzAjPRY7gIhtF0xg="
+        );
         assert_eq!(text(find(doc.root(), WSSE, "Username")), "cam<user>");
-        assert_eq!(text(find(doc.root(), WSU, "Created")), "2026-01-02T03:04:05Z");
+        assert_eq!(
+            text(find(doc.root(), WSU, "Created")),
+            "2026-01-02T03:04:05Z"
+        );
         assert!(find(doc.root(), TPTZ, "Stop").is_some());
         assert!(find(doc.root(), WSSE, "Security").is_some());
         let plain = envelope("<tds:GetSystemDateAndTime/>", None);
@@ -467,7 +528,9 @@ mod tests {
         let xml = format!(
             r#"<s:Envelope xmlns:s="{SOAP}" xmlns:tds="{TDS}" xmlns:tt="{TT}"><s:Body><tds:GetSystemDateAndTimeResponse><tds:SystemDateAndTime><tt:UTCDateTime><tt:Time><tt:Hour>13</tt:Hour><tt:Minute>5</tt:Minute><tt:Second>9</tt:Second></tt:Time><tt:Date><tt:Year>2026</tt:Year><tt:Month>12</tt:Month><tt:Day>13</tt:Day></tt:Date></tt:UTCDateTime></tds:SystemDateAndTime></tds:GetSystemDateAndTimeResponse></s:Body></s:Envelope>"#
         );
-        let now = DateTime::parse_from_rfc3339("2026-12-13T12:05:00Z").unwrap().to_utc();
+        let now = DateTime::parse_from_rfc3339("2026-12-13T12:05:00Z")
+            .unwrap()
+            .to_utc();
         assert_eq!(camera_offset(&xml, now), Some(3609));
         assert_eq!(camera_offset("<broken", now), None);
     }

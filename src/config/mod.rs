@@ -252,13 +252,62 @@ pub enum CameraBackend {
     Onvif,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
+/// Which Tapo login to use; `auto` detects (and remembers) it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraLogin {
+    #[default]
+    Auto,
+    Tpap,
+    Secure,
+    Legacy,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Camera {
     pub backend: CameraBackend,
     pub host: Option<String>,
+    /// 0 = the backend's own (Tapo 443, ONVIF 2020).
+    pub port: u16,
     pub username: Option<String>,
     pub password: Option<SecretSource>,
+    pub login: CameraLogin,
+    pub onvif_profile: Option<String>,
+    pub timeout_s: f64,
+    pub home_preset: String,
+    pub wall_preset: String,
+    pub nod_deg: f64,
+    pub double_take_deg: f64,
+    pub lean_deg: f64,
+    pub step_pause_s: f64,
+    pub reassure_every_s: f64,
+    pub retry_initial_s: f64,
+    pub retry_max_s: f64,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            backend: CameraBackend::None,
+            host: None,
+            port: 0,
+            username: None,
+            password: None,
+            login: CameraLogin::Auto,
+            onvif_profile: None,
+            timeout_s: 5.0,
+            home_preset: "home".into(),
+            wall_preset: "wall".into(),
+            nod_deg: 5.0,
+            double_take_deg: 10.0,
+            lean_deg: 4.0,
+            step_pause_s: 0.8,
+            reassure_every_s: 12.0,
+            retry_initial_s: 2.0,
+            retry_max_s: 60.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -490,6 +539,58 @@ impl Config {
                     "camera.backend",
                     "needs camera.password (a file, env or credential source)",
                 );
+            }
+            if cam.backend == CameraBackend::Onvif && cam.username.is_none() {
+                v.problem(
+                    "camera.backend",
+                    "onvif needs camera.username (the camera account from the Tapo app)",
+                );
+            }
+        }
+        if cam.backend == CameraBackend::Tapo
+            && cam.username.as_deref().is_some_and(|u| u != "admin")
+        {
+            v.problem(
+                "camera.username",
+                "must be \"admin\" for the Tapo local API (with the cloud account password)",
+            );
+        }
+        v.range(
+            "camera.timeout_s",
+            cam.timeout_s,
+            0.5,
+            60.0,
+            "must be between 0.5 and 60 seconds",
+        );
+        for (key, x) in [
+            ("camera.nod_deg", cam.nod_deg),
+            ("camera.double_take_deg", cam.double_take_deg),
+            ("camera.lean_deg", cam.lean_deg),
+        ] {
+            v.range(key, x, 0.0, 45.0, "must be between 0 and 45 degrees");
+        }
+        v.range(
+            "camera.step_pause_s",
+            cam.step_pause_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.seconds("camera.reassure_every_s", cam.reassure_every_s, 3_600.0);
+        v.seconds("camera.retry_initial_s", cam.retry_initial_s, 600.0);
+        v.range(
+            "camera.retry_max_s",
+            cam.retry_max_s,
+            cam.retry_initial_s,
+            3_600.0,
+            "must be at least camera.retry_initial_s and at most 3600 seconds",
+        );
+        for (key, name) in [
+            ("camera.home_preset", &cam.home_preset),
+            ("camera.wall_preset", &cam.wall_preset),
+        ] {
+            if cam.backend != CameraBackend::None && name.trim().is_empty() {
+                v.problem(key, "must name a preset saved on the camera");
             }
         }
 

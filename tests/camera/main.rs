@@ -6,6 +6,7 @@
 #[path = "../common/mod.rs"]
 #[allow(dead_code)]
 mod common;
+mod executor;
 mod onvif;
 mod onvif_emu;
 mod pytapo;

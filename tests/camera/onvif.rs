@@ -42,27 +42,44 @@ async fn our_client_moves_stops_and_uses_presets() {
 
     cam.relative_move(0.1, -0.05).await.unwrap();
     let st = cam.status().await.unwrap();
-    assert!((st.pan - 0.1).abs() < 1e-9 && (st.tilt + 0.05).abs() < 1e-9, "{st:?}");
-    cam.continuous_move(0.5, 0.0, Duration::from_secs(1)).await.unwrap();
+    assert!(
+        (st.pan - 0.1).abs() < 1e-9 && (st.tilt + 0.05).abs() < 1e-9,
+        "{st:?}"
+    );
+    cam.continuous_move(0.5, 0.0, Duration::from_secs(1))
+        .await
+        .unwrap();
     assert!(cam.status().await.unwrap().moving);
     cam.stop().await.unwrap();
     assert!(!cam.status().await.unwrap().moving);
 
     let presets = cam.presets().await.unwrap();
-    assert_eq!(presets.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(), ["bed", "wall"]);
+    assert_eq!(
+        presets.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(),
+        ["bed", "wall"]
+    );
     cam.goto_preset("2").await.unwrap();
     assert_eq!(emu.ptz().pan, 0.9);
-    assert!(matches!(cam.goto_preset("9").await, Err(OnvifError::Fault { .. })));
+    assert!(matches!(
+        cam.goto_preset("9").await,
+        Err(OnvifError::Fault { .. })
+    ));
     // First the clock, then the services; nothing refused.
     let ops = emu.ptz().ops.clone();
-    assert_eq!(&ops[..3], ["GetSystemDateAndTime", "GetServices", "GetProfiles"]);
+    assert_eq!(
+        &ops[..3],
+        ["GetSystemDateAndTime", "GetServices", "GetProfiles"]
+    );
     assert_eq!(emu.ptz().refused, 0);
 }
 
 #[tokio::test]
 async fn a_wrong_camera_account_password_names_the_account() {
     let emu = OnvifEmulator::start(USER, PW, skew()).await;
-    let err = client(&emu, "nope").relative_move(0.1, 0.0).await.unwrap_err();
+    let err = client(&emu, "nope")
+        .relative_move(0.1, 0.0)
+        .await
+        .unwrap_err();
     assert!(matches!(err, OnvifError::NotAuthorized), "{err:?}");
     assert!(err.to_string().contains("Camera Account"), "{err}");
 }
@@ -80,14 +97,26 @@ async fn an_unreachable_camera_is_a_transport_error() {
     })
     .unwrap();
     let err = cam.stop().await.unwrap_err();
-    assert!(matches!(err, OnvifError::Transport { .. }) && err.is_transient(), "{err:?}");
+    assert!(
+        matches!(err, OnvifError::Transport { .. }) && err.is_transient(),
+        "{err:?}"
+    );
 }
 
-async fn zeep(emu: &OnvifEmulator, password: &str, scenarios: &[&str]) -> Vec<(String, bool, Value, String)> {
+async fn zeep(
+    emu: &OnvifEmulator,
+    password: &str,
+    scenarios: &[&str],
+) -> Vec<(String, bool, Value, String)> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/onvif_client.py");
     let out = tokio::process::Command::new(common::python())
         .arg(script)
-        .args(["--host", "127.0.0.1", "--port", &emu.addr.port().to_string()])
+        .args([
+            "--host",
+            "127.0.0.1",
+            "--port",
+            &emu.addr.port().to_string(),
+        ])
         .args(["--user", USER, "--password", password])
         .args(scenarios)
         .env("HOME", std::env::temp_dir())
@@ -107,7 +136,11 @@ async fn zeep(emu: &OnvifEmulator, password: &str, scenarios: &[&str]) -> Vec<(S
             )
         })
         .collect();
-    assert!(!steps.is_empty(), "no output; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        !steps.is_empty(),
+        "no output; stderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     steps
 }
 
@@ -117,13 +150,28 @@ async fn onvif_zeep_async_passes_the_same_scenario() {
     let steps = zeep(
         &emu,
         PW,
-        &["info", "profiles", "relative:0.1,-0.05", "status", "continuous:0.5,0,1", "stop", "presets", "goto:2"],
+        &[
+            "info",
+            "profiles",
+            "relative:0.1,-0.05",
+            "status",
+            "continuous:0.5,0,1",
+            "stop",
+            "presets",
+            "goto:2",
+        ],
     )
     .await;
     for (name, ok, _, error) in &steps {
         assert!(ok, "{name}: {error}");
     }
-    let get = |n: &str| steps.iter().find(|s| s.0 == n).map(|s| s.2.clone()).unwrap();
+    let get = |n: &str| {
+        steps
+            .iter()
+            .find(|s| s.0 == n)
+            .map(|s| s.2.clone())
+            .unwrap()
+    };
     assert_eq!(get("info")["Model"], "C220");
     assert_eq!(get("profiles")[0]["token"], "profile_1");
     assert_eq!(get("status")["pan"].as_f64(), Some(0.1));
@@ -132,7 +180,10 @@ async fn onvif_zeep_async_passes_the_same_scenario() {
     let p = emu.ptz();
     assert_eq!((p.pan, p.tilt), (0.9, 0.0), "GotoPreset wall");
     assert_eq!(p.velocity, None, "Stop after ContinuousMove");
-    assert_eq!(p.refused, 0, "zeep authenticated every call despite the skewed clock");
+    assert_eq!(
+        p.refused, 0,
+        "zeep authenticated every call despite the skewed clock"
+    );
     assert!(p.ops.contains(&"ContinuousMove".to_string()));
 }
 

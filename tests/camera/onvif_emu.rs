@@ -16,8 +16,10 @@ use base64::engine::general_purpose::STANDARD as B64;
 use chrono::{DateTime, Datelike, Timelike, Utc};
 
 const SOAP: &str = "http://www.w3.org/2003/05/soap-envelope";
-const WSSE: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-secext-1.0.xsd";
-const WSU: &str = "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-utility-1.0.xsd";
+const WSSE: &str =
+    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-secext-1.0.xsd";
+const WSU: &str =
+    "http://docs.oasis-open.org/wss/2004/01/oasis-200401-wss-wssecurity-utility-1.0.xsd";
 const TT: &str = "http://www.onvif.org/ver10/schema";
 const TPTZ: &str = "http://www.onvif.org/ver20/ptz/wsdl";
 
@@ -112,9 +114,14 @@ fn fault(status: StatusCode, sub: &str, reason: &str) -> Response {
     )
 }
 
-fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, ns: &str, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
-    n.descendants()
-        .find(|d| d.is_element() && d.tag_name().name() == name && d.tag_name().namespace() == Some(ns))
+fn child<'a, 'i>(
+    n: roxmltree::Node<'a, 'i>,
+    ns: &str,
+    name: &str,
+) -> Option<roxmltree::Node<'a, 'i>> {
+    n.descendants().find(|d| {
+        d.is_element() && d.tag_name().name() == name && d.tag_name().namespace() == Some(ns)
+    })
 }
 
 fn text(n: Option<roxmltree::Node<'_, '_>>) -> String {
@@ -135,7 +142,8 @@ fn authorized(ctx: &Ctx, doc: &roxmltree::Document<'_>, now: DateTime<Utc>) -> b
         .unwrap_or(false);
     text(child(token, WSSE, "Username")) == ctx.user
         && fresh
-        && text(child(token, WSSE, "Password")) == nuni::camera::crypto::ws_digest(&nonce, &created, &ctx.password)
+        && text(child(token, WSSE, "Password"))
+            == nuni::camera::crypto::ws_digest(&nonce, &created, &ctx.password)
 }
 
 async fn soap(State(ctx): State<Ctx>, body: String) -> Response {
@@ -164,12 +172,19 @@ async fn soap(State(ctx): State<Ctx>, body: String) -> Response {
     }
     if !authorized(&ctx, &doc, now) {
         ctx.ptz.lock().unwrap().refused += 1;
-        return fault(StatusCode::BAD_REQUEST, "ter:NotAuthorized", "Sender not Authorized");
+        return fault(
+            StatusCode::BAD_REQUEST,
+            "ter:NotAuthorized",
+            "Sender not Authorized",
+        );
     }
     let service = format!("{}/onvif/service", ctx.base);
     let pan_tilt = |parent: &str| -> Option<(f64, f64)> {
         let p = child(op, TPTZ, parent).and_then(|n| child(n, TT, "PanTilt"))?;
-        Some((p.attribute("x")?.parse().ok()?, p.attribute("y")?.parse().ok()?))
+        Some((
+            p.attribute("x")?.parse().ok()?,
+            p.attribute("y")?.parse().ok()?,
+        ))
     };
     let mut ptz = ctx.ptz.lock().unwrap();
     let body = match name.as_str() {

@@ -1,0 +1,422 @@
+//! The behaviour executor: Table IV behaviours from the controller become
+//! PTZ recipes on the camera, in a task of its own.
+//!
+//! The hand-off is a `watch` slot, not a queue: the controller (through the
+//! dispatcher) overwrites it and never waits, and a newer behaviour
+//! supersedes one still pending. A recipe in progress is abandoned at the
+//! next step boundary when a newer one arrives, so the camera follows the
+//! conversation instead of replaying its past. A camera that is slow or
+//! down therefore costs the controller nothing; failures are logged once
+//! per outage, counted, and retried with backoff while the behaviour is
+//! still the current one.
+//!
+//! Two invariants live at one choke point ([`Exec::step`]): no motor
+//! command while the lens mask is on, and privacy entry is "wall pose,
+//! then mask on" while leaving is "mask off, then home".
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use tokio::sync::watch;
+use tokio::time::Instant;
+use tracing::{debug, info, warn};
+
+use super::ptz::{CameraError, Ptz};
+use crate::backoff::Backoff;
+use crate::config::Camera as CameraConfig;
+use crate::controller::Behaviour;
+use crate::metrics::Metrics;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recipes {
+    pub home: String,
+    pub wall: String,
+    pub nod: f64,
+    pub double_take: f64,
+    pub lean: f64,
+    pub pause: Duration,
+    pub reassure_every: Duration,
+    pub retry: Backoff,
+}
+
+impl Recipes {
+    pub fn from_config(c: &CameraConfig) -> Recipes {
+        Recipes {
+            home: c.home_preset.clone(),
+            wall: c.wall_preset.clone(),
+            nod: c.nod_deg,
+            double_take: c.double_take_deg,
+            lean: c.lean_deg,
+            pause: Duration::from_secs_f64(c.step_pause_s),
+            reassure_every: Duration::from_secs_f64(c.reassure_every_s),
+            retry: Backoff {
+                initial: Duration::from_secs_f64(c.retry_initial_s),
+                max: Duration::from_secs_f64(c.retry_max_s),
+            },
+        }
+    }
+}
+
+/// One step of a recipe. Offsets are tracked relative to the home preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    Home,
+    Wall,
+    /// Tilt forward to the lean-in pose (absolute, so repeats don't add up).
+    Lean,
+    /// Tilt down and back up by the nod amplitude.
+    Nod,
+    /// Pan away and back: the C220 has no roll, so this stands in for a
+    /// head tilt.
+    DoubleTake,
+    Pause,
+    Mask(bool),
+}
+
+/// Table IV as steps (the lid is the lens mask when fully shut, a no-op
+/// otherwise).
+pub fn recipe(b: Behaviour) -> &'static [Step] {
+    use Step::*;
+    match b {
+        Behaviour::Ambient => &[Home],
+        Behaviour::Attending => &[Nod, Pause, Lean],
+        Behaviour::HesitateThenAsk => &[DoubleTake, Pause, Pause, Lean],
+        Behaviour::Waiting => &[],
+        Behaviour::StandDown => &[Nod, Pause, Home],
+        Behaviour::Reassurance => &[Nod],
+        Behaviour::Privacy => &[Wall, Pause, Mask(true)],
+    }
+}
+
+/// What the rest of the daemon can see of the camera.
+#[derive(Debug, Default)]
+pub struct CameraHealth {
+    pub ok: AtomicBool,
+    /// 0 unknown, 1 off, 2 on.
+    privacy: AtomicU8,
+    problem: Mutex<Option<String>>,
+    behaviour: Mutex<Option<Behaviour>>,
+}
+
+impl CameraHealth {
+    pub fn privacy(&self) -> Option<bool> {
+        match self.privacy.load(Ordering::Relaxed) {
+            1 => Some(false),
+            2 => Some(true),
+            _ => None,
+        }
+    }
+
+    pub fn problem(&self) -> Option<String> {
+        self.problem.lock().ok().and_then(|p| p.clone())
+    }
+
+    pub fn behaviour(&self) -> Option<Behaviour> {
+        self.behaviour.lock().ok().and_then(|b| *b)
+    }
+
+    fn set_privacy(&self, on: Option<bool>) {
+        self.privacy
+            .store(on.map_or(0, |o| if o { 2 } else { 1 }), Ordering::Relaxed);
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "ok": self.ok.load(Ordering::Relaxed),
+            "privacy": self.privacy(),
+            "behaviour": self.behaviour(),
+            "problem": self.problem(),
+        })
+    }
+}
+
+/// The controller's side: never blocks.
+#[derive(Debug, Clone)]
+pub struct BehaviourTx(Arc<watch::Sender<Option<Behaviour>>>);
+
+impl BehaviourTx {
+    pub fn send(&self, b: Behaviour) {
+        // send_replace also flags a repeat of the same behaviour, which is
+        // meant: Attending twice means greet twice.
+        self.0.send_replace(Some(b));
+    }
+}
+
+enum Flow {
+    Done,
+    Superseded,
+}
+
+struct Exec {
+    ptz: Ptz,
+    r: Recipes,
+    health: Arc<CameraHealth>,
+    metrics: Arc<Metrics>,
+    rx: watch::Receiver<Option<Behaviour>>,
+    /// Pan/tilt in degrees from home, by dead reckoning since the last
+    /// preset move.
+    offset: (f64, f64),
+    /// `None` until read from the camera.
+    mask: Option<bool>,
+    presets: HashMap<String, String>,
+    outage: Option<Instant>,
+}
+
+/// Starts the executor; it ends when every [`BehaviourTx`] is dropped.
+pub fn spawn(
+    ptz: Ptz,
+    recipes: Recipes,
+    health: Arc<CameraHealth>,
+    metrics: Arc<Metrics>,
+) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
+    let (tx, rx) = watch::channel(None);
+    let exec = Exec {
+        ptz,
+        r: recipes,
+        health,
+        metrics,
+        rx,
+        offset: (0.0, 0.0),
+        mask: None,
+        presets: HashMap::new(),
+        outage: None,
+    };
+    (BehaviourTx(Arc::new(tx)), tokio::spawn(exec.run()))
+}
+
+impl Exec {
+    async fn run(mut self) {
+        while self.rx.changed().await.is_ok() {
+            'latest: loop {
+                let Some(b) = *self.rx.borrow_and_update() else {
+                    break;
+                };
+                if let Ok(mut cur) = self.health.behaviour.lock() {
+                    *cur = Some(b);
+                }
+                let mut failures = 0;
+                loop {
+                    match self.perform(b).await {
+                        Ok(Flow::Superseded) => continue 'latest,
+                        Ok(Flow::Done) => {
+                            self.recovered();
+                            if b != Behaviour::Reassurance {
+                                break 'latest;
+                            }
+                            // Slow rhythmic nods for as long as we stay.
+                            if self.wait(self.r.reassure_every).await {
+                                continue 'latest;
+                            }
+                            if self.rx.has_changed().is_err() {
+                                return;
+                            }
+                        }
+                        Err(e) => {
+                            failures += 1;
+                            self.failed(&e);
+                            let d = self.r.retry.delay(failures, fastrand::f64());
+                            if self.wait(d).await {
+                                continue 'latest;
+                            }
+                            if self.rx.has_changed().is_err() {
+                                return;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sleeps `d`; true if a newer behaviour arrived meanwhile. Once the
+    /// senders are gone it just sleeps (the run loop then ends).
+    async fn wait(&mut self, d: Duration) -> bool {
+        if self.rx.has_changed().is_err() {
+            tokio::time::sleep(d).await;
+            return false;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(d) => false,
+            r = self.rx.changed() => r.is_ok(),
+        }
+    }
+
+    async fn perform(&mut self, b: Behaviour) -> Result<Flow, CameraError> {
+        let mut steps: Vec<Step> = Vec::new();
+        if self.ptz.has_privacy() {
+            if self.mask.is_none() {
+                let on = self.ptz.privacy().await?;
+                self.mask = Some(on);
+                self.health.set_privacy(Some(on));
+                if on && b != Behaviour::Privacy {
+                    // A mask left on (a restart mid-privacy, or the app)
+                    // would blind the monitor for good; privacy is the
+                    // palm gesture's, with its timeout.
+                    warn!("the lens mask was on at start; turning it off so nuni can see");
+                }
+            }
+            if self.mask == Some(true) && b != Behaviour::Privacy {
+                steps.extend([Step::Mask(false), Step::Home]);
+            }
+        }
+        steps.extend_from_slice(recipe(b));
+        for step in steps {
+            if self.rx.has_changed().unwrap_or(false) {
+                debug!(?b, "behaviour superseded");
+                return Ok(Flow::Superseded);
+            }
+            if step == Step::Pause {
+                if self.wait(self.r.pause).await {
+                    return Ok(Flow::Superseded);
+                }
+                continue;
+            }
+            self.step(step).await?;
+        }
+        Ok(Flow::Done)
+    }
+
+    async fn step(&mut self, step: Step) -> Result<(), CameraError> {
+        let moves = !matches!(step, Step::Mask(_) | Step::Pause);
+        if moves && self.mask == Some(true) {
+            debug!(?step, "lens mask on: no motor command");
+            return Ok(());
+        }
+        match step {
+            Step::Home => {
+                let name = self.r.home.clone();
+                self.preset(&name).await?;
+                self.offset = (0.0, 0.0);
+            }
+            Step::Wall => {
+                let name = self.r.wall.clone();
+                self.preset(&name).await?;
+                self.offset = (0.0, 0.0);
+            }
+            Step::Lean => {
+                let d = -self.r.lean - self.offset.1;
+                self.nudge(0.0, d).await?;
+            }
+            Step::Nod => {
+                self.nudge(0.0, -self.r.nod).await?;
+                // Even if superseded meanwhile, come back up: the next
+                // recipe starts from this pose.
+                // A plain sleep: a newer behaviour is noticed at the next
+                // step boundary, not consumed here.
+                tokio::time::sleep(self.r.pause / 2).await;
+                self.nudge(0.0, self.r.nod).await?;
+            }
+            Step::DoubleTake => {
+                self.nudge(self.r.double_take, 0.0).await?;
+                tokio::time::sleep(self.r.pause / 2).await;
+                self.nudge(-self.r.double_take, 0.0).await?;
+            }
+            Step::Mask(on) => {
+                self.ptz.set_privacy(on).await?;
+                self.count();
+                self.mask = Some(on);
+                self.health.set_privacy(Some(on));
+                info!(on, "camera lens mask");
+            }
+            Step::Pause => {}
+        }
+        Ok(())
+    }
+
+    async fn nudge(&mut self, pan: f64, tilt: f64) -> Result<(), CameraError> {
+        if pan == 0.0 && tilt == 0.0 {
+            return Ok(());
+        }
+        self.ptz.nudge(pan, tilt).await?;
+        self.count();
+        self.offset = (self.offset.0 + pan, self.offset.1 + tilt);
+        Ok(())
+    }
+
+    async fn preset(&mut self, name: &str) -> Result<(), CameraError> {
+        if !self.presets.contains_key(name) {
+            self.presets = self
+                .ptz
+                .presets()
+                .await?
+                .into_iter()
+                .map(|(id, n)| (n, id))
+                .collect();
+        }
+        let id = self
+            .presets
+            .get(name)
+            .cloned()
+            .ok_or_else(|| CameraError::NoPreset(name.to_string()))?;
+        match self.ptz.goto_preset_id(&id).await {
+            Err(e @ CameraError::Tapo(super::tapo::TapoError::NoSuchPreset(_))) => {
+                // Deleted in the app since we listed them: list again next time.
+                self.presets.clear();
+                Err(e)
+            }
+            r => {
+                r?;
+                self.count();
+                Ok(())
+            }
+        }
+    }
+
+    fn count(&self) {
+        self.metrics.camera_commands.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn failed(&mut self, e: &CameraError) {
+        self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
+        self.health.ok.store(false, Ordering::Relaxed);
+        if let Ok(mut p) = self.health.problem.lock() {
+            *p = Some(e.to_string());
+        }
+        if self.outage.is_none() {
+            self.outage = Some(Instant::now());
+            warn!(error = %e, "camera command failed; retrying with backoff (logged once until it recovers)");
+        } else {
+            debug!(error = %e, "camera still failing");
+        }
+    }
+
+    fn recovered(&mut self) {
+        self.health.ok.store(true, Ordering::Relaxed);
+        if let Ok(mut p) = self.health.problem.lock() {
+            *p = None;
+        }
+        if let Some(since) = self.outage.take() {
+            info!(
+                after_s = since.elapsed().as_secs_f64(),
+                "camera commands work again"
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn privacy_shuts_the_lid_last_and_every_recipe_is_finite() {
+        assert_eq!(recipe(Behaviour::Privacy).last(), Some(&Step::Mask(true)));
+        assert_eq!(recipe(Behaviour::Privacy).first(), Some(&Step::Wall));
+        assert!(recipe(Behaviour::Waiting).is_empty(), "waiting holds still");
+        for b in [
+            Behaviour::Ambient,
+            Behaviour::Attending,
+            Behaviour::HesitateThenAsk,
+            Behaviour::StandDown,
+            Behaviour::Reassurance,
+        ] {
+            assert!(
+                !recipe(b).contains(&Step::Mask(true)),
+                "{b:?} must not shut the lens"
+            );
+        }
+        assert_eq!(recipe(Behaviour::StandDown).last(), Some(&Step::Home));
+    }
+}
