@@ -101,6 +101,22 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Talk to the configured pan-tilt camera: probe it, move it, privacy, presets.
+    Camera {
+        /// The daemon's configuration (its [camera] section and password source).
+        #[arg(
+            long,
+            value_name = "PATH",
+            default_value = "/etc/nuni/config.toml",
+            global = true
+        )]
+        config: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long, global = true)]
+        json: bool,
+        #[command(subcommand)]
+        action: CameraCommand,
+    },
     /// Run the paper's 13 controller trials (Table III) on the real clock.
     Trials {
         /// Take the controller timings from this file instead of the defaults.
@@ -113,6 +129,35 @@ enum Command {
         #[arg(long, default_value_t = 0.05, value_name = "SECONDS")]
         tolerance: f64,
     },
+}
+
+#[derive(Subcommand)]
+enum CameraCommand {
+    /// Which login works, model, firmware, motor range, privacy state, presets.
+    Probe,
+    /// Relative move in degrees: positive PAN turns right, positive TILT up.
+    #[command(allow_negative_numbers = true)]
+    Move { pan: f64, tilt: f64 },
+    /// Privacy mode (the lens mask) on or off.
+    Privacy {
+        #[arg(value_parser = ["on", "off"])]
+        state: String,
+    },
+    /// List presets, or save / delete / go to one (by id or name).
+    Presets {
+        #[command(subcommand)]
+        op: Option<PresetCommand>,
+    },
+}
+
+#[derive(Subcommand)]
+enum PresetCommand {
+    /// Save the current position under NAME (e.g. home, wall).
+    Save { name: String },
+    /// Delete a preset by id or name.
+    Delete { preset: String },
+    /// Move to a preset by id or name.
+    Goto { preset: String },
 }
 
 /// Where `alerts` and `report` find the database.
@@ -388,6 +433,11 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Camera {
+            config,
+            json,
+            action,
+        } => camera_command(&config, json, action),
         Command::Trials {
             config,
             json,
@@ -449,6 +499,49 @@ fn perception_input(
         model,
         pipeline: run::pipeline(cfg, Some(&rt))?,
     }))
+}
+
+fn camera_command(path: &Path, json: bool, action: CameraCommand) -> anyhow::Result<ExitCode> {
+    use nuni::camera::cli::{self, Action, PresetOp};
+    use nuni::camera::ptz::Ptz;
+    let cfg = Config::load(path)?;
+    let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
+    let Some(ptz) = Ptz::from_config(
+        &cfg.camera,
+        secrets.camera_password.as_ref().map(|s| s.expose()),
+    )?
+    else {
+        eprintln!(
+            "{}: camera.backend is \"none\": set it to \"tapo\" (Tapo C220 local API) or \"onvif\", with camera.host and camera.password",
+            path.display()
+        );
+        return Ok(ExitCode::from(config::EXIT_CONFIG as u8));
+    };
+    let action = match action {
+        CameraCommand::Probe => Action::Probe,
+        CameraCommand::Move { pan, tilt } => Action::Move { pan, tilt },
+        CameraCommand::Privacy { state } => Action::Privacy(state == "on"),
+        CameraCommand::Presets { op } => Action::Presets(match op {
+            None => PresetOp::List,
+            Some(PresetCommand::Save { name }) => PresetOp::Save(name),
+            Some(PresetCommand::Delete { preset }) => PresetOp::Delete(preset),
+            Some(PresetCommand::Goto { preset }) => PresetOp::Goto(preset),
+        }),
+    };
+    match runtime()?.block_on(cli::run(&ptz, &cfg.camera, action)) {
+        Ok(out) => {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&out.json)?);
+            } else {
+                print!("{}", out.text);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            eprintln!("nuni camera: {e}");
+            Ok(ExitCode::FAILURE)
+        }
+    }
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

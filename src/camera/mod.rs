@@ -3,6 +3,7 @@
 //! pan/tilt motion and privacy.
 
 pub mod breaker;
+pub mod cli;
 pub mod crypto;
 pub mod executor;
 pub mod onvif;

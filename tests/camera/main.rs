@@ -3,9 +3,10 @@
 //! onvif-zeep-async), and the behaviour executor driven by a controller
 //! episode.
 
+mod cli;
 #[path = "../common/mod.rs"]
-#[allow(dead_code)]
 mod common;
+mod daemon;
 mod executor;
 mod onvif;
 mod onvif_emu;

@@ -96,13 +96,16 @@ pub struct Call {
 pub const PAN_LIMIT: f64 = 170.0;
 pub const TILT_LIMIT: f64 = 35.0;
 
+pub type Preset = (String, String, f64, f64);
+
 #[derive(Debug, Default)]
 pub struct Device {
     pub pan: f64,
     pub tilt: f64,
     pub lens_mask: bool,
     pub led: bool,
-    pub presets: Vec<(String, String, f64, f64)>,
+    /// (id, name, pan, tilt).
+    pub presets: Vec<Preset>,
     next_preset: u32,
     /// Control calls in order, with the code each got.
     pub calls: Vec<Call>,
@@ -142,7 +145,6 @@ struct Session {
 
 pub struct Emulator {
     pub addr: SocketAddr,
-    pub cfg: Config,
     pub device: Arc<Mutex<Device>>,
     task: tokio::task::JoinHandle<()>,
 }
@@ -195,7 +197,7 @@ impl Emulator {
             ..Device::default()
         }));
         let acceptor = Arc::new(acceptor(cfg.tls));
-        let (d, c) = (device.clone(), cfg.clone());
+        let (d, c) = (device.clone(), cfg);
         let task = tokio::spawn(async move {
             loop {
                 let Ok((tcp, _)) = listener.accept().await else {
@@ -220,12 +222,7 @@ impl Emulator {
                 });
             }
         });
-        Emulator {
-            addr,
-            cfg,
-            device,
-            task,
-        }
+        Emulator { addr, device, task }
     }
 
     pub fn port(&self) -> u16 {
@@ -245,10 +242,6 @@ impl Emulator {
     /// app, an earlier misconfigured client).
     pub fn block_logins(&self, secs: u64) {
         self.dev().blocked_until = Some(Instant::now() + Duration::from_secs(secs));
-    }
-
-    pub fn call_names(&self) -> Vec<String> {
-        self.dev().calls.iter().map(|c| c.method.clone()).collect()
     }
 }
 
@@ -729,9 +722,8 @@ impl Device {
             }
             "cruiseStop" => (0, None),
             "getPresetConfig" => {
-                let col = |f: &dyn Fn(&(String, String, f64, f64)) -> String| {
-                    self.presets.iter().map(f).collect::<Vec<_>>()
-                };
+                let col =
+                    |f: &dyn Fn(&Preset) -> String| self.presets.iter().map(f).collect::<Vec<_>>();
                 (
                     0,
                     Some(json!({"preset": {"preset": {
