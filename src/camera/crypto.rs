@@ -234,11 +234,12 @@ pub fn sha256_crypt_string(password: &str, prefix: &str) -> Result<String, PakeE
             let n: u64 = n
                 .parse()
                 .map_err(|_| PakeError::Scheme(format!("rounds in {prefix:?}")))?;
-            (
-                n.clamp(1000, 999_999_999) as u32,
-                parts.next().unwrap_or(""),
-                true,
-            )
+            // The format allows 999,999,999 rounds; a camera asking for more
+            // than a million is broken or hostile, and would stall the login.
+            if n > 1_000_000 {
+                return Err(PakeError::Scheme(format!("{n} rounds in {prefix:?}")));
+            }
+            (n.max(1000) as u32, parts.next().unwrap_or(""), true)
         }
         None => (5000, first, false),
     };

@@ -752,13 +752,20 @@ impl Tapo {
                 (b64("dev_salt")?, b64("dev_share")?, b64("dev_random")?);
             let iterations = r["iterations"]
                 .as_u64()
-                .filter(|n| (1..=10_000_000).contains(n))
+                .filter(|n| (1..=1_000_000).contains(n))
                 .ok_or_else(|| {
                     TapoError::Protocol("pake_register without sane iterations".into())
                 })? as u32;
-            let credential = crypto::tpap_credential(&passcodes[i], r.get("extra_crypt"))
-                .map_err(|e| TapoError::Protocol(e.to_string()))?;
-            let (w0, w1) = crypto::tpap_w(&credential, &salt, iterations);
+            // PBKDF2 and SHA-256-crypt are deliberately slow: off the
+            // async workers.
+            let (passcode, extra) = (passcodes[i].clone(), r.get("extra_crypt").cloned());
+            let (w0, w1) = tokio::task::spawn_blocking(move || {
+                crypto::tpap_credential(&passcode, extra.as_ref())
+                    .map(|credential| crypto::tpap_w(&credential, &salt, iterations))
+            })
+            .await
+            .map_err(|e| TapoError::Protocol(format!("key derivation: {e}")))?
+            .map_err(|e| TapoError::Protocol(e.to_string()))?;
             let prover = crypto::Prover::new(w0, w1, crypto::random_scalar().map_err(rnd)?);
             let keys = prover
                 .finish(&user_random, &dev_random, &dev_share)

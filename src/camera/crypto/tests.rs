@@ -193,3 +193,23 @@ fn a_point_off_the_curve_is_an_error_not_a_panic() {
     assert_eq!(point(&[4; 65]).err(), Some(PakeError::BadPoint));
     assert_eq!(point(b"").err(), Some(PakeError::BadPoint));
 }
+
+#[test]
+fn an_absurd_round_count_is_refused_not_computed() {
+    assert!(sha256_crypt_string("x", "$5$rounds=999999999$salt").is_err());
+}
+
+proptest::proptest! {
+    /// Whatever a camera (or anything pretending to be one) sends, opening
+    /// it is an answer or `None`, never a panic.
+    #[test]
+    fn opening_arbitrary_replies_never_panics(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..200), text in ".{0,200}") {
+        let k = TpapKeys { key: [1; 16], nonce: [2; 12] };
+        let _ = k.open(&bytes);
+        let s = SecureKeys::derive(CN, "H", NN);
+        let _ = s.open(&text);
+        let _ = point(&bytes);
+        let _ = sha256_crypt_string("pw", &text);
+        let _ = tpap_credential("pw", serde_json::from_str(&text).ok().as_ref());
+    }
+}
