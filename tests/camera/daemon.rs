@@ -73,15 +73,25 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     }
     assert_eq!(emu.dev().pan, 170.0, "facing the wall");
 
-    let health: serde_json::Value = http
-        .get(format!("{base}/healthz"))
-        .send()
-        .await
-        .unwrap()
-        .json_value()
-        .await;
-    assert_eq!(health["camera"]["ok"], true, "{health}");
-    assert_eq!(health["camera"]["privacy"], true, "{health}");
+    // The executor records its state after the camera's reply: poll.
+    let end = std::time::Instant::now() + Duration::from_secs(20);
+    let health = loop {
+        let h: serde_json::Value = http
+            .get(format!("{base}/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .json_value()
+            .await;
+        if h["camera"]["ok"] == true && h["camera"]["privacy"] == true {
+            break h;
+        }
+        assert!(
+            std::time::Instant::now() < end,
+            "camera state never reported: {h}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
     assert_eq!(health["camera"]["behaviour"], "privacy", "{health}");
     let metrics = http
         .get(format!("{base}/metrics"))

@@ -134,7 +134,7 @@ fn quick() -> ControllerConfig {
     cfg.timings.ask = Duration::from_millis(300);
     cfg.timings.wait = Duration::from_secs(2);
     cfg.timings.standdown = Duration::from_millis(300);
-    cfg.timings.privacy = Duration::from_millis(800);
+    cfg.timings.privacy = Duration::from_millis(1500);
     cfg
 }
 
@@ -199,14 +199,19 @@ async fn an_answered_episode_on_the_camera() {
             "move 0,-4",
         ]
     );
-    let d = emu.dev();
-    assert_eq!((d.pan, d.tilt), (0.0, -4.0), "home, leaning in");
-    assert!(
-        d.calls.iter().all(|c| c.error_code == 0),
-        "no command was refused"
-    );
-    assert!(health.ok.load(Ordering::Relaxed));
-    assert_eq!(metrics.camera_commands.load(Ordering::Relaxed), 11);
+    {
+        let d = emu.dev();
+        assert_eq!((d.pan, d.tilt), (0.0, -4.0), "home, leaning in");
+        assert!(
+            d.calls.iter().all(|c| c.error_code == 0),
+            "no command was refused"
+        );
+    }
+    until("all replies counted", || {
+        metrics.camera_commands.load(Ordering::Relaxed) == 11
+    })
+    .await;
+    until("healthy", || health.ok.load(Ordering::Relaxed)).await;
     assert_eq!(metrics.camera_failures.load(Ordering::Relaxed), 0);
     stop.cancel();
 }
