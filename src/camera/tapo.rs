@@ -158,6 +158,8 @@ struct State {
     kind: Option<LoginKind>,
     /// Which TPAP passcode form this camera accepted.
     tpap_passcode: Option<usize>,
+    /// TPAP `user_hash_type` from discover (1: SHA-256 username).
+    tpap_user_hash: Option<i64>,
     breaker: Breaker,
 }
 
@@ -577,7 +579,7 @@ impl Tapo {
 
     async fn login(&self, st: &mut State) -> Result<Session, TapoError> {
         let result = match st.kind.or(self.cfg.login) {
-            Some(LoginKind::Tpap) => self.tpap_login(st, None).await,
+            Some(LoginKind::Tpap) => self.tpap_login(st).await,
             Some(LoginKind::Secure) => self.secure_login(st).await,
             Some(LoginKind::Legacy) => self.legacy_login(st).await,
             None => self.detect_and_login(st).await,
@@ -607,7 +609,8 @@ impl Tapo {
             .as_array()
             .is_some_and(|p| p.iter().any(|x| x == 2))
         {
-            return self.tpap_login(st, tpap["user_hash_type"].as_i64()).await;
+            st.tpap_user_hash = Some(tpap["user_hash_type"].as_i64().unwrap_or(0));
+            return self.tpap_login(st).await;
         }
         let cnonce = self.cnonce()?;
         let (_, c) = self.login_post(st, self.challenge(&cnonce)).await?;
@@ -615,7 +618,9 @@ impl Tapo {
             return self.secure_finish(st, &cnonce, &c).await;
         }
         if code(&c) == -40211 {
-            return self.tpap_login(st, None).await;
+            // Some TPAP firmware does not announce itself in discover.
+            st.tpap_user_hash = Some(0);
+            return self.tpap_login(st).await;
         }
         if matches!(c["result"]["data"]["code"].as_i64(), Some(-40411 | -60502)) {
             return Err(TapoError::BadUsername(self.cfg.username.clone()));
@@ -705,12 +710,24 @@ impl Tapo {
         })
     }
 
-    async fn tpap_login(
-        &self,
-        st: &mut State,
-        hash_type: Option<i64>,
-    ) -> Result<Session, TapoError> {
-        let user = if hash_type == Some(1) {
+    async fn tpap_login(&self, st: &mut State) -> Result<Session, TapoError> {
+        let hash_type = match st.tpap_user_hash {
+            Some(h) => h,
+            None => {
+                // Pinned to TPAP without detection: discover once for the
+                // username form.
+                let (_, d) = self
+                    .login_post(
+                        st,
+                        json!({"method": "login", "params": {"sub_method": "discover"}}),
+                    )
+                    .await?;
+                let h = d["result"]["tpap"]["user_hash_type"].as_i64().unwrap_or(0);
+                st.tpap_user_hash = Some(h);
+                h
+            }
+        };
+        let user = if hash_type == 1 {
             crypto::sha256_hex("admin")
         } else {
             crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(b"admin"))

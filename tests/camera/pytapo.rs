@@ -235,3 +235,17 @@ async fn pytapo_reports_the_pan_limit_and_a_wrong_password() {
     let connect = step(&steps, "connect");
     assert!(!connect.ok, "a wrong password must not connect");
 }
+
+#[tokio::test]
+async fn pytapo_tpap_with_a_hashed_username_and_the_second_passcode_form() {
+    let mut cfg = Config::new(Login::Tpap, PW);
+    cfg.user_hash_type = 1;
+    cfg.sha256_passcode = true;
+    let emu = Emulator::start(cfg).await;
+    let steps = pytapo(&emu, "auto", PW, &["move:2,0"]).await;
+    all_ok(&steps, &["connect", "move:2,0"]);
+    let connect = step(&steps, "connect");
+    assert_eq!(connect.result["passcode_index"], 1, "{:?}", connect.result);
+    assert_eq!(connect.result["user_hash_type"], 1);
+    assert_eq!(emu.dev().pan, 2.0);
+}

@@ -292,3 +292,20 @@ async fn a_slow_camera_times_out_instead_of_hanging() {
     emu.dev().delay = Duration::ZERO;
     cam.move_by(1, 0).await.unwrap();
 }
+
+#[tokio::test]
+async fn tpap_with_a_hashed_username_and_the_second_passcode_form() {
+    let mut cfg = Config::new(Login::Tpap, PW);
+    cfg.user_hash_type = 1;
+    cfg.sha256_passcode = true;
+    let emu = Emulator::start(cfg).await;
+    let cam = client(&emu, PW, None);
+    cam.move_by(2, 0).await.unwrap();
+    assert_eq!(emu.dev().pan, 2.0);
+    // discover, then register + share for each passcode form.
+    assert_eq!(emu.dev().login_requests, 5);
+    // A re-login uses only the form that worked.
+    emu.expire_sessions();
+    cam.move_by(2, 0).await.unwrap();
+    assert_eq!(emu.dev().login_requests, 7);
+}

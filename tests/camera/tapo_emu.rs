@@ -68,6 +68,11 @@ pub struct Config {
     /// Failed logins before the camera blocks logins.
     pub lockout_after: u32,
     pub lockout_secs: u64,
+    /// TPAP: 1 = the username is SHA256HEX("admin") (announced in discover).
+    pub user_hash_type: u8,
+    /// TPAP: the camera stores SHA256HEX(password) as the passcode rather
+    /// than md5hex_lower(password), so clients must try their second form.
+    pub sha256_passcode: bool,
 }
 
 impl Config {
@@ -82,6 +87,8 @@ impl Config {
             expiry: Expiry::Code,
             lockout_after: 10,
             lockout_secs: 1800,
+            user_hash_type: 0,
+            sha256_passcode: false,
         }
     }
 }
@@ -367,7 +374,7 @@ impl Device {
         };
         match (cfg.login, p["sub_method"].as_str()) {
             (Login::Tpap, Some("discover")) => {
-                return json!({"error_code": 0, "result": {"tpap": {"pake": [2], "user_hash_type": 0, "port": 443, "tls": 1}}});
+                return json!({"error_code": 0, "result": {"tpap": {"pake": [2], "user_hash_type": cfg.user_hash_type, "port": 443, "tls": 1}}});
             }
             (Login::Secure, Some("discover")) => {
                 return json!({"error_code": -40413, "result": {"data": {"code": -40413,
@@ -437,8 +444,11 @@ impl Device {
     }
 
     fn credential(cfg: &Config) -> (String, Option<Value>) {
-        let passcode =
-            crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(cfg.password.as_bytes()));
+        let passcode = if cfg.sha256_passcode {
+            crypto::sha256_hex(&cfg.password)
+        } else {
+            crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(cfg.password.as_bytes()))
+        };
         match cfg.extra {
             Extra::None => (passcode, None),
             Extra::Sha1 => {
@@ -459,7 +469,12 @@ impl Device {
     }
 
     fn pake_register(&mut self, cfg: &Config, p: &Value) -> Value {
-        if p["username"] != crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(b"admin")) {
+        let user = if cfg.user_hash_type == 1 {
+            crypto::sha256_hex("admin")
+        } else {
+            crypto::hex_lower(&<md5::Md5 as sha2::Digest>::digest(b"admin"))
+        };
+        if p["username"] != user {
             self.login_failed(cfg);
             return json!({"error_code": -40401, "result": {"data": {"code": -40411}}});
         }
