@@ -82,7 +82,11 @@ impl Https {
     }
 
     pub fn addr(&self) -> String {
-        format!("{}:{}", self.host, self.port)
+        if self.host.contains(':') {
+            format!("[{}]:{}", self.host, self.port)
+        } else {
+            format!("{}:{}", self.host, self.port)
+        }
     }
 
     /// POSTs `body` to `path` and returns the status and the whole reply.
