@@ -154,6 +154,10 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
                 health.clone(),
                 metrics.clone(),
             );
+            // Start toward the room; this also lifts a lens mask left on by
+            // a previous run, which would otherwise blind the monitor until
+            // someone was seen (never, behind a mask).
+            tx.send(crate::controller::Behaviour::Ambient);
             info!(backend = ?opts.config.camera.backend, "camera actuation on");
             (Some(tx), Some(health))
         }

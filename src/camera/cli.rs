@@ -164,7 +164,15 @@ async fn probe(ptz: &Ptz, cfg: &CameraConfig) -> Result<Outcome, CameraError> {
             if let Some(k) = kind {
                 let _ = writeln!(text, "login       {k}");
             }
-            let cap = t.motor_capability().await;
+            // TPAP accepts only multipleRequest; the capability exists only in
+            // the single-method form, so it is not asked for there.
+            let cap = if kind == Some(super::tapo::LoginKind::Tpap) {
+                Err(super::tapo::TapoError::Unsupported(
+                    "motor capability over TPAP".into(),
+                ))
+            } else {
+                t.motor_capability().await
+            };
             match &cap {
                 Ok(c) => {
                     let _ = writeln!(

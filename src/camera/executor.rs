@@ -93,7 +93,9 @@ pub fn recipe(b: Behaviour) -> &'static [Step] {
 /// What the rest of the daemon can see of the camera.
 #[derive(Debug, Default)]
 pub struct CameraHealth {
+    /// The last behaviour went through (meaningful once `known`).
     pub ok: AtomicBool,
+    known: AtomicBool,
     /// 0 unknown, 1 off, 2 on.
     privacy: AtomicU8,
     problem: Mutex<Option<String>>,
@@ -124,7 +126,8 @@ impl CameraHealth {
 
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
-            "ok": self.ok.load(Ordering::Relaxed),
+            // null until the camera has been asked anything.
+            "ok": self.known.load(Ordering::Relaxed).then(|| self.ok.load(Ordering::Relaxed)),
             "privacy": self.privacy(),
             "behaviour": self.behaviour(),
             "problem": self.problem(),
@@ -160,6 +163,10 @@ struct Exec {
     offset: (f64, f64),
     /// `None` until read from the camera.
     mask: Option<bool>,
+    /// At (or turning to) the wall pose: the next non-privacy behaviour
+    /// starts by going home.
+    away: bool,
+    said_no_mask: bool,
     presets: HashMap<String, String>,
     outage: Option<Instant>,
 }
@@ -180,6 +187,8 @@ pub fn spawn(
         rx,
         offset: (0.0, 0.0),
         mask: None,
+        away: false,
+        said_no_mask: false,
         presets: HashMap::new(),
         outage: None,
     };
@@ -202,6 +211,7 @@ impl Exec {
                         Ok(Flow::Superseded) => continue 'latest,
                         Ok(Flow::Done) => {
                             self.recovered();
+                            failures = 0;
                             if b != Behaviour::Reassurance {
                                 break 'latest;
                             }
@@ -250,18 +260,28 @@ impl Exec {
                 let on = self.ptz.privacy().await?;
                 self.mask = Some(on);
                 self.health.set_privacy(Some(on));
+                // A mask we did not expect may come with the app's own
+                // privacy position: go home after lifting it.
+                self.away |= on;
                 if on && b != Behaviour::Privacy {
-                    // A mask left on (a restart mid-privacy, or the app)
-                    // would blind the monitor for good; privacy is the
+                    // A mask nuni did not put on (a restart mid-privacy, the
+                    // app) would blind the monitor for good; privacy is the
                     // palm gesture's, with its timeout.
-                    warn!("the lens mask was on at start; turning it off so nuni can see");
+                    warn!("the lens mask is on; turning it off so nuni can see");
                 }
             }
             if self.mask == Some(true) && b != Behaviour::Privacy {
-                steps.extend([Step::Mask(false), Step::Home]);
+                steps.push(Step::Mask(false));
             }
         }
-        steps.extend_from_slice(recipe(b));
+        let recipe = recipe(b);
+        // Leaving the wall pose always goes home first, even if the last
+        // attempt stopped between the mask and the move.
+        if b != Behaviour::Privacy && self.away && recipe.first() != Some(&Step::Home) {
+            steps.push(Step::Home);
+        }
+        steps.extend_from_slice(recipe);
+        let mut deferred = None;
         for step in steps {
             if self.rx.has_changed().unwrap_or(false) {
                 debug!(?b, "behaviour superseded");
@@ -273,9 +293,18 @@ impl Exec {
                 }
                 continue;
             }
-            self.step(step).await?;
+            match self.step(step).await {
+                Ok(()) => {}
+                // Privacy must not hinge on the wall move: close the lens
+                // anyway, then report (and retry) the move.
+                Err(e) if step == Step::Wall => deferred = Some(e),
+                Err(e) => return Err(e),
+            }
         }
-        Ok(Flow::Done)
+        match deferred {
+            Some(e) => Err(e),
+            None => Ok(Flow::Done),
+        }
     }
 
     async fn step(&mut self, step: Step) -> Result<(), CameraError> {
@@ -289,8 +318,12 @@ impl Exec {
                 let name = self.r.home.clone();
                 self.preset(&name).await?;
                 self.offset = (0.0, 0.0);
+                self.away = false;
             }
             Step::Wall => {
+                // Counted as away before the move: a half-done turn must
+                // also end with a return home.
+                self.away = true;
                 let name = self.r.wall.clone();
                 self.preset(&name).await?;
                 self.offset = (0.0, 0.0);
@@ -313,8 +346,23 @@ impl Exec {
                 tokio::time::sleep(self.r.pause / 2).await;
                 self.nudge(-self.r.double_take, 0.0).await?;
             }
+            Step::Mask(_) if !self.ptz.has_privacy() => {
+                if !self.said_no_mask {
+                    self.said_no_mask = true;
+                    warn!(
+                        "this camera backend has no privacy mode: facing the wall is all nuni can do"
+                    );
+                }
+            }
+            Step::Mask(on) if self.mask == Some(on) => {}
             Step::Mask(on) => {
-                self.ptz.set_privacy(on).await?;
+                if let Err(e) = self.ptz.set_privacy(on).await {
+                    // It may have been applied before the failure: read it
+                    // again before the next motion.
+                    self.mask = None;
+                    self.health.set_privacy(None);
+                    return Err(e);
+                }
                 self.count();
                 self.mask = Some(on);
                 self.health.set_privacy(Some(on));
@@ -329,7 +377,10 @@ impl Exec {
         if pan == 0.0 && tilt == 0.0 {
             return Ok(());
         }
-        self.ptz.nudge(pan, tilt).await?;
+        self.ptz
+            .nudge(pan, tilt)
+            .await
+            .inspect_err(|e| self.refused(e))?;
         self.count();
         self.offset = (self.offset.0 + pan, self.offset.1 + tilt);
         Ok(())
@@ -350,7 +401,12 @@ impl Exec {
             .get(name)
             .cloned()
             .ok_or_else(|| CameraError::NoPreset(name.to_string()))?;
-        match self.ptz.goto_preset_id(&id).await {
+        match self
+            .ptz
+            .goto_preset_id(&id)
+            .await
+            .inspect_err(|e| self.refused(e))
+        {
             Err(e @ CameraError::Tapo(super::tapo::TapoError::NoSuchPreset(_))) => {
                 // Deleted in the app since we listed them: list again next time.
                 self.presets.clear();
@@ -364,6 +420,14 @@ impl Exec {
         }
     }
 
+    /// A motion refused because of the mask means our idea of the mask is
+    /// wrong (set in the app, or a lost reply): read it again.
+    fn refused(&mut self, e: &CameraError) {
+        if matches!(e, CameraError::Tapo(super::tapo::TapoError::PrivacyOn)) {
+            self.mask = None;
+        }
+    }
+
     fn count(&self) {
         self.metrics.camera_commands.fetch_add(1, Ordering::Relaxed);
     }
@@ -371,6 +435,7 @@ impl Exec {
     fn failed(&mut self, e: &CameraError) {
         self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
         self.health.ok.store(false, Ordering::Relaxed);
+        self.health.known.store(true, Ordering::Relaxed);
         if let Ok(mut p) = self.health.problem.lock() {
             *p = Some(e.to_string());
         }
@@ -384,6 +449,7 @@ impl Exec {
 
     fn recovered(&mut self) {
         self.health.ok.store(true, Ordering::Relaxed);
+        self.health.known.store(true, Ordering::Relaxed);
         if let Ok(mut p) = self.health.problem.lock() {
             *p = None;
         }

@@ -60,7 +60,8 @@ pub struct OnvifConfig {
     pub port: u16,
     pub username: String,
     pub password: String,
-    /// Media profile token; `None` takes the first with a PTZ configuration.
+    /// Media profile token; `None` takes the first with a PTZ configuration
+    /// (or the first profile, for cameras that do not list one).
     pub profile: Option<String>,
     pub timeout: Duration,
 }
@@ -214,6 +215,9 @@ impl Onvif {
             .map_err(transport)?;
         let status = resp.status().as_u16();
         let text = resp.text().await.map_err(transport)?;
+        if status == 401 && !text.contains("Fault") {
+            return Err(OnvifError::NotAuthorized);
+        }
         let doc = roxmltree::Document::parse(&text).map_err(|e| OnvifError::Protocol {
             op: op.into(),
             detail: format!("HTTP {status}, not XML ({e})"),
@@ -319,7 +323,7 @@ impl Onvif {
             ready.media = xaddr("Media");
             ready.ptz = xaddr("PTZ");
         }
-        if ready.ptz.is_empty() {
+        if ready.ptz.is_empty() || ready.media.is_empty() {
             return Err(OnvifError::NoPtzProfile(None));
         }
         let profiles = self.profiles_at(&ready.media, offset).await?;
@@ -387,13 +391,22 @@ impl Onvif {
     }
 
     async fn ptz(&self, op: &str, inner: &str) -> Result<String, OnvifError> {
-        let g = self.ready().await?;
+        let mut g = self.ready().await?;
         let r = g.as_ref().expect("ready");
         let body = format!(
             "<tptz:{op}><tptz:ProfileToken>{}</tptz:ProfileToken>{inner}</tptz:{op}>",
             escape(&r.profile)
         );
-        self.call(&r.ptz, TPTZ, op, &body, Some(r.offset)).await
+        let result = self.call(&r.ptz, TPTZ, op, &body, Some(r.offset)).await;
+        if matches!(
+            result,
+            Err(OnvifError::NotAuthorized | OnvifError::Transport { .. })
+        ) {
+            // A reboot or a clock correction: take the offset, addresses and
+            // profile afresh next time.
+            *g = None;
+        }
+        result
     }
 
     /// Relative move in ONVIF's normalized space (-1..1 per axis).
@@ -493,7 +506,8 @@ pub fn camera_offset(xml: &str, now: DateTime<Utc>) -> Option<i64> {
     let t = date
         .and_hms_opt(n("Hour")?, n("Minute")?, n("Second")?)?
         .and_utc();
-    Some((t - now).num_seconds())
+    // Ten years either way is a broken clock, not an offset to apply.
+    Some((t - now).num_seconds().clamp(-315_360_000, 315_360_000))
 }
 
 #[cfg(test)]

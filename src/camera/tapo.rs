@@ -170,7 +170,13 @@ pub struct Tapo {
 }
 
 /// Codes that mean "this session is gone: log in again" at the top level.
-const STALE_CODES: [i64; 6] = [-40401, -40421, -1, -2203, -40409, 1002];
+/// Beyond the protocol notes' core list (HTTP 401/500, -40401, -40421, -1)
+/// this includes what pytapo and python-kasa also treat as a dead session
+/// (-2203, -40409 nonce expired, 1002) and the AES/handshake failures
+/// (-1501, 1111, -1005, 1100, 1003), after which the session is useless.
+const STALE_CODES: [i64; 11] = [
+    -40401, -40421, -1, -2203, -40409, 1002, -1501, 1111, -1005, 1100, 1003,
+];
 
 /// One request's outcome before session handling.
 enum Sent {
@@ -190,6 +196,15 @@ fn sec_left(v: &Value) -> Option<u64> {
     ]
     .into_iter()
     .find_map(|s| s.as_u64().filter(|n| *n > 0))
+    // A day at most: the camera's own lockouts are about 30 minutes, and
+    // an absurd value must not overflow a deadline.
+    .map(|n| n.min(86_400))
+}
+
+/// The camera's first `seq`, kept well below wrap-around (a session never
+/// lasts 2^31 requests).
+fn start_seq(res: &Value) -> u32 {
+    res["start_seq"].as_u64().unwrap_or(1).clamp(1, 1 << 31) as u32
 }
 
 fn parse(body: &[u8]) -> Result<Value, TapoError> {
@@ -513,8 +528,8 @@ impl Tapo {
                         keys.seal(seq, &plain),
                     )
                     .await?;
-                if r.status == 401 {
-                    return Ok(Sent::Stale("HTTP 401".into()));
+                if matches!(r.status, 401 | 500) {
+                    return Ok(Sent::Stale(format!("HTTP {}", r.status)));
                 }
                 if r.body.first() == Some(&b'{') {
                     // A plain-JSON refusal rather than a frame.
@@ -618,9 +633,20 @@ impl Tapo {
             return self.secure_finish(st, &cnonce, &c).await;
         }
         if code(&c) == -40211 {
-            // Some TPAP firmware does not announce itself in discover.
+            // Either TPAP firmware that does not announce itself in
+            // discover, or secure firmware with Third-Party Compatibility
+            // off: if TPAP fails too, say the latter.
             st.tpap_user_hash = Some(0);
-            return self.tpap_login(st).await;
+            return match self.tpap_login(st).await {
+                Err(
+                    e @ (TapoError::BadPassword
+                    | TapoError::LockedOut(_)
+                    | TapoError::LoginPaused(_)
+                    | TapoError::Transport(_)),
+                ) => Err(e),
+                Err(_) => Err(TapoError::ThirdPartyOff),
+                ok => ok,
+            };
         }
         if matches!(c["result"]["data"]["code"].as_i64(), Some(-40411 | -60502)) {
             return Err(TapoError::BadUsername(self.cfg.username.clone()));
@@ -683,7 +709,7 @@ impl Tapo {
         Ok(Session {
             kind: LoginKind::Secure,
             stok: Self::stok(res)?,
-            seq: res["start_seq"].as_u64().unwrap_or(1) as u32,
+            seq: start_seq(res),
             secure: Some(SecureKeys::derive(cnonce, &h, nonce)),
             tpap: None,
         })
@@ -811,7 +837,7 @@ impl Tapo {
             return Ok(Session {
                 kind: LoginKind::Tpap,
                 stok: Self::stok(res)?,
-                seq: res["start_seq"].as_u64().unwrap_or(1) as u32,
+                seq: start_seq(res),
                 secure: None,
                 tpap: Some(keys.session),
             });

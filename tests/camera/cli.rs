@@ -113,7 +113,8 @@ async fn move_privacy_and_presets() {
         "{}",
         r.stdout
     );
-    nuni_camera(&toml, &["move", "-40", "0"]).await;
+    assert_eq!(nuni_camera(&toml, &["move", "-40", "0"]).await.code, 0);
+    assert_eq!(emu.dev().pan, -28.0);
     let r = nuni_camera(&toml, &["presets", "goto", "home"]).await;
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert_eq!(emu.dev().pan, 12.0);
@@ -126,7 +127,8 @@ async fn move_privacy_and_presets() {
     assert_eq!(r.code, 1);
     assert!(r.stderr.contains("privacy mode is on"), "{}", r.stderr);
     assert_eq!(emu.dev().pan, 12.0, "no motion under the mask");
-    nuni_camera(&toml, &["privacy", "off"]).await;
+    assert_eq!(nuni_camera(&toml, &["privacy", "off"]).await.code, 0);
+    assert!(!emu.dev().lens_mask);
 
     let r = nuni_camera(&toml, &["presets", "delete", "home"]).await;
     assert_eq!(r.code, 0, "{}", r.stderr);

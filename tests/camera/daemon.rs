@@ -52,6 +52,17 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     let v: serde_json::Value = serde_json::from_str(&l).unwrap();
     let base = format!("http://{}", v["address"].as_str().unwrap());
     let http = reqwest::Client::new();
+    // At start the executor turns the camera toward the room (home).
+    let end = std::time::Instant::now() + Duration::from_secs(20);
+    while !emu
+        .dev()
+        .calls
+        .iter()
+        .any(|c| c.method == "motorMoveToPreset")
+    {
+        assert!(std::time::Instant::now() < end, "never went home at start");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 
     let r = http
         .post(format!("{base}/api/v1/inject"))
@@ -72,6 +83,22 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     assert_eq!(emu.dev().pan, 170.0, "facing the wall");
+    // Home at start, then the wall, then the mask.
+    let moves: Vec<String> = emu
+        .dev()
+        .calls
+        .iter()
+        .filter(|c| c.method == "motorMoveToPreset" || c.method == "setLensMaskConfig")
+        .map(|c| c.method.clone())
+        .collect();
+    assert_eq!(
+        moves,
+        [
+            "motorMoveToPreset",
+            "motorMoveToPreset",
+            "setLensMaskConfig"
+        ]
+    );
 
     // The executor records its state after the camera's reply: poll.
     let end = std::time::Instant::now() + Duration::from_secs(20);
@@ -102,11 +129,11 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         .await
         .unwrap();
     assert!(
-        metrics.contains("nuni_camera_commands_total 2"),
+        metrics.lines().any(|l| l == "nuni_camera_commands_total 3"),
         "{metrics}"
     );
     assert!(
-        metrics.contains("nuni_camera_failures_total 0"),
+        metrics.lines().any(|l| l == "nuni_camera_failures_total 0"),
         "{metrics}"
     );
 

@@ -237,7 +237,10 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
         "wall first, then the lid"
     );
     assert_eq!(health.privacy(), Some(true));
-    // While private nothing moves the motor, even a behaviour that would.
+    // While private nothing moves the motor: the controller sends nothing,
+    // and a repeated privacy behaviour (straight to the executor) finds
+    // the mask on and skips the wall move.
+    tx.send(nuni::controller::Behaviour::Privacy);
     h.send(Event::PersonPresent).await.unwrap();
     h.send(Event::Cue {
         cue: DistressCue::Headache,
@@ -367,5 +370,85 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
     assert!(
         problem.contains("no answer") || problem.contains("holds back logins"),
         "{problem}"
+    );
+}
+
+/// The mask was turned on behind the executor's back (the Tapo app): the
+/// first refused motion makes it read the mask again, lift it, go home
+/// (the app may have turned it) and then do what it was asked.
+#[tokio::test]
+async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
+    let emu = camera().await;
+    let (tx, _exec) = executor::spawn(
+        tapo(emu.port(), Duration::from_secs(5)),
+        recipes(),
+        Arc::new(CameraHealth::default()),
+        Arc::new(Metrics::default()),
+    );
+    tx.send(nuni::controller::Behaviour::Ambient);
+    until("home", || !commands(&emu).is_empty()).await;
+    emu.dev().lens_mask = true;
+    tx.send(nuni::controller::Behaviour::Attending);
+    until("attending done", || commands(&emu).len() >= 7).await;
+    // The refused nod is on the camera's log (refused there), then the
+    // mask is lifted and the whole recipe runs.
+    assert_eq!(
+        commands(&emu),
+        [
+            "preset 1",
+            "move 0,-5",
+            "mask off",
+            "preset 1",
+            "move 0,-5",
+            "move 0,5",
+            "move 0,-4"
+        ]
+    );
+    assert_eq!(
+        emu.dev()
+            .calls
+            .iter()
+            .filter(|c| c.error_code == -64324)
+            .count(),
+        1
+    );
+}
+
+/// ONVIF has no lens mask: privacy turns to the wall, warns once, and
+/// counts no failure for the missing mask.
+#[tokio::test]
+async fn onvif_privacy_faces_the_wall_without_failing() {
+    use nuni::camera::onvif::{Onvif, OnvifConfig};
+    let emu = crate::onvif_emu::OnvifEmulator::start("u", "p", chrono::Duration::zero()).await;
+    let ptz = Ptz::Onvif(Arc::new(
+        Onvif::new(OnvifConfig {
+            host: "127.0.0.1".into(),
+            port: emu.addr.port(),
+            username: "u".into(),
+            password: "p".into(),
+            profile: None,
+            timeout: Duration::from_secs(5),
+        })
+        .unwrap(),
+    ));
+    let health = Arc::new(CameraHealth::default());
+    let metrics = Arc::new(Metrics::default());
+    let (tx, _exec) = executor::spawn(ptz, recipes(), health.clone(), metrics.clone());
+    tx.send(nuni::controller::Behaviour::Privacy);
+    until("healthy", || health.ok.load(Ordering::Relaxed)).await;
+    assert_eq!(emu.ptz().pan, 0.9, "the emulator's wall preset");
+    assert_eq!(metrics.camera_failures.load(Ordering::Relaxed), 0);
+    // Leaving the wall goes home first; this camera has no "home" preset,
+    // which is a named, counted failure.
+    tx.send(nuni::controller::Behaviour::Waiting);
+    until("failure", || {
+        metrics.camera_failures.load(Ordering::Relaxed) > 0
+    })
+    .await;
+    assert!(
+        health
+            .problem()
+            .unwrap()
+            .contains("no preset named \"home\"")
     );
 }
