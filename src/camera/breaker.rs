@@ -11,8 +11,8 @@ use tokio::time::Instant;
 use crate::backoff::Backoff;
 
 /// At most this many login-phase requests in any [`WINDOW`]: a first TPAP
-/// login that needs its second passcode form (5) plus one re-login (2),
-/// still under the camera's ten.
+/// login that needs its second passcode form (5, or 6 when discover does
+/// not announce TPAP) plus one re-login (2), still under the camera's ten.
 pub const BUDGET: usize = 8;
 pub const WINDOW: Duration = Duration::from_secs(600);
 /// After a refused login, wait this long (doubling) before another.
