@@ -61,6 +61,12 @@ impl Breaker {
         Ok(())
     }
 
+    /// The last permitted request never reached the camera (connection
+    /// refused or unreachable): it does not count towards its lockout.
+    pub fn refund(&mut self) {
+        self.sent.pop_back();
+    }
+
     /// A login that the camera refused (credentials, protocol).
     pub fn failed(&mut self, now: Instant) {
         self.failures += 1;
@@ -114,6 +120,17 @@ mod tests {
         );
         b.succeeded();
         assert_eq!(b.permit(t1 + Duration::from_secs(1)), Ok(()));
+    }
+
+    #[test]
+    fn a_request_that_never_connected_is_refunded() {
+        let t0 = Instant::now();
+        let mut b = Breaker::default();
+        for _ in 0..BUDGET * 3 {
+            assert_eq!(b.permit(t0), Ok(()));
+            b.refund();
+        }
+        assert_eq!(b.permit(t0), Ok(()));
     }
 
     #[test]

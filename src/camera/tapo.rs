@@ -570,7 +570,7 @@ impl Tapo {
             Refusal::LockedOut(d) => TapoError::LockedOut(d.as_secs().max(1)),
             Refusal::Paused(d) => TapoError::LoginPaused(d.as_secs().max(1)),
         })?;
-        let r = self
+        let r = match self
             .https
             .post(
                 "/",
@@ -578,7 +578,16 @@ impl Tapo {
                 &[],
                 serde_json::to_vec(&body).expect("JSON values serialize"),
             )
-            .await?;
+            .await
+        {
+            Ok(r) => r,
+            Err(e @ TransportError::Connect { .. }) => {
+                // A camera that is off or rebooting never saw it.
+                st.breaker.refund();
+                return Err(e.into());
+            }
+            Err(e) => return Err(e.into()),
+        };
         let v = if r.body.is_empty() {
             json!({"error_code": if r.status == 200 { 0 } else { -(r.status as i64) }})
         } else {

@@ -309,3 +309,26 @@ async fn tpap_with_a_hashed_username_and_the_second_passcode_form() {
     cam.move_by(2, 0).await.unwrap();
     assert_eq!(emu.dev().login_requests, 7);
 }
+
+#[tokio::test]
+async fn a_camera_that_was_off_is_logged_in_to_as_soon_as_it_is_back() {
+    let port = crate::common::free_port();
+    let cam = Tapo::new(TapoConfig {
+        host: "127.0.0.1".into(),
+        port,
+        username: "admin".into(),
+        password: PW.into(),
+        login: None,
+        timeout: Duration::from_secs(2),
+    })
+    .unwrap();
+    // Refused connections never reached a camera: they do not use up the
+    // login budget, so no pause follows the outage.
+    for _ in 0..12 {
+        let err = cam.move_by(1, 0).await.unwrap_err();
+        assert!(matches!(err, TapoError::Transport(_)), "{err:?}");
+    }
+    let emu = Emulator::start_on(Config::new(Login::Secure, PW), port).await;
+    cam.move_by(1, 0).await.unwrap();
+    assert_eq!(emu.dev().pan, 1.0);
+}

@@ -196,7 +196,14 @@ fn acceptor(tls: Tls) -> SslAcceptor {
 
 impl Emulator {
     pub async fn start(cfg: Config) -> Emulator {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        Self::start_on(cfg, 0).await
+    }
+
+    /// On a given loopback port (0: any), e.g. to bring a camera "back".
+    pub async fn start_on(cfg: Config, port: u16) -> Emulator {
+        let listener = tokio::net::TcpListener::bind(("127.0.0.1", port))
+            .await
+            .unwrap();
         let addr = listener.local_addr().unwrap();
         let device = Arc::new(Mutex::new(Device {
             led: true,
