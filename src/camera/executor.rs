@@ -433,12 +433,14 @@ impl Exec {
     }
 
     fn failed(&mut self, e: &CameraError) {
-        self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
-        self.health.ok.store(false, Ordering::Relaxed);
-        self.health.known.store(true, Ordering::Relaxed);
+        // The problem first, the counter last: whoever sees the count
+        // can read why.
         if let Ok(mut p) = self.health.problem.lock() {
             *p = Some(e.to_string());
         }
+        self.health.ok.store(false, Ordering::Relaxed);
+        self.health.known.store(true, Ordering::Relaxed);
+        self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
         if self.outage.is_none() {
             self.outage = Some(Instant::now());
             warn!(error = %e, "camera command failed; retrying with backoff (logged once until it recovers)");

@@ -236,7 +236,7 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
         ["preset 2", "mask on"],
         "wall first, then the lid"
     );
-    assert_eq!(health.privacy(), Some(true));
+    until("health shows privacy", || health.privacy() == Some(true)).await;
     // While private nothing moves the motor: the controller sends nothing,
     // and a repeated privacy behaviour (straight to the executor) finds
     // the mask on and skips the wall move.
