@@ -773,12 +773,19 @@ impl Tapo {
             )),
             crypto::sha256_hex(&self.cfg.password),
         ];
+        // A known-good passcode is tried twice, 2 s apart: some firmware
+        // (C200 1.4.6) refuses the first share after a session ends and
+        // accepts the same credential moments later. Without this, every
+        // expiry there would read as a wrong password.
         let order: Vec<usize> = match st.tpap_passcode {
-            Some(i) => vec![i],
+            Some(i) => vec![i, i],
             None => vec![0, 1],
         };
         let rnd = |e: getrandom::Error| TapoError::Random(e.to_string());
-        for i in order {
+        for (attempt, i) in order.into_iter().enumerate() {
+            if attempt == 1 && st.tpap_passcode.is_some() {
+                tokio::time::sleep(Duration::from_secs(2)).await;
+            }
             let user_random = crypto::random(32).map_err(rnd)?;
             let (_, reg) = self
                 .login_post(

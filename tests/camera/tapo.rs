@@ -332,3 +332,18 @@ async fn a_camera_that_was_off_is_logged_in_to_as_soon_as_it_is_back() {
     cam.move_by(1, 0).await.unwrap();
     assert_eq!(emu.dev().pan, 1.0);
 }
+
+#[tokio::test]
+async fn tpap_relogin_rides_over_a_first_refused_share() {
+    let mut cfg = Config::new(Login::Tpap, PW);
+    cfg.refuse_first_share_after_expiry = true;
+    let emu = Emulator::start(cfg).await;
+    let cam = client(&emu, PW, None);
+    cam.move_by(1, 0).await.unwrap();
+    emu.expire_sessions();
+    // Refused once, retried with the same passcode 2 s later: no
+    // "wrong password", no breaker pause.
+    cam.move_by(1, 0).await.unwrap();
+    assert_eq!(emu.dev().pan, 2.0);
+    assert_eq!(emu.dev().successful_logins, 2);
+}

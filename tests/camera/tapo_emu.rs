@@ -73,6 +73,9 @@ pub struct Config {
     /// TPAP: the camera stores SHA256HEX(password) as the passcode rather
     /// than md5hex_lower(password), so clients must try their second form.
     pub sha256_passcode: bool,
+    /// TPAP: refuse the first pake_share after a session ended (C200 fw
+    /// 1.4.6), accepting the next.
+    pub refuse_first_share_after_expiry: bool,
 }
 
 impl Config {
@@ -89,6 +92,7 @@ impl Config {
             lockout_secs: 1800,
             user_hash_type: 0,
             sha256_passcode: false,
+            refuse_first_share_after_expiry: false,
         }
     }
 }
@@ -129,6 +133,7 @@ pub struct Device {
     sessions: HashMap<String, Session>,
     /// Highest `Seq` seen per session, to refuse replays.
     pub max_seq_seen: u32,
+    just_expired: bool,
 }
 
 #[derive(Debug)]
@@ -249,7 +254,9 @@ impl Emulator {
 
     /// Ends every session now (the next request gets the expiry answer).
     pub fn expire_sessions(&self) {
-        self.dev().sessions.clear();
+        let mut d = self.dev();
+        d.sessions.clear();
+        d.just_expired = true;
     }
 
     /// Blocks logins as after too many failed attempts elsewhere (another
@@ -535,6 +542,9 @@ impl Device {
             &v,
             &pk.w0,
         );
+        if cfg.refuse_first_share_after_expiry && std::mem::take(&mut self.just_expired) {
+            return json!({"error_code": -40401});
+        }
         let confirm = p["user_confirm"].as_str().and_then(|s| B64.decode(s).ok());
         if confirm.as_deref() != Some(keys.user_confirm.as_slice()) {
             self.login_failed(cfg);
