@@ -537,7 +537,12 @@ impl Tapo {
                     return Ok(Sent::Stale(format!("error {}", code(&v))));
                 }
                 match keys.open(&r.body) {
-                    Some((_, p)) => Self::classify(parse(&p)?),
+                    // The camera echoes the request's seq; anything else is
+                    // not the answer to this request.
+                    Some((echo, p)) if echo == seq => Self::classify(parse(&p)?),
+                    Some((echo, _)) => {
+                        Ok(Sent::Stale(format!("answer for seq {echo}, sent {seq}")))
+                    }
                     None => Ok(Sent::Stale(format!("unreadable frame (HTTP {})", r.status))),
                 }
             }

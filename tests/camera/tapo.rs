@@ -144,6 +144,15 @@ async fn a_wrong_password_is_one_login_and_says_what_to_change() {
         assert!(matches!(err, TapoError::BadPassword), "{login:?}: {err:?}");
         assert!(err.to_string().contains("cloud account password"), "{err}");
         let sent = emu.dev().login_requests;
+        // Secure: discover + challenge (the device_confirm check fails
+        // locally, no digest is sent); TPAP: discover + register/share for
+        // both passcode forms; legacy: discover + challenge + MD5 login.
+        let expected = match login {
+            Login::Secure => 2,
+            Login::Tpap => 5,
+            Login::Legacy => 3,
+        };
+        assert_eq!(sent, expected, "{login:?}");
         // The next command does not try again at once: the breaker holds.
         let again = cam.device_info().await.unwrap_err();
         assert!(
@@ -346,4 +355,26 @@ async fn tpap_relogin_rides_over_a_first_refused_share() {
     cam.move_by(1, 0).await.unwrap();
     assert_eq!(emu.dev().pan, 2.0);
     assert_eq!(emu.dev().successful_logins, 2);
+}
+
+#[tokio::test]
+async fn a_session_that_dies_again_after_a_relogin_is_one_relogin_then_an_error() {
+    for login in [Login::Secure, Login::Tpap, Login::Legacy] {
+        let mut cfg = Config::new(login, PW);
+        // Every session is already expired when it is used.
+        cfg.session_ttl = Some(Duration::ZERO);
+        let emu = Emulator::start(cfg).await;
+        let cam = client(&emu, PW, None);
+        let err = cam.move_by(1, 0).await.unwrap_err();
+        assert!(
+            matches!(err, TapoError::SessionLost(_)),
+            "{login:?}: {err:?}"
+        );
+        assert_eq!(
+            emu.dev().successful_logins,
+            2,
+            "{login:?}: one re-login, not a loop"
+        );
+        assert_eq!(emu.dev().pan, 0.0);
+    }
 }
