@@ -4,6 +4,9 @@
 //! our side's cost; a real camera adds its own (and Wi-Fi) on top.
 //! `cargo bench --bench camera` (without --bench: a 5-sample smoke run).
 
+mod support;
+use support::summary;
+
 #[path = "../tests/camera/tapo_emu.rs"]
 #[allow(dead_code)]
 mod tapo_emu;
@@ -12,19 +15,6 @@ use std::time::{Duration, Instant};
 
 use nuni::camera::tapo::{Tapo, TapoConfig};
 use tapo_emu::{Config, Emulator, Login};
-
-fn summary(name: &str, mut v: Vec<Duration>) {
-    v.sort();
-    let ms = |d: Duration| d.as_secs_f64() * 1000.0;
-    let q = |f: f64| ms(v[((v.len() - 1) as f64 * f) as usize]);
-    println!(
-        "{name}: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
-        q(0.5),
-        q(0.99),
-        ms(*v.last().unwrap()),
-        v.len()
-    );
-}
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");

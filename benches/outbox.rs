@@ -3,6 +3,9 @@
 //! a receiver on loopback. `cargo bench --bench outbox`.
 //! Goals (alerts issue): under 10 ms and under 50 ms.
 
+mod support;
+use support::summary;
+
 use chrono::Utc;
 use nuni::alert::sender::{Counters, Policy, Sender, Target};
 use nuni::alert::sign::WebhookKey;
@@ -27,19 +30,6 @@ fn alert(i: u64) -> Alert {
         alert_at: Utc::now(),
         prompts: vec![],
     }
-}
-
-fn summary(name: &str, mut v: Vec<Duration>) {
-    v.sort();
-    let ms = |d: Duration| d.as_secs_f64() * 1000.0;
-    let q = |f: f64| ms(v[((v.len() - 1) as f64 * f) as usize]);
-    println!(
-        "{name}: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
-        q(0.5),
-        q(0.99),
-        ms(*v.last().unwrap()),
-        v.len()
-    );
 }
 
 fn main() {

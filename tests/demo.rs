@@ -6,16 +6,6 @@ mod common;
 use common::*;
 use std::process::Stdio;
 
-/// Kills the daemon if the test fails half-way.
-struct Daemon(std::process::Child);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn start() -> (
     Daemon,
     std::sync::mpsc::Receiver<String>,

@@ -44,9 +44,8 @@ pub async fn run(ptz: &Ptz, cfg: &CameraConfig, action: Action) -> Result<Outcom
     match action {
         Action::Probe => probe(ptz, cfg).await,
         Action::Move { pan, tilt } => {
-            if ptz.has_privacy() && ptz.privacy().await? {
-                return Err(CameraError::Tapo(super::tapo::TapoError::PrivacyOn));
-            }
+            // Under the lens mask the camera refuses with -64324, which
+            // reads "privacy mode is on": no need to ask first.
             ptz.nudge(pan, tilt).await?;
             Ok(Outcome {
                 json: json!({"moved": {"pan_deg": pan, "tilt_deg": tilt}}),

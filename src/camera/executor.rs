@@ -152,6 +152,12 @@ enum Flow {
     Superseded,
 }
 
+enum Woke {
+    Elapsed,
+    Newer,
+    Closed,
+}
+
 struct Exec {
     ptz: Ptz,
     r: Recipes,
@@ -216,22 +222,20 @@ impl Exec {
                                 break 'latest;
                             }
                             // Slow rhythmic nods for as long as we stay.
-                            if self.wait(self.r.reassure_every).await {
-                                continue 'latest;
-                            }
-                            if self.rx.has_changed().is_err() {
-                                return;
+                            match self.wait(self.r.reassure_every).await {
+                                Woke::Newer => continue 'latest,
+                                Woke::Closed => return,
+                                Woke::Elapsed => {}
                             }
                         }
                         Err(e) => {
                             failures += 1;
                             self.failed(&e);
                             let d = self.r.retry.delay(failures, fastrand::f64());
-                            if self.wait(d).await {
-                                continue 'latest;
-                            }
-                            if self.rx.has_changed().is_err() {
-                                return;
+                            match self.wait(d).await {
+                                Woke::Newer => continue 'latest,
+                                Woke::Closed => return,
+                                Woke::Elapsed => {}
                             }
                         }
                     }
@@ -240,16 +244,12 @@ impl Exec {
         }
     }
 
-    /// Sleeps `d`; true if a newer behaviour arrived meanwhile. Once the
-    /// senders are gone it just sleeps (the run loop then ends).
-    async fn wait(&mut self, d: Duration) -> bool {
-        if self.rx.has_changed().is_err() {
-            tokio::time::sleep(d).await;
-            return false;
-        }
+    /// Sleeps `d`, or less if a newer behaviour arrives or the senders
+    /// are gone (the daemon is stopping).
+    async fn wait(&mut self, d: Duration) -> Woke {
         tokio::select! {
-            _ = tokio::time::sleep(d) => false,
-            r = self.rx.changed() => r.is_ok(),
+            _ = tokio::time::sleep(d) => Woke::Elapsed,
+            r = self.rx.changed() => if r.is_ok() { Woke::Newer } else { Woke::Closed },
         }
     }
 
@@ -288,7 +288,7 @@ impl Exec {
                 return Ok(Flow::Superseded);
             }
             if step == Step::Pause {
-                if self.wait(self.r.pause).await {
+                if let Woke::Newer = self.wait(self.r.pause).await {
                     return Ok(Flow::Superseded);
                 }
                 continue;

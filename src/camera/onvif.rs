@@ -214,16 +214,16 @@ impl Onvif {
             .await
             .map_err(transport)?;
         let status = resp.status().as_u16();
-        let text = resp.text().await.map_err(transport)?;
-        if status == 401 && !text.contains("Fault") {
+        let reply = resp.text().await.map_err(transport)?;
+        if status == 401 && !reply.contains("Fault") {
             return Err(OnvifError::NotAuthorized);
         }
-        let doc = roxmltree::Document::parse(&text).map_err(|e| OnvifError::Protocol {
+        let doc = roxmltree::Document::parse(&reply).map_err(|e| OnvifError::Protocol {
             op: op.into(),
             detail: format!("HTTP {status}, not XML ({e})"),
         })?;
         if let Some(fault) = find(doc.root(), SOAP, "Fault") {
-            let reason = text_of(find(fault, SOAP, "Text"));
+            let reason = text(find(fault, SOAP, "Text"));
             let sub = fault
                 .descendants()
                 .filter(|d| d.tag_name().name() == "Value")
@@ -238,16 +238,13 @@ impl Onvif {
                 reason,
             });
         }
-        if status == 401 {
-            return Err(OnvifError::NotAuthorized);
-        }
         if status != 200 {
             return Err(OnvifError::Protocol {
                 op: op.into(),
                 detail: format!("HTTP {status}"),
             });
         }
-        Ok(text)
+        Ok(reply)
     }
 
     /// Clock offset, service addresses and the PTZ profile, once.
@@ -484,10 +481,6 @@ impl Onvif {
     pub async fn clock_offset(&self) -> Result<i64, OnvifError> {
         Ok(self.ready().await?.as_ref().expect("ready").offset)
     }
-}
-
-fn text_of(n: Option<roxmltree::Node<'_, '_>>) -> String {
-    text(n)
 }
 
 fn parse<'a>(xml: &'a str, op: &str) -> Result<roxmltree::Document<'a>, OnvifError> {

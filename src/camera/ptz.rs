@@ -31,16 +31,6 @@ pub enum CameraError {
     Config(&'static str),
 }
 
-impl CameraError {
-    pub fn is_transient(&self) -> bool {
-        match self {
-            CameraError::Tapo(e) => e.is_transient(),
-            CameraError::Onvif(e) => e.is_transient(),
-            _ => false,
-        }
-    }
-}
-
 #[derive(Clone)]
 pub enum Ptz {
     Tapo(Arc<Tapo>),

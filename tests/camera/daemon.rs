@@ -5,19 +5,11 @@
 use std::process::Stdio;
 use std::time::Duration;
 
-use crate::common::{self, stderr_lines, wait_for};
+use crate::common::{self, Daemon, stderr_lines, wait_for};
 use crate::tapo_emu::{Config, Emulator, Login};
+use crate::until;
 
 const PW: &str = "cloud-Pass-123";
-
-struct Daemon(std::process::Child);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_daemon_drives_the_camera_and_reports_it() {
@@ -53,17 +45,13 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     let base = format!("http://{}", v["address"].as_str().unwrap());
     let http = reqwest::Client::new();
     // At start the executor turns the camera toward the room (home).
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    while !emu
-        .dev()
-        .calls
-        .iter()
-        .any(|c| c.method == "motorMoveToPreset")
-    {
-        assert!(std::time::Instant::now() < end, "never went home at start");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-
+    until("home at start", || {
+        emu.dev()
+            .calls
+            .iter()
+            .any(|c| c.method == "motorMoveToPreset")
+    })
+    .await;
     let r = http
         .post(format!("{base}/api/v1/inject"))
         .header("Content-Type", "application/json")
@@ -73,15 +61,7 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         .await
         .unwrap();
     assert!(r.status().is_success(), "{:?}", r.text().await);
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    while !emu.dev().lens_mask {
-        assert!(
-            std::time::Instant::now() < end,
-            "the lens mask never went on:\n{}",
-            seen.join("\n")
-        );
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    until("the lens mask on", || emu.dev().lens_mask).await;
     assert_eq!(emu.dev().pan, 170.0, "facing the wall");
     // Home at start, then the wall, then the mask.
     let moves: Vec<String> = emu
@@ -101,24 +81,10 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     );
 
     // The executor records its state after the camera's reply: poll.
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    let health = loop {
-        let h: serde_json::Value = http
-            .get(format!("{base}/healthz"))
-            .send()
-            .await
-            .unwrap()
-            .json_value()
-            .await;
-        if h["camera"]["ok"] == true && h["camera"]["privacy"] == true {
-            break h;
-        }
-        assert!(
-            std::time::Instant::now() < end,
-            "camera state never reported: {h}"
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
+    let health = health_until(&http, &base, "camera state", |h| {
+        h["camera"]["ok"] == true && h["camera"]["privacy"] == true
+    })
+    .await;
     assert_eq!(health["camera"]["behaviour"], "privacy", "{health}");
     let metrics = http
         .get(format!("{base}/metrics"))
@@ -140,24 +106,10 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     // The camera goes away; the privacy timeout then asks it to unmask
     // and go home, which fails: reported, while the daemon stays healthy.
     drop(emu);
-    let end = std::time::Instant::now() + Duration::from_secs(30);
-    let health = loop {
-        let h: serde_json::Value = http
-            .get(format!("{base}/healthz"))
-            .send()
-            .await
-            .unwrap()
-            .json_value()
-            .await;
-        if h["camera"]["ok"] == false {
-            break h;
-        }
-        assert!(
-            std::time::Instant::now() < end,
-            "camera failure never reported: {h}"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
+    let health = health_until(&http, &base, "camera failure", |h| {
+        h["camera"]["ok"] == false
+    })
+    .await;
     assert_eq!(health["ok"], true, "{health}");
     assert!(
         health["camera"]["problem"]
@@ -171,6 +123,33 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         &mut seen,
     );
     drop(daemon);
+}
+
+/// Polls `/healthz` until `want` holds for its JSON, for up to 30 s.
+async fn health_until(
+    http: &reqwest::Client,
+    base: &str,
+    what: &str,
+    want: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let h = http
+            .get(format!("{base}/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .json_value()
+            .await;
+        if want(&h) {
+            return h;
+        }
+        assert!(
+            std::time::Instant::now() < end,
+            "{what} never reported: {h}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 trait JsonValue {

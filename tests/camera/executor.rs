@@ -18,6 +18,7 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 use crate::tapo_emu::{Config, Emulator, Login};
+use crate::until;
 
 const PW: &str = "cloud-Pass-123";
 
@@ -85,17 +86,6 @@ fn commands(emu: &Emulator) -> Vec<String> {
             })
         })
         .collect()
-}
-
-async fn until(what: &str, mut f: impl FnMut() -> bool) {
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    while std::time::Instant::now() < end {
-        if f() {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    panic!("timed out waiting for {what}");
 }
 
 /// A controller whose behaviours go to `tx`, as the daemon's dispatcher

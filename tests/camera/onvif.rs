@@ -4,11 +4,10 @@
 
 use std::time::Duration;
 
-use nuni::camera::onvif::{Onvif, OnvifConfig, OnvifError};
-use serde_json::Value;
-
 use crate::common;
 use crate::onvif_emu::OnvifEmulator;
+use crate::pyclient::{self, Step, step};
+use nuni::camera::onvif::{Onvif, OnvifConfig, OnvifError};
 
 const USER: &str = "camuser";
 const PW: &str = "cam-Pass-9";
@@ -103,45 +102,15 @@ async fn an_unreachable_camera_is_a_transport_error() {
     );
 }
 
-async fn zeep(
-    emu: &OnvifEmulator,
-    password: &str,
-    scenarios: &[&str],
-) -> Vec<(String, bool, Value, String)> {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/onvif_client.py");
-    let out = tokio::process::Command::new(common::python())
-        .arg(script)
-        .args([
-            "--host",
-            "127.0.0.1",
-            "--port",
-            &emu.addr.port().to_string(),
-        ])
-        .args(["--user", USER, "--password", password])
-        .args(scenarios)
-        .env("HOME", std::env::temp_dir())
-        .kill_on_drop(true)
-        .output()
-        .await
-        .expect("run onvif_client.py");
-    let steps: Vec<_> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| {
-            let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
-            (
-                v["step"].as_str().unwrap_or("").to_string(),
-                v["ok"].as_bool().unwrap_or(false),
-                v["result"].clone(),
-                v["error"].as_str().unwrap_or("").to_string(),
-            )
-        })
+async fn zeep(emu: &OnvifEmulator, password: &str, scenarios: &[&str]) -> Vec<Step> {
+    let port = emu.addr.port().to_string();
+    let mut args: Vec<String> = ["--host", "127.0.0.1", "--port", &port, "--user", USER]
+        .iter()
+        .chain(&["--password", password])
+        .map(|s| s.to_string())
         .collect();
-    assert!(
-        !steps.is_empty(),
-        "no output; stderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    steps
+    args.extend(scenarios.iter().map(|s| s.to_string()));
+    pyclient::run("onvif_client.py", &args).await
 }
 
 #[tokio::test]
@@ -162,16 +131,13 @@ async fn onvif_zeep_async_passes_the_same_scenario() {
         ],
     )
     .await;
-    for (name, ok, _, error) in &steps {
+    for Step {
+        name, ok, error, ..
+    } in &steps
+    {
         assert!(ok, "{name}: {error}");
     }
-    let get = |n: &str| {
-        steps
-            .iter()
-            .find(|s| s.0 == n)
-            .map(|s| s.2.clone())
-            .unwrap()
-    };
+    let get = |n: &str| step(&steps, n).result.clone();
     assert_eq!(get("info")["Model"], "C220");
     assert_eq!(get("profiles")[0]["token"], "profile_1");
     assert_eq!(get("status")["pan"].as_f64(), Some(0.1));
@@ -191,7 +157,9 @@ async fn onvif_zeep_async_passes_the_same_scenario() {
 async fn onvif_zeep_async_is_refused_with_a_wrong_password() {
     let emu = OnvifEmulator::start(USER, PW, skew()).await;
     let steps = zeep(&emu, "nope", &["stop"]).await;
-    let (name, ok, _, error) = &steps[0];
+    let Step {
+        name, ok, error, ..
+    } = &steps[0];
     assert_eq!(name, "connect");
     assert!(!ok);
     assert!(error.contains("not Authorized"), "{error}");

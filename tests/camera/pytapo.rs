@@ -4,60 +4,19 @@
 //! same emulator, the emulator and our client agree with a third,
 //! independently written implementation of the protocol.
 
-use serde_json::Value;
-
-use crate::common;
+use crate::pyclient::{self, Step, step};
 use crate::tapo_emu::{Config, Emulator, Expiry, Extra, Login, Tls};
 
 const PW: &str = "cloud-Pass-123";
 
-struct Step {
-    name: String,
-    ok: bool,
-    result: Value,
-    error: String,
-}
-
 async fn pytapo(emu: &Emulator, mode: &str, password: &str, scenarios: &[&str]) -> Vec<Step> {
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/support/pytapo_client.py"
-    );
-    let out = tokio::process::Command::new(common::python())
-        .arg(script)
-        .args(["--host", "127.0.0.1", "--port", &emu.port().to_string()])
-        .args(["--password", password, "--mode", mode])
-        .args(scenarios)
-        .kill_on_drop(true)
-        .output()
-        .await
-        .expect("run pytapo_client.py");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let steps: Vec<Step> = stdout
-        .lines()
-        .map(|l| {
-            let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
-            Step {
-                name: v["step"].as_str().unwrap_or("").to_string(),
-                ok: v["ok"].as_bool().unwrap_or(false),
-                result: v["result"].clone(),
-                error: v["error"].as_str().unwrap_or("").to_string(),
-            }
-        })
-        .collect();
-    assert!(
-        !steps.is_empty(),
-        "pytapo printed nothing; stderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    steps
-}
-
-fn step<'a>(steps: &'a [Step], name: &str) -> &'a Step {
-    steps
+    let mut args: Vec<String> = ["--host", "127.0.0.1", "--port", &emu.port().to_string()]
         .iter()
-        .find(|s| s.name == name)
-        .unwrap_or_else(|| panic!("no step {name}"))
+        .chain(&["--password", password, "--mode", mode])
+        .map(|s| s.to_string())
+        .collect();
+    args.extend(scenarios.iter().map(|s| s.to_string()));
+    pyclient::run("pytapo_client.py", &args).await
 }
 
 fn all_ok(steps: &[Step], names: &[&str]) {

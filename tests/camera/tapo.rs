@@ -9,13 +9,17 @@ use crate::tapo_emu::{Config, Emulator, Expiry, Extra, Login, Tls};
 const PW: &str = "cloud-Pass-123";
 
 fn client(emu: &Emulator, password: &str, login: Option<LoginKind>) -> Tapo {
+    client_at(emu.port(), password, login, Duration::from_secs(5))
+}
+
+fn client_at(port: u16, password: &str, login: Option<LoginKind>, timeout: Duration) -> Tapo {
     Tapo::new(TapoConfig {
         host: "127.0.0.1".into(),
-        port: emu.port(),
+        port,
         username: "admin".into(),
         password: password.into(),
         login,
-        timeout: Duration::from_secs(5),
+        timeout,
     })
     .unwrap()
 }
@@ -284,15 +288,7 @@ async fn pan_limit_and_motor_busy_map_to_typed_errors() {
 #[tokio::test]
 async fn a_slow_camera_times_out_instead_of_hanging() {
     let emu = Emulator::start(Config::new(Login::Secure, PW)).await;
-    let cam = Tapo::new(TapoConfig {
-        host: "127.0.0.1".into(),
-        port: emu.port(),
-        username: "admin".into(),
-        password: PW.into(),
-        login: None,
-        timeout: Duration::from_millis(300),
-    })
-    .unwrap();
+    let cam = client_at(emu.port(), PW, None, Duration::from_millis(300));
     cam.move_by(1, 0).await.unwrap();
     emu.dev().delay = Duration::from_secs(2);
     let err = cam.move_by(1, 0).await.unwrap_err();
@@ -322,15 +318,7 @@ async fn tpap_with_a_hashed_username_and_the_second_passcode_form() {
 #[tokio::test]
 async fn a_camera_that_was_off_is_logged_in_to_as_soon_as_it_is_back() {
     let port = crate::common::free_port();
-    let cam = Tapo::new(TapoConfig {
-        host: "127.0.0.1".into(),
-        port,
-        username: "admin".into(),
-        password: PW.into(),
-        login: None,
-        timeout: Duration::from_secs(2),
-    })
-    .unwrap();
+    let cam = client_at(port, PW, None, Duration::from_secs(2));
     // Refused connections never reached a camera: they do not use up the
     // login budget, so no pause follows the outage.
     for _ in 0..12 {

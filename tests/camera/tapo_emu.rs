@@ -131,8 +131,6 @@ pub struct Device {
     challenges: HashMap<String, String>,
     pake: Option<Pake>,
     sessions: HashMap<String, Session>,
-    /// Highest `Seq` seen per session, to refuse replays.
-    pub max_seq_seen: u32,
     just_expired: bool,
 }
 
@@ -429,7 +427,6 @@ impl Device {
                 }
                 let keys = SecureKeys::derive(cnonce, &hash, &nonce);
                 let (stok, start_seq) = self.new_session(Login::Secure, Some(keys), None);
-                self.max_seq_seen = 0;
                 return json!({"error_code": 0, "result": {"stok": stok, "user_group": "root", "start_seq": start_seq}});
             }
             let nonce = random_hex(8);
@@ -605,7 +602,6 @@ impl Device {
                     );
                 }
                 self.sessions.get_mut(stok).unwrap().next_seq = seq + 1;
-                self.max_seq_seen = self.max_seq_seen.max(seq);
                 let env: Value = serde_json::from_slice(body).unwrap_or(Value::Null);
                 let inner = env["params"]["request"]
                     .as_str()
@@ -636,7 +632,6 @@ impl Device {
                     return json_reply(200, &json!({"error_code": -40421}));
                 }
                 self.sessions.get_mut(stok).unwrap().next_seq = seq + 1;
-                self.max_seq_seen = self.max_seq_seen.max(seq);
                 let inner: Value = serde_json::from_slice(&plain).unwrap_or(Value::Null);
                 let answer = if inner["method"] == "multipleRequest" {
                     self.dispatch(&inner)

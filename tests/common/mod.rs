@@ -9,6 +9,16 @@ use std::time::{Duration, Instant};
 
 pub const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
 
+/// Kills a spawned daemon if the test fails half-way.
+pub struct Daemon(pub Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 pub fn nuni() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_nuni"));
     c.env_remove("RUST_LOG")
