@@ -17,7 +17,7 @@ run: build
 	$(CARGO) run --release --locked -- run
 
 test: setup
-	$(CARGO) test --locked --all-targets
+	$(CARGO) test --locked --all-targets --no-fail-fast
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -30,6 +30,10 @@ impl Drop for Driver {
 
 impl Driver {
     async fn start() -> (Driver, String) {
+        assert!(
+            std::path::Path::new("/usr/bin/chromium").exists(),
+            "/usr/bin/chromium not found: run scripts/setup"
+        );
         let port = common::free_port();
         use std::os::unix::process::CommandExt as _;
         // Its own process group, so the browser it starts dies with it.

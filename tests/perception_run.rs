@@ -156,6 +156,12 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
 
 #[test]
 fn prompts_are_spoken_by_the_speech_engine_when_speech_is_on() {
+    // A missing engine fails here with the hint, not as a missing WAV later.
+    let v = std::process::Command::new("espeak-ng")
+        .arg("--version")
+        .output()
+        .expect("espeak-ng not found: run scripts/setup");
+    assert!(v.status.success(), "espeak-ng --version failed");
     let dir = tempfile::tempdir().unwrap();
     let wav = dir.path().join("said.wav");
     let cfg = dir.path().join("nuni.toml");
