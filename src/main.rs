@@ -259,7 +259,8 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             };
             let mut cfg = cfg;
             if let Some(l) = listen {
-                cfg.api.listen = l;
+                let named = config.clone().unwrap_or_else(|| "command line".into());
+                cfg.override_listen(&named, &l)?;
             }
             if let Some(path) = events {
                 events_script = script::load(&path)?;

@@ -254,9 +254,18 @@ impl Store {
 /// Runs blocking database work on the blocking pool, so the async runtime
 /// never waits on the disk. A panic inside is re-raised here.
 pub async fn offload<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
-    tokio::task::spawn_blocking(f)
-        .await
-        .unwrap_or_else(|e| std::panic::resume_unwind(e.into_panic()))
+    settle(tokio::task::spawn_blocking(f)).await
+}
+
+/// A blocking job is only ever cancelled when the runtime shuts down before
+/// it ran; the caller is being dropped with the runtime, so it waits for
+/// that instead of panicking (`into_panic` on a cancellation would).
+async fn settle<T>(job: tokio::task::JoinHandle<T>) -> T {
+    match job.await {
+        Ok(v) => v,
+        Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
+        Err(_) => std::future::pending().await,
+    }
 }
 
 fn classify(path: &Path, e: rusqlite::Error) -> StoreError {
@@ -301,6 +310,20 @@ mod tests {
         assert_eq!(sync, 2, "synchronous = FULL");
         drop(s);
         Store::open_in(&dir.path().join("state")).unwrap();
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_cancelled_job_is_not_a_panic() {
+        let job = tokio::spawn(std::future::pending::<u8>());
+        job.abort();
+        let waited = tokio::time::timeout(std::time::Duration::from_secs(1), settle(job)).await;
+        assert!(waited.is_err(), "a cancelled job never yields a value");
+    }
+
+    #[tokio::test]
+    #[should_panic(expected = "boom")]
+    async fn a_panicking_job_is_re_raised() {
+        offload(|| panic!("boom")).await
     }
 
     #[test]

@@ -56,6 +56,42 @@ fn invalid_config_exits_78_naming_file_line_key_and_problem() {
 }
 
 #[test]
+fn an_open_api_address_without_a_token_is_refused_by_check_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "nuni.toml",
+        "[api]\nlisten = \"0.0.0.0:8080\"\n",
+    );
+    for args in [
+        vec!["check-config", p.to_str().unwrap()],
+        vec!["run", "--config", p.to_str().unwrap()],
+    ] {
+        let out = nuni().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(78), "{args:?}");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stderr),
+            format!(
+                "{}:2: api.listen = \"0.0.0.0:8080\": {}\n",
+                p.display(),
+                nuni::config::LISTEN_NEEDS_TOKEN
+            )
+        );
+    }
+    // The same rule for --listen, before anything starts.
+    let out = nuni()
+        .args(["run", "--listen", "0.0.0.0:9"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.starts_with("command line: --listen = 0.0.0.0:9: listening beyond this machine"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_missing_secret_fails_the_start_with_exit_78() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(

@@ -418,7 +418,37 @@ pub struct Secrets {
     pub webhooks: Vec<Option<Secret>>,
 }
 
+/// Why an address beyond this machine needs a token.
+pub const LISTEN_NEEDS_TOKEN: &str = "listening beyond this machine needs api.token (anyone who can answer can cancel an alarm); set a token or listen on 127.0.0.1";
+
 impl Config {
+    /// `run --listen ADDR`: the same rules as `api.listen`, reported
+    /// against the command line (`file` is what names it in the message).
+    pub fn override_listen(&mut self, file: &Path, addr: &str) -> Result<(), ConfigError> {
+        let problem = match addr.parse::<SocketAddr>() {
+            Err(e) => Some(format!("must be IP:PORT, like 127.0.0.1:8080 ({e})")),
+            Ok(a) if !a.ip().is_loopback() && self.api.token.is_none() => {
+                Some(LISTEN_NEEDS_TOKEN.to_owned())
+            }
+            Ok(_) => None,
+        };
+        match problem {
+            Some(message) => Err(ConfigError {
+                file: file.to_owned(),
+                problems: vec![Problem {
+                    line: None,
+                    key: Some("--listen".into()),
+                    value: Some(addr.to_owned()),
+                    message,
+                }],
+            }),
+            None => {
+                self.api.listen = addr.to_owned();
+                Ok(())
+            }
+        }
+    }
+
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_owned(),
@@ -594,11 +624,18 @@ impl Config {
             }
         }
 
-        if let Err(e) = self.api.listen.parse::<SocketAddr>() {
-            v.problem(
+        match self.api.listen.parse::<SocketAddr>() {
+            Err(e) => v.problem(
                 "api.listen",
                 &format!("must be IP:PORT, like 127.0.0.1:8080 ({e})"),
-            );
+            ),
+            // The answer cancels an escalation: nobody on the network may
+            // send it anonymously (see ARCHITECTURE.md, threat model).
+            Ok(addr) if !addr.ip().is_loopback() && self.api.token.is_none() => v.problem(
+                "api.listen",
+                LISTEN_NEEDS_TOKEN,
+            ),
+            Ok(_) => {}
         }
 
         if self.display.speech && self.display.speech_command.is_empty() {
