@@ -14,6 +14,7 @@ use crate::controller::driver::{self, DriverHandle, Output, SystemWall};
 use crate::controller::{Action, Event, RecordKind};
 use crate::records;
 use crate::store::{Store, offload};
+use crate::supervise;
 use anyhow::Context as _;
 use sd_notify::NotifyState;
 use std::path::PathBuf;
@@ -52,6 +53,10 @@ pub enum Input {
 }
 
 pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
+    // Everything that can fail on the configuration or the machine happens
+    // first, before any thread or task exists: a refusal leaves nothing
+    // running to undo, and systemd sees it as a failed start.
+    //
     // No outbox, no monitoring: an alert that cannot be kept must not be
     // promised (see ARCHITECTURE.md, "When the outbox is broken").
     let store = Store::open_in(&opts.state_dir)?;
@@ -65,6 +70,9 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             "closed episodes left open by the previous run"
         );
     }
+    let first_episode = store
+        .call(|c| records::first_episode_id(c, wall_ms()))
+        .await?;
     let targets = Target::from_config(&opts.config.alerts, &opts.secrets.webhooks)?;
     if targets.is_empty() {
         warn!(
@@ -72,6 +80,18 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         );
     }
     let policy = Policy::from_config(&opts.config.alerts);
+    let ptz = crate::camera::ptz::Ptz::from_config(
+        &opts.config.camera,
+        opts.secrets.camera_password.as_ref().map(|s| s.expose()),
+    )?;
+    let api_addr: std::net::SocketAddr = opts.config.api.listen.parse().context("api.listen")?;
+    let listener = crate::api::bind(api_addr, opts.secrets.api_token.is_some()).await?;
+    let bound = listener.local_addr().context("api.listen")?;
+    let signals = Signals::new()?;
+
+    // From here on, only spawning.
+    let shutdown = CancellationToken::new();
+    signals.spawn(shutdown.clone());
     let outbox = Outbox::new(store.clone());
     let wake = Arc::new(Notify::new());
     let counters = Arc::new(Counters::default());
@@ -88,9 +108,6 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         .run(sender_stop.clone()),
     );
 
-    let shutdown = CancellationToken::new();
-    spawn_signal_listener(shutdown.clone())?;
-
     let driver::Spawned {
         handle,
         outputs,
@@ -98,7 +115,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     } = driver::spawn(
         opts.config.controller_config(),
         std::sync::Arc::new(SystemWall),
-        first_episode_id(),
+        first_episode,
         shutdown.clone(),
     );
 
@@ -119,21 +136,19 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
                 stop_perception.clone(),
                 metrics.clone(),
             );
-            let t = std::thread::Builder::new()
-                .name("nuni-perception".into())
-                .spawn(move || {
-                    crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop, m)
-                })
-                .context("cannot start the perception thread")?;
+            let t = supervise::spawn("nuni-perception", move || {
+                crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop, m)
+            })
+            .context("cannot start the perception thread")?;
             (Some(src), Some(t))
         }
         Some(Input::Keypoints { frames, pipeline }) => {
             info!(frames = frames.len(), "keypoints source started");
             let (h, stop) = (handle.clone(), stop_perception.clone());
-            let t = std::thread::Builder::new()
-                .name("nuni-perception".into())
-                .spawn(move || crate::perception::run::run_on_jsonl(frames, pipeline, h, stop))
-                .context("cannot start the perception thread")?;
+            let t = supervise::spawn("nuni-perception", move || {
+                crate::perception::run::run_on_jsonl(frames, pipeline, h, stop)
+            })
+            .context("cannot start the perception thread")?;
             (None, Some(t))
         }
         None => {
@@ -142,10 +157,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         }
     };
 
-    let (camera, camera_health) = match crate::camera::ptz::Ptz::from_config(
-        &opts.config.camera,
-        opts.secrets.camera_password.as_ref().map(|s| s.expose()),
-    )? {
+    let (camera, camera_health) = match ptz {
         Some(ptz) => {
             let health = Arc::new(crate::camera::executor::CameraHealth::default());
             let (tx, _task) = crate::camera::executor::spawn(
@@ -164,7 +176,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         None => (None, None),
     };
 
-    let api_addr: std::net::SocketAddr = opts.config.api.listen.parse().context("api.listen")?;
+    let fatal = Arc::new(std::sync::OnceLock::<String>::new());
     let api_ctx = crate::api::Context {
         handle: handle.clone(),
         token: opts.secrets.api_token.clone(),
@@ -173,10 +185,13 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         source: source.as_ref().map(|s| s.stats()),
         metrics: Some(metrics.clone()),
         camera: camera_health,
+        fatal: Some(fatal.clone()),
     };
-    let (bound, api_task) = crate::api::serve(api_addr, api_ctx, shutdown.clone()).await?;
+    let api_task = crate::api::serve_on(listener, api_ctx, shutdown.clone());
     info!(address = %bound, "local API listening");
 
+    let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
+    let records_task = tokio::spawn(write_records(store.clone(), records_rx));
     let edges = Edges {
         speech: opts
             .config
@@ -191,6 +206,8 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         device: opts.config.daemon.device_name.clone(),
         room: opts.config.daemon.room.clone(),
         camera,
+        records: records_tx,
+        records_stalled: std::sync::atomic::AtomicBool::new(false),
     };
     let dispatcher = tokio::spawn(dispatch(outputs, edges));
     let script = (!opts.script.is_empty())
@@ -206,7 +223,16 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     let watchdog = watchdog_interval()
         .map(|every| tokio::spawn(feed_watchdog(handle.clone(), every, shutdown.clone())));
 
-    shutdown.cancelled().await;
+    // Until a signal, or until a thread the daemon cannot watch without
+    // dies: then it stops (alerts already decided are committed by the
+    // drain below) and exits non-zero, so systemd starts it afresh.
+    let died = watch_threads(source.as_ref(), perception.as_ref(), &shutdown).await;
+    if let Some(why) = &died {
+        error!(problem = %why, "nuni cannot watch without it; stopping so that systemd restarts nuni");
+        let _ = fatal.set(why.clone());
+        notify(&[NotifyState::Status(why)]);
+        shutdown.cancel();
+    }
     info!("shutting down");
     notify(&[NotifyState::Stopping, NotifyState::Status("shutting down")]);
     if let Some(w) = watchdog {
@@ -233,37 +259,98 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     // the dispatcher finishes the rest.
     let controller = task.await.context("controller task failed")?;
     dispatcher.await.context("dispatcher task failed")?;
+    // The dispatcher has dropped the records queue; the writer finishes what
+    // is queued unless the disk is stalled.
+    if tokio::time::timeout(Duration::from_secs(5), records_task)
+        .await
+        .is_err()
+    {
+        warn!("episode records still queued at exit were not written (the disk is stalled)");
+    }
     sender_stop.cancel();
     let _ = sender_task.await;
     // Event streams end when the controller does; do not wait forever on
     // a client that never reads.
     let _ = tokio::time::timeout(Duration::from_secs(3), api_task).await;
     info!(final_state = %controller.state(), "shutdown complete");
-    Ok(())
+    match died {
+        Some(why) => Err(anyhow::anyhow!("{why}")),
+        None => Ok(()),
+    }
 }
 
-/// Episode ids must not repeat across restarts; milliseconds since the epoch
-/// at start-up are larger than any id a previous run could have reached
-/// unless it ran thousands of episodes per millisecond.
-fn first_episode_id() -> u64 {
+/// Waits for a signal, or for the source or perception thread to die.
+/// Returns what died, or `None` for an orderly stop. A file source that has
+/// been read to its end, and a perception thread that ends after it (or
+/// after its keypoints), are orderly; a panic is not, and neither is
+/// perception ending while the camera still delivers.
+async fn watch_threads(
+    source: Option<&crate::source::Source>,
+    perception: Option<&supervise::Watched<()>>,
+    shutdown: &CancellationToken,
+) -> Option<String> {
+    use supervise::Exit;
+    let mut source_end = source.map(|s| Box::pin(s.ended()));
+    let mut perception_end = perception.map(|p| Box::pin(p.ended()));
+    loop {
+        tokio::select! {
+            () = shutdown.cancelled() => return None,
+            exit = async { source_end.as_mut().expect("guarded").await }, if source_end.is_some() => {
+                source_end = None;
+                match exit {
+                    Exit::Panicked(m) => return Some(format!("the source thread died (panicked: {m})")),
+                    Exit::Returned => info!("the camera source has ended"),
+                }
+            }
+            exit = async { perception_end.as_mut().expect("guarded").await }, if perception_end.is_some() => {
+                perception_end = None;
+                match exit {
+                    Exit::Panicked(m) => return Some(format!("the perception thread died (panicked: {m})")),
+                    // The source closes the slot as it ends; perception
+                    // leaving an open slot left frames nobody looks at.
+                    Exit::Returned if source.is_some_and(|s| !s.frames().is_closed()) => {
+                        return Some("the perception thread stopped while the camera runs".into());
+                    }
+                    Exit::Returned => info!("perception has ended"),
+                }
+            }
+        }
+    }
+}
+
+/// Milliseconds since the epoch now (0 before 1970).
+fn wall_ms() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_millis() as u64)
-        .unwrap_or(1)
+        .unwrap_or(0)
 }
 
-fn spawn_signal_listener(shutdown: CancellationToken) -> anyhow::Result<()> {
-    use tokio::signal::unix::{SignalKind, signal};
-    let mut term = signal(SignalKind::terminate()).context("cannot listen for SIGTERM")?;
-    let mut int = signal(SignalKind::interrupt()).context("cannot listen for SIGINT")?;
-    tokio::spawn(async move {
-        tokio::select! {
-            _ = term.recv() => info!("SIGTERM received"),
-            _ = int.recv() => info!("SIGINT received"),
-        }
-        shutdown.cancel();
-    });
-    Ok(())
+/// SIGTERM and SIGINT, registered before anything is spawned (that can
+/// fail), listened for after.
+struct Signals {
+    term: tokio::signal::unix::Signal,
+    int: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    fn new() -> anyhow::Result<Signals> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Signals {
+            term: signal(SignalKind::terminate()).context("cannot listen for SIGTERM")?,
+            int: signal(SignalKind::interrupt()).context("cannot listen for SIGINT")?,
+        })
+    }
+
+    fn spawn(mut self, shutdown: CancellationToken) {
+        tokio::spawn(async move {
+            tokio::select! {
+                _ = self.term.recv() => info!("SIGTERM received"),
+                _ = self.int.recv() => info!("SIGINT received"),
+            }
+            shutdown.cancel();
+        });
+    }
 }
 
 fn notify(states: &[NotifyState<'_>]) {
@@ -327,6 +414,10 @@ struct Edges {
     room: String,
     /// The behaviour executor's slot; `None` for a fixed camera.
     camera: Option<crate::camera::executor::BehaviourTx>,
+    /// The records writer's queue.
+    records: mpsc::Sender<crate::controller::Record>,
+    /// Set while records are being dropped, so a stall warns once.
+    records_stalled: std::sync::atomic::AtomicBool,
 }
 
 impl Edges {
@@ -364,19 +455,30 @@ impl Edges {
         let committed = offload(move || ob.commit(&a, &body, &names, chrono::Utc::now())).await;
         let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
         match committed {
-            Ok(_) => {
+            Ok(true) => {
                 info!(alert_id = %alert.alert_id, decision_to_commit_ms = elapsed_ms, "alert committed to the outbox");
                 self.wake.notify_one();
+            }
+            Ok(false) => {
+                // An id already in the outbox: ids are allocated past every
+                // stored one, so this is a bug, and this alert is not the
+                // stored one. Do not let the stored row stand in for it.
+                error!(alert_id = %alert.alert_id, "an alert with this id is already in the outbox; delivering this one from memory without persistence");
+                self.deliver_unpersisted(alert, &payload);
             }
             Err(e) => {
                 // The disk failed under us. Do not drop the alert: send it
                 // from memory, retrying, while the log shouts.
                 error!(alert_id = %alert.alert_id, error = %e, "cannot commit the alert; delivering it from memory without persistence");
-                for t in self.targets.clone() {
-                    let (id, body, policy) = (alert.alert_id.clone(), payload.clone(), self.policy);
-                    tokio::spawn(sender::deliver_unpersisted(t, id, body, policy));
-                }
+                self.deliver_unpersisted(alert, &payload);
             }
+        }
+    }
+
+    fn deliver_unpersisted(&self, alert: &crate::controller::Alert, payload: &str) {
+        for t in self.targets.clone() {
+            let (id, body, policy) = (alert.alert_id.clone(), payload.to_owned(), self.policy);
+            tokio::spawn(sender::deliver_unpersisted(t, id, body, policy));
         }
     }
 
@@ -405,14 +507,39 @@ impl Edges {
         }
     }
 
-    async fn record(&self, record: &crate::controller::Record) {
-        let r = record.clone();
-        if let Err(e) = self
-            .outbox
-            .store()
-            .call(move |c| records::apply(c, &r))
-            .await
-        {
+    /// Hands the record to the records writer without waiting: the nightly
+    /// log must never delay a question. A full queue (the disk stalled)
+    /// drops the record, counted, with one warning per stall.
+    fn record(&self, record: &crate::controller::Record) {
+        use std::sync::atomic::Ordering::Relaxed;
+        match self.records.try_send(record.clone()) {
+            Ok(()) => {
+                self.records_stalled
+                    .store(false, std::sync::atomic::Ordering::Relaxed);
+            }
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                self.metrics.records_dropped.fetch_add(1, Relaxed);
+                if !self.records_stalled.swap(true, Relaxed) {
+                    warn!("the disk is not keeping up with episode records; dropping records until it does (alerts are unaffected)");
+                }
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => {
+                self.metrics.records_dropped.fetch_add(1, Relaxed);
+                error!("the records writer has stopped; episode record lost");
+            }
+        }
+    }
+}
+
+/// How many episode records may wait for the disk. An episode makes a
+/// handful, so this is minutes of stall at the worst rate.
+const RECORD_QUEUE: usize = 512;
+
+/// The records writer: owns the episode log's writes, in order, off the
+/// dispatch path. Ends when the dispatcher drops its sender.
+async fn write_records(store: Store, mut rx: mpsc::Receiver<crate::controller::Record>) {
+    while let Some(r) = rx.recv().await {
+        if let Err(e) = store.call(move |c| records::apply(c, &r)).await {
             // Records are the nightly log, not the safety path: log and go on.
             error!(error = %e, "cannot store an episode record");
         }
@@ -452,7 +579,7 @@ async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
             }
             Action::PublishAlert { alert } => edges.alert(&out, alert).await,
             Action::Record { record } => {
-                edges.record(record).await;
+                edges.record(record);
                 log_record(record);
             }
         }
@@ -468,5 +595,106 @@ fn log_record(record: &crate::controller::Record) {
             source, latency_ms, ..
         } => info!(?source, latency_ms, "answer accepted"),
         kind => debug!(?kind, episode = record.episode.map(|e| e.0), "record"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{EpisodeId, Record, State};
+    use crate::cue::{CuePath, DistressCue};
+
+    fn output(action: Action) -> Output {
+        Output {
+            mono: Duration::ZERO,
+            instant: Instant::now(),
+            wall: chrono::Utc::now(),
+            action,
+        }
+    }
+
+    /// The disk stalls (another writer holds the database) while an episode
+    /// starts: the question is still spoken at once, and the records are
+    /// written when the disk comes back.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_stalled_disk_never_delays_the_question() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_in(dir.path()).unwrap();
+        let (held_tx, held_rx) = std::sync::mpsc::channel::<()>();
+        let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+        let stall = store.clone();
+        let holder = std::thread::spawn(move || {
+            stall.with(|_| {
+                held_tx.send(()).unwrap();
+                let _ = release_rx.recv_timeout(Duration::from_secs(60));
+                Ok(())
+            })
+        });
+        held_rx.recv().unwrap();
+
+        let spoken = dir.path().join("spoken.txt");
+        let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
+        let writer = tokio::spawn(write_records(store.clone(), records_rx));
+        let edges = Edges {
+            speech: Some(vec![
+                "sh".into(),
+                "-c".into(),
+                format!("printf '%s' \"$0\" > {}", spoken.display()),
+            ]),
+            metrics: Arc::new(crate::metrics::Metrics::default()),
+            outbox: Outbox::new(store.clone()),
+            wake: Arc::new(Notify::new()),
+            targets: Vec::new(),
+            policy: Policy::from_config(&crate::config::Alerts::default()),
+            device: "test".into(),
+            room: "test".into(),
+            camera: None,
+            records: records_tx,
+            records_stalled: std::sync::atomic::AtomicBool::new(false),
+        };
+        let (tx, rx) = mpsc::unbounded_channel();
+        let record = |kind| Record {
+            episode: Some(EpisodeId(7)),
+            at: chrono::Utc::now(),
+            kind,
+        };
+        tx.send(output(Action::Record {
+            record: record(RecordKind::EpisodeStarted {
+                cue: DistressCue::Headache,
+                path: CuePath::Injected,
+            }),
+        }))
+        .unwrap();
+        tx.send(output(Action::Record {
+            record: record(RecordKind::StateEntered { state: State::Ask1 }),
+        }))
+        .unwrap();
+        tx.send(output(Action::Speak {
+            text: "Are you okay?".into(),
+        }))
+        .unwrap();
+        let dispatcher = tokio::spawn(dispatch(rx, edges));
+
+        // Spoken while the database is still held.
+        let mut said = None;
+        for _ in 0..500 {
+            said = std::fs::read_to_string(&spoken).ok().filter(|s| !s.is_empty());
+            if said.is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert_eq!(said.as_deref(), Some("Are you okay?"), "the question waited for the disk");
+        assert!(!holder.is_finished(), "the stall must still be on");
+
+        release_tx.send(()).unwrap();
+        holder.join().unwrap().unwrap();
+        drop(tx);
+        dispatcher.await.unwrap();
+        writer.await.unwrap();
+        let n: i64 = store
+            .with(|c| c.query_row("SELECT COUNT(*) FROM episode_events", [], |r| r.get(0)))
+            .unwrap();
+        assert_eq!(n, 2, "the records are written once the disk is back");
     }
 }

@@ -56,6 +56,9 @@ pub struct Metrics {
     pub alerts: AtomicU64,
     pub duplicates_suppressed: AtomicU64,
     pub frames_dropped: AtomicU64,
+    /// Episode records not written because the disk stalled (the queue to
+    /// the records writer was full).
+    pub records_dropped: AtomicU64,
     pub camera_commands: AtomicU64,
     pub camera_failures: AtomicU64,
     pub pose_inference: Histogram,
@@ -116,6 +119,11 @@ impl Metrics {
                 "nuni_frames_dropped_total",
                 "Camera frames replaced before perception took them.",
                 &self.frames_dropped,
+            ),
+            (
+                "nuni_records_dropped_total",
+                "Episode records dropped because the disk could not keep up.",
+                &self.records_dropped,
             ),
             (
                 "nuni_camera_commands_total",

@@ -81,6 +81,21 @@ pub fn close_dangling(c: &mut rusqlite::Connection, now: DateTime<Utc>) -> rusql
     )
 }
 
+/// The first episode id for a new run: past every id this database has
+/// seen (episodes and alerts), so ids never repeat whatever the wall clock
+/// does, and at least `floor` (the start-up time in milliseconds), so ids
+/// stay unique across a database that was moved aside, as long as the clock
+/// is right. An alert's id is derived from its episode's.
+pub fn first_episode_id(c: &mut rusqlite::Connection, floor: u64) -> rusqlite::Result<u64> {
+    let seen: i64 = c.query_row(
+        "SELECT MAX(COALESCE((SELECT MAX(id) FROM episodes), 0),
+                    COALESCE((SELECT MAX(episode_id) FROM alerts), 0))",
+        [],
+        |r| r.get(0),
+    )?;
+    Ok((seen.max(0) as u64).saturating_add(1).max(floor).max(1))
+}
+
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Night {
     /// The evening's date: a night runs from noon to noon, local time.

@@ -62,6 +62,11 @@ const MIGRATIONS: &[&str] = &[
     );
     CREATE INDEX episode_events_episode ON episode_events (episode_id, seq);
     "#,
+    // 2: an alert's age as measured on monotonic time (summed over runs),
+    // so a wall-clock step can neither expire nor immortalise it.
+    r#"
+    ALTER TABLE deliveries ADD COLUMN age_ms INTEGER NOT NULL DEFAULT 0;
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

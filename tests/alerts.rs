@@ -135,6 +135,8 @@ struct Rig {
     wake: Arc<Notify>,
     counters: Arc<Counters>,
     stop: CancellationToken,
+    targets: Vec<Target>,
+    policy: Policy,
     _dir: tempfile::TempDir,
 }
 
@@ -144,9 +146,6 @@ impl Rig {
         let store = Store::open_in(dir.path()).unwrap();
         let outbox = Outbox::new(store);
         let clock = ManualClock::new(t0());
-        let wake = Arc::new(Notify::new());
-        let counters = Arc::new(Counters::default());
-        let stop = CancellationToken::new();
         let targets = targets
             .iter()
             .map(|(name, url)| Target {
@@ -157,25 +156,44 @@ impl Rig {
                 token: None,
             })
             .collect();
-        tokio::spawn(
-            Sender {
-                outbox: outbox.clone(),
-                targets,
-                policy,
-                clock: Arc::new(clock.clone()),
-                wake: wake.clone(),
-                counters: counters.clone(),
-            }
-            .run(stop.clone()),
-        );
-        Rig {
+        let mut rig = Rig {
             outbox,
             clock,
-            wake,
-            counters,
-            stop,
+            wake: Arc::new(Notify::new()),
+            counters: Arc::new(Counters::default()),
+            stop: CancellationToken::new(),
+            targets,
+            policy,
             _dir: dir,
-        }
+        };
+        rig.start();
+        rig
+    }
+
+    fn start(&mut self) {
+        tokio::spawn(
+            Sender {
+                outbox: self.outbox.clone(),
+                targets: self.targets.clone(),
+                policy: self.policy,
+                clock: Arc::new(self.clock.clone()),
+                wake: self.wake.clone(),
+                counters: self.counters.clone(),
+            }
+            .run(self.stop.clone()),
+        );
+    }
+
+    /// The process dies and a new one starts on the same database with a
+    /// fresh clock whose wall time reads `wall`: nothing survives but the
+    /// outbox.
+    async fn restart(&mut self, wall: DateTime<Utc>) {
+        self.stop.cancel();
+        tokio::task::yield_now().await;
+        self.stop = CancellationToken::new();
+        self.clock = ManualClock::new(wall);
+        self.wake = Arc::new(Notify::new());
+        self.start();
     }
 
     /// What the daemon's dispatcher does with a published alert.
@@ -490,6 +508,7 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         created: t0(),
         decided: t0(),
         body: alert::body(&a, "nuni-test", "bedroom"),
+        age: Duration::ZERO,
     };
     let v = nuni::alert::sender::send(&Sender::client(&policy()), &target, &due, t0()).await;
     assert_eq!(v, nuni::alert::sender::Verdict::Delivered(200));
@@ -503,4 +522,149 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         "{}",
         hit.body
     );
+}
+
+#[tokio::test]
+async fn a_restart_attempts_a_pending_alert_at_once_whatever_was_planned() {
+    // The receiver asks for an hour; the process dies; the new one must not
+    // wait out a plan that died with the old one.
+    let rx = Receiver::start(|n| {
+        if n == 0 {
+            Reply::RetryAfter(503, 3600)
+        } else {
+            Reply::Status(200)
+        }
+    })
+    .await;
+    let mut rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(20), &["family"]);
+    let d = rig.until("a 503", "family", |d| d.attempts == 1).await;
+    assert_eq!(d.next_attempt, t0() + chrono::Duration::hours(1));
+    rig.restart(t0() + chrono::Duration::seconds(5)).await;
+    // No time passes on the new clock: the attempt is made at once.
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.attempts, 2);
+    assert_eq!(d.last_attempt, Some(t0() + chrono::Duration::seconds(5)));
+    assert_eq!(rx.hits().len(), 2);
+}
+
+#[tokio::test]
+async fn a_wall_clock_step_forward_of_days_does_not_expire_an_alert() {
+    let rx = Receiver::start(|n| {
+        if n == 0 {
+            Reply::Status(503)
+        } else {
+            Reply::Status(200)
+        }
+    })
+    .await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(21), &["family"]);
+    rig.until("a 503", "family", |d| d.attempts == 1).await;
+    // NTP corrects a clock that was three days slow; max_age is one day.
+    rig.clock.step_wall(t0() + chrono::Duration::days(3));
+    rig.wake.notify_one();
+    tokio::task::yield_now().await;
+    assert_eq!(rig.delivery("family").attempts, 1, "no retry before its backoff");
+    rig.clock.advance(Duration::from_secs(1));
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.attempts, 2);
+    assert_eq!(rig.counters.expired.load(Ordering::Relaxed), 0);
+}
+
+#[tokio::test]
+async fn a_wall_clock_step_back_neither_parks_an_alert_nor_spins() {
+    let rx = Receiver::start(|n| {
+        if n < 2 {
+            Reply::Status(503)
+        } else {
+            Reply::Status(200)
+        }
+    })
+    .await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    rig.publish(&alert(22), &["family"]);
+    rig.until("a 503", "family", |d| d.attempts == 1).await;
+    // The clock goes back a day (a boot in the past corrected the wrong way).
+    rig.clock.step_wall(t0() - chrono::Duration::days(1));
+    for _ in 0..20 {
+        rig.wake.notify_one();
+        tokio::task::yield_now().await;
+    }
+    assert_eq!(rx.hits().len(), 1, "no attempt before the backoff has passed");
+    rig.clock.advance(Duration::from_secs(1));
+    rig.until("a second 503", "family", |d| d.attempts == 2).await;
+    rig.clock.advance(Duration::from_secs(2));
+    let d = rig
+        .until("delivery", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.attempts, 3, "one attempt per backoff, no tight loop");
+    assert_eq!(rx.hits().len(), 3);
+}
+
+#[tokio::test]
+async fn an_age_survives_a_restart_and_still_expires_on_monotonic_time() {
+    let rx = Receiver::start(|_| Reply::Status(503)).await;
+    let mut p = policy();
+    p.max_age = Duration::from_secs(10);
+    let mut rig = Rig::new(&[("family", rx.url())], p);
+    rig.publish(&alert(23), &["family"]);
+    rig.until("a 503", "family", |d| d.attempts == 1).await;
+    rig.clock.advance(Duration::from_secs(1));
+    rig.until("a second 503", "family", |d| d.attempts == 2).await;
+    rig.clock.advance(Duration::from_secs(7));
+    rig.until("a third 503", "family", |d| d.attempts == 3).await;
+    // 8 s of age stored; the new process's wall clock is years behind.
+    rig.restart(t0() - chrono::Duration::days(2000)).await;
+    rig.until("a fourth 503", "family", |d| d.attempts == 4).await;
+    assert_eq!(rig.delivery("family").state, DeliveryState::Pending);
+    // Due again after 4..8 s: 16 s of age in all, over the limit only if
+    // the first run's 8 s were kept.
+    rig.clock.advance(Duration::from_secs(8));
+    let d = rig
+        .until("expiry", "family", |d| d.state == DeliveryState::Expired)
+        .await;
+    assert_eq!(d.attempts, 4);
+}
+
+#[tokio::test]
+async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
+    let rx = Receiver::start(|_| Reply::Status(200)).await;
+    let mut rig = Rig::new(&[("family", rx.url())], policy());
+    // Both runs boot with the clock at the same (wrong) millisecond.
+    let boot_ms = 1_000;
+    let mut ids = Vec::new();
+    for run in 0..2 {
+        if run == 1 {
+            rig.restart(t0()).await;
+        }
+        let first = rig
+            .outbox
+            .store()
+            .with(|c| nuni::records::first_episode_id(c, boot_ms))
+            .unwrap();
+        let mut a = alert(first);
+        a.alert_id = format!("nuni-ep{first}");
+        rig.publish(&a, &["family"]);
+        ids.push(a.alert_id);
+    }
+    assert_ne!(ids[0], ids[1]);
+    for _ in 0..1_000 {
+        if rx.hits().len() == 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let got: Vec<String> = rx.hits().iter().map(|h| verify(h).0).collect();
+    assert_eq!(got, ids);
 }

@@ -39,6 +39,7 @@ async fn rig(token: Option<&str>) -> Rig {
         source: None,
         metrics: None,
         camera: None,
+        fatal: None,
     };
     let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
@@ -247,6 +248,7 @@ async fn an_open_address_without_a_token_is_refused() {
         source: None,
         metrics: None,
         camera: None,
+        fatal: None,
     };
     let err = api::serve("0.0.0.0:0".parse().unwrap(), ctx, stop.clone())
         .await
@@ -257,5 +259,116 @@ async fn an_open_address_without_a_token_is_refused() {
         err.to_string()
             .contains("set a token or listen on 127.0.0.1")
     );
+    stop.cancel();
+}
+
+/// A controller whose task never runs: spawned on a runtime whose only
+/// thread is then blocked, as a wedged controller would be.
+fn wedged_handle() -> driver::DriverHandle {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let d = driver::spawn(
+                ControllerConfig::default(),
+                Arc::new(SystemWall),
+                1,
+                CancellationToken::new(),
+            );
+            tx.send(d.handle).unwrap();
+            // Never yields again: the driver task never gets to run.
+            loop {
+                std::thread::park();
+            }
+        })
+    });
+    rx.recv().unwrap()
+}
+
+fn bare_context(handle: driver::DriverHandle) -> Context {
+    Context {
+        handle,
+        token: None,
+        outbox: None,
+        sender: None,
+        source: None,
+        metrics: None,
+        camera: None,
+        fatal: None,
+    }
+}
+
+#[tokio::test]
+async fn a_wedged_controller_gets_503s_with_a_reason_not_a_hang() {
+    let stop = CancellationToken::new();
+    let (addr, _task) = api::serve(
+        "127.0.0.1:0".parse().unwrap(),
+        bare_context(wedged_handle()),
+        stop.clone(),
+    )
+    .await
+    .unwrap();
+    // Far longer than the API's own wait: a hang shows as a client timeout.
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(10))
+        .build()
+        .unwrap();
+    let h = http
+        .get(format!("http://{addr}/healthz"))
+        .send()
+        .await
+        .expect("healthz must answer");
+    assert_eq!(h.status(), 503);
+    let v: serde_json::Value = serde_json::from_str(&h.text().await.unwrap()).unwrap();
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["controller"], false);
+    assert_eq!(v["problems"][0], "the controller is not answering");
+    for _ in 0..3 {
+        let r = http
+            .post(format!("http://{addr}/api/v1/response"))
+            .header("content-type", "application/json")
+            .body("{}")
+            .send()
+            .await
+            .expect("the answer endpoint must answer");
+        assert_eq!(r.status(), 503);
+        let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+        assert_eq!(v["error"], "the controller is not answering");
+    }
+    stop.cancel();
+}
+
+#[tokio::test]
+async fn a_dead_thread_fails_healthz_with_what_died() {
+    let stop = CancellationToken::new();
+    let d = driver::spawn(
+        ControllerConfig::default(),
+        Arc::new(SystemWall),
+        1,
+        stop.clone(),
+    );
+    let fatal = Arc::new(std::sync::OnceLock::new());
+    let mut ctx = bare_context(d.handle);
+    ctx.fatal = Some(fatal.clone());
+    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+    let get = || async {
+        let r = reqwest::get(format!("http://{addr}/healthz")).await.unwrap();
+        let status = r.status().as_u16();
+        let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+        (status, v)
+    };
+    assert_eq!(get().await.0, 200);
+    fatal
+        .set("the perception thread died (panicked: x)".to_owned())
+        .unwrap();
+    let (status, v) = get().await;
+    assert_eq!(status, 503);
+    assert_eq!(v["controller"], true);
+    assert_eq!(v["problems"][0], "the perception thread died (panicked: x)");
     stop.cancel();
 }

@@ -171,6 +171,7 @@ async fn open_page(wait: Duration) -> Page {
         source: None,
         metrics: None,
         camera: None,
+        fatal: None,
     };
     let (addr, _t) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await

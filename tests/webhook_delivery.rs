@@ -39,6 +39,7 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
         created: now,
         decided: now,
         body: r#"{"type":"nuni.alert.unresolved_distress","data":{"cue":"headache"}}"#.into(),
+        age: Duration::ZERO,
     };
     let v = sender::send(&client, &target(&rx.url(), SECRET), &due, now).await;
     assert_eq!(v, Verdict::Delivered(204));
@@ -72,7 +73,8 @@ fn delivery(state_dir: &std::path::Path) -> Option<nuni::alert::Delivery> {
 
 /// The daemon decides to alert while the receiver is down, is killed with
 /// SIGKILL, and is started again: the receiver gets that alert exactly once,
-/// with the webhook-id the first process stored.
+/// with the webhook-id the first process stored, at once on restart although
+/// the first process had planned the retry five minutes or more ahead.
 #[test]
 fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
     let dir = tempfile::tempdir().unwrap();
@@ -83,7 +85,7 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
         &cfg,
         format!(
             "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\nroom = \"bedroom 2\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
-             [alerts]\nretry_initial_s = 0.2\nretry_max_s = 0.4\n\n\
+             [alerts]\ntimeout_s = 5\nretry_initial_s = 600\nretry_max_s = 600\n\n\
              [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{port}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
             state.display()
         ),
@@ -124,6 +126,7 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
     first.wait().unwrap();
 
     let rx = PyReceiver::start(port, SECRET);
+    let restarted = std::time::Instant::now();
     let mut second = nuni()
         .args(["run", "--config", cfg.to_str().unwrap()])
         .env("NUNI_TEST_WHSEC", SECRET)
@@ -132,8 +135,14 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
         .unwrap();
     let got = rx
         .lines
-        .recv_timeout(Duration::from_secs(30))
+        .recv_timeout(Duration::from_secs(60))
         .expect("the alert never arrived");
+    // The retry the first process planned was 300 s or more away; a restart
+    // attempts every pending delivery at once. The bound is generous for a
+    // loaded machine and still far below that retry.
+    let took = restarted.elapsed();
+    eprintln!("restart to delivery: {took:?}");
+    assert!(took < Duration::from_secs(60), "{took:?}");
     eventually("delivered state", || {
         delivery(&state).filter(|d| d.state == DeliveryState::Delivered)
     });

@@ -13,7 +13,7 @@ pub mod sign;
 use crate::controller::{Alert, PromptShown};
 use crate::store::{Store, StoreError};
 use chrono::{DateTime, Utc};
-use rusqlite::{OptionalExtension as _, params};
+use rusqlite::params;
 use serde::Serialize;
 
 /// The JSON body caregivers' receivers get. Built once, stored, and sent
@@ -118,7 +118,7 @@ pub struct AlertStatus {
     pub deliveries: Vec<Delivery>,
 }
 
-/// A delivery that is due, with what is needed to attempt it.
+/// A pending delivery, with what is needed to attempt it.
 #[derive(Debug, Clone)]
 pub struct Due {
     pub alert_id: String,
@@ -128,6 +128,9 @@ pub struct Due {
     /// When the controller decided to alert.
     pub decided: DateTime<Utc>,
     pub body: String,
+    /// Monotonic time this delivery had been pending, summed over the runs
+    /// before this one, as of its last stored attempt.
+    pub age: std::time::Duration,
 }
 
 /// What one attempt came to, as stored.
@@ -135,9 +138,13 @@ pub struct Due {
 pub struct AttemptRecord {
     pub at: DateTime<Utc>,
     pub state: DeliveryState,
+    /// When the next attempt is planned, in wall time: for display only
+    /// (scheduling is on monotonic time, and a restart makes it due at once).
     pub next: DateTime<Utc>,
     pub status: Option<u16>,
     pub error: Option<String>,
+    /// The delivery's monotonic age at this attempt.
+    pub age: std::time::Duration,
 }
 
 fn ms(t: DateTime<Utc>) -> i64 {
@@ -201,24 +208,17 @@ impl Outbox {
         })
     }
 
-    /// Pending deliveries due at `now`. A `next_ms` further ahead than
-    /// `horizon` can only come from a wall clock that was stepped back
-    /// after it was written; such deliveries are due now rather than in
-    /// years.
-    pub fn due(
-        &self,
-        now: DateTime<Utc>,
-        horizon: chrono::Duration,
-    ) -> Result<Vec<Due>, StoreError> {
-        let (now_ms, far) = (ms(now), ms(now + horizon));
+    /// Every pending delivery. The sender schedules them itself, on
+    /// monotonic time; the table holds what is owed, not when.
+    pub fn pending(&self) -> Result<Vec<Due>, StoreError> {
         self.store.with(move |c| {
             let mut st = c.prepare(
-                "SELECT d.alert_id, d.target, d.attempts, a.created_ms, a.body, a.decided_ms
+                "SELECT d.alert_id, d.target, d.attempts, a.created_ms, a.body, a.decided_ms, d.age_ms
                  FROM deliveries d JOIN alerts a ON a.id = d.alert_id
-                 WHERE d.state = 'pending' AND (d.next_ms <= ?1 OR d.next_ms > ?2)
-                 ORDER BY d.next_ms, d.alert_id, d.target",
+                 WHERE d.state = 'pending'
+                 ORDER BY a.created_ms, d.alert_id, d.target",
             )?;
-            let rows = st.query_map(params![now_ms, far], |r| {
+            let rows = st.query_map([], |r| {
                 Ok(Due {
                     alert_id: r.get(0)?,
                     target: r.get(1)?,
@@ -226,24 +226,11 @@ impl Outbox {
                     created: from_ms(r.get(3)?),
                     body: r.get(4)?,
                     decided: from_ms(r.get(5)?),
+                    age: std::time::Duration::from_millis(r.get::<_, i64>(6)?.max(0) as u64),
                 })
             })?;
             rows.collect()
         })
-    }
-
-    /// When the earliest pending delivery is due.
-    pub fn next_due(&self) -> Result<Option<DateTime<Utc>>, StoreError> {
-        let next: Option<i64> = self.store.with(|c| {
-            c.query_row(
-                "SELECT MIN(next_ms) FROM deliveries WHERE state = 'pending'",
-                [],
-                |r| r.get(0),
-            )
-            .optional()
-            .map(Option::flatten)
-        })?;
-        Ok(next.map(from_ms))
     }
 
     /// Stores one attempt's result.
@@ -258,7 +245,7 @@ impl Outbox {
         self.store.with(move |c| {
             c.execute(
                 "UPDATE deliveries SET attempts = attempts + 1, state = ?3, next_ms = ?4, last_ms = ?5,
-                        last_status = ?6, last_error = ?7, done_ms = ?8
+                        last_status = ?6, last_error = ?7, done_ms = ?8, age_ms = MAX(age_ms, ?9)
                  WHERE alert_id = ?1 AND target = ?2",
                 params![
                     a,
@@ -268,41 +255,24 @@ impl Outbox {
                     ms(rec.at),
                     rec.status,
                     rec.error,
-                    done
+                    done,
+                    i64::try_from(rec.age.as_millis()).unwrap_or(i64::MAX)
                 ],
             )?;
             Ok(())
         })
     }
 
-    /// Makes every pending delivery due now. Called once when the sender
-    /// starts: no attempt can be in flight in a process that just started,
-    /// so a lease left by a killed process must not delay the retry.
+    /// Shows every pending delivery as due now. Called once when the
+    /// sender starts, which attempts them all at once: whatever the last
+    /// process planned (a long backoff, a `Retry-After`) died with it, and a
+    /// restart is the moment to try again.
     pub fn resume_all(&self, now: DateTime<Utc>) -> Result<usize, StoreError> {
         self.store.with(move |c| {
             c.execute(
-                "UPDATE deliveries SET next_ms = MIN(next_ms, ?1) WHERE state = 'pending'",
+                "UPDATE deliveries SET next_ms = ?1 WHERE state = 'pending'",
                 [ms(now)],
             )
-        })
-    }
-
-    /// Pushes a delivery's due time past an attempt in flight, so it is not
-    /// picked again meanwhile; if the process dies mid-attempt, the lease
-    /// simply runs out and the attempt is repeated (same `webhook-id`).
-    pub fn lease(
-        &self,
-        alert_id: &str,
-        target: &str,
-        until: DateTime<Utc>,
-    ) -> Result<(), StoreError> {
-        let (a, t) = (alert_id.to_owned(), target.to_owned());
-        self.store.with(move |c| {
-            c.execute(
-                "UPDATE deliveries SET next_ms = ?3 WHERE alert_id = ?1 AND target = ?2 AND state = 'pending'",
-                params![a, t, ms(until)],
-            )?;
-            Ok(())
         })
     }
 

@@ -153,6 +153,33 @@ pub struct Counters {
     pub expired: AtomicU64,
 }
 
+type Key = (String, String);
+
+/// The sender's schedule for one pending delivery.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    /// Monotonic time of the next attempt.
+    due: Duration,
+    /// The age stored by earlier runs, and when this run first saw it.
+    age_before: Duration,
+    seen: Duration,
+    in_flight: bool,
+}
+
+impl Plan {
+    fn age(&self, mono: Duration) -> Duration {
+        self.age_before
+            .saturating_add(mono.saturating_sub(self.seen))
+    }
+}
+
+/// An attempt's end: the monotonic time of the next attempt, or `None`
+/// when the delivery is closed.
+struct Done {
+    key: Key,
+    next: Option<Duration>,
+}
+
 pub struct Sender {
     pub outbox: Outbox,
     pub targets: Vec<Target>,
@@ -176,8 +203,14 @@ impl Sender {
             .expect("a client with these settings always builds")
     }
 
-    /// Runs until `shutdown`. Attempts in flight are abandoned then; their
-    /// lease runs out and the next start repeats them.
+    /// Runs until `shutdown`. Attempts in flight are abandoned then; the
+    /// next start repeats them (same `webhook-id`).
+    ///
+    /// Scheduling is in memory, on the monotonic clock: the outbox says what
+    /// is owed, this loop says when. A delivery it has not seen yet (a new
+    /// alert, or every pending one after a restart) is due at once; after a
+    /// failed attempt it is due when the backoff has passed, however the
+    /// wall clock is stepped meanwhile.
     pub async fn run(self, shutdown: CancellationToken) {
         let client = Self::client(&self.policy);
         let targets: Arc<HashMap<String, Target>> = Arc::new(
@@ -186,78 +219,100 @@ impl Sender {
                 .map(|t| (t.name.clone(), t.clone()))
                 .collect(),
         );
-        let (done_tx, mut done_rx) = mpsc::unbounded_channel::<()>();
+        let ob = self.outbox.clone();
+        let now = self.clock.now();
+        match offload(move || ob.resume_all(now)).await {
+            Ok(n) if n > 0 => info!(deliveries = n, "resuming pending alert deliveries now"),
+            Ok(_) => {}
+            Err(e) => error!(error = %e, "cannot read the outbox; will retry"),
+        }
+        let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done>();
         let mut in_flight: JoinSet<()> = JoinSet::new();
-        let mut reported: HashSet<(String, String)> = HashSet::new();
-        let lease = chrono::Duration::from_std(self.policy.timeout * 2 + Duration::from_secs(5))
-            .unwrap_or_default();
-        let horizon = chrono::Duration::from_std(self.policy.max.max(MAX_RETRY_AFTER) * 2)
-            .unwrap_or_default();
+        let mut reported: HashSet<Key> = HashSet::new();
+        let mut plan: HashMap<Key, Plan> = HashMap::new();
         loop {
-            let now = self.clock.now();
+            while let Ok(done) = done_rx.try_recv() {
+                self.settle(&mut plan, done);
+            }
+            let (now, mono) = (self.clock.now(), self.clock.mono());
             let ob = self.outbox.clone();
-            let due = match offload(move || ob.due(now, horizon)).await {
-                Ok(d) => d,
+            let pending = match offload(move || ob.pending()).await {
+                Ok(d) => Some(d),
                 Err(e) => {
                     error!(error = %e, "cannot read the outbox; will retry");
-                    Vec::new()
+                    None
                 }
             };
-            for d in due {
-                let Some(target) = targets.get(&d.target).cloned() else {
-                    self.close(
-                        &d,
-                        DeliveryState::Failed,
-                        "target no longer in the configuration",
-                        now,
-                    )
-                    .await;
-                    continue;
-                };
-                let age = (now - d.created).to_std().unwrap_or_default();
-                if age > self.policy.max_age {
-                    self.counters.expired.fetch_add(1, Ordering::Relaxed);
-                    error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, "alert expired undelivered");
-                    self.close(
-                        &d,
-                        DeliveryState::Expired,
-                        "not delivered within alerts.max_age_s",
-                        now,
-                    )
-                    .await;
-                    continue;
+            if let Some(pending) = pending {
+                let owed: HashSet<Key> = pending
+                    .iter()
+                    .map(|d| (d.alert_id.clone(), d.target.clone()))
+                    .collect();
+                plan.retain(|k, _| owed.contains(k));
+                for d in pending {
+                    let key = (d.alert_id.clone(), d.target.clone());
+                    let p = plan.entry(key.clone()).or_insert(Plan {
+                        due: mono,
+                        age_before: d.age,
+                        seen: mono,
+                        in_flight: false,
+                    });
+                    if p.in_flight || p.due > mono {
+                        continue;
+                    }
+                    let Some(target) = targets.get(&d.target).cloned() else {
+                        self.close(
+                            &d,
+                            DeliveryState::Failed,
+                            "target no longer in the configuration",
+                            now,
+                        )
+                        .await;
+                        plan.remove(&key);
+                        continue;
+                    };
+                    let age = p.age(mono);
+                    if age > self.policy.max_age {
+                        self.counters.expired.fetch_add(1, Ordering::Relaxed);
+                        error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, age_s = age.as_secs(), "alert expired undelivered");
+                        self.close(
+                            &d,
+                            DeliveryState::Expired,
+                            "not delivered within alerts.max_age_s",
+                            now,
+                        )
+                        .await;
+                        plan.remove(&key);
+                        continue;
+                    }
+                    p.in_flight = true;
+                    if d.attempts == 0 {
+                        let since =
+                            (now - d.decided).num_microseconds().unwrap_or(0) as f64 / 1000.0;
+                        info!(alert_id = %d.alert_id, target = %d.target, since_decision_ms = since, "delivering alert");
+                    }
+                    let first_failure = reported.insert(key.clone());
+                    let job = Attempt {
+                        client: client.clone(),
+                        target,
+                        due: d,
+                        outbox: self.outbox.clone(),
+                        policy: self.policy,
+                        clock: self.clock.clone(),
+                        counters: self.counters.clone(),
+                        quiet: !first_failure,
+                        age,
+                    };
+                    let done = done_tx.clone();
+                    in_flight.spawn(async move {
+                        let next = job.run().await;
+                        let _ = done.send(Done { key, next });
+                    });
                 }
-                let ob = self.outbox.clone();
-                let (a, t) = (d.alert_id.clone(), d.target.clone());
-                if let Err(e) = offload(move || ob.lease(&a, &t, now + lease)).await {
-                    error!(error = %e, "cannot lease a delivery");
-                    continue;
-                }
-                if d.attempts == 0 {
-                    let since = (now - d.decided).num_microseconds().unwrap_or(0) as f64 / 1000.0;
-                    info!(alert_id = %d.alert_id, target = %d.target, since_decision_ms = since, "delivering alert");
-                }
-                let first_failure = reported.insert((d.alert_id.clone(), d.target.clone()));
-                let job = Attempt {
-                    client: client.clone(),
-                    target,
-                    due: d,
-                    outbox: self.outbox.clone(),
-                    policy: self.policy,
-                    clock: self.clock.clone(),
-                    counters: self.counters.clone(),
-                    quiet: !first_failure,
-                };
-                let done = done_tx.clone();
-                in_flight.spawn(async move {
-                    job.run().await;
-                    let _ = done.send(());
-                });
             }
             while in_flight.try_join_next().is_some() {}
 
-            let ob = self.outbox.clone();
-            let next = offload(move || ob.next_due()).await.ok().flatten();
+            let next = plan.values().filter(|p| !p.in_flight).map(|p| p.due).min();
             let sleep = match next {
                 Some(at) => self.clock.sleep_until(at),
                 None => Box::pin(std::future::pending()),
@@ -265,7 +320,7 @@ impl Sender {
             tokio::select! {
                 () = sleep => {}
                 () = self.wake.notified() => {}
-                Some(()) = done_rx.recv() => {}
+                Some(done) = done_rx.recv() => self.settle(&mut plan, done),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
                 () = tokio::time::sleep(RESCAN) => {}
@@ -273,6 +328,19 @@ impl Sender {
                     in_flight.abort_all();
                     return;
                 }
+            }
+        }
+    }
+
+    /// An attempt has finished: plan its retry, or forget a closed one.
+    fn settle(&self, plan: &mut HashMap<Key, Plan>, done: Done) {
+        match (done.next, plan.get_mut(&done.key)) {
+            (Some(due), Some(p)) => {
+                p.in_flight = false;
+                p.due = due;
+            }
+            _ => {
+                plan.remove(&done.key);
             }
         }
     }
@@ -300,6 +368,7 @@ pub async fn deliver_unpersisted(target: Target, alert_id: String, body: String,
         created: now,
         decided: now,
         body,
+        age: Duration::ZERO,
     };
     let started = tokio::time::Instant::now();
     for attempts in 1u32.. {
@@ -334,15 +403,21 @@ struct Attempt {
     clock: SharedClock,
     counters: Arc<Counters>,
     quiet: bool,
+    /// The delivery's monotonic age when this attempt started.
+    age: Duration,
 }
 
 impl Attempt {
-    async fn run(self) {
-        let at = self.clock.now();
+    /// Makes the attempt and stores its result; returns the monotonic time
+    /// of the next attempt, if there is one. Backoff counts from the
+    /// attempt's start, as the stored wall time for display does.
+    async fn run(self) -> Option<Duration> {
+        let (at, started) = (self.clock.now(), self.clock.mono());
         self.counters.attempts.fetch_add(1, Ordering::Relaxed);
         let verdict = send(&self.client, &self.target, &self.due, at).await;
         let attempts = self.due.attempts + 1;
         let (alert, target) = (&self.due.alert_id, &self.target.name);
+        let mut retry_in = None;
         let rec = match &verdict {
             Verdict::Delivered(status) => {
                 self.counters.delivered.fetch_add(1, Ordering::Relaxed);
@@ -353,6 +428,7 @@ impl Attempt {
                     next: at,
                     status: Some(*status),
                     error: None,
+                    age: self.age,
                 }
             }
             Verdict::Retry {
@@ -361,20 +437,28 @@ impl Attempt {
                 retry_after,
             } => {
                 self.counters.retries.fetch_add(1, Ordering::Relaxed);
+                // Whole milliseconds, as stored: the plan and what `nuni
+                // alerts` shows agree exactly.
                 let delay = self
                     .policy
                     .next_delay(attempts, fastrand::f64(), *retry_after);
+                let delay = Duration::from_millis(delay.as_millis() as u64);
                 if self.quiet {
                     debug!(alert_id = %alert, target = %target, attempts, error = %error, "delivery failed again");
                 } else {
                     warn!(alert_id = %alert, target = %target, error = %error, retry_in_s = delay.as_secs_f64(), "alert delivery failed; retrying until delivered");
                 }
+                retry_in = Some(delay);
                 AttemptRecord {
                     at,
                     state: DeliveryState::Pending,
-                    next: at + chrono::Duration::from_std(delay).unwrap_or_default(),
+                    next: chrono::Duration::from_std(delay)
+                        .ok()
+                        .and_then(|d| at.checked_add_signed(d))
+                        .unwrap_or(at),
                     status: *status,
                     error: Some(error.clone()),
+                    age: self.age,
                 }
             }
             Verdict::Refused { status, error } => {
@@ -386,13 +470,18 @@ impl Attempt {
                     next: at,
                     status: *status,
                     error: Some(error.clone()),
+                    age: self.age,
                 }
             }
         };
         let (ob, a, t) = (self.outbox.clone(), alert.clone(), target.clone());
         if let Err(e) = offload(move || ob.record(&a, &t, &rec)).await {
-            error!(error = %e, "cannot store the delivery result; the lease will repeat the attempt");
+            error!(error = %e, "cannot store the delivery result; the next start repeats the attempt");
+            // Still pending in the outbox: retried after the same wait.
+            let wait = retry_in.unwrap_or_else(|| self.policy.backoff(attempts, fastrand::f64()));
+            return Some(started.saturating_add(wait));
         }
+        retry_in.map(|wait| started.saturating_add(wait))
     }
 }
 

@@ -57,7 +57,16 @@ pub struct Context {
     pub metrics: Option<Arc<crate::metrics::Metrics>>,
     /// `None` for a fixed camera (backend "none").
     pub camera: Option<Arc<crate::camera::executor::CameraHealth>>,
+    /// Set once when a part the daemon cannot work without has died (the
+    /// source or perception thread): `/healthz` fails with it as the reason
+    /// while the daemon shuts down to be restarted.
+    pub fatal: Option<Arc<std::sync::OnceLock<String>>>,
 }
+
+/// How long a handler waits for the controller. A wedged controller must
+/// not wedge the API too: the answer is a 503 that says so, well within a
+/// second.
+pub const CONTROLLER_WAIT: std::time::Duration = std::time::Duration::from_millis(800);
 
 /// A JSON error with a plain message: never a 500 for bad input.
 fn error(status: StatusCode, message: impl Into<String>) -> Response {
@@ -128,9 +137,10 @@ async fn send(ctx: &Context, event: Event) -> Response {
         ctx.handle.send(event).await?;
         ctx.handle.ping().await
     };
-    match done.await {
-        Ok(()) => json(&ctx.handle.view().borrow().clone()),
-        Err(e) => error(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
+    match tokio::time::timeout(CONTROLLER_WAIT, done).await {
+        Ok(Ok(())) => json(&ctx.handle.view().borrow().clone()),
+        Ok(Err(e)) => error(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
+        Err(_) => error(StatusCode::SERVICE_UNAVAILABLE, NOT_ANSWERING),
     }
 }
 
@@ -293,8 +303,18 @@ async fn metrics(AxState(ctx): AxState<Context>) -> Response {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], m).into_response()
 }
 
+const NOT_ANSWERING: &str = "the controller is not answering";
+
 async fn healthz(AxState(ctx): AxState<Context>) -> Response {
-    let controller = ctx.handle.ping().await.is_ok();
+    let controller = matches!(
+        tokio::time::timeout(CONTROLLER_WAIT, ctx.handle.ping()).await,
+        Ok(Ok(()))
+    );
+    let fatal = ctx.fatal.as_ref().and_then(|f| f.get().cloned());
+    let mut problems: Vec<String> = fatal.into_iter().collect();
+    if !controller {
+        problems.push(NOT_ANSWERING.into());
+    }
     let source = ctx.source.as_ref().map(|s| {
         serde_json::json!({
             "connected": s.connected.load(Ordering::Relaxed),
@@ -303,17 +323,23 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
         })
     });
     let outbox = match ctx.outbox.clone() {
-        Some(o) => match tokio::task::spawn_blocking(move || o.backlog()).await {
-            Ok(Ok(n)) => serde_json::json!({ "ok": true, "backlog": n }),
-            _ => serde_json::json!({ "ok": false }),
-        },
+        Some(o) => {
+            let read = tokio::task::spawn_blocking(move || o.backlog());
+            match tokio::time::timeout(CONTROLLER_WAIT, read).await {
+                Ok(Ok(Ok(n))) => serde_json::json!({ "ok": true, "backlog": n }),
+                _ => {
+                    problems.push("the outbox cannot be read".into());
+                    serde_json::json!({ "ok": false })
+                }
+            }
+        }
         None => serde_json::Value::Null,
     };
     // A camera that cannot move is reported but does not fail the check:
     // asking and alerting work without it.
     let camera = ctx.camera.as_ref().map(|c| c.to_json());
-    let ok = controller && outbox["ok"].as_bool().is_none_or(|b| b);
-    let body = serde_json::json!({ "ok": ok, "controller": controller, "source": source, "outbox": outbox, "camera": camera });
+    let ok = problems.is_empty();
+    let body = serde_json::json!({ "ok": ok, "problems": problems, "controller": controller, "source": source, "outbox": outbox, "camera": camera });
     let status = if ok {
         StatusCode::OK
     } else {
@@ -373,20 +399,35 @@ pub async fn serve(
     ctx: Context,
     shutdown: tokio_util::sync::CancellationToken,
 ) -> Result<(SocketAddr, tokio::task::JoinHandle<()>), ApiError> {
-    if !addr.ip().is_loopback() && ctx.token.is_none() {
-        return Err(ApiError::OpenWithoutToken(addr));
-    }
-    let listener = tokio::net::TcpListener::bind(addr)
-        .await
-        .map_err(|source| ApiError::Bind { addr, source })?;
+    let listener = bind(addr, ctx.token.is_some()).await?;
     let bound = listener
         .local_addr()
         .map_err(|source| ApiError::Bind { addr, source })?;
+    Ok((bound, serve_on(listener, ctx, shutdown)))
+}
+
+/// Binds the API's address, refusing an open address without a token. The
+/// daemon binds before it spawns anything, so a taken port fails the start
+/// with nothing to undo.
+pub async fn bind(addr: SocketAddr, has_token: bool) -> Result<tokio::net::TcpListener, ApiError> {
+    if !addr.ip().is_loopback() && !has_token {
+        return Err(ApiError::OpenWithoutToken(addr));
+    }
+    tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|source| ApiError::Bind { addr, source })
+}
+
+/// Serves on a bound listener until `shutdown`.
+pub fn serve_on(
+    listener: tokio::net::TcpListener,
+    ctx: Context,
+    shutdown: tokio_util::sync::CancellationToken,
+) -> tokio::task::JoinHandle<()> {
     let app = router(ctx).into_make_service_with_connect_info::<SocketAddr>();
-    let task = tokio::spawn(async move {
+    tokio::spawn(async move {
         let _ = axum::serve(listener, app)
             .with_graceful_shutdown(async move { shutdown.cancelled().await })
             .await;
-    });
-    Ok((bound, task))
+    })
 }

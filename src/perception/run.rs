@@ -16,7 +16,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use tracing::{error, info, warn};
+use tracing::{error, info};
 
 /// The skeleton classifier the configuration asks for.
 pub fn classifier(
@@ -93,6 +93,7 @@ pub fn run_on_frames(
     let start = Instant::now();
     let mut frames = 0u64;
     let mut busy = Duration::ZERO;
+    let (mut inference, mut classifier) = (Outage::default(), Outage::default());
     loop {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -102,11 +103,15 @@ pub fn run_on_frames(
             Err(RecvError::Timeout) => continue,
             Err(RecvError::Closed) => break,
         };
+        crate::fault::panic_at("perception-frame");
         let t0 = Instant::now();
         let persons = match model.detect(&frame.rgb, frame.width as usize, frame.height as usize) {
-            Ok(p) => p,
+            Ok(p) => {
+                inference.ok("pose inference");
+                p
+            }
             Err(e) => {
-                error!(error = %e, "pose inference failed");
+                inference.failed("pose inference failed", &e);
                 continue;
             }
         };
@@ -121,9 +126,12 @@ pub fn run_on_frames(
             persons,
         };
         let observed = match pl.push(&pf) {
-            Ok(o) => o,
+            Ok(o) => {
+                classifier.ok("skeleton classifier");
+                o
+            }
             Err(e) => {
-                error!(error = %e, "skeleton classifier failed");
+                classifier.failed("skeleton classifier failed", &e);
                 continue;
             }
         };
@@ -163,6 +171,7 @@ pub fn run_on_jsonl(
     stop: Arc<AtomicBool>,
 ) {
     let start = Instant::now();
+    let mut classifier = Outage::default();
     for f in frames {
         let due = start + Duration::from_secs_f64(f.t);
         while Instant::now() < due {
@@ -171,14 +180,72 @@ pub fn run_on_jsonl(
             }
             std::thread::sleep((due - Instant::now()).min(Duration::from_millis(50)));
         }
+        crate::fault::panic_at("perception-frame");
         match pl.push(&f) {
             Ok(o) => {
+                classifier.ok("skeleton classifier");
                 if !deliver(&handle, o) {
                     return;
                 }
             }
-            Err(e) => warn!(error = %e, "skeleton classifier failed"),
+            Err(e) => {
+                classifier.failed("skeleton classifier failed", &e);
+            }
         }
     }
     info!("keypoints source ended");
+}
+
+/// A model error that repeats on every frame is one problem, not fifteen
+/// lines a second: logged when it starts (and when its message changes), at
+/// debug level while it lasts, and once more when frames get through again.
+#[derive(Debug, Default)]
+struct Outage {
+    since: Option<Instant>,
+    last: String,
+    frames: u64,
+}
+
+impl Outage {
+    /// Records a failure; true when it was logged at error level.
+    fn failed(&mut self, what: &str, e: &dyn std::fmt::Display) -> bool {
+        let msg = e.to_string();
+        self.frames += 1;
+        let loud = self.since.is_none() || msg != self.last;
+        if loud {
+            error!(error = %msg, "{what}; logging again only when it changes or recovers");
+        } else {
+            tracing::debug!(error = %msg, frames = self.frames, "{what} again");
+        }
+        self.since.get_or_insert_with(Instant::now);
+        self.last = msg;
+        loud
+    }
+
+    /// Records a success; the outage's length if one just ended.
+    fn ok(&mut self, what: &str) -> Option<Duration> {
+        let since = self.since.take()?;
+        let d = since.elapsed();
+        info!(frames_failed = self.frames, outage_s = d.as_secs_f64(), "{what} works again");
+        self.frames = 0;
+        self.last.clear();
+        Some(d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Outage;
+
+    #[test]
+    fn a_repeating_error_is_loud_once_per_outage() {
+        let mut o = Outage::default();
+        let loud: Vec<bool> = (0..30).map(|_| o.failed("inference failed", &"shape")).collect();
+        assert_eq!(loud.iter().filter(|l| **l).count(), 1);
+        assert!(loud[0]);
+        assert!(o.failed("inference failed", &"another error"), "a new cause is news");
+        assert!(o.ok("inference").is_some());
+        assert!(o.ok("inference").is_none(), "one recovery line");
+        assert!(o.failed("inference failed", &"shape"), "a new outage is news");
+    }
 }

@@ -18,7 +18,7 @@ use ffmpeg_next as ff;
 pub use slot::{RecvError, Slot};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, Once};
-use std::thread::JoinHandle;
+use crate::supervise::{self, Watched};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
@@ -161,6 +161,10 @@ pub enum SourceError {
     Failed { url: String, cause: Cause },
     #[error("source.password: {0}")]
     Password(String),
+    #[error("cannot start the source thread: {0}")]
+    Thread(std::io::Error),
+    #[error("the source thread panicked: {0}")]
+    Panicked(String),
 }
 
 /// Counters for the metrics endpoint and health checks.
@@ -217,7 +221,7 @@ pub struct Source {
     slot: Arc<Slot>,
     stats: Arc<Stats>,
     stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<Result<(), SourceError>>>,
+    thread: Option<Watched<Result<(), SourceError>>>,
 }
 
 fn init_ffmpeg() {
@@ -247,10 +251,8 @@ impl Source {
             stop: stop.clone(),
             seq: 0,
         };
-        let thread = std::thread::Builder::new()
-            .name("nuni-source".into())
-            .spawn(move || worker.run())
-            .expect("cannot start the source thread");
+        let thread = supervise::spawn("nuni-source", move || worker.run())
+            .map_err(SourceError::Thread)?;
         Ok(Source {
             slot,
             stats,
@@ -275,21 +277,29 @@ impl Source {
         self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
 
+    /// Resolves when the source thread has ended (a file's end, an error, a
+    /// stop, or a panic), with how.
+    pub fn ended(&self) -> impl std::future::Future<Output = supervise::Exit> + Send + 'static {
+        let ended = self.thread.as_ref().map(|t| t.ended());
+        async move {
+            match ended {
+                Some(e) => e.await,
+                None => supervise::Exit::Returned,
+            }
+        }
+    }
+
     /// Stops the thread (abandoning any blocked read) and returns how the
     /// source ended: `Ok` for a file read to its end or a stop, the error
-    /// for a file that could not be read.
+    /// for a file that could not be read or a panic.
     pub fn stop(mut self) -> Result<(), SourceError> {
         self.stop.store(true, Ordering::Relaxed);
-        self.thread
-            .take()
-            .map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
+        self.thread.take().map_or(Ok(()), joined)
     }
 
     /// Waits for a file source to end by itself.
     pub fn join(mut self) -> Result<(), SourceError> {
-        self.thread
-            .take()
-            .map_or(Ok(()), |t| t.join().unwrap_or(Ok(())))
+        self.thread.take().map_or(Ok(()), joined)
     }
 }
 
@@ -299,6 +309,20 @@ impl Drop for Source {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+fn joined(t: Watched<Result<(), SourceError>>) -> Result<(), SourceError> {
+    t.join().unwrap_or_else(|m| Err(SourceError::Panicked(m)))
+}
+
+/// Closes the slot however the worker ends, a panic included, so that
+/// perception sees the end instead of waiting on frames forever.
+struct CloseOnDrop(Arc<Slot>);
+
+impl Drop for CloseOnDrop {
+    fn drop(&mut self) {
+        self.0.close();
     }
 }
 
@@ -326,6 +350,7 @@ struct Worker {
 
 impl Worker {
     fn run(mut self) -> Result<(), SourceError> {
+        let _close = CloseOnDrop(self.slot.clone());
         let shown = url::redact(&self.settings.url);
         let file = url::is_file(&self.settings.url);
         let mut failures = 0u32;
@@ -585,6 +610,7 @@ impl Worker {
                 };
                 self.stats.frames_decoded.fetch_add(1, Ordering::Relaxed);
                 self.stats.frame_now();
+                crate::fault::panic_at("source-frame");
                 if !delivered {
                     delivered = true;
                     self.stats.connected.store(true, Ordering::Relaxed);

@@ -78,6 +78,11 @@ impl Slot {
         self.notify.notify_one();
     }
 
+    /// Whether the source has said no more frames will come.
+    pub fn is_closed(&self) -> bool {
+        self.lock().closed
+    }
+
     /// Frames published over one that was never taken.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
