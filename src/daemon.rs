@@ -520,7 +520,9 @@ impl Edges {
             Err(mpsc::error::TrySendError::Full(_)) => {
                 self.metrics.records_dropped.fetch_add(1, Relaxed);
                 if !self.records_stalled.swap(true, Relaxed) {
-                    warn!("the disk is not keeping up with episode records; dropping records until it does (alerts are unaffected)");
+                    warn!(
+                        "the disk is not keeping up with episode records; dropping records until it does (alerts are unaffected)"
+                    );
                 }
             }
             Err(mpsc::error::TrySendError::Closed(_)) => {
@@ -678,13 +680,19 @@ mod tests {
         // Spoken while the database is still held.
         let mut said = None;
         for _ in 0..500 {
-            said = std::fs::read_to_string(&spoken).ok().filter(|s| !s.is_empty());
+            said = std::fs::read_to_string(&spoken)
+                .ok()
+                .filter(|s| !s.is_empty());
             if said.is_some() {
                 break;
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
-        assert_eq!(said.as_deref(), Some("Are you okay?"), "the question waited for the disk");
+        assert_eq!(
+            said.as_deref(),
+            Some("Are you okay?"),
+            "the question waited for the disk"
+        );
         assert!(!holder.is_finished(), "the stall must still be on");
 
         release_tx.send(()).unwrap();

@@ -448,13 +448,13 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 Some(path) => Config::load(path)?,
                 None => Config::default(),
             };
-            if !(tolerance.is_finite() && tolerance >= 0.0) {
+            let Some(tolerance) = (tolerance >= 0.0)
+                .then(|| Duration::try_from_secs_f64(tolerance).ok())
+                .flatten()
+            else {
                 anyhow::bail!("--tolerance must be a number of seconds >= 0");
-            }
-            let report = runtime()?.block_on(trials::run_all(
-                cfg.controller_config(),
-                Duration::from_secs_f64(tolerance),
-            ));
+            };
+            let report = runtime()?.block_on(trials::run_all(cfg.controller_config(), tolerance));
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

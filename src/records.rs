@@ -237,11 +237,21 @@ pub fn parse_since<Tz: TimeZone>(
     tz: &Tz,
 ) -> Result<DateTime<Utc>, String> {
     let s = s.trim();
-    if let Some(n) = s.strip_suffix('d').and_then(|n| n.parse::<i64>().ok()) {
-        return Ok(now - chrono::Duration::days(n));
-    }
-    if let Some(n) = s.strip_suffix('h').and_then(|n| n.parse::<i64>().ok()) {
-        return Ok(now - chrono::Duration::hours(n));
+    for (unit, per) in [
+        (
+            'd',
+            chrono::Duration::try_days as fn(i64) -> Option<chrono::Duration>,
+        ),
+        ('h', chrono::Duration::try_hours),
+    ] {
+        if let Some(n) = s.strip_suffix(unit).and_then(|n| n.parse::<i64>().ok()) {
+            return (n >= 0)
+                .then(|| per(n).and_then(|d| now.checked_sub_signed(d)))
+                .flatten()
+                .ok_or_else(|| {
+                    format!("--since {s:?}: {n}{unit} back from now is not a time a calendar holds")
+                });
+        }
     }
     if let Ok(t) = DateTime::parse_from_rfc3339(s) {
         return Ok(t.with_timezone(&Utc));
@@ -348,6 +358,24 @@ mod tests {
         assert_eq!(kinds.first().map(String::as_str), Some("episode_started"));
         assert!(kinds.contains(&"alert_published".to_owned()), "{kinds:?}");
         assert_eq!(kinds.last().map(String::as_str), Some("episode_ended"));
+    }
+
+    #[test]
+    fn since_refuses_spans_past_the_calendar_without_panicking() {
+        let now = Utc.with_ymd_and_hms(2026, 12, 13, 12, 0, 0).unwrap();
+        for s in ["99999999999d", "9223372036854775807h", "-3d"] {
+            let e = parse_since(s, now, &Utc).unwrap_err();
+            assert!(e.contains("not a time a calendar holds"), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn since_never_panics(s in "\\PC{0,24}|-?[0-9]{1,20}[dh]", secs in -10_000_000_000i64..10_000_000_000) {
+            let now = DateTime::from_timestamp(secs, 0).unwrap();
+            let _ = parse_since(&s, now, &Utc);
+            let _ = parse_since(&s, now, &chrono::Local);
+        }
     }
 
     #[test]

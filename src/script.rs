@@ -29,6 +29,10 @@ pub struct ScriptError {
     pub message: String,
 }
 
+/// The latest offset a script may name: 115 days is more than any session,
+/// and a bound keeps every later time computation in range.
+pub const MAX_T_S: f64 = 1e7;
+
 /// Parses a script; offsets must be finite, non-negative and in order.
 pub fn parse(file: &str, text: &str) -> Result<Vec<(Duration, Event)>, ScriptError> {
     let mut out = Vec::new();
@@ -44,9 +48,9 @@ pub fn parse(file: &str, text: &str) -> Result<Vec<(Duration, Event)>, ScriptErr
             message,
         };
         let line: Line = serde_json::from_str(raw).map_err(|e| err(e.to_string()))?;
-        if !(line.t.is_finite() && line.t >= 0.0) {
+        if !(line.t.is_finite() && (0.0..=MAX_T_S).contains(&line.t)) {
             return Err(err(format!(
-                "t = {}: must be a number of seconds >= 0",
+                "t = {}: must be a number of seconds from 0 to {MAX_T_S}",
                 line.t
             )));
         }
@@ -62,7 +66,8 @@ pub fn parse(file: &str, text: &str) -> Result<Vec<(Duration, Event)>, ScriptErr
             ));
         }
         last = line.t;
-        out.push((Duration::from_secs_f64(line.t), line.event));
+        let at = Duration::try_from_secs_f64(line.t).map_err(|e| err(e.to_string()))?;
+        out.push((at, line.event));
     }
     Ok(out)
 }

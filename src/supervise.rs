@@ -84,9 +84,7 @@ impl<T> Watched<T> {
 
     /// Waits for the thread; `Err` carries the panic's message.
     pub fn join(self) -> Result<T, String> {
-        self.thread
-            .join()
-            .unwrap_or_else(|p| Err(message(&*p)))
+        self.thread.join().unwrap_or_else(|p| Err(message(&*p)))
     }
 }
 

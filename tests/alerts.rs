@@ -569,7 +569,11 @@ async fn a_wall_clock_step_forward_of_days_does_not_expire_an_alert() {
     rig.clock.step_wall(t0() + chrono::Duration::days(3));
     rig.wake.notify_one();
     tokio::task::yield_now().await;
-    assert_eq!(rig.delivery("family").attempts, 1, "no retry before its backoff");
+    assert_eq!(
+        rig.delivery("family").attempts,
+        1,
+        "no retry before its backoff"
+    );
     rig.clock.advance(Duration::from_secs(1));
     let d = rig
         .until("delivery", "family", |d| {
@@ -599,9 +603,14 @@ async fn a_wall_clock_step_back_neither_parks_an_alert_nor_spins() {
         rig.wake.notify_one();
         tokio::task::yield_now().await;
     }
-    assert_eq!(rx.hits().len(), 1, "no attempt before the backoff has passed");
+    assert_eq!(
+        rx.hits().len(),
+        1,
+        "no attempt before the backoff has passed"
+    );
     rig.clock.advance(Duration::from_secs(1));
-    rig.until("a second 503", "family", |d| d.attempts == 2).await;
+    rig.until("a second 503", "family", |d| d.attempts == 2)
+        .await;
     rig.clock.advance(Duration::from_secs(2));
     let d = rig
         .until("delivery", "family", |d| {
@@ -621,12 +630,15 @@ async fn an_age_survives_a_restart_and_still_expires_on_monotonic_time() {
     rig.publish(&alert(23), &["family"]);
     rig.until("a 503", "family", |d| d.attempts == 1).await;
     rig.clock.advance(Duration::from_secs(1));
-    rig.until("a second 503", "family", |d| d.attempts == 2).await;
+    rig.until("a second 503", "family", |d| d.attempts == 2)
+        .await;
     rig.clock.advance(Duration::from_secs(7));
-    rig.until("a third 503", "family", |d| d.attempts == 3).await;
+    rig.until("a third 503", "family", |d| d.attempts == 3)
+        .await;
     // 8 s of age stored; the new process's wall clock is years behind.
     rig.restart(t0() - chrono::Duration::days(2000)).await;
-    rig.until("a fourth 503", "family", |d| d.attempts == 4).await;
+    rig.until("a fourth 503", "family", |d| d.attempts == 4)
+        .await;
     assert_eq!(rig.delivery("family").state, DeliveryState::Pending);
     // Due again after 4..8 s: 16 s of age in all, over the limit only if
     // the first run's 8 s were kept.

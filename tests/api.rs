@@ -357,7 +357,9 @@ async fn a_dead_thread_fails_healthz_with_what_died() {
         .await
         .unwrap();
     let get = || async {
-        let r = reqwest::get(format!("http://{addr}/healthz")).await.unwrap();
+        let r = reqwest::get(format!("http://{addr}/healthz"))
+            .await
+            .unwrap();
         let status = r.status().as_u16();
         let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
         (status, v)

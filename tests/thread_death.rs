@@ -11,7 +11,13 @@ use std::process::Stdio;
 
 fn run_until_exit(cfg: &std::path::Path, fault: &str) -> (Option<i32>, Vec<String>) {
     let mut child = nuni()
-        .args(["--log-format", "json", "run", "--config", cfg.to_str().unwrap()])
+        .args([
+            "--log-format",
+            "json",
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
         .env("NUNI_FAULT", fault)
         .stderr(Stdio::piped())
         .spawn()

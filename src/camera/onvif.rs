@@ -282,21 +282,7 @@ impl Onvif {
             )
             .await;
         match services {
-            Ok(xml) => {
-                let doc = parse(&xml, "GetServices")?;
-                for s in doc
-                    .descendants()
-                    .filter(|n| n.tag_name().name() == "Service")
-                {
-                    let ns = text(find(s, TDS, "Namespace"));
-                    let addr = text(find(s, TDS, "XAddr"));
-                    if ns == TRT {
-                        ready.media = addr;
-                    } else if ns == TPTZ {
-                        ready.ptz = addr;
-                    }
-                }
-            }
+            Ok(xml) => (ready.media, ready.ptz) = read_services(&xml)?,
             Err(OnvifError::NotAuthorized) => return Err(OnvifError::NotAuthorized),
             Err(_) => {}
         }
@@ -310,15 +296,7 @@ impl Onvif {
                     Some(offset),
                 )
                 .await?;
-            let doc = parse(&xml, "GetCapabilities")?;
-            let xaddr = |section: &str| {
-                find(doc.root(), TT, section)
-                    .and_then(|n| find(n, TT, "XAddr"))
-                    .map(|n| text(Some(n)))
-                    .unwrap_or_default()
-            };
-            ready.media = xaddr("Media");
-            ready.ptz = xaddr("PTZ");
+            (ready.media, ready.ptz) = read_capabilities(&xml)?;
         }
         if ready.ptz.is_empty() || ready.media.is_empty() {
             return Err(OnvifError::NoPtzProfile(None));
@@ -350,16 +328,7 @@ impl Onvif {
                 Some(offset),
             )
             .await?;
-        let doc = parse(&xml, "GetProfiles")?;
-        Ok(doc
-            .descendants()
-            .filter(|n| n.tag_name().name() == "Profiles" && n.tag_name().namespace() == Some(TRT))
-            .map(|p| Profile {
-                token: p.attribute("token").unwrap_or("").to_string(),
-                name: text(find(p, TT, "Name")),
-                ptz: find(p, TT, "PTZConfiguration").is_some(),
-            })
-            .collect())
+        read_profiles(&xml)
     }
 
     pub async fn profiles(&self) -> Result<Vec<Profile>, OnvifError> {
@@ -379,12 +348,7 @@ impl Onvif {
                 Some(offset),
             )
             .await?;
-        let doc = parse(&xml, "GetDeviceInformation")?;
-        Ok(Information {
-            manufacturer: text(find(doc.root(), TDS, "Manufacturer")),
-            model: text(find(doc.root(), TDS, "Model")),
-            firmware: text(find(doc.root(), TDS, "FirmwareVersion")),
-        })
+        read_information(&xml)
     }
 
     async fn ptz(&self, op: &str, inner: &str) -> Result<String, OnvifError> {
@@ -442,16 +406,7 @@ impl Onvif {
     }
 
     pub async fn presets(&self) -> Result<Vec<OnvifPreset>, OnvifError> {
-        let xml = self.ptz("GetPresets", "").await?;
-        let doc = parse(&xml, "GetPresets")?;
-        Ok(doc
-            .descendants()
-            .filter(|n| n.tag_name().name() == "Preset" && n.tag_name().namespace() == Some(TPTZ))
-            .map(|p| OnvifPreset {
-                token: p.attribute("token").unwrap_or("").to_string(),
-                name: text(find(p, TT, "Name")),
-            })
-            .collect())
+        read_presets(&self.ptz("GetPresets", "").await?)
     }
 
     pub async fn goto_preset(&self, token: &str) -> Result<(), OnvifError> {
@@ -460,21 +415,7 @@ impl Onvif {
     }
 
     pub async fn status(&self) -> Result<PtzStatus, OnvifError> {
-        let xml = self.ptz("GetStatus", "").await?;
-        let doc = parse(&xml, "GetStatus")?;
-        let pt = find(doc.root(), TT, "Position").and_then(|p| find(p, TT, "PanTilt"));
-        let num = |k: &str| pt.and_then(|n| n.attribute(k)).and_then(|v| v.parse().ok());
-        let (Some(pan), Some(tilt)) = (num("x"), num("y")) else {
-            return Err(OnvifError::Protocol {
-                op: "GetStatus".into(),
-                detail: "no pan/tilt position".into(),
-            });
-        };
-        let moving = find(doc.root(), TT, "MoveStatus")
-            .and_then(|m| find(m, TT, "PanTilt"))
-            .and_then(|n| n.text())
-            .is_some_and(|t| t.trim() == "MOVING");
-        Ok(PtzStatus { pan, tilt, moving })
+        read_status(&self.ptz("GetStatus", "").await?)
     }
 
     /// The camera's clock offset in seconds, once connected.
@@ -488,6 +429,95 @@ fn parse<'a>(xml: &'a str, op: &str) -> Result<roxmltree::Document<'a>, OnvifErr
         op: op.into(),
         detail: e.to_string(),
     })
+}
+
+// The readers of the camera's replies: pure, so that every one of them is
+// fed arbitrary input by the property test below (never a panic).
+
+/// The media and PTZ service addresses from a GetServices reply.
+fn read_services(xml: &str) -> Result<(String, String), OnvifError> {
+    let doc = parse(xml, "GetServices")?;
+    let (mut media, mut ptz) = (String::new(), String::new());
+    for s in doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "Service")
+    {
+        let ns = text(find(s, TDS, "Namespace"));
+        let addr = text(find(s, TDS, "XAddr"));
+        if ns == TRT {
+            media = addr;
+        } else if ns == TPTZ {
+            ptz = addr;
+        }
+    }
+    Ok((media, ptz))
+}
+
+/// The media and PTZ addresses from a GetCapabilities reply.
+fn read_capabilities(xml: &str) -> Result<(String, String), OnvifError> {
+    let doc = parse(xml, "GetCapabilities")?;
+    let xaddr = |section: &str| {
+        find(doc.root(), TT, section)
+            .and_then(|n| find(n, TT, "XAddr"))
+            .map(|n| text(Some(n)))
+            .unwrap_or_default()
+    };
+    Ok((xaddr("Media"), xaddr("PTZ")))
+}
+
+fn read_profiles(xml: &str) -> Result<Vec<Profile>, OnvifError> {
+    let doc = parse(xml, "GetProfiles")?;
+    Ok(doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "Profiles" && n.tag_name().namespace() == Some(TRT))
+        .map(|p| Profile {
+            token: p.attribute("token").unwrap_or("").to_string(),
+            name: text(find(p, TT, "Name")),
+            ptz: find(p, TT, "PTZConfiguration").is_some(),
+        })
+        .collect())
+}
+
+fn read_information(xml: &str) -> Result<Information, OnvifError> {
+    let doc = parse(xml, "GetDeviceInformation")?;
+    Ok(Information {
+        manufacturer: text(find(doc.root(), TDS, "Manufacturer")),
+        model: text(find(doc.root(), TDS, "Model")),
+        firmware: text(find(doc.root(), TDS, "FirmwareVersion")),
+    })
+}
+
+fn read_presets(xml: &str) -> Result<Vec<OnvifPreset>, OnvifError> {
+    let doc = parse(xml, "GetPresets")?;
+    Ok(doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "Preset" && n.tag_name().namespace() == Some(TPTZ))
+        .map(|p| OnvifPreset {
+            token: p.attribute("token").unwrap_or("").to_string(),
+            name: text(find(p, TT, "Name")),
+        })
+        .collect())
+}
+
+fn read_status(xml: &str) -> Result<PtzStatus, OnvifError> {
+    let doc = parse(xml, "GetStatus")?;
+    let pt = find(doc.root(), TT, "Position").and_then(|p| find(p, TT, "PanTilt"));
+    let num = |k: &str| {
+        pt.and_then(|n| n.attribute(k))
+            .and_then(|v| v.parse::<f64>().ok())
+            .filter(|v| v.is_finite())
+    };
+    let (Some(pan), Some(tilt)) = (num("x"), num("y")) else {
+        return Err(OnvifError::Protocol {
+            op: "GetStatus".into(),
+            detail: "no pan/tilt position".into(),
+        });
+    };
+    let moving = find(doc.root(), TT, "MoveStatus")
+        .and_then(|m| find(m, TT, "PanTilt"))
+        .and_then(|n| n.text())
+        .is_some_and(|t| t.trim() == "MOVING");
+    Ok(PtzStatus { pan, tilt, moving })
 }
 
 /// Camera time minus `now`, from a GetSystemDateAndTime reply.
@@ -540,5 +570,77 @@ mod tests {
             .to_utc();
         assert_eq!(camera_offset(&xml, now), Some(3609));
         assert_eq!(camera_offset("<broken", now), None);
+    }
+
+    #[test]
+    fn a_position_that_is_not_a_number_is_an_error() {
+        let xml = format!(
+            r#"<s:Envelope xmlns:s="{SOAP}" xmlns:tt="{TT}"><s:Body><tt:Position><tt:PanTilt x="NaN" y="0.1"/></tt:Position></s:Body></s:Envelope>"#
+        );
+        assert!(read_status(&xml).is_err());
+    }
+
+    /// Arbitrary text, and arbitrary trees of the elements the readers look
+    /// for with arbitrary text and attributes in them.
+    fn reply() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        let names = prop::sample::select(vec![
+            "tt:UTCDateTime",
+            "tt:Year",
+            "tt:Month",
+            "tt:Day",
+            "tt:Hour",
+            "tt:Minute",
+            "tt:Second",
+            "tt:Time",
+            "tt:Date",
+            "tds:Service",
+            "tds:Namespace",
+            "tds:XAddr",
+            "tt:Media",
+            "tt:PTZ",
+            "tt:XAddr",
+            "trt:Profiles",
+            "tt:Name",
+            "tt:PTZConfiguration",
+            "tds:Manufacturer",
+            "tds:Model",
+            "tptz:Preset",
+            "tt:Position",
+            "tt:PanTilt",
+            "tt:MoveStatus",
+        ]);
+        let leaf =
+            (names.clone(), "[ -~]{0,12}", "[-0-9.eE+naNinf]{0,10}").prop_map(|(n, t, a)| {
+                let t = t.replace(['<', '&'], "");
+                let a = a.replace(['"', '<', '&'], "");
+                format!(r#"<{n} token="{a}" x="{a}" y="{a}">{t}</{n}>"#)
+            });
+        let tree = leaf.prop_recursive(4, 32, 4, move |inner| {
+            (names.clone(), prop::collection::vec(inner, 0..4))
+                .prop_map(|(n, kids)| format!("<{n}>{}</{n}>", kids.concat()))
+        });
+        prop_oneof![
+            ".{0,200}",
+            tree.prop_map(|body| format!(
+                r#"<s:Envelope xmlns:s="{SOAP}" xmlns:tds="{TDS}" xmlns:trt="{TRT}" xmlns:tptz="{TPTZ}" xmlns:tt="{TT}"><s:Body>{body}</s:Body></s:Envelope>"#
+            )),
+        ]
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn no_reply_makes_a_reader_panic(xml in reply(), secs in proptest::num::i64::ANY) {
+            let now = DateTime::from_timestamp(secs % 100_000_000_000, 0).unwrap_or_default();
+            let _ = camera_offset(&xml, now);
+            let _ = read_services(&xml);
+            let _ = read_capabilities(&xml);
+            let _ = read_profiles(&xml);
+            let _ = read_information(&xml);
+            let _ = read_presets(&xml);
+            if let Ok(s) = read_status(&xml) {
+                proptest::prop_assert!(s.pan.is_finite() && s.tilt.is_finite());
+            }
+        }
     }
 }

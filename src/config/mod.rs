@@ -631,10 +631,9 @@ impl Config {
             ),
             // The answer cancels an escalation: nobody on the network may
             // send it anonymously (see ARCHITECTURE.md, threat model).
-            Ok(addr) if !addr.ip().is_loopback() && self.api.token.is_none() => v.problem(
-                "api.listen",
-                LISTEN_NEEDS_TOKEN,
-            ),
+            Ok(addr) if !addr.ip().is_loopback() && self.api.token.is_none() => {
+                v.problem("api.listen", LISTEN_NEEDS_TOKEN)
+            }
             Ok(_) => {}
         }
 

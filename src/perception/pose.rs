@@ -85,6 +85,10 @@ pub struct JsonlError {
     pub message: String,
 }
 
+/// The latest frame time a keypoints file may hold (115 days): beyond any
+/// recording, and a bound that keeps every later time computation in range.
+pub const MAX_T_S: f64 = 1e7;
+
 /// Parses keypoints JSONL; every line must be a frame with 17 keypoints per
 /// person and non-decreasing `t`.
 pub fn parse_jsonl(file: &str, text: &str) -> Result<Vec<PoseFrame>, JsonlError> {
@@ -99,8 +103,11 @@ pub fn parse_jsonl(file: &str, text: &str) -> Result<Vec<PoseFrame>, JsonlError>
             message,
         };
         let f: PoseFrame = serde_json::from_str(line).map_err(|e| err(e.to_string()))?;
-        if !f.t.is_finite() || f.t < 0.0 {
-            return Err(err(format!("t = {}: must be seconds >= 0", f.t)));
+        if !(f.t.is_finite() && (0.0..=MAX_T_S).contains(&f.t)) {
+            return Err(err(format!(
+                "t = {}: must be seconds from 0 to {MAX_T_S}",
+                f.t
+            )));
         }
         if out.last().is_some_and(|p| f.t < p.t) {
             return Err(err(format!("t = {}: earlier than the line before", f.t)));

@@ -173,7 +173,12 @@ pub fn run_on_jsonl(
     let start = Instant::now();
     let mut classifier = Outage::default();
     for f in frames {
-        let due = start + Duration::from_secs_f64(f.t);
+        // `t` is bounded by the parser; a frame past any representable
+        // instant is due now rather than a panic.
+        let due = Duration::try_from_secs_f64(f.t)
+            .ok()
+            .and_then(|d| start.checked_add(d))
+            .unwrap_or(start);
         while Instant::now() < due {
             if stop.load(Ordering::Relaxed) {
                 return;
@@ -226,7 +231,11 @@ impl Outage {
     fn ok(&mut self, what: &str) -> Option<Duration> {
         let since = self.since.take()?;
         let d = since.elapsed();
-        info!(frames_failed = self.frames, outage_s = d.as_secs_f64(), "{what} works again");
+        info!(
+            frames_failed = self.frames,
+            outage_s = d.as_secs_f64(),
+            "{what} works again"
+        );
         self.frames = 0;
         self.last.clear();
         Some(d)
@@ -240,12 +249,20 @@ mod tests {
     #[test]
     fn a_repeating_error_is_loud_once_per_outage() {
         let mut o = Outage::default();
-        let loud: Vec<bool> = (0..30).map(|_| o.failed("inference failed", &"shape")).collect();
+        let loud: Vec<bool> = (0..30)
+            .map(|_| o.failed("inference failed", &"shape"))
+            .collect();
         assert_eq!(loud.iter().filter(|l| **l).count(), 1);
         assert!(loud[0]);
-        assert!(o.failed("inference failed", &"another error"), "a new cause is news");
+        assert!(
+            o.failed("inference failed", &"another error"),
+            "a new cause is news"
+        );
         assert!(o.ok("inference").is_some());
         assert!(o.ok("inference").is_none(), "one recovery line");
-        assert!(o.failed("inference failed", &"shape"), "a new outage is news");
+        assert!(
+            o.failed("inference failed", &"shape"),
+            "a new outage is news"
+        );
     }
 }

@@ -14,11 +14,11 @@ pub mod url;
 
 use crate::backoff::Backoff;
 use crate::config;
+use crate::supervise::{self, Watched};
 use ffmpeg_next as ff;
 pub use slot::{RecvError, Slot};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, Once};
-use crate::supervise::{self, Watched};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
@@ -251,8 +251,8 @@ impl Source {
             stop: stop.clone(),
             seq: 0,
         };
-        let thread = supervise::spawn("nuni-source", move || worker.run())
-            .map_err(SourceError::Thread)?;
+        let thread =
+            supervise::spawn("nuni-source", move || worker.run()).map_err(SourceError::Thread)?;
         Ok(Source {
             slot,
             stats,
@@ -584,10 +584,12 @@ impl Worker {
                     self.stats.decode_errors.fetch_add(1, Ordering::Relaxed);
                     continue;
                 }
-                let pts = decoded.timestamp().map(|t| {
+                // A stream's timestamps are outside data: one that no
+                // duration can hold is no timestamp, not a panic.
+                let pts = decoded.timestamp().and_then(|t| {
                     let secs = t as f64 * f64::from(time_base.numerator())
                         / f64::from(time_base.denominator().max(1));
-                    Duration::from_secs_f64(secs.max(0.0))
+                    Duration::try_from_secs_f64(secs.max(0.0)).ok()
                 });
                 if pace {
                     if let Some(p) = pts {
