@@ -615,15 +615,29 @@ mod tests {
         }
     }
 
-    /// The disk stalls (another writer holds the database) while an episode
-    /// starts: the question is still spoken at once, and the records are
-    /// written when the disk comes back.
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_stalled_disk_never_delays_the_question() {
+    fn record(kind: RecordKind) -> Action {
+        Action::Record {
+            record: Record {
+                episode: Some(EpisodeId(7)),
+                at: chrono::Utc::now(),
+                kind,
+            },
+        }
+    }
+
+    /// A database that another writer holds until `release` is sent.
+    struct Stalled {
+        store: Store,
+        release: std::sync::mpsc::Sender<()>,
+        holder: std::thread::JoinHandle<Result<(), crate::store::StoreError>>,
+        _dir: tempfile::TempDir,
+    }
+
+    fn stalled_store() -> Stalled {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open_in(dir.path()).unwrap();
         let (held_tx, held_rx) = std::sync::mpsc::channel::<()>();
-        let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+        let (release, release_rx) = std::sync::mpsc::channel::<()>();
         let stall = store.clone();
         let holder = std::thread::spawn(move || {
             stall.with(|_| {
@@ -633,16 +647,21 @@ mod tests {
             })
         });
         held_rx.recv().unwrap();
+        Stalled {
+            store,
+            release,
+            holder,
+            _dir: dir,
+        }
+    }
 
-        let spoken = dir.path().join("spoken.txt");
-        let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-        let writer = tokio::spawn(write_records(store.clone(), records_rx));
-        let edges = Edges {
-            speech: Some(vec![
-                "sh".into(),
-                "-c".into(),
-                format!("printf '%s' \"$0\" > {}", spoken.display()),
-            ]),
+    fn edges(
+        store: &Store,
+        speech: Option<Vec<String>>,
+        records: mpsc::Sender<crate::controller::Record>,
+    ) -> Edges {
+        Edges {
+            speech,
             metrics: Arc::new(crate::metrics::Metrics::default()),
             outbox: Outbox::new(store.clone()),
             wake: Arc::new(Notify::new()),
@@ -651,31 +670,38 @@ mod tests {
             device: "test".into(),
             room: "test".into(),
             camera: None,
-            records: records_tx,
+            records,
             records_stalled: std::sync::atomic::AtomicBool::new(false),
-        };
+        }
+    }
+
+    /// The disk stalls while an episode starts: the question is still
+    /// spoken at once, and the records are written when the disk is back.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_stalled_disk_never_delays_the_question() {
+        let disk = stalled_store();
+        let spoken = disk._dir.path().join("spoken.txt");
+        let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
+        let writer = tokio::spawn(write_records(disk.store.clone(), records_rx));
+        let speech = vec![
+            "sh".into(),
+            "-c".into(),
+            format!("printf '%s' \"$0\" > {}", spoken.display()),
+        ];
         let (tx, rx) = mpsc::unbounded_channel();
-        let record = |kind| Record {
-            episode: Some(EpisodeId(7)),
-            at: chrono::Utc::now(),
-            kind,
-        };
-        tx.send(output(Action::Record {
-            record: record(RecordKind::EpisodeStarted {
+        for action in [
+            record(RecordKind::EpisodeStarted {
                 cue: DistressCue::Headache,
                 path: CuePath::Injected,
             }),
-        }))
-        .unwrap();
-        tx.send(output(Action::Record {
-            record: record(RecordKind::StateEntered { state: State::Ask1 }),
-        }))
-        .unwrap();
-        tx.send(output(Action::Speak {
-            text: "Are you okay?".into(),
-        }))
-        .unwrap();
-        let dispatcher = tokio::spawn(dispatch(rx, edges));
+            record(RecordKind::StateEntered { state: State::Ask1 }),
+            Action::Speak {
+                text: "Are you okay?".into(),
+            },
+        ] {
+            tx.send(output(action)).unwrap();
+        }
+        let dispatcher = tokio::spawn(dispatch(rx, edges(&disk.store, Some(speech), records_tx)));
 
         // Spoken while the database is still held.
         let mut said = None;
@@ -693,16 +719,40 @@ mod tests {
             Some("Are you okay?"),
             "the question waited for the disk"
         );
-        assert!(!holder.is_finished(), "the stall must still be on");
+        assert!(!disk.holder.is_finished(), "the stall must still be on");
 
-        release_tx.send(()).unwrap();
-        holder.join().unwrap().unwrap();
+        disk.release.send(()).unwrap();
+        disk.holder.join().unwrap().unwrap();
         drop(tx);
         dispatcher.await.unwrap();
         writer.await.unwrap();
-        let n: i64 = store
+        let n: i64 = disk
+            .store
             .with(|c| c.query_row("SELECT COUNT(*) FROM episode_events", [], |r| r.get(0)))
             .unwrap();
         assert_eq!(n, 2, "the records are written once the disk is back");
+    }
+
+    /// A queue that the stalled disk has filled drops records, counted,
+    /// instead of holding up the dispatcher.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn records_beyond_the_queue_are_dropped_and_counted() {
+        let disk = stalled_store();
+        // No writer: nothing drains the queue of two while the disk is held.
+        let (records_tx, _records_rx) = mpsc::channel(2);
+        let e = edges(&disk.store, None, records_tx);
+        let metrics = e.metrics.clone();
+        let (tx, rx) = mpsc::unbounded_channel();
+        for _ in 0..5 {
+            tx.send(output(record(RecordKind::StateEntered {
+                state: State::Wait1,
+            })))
+            .unwrap();
+        }
+        drop(tx);
+        dispatch(rx, e).await;
+        use std::sync::atomic::Ordering::Relaxed;
+        assert_eq!(metrics.records_dropped.load(Relaxed), 3);
+        disk.release.send(()).unwrap();
     }
 }

@@ -117,7 +117,8 @@ mod tests {
         assert!(e.message.contains("controller's own timer"), "{e}");
         let e = parse("s", "{\"t\": -1, \"event\": \"caregiver_ack\"}").unwrap_err();
         assert!(
-            e.message.contains("must be a number of seconds >= 0"),
+            e.message
+                .contains("must be a number of seconds from 0 to 10000000"),
             "{e}"
         );
     }
