@@ -10,6 +10,7 @@ pub mod controller;
 pub mod cue;
 pub mod daemon;
 pub mod demo;
+pub mod eval;
 pub(crate) mod fault;
 pub mod logging;
 pub mod metrics;

@@ -73,6 +73,41 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         config: Option<PathBuf>,
     },
+    /// Measure perception on labelled clips: the paper's Table I (question
+    /// triggers, silent misses, unnecessary questions, per-cue counts).
+    Eval {
+        /// A labels file: `[[clip]]` entries with path, label, onset_s, end_s.
+        labels: PathBuf,
+        /// Thresholds and model from this file (default: the built-in defaults).
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+        /// Print JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Where extracted keypoints are cached [default: ~/.cache/nuni/eval].
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// Extract every video afresh and keep nothing.
+        #[arg(long, conflicts_with = "cache")]
+        no_cache: bool,
+        /// Limits the figures must meet (TOML; flags below win over it).
+        #[arg(long, value_name = "FILE")]
+        thresholds: Option<PathBuf>,
+        #[arg(long, value_name = "N")]
+        min_triggers: Option<u32>,
+        #[arg(long, value_name = "N")]
+        max_silent_misses: Option<u32>,
+        #[arg(long, value_name = "N")]
+        max_unnecessary: Option<u32>,
+        #[arg(long, value_name = "N")]
+        max_palm_on_daily_life: Option<u32>,
+        #[arg(long, value_name = "N")]
+        min_waving_recognised: Option<u32>,
+        #[arg(long, value_name = "X")]
+        min_macro_recall: Option<f64>,
+        #[arg(long, value_name = "SECONDS")]
+        max_median_latency_s: Option<f64>,
+    },
     /// Run the cue pipeline over keypoints JSONL: confirmed cues as JSONL on stdout.
     Replay {
         /// Keypoints JSONL (from `nuni extract`).
@@ -344,7 +379,7 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Extract { video, out, config } => {
-            use nuni::perception::{pose::PoseFrame, run, runtime::Runtime};
+            use nuni::perception::{run, runtime::Runtime};
             use std::io::Write as _;
             let cfg = match &config {
                 Some(p) => Config::load(p)?,
@@ -352,43 +387,86 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             };
             let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
             let mut model = run::pose_model(&cfg, &rt)?;
-            let mut settings = nuni::source::Settings::for_url(&video);
-            settings.pace = false;
-            settings.lossless = true;
-            let src = nuni::source::Source::spawn(settings)?;
-            let slot = src.frames();
             let mut w = std::io::BufWriter::new(
                 std::fs::File::create(&out)
                     .with_context(|| format!("cannot create {}", out.display()))?,
             );
-            let mut n = 0u64;
-            // Every frame, in order: the source waits for each to be taken.
-            while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
-                let persons =
-                    model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
-                let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
-                let line = serde_json::to_string(&PoseFrame {
-                    t: (t * 10_000.0).round() / 10_000.0,
-                    width: frame.width,
-                    height: frame.height,
-                    persons,
-                })?;
-                writeln!(w, "{line}")?;
-                n += 1;
-            }
+            let n = run::extract(&mut model, &video, |f| {
+                let line = serde_json::to_string(&f).map_err(|e| e.to_string())?;
+                writeln!(w, "{line}").map_err(|e| format!("{}: {e}", out.display()))
+            })?;
             w.flush()?;
-            let dropped = src.dropped();
-            src.join()?;
-            eprintln!(
-                "{n} frames -> {}{}",
-                out.display(),
-                if dropped > 0 {
-                    format!(" ({dropped} frames skipped while the model was busy)")
-                } else {
-                    String::new()
-                }
-            );
+            eprintln!("{n} frames -> {}", out.display());
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Eval {
+            labels,
+            config,
+            json,
+            cache,
+            no_cache,
+            thresholds,
+            min_triggers,
+            max_silent_misses,
+            max_unnecessary,
+            max_palm_on_daily_life,
+            min_waving_recognised,
+            min_macro_recall,
+            max_median_latency_s,
+        } => {
+            use nuni::eval::{self, Thresholds};
+            let cfg = match &config {
+                Some(p) => Config::load(p)?,
+                None => Config::default(),
+            };
+            let from_file = match &thresholds {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p)
+                        .with_context(|| format!("cannot read {}", p.display()))?;
+                    Thresholds::parse(&p.display().to_string(), &text)?
+                }
+                None => Thresholds::default(),
+            };
+            let flags = Thresholds {
+                min_triggers,
+                max_silent_misses,
+                max_unnecessary,
+                max_palm_on_daily_life,
+                min_waving_recognised,
+                min_macro_recall,
+                max_median_latency_s,
+            };
+            let cache = (!no_cache).then(|| {
+                cache.unwrap_or_else(|| {
+                    std::env::var_os("XDG_CACHE_HOME")
+                        .map(PathBuf::from)
+                        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+                        .unwrap_or_else(std::env::temp_dir)
+                        .join("nuni/eval")
+                })
+            });
+            let report = eval::run(
+                &eval::Options {
+                    labels,
+                    config: cfg,
+                    cache,
+                    thresholds: flags.or(from_file),
+                },
+                |line| eprintln!("{line}"),
+            )?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", eval::render(&report.clips, &report.totals));
+            }
+            for f in &report.failures {
+                eprintln!("nuni eval: below threshold: {f}");
+            }
+            Ok(if report.failures.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Command::Replay { keypoints, config } => {
             use nuni::perception::{pipeline::Observed, pose, run};

@@ -1,0 +1,551 @@
+//! `nuni eval`: the paper's protocol (Table I) on labelled clips. Each
+//! clip's poses go through the real cue pipeline and the real question-first
+//! controller on the clip's own clock; the figures are what a person in
+//! front of the camera would have lived through: asked or not, how soon,
+//! stood down by a wave, or blinded by a false privacy gesture.
+//!
+//! Pure: poses and labels in, results out. Where poses come from (a video
+//! through the pose model, a cache, a keypoints file) is `keypoints`'.
+
+pub mod keypoints;
+
+use crate::config::Config;
+use crate::controller::{Action, Controller, Now, State};
+use crate::cue::Cue;
+use crate::perception::pipeline::{Observed, Pipeline};
+use crate::perception::pose::PoseFrame;
+use crate::perception::runtime::RuntimeError;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// What a clip shows, as a person labelled it by watching it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Label {
+    /// A fall: a question is expected, its motion between `onset_s` and `end_s`.
+    Fall,
+    /// Daily life: no distress cue, no privacy gesture expected.
+    Normal,
+    /// Daily life with a wave: no distress cue, a `waving` cue expected.
+    Waving,
+}
+
+impl Label {
+    fn as_str(self) -> &'static str {
+        match self {
+            Label::Fall => "fall",
+            Label::Normal => "normal",
+            Label::Waving => "waving",
+        }
+    }
+}
+
+/// One `[[clip]]` of a labels file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipLabel {
+    /// A video (through the pose model) or a keypoints `.jsonl`, relative to
+    /// the labels file.
+    pub path: PathBuf,
+    pub label: Label,
+    #[serde(default)]
+    pub onset_s: Option<f64>,
+    #[serde(default)]
+    pub end_s: Option<f64>,
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    #[serde(default)]
+    pub notes: String,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Labels {
+    #[serde(default)]
+    pub clip: Vec<ClipLabel>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("{file}: {message}")]
+    Labels { file: String, message: String },
+    #[error("{clip}: {message}")]
+    Clip { clip: String, message: String },
+    #[error("{clip}: {source}")]
+    Pipeline {
+        clip: String,
+        #[source]
+        source: RuntimeError,
+    },
+}
+
+impl Labels {
+    /// Parses a labels file; every fall needs its onset, and times must be
+    /// seconds >= 0 with the end after the onset.
+    pub fn parse(file: &str, text: &str) -> Result<Labels, EvalError> {
+        let err = |message: String| EvalError::Labels {
+            file: file.to_owned(),
+            message,
+        };
+        let labels: Labels = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        if labels.clip.is_empty() {
+            return Err(err("no [[clip]] in it".into()));
+        }
+        for (i, c) in labels.clip.iter().enumerate() {
+            let at = |m: &str| err(format!("clip {} ({}): {m}", i + 1, c.path.display()));
+            for t in [c.onset_s, c.end_s, c.duration_s].into_iter().flatten() {
+                if !(t.is_finite() && (0.0..=crate::perception::pose::MAX_T_S).contains(&t)) {
+                    return Err(at("times must be seconds >= 0"));
+                }
+            }
+            if c.label == Label::Fall && c.onset_s.is_none() {
+                return Err(at("a fall needs onset_s (when the fall motion starts)"));
+            }
+            if let (Some(a), Some(b)) = (c.onset_s, c.end_s) {
+                if b < a {
+                    return Err(at("end_s is before onset_s"));
+                }
+            }
+        }
+        Ok(labels)
+    }
+
+    pub fn load(path: &Path) -> Result<Labels, EvalError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| EvalError::Labels {
+            file: file.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Labels::parse(&file, &text)
+    }
+}
+
+/// A confirmed cue at a clip time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CueAt {
+    pub t: f64,
+    pub cue: Cue,
+}
+
+/// What one clip came to.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClipResult {
+    pub path: String,
+    pub label: Label,
+    pub onset_s: Option<f64>,
+    pub end_s: Option<f64>,
+    pub frames: usize,
+    pub cues: Vec<CueAt>,
+    /// When the controller asked its first question (entered `Ask1`).
+    pub asked_at: Option<f64>,
+    /// First distress cue minus the labelled onset (falls that were asked).
+    pub latency_s: Option<f64>,
+    /// A `waving` answered a question in a wait window.
+    pub stood_down_by_waving: bool,
+    /// A `palm` put the monitor into privacy (camera to the wall).
+    pub privacy: bool,
+}
+
+impl ClipResult {
+    fn has(&self, cue: Cue) -> bool {
+        self.cues.iter().any(|c| c.cue == cue)
+    }
+
+    /// Whether the clip went as its label says it should.
+    pub fn correct(&self) -> bool {
+        match self.label {
+            Label::Fall => self.asked_at.is_some(),
+            Label::Normal => self.asked_at.is_none() && !self.has(Cue::Palm),
+            Label::Waving => {
+                self.asked_at.is_none() && !self.has(Cue::Palm) && self.has(Cue::Waving)
+            }
+        }
+    }
+}
+
+/// Runs one clip's poses through a fresh pipeline and controller.
+pub fn evaluate(
+    cfg: &Config,
+    pipeline: Pipeline,
+    label: &ClipLabel,
+    frames: &[PoseFrame],
+) -> Result<ClipResult, EvalError> {
+    let clip = label.path.display().to_string();
+    let mut pl = pipeline;
+    let wall0 = chrono::DateTime::UNIX_EPOCH;
+    let now = |t: f64| Now {
+        mono: Duration::try_from_secs_f64(t).unwrap_or_default(),
+        wall: wall0 + chrono::Duration::milliseconds((t * 1000.0) as i64),
+    };
+    let mut c = Controller::new(cfg.controller_config(), now(0.0), 1);
+    let mut r = ClipResult {
+        path: clip.clone(),
+        label: label.label,
+        onset_s: label.onset_s,
+        end_s: label.end_s,
+        frames: frames.len(),
+        cues: Vec::new(),
+        asked_at: None,
+        latency_s: None,
+        stood_down_by_waving: false,
+        privacy: false,
+    };
+    let note = |r: &mut ClipResult, t: f64, actions: Vec<Action>, waving: bool| {
+        for a in actions {
+            if let Action::Transition { to, .. } = a {
+                match to {
+                    State::Ask1 if r.asked_at.is_none() => r.asked_at = Some(t),
+                    State::Standdown if waving => r.stood_down_by_waving = true,
+                    State::Privacy => r.privacy = true,
+                    _ => {}
+                }
+            }
+        }
+    };
+    for f in frames {
+        // The controller's own deadlines up to this frame, at their times.
+        while let Some(d) = c.next_deadline().filter(|d| d.as_secs_f64() <= f.t) {
+            let t = d.as_secs_f64();
+            let actions = c.handle(now(t), crate::controller::Event::DeadlineReached);
+            note(&mut r, t, actions, false);
+        }
+        let observed = pl.push(f).map_err(|source| EvalError::Pipeline {
+            clip: clip.clone(),
+            source,
+        })?;
+        for o in observed {
+            if let Observed::Cue { t, cue, .. } = o {
+                r.cues.push(CueAt { t, cue });
+            }
+            let Some(e) = crate::perception::run::to_event(&o) else {
+                continue;
+            };
+            let waving_in_wait = matches!(o, Observed::Cue { cue: Cue::Waving, .. })
+                && c.state().accepts_response();
+            let actions = c.handle(now(f.t), e);
+            note(&mut r, f.t, actions, waving_in_wait);
+        }
+    }
+    if r.asked_at.is_some() {
+        let first = r.cues.iter().find(|c| c.cue.distress().is_some());
+        r.latency_s = match (first, label.onset_s) {
+            (Some(c), Some(onset)) if label.label == Label::Fall => Some(c.t - onset),
+            _ => None,
+        };
+    }
+    Ok(r)
+}
+
+/// A cue's tally over the clips.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct CueTally {
+    /// Clips where the cue fired and their label expects it (a distress cue
+    /// on a fall, `waving` on a waving clip).
+    pub expected: u32,
+    /// Clips where it fired and should not have.
+    pub unexpected: u32,
+}
+
+/// The paper's Table I figures over a set of clips.
+#[derive(Debug, Clone, Serialize)]
+pub struct Totals {
+    pub falls: u32,
+    /// Falls that got a question.
+    pub triggers: u32,
+    /// Falls with no question.
+    pub silent_misses: u32,
+    pub daily_life: u32,
+    /// Daily-life clips that got a question.
+    pub unnecessary: u32,
+    /// Daily-life clips with a `palm` (the monitor turned away).
+    pub palm_on_daily_life: u32,
+    pub waving_clips: u32,
+    pub waving_recognised: u32,
+    /// Falls stood down by a wave in a wait window.
+    pub stood_down_by_waving: u32,
+    /// Per cue, in clips (not in firings).
+    pub cues: BTreeMap<String, CueTally>,
+    /// Mean over the labels present of the share of their clips that went
+    /// as the label says (fall asked; daily life not asked, no palm; waving
+    /// also recognised).
+    pub macro_recall: f64,
+    pub median_latency_s: Option<f64>,
+    pub worst_latency_s: Option<f64>,
+}
+
+pub fn totals(results: &[ClipResult]) -> Totals {
+    let count = |f: &dyn Fn(&ClipResult) -> bool| results.iter().filter(|r| f(r)).count() as u32;
+    let is_fall = |r: &ClipResult| r.label == Label::Fall;
+    let daily = |r: &ClipResult| r.label != Label::Fall;
+    let mut cues: BTreeMap<String, CueTally> = BTreeMap::new();
+    for r in results {
+        let mut fired: Vec<Cue> = r.cues.iter().map(|c| c.cue).collect();
+        fired.sort_by_key(|c| c.as_str());
+        fired.dedup();
+        for cue in fired {
+            let expected = match cue {
+                Cue::Waving => r.label == Label::Waving,
+                Cue::Normal | Cue::Palm => false,
+                _ => r.label == Label::Fall,
+            };
+            let t = cues.entry(cue.as_str().to_owned()).or_default();
+            if expected {
+                t.expected += 1;
+            } else {
+                t.unexpected += 1;
+            }
+        }
+    }
+    let mut recalls = Vec::new();
+    for label in [Label::Fall, Label::Normal, Label::Waving] {
+        let of: Vec<&ClipResult> = results.iter().filter(|r| r.label == label).collect();
+        if !of.is_empty() {
+            recalls.push(of.iter().filter(|r| r.correct()).count() as f64 / of.len() as f64);
+        }
+    }
+    let mut lat: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.latency_s)
+        .filter(|l| l.is_finite())
+        .collect();
+    lat.sort_by(f64::total_cmp);
+    let median = (!lat.is_empty()).then(|| {
+        let n = lat.len();
+        if n % 2 == 1 {
+            lat[n / 2]
+        } else {
+            (lat[n / 2 - 1] + lat[n / 2]) / 2.0
+        }
+    });
+    let triggers = count(&|r| is_fall(r) && r.asked_at.is_some());
+    let falls = count(&is_fall);
+    Totals {
+        falls,
+        triggers,
+        silent_misses: falls - triggers,
+        daily_life: count(&daily),
+        unnecessary: count(&|r| daily(r) && r.asked_at.is_some()),
+        palm_on_daily_life: count(&|r| daily(r) && r.has(Cue::Palm)),
+        waving_clips: count(&|r| r.label == Label::Waving),
+        waving_recognised: count(&|r| r.label == Label::Waving && r.has(Cue::Waving)),
+        stood_down_by_waving: count(&|r| is_fall(r) && r.stood_down_by_waving),
+        cues,
+        macro_recall: if recalls.is_empty() {
+            0.0
+        } else {
+            recalls.iter().sum::<f64>() / recalls.len() as f64
+        },
+        median_latency_s: median,
+        worst_latency_s: lat.last().copied(),
+    }
+}
+
+/// Limits a run must meet; unset ones are not checked.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    pub min_triggers: Option<u32>,
+    pub max_silent_misses: Option<u32>,
+    pub max_unnecessary: Option<u32>,
+    pub max_palm_on_daily_life: Option<u32>,
+    pub min_waving_recognised: Option<u32>,
+    pub min_macro_recall: Option<f64>,
+    pub max_median_latency_s: Option<f64>,
+}
+
+impl Thresholds {
+    pub fn parse(file: &str, text: &str) -> Result<Thresholds, EvalError> {
+        toml::from_str(text).map_err(|e| EvalError::Labels {
+            file: file.to_owned(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Flags given on the command line win over the file's.
+    pub fn or(self, file: Thresholds) -> Thresholds {
+        Thresholds {
+            min_triggers: self.min_triggers.or(file.min_triggers),
+            max_silent_misses: self.max_silent_misses.or(file.max_silent_misses),
+            max_unnecessary: self.max_unnecessary.or(file.max_unnecessary),
+            max_palm_on_daily_life: self.max_palm_on_daily_life.or(file.max_palm_on_daily_life),
+            min_waving_recognised: self.min_waving_recognised.or(file.min_waving_recognised),
+            min_macro_recall: self.min_macro_recall.or(file.min_macro_recall),
+            max_median_latency_s: self.max_median_latency_s.or(file.max_median_latency_s),
+        }
+    }
+
+    /// Every limit the totals miss, in words.
+    pub fn failures(&self, t: &Totals) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut min = |name: &str, got: u32, want: Option<u32>| {
+            if let Some(w) = want.filter(|w| got < *w) {
+                out.push(format!("{name}: {got}, needs at least {w}"));
+            }
+        };
+        min("question triggers", t.triggers, self.min_triggers);
+        min("waving recognised", t.waving_recognised, self.min_waving_recognised);
+        let mut max = |name: &str, got: u32, want: Option<u32>| {
+            if let Some(w) = want.filter(|w| got > *w) {
+                out.push(format!("{name}: {got}, allows at most {w}"));
+            }
+        };
+        max("silent misses", t.silent_misses, self.max_silent_misses);
+        max("unnecessary questions", t.unnecessary, self.max_unnecessary);
+        max("palm on daily life", t.palm_on_daily_life, self.max_palm_on_daily_life);
+        if let Some(w) = self.min_macro_recall.filter(|w| t.macro_recall < *w) {
+            out.push(format!("macro recall: {:.3}, needs at least {w}", t.macro_recall));
+        }
+        if let Some(w) = self.max_median_latency_s {
+            match t.median_latency_s {
+                Some(m) if m <= w => {}
+                Some(m) => out.push(format!("median latency: {m:.2} s, allows at most {w} s")),
+                None => out.push(format!("median latency: none measured, allows at most {w} s")),
+            }
+        }
+        out
+    }
+}
+
+fn secs(t: Option<f64>) -> String {
+    t.map_or("-".into(), |t| format!("{t:.1}"))
+}
+
+/// The per-clip table and the totals, as text.
+pub fn render(results: &[ClipResult], t: &Totals) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<44} {:<6} {:>11} {:>6} {:>8}  {:<4} cues (s)",
+        "clip", "label", "window (s)", "asked", "latency", "ok"
+    );
+    for r in results {
+        let window = match (r.onset_s, r.end_s) {
+            (Some(a), Some(b)) => format!("{a:.1}-{b:.1}"),
+            (Some(a), None) => format!("{a:.1}-"),
+            _ => "-".into(),
+        };
+        let cues: Vec<String> = r
+            .cues
+            .iter()
+            .map(|c| format!("{}@{:.1}", c.cue.as_str(), c.t))
+            .collect();
+        let mut extra = String::new();
+        if r.stood_down_by_waving {
+            extra.push_str(" [stood down by waving]");
+        }
+        if r.privacy {
+            extra.push_str(" [privacy]");
+        }
+        let _ = writeln!(
+            s,
+            "{:<44} {:<6} {:>11} {:>6} {:>8}  {:<4} {}{extra}",
+            r.path,
+            r.label.as_str(),
+            window,
+            secs(r.asked_at),
+            r.latency_s.map_or("-".into(), |l| format!("{l:+.1}")),
+            if r.correct() { "yes" } else { "NO" },
+            if cues.is_empty() { "-".into() } else { cues.join(" ") },
+        );
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "question triggers     {}/{} falls   (silent misses {})",
+        t.triggers, t.falls, t.silent_misses
+    );
+    let _ = writeln!(
+        s,
+        "unnecessary questions {}/{} daily-life clips   (palm on daily life: {})",
+        t.unnecessary, t.daily_life, t.palm_on_daily_life
+    );
+    let _ = writeln!(
+        s,
+        "waving recognised     {}/{}   (falls stood down by waving: {})",
+        t.waving_recognised, t.waving_clips, t.stood_down_by_waving
+    );
+    let _ = writeln!(
+        s,
+        "latency onset->cue    median {} s, worst {} s",
+        t.median_latency_s.map_or("-".into(), |l| format!("{l:.2}")),
+        t.worst_latency_s.map_or("-".into(), |l| format!("{l:.2}"))
+    );
+    let _ = writeln!(s, "macro recall          {:.3}", t.macro_recall);
+    for (cue, n) in &t.cues {
+        let _ = writeln!(
+            s,
+            "  {cue:<16} on {} clips where expected, {} where not",
+            n.expected, n.unexpected
+        );
+    }
+    s
+}
+
+/// What `nuni eval` was asked to do.
+pub struct Options {
+    pub labels: PathBuf,
+    pub config: Config,
+    /// Where extracted keypoints are kept; `None` keeps nothing.
+    pub cache: Option<PathBuf>,
+    pub thresholds: Thresholds,
+}
+
+/// What `nuni eval` found.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub clips: Vec<ClipResult>,
+    pub totals: Totals,
+    /// The thresholds the totals missed, in words; empty when all are met.
+    pub failures: Vec<String>,
+}
+
+/// Every labelled clip through the pipeline and the controller. Progress
+/// goes to `progress` (stderr for the command), one line per clip.
+pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, EvalError> {
+    let labels = Labels::load(&opts.labels)?;
+    let base = opts.labels.parent().unwrap_or(Path::new("."));
+    let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone());
+    let mut clips = Vec::new();
+    let n = labels.clip.len();
+    for (i, l) in labels.clip.iter().enumerate() {
+        let path = base.join(&l.path);
+        let started = std::time::Instant::now();
+        let (frames, origin) = poses.of(&path).map_err(|e| EvalError::Clip {
+            clip: l.path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let pl = crate::perception::run::pipeline(&opts.config, None).map_err(|source| {
+            EvalError::Pipeline {
+                clip: l.path.display().to_string(),
+                source,
+            }
+        })?;
+        let r = evaluate(&opts.config, pl, l, &frames)?;
+        progress(&format!(
+            "[{}/{n}] {}: {} frames ({}, {:.1} s)",
+            i + 1,
+            l.path.display(),
+            frames.len(),
+            match origin {
+                keypoints::Origin::Keypoints => "keypoints",
+                keypoints::Origin::Cached => "cached",
+                keypoints::Origin::Extracted => "extracted",
+            },
+            started.elapsed().as_secs_f64()
+        ));
+        clips.push(r);
+    }
+    let totals = totals(&clips);
+    let failures = opts.thresholds.failures(&totals);
+    Ok(Report {
+        clips,
+        totals,
+        failures,
+    })
+}
+
+#[cfg(test)]
+mod tests;

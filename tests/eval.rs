@@ -1,0 +1,146 @@
+//! `nuni eval` as an installer runs it: a labels file of the project's own
+//! material (synthetic keypoint scripts and a video rendered here), the
+//! table, the JSON, the keypoint cache, and thresholds that fail the run.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+
+/// 15 fps keypoints of a standing person who falls at `fall_at` (or never).
+fn person(secs: f64, fall_at: Option<f64>) -> String {
+    (0..(secs * 15.0) as usize)
+        .map(|i| {
+            let t = i as f64 / 15.0;
+            let deg = fall_at.map_or(0.0, |f| 90.0 * ((t - f) / 0.8).clamp(0.0, 1.0));
+            let frame = nuni::perception::pose::PoseFrame {
+                t,
+                width: 640,
+                height: 360,
+                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
+            };
+            serde_json::to_string(&frame).unwrap() + "\n"
+        })
+        .collect()
+}
+
+fn eval(args: &[&str]) -> std::process::Output {
+    nuni()
+        .arg("eval")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn setup(dir: &Path, video: Option<&Path>) -> std::path::PathBuf {
+    std::fs::write(dir.join("fall.jsonl"), person(8.0, Some(2.0))).unwrap();
+    std::fs::write(dir.join("still.jsonl"), person(8.0, None)).unwrap();
+    let mut labels = String::from(
+        "[[clip]]\npath = \"fall.jsonl\"\nlabel = \"fall\"\nonset_s = 2.0\nend_s = 2.8\nnotes = \"falls sideways\"\n\n\
+         [[clip]]\npath = \"still.jsonl\"\nlabel = \"normal\"\n",
+    );
+    if let Some(v) = video {
+        labels.push_str(&format!(
+            "\n[[clip]]\npath = \"{}\"\nlabel = \"normal\"\nnotes = \"a test pattern: nobody\"\n",
+            v.display()
+        ));
+    }
+    let p = dir.join("labels.toml");
+    std::fs::write(&p, labels).unwrap();
+    p
+}
+
+#[test]
+fn eval_prints_table_one_for_keypoint_clips() {
+    let dir = tempfile::tempdir().unwrap();
+    let labels = setup(dir.path(), None);
+    let out = eval(&[labels.to_str().unwrap(), "--no-cache"]);
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stdout.contains("question triggers     1/1 falls   (silent misses 0)"), "{stdout}");
+    assert!(stdout.contains("unnecessary questions 0/1 daily-life clips"), "{stdout}");
+    let fall = stdout.lines().find(|l| l.starts_with("fall.jsonl")).unwrap();
+    assert!(fall.contains("possible_collapse@"), "{fall}");
+    assert!(fall.contains(" yes "), "{fall}");
+    assert!(stderr.contains("[1/2] fall.jsonl: 120 frames (keypoints"), "{stderr}");
+
+    let out = eval(&[labels.to_str().unwrap(), "--no-cache", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["totals"]["triggers"], 1);
+    assert_eq!(v["totals"]["unnecessary"], 0);
+    assert_eq!(v["clips"][0]["label"], "fall");
+    assert!(v["clips"][0]["latency_s"].as_f64().unwrap() < 2.0);
+    assert_eq!(v["clips"][1]["asked_at"], serde_json::Value::Null);
+}
+
+#[test]
+fn thresholds_that_are_not_met_fail_the_run_and_say_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let labels = setup(dir.path(), None);
+    let th = dir.path().join("th.toml");
+    std::fs::write(&th, "min_triggers = 1\nmax_unnecessary = 0\n").unwrap();
+    let met = eval(&[labels.to_str().unwrap(), "--no-cache", "--thresholds", th.to_str().unwrap()]);
+    assert_eq!(met.status.code(), Some(0));
+    // A flag wins over the file.
+    let out = eval(&[
+        labels.to_str().unwrap(),
+        "--no-cache",
+        "--thresholds",
+        th.to_str().unwrap(),
+        "--min-triggers",
+        "2",
+        "--max-median-latency-s",
+        "0.001",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nuni eval: below threshold: question triggers: 1, needs at least 2"), "{err}");
+    assert!(err.contains("nuni eval: below threshold: median latency: "), "{err}");
+    // A bad labels file names itself.
+    std::fs::write(dir.path().join("bad.toml"), "[[clip]]\npath = \"x.mp4\"\nlabel = \"fall\"\n").unwrap();
+    let out = eval(&[dir.path().join("bad.toml").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.toml: clip 1 (x.mp4): a fall needs onset_s"));
+}
+
+#[test]
+fn a_video_goes_through_the_pose_model_once_then_comes_from_the_cache() {
+    let video = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
+    let dir = tempfile::tempdir().unwrap();
+    let labels = setup(dir.path(), Some(&video));
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .unwrap();
+    let cache = dir.path().join("cache");
+    let args = [
+        labels.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--cache",
+        cache.to_str().unwrap(),
+    ];
+    let first = eval(&args);
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert_eq!(first.status.code(), Some(0), "{err}");
+    let name = video.display().to_string();
+    assert!(err.contains(&format!("[3/3] {name}: 30 frames (extracted")), "{err}");
+    let entries: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
+    assert_eq!(entries.len(), 1, "one cache entry per video and model");
+
+    let second = eval(&args);
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(err.contains(&format!("[3/3] {name}: 30 frames (cached")), "{err}");
+    // The same figures either way.
+    assert_eq!(first.stdout, second.stdout);
+    let table = String::from_utf8_lossy(&second.stdout);
+    assert!(table.contains("unnecessary questions 0/2 daily-life clips"), "{table}");
+}
