@@ -440,7 +440,9 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
                 cache.unwrap_or_else(|| {
                     std::env::var_os("XDG_CACHE_HOME")
                         .map(PathBuf::from)
-                        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+                        .or_else(|| {
+                            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache"))
+                        })
                         .unwrap_or_else(std::env::temp_dir)
                         .join("nuni/eval")
                 })

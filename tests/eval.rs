@@ -25,11 +25,7 @@ fn person(secs: f64, fall_at: Option<f64>) -> String {
 }
 
 fn eval(args: &[&str]) -> std::process::Output {
-    nuni()
-        .arg("eval")
-        .args(args)
-        .output()
-        .unwrap()
+    nuni().arg("eval").args(args).output().unwrap()
 }
 
 fn setup(dir: &Path, video: Option<&Path>) -> std::path::PathBuf {
@@ -60,12 +56,24 @@ fn eval_prints_table_one_for_keypoint_clips() {
         String::from_utf8_lossy(&out.stderr),
     );
     assert_eq!(out.status.code(), Some(0), "{stderr}");
-    assert!(stdout.contains("question triggers     1/1 falls   (silent misses 0)"), "{stdout}");
-    assert!(stdout.contains("unnecessary questions 0/1 daily-life clips"), "{stdout}");
-    let fall = stdout.lines().find(|l| l.starts_with("fall.jsonl")).unwrap();
+    assert!(
+        stdout.contains("question triggers     1/1 falls   (silent misses 0)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("unnecessary questions 0/1 daily-life clips"),
+        "{stdout}"
+    );
+    let fall = stdout
+        .lines()
+        .find(|l| l.starts_with("fall.jsonl"))
+        .unwrap();
     assert!(fall.contains("possible_collapse@"), "{fall}");
     assert!(fall.contains(" yes "), "{fall}");
-    assert!(stderr.contains("[1/2] fall.jsonl: 120 frames (keypoints"), "{stderr}");
+    assert!(
+        stderr.contains("[1/2] fall.jsonl: 120 frames (keypoints"),
+        "{stderr}"
+    );
 
     let out = eval(&[labels.to_str().unwrap(), "--no-cache", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -82,7 +90,12 @@ fn thresholds_that_are_not_met_fail_the_run_and_say_which() {
     let labels = setup(dir.path(), None);
     let th = dir.path().join("th.toml");
     std::fs::write(&th, "min_triggers = 1\nmax_unnecessary = 0\n").unwrap();
-    let met = eval(&[labels.to_str().unwrap(), "--no-cache", "--thresholds", th.to_str().unwrap()]);
+    let met = eval(&[
+        labels.to_str().unwrap(),
+        "--no-cache",
+        "--thresholds",
+        th.to_str().unwrap(),
+    ]);
     assert_eq!(met.status.code(), Some(0));
     // A flag wins over the file.
     let out = eval(&[
@@ -97,13 +110,26 @@ fn thresholds_that_are_not_met_fail_the_run_and_say_which() {
     ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("nuni eval: below threshold: question triggers: 1, needs at least 2"), "{err}");
-    assert!(err.contains("nuni eval: below threshold: median latency: "), "{err}");
+    assert!(
+        err.contains("nuni eval: below threshold: question triggers: 1, needs at least 2"),
+        "{err}"
+    );
+    assert!(
+        err.contains("nuni eval: below threshold: median latency: "),
+        "{err}"
+    );
     // A bad labels file names itself.
-    std::fs::write(dir.path().join("bad.toml"), "[[clip]]\npath = \"x.mp4\"\nlabel = \"fall\"\n").unwrap();
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "[[clip]]\npath = \"x.mp4\"\nlabel = \"fall\"\n",
+    )
+    .unwrap();
     let out = eval(&[dir.path().join("bad.toml").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.toml: clip 1 (x.mp4): a fall needs onset_s"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("bad.toml: clip 1 (x.mp4): a fall needs onset_s")
+    );
 }
 
 #[test]
@@ -132,15 +158,24 @@ fn a_video_goes_through_the_pose_model_once_then_comes_from_the_cache() {
     let err = String::from_utf8_lossy(&first.stderr);
     assert_eq!(first.status.code(), Some(0), "{err}");
     let name = video.display().to_string();
-    assert!(err.contains(&format!("[3/3] {name}: 30 frames (extracted")), "{err}");
+    assert!(
+        err.contains(&format!("[3/3] {name}: 30 frames (extracted")),
+        "{err}"
+    );
     let entries: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
     assert_eq!(entries.len(), 1, "one cache entry per video and model");
 
     let second = eval(&args);
     let err = String::from_utf8_lossy(&second.stderr);
-    assert!(err.contains(&format!("[3/3] {name}: 30 frames (cached")), "{err}");
+    assert!(
+        err.contains(&format!("[3/3] {name}: 30 frames (cached")),
+        "{err}"
+    );
     // The same figures either way.
     assert_eq!(first.stdout, second.stdout);
     let table = String::from_utf8_lossy(&second.stdout);
-    assert!(table.contains("unnecessary questions 0/2 daily-life clips"), "{table}");
+    assert!(
+        table.contains("unnecessary questions 0/2 daily-life clips"),
+        "{table}"
+    );
 }

@@ -147,7 +147,8 @@ fn store(path: &Path, frames: &[PoseFrame]) -> Result<(), KeypointsError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| file_error(dir, e))?;
     let tmp = path.with_extension("jsonl.tmp");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(|e| file_error(&tmp, e))?);
+    let mut w =
+        std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(|e| file_error(&tmp, e))?);
     for f in frames {
         let line = serde_json::to_string(f).map_err(|e| file_error(&tmp, e))?;
         writeln!(w, "{line}").map_err(|e| file_error(&tmp, e))?;

@@ -57,6 +57,10 @@ pub struct ClipLabel {
     pub end_s: Option<f64>,
     #[serde(default)]
     pub duration_s: Option<f64>,
+    /// The camera's viewpoint, free text ("side, floor level"): results are
+    /// also counted per view.
+    #[serde(default)]
+    pub view: Option<String>,
     #[serde(default)]
     pub notes: String,
 }
@@ -135,6 +139,7 @@ pub struct CueAt {
 pub struct ClipResult {
     pub path: String,
     pub label: Label,
+    pub view: Option<String>,
     pub onset_s: Option<f64>,
     pub end_s: Option<f64>,
     pub frames: usize,
@@ -184,6 +189,7 @@ pub fn evaluate(
     let mut r = ClipResult {
         path: clip.clone(),
         label: label.label,
+        view: label.view.clone(),
         onset_s: label.onset_s,
         end_s: label.end_s,
         frames: frames.len(),
@@ -223,8 +229,13 @@ pub fn evaluate(
             let Some(e) = crate::perception::run::to_event(&o) else {
                 continue;
             };
-            let waving_in_wait = matches!(o, Observed::Cue { cue: Cue::Waving, .. })
-                && c.state().accepts_response();
+            let waving_in_wait = matches!(
+                o,
+                Observed::Cue {
+                    cue: Cue::Waving,
+                    ..
+                }
+            ) && c.state().accepts_response();
             let actions = c.handle(now(f.t), e);
             note(&mut r, f.t, actions, waving_in_wait);
         }
@@ -274,6 +285,16 @@ pub struct Totals {
     pub macro_recall: f64,
     pub median_latency_s: Option<f64>,
     pub worst_latency_s: Option<f64>,
+    /// The same counts for each labelled view.
+    pub by_view: BTreeMap<String, ViewTally>,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ViewTally {
+    pub falls: u32,
+    pub triggers: u32,
+    pub daily_life: u32,
+    pub unnecessary: u32,
 }
 
 pub fn totals(results: &[ClipResult]) -> Totals {
@@ -320,6 +341,19 @@ pub fn totals(results: &[ClipResult]) -> Totals {
             (lat[n / 2 - 1] + lat[n / 2]) / 2.0
         }
     });
+    let mut by_view: BTreeMap<String, ViewTally> = BTreeMap::new();
+    for r in results {
+        let Some(view) = &r.view else { continue };
+        let v = by_view.entry(view.clone()).or_default();
+        let asked = u32::from(r.asked_at.is_some());
+        if is_fall(r) {
+            v.falls += 1;
+            v.triggers += asked;
+        } else {
+            v.daily_life += 1;
+            v.unnecessary += asked;
+        }
+    }
     let triggers = count(&|r| is_fall(r) && r.asked_at.is_some());
     let falls = count(&is_fall);
     Totals {
@@ -340,6 +374,7 @@ pub fn totals(results: &[ClipResult]) -> Totals {
         },
         median_latency_s: median,
         worst_latency_s: lat.last().copied(),
+        by_view,
     }
 }
 
@@ -386,7 +421,11 @@ impl Thresholds {
             }
         };
         min("question triggers", t.triggers, self.min_triggers);
-        min("waving recognised", t.waving_recognised, self.min_waving_recognised);
+        min(
+            "waving recognised",
+            t.waving_recognised,
+            self.min_waving_recognised,
+        );
         let mut max = |name: &str, got: u32, want: Option<u32>| {
             if let Some(w) = want.filter(|w| got > *w) {
                 out.push(format!("{name}: {got}, allows at most {w}"));
@@ -394,15 +433,24 @@ impl Thresholds {
         };
         max("silent misses", t.silent_misses, self.max_silent_misses);
         max("unnecessary questions", t.unnecessary, self.max_unnecessary);
-        max("palm on daily life", t.palm_on_daily_life, self.max_palm_on_daily_life);
+        max(
+            "palm on daily life",
+            t.palm_on_daily_life,
+            self.max_palm_on_daily_life,
+        );
         if let Some(w) = self.min_macro_recall.filter(|w| t.macro_recall < *w) {
-            out.push(format!("macro recall: {:.3}, needs at least {w}", t.macro_recall));
+            out.push(format!(
+                "macro recall: {:.3}, needs at least {w}",
+                t.macro_recall
+            ));
         }
         if let Some(w) = self.max_median_latency_s {
             match t.median_latency_s {
                 Some(m) if m <= w => {}
                 Some(m) => out.push(format!("median latency: {m:.2} s, allows at most {w} s")),
-                None => out.push(format!("median latency: none measured, allows at most {w} s")),
+                None => out.push(format!(
+                    "median latency: none measured, allows at most {w} s"
+                )),
             }
         }
         out
@@ -448,7 +496,11 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
             secs(r.asked_at),
             r.latency_s.map_or("-".into(), |l| format!("{l:+.1}")),
             if r.correct() { "yes" } else { "NO" },
-            if cues.is_empty() { "-".into() } else { cues.join(" ") },
+            if cues.is_empty() {
+                "-".into()
+            } else {
+                cues.join(" ")
+            },
         );
     }
     let _ = writeln!(s);
@@ -474,6 +526,13 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
         t.worst_latency_s.map_or("-".into(), |l| format!("{l:.2}"))
     );
     let _ = writeln!(s, "macro recall          {:.3}", t.macro_recall);
+    for (view, v) in &t.by_view {
+        let _ = writeln!(
+            s,
+            "  view {view:<24} questions on {}/{} falls, {}/{} daily-life clips",
+            v.triggers, v.falls, v.unnecessary, v.daily_life
+        );
+    }
     for (cue, n) in &t.cues {
         let _ = writeln!(
             s,

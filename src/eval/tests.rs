@@ -25,6 +25,7 @@ fn label(path: &str, label: Label, onset: Option<f64>) -> ClipLabel {
         onset_s: onset,
         end_s: onset.map(|o| o + 0.8),
         duration_s: None,
+        view: Some("test".into()),
         notes: String::new(),
     }
 }
@@ -37,11 +38,22 @@ fn run(l: &ClipLabel, frames: &[PoseFrame]) -> ClipResult {
 
 #[test]
 fn a_fall_is_asked_about_with_its_latency_from_the_onset() {
-    let r = run(&label("fall.jsonl", Label::Fall, Some(2.0)), &clip(8.0, Some(2.0)));
+    let r = run(
+        &label("fall.jsonl", Label::Fall, Some(2.0)),
+        &clip(8.0, Some(2.0)),
+    );
     assert_eq!(r.frames, 120);
-    let first = r.cues.iter().find(|c| c.cue == Cue::PossibleCollapse).unwrap();
+    let first = r
+        .cues
+        .iter()
+        .find(|c| c.cue == Cue::PossibleCollapse)
+        .unwrap();
     let asked = r.asked_at.expect("a question");
-    assert!((asked - first.t).abs() < 1e-9, "asked at the cue: {asked} vs {}", first.t);
+    assert!(
+        (asked - first.t).abs() < 1e-9,
+        "asked at the cue: {asked} vs {}",
+        first.t
+    );
     let lat = r.latency_s.unwrap();
     assert!((0.0..2.0).contains(&lat), "latency {lat}");
     assert!(r.correct());
@@ -54,7 +66,10 @@ fn standing_still_is_not_asked_about_and_counts_as_correct_daily_life() {
     assert_eq!((r.asked_at, r.latency_s), (None, None));
     assert!(r.correct());
     // The same poses labelled as a fall are a silent miss.
-    let miss = run(&label("still.jsonl", Label::Fall, Some(1.0)), &clip(8.0, None));
+    let miss = run(
+        &label("still.jsonl", Label::Fall, Some(1.0)),
+        &clip(8.0, None),
+    );
     assert!(!miss.correct());
 }
 
@@ -69,12 +84,20 @@ fn totals_count_as_table_one_and_thresholds_say_what_failed() {
     ];
     let t = totals(&results);
     assert_eq!((t.falls, t.triggers, t.silent_misses), (2, 1, 1));
-    assert_eq!((t.daily_life, t.unnecessary, t.palm_on_daily_life), (2, 1, 0));
+    assert_eq!(
+        (t.daily_life, t.unnecessary, t.palm_on_daily_life),
+        (2, 1, 0)
+    );
     let collapse = &t.cues["possible_collapse"];
     assert_eq!((collapse.expected, collapse.unexpected), (1, 1));
     // Falls: 1 of 2 right; daily life: 1 of 2 right.
     assert!((t.macro_recall - 0.5).abs() < 1e-9, "{}", t.macro_recall);
     assert_eq!(t.median_latency_s, t.worst_latency_s);
+    let v = &t.by_view["test"];
+    assert_eq!(
+        (v.falls, v.triggers, v.daily_life, v.unnecessary),
+        (2, 1, 2, 1)
+    );
 
     let ok = Thresholds {
         min_triggers: Some(1),
@@ -105,8 +128,14 @@ fn totals_count_as_table_one_and_thresholds_say_what_failed() {
     assert_eq!(merged.max_unnecessary, Some(0));
 
     let text = render(&results, &t);
-    assert!(text.contains("question triggers     1/2 falls   (silent misses 1)"), "{text}");
-    assert!(text.contains("unnecessary questions 1/2 daily-life clips"), "{text}");
+    assert!(
+        text.contains("question triggers     1/2 falls   (silent misses 1)"),
+        "{text}"
+    );
+    assert!(
+        text.contains("unnecessary questions 1/2 daily-life clips"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -118,13 +147,22 @@ fn labels_files_are_checked_with_the_clip_named() {
     .unwrap();
     assert_eq!(ok.clip[0].label, Label::Fall);
     for (text, want) in [
-        ("[[clip]]\npath = \"a.mp4\"\nlabel = \"fall\"\n", "clip 1 (a.mp4): a fall needs onset_s"),
+        (
+            "[[clip]]\npath = \"a.mp4\"\nlabel = \"fall\"\n",
+            "clip 1 (a.mp4): a fall needs onset_s",
+        ),
         (
             "[[clip]]\npath = \"a.mp4\"\nlabel = \"normal\"\nonset_s = 2.0\nend_s = 1.0\n",
             "clip 1 (a.mp4): end_s is before onset_s",
         ),
-        ("[[clip]]\npath = \"a.mp4\"\nlabel = \"slip\"\n", "unknown variant `slip`"),
-        ("[[clip]]\npath = \"a.mp4\"\nlabel = \"fall\"\nonset = 1\n", "unknown field `onset`"),
+        (
+            "[[clip]]\npath = \"a.mp4\"\nlabel = \"slip\"\n",
+            "unknown variant `slip`",
+        ),
+        (
+            "[[clip]]\npath = \"a.mp4\"\nlabel = \"fall\"\nonset = 1\n",
+            "unknown field `onset`",
+        ),
         ("", "no [[clip]] in it"),
     ] {
         let e = Labels::parse("l.toml", text).unwrap_err().to_string();
