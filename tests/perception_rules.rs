@@ -315,3 +315,114 @@ fn missing_keypoints_count_as_missing() {
     }
     assert_eq!(only(&out), []);
 }
+
+/// The standing person seen lower and foreshortened, as a body going down
+/// toward an elevated camera looks: everything `squash` as tall, `spread`
+/// as wide, and moved down by `down` standing heights (the box is 6 S tall).
+fn lowered(down: f32, squash: f32, spread: f32) -> Pts {
+    let mut k = standing();
+    for p in &mut k {
+        *p = (
+            CX + (p.0 - CX) * spread,
+            TOP + (p.1 - TOP) * squash + down * 6.0 * S,
+        );
+    }
+    k
+}
+
+fn ease(t: f64, from: f64, secs: f64) -> f32 {
+    ((t - from) / secs).clamp(0.0, 1.0) as f32
+}
+
+#[test]
+fn a_fall_toward_an_elevated_camera_is_a_possible_collapse() {
+    // The box ends only 0.87 as wide as tall (the aspect rule needs 1.35),
+    // but the hips drop by two thirds of the standing height in 0.8 s.
+    let obs = run(8.0, |t| {
+        let p = ease(t, 3.0, 0.8);
+        Some(lowered(p, 1.0 - 0.65 * p, 1.0 + 0.3 * p))
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
+}
+
+#[test]
+fn sitting_down_is_not_a_collapse() {
+    // Hips down by 0.3 of the standing height, the box as wide as 0.84 of
+    // its height: a chair, not the floor.
+    let obs = run(8.0, |t| {
+        let p = ease(t, 3.0, 1.0);
+        Some(lowered(0.5 * p, 1.0 - 0.4 * p, 1.0 + 1.2 * p))
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
+fn a_hand_resting_on_the_head_is_no_palm() {
+    let obs = run(6.0, |t| {
+        let mut k = standing();
+        if t >= 0.5 {
+            // Above the shoulders, 0.65 shoulder widths from the nose.
+            k[8] = (CX + 0.7 * S, TOP + 0.9 * S);
+            k[10] = (CX + 0.65 * S, TOP + 0.45 * S);
+            jitter(&mut k, t, 0.3);
+        }
+        Some(k)
+    });
+    assert!(!only(&obs).contains(&Cue::Palm), "{:?}", cues(&obs));
+}
+
+#[test]
+fn a_raised_hand_turned_side_on_is_no_palm() {
+    let obs = run(4.0, |t| {
+        let mut k = standing();
+        // Turned side-on: the shoulders and hips nearly overlap.
+        for p in &mut k {
+            p.0 = CX + (p.0 - CX) * 0.3;
+        }
+        if t >= 0.5 {
+            k[8] = (CX + 0.9 * S, TOP + 1.1 * S);
+            k[10] = (CX + 1.1 * S, TOP + 0.55 * S);
+            jitter(&mut k, t, 0.3);
+        }
+        Some(k)
+    });
+    assert!(!only(&obs).contains(&Cue::Palm), "{:?}", cues(&obs));
+}
+
+#[test]
+fn hands_resting_on_the_chest_while_lying_are_not_clutching() {
+    let (fx, fy) = (CX, TOP + 5.4 * S);
+    let obs = run(10.0, |t| {
+        let mut k = standing();
+        k[9] = (CX - 0.1 * S, TOP + 1.7 * S);
+        k[10] = (CX + 0.1 * S, TOP + 1.75 * S);
+        jitter(&mut k, t, 0.3);
+        // Lying: the whole body turned 90 degrees about the feet.
+        for p in &mut k {
+            let (dx, dy) = (p.0 - fx, p.1 - fy);
+            *p = (fx - dy, fy + dx);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
+fn a_hand_on_the_forehead_while_lying_is_no_headache() {
+    let (fx, fy) = (CX, TOP + 5.4 * S);
+    let obs = run(10.0, |t| {
+        let mut k = standing();
+        // The hand at the temple, by the ear.
+        k[8] = (CX + 0.6 * S, TOP + 0.8 * S);
+        k[10] = (CX + 0.35 * S, TOP + 0.35 * S);
+        jitter(&mut k, t, 0.3);
+        for p in &mut k {
+            let (dx, dy) = (p.0 - fx, p.1 - fy);
+            *p = (fx - dy, fy + dx);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}

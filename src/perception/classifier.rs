@@ -46,6 +46,10 @@ impl Default for RuleClassifier {
 }
 
 fn hand_on_chest(b: &Body) -> bool {
+    // Lying down, hands rest on the chest: only an upright torso clutches.
+    if !b.upright() {
+        return false;
+    }
     let chest = match b.hip_mid {
         Some(h) => (
             b.shoulder_mid.0 + 0.3 * (h.0 - b.shoulder_mid.0),
@@ -59,6 +63,10 @@ fn hand_on_chest(b: &Body) -> bool {
 }
 
 fn hand_on_head(b: &Body) -> bool {
+    // Lying down, a hand on the forehead is how people rest.
+    if !b.upright() {
+        return false;
+    }
     let Some(head) = b.head() else { return false };
     let nose_y = b.nose.map_or(head.1, |n| n.1);
     b.wrists.iter().flatten().any(|&w| {

@@ -102,7 +102,7 @@ impl Pipeline {
         let person = obs.main.map(|(_, p)| p);
         let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));
         let g = self.gestures.update(f.t, body.as_ref());
-        let fell = self.collapse.update(f.t, person.as_ref());
+        let fell = self.collapse.update(f.t, person.as_ref(), body.as_ref());
 
         if self.window.len() == self.s.window_frames {
             self.window.pop_front();

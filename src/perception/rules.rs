@@ -91,7 +91,38 @@ impl Body {
             .is_none_or(|h| dist(w, h) > 0.6 * self.shoulder_width);
         (above && face_clear).then_some(w)
     }
+
+    /// The torso seen whole, upright and turned to the camera: hips found
+    /// (a body cut off at the shoulders can be lying down), the torso
+    /// vertical, and the shoulders broad for its length.
+    pub fn facing_upright(&self) -> bool {
+        let Some(h) = self.hip_mid else { return false };
+        let torso = dist(h, self.shoulder_mid) / self.shoulder_width;
+        // Facing: shoulders at least 0.4 of the torso's length (about 2.5
+        // shoulder widths is a person turned side-on); under 0.8 is not a
+        // torso but a detector's guess.
+        self.upright() && (PALM_TORSO_MIN..=PALM_TORSO_MAX).contains(&torso)
+    }
+
+    /// An open hand held up to the device on purpose (the privacy gesture):
+    /// a raised hand, well clear of the head, on a person upright and
+    /// facing the camera. A hand resting on the head or a lying person's
+    /// arm is not one.
+    pub fn open_palm(&self, side: usize) -> Option<(f32, f32)> {
+        let w = self.raised_hand(side)?;
+        let clear = self
+            .head()
+            .is_none_or(|h| dist(w, h) >= PALM_HEAD_CLEARANCE * self.shoulder_width);
+        (self.facing_upright() && clear).then_some(w)
+    }
 }
+
+/// Torso length, in shoulder widths, of someone facing the camera.
+const PALM_TORSO_MIN: f32 = 0.8;
+const PALM_TORSO_MAX: f32 = 2.5;
+/// How far from the head a palm must be held, in shoulder widths: a hand
+/// resting on the head (measured 0.6-0.7 on real clips) is not a palm.
+const PALM_HEAD_CLEARANCE: f32 = 0.85;
 
 /// Recent positions of one raised hand, in shoulder widths from the
 /// shoulder midpoint.
@@ -190,6 +221,8 @@ pub struct Gestures {
 pub struct GestureRules {
     cfg: GestureConfig,
     hands: [HandTrace; 2],
+    /// The same hands, counted only while held as a deliberate open palm.
+    palms: [HandTrace; 2],
 }
 
 impl GestureRules {
@@ -197,30 +230,34 @@ impl GestureRules {
         GestureRules {
             cfg,
             hands: Default::default(),
+            palms: Default::default(),
         }
     }
 
     pub fn reset(&mut self) {
         self.hands = Default::default();
+        self.palms = Default::default();
     }
 
     pub fn update(&mut self, t: f64, body: Option<&Body>) -> Gestures {
         let horizon = self.cfg.wave_window_s.max(self.cfg.palm_hold_s);
         let mut g = Gestures::default();
+        let rel = |b: &Body, w: (f32, f32)| {
+            (
+                (w.0 - b.shoulder_mid.0) / b.shoulder_width,
+                (w.1 - b.shoulder_mid.1) / b.shoulder_width,
+            )
+        };
         for side in 0..2 {
-            let rel = body.and_then(|b| {
-                b.raised_hand(side).map(|w| {
-                    (
-                        (w.0 - b.shoulder_mid.0) / b.shoulder_width,
-                        (w.1 - b.shoulder_mid.1) / b.shoulder_width,
-                    )
-                })
-            });
+            let raised = body.and_then(|b| b.raised_hand(side).map(|w| rel(b, w)));
             let h = &mut self.hands[side];
-            h.push(t, rel, horizon);
+            h.push(t, raised, horizon);
             let waving = h.reversals(self.cfg.wave_amplitude) >= self.cfg.wave_reversals;
+            let palm = body.and_then(|b| b.open_palm(side).map(|w| rel(b, w)));
+            let p = &mut self.palms[side];
+            p.push(t, palm, horizon);
             let still =
-                h.span() >= self.cfg.palm_hold_s * 0.95 && h.wander() <= self.cfg.palm_stillness;
+                p.span() >= self.cfg.palm_hold_s * 0.95 && p.wander() <= self.cfg.palm_stillness;
             g.waving |= waving;
             g.palm |= still && !waving;
         }
@@ -242,35 +279,69 @@ pub struct CollapseConfig {
 }
 
 /// `possible_collapse`: a recent vertical-to-horizontal transition of the
-/// person's box. Lying still, however long, never fires.
+/// person's box, or, for a fall toward or away from the camera (which
+/// leaves the box nearly as tall as it was), the hips dropping by most of
+/// the standing height within the same window while the box widens. Lying
+/// still, however long, never fires.
 #[derive(Debug, Clone)]
 pub struct CollapseRule {
     cfg: CollapseConfig,
     last_upright: Option<f64>,
+    /// Upright frames of the window: time, hip height in the image, box
+    /// height.
+    upright: VecDeque<(f64, f32, f32)>,
 }
+
+/// The hips must drop by this share of the standing box height: sitting
+/// down drops them about 0.3, a fall to the floor seen from above more
+/// than 0.8 (measured on the elevated frontal clips: 0.9-1.2).
+const HIP_DROP_SHARE: f32 = 0.6;
+/// ...and the box must have widened to this width/height: still standing
+/// or bending over (0.35-0.65 on real clips) is not a fall.
+const HIP_DROP_MIN_RATIO: f32 = 0.8;
 
 impl CollapseRule {
     pub fn new(cfg: CollapseConfig) -> CollapseRule {
         CollapseRule {
             cfg,
             last_upright: None,
+            upright: VecDeque::new(),
         }
     }
 
     pub fn reset(&mut self) {
         self.last_upright = None;
+        self.upright.clear();
     }
 
-    pub fn update(&mut self, t: f64, person: Option<&Person>) -> bool {
+    pub fn update(&mut self, t: f64, person: Option<&Person>, body: Option<&Body>) -> bool {
         let Some(p) = person else { return false };
         let r = p.width() / p.height().max(1.0);
+        while self
+            .upright
+            .front()
+            .is_some_and(|u| t - u.0 > self.cfg.window_s)
+        {
+            self.upright.pop_front();
+        }
+        let hip = body.and_then(|b| b.hip_mid).map(|h| h.1);
         if r <= self.cfg.upright_ratio {
             self.last_upright = Some(t);
+            if let Some(h) = hip {
+                self.upright.push_back((t, h, p.height()));
+            }
             return false;
         }
-        r >= self.cfg.ratio
+        let tipped = r >= self.cfg.ratio
             && self
                 .last_upright
-                .is_some_and(|u| t - u <= self.cfg.window_s)
+                .is_some_and(|u| t - u <= self.cfg.window_s);
+        let dropped = r >= HIP_DROP_MIN_RATIO
+            && hip.is_some_and(|h| {
+                self.upright
+                    .iter()
+                    .any(|&(_, h0, tall)| h - h0 >= HIP_DROP_SHARE * tall)
+            });
+        tipped || dropped
     }
 }
