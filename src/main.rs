@@ -381,10 +381,7 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
         Command::Extract { video, out, config } => {
             use nuni::perception::{run, runtime::Runtime};
             use std::io::Write as _;
-            let cfg = match &config {
-                Some(p) => Config::load(p)?,
-                None => Config::default(),
-            };
+            let cfg = config_or_default(config.as_deref())?;
             let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
             let mut model = run::pose_model(&cfg, &rt)?;
             let mut w = std::io::BufWriter::new(
@@ -415,10 +412,7 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             max_median_latency_s,
         } => {
             use nuni::eval::{self, Thresholds};
-            let cfg = match &config {
-                Some(p) => Config::load(p)?,
-                None => Config::default(),
-            };
+            let cfg = config_or_default(config.as_deref())?;
             let from_file = match &thresholds {
                 Some(p) => {
                     let text = std::fs::read_to_string(p)
@@ -472,10 +466,7 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
         }
         Command::Replay { keypoints, config } => {
             use nuni::perception::{pipeline::Observed, pose, run};
-            let cfg = match &config {
-                Some(p) => Config::load(p)?,
-                None => Config::default(),
-            };
+            let cfg = config_or_default(config.as_deref())?;
             let name = keypoints.display().to_string();
             let text = std::fs::read_to_string(&keypoints)
                 .with_context(|| format!("cannot read {name}"))?;
@@ -623,6 +614,11 @@ fn camera_command(path: &Path, json: bool, action: CameraCommand) -> anyhow::Res
             Ok(ExitCode::FAILURE)
         }
     }
+}
+
+/// The configuration named with `--config`, or the built-in defaults.
+fn config_or_default(path: Option<&Path>) -> Result<Config, ConfigError> {
+    path.map_or_else(|| Ok(Config::default()), Config::load)
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

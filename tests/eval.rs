@@ -7,30 +7,13 @@ mod common;
 use common::*;
 use std::path::Path;
 
-/// 15 fps keypoints of a standing person who falls at `fall_at` (or never).
-fn person(secs: f64, fall_at: Option<f64>) -> String {
-    (0..(secs * 15.0) as usize)
-        .map(|i| {
-            let t = i as f64 / 15.0;
-            let deg = fall_at.map_or(0.0, |f| 90.0 * ((t - f) / 0.8).clamp(0.0, 1.0));
-            let frame = nuni::perception::pose::PoseFrame {
-                t,
-                width: 640,
-                height: 360,
-                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
-            };
-            serde_json::to_string(&frame).unwrap() + "\n"
-        })
-        .collect()
-}
-
 fn eval(args: &[&str]) -> std::process::Output {
     nuni().arg("eval").args(args).output().unwrap()
 }
 
 fn setup(dir: &Path, video: Option<&Path>) -> std::path::PathBuf {
-    std::fs::write(dir.join("fall.jsonl"), person(8.0, Some(2.0))).unwrap();
-    std::fs::write(dir.join("still.jsonl"), person(8.0, None)).unwrap();
+    std::fs::write(dir.join("fall.jsonl"), person_jsonl(8.0, Some(2.0))).unwrap();
+    std::fs::write(dir.join("still.jsonl"), person_jsonl(8.0, None)).unwrap();
     let mut labels = String::from(
         "[[clip]]\npath = \"fall.jsonl\"\nlabel = \"fall\"\nonset_s = 2.0\nend_s = 2.8\nnotes = \"falls sideways\"\n\n\
          [[clip]]\npath = \"still.jsonl\"\nlabel = \"normal\"\n",

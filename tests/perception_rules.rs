@@ -391,38 +391,37 @@ fn a_raised_hand_turned_side_on_is_no_palm() {
     assert!(!only(&obs).contains(&Cue::Palm), "{:?}", cues(&obs));
 }
 
-#[test]
-fn hands_resting_on_the_chest_while_lying_are_not_clutching() {
+/// Ten seconds lying still in a posture made standing (the whole body
+/// then turned 90 degrees about the feet): the cues it fires.
+fn lying_in(posture: impl Fn(&mut Pts)) -> Vec<Observed> {
     let (fx, fy) = (CX, TOP + 5.4 * S);
-    let obs = run(10.0, |t| {
+    run(10.0, |t| {
         let mut k = standing();
-        k[9] = (CX - 0.1 * S, TOP + 1.7 * S);
-        k[10] = (CX + 0.1 * S, TOP + 1.75 * S);
+        posture(&mut k);
         jitter(&mut k, t, 0.3);
-        // Lying: the whole body turned 90 degrees about the feet.
         for p in &mut k {
             let (dx, dy) = (p.0 - fx, p.1 - fy);
             *p = (fx - dy, fy + dx);
         }
         Some(k)
+    })
+}
+
+#[test]
+fn hands_resting_on_the_chest_while_lying_are_not_clutching() {
+    let obs = lying_in(|k| {
+        k[9] = (CX - 0.1 * S, TOP + 1.7 * S);
+        k[10] = (CX + 0.1 * S, TOP + 1.75 * S);
     });
     assert_eq!(only(&obs), [], "{:?}", cues(&obs));
 }
 
 #[test]
 fn a_hand_on_the_forehead_while_lying_is_no_headache() {
-    let (fx, fy) = (CX, TOP + 5.4 * S);
-    let obs = run(10.0, |t| {
-        let mut k = standing();
-        // The hand at the temple, by the ear.
+    // The hand at the temple, by the ear.
+    let obs = lying_in(|k| {
         k[8] = (CX + 0.6 * S, TOP + 0.8 * S);
         k[10] = (CX + 0.35 * S, TOP + 0.35 * S);
-        jitter(&mut k, t, 0.3);
-        for p in &mut k {
-            let (dx, dy) = (p.0 - fx, p.1 - fy);
-            *p = (fx - dy, fy + dx);
-        }
-        Some(k)
     });
     assert_eq!(only(&obs), [], "{:?}", cues(&obs));
 }

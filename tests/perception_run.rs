@@ -7,22 +7,9 @@ mod common;
 use common::*;
 use std::process::Stdio;
 
-/// Keypoints JSONL of a standing person who falls at 2 s and lies still
-/// (the demo's pose generator, tilted about the feet).
+/// A standing person who falls at 2 s and lies still.
 fn fall_jsonl(secs: f64) -> String {
-    (0..(secs * 15.0) as usize)
-        .map(|i| {
-            let t = i as f64 / 15.0;
-            let deg = 90.0 * ((t - 2.0) / 0.8).clamp(0.0, 1.0);
-            let frame = nuni::perception::pose::PoseFrame {
-                t,
-                width: 640,
-                height: 360,
-                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
-            };
-            serde_json::to_string(&frame).unwrap() + "\n"
-        })
-        .collect()
+    person_jsonl(secs, Some(2.0))
 }
 
 #[test]
@@ -98,17 +85,7 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
 fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
     let video = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
-            dir.path().join("state").display(),
-            video.display(),
-            env!("CARGO_MANIFEST_DIR")
-        ),
-    )
-    .unwrap();
+    let cfg = video_config(dir.path(), &video);
     let mut child = nuni()
         .args([
             "--log-format",

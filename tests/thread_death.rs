@@ -9,6 +9,16 @@ mod common;
 use common::*;
 use std::process::Stdio;
 
+/// Asserts the run ended with exit 1 and a line naming what died.
+fn assert_died(code: Option<i32>, lines: &[String], what: &str) {
+    assert_eq!(code, Some(1), "{}", lines.join("\n"));
+    let died = lines
+        .iter()
+        .find(|l| l.contains("nuni cannot watch without it"))
+        .unwrap();
+    assert!(died.contains(what), "{died}");
+}
+
 fn run_until_exit(cfg: &std::path::Path, fault: &str) -> (Option<i32>, Vec<String>) {
     let mut child = nuni()
         .args([
@@ -53,14 +63,10 @@ fn a_perception_thread_panic_stops_the_daemon_non_zero_naming_it() {
     )
     .unwrap();
     let (code, lines) = run_until_exit(&cfg, "perception-frame");
-    assert_eq!(code, Some(1), "{}", lines.join("\n"));
-    let died = lines
-        .iter()
-        .find(|l| l.contains("nuni cannot watch without it"))
-        .unwrap();
-    assert!(
-        died.contains("the perception thread died (panicked: injected fault: perception-frame)"),
-        "{died}"
+    assert_died(
+        code,
+        &lines,
+        "the perception thread died (panicked: injected fault: perception-frame)",
     );
     assert!(lines.iter().any(|l| l.contains("shutdown complete")));
 }
@@ -69,25 +75,11 @@ fn a_perception_thread_panic_stops_the_daemon_non_zero_naming_it() {
 fn a_source_thread_panic_stops_the_daemon_non_zero_naming_it() {
     let video = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
-            dir.path().join("state").display(),
-            video.display(),
-            env!("CARGO_MANIFEST_DIR")
-        ),
-    )
-    .unwrap();
+    let cfg = video_config(dir.path(), &video);
     let (code, lines) = run_until_exit(&cfg, "source-frame");
-    assert_eq!(code, Some(1), "{}", lines.join("\n"));
-    let died = lines
-        .iter()
-        .find(|l| l.contains("nuni cannot watch without it"))
-        .unwrap();
-    assert!(
-        died.contains("the source thread died (panicked: injected fault: source-frame)"),
-        "{died}"
+    assert_died(
+        code,
+        &lines,
+        "the source thread died (panicked: injected fault: source-frame)",
     );
 }

@@ -245,3 +245,39 @@ pub fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<Str
         }
     }
 }
+
+/// Keypoints JSONL at 15 fps of a standing person who, from `fall_at`,
+/// tilts to the floor about the feet in 0.8 s (never, for `None`): the
+/// demo's pose generator.
+pub fn person_jsonl(secs: f64, fall_at: Option<f64>) -> String {
+    (0..(secs * 15.0) as usize)
+        .map(|i| {
+            let t = i as f64 / 15.0;
+            let deg = fall_at.map_or(0.0, |f| 90.0 * ((t - f) / 0.8).clamp(0.0, 1.0));
+            let frame = nuni::perception::pose::PoseFrame {
+                t,
+                width: 640,
+                height: 360,
+                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
+            };
+            serde_json::to_string(&frame).unwrap() + "\n"
+        })
+        .collect()
+}
+
+/// A daemon config in `dir` that watches `video` through the shipped pose
+/// model on the CPU, its API on a free loopback port.
+pub fn video_config(dir: &Path, video: &Path) -> PathBuf {
+    let cfg = dir.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
+            dir.join("state").display(),
+            video.display(),
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .unwrap();
+    cfg
+}
