@@ -45,6 +45,10 @@ impl Default for RuleClassifier {
     }
 }
 
+/// How far from the head a hand on the chest is, in shoulder widths (1.2
+/// for a hand flat on the sternum of an upright person).
+const CHEST_HEAD_CLEARANCE: f32 = 0.8;
+
 fn hand_on_chest(b: &Body) -> bool {
     // Lying down, hands rest on the chest: only an upright torso clutches.
     if !b.upright() {
@@ -57,8 +61,16 @@ fn hand_on_chest(b: &Body) -> bool {
         ),
         None => (b.shoulder_mid.0, b.shoulder_mid.1 + 0.5 * b.shoulder_width),
     };
+    // A hand at the chin or mouth (eating, thinking) is near the chest point
+    // too when the head is bowed: the hand must be clear of the head.
+    let head_clear = |w: (f32, f32)| {
+        b.head()
+            .is_none_or(|h| dist(w, h) >= CHEST_HEAD_CLEARANCE * b.shoulder_width)
+    };
     b.wrists.iter().flatten().any(|&w| {
-        dist(w, chest) <= 0.5 * b.shoulder_width && w.1 >= b.shoulder_mid.1 - 0.1 * b.shoulder_width
+        dist(w, chest) <= 0.5 * b.shoulder_width
+            && w.1 >= b.shoulder_mid.1 - 0.1 * b.shoulder_width
+            && head_clear(w)
     })
 }
 
