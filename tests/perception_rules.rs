@@ -431,8 +431,8 @@ fn a_hand_at_the_chin_with_the_head_bowed_is_not_clutching() {
     let obs = run(10.0, |t| {
         let mut k = standing();
         // Head bowed over the hand (thinking, eating): nose and eyes lower.
-        for i in 0..3 {
-            k[i].1 += 0.5 * S;
+        for p in k.iter_mut().take(3) {
+            p.1 += 0.5 * S;
         }
         k[8] = (CX + 0.4 * S, TOP + 2.0 * S);
         k[10] = (CX, TOP + 1.35 * S);
