@@ -93,20 +93,8 @@ enum Command {
         /// Limits the figures must meet (TOML; flags below win over it).
         #[arg(long, value_name = "FILE")]
         thresholds: Option<PathBuf>,
-        #[arg(long, value_name = "N")]
-        min_triggers: Option<u32>,
-        #[arg(long, value_name = "N")]
-        max_silent_misses: Option<u32>,
-        #[arg(long, value_name = "N")]
-        max_unnecessary: Option<u32>,
-        #[arg(long, value_name = "N")]
-        max_palm_on_daily_life: Option<u32>,
-        #[arg(long, value_name = "N")]
-        min_waving_recognised: Option<u32>,
-        #[arg(long, value_name = "X")]
-        min_macro_recall: Option<f64>,
-        #[arg(long, value_name = "SECONDS")]
-        max_median_latency_s: Option<f64>,
+        #[command(flatten)]
+        limits: nuni::eval::Thresholds,
     },
     /// Run the cue pipeline over keypoints JSONL: confirmed cues as JSONL on stdout.
     Replay {
@@ -403,50 +391,21 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             cache,
             no_cache,
             thresholds,
-            min_triggers,
-            max_silent_misses,
-            max_unnecessary,
-            max_palm_on_daily_life,
-            min_waving_recognised,
-            min_macro_recall,
-            max_median_latency_s,
+            limits,
         } => {
             use nuni::eval::{self, Thresholds};
             let cfg = config_or_default(config.as_deref())?;
             let from_file = match &thresholds {
-                Some(p) => {
-                    let text = std::fs::read_to_string(p)
-                        .with_context(|| format!("cannot read {}", p.display()))?;
-                    Thresholds::parse(&p.display().to_string(), &text)?
-                }
+                Some(p) => Thresholds::load(p)?,
                 None => Thresholds::default(),
             };
-            let flags = Thresholds {
-                min_triggers,
-                max_silent_misses,
-                max_unnecessary,
-                max_palm_on_daily_life,
-                min_waving_recognised,
-                min_macro_recall,
-                max_median_latency_s,
-            };
-            let cache = (!no_cache).then(|| {
-                cache.unwrap_or_else(|| {
-                    std::env::var_os("XDG_CACHE_HOME")
-                        .map(PathBuf::from)
-                        .or_else(|| {
-                            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache"))
-                        })
-                        .unwrap_or_else(std::env::temp_dir)
-                        .join("nuni/eval")
-                })
-            });
+            let cache = (!no_cache).then(|| cache.unwrap_or_else(eval::keypoints::default_cache));
             let report = eval::run(
                 &eval::Options {
                     labels,
                     config: cfg,
                     cache,
-                    thresholds: flags.or(from_file),
+                    thresholds: limits.or(from_file),
                 },
                 |line| eprintln!("{line}"),
             )?;

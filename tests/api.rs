@@ -240,16 +240,7 @@ async fn an_open_address_without_a_token_is_refused() {
         1,
         stop.clone(),
     );
-    let ctx = Context {
-        handle: d.handle,
-        token: None,
-        outbox: None,
-        sender: None,
-        source: None,
-        metrics: None,
-        camera: None,
-        fatal: None,
-    };
+    let ctx = bare_context(d.handle);
     let err = api::serve("0.0.0.0:0".parse().unwrap(), ctx, stop.clone())
         .await
         .err()

@@ -34,6 +34,19 @@ fn check_config_accepts_the_shipped_default() {
     assert!(String::from_utf8_lossy(&out.stdout).ends_with("config.toml: valid\n"));
 }
 
+/// Both `check-config` and `run` refuse the file with exit 78 and exactly
+/// this message.
+fn refused_with_78(p: &Path, message: &str) {
+    for args in [
+        vec!["check-config", p.to_str().unwrap()],
+        vec!["run", "--config", p.to_str().unwrap()],
+    ] {
+        let out = nuni().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(78), "{args:?}");
+        assert_eq!(String::from_utf8_lossy(&out.stderr), message);
+    }
+}
+
 #[test]
 fn invalid_config_exits_78_naming_file_line_key_and_problem() {
     let dir = tempfile::tempdir().unwrap();
@@ -42,17 +55,10 @@ fn invalid_config_exits_78_naming_file_line_key_and_problem() {
         "nuni.toml",
         "[controller]\nask_s = 2.5\nwait_s = -3\n",
     );
-    for args in [
-        vec!["check-config", p.to_str().unwrap()],
-        vec!["run", "--config", p.to_str().unwrap()],
-    ] {
-        let out = nuni().args(&args).output().unwrap();
-        assert_eq!(out.status.code(), Some(78), "{args:?}");
-        assert_eq!(
-            String::from_utf8_lossy(&out.stderr),
-            format!("{}:3: controller.wait_s = -3: must be > 0\n", p.display())
-        );
-    }
+    refused_with_78(
+        &p,
+        &format!("{}:3: controller.wait_s = -3: must be > 0\n", p.display()),
+    );
 }
 
 #[test]
@@ -63,21 +69,14 @@ fn an_open_api_address_without_a_token_is_refused_by_check_config() {
         "nuni.toml",
         "[api]\nlisten = \"0.0.0.0:8080\"\n",
     );
-    for args in [
-        vec!["check-config", p.to_str().unwrap()],
-        vec!["run", "--config", p.to_str().unwrap()],
-    ] {
-        let out = nuni().args(&args).output().unwrap();
-        assert_eq!(out.status.code(), Some(78), "{args:?}");
-        assert_eq!(
-            String::from_utf8_lossy(&out.stderr),
-            format!(
-                "{}:2: api.listen = \"0.0.0.0:8080\": {}\n",
-                p.display(),
-                nuni::config::LISTEN_NEEDS_TOKEN
-            )
-        );
-    }
+    refused_with_78(
+        &p,
+        &format!(
+            "{}:2: api.listen = \"0.0.0.0:8080\": {}\n",
+            p.display(),
+            nuni::config::LISTEN_NEEDS_TOKEN
+        ),
+    );
     // The same rule for --listen, before anything starts.
     let out = nuni()
         .args(["run", "--listen", "0.0.0.0:9"])

@@ -17,7 +17,7 @@ use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
-use tokio::sync::{Notify, mpsc};
+use tokio::sync::Notify;
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, error, info, warn};
@@ -226,13 +226,13 @@ impl Sender {
             Ok(_) => {}
             Err(e) => error!(error = %e, "cannot read the outbox; will retry"),
         }
-        let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Done>();
-        let mut in_flight: JoinSet<()> = JoinSet::new();
+        // Each attempt's task returns its own `Done`.
+        let mut in_flight: JoinSet<Done> = JoinSet::new();
         let mut reported: HashSet<Key> = HashSet::new();
         let mut plan: HashMap<Key, Plan> = HashMap::new();
         loop {
-            while let Ok(done) = done_rx.try_recv() {
-                self.settle(&mut plan, done);
+            while let Some(joined) = in_flight.try_join_next() {
+                self.settle(&mut plan, joined);
             }
             let (now, mono) = (self.clock.now(), self.clock.mono());
             let ob = self.outbox.clone();
@@ -303,14 +303,12 @@ impl Sender {
                         quiet: !first_failure,
                         age,
                     };
-                    let done = done_tx.clone();
                     in_flight.spawn(async move {
                         let next = job.run().await;
-                        let _ = done.send(Done { key, next });
+                        Done { key, next }
                     });
                 }
             }
-            while in_flight.try_join_next().is_some() {}
 
             let next = plan.values().filter(|p| !p.in_flight).map(|p| p.due).min();
             let sleep = match next {
@@ -320,7 +318,7 @@ impl Sender {
             tokio::select! {
                 () = sleep => {}
                 () = self.wake.notified() => {}
-                Some(done) = done_rx.recv() => self.settle(&mut plan, done),
+                Some(joined) = in_flight.join_next() => self.settle(&mut plan, joined),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
                 () = tokio::time::sleep(RESCAN) => {}
@@ -333,7 +331,18 @@ impl Sender {
     }
 
     /// An attempt has finished: plan its retry, or forget a closed one.
-    fn settle(&self, plan: &mut HashMap<Key, Plan>, done: Done) {
+    fn settle(&self, plan: &mut HashMap<Key, Plan>, joined: Result<Done, tokio::task::JoinError>) {
+        let done = match joined {
+            Ok(done) => done,
+            Err(e) => {
+                // Aborted only at shutdown; a panic is a bug, and that
+                // delivery waits for the next start.
+                if e.is_panic() {
+                    error!(error = %e, "an alert delivery attempt panicked");
+                }
+                return;
+            }
+        };
         match (done.next, plan.get_mut(&done.key)) {
             (Some(due), Some(p)) => {
                 p.in_flight = false;

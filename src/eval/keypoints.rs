@@ -39,11 +39,23 @@ pub enum Origin {
 /// Bump when what is cached changes meaning.
 const CACHE_FORMAT: &str = "nuni-eval-keypoints-1";
 
+/// `$XDG_CACHE_HOME/nuni/eval` (or `~/.cache/nuni/eval`).
+pub fn default_cache() -> PathBuf {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir)
+        .join("nuni/eval")
+}
+
 pub struct Poses<'a> {
     cfg: &'a Config,
     cache: Option<PathBuf>,
-    /// Loaded at the first video, so a keypoints-only run needs no model.
-    model: Option<(PoseModel, String)>,
+    /// The pose model file's hash, read at the first video.
+    model_hash: Option<String>,
+    /// Loaded at the first video not in the cache, so a run that only
+    /// changes the rules never starts ONNX Runtime.
+    model: Option<PoseModel>,
 }
 
 fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
@@ -78,16 +90,22 @@ impl<'a> Poses<'a> {
         Poses {
             cfg,
             cache,
+            model_hash: None,
             model: None,
         }
     }
 
-    fn model(&mut self) -> Result<&mut (PoseModel, String), KeypointsError> {
+    fn model_hash(&mut self) -> Result<String, KeypointsError> {
+        if self.model_hash.is_none() {
+            self.model_hash = Some(sha256_of(Path::new(&self.cfg.inference.pose_model))?);
+        }
+        Ok(self.model_hash.clone().expect("just read"))
+    }
+
+    fn model(&mut self) -> Result<&mut PoseModel, KeypointsError> {
         if self.model.is_none() {
             let rt = Runtime::from_config(&self.cfg.inference, &self.cfg.daemon.state_dir())?;
-            let m = run::pose_model(self.cfg, &rt)?;
-            let hash = sha256_of(Path::new(&self.cfg.inference.pose_model))?;
-            self.model = Some((m, hash));
+            self.model = Some(run::pose_model(self.cfg, &rt)?);
         }
         Ok(self.model.as_mut().expect("just loaded"))
     }
@@ -102,7 +120,7 @@ impl<'a> Poses<'a> {
         let video_hash = sha256_of(path)?;
         let inf = &self.cfg.inference;
         let (box_threshold, nms_iou) = (inf.box_threshold, inf.nms_iou);
-        let model_hash = self.model()?.1.clone();
+        let model_hash = self.model_hash()?;
         let key = {
             let mut h = Sha256::new();
             for part in [
@@ -126,8 +144,7 @@ impl<'a> Poses<'a> {
             }
         }
         let mut frames = Vec::new();
-        let (model, _) = self.model()?;
-        run::extract(model, &name, |f| {
+        run::extract(self.model()?, &name, |f| {
             frames.push(f);
             Ok(())
         })

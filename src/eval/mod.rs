@@ -378,20 +378,37 @@ pub fn totals(results: &[ClipResult]) -> Totals {
     }
 }
 
-/// Limits a run must meet; unset ones are not checked.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+/// Limits a run must meet; unset ones are not checked. The same names are
+/// `nuni eval`'s flags and a thresholds file's keys.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct Thresholds {
+    #[arg(long, value_name = "N")]
     pub min_triggers: Option<u32>,
+    #[arg(long, value_name = "N")]
     pub max_silent_misses: Option<u32>,
+    #[arg(long, value_name = "N")]
     pub max_unnecessary: Option<u32>,
+    #[arg(long, value_name = "N")]
     pub max_palm_on_daily_life: Option<u32>,
+    #[arg(long, value_name = "N")]
     pub min_waving_recognised: Option<u32>,
+    #[arg(long, value_name = "X")]
     pub min_macro_recall: Option<f64>,
+    #[arg(long, value_name = "SECONDS")]
     pub max_median_latency_s: Option<f64>,
 }
 
 impl Thresholds {
+    pub fn load(path: &Path) -> Result<Thresholds, EvalError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| EvalError::Labels {
+            file: file.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Thresholds::parse(&file, &text)
+    }
+
     pub fn parse(file: &str, text: &str) -> Result<Thresholds, EvalError> {
         toml::from_str(text).map_err(|e| EvalError::Labels {
             file: file.to_owned(),
