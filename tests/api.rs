@@ -365,3 +365,23 @@ async fn a_dead_thread_fails_healthz_with_what_died() {
     assert_eq!(v["problems"][0], "the perception thread died (panicked: x)");
     stop.cancel();
 }
+
+#[tokio::test]
+async fn company_shows_in_the_state_and_holds_an_injected_cue() {
+    let r = rig(Some("tok")).await;
+    let company = |on: bool| format!(r#"{{"event": "company", "present": {on}}}"#);
+    let (status, v) = r.post("/api/v1/inject", &company(true), Some("tok")).await;
+    assert_eq!((status, v["company"].as_bool()), (200, Some(true)), "{v}");
+    let (status, v) = r.post("/api/v1/inject", CUE, Some("tok")).await;
+    assert_eq!((status, v["state"].as_str()), (200, Some("idle")), "{v}");
+    let (_, body) = r.get("/api/v1/state").await;
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (v["state"].as_str(), v["company"].as_bool()),
+        (Some("idle"), Some(true))
+    );
+    let (_, v) = r.post("/api/v1/inject", &company(false), Some("tok")).await;
+    assert_eq!(v["company"].as_bool(), Some(false), "{v}");
+    r.post("/api/v1/inject", CUE, Some("tok")).await;
+    r.until_state("wait1").await;
+}

@@ -304,3 +304,40 @@ async fn silence_ends_in_the_alert_state_on_the_page() {
     )
     .await;
 }
+
+#[tokio::test]
+async fn company_in_the_room_shows_on_the_page_and_holds_the_question() {
+    let p = open_page(Duration::from_secs(20)).await;
+    let (wd, s) = (&p.wd, p.s.as_str());
+    let status = wd.element(s, "#status").await;
+    wd.until_text(s, &status, "Watching").await;
+    let prompt = wd.element(s, "#prompt").await;
+    let company = |present| nuni::controller::Event::Company { present };
+    p.handle.send(company(true)).await.unwrap();
+    wd.until_text(
+        s,
+        &status,
+        "Watching · someone is with you: questions paused",
+    )
+    .await;
+    // A cue while someone is with them: recorded, no question.
+    p.cue().await;
+    p.handle.ping().await.unwrap();
+    assert_eq!(wd.text(s, &prompt).await, "");
+    assert_eq!(
+        p.handle.view().borrow().state,
+        nuni::controller::State::Idle
+    );
+    p.screenshot("bedside-company.png").await;
+    // They leave: the next cue is asked about.
+    p.handle.send(company(false)).await.unwrap();
+    wd.until_text(s, &status, "Watching").await;
+    p.cue().await;
+    wd.until_text(s, &prompt, "Are you okay?").await;
+    wd.cmd(
+        reqwest::Method::DELETE,
+        &format!("/session/{s}"),
+        Value::Null,
+    )
+    .await;
+}

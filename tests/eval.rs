@@ -162,3 +162,61 @@ fn a_video_goes_through_the_pose_model_once_then_comes_from_the_cache() {
         "{table}"
     );
 }
+
+#[test]
+fn a_carer_moving_about_snoozes_the_question_and_a_still_visitor_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // From 0.5 s a carer paces between x = 40 and 200 (40 px/s), left of
+    // the resident; a visitor sits still at x = 120. The resident falls at 6 s.
+    let pacing = |t: f64| {
+        (t >= 0.5).then(|| {
+            let leg = ((t - 0.5) * 40.0) % 320.0;
+            40.0 + if leg < 160.0 { leg } else { 320.0 - leg }
+        })
+    };
+    std::fs::write(d.join("carer.jsonl"), scene_jsonl(10.0, Some(6.0), pacing)).unwrap();
+    std::fs::write(
+        d.join("visitor.jsonl"),
+        scene_jsonl(10.0, Some(6.0), |t| (t >= 0.5).then_some(120.0)),
+    )
+    .unwrap();
+    let labels = d.join("labels.toml");
+    std::fs::write(
+        &labels,
+        "[[clip]]\npath = \"carer.jsonl\"\nlabel = \"fall\"\nonset_s = 6.0\n\n\
+         [[clip]]\npath = \"visitor.jsonl\"\nlabel = \"fall\"\nonset_s = 6.0\n",
+    )
+    .unwrap();
+    let out = eval(&[labels.to_str().unwrap(), "--no-cache", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (carer, visitor) = (&v["clips"][0], &v["clips"][1]);
+    assert_eq!(carer["asked_at"], serde_json::Value::Null, "{carer}");
+    assert!(carer["snoozed"].as_u64().unwrap() >= 1, "{carer}");
+    let from = carer["company"][0][0].as_f64().unwrap();
+    assert!((3.5..4.5).contains(&from), "{carer}");
+    assert!(visitor["asked_at"].as_f64().unwrap() > 6.0, "{visitor}");
+    assert_eq!(visitor["company"], serde_json::json!([]), "{visitor}");
+    let table = eval(&[labels.to_str().unwrap(), "--no-cache"]);
+    let table = String::from_utf8_lossy(&table.stdout);
+    let line = table
+        .lines()
+        .find(|l| l.starts_with("carer.jsonl"))
+        .unwrap();
+    assert!(line.contains("[company 3."), "{line}");
+    assert!(line.contains("cue(s) snoozed]"), "{line}");
+
+    // With the snooze off, the carer's presence changes nothing.
+    let cfg = d.join("nuni.toml");
+    std::fs::write(&cfg, "[perception]\ncompany_snooze = false\n").unwrap();
+    let out = eval(&[
+        labels.to_str().unwrap(),
+        "--no-cache",
+        "--json",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["clips"][0]["asked_at"].as_f64().unwrap() > 6.0, "{v}");
+    assert_eq!(v["totals"]["triggers"], 2);
+}

@@ -74,7 +74,11 @@ fn person(k: &Pts) -> Person {
 
 /// Runs `secs` seconds of poses made by `pose(t)` and returns the cues.
 fn run(secs: f64, pose: impl Fn(f64) -> Option<Pts>) -> Vec<Observed> {
-    let mut pl = Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()));
+    run_with(Settings::default(), secs, pose)
+}
+
+fn run_with(s: Settings, secs: f64, pose: impl Fn(f64) -> Option<Pts>) -> Vec<Observed> {
+    let mut pl = Pipeline::new(s, Box::new(RuleClassifier::default()));
     let mut out = Vec::new();
     let frames = (secs * FPS) as usize;
     for i in 0..frames {
@@ -345,6 +349,16 @@ fn a_fall_toward_an_elevated_camera_is_a_possible_collapse() {
     let c = cues(&obs);
     assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
     assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
+
+    // An installer who asks for a drop of the whole standing height gets
+    // only the aspect rule, which this fall does not meet.
+    let cfg: nuni::config::Config =
+        toml::from_str("[perception]\ncollapse_hip_drop_share = 0.9\n").unwrap();
+    let obs = run_with(Settings::from_config(&cfg.perception), 8.0, |t| {
+        let p = ease(t, 3.0, 0.8);
+        Some(lowered(p, 1.0 - 0.65 * p, 1.0 + 0.3 * p))
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
 }
 
 #[test]

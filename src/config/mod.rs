@@ -146,6 +146,12 @@ pub struct Perception {
     pub collapse_aspect_ratio: f64,
     pub collapse_upright_ratio: f64,
     pub collapse_window_s: f64,
+    pub collapse_hip_drop_share: f64,
+    pub collapse_hip_drop_min_ratio: f64,
+    pub palm_hold_s: f64,
+    pub palm_head_clearance: f64,
+    pub company_snooze: bool,
+    pub company_after_s: f64,
     pub confirm_skeleton_cues: u32,
     pub confirm_gestures_collapse: u32,
     pub skeleton_model: String,
@@ -161,6 +167,12 @@ impl Default for Perception {
             collapse_aspect_ratio: 1.35,
             collapse_upright_ratio: 0.5,
             collapse_window_s: 4.0,
+            collapse_hip_drop_share: 0.6,
+            collapse_hip_drop_min_ratio: 0.8,
+            palm_hold_s: 1.0,
+            palm_head_clearance: 0.85,
+            company_snooze: true,
+            company_after_s: 3.0,
             confirm_skeleton_cues: 5,
             confirm_gestures_collapse: 2,
             skeleton_model: String::new(),
@@ -508,6 +520,30 @@ impl Config {
                 "must be > 0 and below perception.collapse_aspect_ratio",
             );
         }
+        v.range(
+            "perception.collapse_hip_drop_share",
+            p.collapse_hip_drop_share,
+            0.2,
+            2.0,
+            "must be between 0.2 and 2 (shares of the standing height)",
+        );
+        if !(p.collapse_hip_drop_min_ratio > p.collapse_upright_ratio
+            && p.collapse_hip_drop_min_ratio <= p.collapse_aspect_ratio)
+        {
+            v.problem(
+                "perception.collapse_hip_drop_min_ratio",
+                "must be above perception.collapse_upright_ratio and at most perception.collapse_aspect_ratio",
+            );
+        }
+        v.seconds("perception.palm_hold_s", p.palm_hold_s, 10.0);
+        v.range(
+            "perception.palm_head_clearance",
+            p.palm_head_clearance,
+            0.0,
+            5.0,
+            "must be between 0 and 5 shoulder widths",
+        );
+        v.seconds("perception.company_after_s", p.company_after_s, 60.0);
         v.int_range(
             "perception.confirm_skeleton_cues",
             p.confirm_skeleton_cues,

@@ -81,6 +81,22 @@ fn out_of_range_value_names_file_line_key_value_and_rule() {
         "config.toml:2: perception.collapse_aspect_ratio = 0.9: must be > 1 (wider than tall) and at most 10"
     );
     assert_eq!(
+        err("[perception]\ncollapse_hip_drop_min_ratio = 2.0\n"),
+        "config.toml:2: perception.collapse_hip_drop_min_ratio = 2.0: must be above perception.collapse_upright_ratio and at most perception.collapse_aspect_ratio"
+    );
+    assert_eq!(
+        err("[perception]\npalm_head_clearance = -1\n"),
+        "config.toml:2: perception.palm_head_clearance = -1: must be between 0 and 5 shoulder widths"
+    );
+    assert_eq!(
+        err("[perception]\ncompany_after_s = 0\n"),
+        "config.toml:2: perception.company_after_s = 0: must be > 0"
+    );
+    assert_eq!(
+        err("[perception]\ncompany_snooze = \"yes\"\n"),
+        "config.toml:2: perception.company_snooze = \"yes\": invalid type: string \"yes\", expected a boolean"
+    );
+    assert_eq!(
         err("[controller]\nstay_timeout_s = 1e9\n"),
         "config.toml:2: controller.stay_timeout_s = 1e9: must be at most 86400 seconds"
     );

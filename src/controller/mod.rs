@@ -130,6 +130,11 @@ pub enum Event {
     PrivacyGesture,
     /// A caregiver acknowledged the alert.
     CaregiverAck,
+    /// A second, moving person arrived in the room (`true`) or left:
+    /// while they are there, distress cues start no question.
+    Company {
+        present: bool,
+    },
     /// The driver's timer for [`Controller::next_deadline`] fired.
     DeadlineReached,
 }
@@ -322,6 +327,16 @@ pub enum RecordKind {
         path: CuePath,
         state: State,
     },
+    /// A distress cue that started no question because a second, moving
+    /// person was with the resident (company snooze).
+    CueSnoozed {
+        cue: DistressCue,
+        path: CuePath,
+    },
+    /// Company arrived or left.
+    Company {
+        present: bool,
+    },
     /// A gesture (palm) that has no meaning in the current state.
     GestureIgnored {
         state: State,
@@ -401,6 +416,9 @@ pub struct View {
     pub prompt: Option<PromptKind>,
     pub prompt_text: Option<String>,
     pub accepts_response: bool,
+    /// A second, moving person is in view: new distress cues start no
+    /// question until they leave.
+    pub company: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -434,6 +452,7 @@ pub struct Controller {
     last_alert: Option<LastAlert>,
     present: bool,
     absent_since: Option<Mono>,
+    company: bool,
 }
 
 impl Controller {
@@ -451,6 +470,7 @@ impl Controller {
             last_alert: None,
             present: false,
             absent_since: None,
+            company: false,
         }
     }
 
@@ -486,6 +506,7 @@ impl Controller {
             prompt,
             prompt_text: prompt.map(|p| self.cfg.prompts.text(p).to_owned()),
             accepts_response: self.state.accepts_response(),
+            company: self.company,
         }
     }
 
@@ -499,6 +520,7 @@ impl Controller {
             Event::PersonAbsent => self.on_presence(now, false, &mut out),
             Event::PrivacyGesture => self.on_privacy(now, &mut out),
             Event::CaregiverAck => self.on_ack(now, &mut out),
+            Event::Company { present } => self.on_company(now, present, &mut out),
         }
         out
     }
@@ -536,6 +558,7 @@ impl Controller {
             State::Privacy => {
                 // The lens was shut, so nothing is known about presence.
                 self.present = false;
+                self.company = false;
                 self.absent_since = None;
                 self.enter(now, State::Idle, None, out);
                 out.push(behave(Behaviour::Ambient));
@@ -545,6 +568,11 @@ impl Controller {
 
     fn on_cue(&mut self, now: Now, cue: DistressCue, path: CuePath, out: &mut Vec<Action>) {
         match self.state {
+            // Someone is with them: help is in the room. An episode already
+            // running goes on (the alert is the safe side).
+            State::Idle | State::Attend if self.company => {
+                self.record(now, RecordKind::CueSnoozed { cue, path }, out);
+            }
             State::Idle | State::Attend => {
                 let id = EpisodeId(self.next_episode);
                 self.next_episode += 1;
@@ -655,6 +683,15 @@ impl Controller {
             // Never let a gesture blind the monitor during an episode.
             state => self.record(now, RecordKind::GestureIgnored { state }, out),
         }
+    }
+
+    fn on_company(&mut self, now: Now, present: bool, out: &mut Vec<Action>) {
+        // Nothing reliable can be seen through a closed lens.
+        if self.state == State::Privacy || self.company == present {
+            return;
+        }
+        self.company = present;
+        self.record(now, RecordKind::Company { present }, out);
     }
 
     fn on_ack(&mut self, now: Now, out: &mut Vec<Action>) {

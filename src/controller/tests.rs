@@ -347,3 +347,56 @@ fn timer_jitter_does_not_accumulate_but_a_stall_never_shortens_a_window() {
     assert_eq!(c.state(), State::Ask2);
     assert_eq!(c.next_deadline(), Some(Duration::from_millis(18_000)));
 }
+
+#[test]
+fn company_in_the_room_records_cues_without_asking_until_they_leave() {
+    let mut c = ctl();
+    let company = |present| Event::Company { present };
+    let out = run(
+        &mut c,
+        &[
+            (0, Event::PersonPresent),
+            (1_000, company(true)),
+            (2_000, CUE),
+        ],
+    );
+    assert_eq!(transitions(&out), vec![State::Attend]);
+    assert!(c.view().company);
+    assert!(records(&out).contains(&&RecordKind::CueSnoozed {
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Pose,
+    }));
+    assert!(alerts(&out).is_empty());
+    let out = run(&mut c, &[(5_000, company(false)), (6_000, CUE)]);
+    assert!(!c.view().company);
+    assert_eq!(transitions(&out), vec![State::Ask1]);
+}
+
+#[test]
+fn company_arriving_mid_episode_does_not_cancel_it() {
+    let mut c = ctl();
+    let out = run(
+        &mut c,
+        &[(0, CUE), (1_000, Event::Company { present: true })],
+    );
+    assert_eq!(transitions(&out), vec![State::Ask1]);
+    // Silence still ends in the alert.
+    let out = run(&mut c, &[(30_000, Event::PersonPresent)]);
+    assert_eq!(alerts(&out).len(), 1);
+}
+
+#[test]
+fn company_is_forgotten_behind_the_closed_lens() {
+    let mut c = ctl();
+    run(
+        &mut c,
+        &[
+            (0, Event::Company { present: true }),
+            (100, Event::PrivacyGesture),
+        ],
+    );
+    assert_eq!(c.state(), State::Privacy);
+    let out = run(&mut c, &[(700_000, CUE)]);
+    assert!(!c.view().company);
+    assert_eq!(transitions(&out), vec![State::Idle, State::Ask1]);
+}

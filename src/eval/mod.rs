@@ -10,7 +10,7 @@
 pub mod keypoints;
 
 use crate::config::Config;
-use crate::controller::{Action, Controller, Now, State};
+use crate::controller::{Action, Controller, Now, RecordKind, State};
 use crate::cue::Cue;
 use crate::perception::pipeline::{Observed, Pipeline};
 use crate::perception::pose::PoseFrame;
@@ -152,6 +152,12 @@ pub struct ClipResult {
     pub stood_down_by_waving: bool,
     /// A `palm` put the monitor into privacy (camera to the wall).
     pub privacy: bool,
+    /// When a second, moving person was in view (company snooze), as
+    /// `[from, to]` clip times; an interval still open at the end closes
+    /// at the last frame.
+    pub company: Vec<[f64; 2]>,
+    /// Distress cues that started no question because of company.
+    pub snoozed: u32,
 }
 
 impl ClipResult {
@@ -198,16 +204,29 @@ pub fn evaluate(
         latency_s: None,
         stood_down_by_waving: false,
         privacy: false,
+        company: Vec::new(),
+        snoozed: 0,
     };
     let note = |r: &mut ClipResult, t: f64, actions: Vec<Action>, waving: bool| {
         for a in actions {
-            if let Action::Transition { to, .. } = a {
-                match to {
+            match a {
+                Action::Transition { to, .. } => match to {
                     State::Ask1 if r.asked_at.is_none() => r.asked_at = Some(t),
                     State::Standdown if waving => r.stood_down_by_waving = true,
                     State::Privacy => r.privacy = true,
                     _ => {}
-                }
+                },
+                Action::Record { record } => match record.kind {
+                    RecordKind::CueSnoozed { .. } => r.snoozed += 1,
+                    RecordKind::Company { present: true } => r.company.push([t, f64::NAN]),
+                    RecordKind::Company { present: false } => {
+                        if let Some(open) = r.company.last_mut() {
+                            open[1] = t;
+                        }
+                    }
+                    _ => {}
+                },
+                _ => {}
             }
         }
     };
@@ -238,6 +257,12 @@ pub fn evaluate(
             ) && c.state().accepts_response();
             let actions = c.handle(now(f.t), e);
             note(&mut r, f.t, actions, waving_in_wait);
+        }
+    }
+    let last = frames.last().map_or(0.0, |f| f.t);
+    for c in &mut r.company {
+        if c[1].is_nan() {
+            c[1] = last;
         }
     }
     if r.asked_at.is_some() {
@@ -503,6 +528,18 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
         }
         if r.privacy {
             extra.push_str(" [privacy]");
+        }
+        if !r.company.is_empty() {
+            let spans: Vec<String> = r
+                .company
+                .iter()
+                .map(|c| format!("{:.1}-{:.1}", c[0], c[1]))
+                .collect();
+            let _ = write!(extra, " [company {} s", spans.join(", "));
+            if r.snoozed > 0 {
+                let _ = write!(extra, "; {} cue(s) snoozed", r.snoozed);
+            }
+            extra.push(']');
         }
         let _ = writeln!(
             s,

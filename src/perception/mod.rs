@@ -4,6 +4,7 @@
 //! confirmed cues for the controller.
 
 pub mod classifier;
+pub mod company;
 pub mod pipeline;
 pub mod pose;
 pub mod rules;

@@ -4,6 +4,7 @@
 //! is here, so the daemon, `nuni replay` and the tests share one path.
 
 use super::classifier::{Debounce, SkeletonClassifier, Window};
+use super::company::{CompanyConfig, CompanyWatch};
 use super::pose::{Person, PoseFrame};
 use super::rules::{Body, CollapseConfig, CollapseRule, GestureConfig, GestureRules};
 use super::runtime::RuntimeError;
@@ -22,6 +23,8 @@ pub struct Settings {
     pub collapse: CollapseConfig,
     pub gestures: GestureConfig,
     pub tracker: TrackerConfig,
+    /// Watch for a second, moving person (`None`: company snooze is off).
+    pub company: Option<CompanyConfig>,
 }
 
 impl Settings {
@@ -35,9 +38,18 @@ impl Settings {
                 ratio: p.collapse_aspect_ratio as f32,
                 upright_ratio: p.collapse_upright_ratio as f32,
                 window_s: p.collapse_window_s,
+                hip_drop_share: p.collapse_hip_drop_share as f32,
+                hip_drop_min_ratio: p.collapse_hip_drop_min_ratio as f32,
             },
-            gestures: GestureConfig::default(),
+            gestures: GestureConfig {
+                palm_hold_s: p.palm_hold_s,
+                palm_head_clearance: p.palm_head_clearance as f32,
+                ..GestureConfig::default()
+            },
             tracker: TrackerConfig::default(),
+            company: p.company_snooze.then_some(CompanyConfig {
+                after_s: p.company_after_s,
+            }),
         }
     }
 }
@@ -60,6 +72,9 @@ pub enum Observed {
     },
     #[serde(skip)]
     Presence { t: f64, presence: Presence },
+    /// A second, moving person arrived (`true`) or left.
+    #[serde(skip)]
+    Company { t: f64, present: bool },
 }
 
 pub struct Pipeline {
@@ -67,6 +82,7 @@ pub struct Pipeline {
     tracker: Tracker,
     gestures: GestureRules,
     collapse: CollapseRule,
+    company: Option<CompanyWatch>,
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
     debounce: Debounce,
@@ -79,6 +95,7 @@ impl Pipeline {
             tracker: Tracker::new(s.tracker),
             gestures: GestureRules::new(s.gestures),
             collapse: CollapseRule::new(s.collapse),
+            company: s.company.map(CompanyWatch::new),
             window: VecDeque::with_capacity(s.window_frames),
             classifier,
             debounce: Debounce::default(),
@@ -98,6 +115,13 @@ impl Pipeline {
         }
         if let Some(presence) = obs.presence {
             out.push(Observed::Presence { t: f.t, presence });
+        }
+        if let Some(present) = self
+            .company
+            .as_mut()
+            .and_then(|c| c.update(f.t, &obs.others))
+        {
+            out.push(Observed::Company { t: f.t, present });
         }
         let person = obs.main.map(|(_, p)| p);
         let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));

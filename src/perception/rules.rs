@@ -105,14 +105,14 @@ impl Body {
     }
 
     /// An open hand held up to the device on purpose (the privacy gesture):
-    /// a raised hand, well clear of the head, on a person upright and
-    /// facing the camera. A hand resting on the head or a lying person's
-    /// arm is not one.
-    pub fn open_palm(&self, side: usize) -> Option<(f32, f32)> {
+    /// a raised hand, at least `head_clearance` shoulder widths from the
+    /// head, on a person upright and facing the camera. A hand resting on
+    /// the head or a lying person's arm is not one.
+    pub fn open_palm(&self, side: usize, head_clearance: f32) -> Option<(f32, f32)> {
         let w = self.raised_hand(side)?;
         let clear = self
             .head()
-            .is_none_or(|h| dist(w, h) >= PALM_HEAD_CLEARANCE * self.shoulder_width);
+            .is_none_or(|h| dist(w, h) >= head_clearance * self.shoulder_width);
         (self.facing_upright() && clear).then_some(w)
     }
 }
@@ -120,9 +120,6 @@ impl Body {
 /// Torso length, in shoulder widths, of someone facing the camera.
 const PALM_TORSO_MIN: f32 = 0.8;
 const PALM_TORSO_MAX: f32 = 2.5;
-/// How far from the head a palm must be held, in shoulder widths: a hand
-/// resting on the head (measured 0.6-0.7 on real clips) is not a palm.
-const PALM_HEAD_CLEARANCE: f32 = 0.85;
 
 /// Recent positions of one raised hand, in shoulder widths from the
 /// shoulder midpoint.
@@ -197,6 +194,9 @@ pub struct GestureConfig {
     pub palm_hold_s: f64,
     /// How still, in shoulder widths.
     pub palm_stillness: f32,
+    /// How far from the head a palm must be held, in shoulder widths: a
+    /// hand resting on the head (measured 0.6-0.7 on real clips) is not one.
+    pub palm_head_clearance: f32,
 }
 
 impl Default for GestureConfig {
@@ -207,6 +207,7 @@ impl Default for GestureConfig {
             wave_amplitude: 0.25,
             palm_hold_s: 1.0,
             palm_stillness: 0.15,
+            palm_head_clearance: 0.85,
         }
     }
 }
@@ -253,7 +254,10 @@ impl GestureRules {
             let h = &mut self.hands[side];
             h.push(t, raised, horizon);
             let waving = h.reversals(self.cfg.wave_amplitude) >= self.cfg.wave_reversals;
-            let palm = body.and_then(|b| b.open_palm(side).map(|w| rel(b, w)));
+            let palm = body.and_then(|b| {
+                b.open_palm(side, self.cfg.palm_head_clearance)
+                    .map(|w| rel(b, w))
+            });
             let p = &mut self.palms[side];
             p.push(t, palm, horizon);
             let still =
@@ -276,6 +280,13 @@ pub struct CollapseConfig {
     /// Seconds from last upright to lying that still count as a fall
     /// (paper: 4).
     pub window_s: f64,
+    /// The hips must drop by this share of the standing box height: sitting
+    /// down drops them about 0.3, a fall to the floor seen from above more
+    /// than 0.8 (measured on the elevated frontal clips: 0.9-1.2).
+    pub hip_drop_share: f32,
+    /// ...and the box must have widened to this width/height: still
+    /// standing or bending over (0.35-0.65 on real clips) is not a fall.
+    pub hip_drop_min_ratio: f32,
 }
 
 /// `possible_collapse`: a recent vertical-to-horizontal transition of the
@@ -291,14 +302,6 @@ pub struct CollapseRule {
     /// height.
     upright: VecDeque<(f64, f32, f32)>,
 }
-
-/// The hips must drop by this share of the standing box height: sitting
-/// down drops them about 0.3, a fall to the floor seen from above more
-/// than 0.8 (measured on the elevated frontal clips: 0.9-1.2).
-const HIP_DROP_SHARE: f32 = 0.6;
-/// ...and the box must have widened to this width/height: still standing
-/// or bending over (0.35-0.65 on real clips) is not a fall.
-const HIP_DROP_MIN_RATIO: f32 = 0.8;
 
 impl CollapseRule {
     pub fn new(cfg: CollapseConfig) -> CollapseRule {
@@ -336,11 +339,11 @@ impl CollapseRule {
             && self
                 .last_upright
                 .is_some_and(|u| t - u <= self.cfg.window_s);
-        let dropped = r >= HIP_DROP_MIN_RATIO
+        let dropped = r >= self.cfg.hip_drop_min_ratio
             && hip.is_some_and(|h| {
                 self.upright
                     .iter()
-                    .any(|&(_, h0, tall)| h - h0 >= HIP_DROP_SHARE * tall)
+                    .any(|&(_, h0, tall)| h - h0 >= self.cfg.hip_drop_share * tall)
             });
         tipped || dropped
     }

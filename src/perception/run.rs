@@ -104,6 +104,7 @@ pub fn to_event(o: &Observed) -> Option<Event> {
             Presence::Present => Event::PersonPresent,
             Presence::Absent => Event::PersonAbsent,
         }),
+        Observed::Company { present, .. } => Some(Event::Company { present: *present }),
     }
 }
 

@@ -56,6 +56,8 @@ pub struct Observation {
     pub presence: Option<Presence>,
     /// The main identity changed: per-person histories must restart.
     pub new_identity: bool,
+    /// The boxes of everyone else in view (for company).
+    pub others: Vec<[f32; 4]>,
 }
 
 #[derive(Debug, Clone)]
@@ -136,6 +138,11 @@ impl Tracker {
             out.main = Some((m.id, p.clone()));
             self.last_seen = Some(t);
         }
+        out.others = people
+            .iter()
+            .filter(|p| !matched.is_some_and(|m| std::ptr::eq(**p, m)))
+            .map(|p| p.bbox)
+            .collect();
         if self.present
             && out.main.is_none()
             && self
@@ -202,6 +209,7 @@ mod tests {
             let o = t.update(i as f64 * 0.1, &[caregiver.clone(), resident.clone()]);
             let (id, p) = o.main.unwrap();
             assert_eq!((id, p.bbox), (1, resident.bbox));
+            assert_eq!(o.others, vec![caregiver.bbox]);
         }
     }
 

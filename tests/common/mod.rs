@@ -250,15 +250,23 @@ pub fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<Str
 /// tilts to the floor about the feet in 0.8 s (never, for `None`): the
 /// demo's pose generator.
 pub fn person_jsonl(secs: f64, fall_at: Option<f64>) -> String {
+    scene_jsonl(secs, fall_at, |_| None)
+}
+
+/// The same person at x = 320, and a second person standing where
+/// `other(t)` says (their x; `None`: not in view).
+pub fn scene_jsonl(secs: f64, fall_at: Option<f64>, other: impl Fn(f64) -> Option<f64>) -> String {
     (0..(secs * 15.0) as usize)
         .map(|i| {
             let t = i as f64 / 15.0;
             let deg = fall_at.map_or(0.0, |f| 90.0 * ((t - f) / 0.8).clamp(0.0, 1.0));
+            let mut persons = vec![nuni::demo::pose(320.0, deg, 0.0)];
+            persons.extend(other(t).map(|x| nuni::demo::pose(x, 0.0, 0.0)));
             let frame = nuni::perception::pose::PoseFrame {
                 t,
                 width: 640,
                 height: 360,
-                persons: vec![nuni::demo::pose(320.0, deg, 0.0)],
+                persons,
             };
             serde_json::to_string(&frame).unwrap() + "\n"
         })
