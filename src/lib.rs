@@ -1,6 +1,7 @@
 //! Nuni: a question-first bedside monitor. See ARCHITECTURE.md for the map.
 
 pub mod alert;
+pub mod annotate;
 pub mod api;
 pub mod backoff;
 pub mod camera;

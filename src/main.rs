@@ -96,6 +96,25 @@ enum Command {
         #[command(flatten)]
         limits: nuni::eval::Thresholds,
     },
+    /// Draw what nuni saw onto a video: every person's box and skeleton (the
+    /// main person highlighted), the confirmed cues and the controller's
+    /// state as captions. H.264.
+    Annotate {
+        /// The video to annotate.
+        video: PathBuf,
+        /// The annotated video (.mp4, .mkv).
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Thresholds and model from this file (default: the built-in defaults).
+        #[arg(long, value_name = "PATH")]
+        config: Option<PathBuf>,
+        /// Where poses are cached, shared with `nuni eval` [default: ~/.cache/nuni/eval].
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// Run the pose model afresh and keep nothing.
+        #[arg(long, conflicts_with = "cache")]
+        no_cache: bool,
+    },
     /// Run the cue pipeline over keypoints JSONL: confirmed cues as JSONL on stdout.
     Replay {
         /// Keypoints JSONL (from `nuni extract`).
@@ -422,6 +441,37 @@ fn real_main(command: Command) -> anyhow::Result<ExitCode> {
             } else {
                 ExitCode::FAILURE
             })
+        }
+        Command::Annotate {
+            video,
+            out,
+            config,
+            cache,
+            no_cache,
+        } => {
+            let cache =
+                (!no_cache).then(|| cache.unwrap_or_else(nuni::eval::keypoints::default_cache));
+            let s = nuni::annotate::run(&nuni::annotate::Options {
+                video,
+                out: out.clone(),
+                config: config_or_default(config.as_deref())?,
+                cache,
+            })?;
+            let cues: Vec<String> = s.cues.iter().map(|(t, c)| format!("{c}@{t:.1}")).collect();
+            eprintln!(
+                "{} frames ({}x{}) -> {}; cues: {}; asked: {}",
+                s.frames,
+                s.width,
+                s.height,
+                out.display(),
+                if cues.is_empty() {
+                    "-".into()
+                } else {
+                    cues.join(" ")
+                },
+                s.asked_at.map_or("no".into(), |t| format!("at {t:.1} s")),
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Command::Replay { keypoints, config } => {
             use nuni::perception::{pipeline::Observed, pose, run};

@@ -177,6 +177,95 @@ impl ClipResult {
     }
 }
 
+/// A clip replayed as the daemon would live it: each frame's poses through
+/// the cue pipeline, what it confirmed to the controller, the controller's
+/// own deadlines at their times, all on the clip's clock. Shared by
+/// `nuni eval` and `nuni annotate`.
+pub struct Replay {
+    pl: Pipeline,
+    c: Controller,
+}
+
+/// What one step of a replay produced, in order.
+#[derive(Debug)]
+pub enum Step {
+    /// What perception confirmed on this frame.
+    Observed(Observed),
+    /// What the controller did at clip time `t`; `waving_in_wait` says the
+    /// event was a wave in a wait window.
+    Actions {
+        t: f64,
+        actions: Vec<Action>,
+        waving_in_wait: bool,
+    },
+}
+
+impl Replay {
+    pub fn new(cfg: &Config, pipeline: Pipeline) -> Replay {
+        Replay {
+            pl: pipeline,
+            c: Controller::new(cfg.controller_config(), clip_now(0.0), 1),
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.c.state()
+    }
+
+    pub fn view(&self) -> crate::controller::View {
+        self.c.view()
+    }
+
+    /// The main person of the last frame pushed, if seen.
+    pub fn main_person(&self) -> Option<&crate::perception::pose::Person> {
+        self.pl.main_person()
+    }
+
+    pub fn push(&mut self, f: &PoseFrame, mut on: impl FnMut(Step)) -> Result<(), RuntimeError> {
+        // The controller's own deadlines up to this frame, at their times.
+        while let Some(d) = self.c.next_deadline().filter(|d| d.as_secs_f64() <= f.t) {
+            let t = d.as_secs_f64();
+            let actions = self
+                .c
+                .handle(clip_now(t), crate::controller::Event::DeadlineReached);
+            on(Step::Actions {
+                t,
+                actions,
+                waving_in_wait: false,
+            });
+        }
+        for o in self.pl.push(f)? {
+            let event = crate::perception::run::to_event(&o);
+            let waving_in_wait = matches!(
+                o,
+                Observed::Cue {
+                    cue: Cue::Waving,
+                    ..
+                }
+            ) && self.c.state().accepts_response();
+            on(Step::Observed(o));
+            if let Some(e) = event {
+                let actions = self.c.handle(clip_now(f.t), e);
+                on(Step::Actions {
+                    t: f.t,
+                    actions,
+                    waving_in_wait,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Clip time as the controller's "now": monotonic from the clip's start,
+/// wall time from the epoch.
+fn clip_now(t: f64) -> Now {
+    Now {
+        mono: Duration::try_from_secs_f64(t).unwrap_or_default(),
+        wall: chrono::DateTime::UNIX_EPOCH + chrono::Duration::milliseconds((t * 1000.0) as i64),
+    }
+}
+
 /// Runs one clip's poses through a fresh pipeline and controller.
 pub fn evaluate(
     cfg: &Config,
@@ -185,13 +274,7 @@ pub fn evaluate(
     frames: &[PoseFrame],
 ) -> Result<ClipResult, EvalError> {
     let clip = label.path.display().to_string();
-    let mut pl = pipeline;
-    let wall0 = chrono::DateTime::UNIX_EPOCH;
-    let now = |t: f64| Now {
-        mono: Duration::try_from_secs_f64(t).unwrap_or_default(),
-        wall: wall0 + chrono::Duration::milliseconds((t * 1000.0) as i64),
-    };
-    let mut c = Controller::new(cfg.controller_config(), now(0.0), 1);
+    let mut replay = Replay::new(cfg, pipeline);
     let mut r = ClipResult {
         path: clip.clone(),
         label: label.label,
@@ -231,33 +314,20 @@ pub fn evaluate(
         }
     };
     for f in frames {
-        // The controller's own deadlines up to this frame, at their times.
-        while let Some(d) = c.next_deadline().filter(|d| d.as_secs_f64() <= f.t) {
-            let t = d.as_secs_f64();
-            let actions = c.handle(now(t), crate::controller::Event::DeadlineReached);
-            note(&mut r, t, actions, false);
-        }
-        let observed = pl.push(f).map_err(|source| EvalError::Pipeline {
-            clip: clip.clone(),
-            source,
-        })?;
-        for o in observed {
-            if let Observed::Cue { t, cue, .. } = o {
-                r.cues.push(CueAt { t, cue });
-            }
-            let Some(e) = crate::perception::run::to_event(&o) else {
-                continue;
-            };
-            let waving_in_wait = matches!(
-                o,
-                Observed::Cue {
-                    cue: Cue::Waving,
-                    ..
-                }
-            ) && c.state().accepts_response();
-            let actions = c.handle(now(f.t), e);
-            note(&mut r, f.t, actions, waving_in_wait);
-        }
+        replay
+            .push(f, |step| match step {
+                Step::Observed(Observed::Cue { t, cue, .. }) => r.cues.push(CueAt { t, cue }),
+                Step::Observed(_) => {}
+                Step::Actions {
+                    t,
+                    actions,
+                    waving_in_wait,
+                } => note(&mut r, t, actions, waving_in_wait),
+            })
+            .map_err(|source| EvalError::Pipeline {
+                clip: clip.clone(),
+                source,
+            })?;
     }
     let last = frames.last().map_or(0.0, |f| f.t);
     for c in &mut r.company {

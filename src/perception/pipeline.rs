@@ -102,6 +102,11 @@ impl Pipeline {
         }
     }
 
+    /// The main person of the last frame, if seen.
+    pub fn main_person(&self) -> Option<&Person> {
+        self.window.back()?.as_ref()
+    }
+
     /// One frame in, what it confirmed out.
     pub fn push(&mut self, f: &PoseFrame) -> Result<Vec<Observed>, RuntimeError> {
         let mut out = Vec::new();
