@@ -78,12 +78,19 @@ fn run(secs: f64, pose: impl Fn(f64) -> Option<Pts>) -> Vec<Observed> {
 }
 
 fn run_with(s: Settings, secs: f64, pose: impl Fn(f64) -> Option<Pts>) -> Vec<Observed> {
+    run_people(s, secs, |t| {
+        pose(t).map(|k| vec![person(&k)]).unwrap_or_default()
+    })
+}
+
+/// Like `run`, with everyone in view made by `people(t)`.
+fn run_people(s: Settings, secs: f64, people: impl Fn(f64) -> Vec<Person>) -> Vec<Observed> {
     let mut pl = Pipeline::new(s, Box::new(RuleClassifier::default()));
     let mut out = Vec::new();
     let frames = (secs * FPS) as usize;
     for i in 0..frames {
         let t = i as f64 / FPS;
-        let persons = pose(t).map(|k| vec![person(&k)]).unwrap_or_default();
+        let persons = people(t);
         out.extend(
             pl.push(&PoseFrame {
                 t,
@@ -452,6 +459,73 @@ fn a_hand_at_the_chin_with_the_head_bowed_is_not_clutching() {
         k[10] = (CX, TOP + 1.35 * S);
         jitter(&mut k, t, 0.3);
         Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+/// The same posture `scale` times as large, its feet moved to `(x, y)`.
+fn placed(k: &Pts, scale: f32, x: f32, y: f32) -> Pts {
+    let (fx, fy) = (CX, TOP + 5.4 * S);
+    k.map(|p| (x + (p.0 - fx) * scale, y + (p.1 - fy) * scale))
+}
+
+#[test]
+fn a_fall_behind_a_seated_visitor_nearer_the_camera_is_still_a_collapse() {
+    // The visitor, larger (nearer) and still, is who the tracker follows;
+    // the resident behind them falls at 3 s.
+    let visitor = person(&placed(&lowered(0.0, 0.7, 1.1), 1.6, 520.0, 350.0));
+    let obs = run_people(Settings::default(), 8.0, |t| {
+        let fall = tilted(90.0 * ((t - 3.0) / 0.8).clamp(0.0, 1.0));
+        vec![visitor.clone(), person(&placed(&fall, 0.6, 200.0, 200.0))]
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
+    // Still visitor, falling resident: no company at any time.
+    assert!(!obs.iter().any(|o| matches!(o, Observed::Company { .. })));
+}
+
+#[test]
+fn a_fall_toward_the_camera_cut_off_by_the_frame_is_a_collapse() {
+    // The hips come down by most of the standing height and the torso
+    // tips past 45 degrees, but the box, cut by the frame's lower edge,
+    // stays taller than wide.
+    let obs = run_people(Settings::default(), 8.0, |t| {
+        let p = ease(t, 3.0, 0.8);
+        let k = placed(
+            &tilted(60.0 * p as f64),
+            1.0 + 0.5 * p,
+            CX,
+            TOP + 5.4 * S + p * 160.0,
+        );
+        let mut body = person(&k);
+        let cut = (body.bbox[3]).min(360.0);
+        let tall = cut - body.bbox[1];
+        body.bbox = [
+            body.bbox[0],
+            body.bbox[1],
+            body.bbox[0] + (0.7 * tall).min(body.width()),
+            cut,
+        ];
+        vec![body]
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
+}
+
+#[test]
+fn walking_toward_an_elevated_camera_is_not_a_collapse() {
+    // Upright all the way, the body coming down the image and growing as
+    // it nears: the hips drop by more than the standing height.
+    let obs = run_people(Settings::default(), 8.0, |t| {
+        let p = ease(t, 2.0, 3.0);
+        vec![person(&placed(
+            &standing(),
+            1.0 + 0.6 * p,
+            CX,
+            TOP + 5.4 * S + p * 150.0,
+        ))]
     });
     assert_eq!(only(&obs), [], "{:?}", cues(&obs));
 }

@@ -4,7 +4,7 @@
 //! confirmed cues for the controller.
 
 pub mod classifier;
-pub mod company;
+pub mod others;
 pub mod pipeline;
 pub mod pose;
 pub mod rules;

@@ -4,7 +4,7 @@
 //! is here, so the daemon, `nuni replay` and the tests share one path.
 
 use super::classifier::{Debounce, SkeletonClassifier, Window};
-use super::company::{CompanyConfig, CompanyWatch};
+use super::others::{CompanyConfig, Others, OthersConfig};
 use super::pose::{Person, PoseFrame};
 use super::rules::{Body, CollapseConfig, CollapseRule, GestureConfig, GestureRules};
 use super::runtime::RuntimeError;
@@ -82,7 +82,7 @@ pub struct Pipeline {
     tracker: Tracker,
     gestures: GestureRules,
     collapse: CollapseRule,
-    company: Option<CompanyWatch>,
+    others: Others,
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
     debounce: Debounce,
@@ -95,7 +95,12 @@ impl Pipeline {
             tracker: Tracker::new(s.tracker),
             gestures: GestureRules::new(s.gestures),
             collapse: CollapseRule::new(s.collapse),
-            company: s.company.map(CompanyWatch::new),
+            others: Others::new(OthersConfig {
+                company: s.company,
+                collapse: s.collapse,
+                min_conf: s.min_conf,
+                confirm: s.confirm_gesture_collapse,
+            }),
             window: VecDeque::with_capacity(s.window_frames),
             classifier,
             debounce: Debounce::default(),
@@ -121,17 +126,22 @@ impl Pipeline {
         if let Some(presence) = obs.presence {
             out.push(Observed::Presence { t: f.t, presence });
         }
-        if let Some(present) = self
-            .company
-            .as_mut()
-            .and_then(|c| c.update(f.t, &obs.others))
-        {
+        let others = self.others.update(f.t, &obs.others);
+        if let Some(present) = others.company {
             out.push(Observed::Company { t: f.t, present });
         }
         let person = obs.main.map(|(_, p)| p);
         let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));
         let g = self.gestures.update(f.t, body.as_ref());
         let fell = self.collapse.update(f.t, person.as_ref(), body.as_ref());
+        if others.collapse {
+            // Someone else fell: asked about as the main person's would be.
+            out.push(Observed::Cue {
+                t: f.t,
+                cue: Cue::PossibleCollapse,
+                path: crate::cue::CuePath::Pose,
+            });
+        }
 
         if self.window.len() == self.s.window_frames {
             self.window.pop_front();

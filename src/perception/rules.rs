@@ -339,7 +339,12 @@ impl CollapseRule {
             && self
                 .last_upright
                 .is_some_and(|u| t - u <= self.cfg.window_s);
-        let dropped = r >= self.cfg.hip_drop_min_ratio
+        // Walking toward an elevated camera also brings the hips down the
+        // image, but upright and in a tall box; a body on the floor is in
+        // a wide box or has its torso tilted past 45 degrees (a box cut off
+        // by the frame's edge can look tall).
+        let down = r >= self.cfg.hip_drop_min_ratio || body.is_some_and(|b| !b.upright());
+        let dropped = down
             && hip.is_some_and(|h| {
                 self.upright
                     .iter()

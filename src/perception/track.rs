@@ -56,8 +56,8 @@ pub struct Observation {
     pub presence: Option<Presence>,
     /// The main identity changed: per-person histories must restart.
     pub new_identity: bool,
-    /// The boxes of everyone else in view (for company).
-    pub others: Vec<[f32; 4]>,
+    /// Everyone else in view.
+    pub others: Vec<Person>,
 }
 
 #[derive(Debug, Clone)]
@@ -68,6 +68,8 @@ pub struct Tracker {
     present: bool,
     /// When the main person (whoever it was) was last seen.
     last_seen: Option<f64>,
+    /// Everyone else's boxes in the last frame.
+    others: Vec<[f32; 4]>,
 }
 
 impl Tracker {
@@ -78,6 +80,7 @@ impl Tracker {
             next_id: 1,
             present: false,
             last_seen: None,
+            others: Vec::new(),
         }
     }
 
@@ -95,14 +98,21 @@ impl Tracker {
                 .max_by(|a, b| a.0.total_cmp(&b.0));
             matched = match best {
                 Some((o, p)) if o >= self.cfg.min_iou => Some(p),
-                // Alone in view and recently seen: a fast change of shape
-                // (a fall) must not lose the person.
-                _ if people.len() == 1
-                    && t - m.last_seen <= self.cfg.lost_after_s
-                    && near(&m.bbox, &people[0].bbox) =>
-                {
-                    Some(people[0])
-                }
+                // Recently seen and no overlap: a fast change of shape (a
+                // fall) must not lose the person. The nearest detection
+                // close to where they were continues them, unless it is
+                // someone who was already in view beside them.
+                _ if t - m.last_seen <= self.cfg.lost_after_s => people
+                    .iter()
+                    .copied()
+                    .filter(|p| near(&m.bbox, &p.bbox))
+                    .filter(|p| {
+                        !self
+                            .others
+                            .iter()
+                            .any(|o| iou(o, &p.bbox) >= self.cfg.min_iou)
+                    })
+                    .min_by(|a, b| gap(&m.bbox, &a.bbox).total_cmp(&gap(&m.bbox, &b.bbox))),
                 _ => None,
             };
             if matched.is_none() && t - m.last_seen > self.cfg.lost_after_s {
@@ -141,8 +151,9 @@ impl Tracker {
         out.others = people
             .iter()
             .filter(|p| !matched.is_some_and(|m| std::ptr::eq(**p, m)))
-            .map(|p| p.bbox)
+            .map(|p| (*p).clone())
             .collect();
+        self.others = out.others.iter().map(|p| p.bbox).collect();
         if self.present
             && out.main.is_none()
             && self
@@ -156,12 +167,18 @@ impl Tracker {
     }
 }
 
-/// Centres within one box size of each other.
-fn near(a: &[f32; 4], b: &[f32; 4]) -> bool {
+/// Distance between the boxes' centres.
+pub(crate) fn gap(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     let c = |x: &[f32; 4]| ((x[0] + x[2]) / 2.0, (x[1] + x[3]) / 2.0);
     let ((ax, ay), (bx, by)) = (c(a), c(b));
-    let size = (a[2] - a[0]).max(a[3] - a[1]).max(1.0);
-    ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt() <= size
+    ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt()
+}
+
+/// Centres within one box size of each other (the larger box's: a body
+/// falling toward the camera grows as it goes down).
+pub(crate) fn near(a: &[f32; 4], b: &[f32; 4]) -> bool {
+    let size = |x: &[f32; 4]| (x[2] - x[0]).max(x[3] - x[1]);
+    gap(a, b) <= size(a).max(size(b)).max(1.0)
 }
 
 #[cfg(test)]
@@ -209,7 +226,7 @@ mod tests {
             let o = t.update(i as f64 * 0.1, &[caregiver.clone(), resident.clone()]);
             let (id, p) = o.main.unwrap();
             assert_eq!((id, p.bbox), (1, resident.bbox));
-            assert_eq!(o.others, vec![caregiver.bbox]);
+            assert_eq!(o.others, vec![caregiver.clone()]);
         }
     }
 
@@ -220,6 +237,34 @@ mod tests {
         // Standing box to lying box in one step: IoU is small.
         let o = t.update(0.2, &[person(240.0, 230.0, 240.0, 80.0)]);
         assert_eq!((o.main.unwrap().0, o.new_identity), (1, false));
+    }
+
+    #[test]
+    fn a_fall_keeps_the_identity_with_someone_else_in_view() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let visitor = person(520.0, 40.0, 60.0, 150.0);
+        t.update(0.0, &[person(300.0, 60.0, 80.0, 240.0), visitor.clone()]);
+        // The resident's box goes from standing to lying; the visitor,
+        // far off, is no candidate.
+        let o = t.update(0.2, &[visitor.clone(), person(240.0, 230.0, 240.0, 80.0)]);
+        assert_eq!((o.main.unwrap().0, o.new_identity), (1, false));
+        assert_eq!(o.others, vec![visitor]);
+    }
+
+    #[test]
+    fn someone_already_beside_the_resident_does_not_take_over_while_they_are_hidden() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let resident = person(300.0, 60.0, 80.0, 240.0);
+        let carer = |x: f32| person(x, 50.0, 70.0, 230.0);
+        for i in 0..5 {
+            t.update(i as f64 * 0.1, &[resident.clone(), carer(400.0)]);
+        }
+        // The resident is hidden; the carer steps to just beside where
+        // they were: still the carer, not the resident.
+        for (i, x) in [390.0, 380.0, 370.0].into_iter().enumerate() {
+            let o = t.update(0.5 + i as f64 * 0.1, &[carer(x)]);
+            assert!(o.main.is_none(), "step {i}");
+        }
     }
 
     #[test]
