@@ -270,6 +270,21 @@ fn a_hand_held_to_the_forehead_is_a_headache() {
 }
 
 #[test]
+fn a_hand_resting_on_top_of_the_head_is_no_headache() {
+    // Standing, thinking: the wrist above the forehead (0.6 shoulder
+    // widths above the nose), the elbow up and out, for seven seconds.
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        if t >= 1.0 {
+            k[8] = (CX + 0.8 * S, TOP + 0.6 * S);
+            k[10] = (CX + 0.25 * S, TOP - 0.1 * S);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
 fn swaying_from_side_to_side_while_standing_is_staggering() {
     let obs = run(8.0, |t| {
         let mut k = standing();

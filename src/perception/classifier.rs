@@ -74,6 +74,11 @@ fn hand_on_chest(b: &Body) -> bool {
     })
 }
 
+/// How far above the nose the forehead ends, in shoulder widths: a wrist
+/// on the forehead or at the temple sits 0.1-0.3 above the nose; resting
+/// on the crown of the head, 0.35-1.0 (measured on real clips).
+const CROWN_ABOVE_NOSE: f32 = 0.35;
+
 fn hand_on_head(b: &Body) -> bool {
     // Lying down, a hand on the forehead is how people rest.
     if !b.upright() {
@@ -82,6 +87,12 @@ fn hand_on_head(b: &Body) -> bool {
     let Some(head) = b.head() else { return false };
     let nose_y = b.nose.map_or(head.1, |n| n.1);
     b.wrists.iter().flatten().any(|&w| {
+        // A hand resting on top of the head (the wrist above the forehead)
+        // is how people stand and think; a headache is held at the
+        // forehead or the temple.
+        if w.1 < nose_y - CROWN_ABOVE_NOSE * b.shoulder_width {
+            return false;
+        }
         let at_forehead = dist(w, head) <= 0.7 * b.shoulder_width && w.1 <= nose_y;
         // By an ear and nearer it than the nose: a hand at the mouth or
         // nose (drinking, scratching) is not at the temple.

@@ -12,8 +12,11 @@ use super::pose::{Person, iou};
 pub struct TrackerConfig {
     /// Overlap needed to call a detection the same person.
     pub min_iou: f32,
-    /// Detections below this score are not people.
+    /// Detections below this score are not people...
     pub min_score: f32,
+    /// ...but one at least this sure still continues the person already
+    /// followed (the detector's own threshold is 0.25).
+    pub keep_score: f32,
     /// Seconds the main person may be unseen (occluded) and keep their id.
     pub lost_after_s: f64,
     /// Seconds without the main person before `Absent`.
@@ -27,6 +30,7 @@ impl Default for TrackerConfig {
         TrackerConfig {
             min_iou: 0.3,
             min_score: 0.5,
+            keep_score: 0.25,
             lost_after_s: 1.5,
             absent_after_s: 3.0,
             present_after_frames: 3,
@@ -89,32 +93,46 @@ impl Tracker {
             .iter()
             .filter(|p| p.score >= self.cfg.min_score)
             .collect();
+        // A person already followed keeps being followed on a weaker
+        // detection: lying down or half hidden, the model is less sure.
+        let weak: Vec<&Person> = persons
+            .iter()
+            .filter(|p| (self.cfg.keep_score..self.cfg.min_score).contains(&p.score))
+            .collect();
         let mut out = Observation::default();
         let mut matched: Option<&Person> = None;
         if let Some(m) = &self.main {
-            let best = people
-                .iter()
-                .map(|p| (iou(&m.bbox, &p.bbox), *p))
-                .max_by(|a, b| a.0.total_cmp(&b.0));
-            matched = match best {
-                Some((o, p)) if o >= self.cfg.min_iou => Some(p),
-                // Recently seen and no overlap: a fast change of shape (a
-                // fall) must not lose the person. The nearest detection
-                // close to where they were continues them, unless it is
-                // someone who was already in view beside them.
-                _ if t - m.last_seen <= self.cfg.lost_after_s => people
+            let find = |cands: &[&'_ Person]| -> Option<usize> {
+                let best = cands
                     .iter()
-                    .copied()
-                    .filter(|p| near(&m.bbox, &p.bbox))
-                    .filter(|p| {
-                        !self
-                            .others
-                            .iter()
-                            .any(|o| iou(o, &p.bbox) >= self.cfg.min_iou)
-                    })
-                    .min_by(|a, b| gap(&m.bbox, &a.bbox).total_cmp(&gap(&m.bbox, &b.bbox))),
-                _ => None,
+                    .enumerate()
+                    .map(|(i, p)| (iou(&m.bbox, &p.bbox), i))
+                    .max_by(|a, b| a.0.total_cmp(&b.0));
+                match best {
+                    Some((o, i)) if o >= self.cfg.min_iou => Some(i),
+                    // Recently seen and no overlap: a fast change of shape
+                    // (a fall) must not lose the person. The nearest
+                    // detection close to where they were continues them,
+                    // unless it is someone who was already in view beside
+                    // them.
+                    _ if t - m.last_seen <= self.cfg.lost_after_s => cands
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, p)| near(&m.bbox, &p.bbox))
+                        .filter(|(_, p)| {
+                            !self
+                                .others
+                                .iter()
+                                .any(|o| iou(o, &p.bbox) >= self.cfg.min_iou)
+                        })
+                        .min_by(|a, b| gap(&m.bbox, &a.1.bbox).total_cmp(&gap(&m.bbox, &b.1.bbox)))
+                        .map(|(i, _)| i),
+                    _ => None,
+                }
             };
+            matched = find(&people)
+                .map(|i| people[i])
+                .or_else(|| find(&weak).map(|i| weak[i]));
             if matched.is_none() && t - m.last_seen > self.cfg.lost_after_s {
                 self.main = None;
             }
@@ -174,11 +192,12 @@ pub(crate) fn gap(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt()
 }
 
-/// Centres within one box size of each other (the larger box's: a body
-/// falling toward the camera grows as it goes down).
+/// Centres within 1.5 sizes of the box `a` that was followed: a body falls
+/// about its own length, and toward an elevated camera it also comes down
+/// the image (measured up to 1.15 on real falls). Not the new box's size: a
+/// wide box of someone lying elsewhere would reach far.
 pub(crate) fn near(a: &[f32; 4], b: &[f32; 4]) -> bool {
-    let size = |x: &[f32; 4]| (x[2] - x[0]).max(x[3] - x[1]);
-    gap(a, b) <= size(a).max(size(b)).max(1.0)
+    gap(a, b) <= 1.5 * (a[2] - a[0]).max(a[3] - a[1]).max(1.0)
 }
 
 #[cfg(test)]
@@ -272,6 +291,19 @@ mod tests {
         let mut t = Tracker::new(TrackerConfig::default());
         let mut p = person(0.0, 0.0, 50.0, 100.0);
         p.score = 0.2;
-        assert!(t.update(0.0, &[p]).main.is_none());
+        assert!(t.update(0.0, &[p.clone()]).main.is_none());
+        p.score = 0.4;
+        assert!(t.update(0.1, &[p]).main.is_none(), "not a new person");
+    }
+
+    #[test]
+    fn a_person_followed_is_kept_on_a_weaker_detection() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.update(0.0, &[person(300.0, 60.0, 80.0, 240.0)]);
+        // Lying down, the detector is less sure of them.
+        let mut lying = person(240.0, 230.0, 240.0, 80.0);
+        lying.score = 0.35;
+        let o = t.update(0.3, &[lying]);
+        assert_eq!((o.main.unwrap().0, o.new_identity), (1, false));
     }
 }
