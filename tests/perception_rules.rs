@@ -544,3 +544,63 @@ fn walking_toward_an_elevated_camera_is_not_a_collapse() {
     });
     assert_eq!(only(&obs), [], "{:?}", cues(&obs));
 }
+
+/// Sitting on a chair or a bed edge, facing the camera: hips at chair
+/// height, knees forward, feet on the floor.
+fn seated() -> Pts {
+    let mut k = standing();
+    for p in k.iter_mut().take(11) {
+        p.1 += 1.6 * S;
+    }
+    for i in [11, 12] {
+        k[i].1 = TOP + 3.8 * S;
+    }
+    for i in [13, 14] {
+        k[i] = (k[i].0 + 1.5 * S, TOP + 3.9 * S);
+    }
+    k
+}
+
+/// `k` with the upper body (head, shoulders, arms) turned `deg` degrees
+/// about the hips: lying back.
+fn leaning_back(k: &Pts, deg: f32) -> Pts {
+    let pivot = ((k[11].0 + k[12].0) / 2.0, (k[11].1 + k[12].1) / 2.0);
+    let (s, c) = (deg.to_radians().sin(), deg.to_radians().cos());
+    let mut out = *k;
+    for p in out.iter_mut().take(11) {
+        let (dx, dy) = (p.0 - pivot.0, p.1 - pivot.1);
+        *p = (pivot.0 + dx * c + dy * s, pivot.1 - dx * s + dy * c);
+    }
+    out
+}
+
+#[test]
+fn sitting_on_the_bed_then_lying_back_on_it_is_not_a_collapse() {
+    // Standing until 2 s, seated from 2.5 s, lying back at 4 s: within the
+    // 4 s window of standing, but with a pause on the seat.
+    let obs = run(8.0, |t| {
+        Some(match t {
+            t if t < 2.0 => standing(),
+            t if t < 4.0 => seated(),
+            t => leaning_back(&seated(), 85.0 * ease(t, 4.0, 0.5)),
+        })
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
+fn falling_off_a_chair_after_sitting_a_while_is_a_collapse() {
+    // Seated for five seconds (longer than the fall window), then on the
+    // floor in half a second.
+    let obs = run(10.0, |t| {
+        Some(if t < 6.0 {
+            seated()
+        } else {
+            let p = ease(t, 6.0, 0.5);
+            if p < 1.0 { seated() } else { lying() }
+        })
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    assert!(c[0].0 > 6.0 && c[0].0 < 7.5, "{c:?}");
+}

@@ -301,7 +301,25 @@ pub struct CollapseRule {
     /// Upright frames of the window: time, hip height in the image, box
     /// height.
     upright: VecDeque<(f64, f32, f32)>,
+    /// The last second of a posture between upright and lying: time, hip
+    /// height, box height.
+    between: VecDeque<(f64, f32, f32)>,
+    /// Where the person sat still (time, hip height, box height) since they
+    /// were last upright.
+    seat: Option<(f64, f32, f32)>,
 }
+
+/// Seconds a posture between standing and lying must be held, upright and
+/// with the hips still, to be sitting: a fall passes through it in about
+/// half a second; someone who sits on a bed and then lies down on it
+/// pauses there (0.8 s on the real clip).
+const SEAT_HOLD_S: f64 = 0.7;
+/// How still the hips must stay for that, in box heights.
+const SEAT_STILL: f32 = 0.08;
+/// From a seat, only going lower than it is a fall (off a chair or the bed
+/// to the floor), by this share of the seated box height; lying back on
+/// the bed keeps the hips where they were.
+const SEAT_DROP: f32 = 0.3;
 
 impl CollapseRule {
     pub fn new(cfg: CollapseConfig) -> CollapseRule {
@@ -309,12 +327,16 @@ impl CollapseRule {
             cfg,
             last_upright: None,
             upright: VecDeque::new(),
+            between: VecDeque::new(),
+            seat: None,
         }
     }
 
     pub fn reset(&mut self) {
         self.last_upright = None;
         self.upright.clear();
+        self.between.clear();
+        self.seat = None;
     }
 
     pub fn update(&mut self, t: f64, person: Option<&Person>, body: Option<&Body>) -> bool {
@@ -333,8 +355,38 @@ impl CollapseRule {
             if let Some(h) = hip {
                 self.upright.push_back((t, h, p.height()));
             }
+            self.between.clear();
+            self.seat = None;
             return false;
         }
+        match hip {
+            // Sitting: the torso upright, the box no longer tall.
+            Some(h) if r < self.cfg.ratio && body.is_some_and(|b| b.upright()) => {
+                self.between.push_back((t, h, p.height()));
+                while self.between.front().is_some_and(|b| t - b.0 > SEAT_HOLD_S) {
+                    self.between.pop_front();
+                }
+                let span = t - self.between.front().map_or(t, |b| b.0);
+                let (lo, hi) = self
+                    .between
+                    .iter()
+                    .fold((f32::MAX, f32::MIN), |(lo, hi), b| {
+                        (lo.min(b.1), hi.max(b.1))
+                    });
+                if span >= 0.95 * SEAT_HOLD_S && hi - lo <= SEAT_STILL * p.height() {
+                    // Sat down: what came before is not the start of a fall.
+                    self.seat = Some((t, h, p.height()));
+                    self.last_upright = None;
+                    self.upright.clear();
+                }
+            }
+            _ => self.between.clear(),
+        }
+        let from_seat = self.seat.is_some_and(|(at, h0, tall)| {
+            t - at <= self.cfg.window_s
+                && (r >= self.cfg.ratio || body.is_some_and(|b| !b.upright()))
+                && hip.is_some_and(|h| h - h0 >= SEAT_DROP * tall)
+        });
         let tipped = r >= self.cfg.ratio
             && self
                 .last_upright
@@ -350,6 +402,6 @@ impl CollapseRule {
                     .iter()
                     .any(|&(_, h0, tall)| h - h0 >= self.cfg.hip_drop_share * tall)
             });
-        tipped || dropped
+        tipped || dropped || from_seat
     }
 }
