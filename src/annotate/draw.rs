@@ -42,7 +42,8 @@ impl Canvas<'_> {
 
     /// A filled square of side `2r + 1` around a point.
     pub fn dot(&mut self, (x, y): (f32, f32), r: i64, c: Rgb) {
-        if !(x.is_finite() && y.is_finite()) {
+        let (w, h) = (self.width as f32, self.height as f32);
+        if !(x.is_finite() && y.is_finite()) || x < -w || y < -h || x > 2.0 * w || y > 2.0 * h {
             return;
         }
         let (x, y) = (x.round() as i64, y.round() as i64);
@@ -53,14 +54,16 @@ impl Canvas<'_> {
         }
     }
 
-    /// A line `thick` pixels wide (a dot stamped along it).
+    /// A line `thick` pixels wide (a dot stamped along it), clipped to
+    /// the frame first, however far off it a detector put a point.
     pub fn line(&mut self, a: (f32, f32), b: (f32, f32), thick: i64, c: Rgb) {
-        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
-        if !len.is_finite() {
+        let m = thick as f32;
+        let bounds = (-m, -m, self.width as f32 + m, self.height as f32 + m);
+        let Some((a, b)) = clip(a, b, bounds) else {
             return;
-        }
-        // Bounded however far off-frame a detector put a point.
-        let steps = (len.ceil() as usize).min(4 * (self.width + self.height) as usize);
+        };
+        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+        let steps = len.ceil() as usize;
         let r = (thick - 1) / 2;
         for i in 0..=steps {
             let f = if steps == 0 {
@@ -132,6 +135,43 @@ impl Canvas<'_> {
     }
 }
 
+/// The part of the segment `a`-`b` inside `(x0, y0, x1, y1)`
+/// (Liang-Barsky); `None` when none is, or a point is not a number.
+fn clip(
+    a: (f32, f32),
+    b: (f32, f32),
+    (x0, y0, x1, y1): (f32, f32, f32, f32),
+) -> Option<((f32, f32), (f32, f32))> {
+    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut lo, mut hi) = (0.0f32, 1.0f32);
+    for (p, q) in [
+        (-dx, a.0 - x0),
+        (dx, x1 - a.0),
+        (-dy, a.1 - y0),
+        (dy, y1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                lo = lo.max(r);
+            } else {
+                hi = hi.min(r);
+            }
+        }
+    }
+    (lo <= hi).then_some((
+        (a.0 + lo * dx, a.1 + lo * dy),
+        (a.0 + hi * dx, a.1 + hi * dy),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,9 +207,19 @@ mod tests {
         let mut c = canvas(&mut buf);
         c.line((-1e9, -5.0), (1e9, 500.0), 3, RED);
         c.line((f32::NAN, 0.0), (3.0, 3.0), 3, RED);
+        c.line((1e20, 1e20), (-1e20, 1e20), 3, RED);
+        c.dot((1e20, -1e20), 3, RED);
+        c.dot((f32::INFINITY, 0.0), 3, RED);
         c.rect([-10.0, -10.0, 100.0, 100.0], 2, RED);
         c.text(35, 15, 2, "überlong caption", RED);
         assert_eq!(buf.len(), 40 * 20 * 3);
+    }
+
+    #[test]
+    fn a_line_from_far_off_the_frame_is_drawn_solid_where_it_crosses() {
+        let mut buf = vec![0; 40 * 20 * 3];
+        canvas(&mut buf).line((-1e7, 10.0), (1e7, 10.0), 1, RED);
+        assert!((0..40).all(|x| at(&buf, x, 10) == RED));
     }
 
     #[test]

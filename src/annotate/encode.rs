@@ -43,6 +43,7 @@ pub struct H264Writer {
     yuv: ff::frame::Video,
     stream_tb: ff::Rational,
     last_pts: Option<i64>,
+    first_t: Option<f64>,
     /// One frame's length in milliseconds at the nominal rate: without a
     /// duration the muxer's edit list ends at the last frame's start and
     /// players drop it.
@@ -53,8 +54,8 @@ pub struct H264Writer {
 
 impl H264Writer {
     /// An encoder for `width` x `height` RGB frames at about `fps` (a hint
-    /// for rate control; each frame's own time is kept). Odd sizes lose
-    /// their last row or column: 4:2:0 needs even ones.
+    /// for rate control; each frame's own time is kept). Odd sizes are
+    /// scaled to the even size below: 4:2:0 needs even ones.
     pub fn create(
         path: &Path,
         width: u32,
@@ -118,6 +119,7 @@ impl H264Writer {
             yuv: ff::frame::Video::empty(),
             stream_tb,
             last_pts: None,
+            first_t: None,
             frame_ms: (1000 / fps.max(1)).max(1) as i64,
             width,
             height,
@@ -144,9 +146,13 @@ impl H264Writer {
         self.scaler
             .run(&self.rgb, &mut self.yuv)
             .map_err(failed(&self.path, "cannot convert a frame"))?;
-        // Times must increase: two frames in the same millisecond are
-        // spaced by one.
-        let pts = ((t * 1000.0).round() as i64).max(self.last_pts.map_or(0, |p| p + 1));
+        // From the first frame's time (a stream may not start at 0), and
+        // increasing: two frames in the same millisecond are spaced by one.
+        let t0 = *self.first_t.get_or_insert(t);
+        let ms = ((t - t0) * 1000.0)
+            .round()
+            .clamp(0.0, i64::MAX as f64 / 2.0) as i64;
+        let pts = ms.max(self.last_pts.map_or(0, |p| p.saturating_add(1)));
         self.last_pts = Some(pts);
         self.yuv.set_pts(Some(pts));
         self.encoder
@@ -157,7 +163,14 @@ impl H264Writer {
 
     fn drain(&mut self) -> Result<(), EncodeError> {
         let mut packet = ff::Packet::empty();
-        while self.encoder.receive_packet(&mut packet).is_ok() {
+        loop {
+            match self.encoder.receive_packet(&mut packet) {
+                Ok(()) => {}
+                // Wants more frames, or has given all it had.
+                Err(ff::Error::Eof) => break,
+                Err(ff::Error::Other { errno }) if errno == ff::util::error::EAGAIN => break,
+                Err(e) => return Err(failed(&self.path, "cannot encode a frame")(e)),
+            }
             packet.set_stream(0);
             packet.set_duration(self.frame_ms);
             packet.rescale_ts(TIME_BASE, self.stream_tb);

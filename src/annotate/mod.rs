@@ -69,6 +69,7 @@ pub struct Summary {
 
 const MAIN: Rgb = [255, 190, 0];
 const OTHER: Rgb = [80, 160, 255];
+const UNSURE: Rgb = [110, 110, 130];
 const CAPTION: Rgb = [235, 235, 235];
 const DISTRESS: Rgb = [255, 96, 80];
 const GESTURE: Rgb = [110, 220, 120];
@@ -214,11 +215,19 @@ fn fps_of(frames: &[PoseFrame]) -> u32 {
 fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &Replay, cues: &[(f64, Cue)], min_conf: f32) {
     let unit = (c.height as i64 / 240).max(1);
     let main = replay.main_person();
+    let sure = crate::perception::track::TrackerConfig::default().min_score;
     for p in &f.persons {
         if main.is_some_and(|m| m.bbox == p.bbox) {
             continue;
         }
-        c.person(p, min_conf, unit, OTHER);
+        // Detections too unsure to be anyone new (they only continue a
+        // person already followed) are drawn dim.
+        c.person(
+            p,
+            min_conf,
+            unit,
+            if p.score >= sure { OTHER } else { UNSURE },
+        );
     }
     if let Some(m) = main {
         c.person(m, min_conf, 2 * unit + 1, MAIN);

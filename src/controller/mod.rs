@@ -558,7 +558,10 @@ impl Controller {
             State::Privacy => {
                 // The lens was shut, so nothing is known about presence.
                 self.present = false;
-                self.company = false;
+                if self.company {
+                    self.company = false;
+                    self.record(now, RecordKind::Company { present: false }, out);
+                }
                 self.absent_since = None;
                 self.enter(now, State::Idle, None, out);
                 out.push(behave(Behaviour::Ambient));

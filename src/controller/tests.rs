@@ -399,4 +399,6 @@ fn company_is_forgotten_behind_the_closed_lens() {
     let out = run(&mut c, &[(700_000, CUE)]);
     assert!(!c.view().company);
     assert_eq!(transitions(&out), vec![State::Idle, State::Ask1]);
+    // ...and the log says so.
+    assert!(records(&out).contains(&&RecordKind::Company { present: false }));
 }

@@ -260,9 +260,12 @@ impl Replay {
 /// Clip time as the controller's "now": monotonic from the clip's start,
 /// wall time from the epoch.
 fn clip_now(t: f64) -> Now {
+    let ms = (t * 1000.0).clamp(0.0, crate::perception::pose::MAX_T_S * 1000.0) as i64;
     Now {
         mono: Duration::try_from_secs_f64(t).unwrap_or_default(),
-        wall: chrono::DateTime::UNIX_EPOCH + chrono::Duration::milliseconds((t * 1000.0) as i64),
+        wall: chrono::Duration::try_milliseconds(ms)
+            .and_then(|d| chrono::DateTime::UNIX_EPOCH.checked_add_signed(d))
+            .unwrap_or(chrono::DateTime::UNIX_EPOCH),
     }
 }
 
@@ -301,9 +304,13 @@ pub fn evaluate(
                 },
                 Action::Record { record } => match record.kind {
                     RecordKind::CueSnoozed { .. } => r.snoozed += 1,
-                    RecordKind::Company { present: true } => r.company.push([t, f64::NAN]),
+                    RecordKind::Company { present: true }
+                        if r.company.last().is_none_or(|c| !c[1].is_nan()) =>
+                    {
+                        r.company.push([t, f64::NAN]);
+                    }
                     RecordKind::Company { present: false } => {
-                        if let Some(open) = r.company.last_mut() {
+                        if let Some(open) = r.company.last_mut().filter(|c| c[1].is_nan()) {
                             open[1] = t;
                         }
                     }

@@ -59,6 +59,17 @@ const MAX_JUMP: f32 = 0.2;
 /// room is detected nearly every frame; a flickering partial detection
 /// (the detector's passing guess at a limb or a shadow) is not.
 const MIN_SEEN: f32 = 0.7;
+/// How far company may be from the resident, in the larger of their box
+/// sizes: a carer kneeling by them or a visitor at the bedside is within
+/// one; someone on a television across the room is not.
+const COMPANY_REACH: f32 = 2.0;
+
+/// Whether `b` is within reach of the resident's box `m`.
+fn with(m: &[f32; 4], b: &[f32; 4]) -> bool {
+    let size = |x: &[f32; 4]| (x[2] - x[0]).max(x[3] - x[1]);
+    super::track::gap(m, b) <= COMPANY_REACH * size(m).max(size(b))
+}
+
 /// Share of a box inside a larger one that makes it a duplicate.
 const NESTED: f32 = 0.7;
 
@@ -180,6 +191,8 @@ pub struct Others {
     /// Times of the frames within the motion window.
     frames: VecDeque<f64>,
     company: bool,
+    /// The main person's box when last seen, and when.
+    main: Option<(f64, [f32; 4])>,
 }
 
 impl Others {
@@ -189,21 +202,30 @@ impl Others {
             others: Vec::new(),
             frames: VecDeque::new(),
             company: false,
+            main: None,
         }
     }
 
     /// Everyone in view but the main person, this frame.
-    pub fn update(&mut self, t: f64, persons: &[Person]) -> Seen {
-        // A box mostly inside another's is the detector's second guess at
-        // that person (their upper body), not someone else.
+    /// `main` is the main person's box this frame, if seen.
+    pub fn update(&mut self, t: f64, persons: &[Person], main: Option<&[f32; 4]>) -> Seen {
+        if let Some(m) = main {
+            self.main = Some((t, *m));
+        }
+        // A box mostly inside another's, or the main person's, is the
+        // detector's second guess at that person (their upper body), not
+        // someone else; so is one the main person's box lies mostly inside.
+        let dup_of_main =
+            |a: &[f32; 4]| main.is_some_and(|m| inside(a, m) >= NESTED || inside(m, a) >= NESTED);
         let persons: Vec<&Person> = persons
             .iter()
             .filter(|a| {
-                !persons.iter().any(|b| {
-                    !std::ptr::eq(*a, b)
-                        && area(&b.bbox) > area(&a.bbox)
-                        && inside(&a.bbox, &b.bbox) >= NESTED
-                })
+                !dup_of_main(&a.bbox)
+                    && !persons.iter().any(|b| {
+                        !std::ptr::eq(*a, b)
+                            && area(&b.bbox) > area(&a.bbox)
+                            && inside(&a.bbox, &b.bbox) >= NESTED
+                    })
             })
             .collect();
         let others: Vec<[f32; 4]> = persons.iter().map(|p| p.bbox).collect();
@@ -258,6 +280,10 @@ impl Others {
                 o.fell = true;
                 seen.collapse = true;
             }
+            // Up on their feet again: company if they move about.
+            if p.width() <= self.cfg.collapse.upright_ratio * p.height() {
+                o.fell = false;
+            }
         }
         self.others.retain(|o| t - o.last_seen <= LOST_AFTER_S);
         for (i, b) in others.iter().enumerate() {
@@ -269,12 +295,20 @@ impl Others {
             }
         }
         if let Some(cfg) = self.cfg.company {
-            let frames = self.frames.len() as f32;
+            // Company is with the resident: near them, not a figure across
+            // the room (a television, a window onto the street). Where the
+            // resident was last seen, if lately.
+            let main = self
+                .main
+                .filter(|(at, _)| t - at <= LOST_AFTER_S)
+                .map(|(_, b)| b);
             let now = self.others.iter().any(|o| {
+                let frames = self.frames.iter().filter(|f| **f >= o.steady_since).count();
                 !o.fell
                     && t - o.steady_since >= cfg.after_s
-                    && o.boxes.len() as f32 >= MIN_SEEN * frames
+                    && o.boxes.len() as f32 >= MIN_SEEN * frames as f32
                     && o.moving_since.is_some_and(|m| t - m >= MOVING_FOR_S)
+                    && main.is_some_and(|m| with(&m, &o.bbox))
             });
             if now != self.company {
                 self.company = now;
@@ -312,17 +346,60 @@ mod tests {
         }
     }
 
-    /// `secs` seconds at 15 fps of the boxes `boxes(t)`; the times company
-    /// changed.
+    /// The resident, in bed below where the others walk.
+    const RESIDENT: [f32; 4] = [100.0, 250.0, 160.0, 430.0];
+
+    /// `secs` seconds at 15 fps of the boxes `boxes(t)` beside the
+    /// resident; the times company changed.
     fn run(secs: f64, boxes: impl Fn(f64) -> Vec<[f32; 4]>) -> Vec<(f64, bool)> {
+        run_by(secs, &RESIDENT, boxes)
+    }
+
+    fn run_by(
+        secs: f64,
+        resident: &[f32; 4],
+        boxes: impl Fn(f64) -> Vec<[f32; 4]>,
+    ) -> Vec<(f64, bool)> {
         let mut w = watch();
         (0..(secs * 15.0) as usize)
             .filter_map(|i| {
                 let t = i as f64 / 15.0;
                 let persons: Vec<Person> = boxes(t).into_iter().map(boxed).collect();
-                w.update(t, &persons).company.map(|c| (t, c))
+                w.update(t, &persons, Some(resident))
+                    .company
+                    .map(|c| (t, c))
             })
             .collect()
+    }
+
+    #[test]
+    fn the_residents_own_second_box_is_not_company() {
+        // The detector's box for the resident's upper body, walking with
+        // them.
+        let mut w = watch();
+        for i in 0..150 {
+            let t = i as f64 / 15.0;
+            let x = 40.0 * t as f32;
+            let resident = [x, 50.0, x + 60.0, 230.0];
+            let upper = boxed([x + 2.0, 50.0, x + 58.0, 150.0]);
+            let seen = w.update(t, &[upper], Some(&resident));
+            assert_eq!(seen.company, None, "at {t}");
+        }
+    }
+
+    #[test]
+    fn someone_moving_across_the_room_from_the_resident_is_not_company() {
+        // A figure on a television far from the bed, moving all the time.
+        let far = [2000.0, 1500.0, 2060.0, 1680.0];
+        let pacing = |t: f64| {
+            let leg = (40.0 * t) % 320.0;
+            (if leg < 160.0 { leg } else { 320.0 - leg }) as f32
+        };
+        let changes = run_by(20.0, &far, |t| vec![at(pacing(t), 50.0)]);
+        assert!(changes.is_empty(), "{changes:?}");
+        // The same pacing beside the resident is company.
+        let changes = run(20.0, |t| vec![at(pacing(t), 50.0)]);
+        assert_eq!(changes.first().map(|c| c.1), Some(true), "{changes:?}");
     }
 
     #[test]
@@ -428,7 +505,7 @@ mod tests {
             let k = ((t - 5.0) / 0.5).clamp(0.0, 1.0) as f32;
             // 60x180 standing to 180x60 lying, on the same floor line.
             let (w_, h) = (60.0 + 120.0 * k, 180.0 - 120.0 * k);
-            let seen = w.update(t, &[boxed([x, 230.0 - h, x + w_, 230.0])]);
+            let seen = w.update(t, &[boxed([x, 230.0 - h, x + w_, 230.0])], Some(&RESIDENT));
             if seen != Seen::default() {
                 log.push((t, seen));
             }

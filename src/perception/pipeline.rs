@@ -126,7 +126,8 @@ impl Pipeline {
         if let Some(presence) = obs.presence {
             out.push(Observed::Presence { t: f.t, presence });
         }
-        let others = self.others.update(f.t, &obs.others);
+        let main_box = obs.main.as_ref().map(|(_, p)| p.bbox);
+        let others = self.others.update(f.t, &obs.others, main_box.as_ref());
         if let Some(present) = others.company {
             out.push(Observed::Company { t: f.t, present });
         }

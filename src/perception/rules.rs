@@ -363,7 +363,9 @@ impl CollapseRule {
             // Sitting: the torso upright, the box no longer tall.
             Some(h) if r < self.cfg.ratio && body.is_some_and(|b| b.upright()) => {
                 self.between.push_back((t, h, p.height()));
-                while self.between.front().is_some_and(|b| t - b.0 > SEAT_HOLD_S) {
+                // Keep one sample at least SEAT_HOLD_S old, whatever the
+                // frame rate.
+                while self.between.len() > 2 && t - self.between[1].0 >= SEAT_HOLD_S {
                     self.between.pop_front();
                 }
                 let span = t - self.between.front().map_or(t, |b| b.0);
@@ -373,8 +375,11 @@ impl CollapseRule {
                     .fold((f32::MAX, f32::MIN), |(lo, hi), b| {
                         (lo.min(b.1), hi.max(b.1))
                     });
-                if span >= 0.95 * SEAT_HOLD_S && hi - lo <= SEAT_STILL * p.height() {
+                if span >= SEAT_HOLD_S && hi - lo <= SEAT_STILL * p.height() {
                     // Sat down: what came before is not the start of a fall.
+                    // The seat follows the hips: a descent slow enough to
+                    // look still at every moment is lying down, not falling
+                    // (as the fall window says of a slow tilt).
                     self.seat = Some((t, h, p.height()));
                     self.last_upright = None;
                     self.upright.clear();

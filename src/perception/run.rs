@@ -83,6 +83,11 @@ pub fn extract(
         let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
         // A stream without timestamps: count frames at a camera's 15 fps.
         let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
+        if !(0.0..=super::pose::MAX_T_S).contains(&t) {
+            return Err(ExtractError::Sink(format!(
+                "{video}: frame {n} has a timestamp of {t} s, beyond any recording"
+            )));
+        }
         sink(PoseFrame {
             t: (t * 10_000.0).round() / 10_000.0,
             width: frame.width,

@@ -49,6 +49,8 @@ struct Track {
     id: u64,
     bbox: [f32; 4],
     last_seen: f64,
+    /// When a detection of at least `min_score` last continued them.
+    strong_seen: f64,
     hits: u32,
 }
 
@@ -72,8 +74,9 @@ pub struct Tracker {
     present: bool,
     /// When the main person (whoever it was) was last seen.
     last_seen: Option<f64>,
-    /// Everyone else's boxes in the last frame.
-    others: Vec<[f32; 4]>,
+    /// Everyone else's boxes while the person was seen, with their times,
+    /// for `lost_after_s`.
+    beside: Vec<(f64, [f32; 4])>,
 }
 
 impl Tracker {
@@ -84,7 +87,7 @@ impl Tracker {
             next_id: 1,
             present: false,
             last_seen: None,
-            others: Vec::new(),
+            beside: Vec::new(),
         }
     }
 
@@ -102,37 +105,46 @@ impl Tracker {
         let mut out = Observation::default();
         let mut matched: Option<&Person> = None;
         if let Some(m) = &self.main {
-            let find = |cands: &[&'_ Person]| -> Option<usize> {
-                let best = cands
+            // A weak detection only bridges a short gap in the strong ones:
+            // a pillow or a blanket detected at 0.3 where the person lay
+            // must not hold their identity after they got up.
+            let weak_ok = t - m.strong_seen <= self.cfg.lost_after_s;
+            let weak: &[&Person] = if weak_ok { &weak } else { &[] };
+            let overlap = |cands: &[&'_ Person]| -> Option<usize> {
+                cands
                     .iter()
                     .enumerate()
                     .map(|(i, p)| (iou(&m.bbox, &p.bbox), i))
-                    .max_by(|a, b| a.0.total_cmp(&b.0));
-                match best {
-                    Some((o, i)) if o >= self.cfg.min_iou => Some(i),
-                    // Recently seen and no overlap: a fast change of shape
-                    // (a fall) must not lose the person. The nearest
-                    // detection close to where they were continues them,
-                    // unless it is someone who was already in view beside
-                    // them.
-                    _ if t - m.last_seen <= self.cfg.lost_after_s => cands
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, p)| near(&m.bbox, &p.bbox))
-                        .filter(|(_, p)| {
-                            !self
-                                .others
-                                .iter()
-                                .any(|o| iou(o, &p.bbox) >= self.cfg.min_iou)
-                        })
-                        .min_by(|a, b| gap(&m.bbox, &a.1.bbox).total_cmp(&gap(&m.bbox, &b.1.bbox)))
-                        .map(|(i, _)| i),
-                    _ => None,
-                }
+                    .filter(|(o, _)| *o >= self.cfg.min_iou)
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+                    .map(|(_, i)| i)
             };
-            matched = find(&people)
+            // Recently seen and no overlap: a fast change of shape (a fall)
+            // must not lose the person. The nearest detection close to
+            // where they were continues them, unless it is someone who was
+            // already in view beside them.
+            let beside = |p: &Person| {
+                self.beside
+                    .iter()
+                    .any(|(_, o)| iou(o, &p.bbox) >= self.cfg.min_iou)
+            };
+            let nearby = |cands: &[&'_ Person]| -> Option<usize> {
+                if t - m.last_seen > self.cfg.lost_after_s {
+                    return None;
+                }
+                cands
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| near(&m.bbox, &p.bbox) && !beside(p))
+                    .min_by(|a, b| gap(&m.bbox, &a.1.bbox).total_cmp(&gap(&m.bbox, &b.1.bbox)))
+                    .map(|(i, _)| i)
+            };
+            // Overlap first, strong before weak; only then nearness.
+            matched = overlap(&people)
                 .map(|i| people[i])
-                .or_else(|| find(&weak).map(|i| weak[i]));
+                .or_else(|| overlap(weak).map(|i| weak[i]))
+                .or_else(|| nearby(&people).map(|i| people[i]))
+                .or_else(|| nearby(weak).map(|i| weak[i]));
             if matched.is_none() && t - m.last_seen > self.cfg.lost_after_s {
                 self.main = None;
             }
@@ -149,6 +161,7 @@ impl Tracker {
                     id: self.next_id,
                     bbox: p.bbox,
                     last_seen: t,
+                    strong_seen: t,
                     hits: 0,
                 });
                 self.next_id += 1;
@@ -158,6 +171,9 @@ impl Tracker {
         if let (Some(m), Some(p)) = (self.main.as_mut(), matched) {
             m.bbox = p.bbox;
             m.last_seen = t;
+            if p.score >= self.cfg.min_score {
+                m.strong_seen = t;
+            }
             m.hits += 1;
             if !self.present && m.hits >= self.cfg.present_after_frames {
                 self.present = true;
@@ -171,7 +187,13 @@ impl Tracker {
             .filter(|p| !matched.is_some_and(|m| std::ptr::eq(**p, m)))
             .map(|p| (*p).clone())
             .collect();
-        self.others = out.others.iter().map(|p| p.bbox).collect();
+        // Who was in view beside the person, over the last moments (only
+        // while the person was seen: otherwise their own box is among them).
+        if out.main.is_some() {
+            let keep = self.cfg.lost_after_s;
+            self.beside.retain(|(at, _)| t - at <= keep);
+            self.beside.extend(out.others.iter().map(|p| (t, p.bbox)));
+        }
         if self.present
             && out.main.is_none()
             && self
@@ -284,6 +306,26 @@ mod tests {
             let o = t.update(0.5 + i as f64 * 0.1, &[carer(x)]);
             assert!(o.main.is_none(), "step {i}");
         }
+    }
+
+    #[test]
+    fn a_weak_detection_where_the_person_lay_does_not_hold_them_for_long() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.update(0.0, &[person(240.0, 230.0, 240.0, 80.0)]);
+        t.update(0.1, &[person(240.0, 230.0, 240.0, 80.0)]);
+        // They got up and left; a blanket is detected at 0.3 where they lay.
+        let mut blanket = person(242.0, 232.0, 236.0, 78.0);
+        blanket.score = 0.3;
+        let mut frame = 2;
+        let mut followed = 0.0;
+        while frame < 100 {
+            let at = frame as f64 * 0.1;
+            if t.update(at, std::slice::from_ref(&blanket)).main.is_some() {
+                followed = at;
+            }
+            frame += 1;
+        }
+        assert!(followed <= 0.1 + 1.5 + 0.01, "followed until {followed}");
     }
 
     #[test]
