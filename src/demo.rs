@@ -99,6 +99,42 @@ pub fn frames() -> Vec<PoseFrame> {
 
 /// A local caregiver endpoint for the demo: verifies each alert's Standard
 /// Webhooks signature and prints it. Returns its URL.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("the demo caregiver cannot listen: {0}")]
+    Listen(#[from] std::io::Error),
+    #[error("the demo caregiver's key: {0}")]
+    Key(#[from] crate::alert::sign::KeyError),
+    #[error("the demo caregiver's secret: {0}")]
+    Secret(#[from] crate::config::secret::SecretError),
+}
+
+/// Starts the demo caregiver with a fresh signing secret and adds it to
+/// `cfg`'s webhooks (and its secret to `secrets`), so the demo's alert is
+/// delivered, verified and printed like a real one.
+pub async fn add_caregiver(
+    cfg: &mut crate::config::Config,
+    secrets: &mut crate::config::Secrets,
+) -> Result<(), DemoError> {
+    use base64::Engine as _;
+    let raw: Vec<u8> = (0..32).map(|_| fastrand::u8(..)).collect();
+    let secret = format!(
+        "whsec_{}",
+        base64::engine::general_purpose::STANDARD.encode(raw)
+    );
+    let url = caregiver(WebhookKey::parse(&secret)?).await?;
+    cfg.alerts.webhook.push(crate::config::Webhook {
+        name: "demo-caregiver".into(),
+        kind: crate::config::WebhookKind::Standard,
+        url,
+        secret: None,
+    });
+    secrets.webhooks.push(Some(
+        crate::config::secret::SecretSource::Value(secret).resolve(None)?,
+    ));
+    Ok(())
+}
+
 pub async fn caregiver(key: WebhookKey) -> std::io::Result<String> {
     let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await?;
     let url = format!("http://{}/caregiver", listener.local_addr()?);

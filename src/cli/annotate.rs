@@ -1,0 +1,57 @@
+//! Draw what nuni saw onto a video: every person's box and skeleton (the
+//! main person highlighted), the confirmed cues and the controller's
+//! state as captions. H.264.
+
+use super::config_or_default;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// The video to annotate.
+    pub(crate) video: PathBuf,
+    /// The annotated video (.mp4, .mkv).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) out: PathBuf,
+    /// Thresholds and model from this file (default: the built-in defaults).
+    #[arg(long, value_name = "PATH")]
+    pub(crate) config: Option<PathBuf>,
+    /// Where poses are cached, shared with `nuni eval` [default: ~/.cache/nuni/eval].
+    #[arg(long, value_name = "DIR")]
+    pub(crate) cache: Option<PathBuf>,
+    /// Run the pose model afresh and keep nothing.
+    #[arg(long, conflicts_with = "cache")]
+    pub(crate) no_cache: bool,
+}
+
+pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let Args {
+        video,
+        out,
+        config,
+        cache,
+        no_cache,
+    } = args;
+    let cache = (!no_cache).then(|| cache.unwrap_or_else(nuni::eval::keypoints::default_cache));
+    let s = nuni::annotate::run(&nuni::annotate::Options {
+        video,
+        out: out.clone(),
+        config: config_or_default(config.as_deref())?,
+        cache,
+    })?;
+    let cues: Vec<String> = s.cues.iter().map(|(t, c)| format!("{c}@{t:.1}")).collect();
+    eprintln!(
+        "{} frames ({}x{}) -> {}; cues: {}; asked: {}",
+        s.frames,
+        s.width,
+        s.height,
+        out.display(),
+        if cues.is_empty() {
+            "-".into()
+        } else {
+            cues.join(" ")
+        },
+        s.asked_at.map_or("no".into(), |t| format!("at {t:.1} s")),
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,104 @@
+//! Talk to the configured pan-tilt camera: probe it, move it, privacy, presets.
+
+use super::credentials_dir;
+use super::runtime;
+use clap::Subcommand;
+use nuni::config;
+use nuni::config::Config;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// The daemon's configuration (its [camera] section and password source).
+    #[arg(
+        long,
+        value_name = "PATH",
+        default_value = "/etc/nuni/config.toml",
+        global = true
+    )]
+    pub(crate) config: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long, global = true)]
+    pub(crate) json: bool,
+    #[command(subcommand)]
+    pub(crate) action: CameraCommand,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum CameraCommand {
+    /// Which login works, model, firmware, motor range, privacy state, presets.
+    Probe,
+    /// Relative move in degrees: positive PAN turns right, positive TILT up.
+    #[command(allow_negative_numbers = true)]
+    Move { pan: f64, tilt: f64 },
+    /// Privacy mode (the lens mask) on or off.
+    Privacy {
+        #[arg(value_parser = ["on", "off"])]
+        state: String,
+    },
+    /// List presets, or save / delete / go to one (by id or name).
+    Presets {
+        #[command(subcommand)]
+        op: Option<PresetCommand>,
+    },
+}
+
+#[derive(Subcommand)]
+pub(crate) enum PresetCommand {
+    /// Save the current position under NAME (e.g. home, wall).
+    Save { name: String },
+    /// Delete a preset by id or name.
+    Delete { preset: String },
+    /// Move to a preset by id or name.
+    Goto { preset: String },
+}
+
+pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let Args {
+        config: path,
+        json,
+        action,
+    } = args;
+    let path = path.as_path();
+    use nuni::camera::cli::{self, Action, PresetOp};
+    use nuni::camera::ptz::Ptz;
+    let cfg = Config::load(path)?;
+    let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
+    let Some(ptz) = Ptz::from_config(
+        &cfg.camera,
+        secrets.camera_password.as_ref().map(|s| s.expose()),
+    )?
+    else {
+        eprintln!(
+            "{}: camera.backend is \"none\": set it to \"tapo\" (Tapo C220 local API) or \"onvif\", with camera.host and camera.password",
+            path.display()
+        );
+        return Ok(ExitCode::from(config::EXIT_CONFIG as u8));
+    };
+    let action = match action {
+        CameraCommand::Probe => Action::Probe,
+        CameraCommand::Move { pan, tilt } => Action::Move { pan, tilt },
+        CameraCommand::Privacy { state } => Action::Privacy(state == "on"),
+        CameraCommand::Presets { op } => Action::Presets(match op {
+            None => PresetOp::List,
+            Some(PresetCommand::Save { name }) => PresetOp::Save(name),
+            Some(PresetCommand::Delete { preset }) => PresetOp::Delete(preset),
+            Some(PresetCommand::Goto { preset }) => PresetOp::Goto(preset),
+        }),
+    };
+    match runtime()?.block_on(cli::run(&ptz, &cfg.camera, action)) {
+        Ok(out) => {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&out.json)?);
+            } else {
+                print!("{}", out.text);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            eprintln!("nuni camera: {e}");
+            Ok(ExitCode::FAILURE)
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! Validate a configuration file and its secrets; exit 78 if invalid.
+
+use super::credentials_dir;
+use nuni::config::Config;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    #[arg(value_name = "PATH")]
+    pub(crate) path: PathBuf,
+}
+
+pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let Args { path } = args;
+    let cfg = Config::load(&path)?;
+    cfg.resolve_secrets(&path, credentials_dir().as_deref())?;
+    println!("{}: valid", path.display());
+    Ok(ExitCode::SUCCESS)
+}

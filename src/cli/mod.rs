@@ -1,0 +1,152 @@
+//! The subcommands, one module each: its arguments (`Args`) and what it
+//! does (`run`). `main.rs` only parses and dispatches; here typed errors
+//! become messages and exit codes.
+
+mod alerts;
+mod annotate;
+mod camera;
+mod check_config;
+mod eval;
+mod extract;
+mod probe_source;
+mod replay;
+mod report;
+mod run;
+mod trials;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use nuni::config::{self, Config, ConfigError};
+use nuni::logging::LogFormat;
+use nuni::store::{Store, StoreError};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "nuni",
+    version,
+    about = "Question-first bedside monitor: asks before it alerts"
+)]
+pub(crate) struct Cli {
+    /// Log line format: human (default) or json (for journald or a collector).
+    #[arg(long, global = true, value_enum, default_value = "human")]
+    pub(crate) log_format: LogFormat,
+    /// Log filter in RUST_LOG syntax, e.g. "info" or "nuni=debug". Overrides RUST_LOG.
+    #[arg(long, global = true, value_name = "FILTER")]
+    pub(crate) log: Option<String>,
+    #[command(subcommand)]
+    pub(crate) command: Command,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum Command {
+    /// Run the daemon. Without --config it runs the embedded demo.
+    Run(run::Args),
+    /// Validate a configuration file and its secrets; exit 78 if invalid.
+    CheckConfig(check_config::Args),
+    /// Open a camera stream (or file) once and say what it is: codec, size,
+    /// frame rate, time to the first frame.
+    ProbeSource(probe_source::Args),
+    /// Run the pose model over a video: keypoints JSONL (SPEC §6), one line per frame.
+    Extract(extract::Args),
+    /// Measure perception on labelled clips: the paper's Table I (question
+    /// triggers, silent misses, unnecessary questions, per-cue counts).
+    Eval(eval::Args),
+    /// Draw what nuni saw onto a video: every person's box and skeleton (the
+    /// main person highlighted), the confirmed cues and the controller's
+    /// state as captions. H.264.
+    Annotate(annotate::Args),
+    /// Run the cue pipeline over keypoints JSONL: confirmed cues as JSONL on stdout.
+    Replay(replay::Args),
+    /// List recent alerts and their delivery state per target.
+    Alerts(alerts::Args),
+    /// Summarise episodes per night: stand-downs, alerts, answer latency, cues.
+    Report(report::Args),
+    /// Talk to the configured pan-tilt camera: probe it, move it, privacy, presets.
+    Camera(camera::Args),
+    /// Run the paper's 13 controller trials (Table III) on the real clock.
+    Trials(trials::Args),
+}
+
+pub(crate) fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
+        Command::Run(a) => run::run(a),
+        Command::CheckConfig(a) => check_config::run(a),
+        Command::ProbeSource(a) => probe_source::run(a),
+        Command::Extract(a) => extract::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Annotate(a) => annotate::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Alerts(a) => alerts::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Camera(a) => camera::run(a),
+        Command::Trials(a) => trials::run(a),
+    }
+}
+
+/// `sysexits.h` EX_IOERR: the state directory or database is unusable.
+const EXIT_IOERR: u8 = 74;
+
+/// What a failed command prints, and its exit code: 78 for an invalid
+/// configuration (each problem on its own line, as `check-config` prints
+/// them), 74 for an unusable state directory or database, 1 for the rest.
+pub(crate) fn failed(e: &anyhow::Error) -> ExitCode {
+    if let Some(ce) = e.downcast_ref::<ConfigError>() {
+        eprintln!("{ce}");
+        return ExitCode::from(config::EXIT_CONFIG as u8);
+    }
+    if let Some(se) = e.downcast_ref::<StoreError>() {
+        eprintln!("nuni: {se}");
+        return ExitCode::from(EXIT_IOERR);
+    }
+    eprintln!("nuni: {e:#}");
+    ExitCode::FAILURE
+}
+
+/// Where `alerts` and `report` find the database.
+#[derive(clap::Args)]
+pub(crate) struct DbArgs {
+    /// The daemon's configuration (for its state directory).
+    #[arg(long, value_name = "PATH", default_value = "/etc/nuni/config.toml")]
+    pub(crate) config: PathBuf,
+    /// The state directory, overriding the configuration.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) state_dir: Option<PathBuf>,
+}
+
+impl DbArgs {
+    pub(crate) fn open(&self) -> anyhow::Result<Store> {
+        let dir = match &self.state_dir {
+            Some(d) => d.clone(),
+            None if self.config.exists() => Config::load(&self.config)?.daemon.state_dir(),
+            None => Config::default().daemon.state_dir(),
+        };
+        let path = dir.join(nuni::store::DB_FILE);
+        if !path.exists() {
+            anyhow::bail!(
+                "no database at {} (has the daemon run? see --state-dir)",
+                path.display()
+            );
+        }
+        Ok(Store::open_read_only(&path)?)
+    }
+}
+
+/// The configuration named with `--config`, or the built-in defaults.
+pub(crate) fn config_or_default(path: Option<&Path>) -> Result<Config, ConfigError> {
+    path.map_or_else(|| Ok(Config::default()), Config::load)
+}
+
+pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+}
+
+pub(crate) fn credentials_dir() -> Option<PathBuf> {
+    std::env::var_os("CREDENTIALS_DIRECTORY")
+        .map(PathBuf::from)
+        .filter(|p| Path::new(p).is_dir())
+}

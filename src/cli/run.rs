@@ -1,0 +1,129 @@
+//! Run the daemon. Without --config it runs the embedded demo.
+
+use super::credentials_dir;
+use super::runtime;
+use anyhow::Context as _;
+use nuni::config::Config;
+use nuni::daemon;
+use nuni::script;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Configuration file (the documented default is config.toml).
+    #[arg(long, value_name = "PATH")]
+    pub(crate) config: Option<PathBuf>,
+    /// Replay timed events from a JSON-lines file (see src/demo-events.jsonl).
+    #[arg(long, value_name = "PATH")]
+    pub(crate) events: Option<PathBuf>,
+    /// Serve the API and bedside page here instead of api.listen.
+    #[arg(long, value_name = "ADDR")]
+    pub(crate) listen: Option<String>,
+}
+
+pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let Args {
+        config,
+        events,
+        listen,
+    } = args;
+    let (cfg, mut secrets, mode, state_dir, mut events_script) = match &config {
+        Some(path) => {
+            let cfg = Config::load(path)?;
+            // Secrets are checked at start, not at first use, so a
+            // typo fails the service start instead of the first alert.
+            let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
+            let dir = cfg.daemon.state_dir();
+            (
+                cfg,
+                secrets,
+                format!("config {}", path.display()),
+                dir,
+                Vec::new(),
+            )
+        }
+        None => {
+            // The demo keeps its outbox apart from any real one.
+            let dir = std::env::temp_dir().join(format!("nuni-demo-{}", std::process::id()));
+            (
+                Config::default(),
+                Default::default(),
+                "DEMO (no --config): a recorded person staggers and collapses; this is not monitoring anyone"
+                    .to_owned(),
+                dir,
+                Vec::new(),
+            )
+        }
+    };
+    let mut cfg = cfg;
+    if let Some(l) = listen {
+        let named = config.clone().unwrap_or_else(|| "command line".into());
+        cfg.override_listen(&named, &l)?;
+    }
+    if let Some(path) = events {
+        events_script = script::load(&path)?;
+    }
+    let demo_dir = config.is_none().then(|| state_dir.clone());
+    let input = match config {
+        Some(_) => perception_input(&cfg, secrets.source_password.take())?,
+        None => Some(daemon::Input::Keypoints {
+            frames: nuni::demo::frames(),
+            pipeline: nuni::perception::run::pipeline(&cfg, None)?,
+        }),
+    };
+    let demo = config.is_none();
+    let result = runtime()?.block_on(async move {
+        if demo {
+            // A local caregiver that verifies and prints the alert.
+            nuni::demo::add_caregiver(&mut cfg, &mut secrets).await?;
+        }
+        daemon::run(daemon::RunOptions {
+            config: cfg,
+            input,
+            secrets,
+            state_dir,
+            script: events_script,
+            mode,
+        })
+        .await
+    });
+    if let Some(dir) = demo_dir {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    result?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What `run` watches: nothing, a keypoints JSONL file, or a camera stream
+/// or video through the pose model. Models load here, before READY, so a
+/// bad model stops the start with its shapes named.
+fn perception_input(
+    cfg: &Config,
+    password: Option<nuni::config::secret::Secret>,
+) -> anyhow::Result<Option<daemon::Input>> {
+    use nuni::perception::{pose, run, runtime::Runtime};
+    let url = &cfg.source.url;
+    if url.is_empty() {
+        return Ok(None);
+    }
+    if url.ends_with(".jsonl") {
+        let text = std::fs::read_to_string(url)
+            .with_context(|| format!("source.url: cannot read {url}"))?;
+        let frames = pose::parse_jsonl(url, &text)?;
+        return Ok(Some(daemon::Input::Keypoints {
+            frames,
+            pipeline: run::pipeline(cfg, None)?,
+        }));
+    }
+    let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
+    let model = Box::new(run::pose_model(cfg, &rt)?);
+    Ok(Some(daemon::Input::Camera {
+        source: nuni::source::Settings::from_config(
+            &cfg.source,
+            password.map(|s| s.expose().to_owned()),
+        ),
+        model,
+        pipeline: run::pipeline(cfg, Some(&rt))?,
+    }))
+}
