@@ -5,7 +5,8 @@
 //! builds in seconds on the 2-core development machines.
 
 use chrono::Utc;
-use nuni::controller::driver::{self, SystemWall};
+use nuni::clock::SystemClock;
+use nuni::controller::driver;
 use nuni::controller::{Controller, ControllerConfig, Event, Now, ResponseSource};
 use nuni::cue::{CuePath, DistressCue};
 use std::hint::black_box;
@@ -84,7 +85,7 @@ fn main() {
         let shutdown = tokio_util::sync::CancellationToken::new();
         let mut s = driver::spawn(
             ControllerConfig::default(),
-            Arc::new(SystemWall),
+            Arc::new(SystemClock),
             1,
             shutdown.clone(),
         );

@@ -1,10 +1,12 @@
-//! Time for the edges that schedule by it. Two readings, because they
-//! answer different questions: `wall()` is what a person or a receiver
-//! reads (timestamps, signatures, display) and may be stepped at any time
-//! (a Jetson without an RTC battery boots in 1970 until NTP steps it);
-//! `mono()` only ever moves forward at the rate time passes, so every wait
-//! and every age is measured on it. Tests drive a [`ManualClock`], which can
-//! also step the wall clock alone, and so control every wait.
+//! The one clock abstraction, for the controller's driver, the alert
+//! sender, the trials and every edge that schedules by time. Two readings,
+//! because they answer different questions: `now()` is what a person or a
+//! receiver reads (timestamps, signatures, display) and may be stepped at
+//! any time (a Jetson without an RTC battery boots in 1970 until NTP steps
+//! it); `mono()` only ever moves forward at the rate time passes, so every
+//! wait and every age is measured on it. [`SystemClock`] is the real one,
+//! [`TokioClock`] gives fixed stamps on tokio's (pausable) time, and tests
+//! drive a [`ManualClock`], which can also step the wall clock alone.
 
 use chrono::{DateTime, Utc};
 use std::future::Future;
@@ -45,6 +47,45 @@ impl Clock for SystemClock {
 
     fn sleep_until(&self, at: Duration) -> Sleep {
         let deadline = origin().checked_add(at);
+        Box::pin(async move {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(d).await,
+                None => std::future::pending().await,
+            }
+        })
+    }
+}
+
+/// Tokio's clock (paused or not) with the wall clock reading `start` at
+/// creation and moving with it: deterministic stamps for trials and tests
+/// on paused time.
+#[derive(Debug, Clone, Copy)]
+pub struct TokioClock {
+    origin: tokio::time::Instant,
+    start: DateTime<Utc>,
+}
+
+impl TokioClock {
+    pub fn new(start: DateTime<Utc>) -> TokioClock {
+        TokioClock {
+            origin: tokio::time::Instant::now(),
+            start,
+        }
+    }
+}
+
+impl Clock for TokioClock {
+    fn now(&self) -> DateTime<Utc> {
+        let elapsed = chrono::Duration::from_std(self.mono()).unwrap_or(chrono::Duration::MAX);
+        self.start.checked_add_signed(elapsed).unwrap_or(self.start)
+    }
+
+    fn mono(&self) -> Duration {
+        self.origin.elapsed()
+    }
+
+    fn sleep_until(&self, at: Duration) -> Sleep {
+        let deadline = self.origin.checked_add(at);
         Box::pin(async move {
             match deadline {
                 Some(d) => tokio::time::sleep_until(d).await,

@@ -10,7 +10,7 @@ use crate::alert::sender::{self, Counters, Policy, Sender, Target};
 use crate::alert::{self, Outbox};
 use crate::clock::SystemClock;
 use crate::config::{Config, Secrets};
-use crate::controller::driver::{self, DriverHandle, Output, SystemWall};
+use crate::controller::driver::{self, DriverHandle, Output};
 use crate::controller::{Action, Event, RecordKind};
 use crate::records;
 use crate::store::{Store, offload};
@@ -114,7 +114,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         task,
     } = driver::spawn(
         opts.config.controller_config(),
-        std::sync::Arc::new(SystemWall),
+        std::sync::Arc::new(crate::clock::SystemClock),
         first_episode,
         shutdown.clone(),
     );

@@ -7,7 +7,8 @@
 //! real clock; `tests/trials.rs` runs the very same code with tokio's clock
 //! paused and asserts the nominal timings exactly.
 
-use crate::controller::driver::{self, TokioWall};
+use crate::clock::TokioClock;
+use crate::controller::driver;
 use crate::controller::{Action, ControllerConfig, Event, RecordKind, ResponseSource, State};
 use crate::cue::{CuePath, DistressCue};
 use chrono::{TimeZone, Utc};
@@ -199,7 +200,7 @@ fn secs_opt<S: serde::Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S
 /// observed timing may be and still count as correct.
 pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration) -> TrialResult {
     let shutdown = CancellationToken::new();
-    let wall = Arc::new(TokioWall::new(
+    let wall = Arc::new(TokioClock::new(
         Utc.with_ymd_and_hms(2026, 1, 1, 3, 0, 0).unwrap(),
     ));
     let timings = cfg.timings;

@@ -2,9 +2,10 @@
 //! controller task: every endpoint, the token rules, and bad input.
 
 use nuni::api::{self, ApiError, Context};
+use nuni::clock::SystemClock;
 use nuni::config::secret::SecretSource;
 use nuni::controller::ControllerConfig;
-use nuni::controller::driver::{self, SystemWall};
+use nuni::controller::driver;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -27,7 +28,7 @@ async fn rig(token: Option<&str>) -> Rig {
     cfg.timings.wait = Duration::from_millis(1500);
     cfg.timings.standdown = Duration::from_millis(50);
     let stop = CancellationToken::new();
-    let d = driver::spawn(cfg, Arc::new(SystemWall), 1, stop.clone());
+    let d = driver::spawn(cfg, Arc::new(SystemClock), 1, stop.clone());
     // Nobody else consumes the actions here.
     let mut outputs = d.outputs;
     tokio::spawn(async move { while outputs.recv().await.is_some() {} });
@@ -236,7 +237,7 @@ async fn an_open_address_without_a_token_is_refused() {
     let stop = CancellationToken::new();
     let d = driver::spawn(
         ControllerConfig::default(),
-        Arc::new(SystemWall),
+        Arc::new(SystemClock),
         1,
         stop.clone(),
     );
@@ -265,7 +266,7 @@ fn wedged_handle() -> driver::DriverHandle {
         rt.block_on(async {
             let d = driver::spawn(
                 ControllerConfig::default(),
-                Arc::new(SystemWall),
+                Arc::new(SystemClock),
                 1,
                 CancellationToken::new(),
             );
@@ -337,7 +338,7 @@ async fn a_dead_thread_fails_healthz_with_what_died() {
     let stop = CancellationToken::new();
     let d = driver::spawn(
         ControllerConfig::default(),
-        Arc::new(SystemWall),
+        Arc::new(SystemClock),
         1,
         stop.clone(),
     );

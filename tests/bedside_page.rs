@@ -4,9 +4,10 @@
 mod common;
 
 use nuni::api::{self, Context};
+use nuni::clock::SystemClock;
 use nuni::config::secret::SecretSource;
 use nuni::controller::ControllerConfig;
-use nuni::controller::driver::{self, SystemWall};
+use nuni::controller::driver;
 use serde_json::{Value, json};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -152,7 +153,7 @@ async fn open_page(wait: Duration) -> Page {
     cfg.timings.ask = Duration::from_millis(300);
     cfg.timings.wait = wait;
     let stop = CancellationToken::new();
-    let d = driver::spawn(cfg, Arc::new(SystemWall), 1, stop.clone());
+    let d = driver::spawn(cfg, Arc::new(SystemClock), 1, stop.clone());
     let alerts = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let (mut outputs, count) = (d.outputs, alerts.clone());
     tokio::spawn(async move {

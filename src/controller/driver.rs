@@ -7,58 +7,18 @@
 //! and an episode produces a few dozen actions at most, so the queue is
 //! bounded by behaviour rather than by capacity.
 //!
-//! All time comes from `tokio::time`, so `tokio::time::pause()` makes every
-//! test exact; wall-clock stamps come from a [`WallClock`] so they can be
-//! made consistent with paused time too.
+//! All time comes from one [`crate::clock::Clock`]: its monotonic reading for every
+//! deadline, its wall reading for every stamp. The system clock follows
+//! `tokio::time`, so `tokio::time::pause()` makes every test exact; a
+//! [`crate::clock::ManualClock`] moves only when told.
 
 use super::{Action, Controller, ControllerConfig, Event, Mono, Now, View};
+use crate::clock::SharedClock;
 use chrono::{DateTime, Utc};
-use std::sync::Arc;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
-
-/// Where wall-clock stamps come from.
-pub trait WallClock: Send + Sync + 'static {
-    fn now(&self) -> DateTime<Utc>;
-}
-
-/// The real clock. Read at each event rather than derived once at start,
-/// because a Jetson without an RTC battery may boot in 1970 and be corrected
-/// by NTP later; alerts must carry the corrected time.
-#[derive(Debug, Default, Clone, Copy)]
-pub struct SystemWall;
-
-impl WallClock for SystemWall {
-    fn now(&self) -> DateTime<Utc> {
-        Utc::now()
-    }
-}
-
-/// Wall time that advances with tokio's clock (paused or not), from a fixed
-/// starting point: deterministic stamps for tests and trials.
-#[derive(Debug, Clone, Copy)]
-pub struct TokioWall {
-    origin: Instant,
-    origin_wall: DateTime<Utc>,
-}
-
-impl TokioWall {
-    pub fn new(origin_wall: DateTime<Utc>) -> TokioWall {
-        TokioWall {
-            origin: Instant::now(),
-            origin_wall,
-        }
-    }
-}
-
-impl WallClock for TokioWall {
-    fn now(&self) -> DateTime<Utc> {
-        let elapsed = Instant::now().saturating_duration_since(self.origin);
-        self.origin_wall + chrono::Duration::from_std(elapsed).unwrap_or(chrono::Duration::MAX)
-    }
-}
 
 /// One action as it left the controller.
 #[derive(Debug, Clone)]
@@ -135,14 +95,14 @@ pub struct Spawned {
 /// controller so callers can inspect its final state.
 pub fn spawn(
     cfg: ControllerConfig,
-    wall: Arc<dyn WallClock>,
+    clock: SharedClock,
     first_episode: u64,
     shutdown: CancellationToken,
 ) -> Spawned {
-    let origin = Instant::now();
+    let origin = clock.mono();
     let now = Now {
         mono: Mono::ZERO,
-        wall: wall.now(),
+        wall: clock.now(),
     };
     let controller = Controller::new(cfg, now, first_episode);
     let (tx, rx) = mpsc::channel(1024);
@@ -151,7 +111,7 @@ pub fn spawn(
     let driver = Driver {
         controller,
         origin,
-        wall,
+        clock,
         rx,
         out: out_tx,
         view: view_tx,
@@ -166,8 +126,9 @@ pub fn spawn(
 
 struct Driver {
     controller: Controller,
-    origin: Instant,
-    wall: Arc<dyn WallClock>,
+    /// The clock's monotonic reading when the controller started: its zero.
+    origin: Mono,
+    clock: SharedClock,
     rx: mpsc::Receiver<Input>,
     out: mpsc::UnboundedSender<Output>,
     view: watch::Sender<View>,
@@ -176,7 +137,10 @@ struct Driver {
 impl Driver {
     async fn run(mut self, shutdown: CancellationToken) -> Controller {
         loop {
-            let deadline = self.controller.next_deadline().map(|d| self.origin + d);
+            let deadline = self
+                .controller
+                .next_deadline()
+                .map(|d| self.clock.sleep_until(self.origin.saturating_add(d)));
             tokio::select! {
                 // Deadlines first: a flood of events must never postpone an
                 // escalation. The price is that an answer arriving in the
@@ -210,8 +174,8 @@ impl Driver {
 
     fn step(&mut self, event: Event) {
         let instant = Instant::now();
-        let mono = instant.saturating_duration_since(self.origin);
-        let wall = self.wall.now();
+        let mono = self.clock.mono().saturating_sub(self.origin);
+        let wall = self.clock.now();
         let actions = self.controller.handle(Now { mono, wall }, event);
         if actions.is_empty() {
             return;
@@ -229,9 +193,59 @@ impl Driver {
     }
 }
 
-async fn sleep_until_opt(deadline: Option<Instant>) {
+async fn sleep_until_opt(deadline: Option<crate::clock::Sleep>) {
     match deadline {
-        Some(d) => tokio::time::sleep_until(d).await,
+        Some(d) => d.await,
         None => std::future::pending().await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::ManualClock;
+    use crate::controller::State;
+    use crate::cue::{CuePath, DistressCue};
+    use chrono::TimeZone;
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    #[tokio::test]
+    async fn deadlines_follow_the_clocks_monotonic_time_not_its_wall() {
+        let t0 = Utc.with_ymd_and_hms(2026, 12, 16, 3, 0, 0).unwrap();
+        let clock = ManualClock::new(t0);
+        let stop = CancellationToken::new();
+        let d = spawn(
+            ControllerConfig::default(),
+            Arc::new(clock.clone()),
+            1,
+            stop.clone(),
+        );
+        let state = |h: &DriverHandle| h.view().borrow().state;
+        d.handle
+            .send(Event::Cue {
+                cue: DistressCue::Headache,
+                path: CuePath::Injected,
+            })
+            .await
+            .unwrap();
+        d.handle.ping().await.unwrap();
+        assert_eq!(state(&d.handle), State::Ask1);
+        // NTP steps the wall clock a day ahead: no deadline is due.
+        clock.step_wall(t0 + chrono::Duration::days(1));
+        d.handle.ping().await.unwrap();
+        assert_eq!(state(&d.handle), State::Ask1);
+        // 2.5 s of time passing is: the answer window opens.
+        clock.advance(Duration::from_millis(2_499));
+        d.handle.ping().await.unwrap();
+        assert_eq!(state(&d.handle), State::Ask1);
+        clock.advance(Duration::from_millis(1));
+        d.handle.ping().await.unwrap();
+        assert_eq!(state(&d.handle), State::Wait1);
+        // Stamps are the clock's wall time.
+        stop.cancel();
+        let mut outputs = d.outputs;
+        let first = outputs.recv().await.unwrap();
+        assert_eq!(first.wall, t0);
     }
 }

@@ -10,7 +10,8 @@ use chrono::{TimeZone, Utc};
 use nuni::camera::executor::{self, BehaviourTx, CameraHealth, Recipes};
 use nuni::camera::ptz::Ptz;
 use nuni::camera::tapo::{LoginKind, Tapo, TapoConfig};
-use nuni::controller::driver::{self, TokioWall};
+use nuni::clock::TokioClock;
+use nuni::controller::driver;
 use nuni::controller::{Action, ControllerConfig, Event, ResponseSource, State};
 use nuni::cue::{CuePath, DistressCue};
 use nuni::metrics::Metrics;
@@ -98,7 +99,7 @@ fn controller(
     driver::DriverHandle,
     tokio::task::JoinHandle<Vec<(Instant, Action)>>,
 ) {
-    let wall = Arc::new(TokioWall::new(
+    let wall = Arc::new(TokioClock::new(
         Utc.with_ymd_and_hms(2026, 1, 1, 3, 0, 0).unwrap(),
     ));
     let driver::Spawned {
