@@ -90,6 +90,8 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     let signals = Signals::new()?;
 
     // From here on, only spawning.
+    // One clock for every task that waits: deadlines, retries, pauses.
+    let clock: crate::clock::SharedClock = Arc::new(SystemClock);
     let shutdown = CancellationToken::new();
     signals.spawn(shutdown.clone());
     let outbox = Outbox::new(store.clone());
@@ -101,7 +103,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             outbox: outbox.clone(),
             targets: targets.clone(),
             policy,
-            clock: Arc::new(SystemClock),
+            clock: clock.clone(),
             wake: wake.clone(),
             counters: counters.clone(),
         }
@@ -114,7 +116,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         task,
     } = driver::spawn(
         opts.config.controller_config(),
-        std::sync::Arc::new(crate::clock::SystemClock),
+        clock.clone(),
         first_episode,
         shutdown.clone(),
     );
@@ -165,6 +167,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
                 crate::camera::executor::Recipes::from_config(&opts.config.camera),
                 health.clone(),
                 metrics.clone(),
+                clock.clone(),
             );
             // Start toward the room; this also lifts a lens mask left on by
             // a previous run, which would otherwise blind the monitor until

@@ -19,8 +19,8 @@ use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use crate::clock::SharedClock;
 use tokio::sync::watch;
-use tokio::time::Instant;
 use tracing::{debug, info, warn};
 
 use super::ptz::{CameraError, Ptz};
@@ -174,15 +174,19 @@ struct Exec {
     away: bool,
     said_no_mask: bool,
     presets: HashMap<String, String>,
-    outage: Option<Instant>,
+    /// When the current outage began, on the clock's monotonic time.
+    outage: Option<Duration>,
+    clock: SharedClock,
 }
 
 /// Starts the executor; it ends when every [`BehaviourTx`] is dropped.
+/// Its pauses and backoff are on `clock`'s monotonic time.
 pub fn spawn(
     ptz: Ptz,
     recipes: Recipes,
     health: Arc<CameraHealth>,
     metrics: Arc<Metrics>,
+    clock: SharedClock,
 ) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
     let (tx, rx) = watch::channel(None);
     let exec = Exec {
@@ -197,6 +201,7 @@ pub fn spawn(
         said_no_mask: false,
         presets: HashMap::new(),
         outage: None,
+        clock,
     };
     (BehaviourTx(Arc::new(tx)), tokio::spawn(exec.run()))
 }
@@ -244,11 +249,15 @@ impl Exec {
         }
     }
 
+    fn sleep(&self, d: Duration) -> crate::clock::Sleep {
+        self.clock.sleep_until(self.clock.mono().saturating_add(d))
+    }
+
     /// Sleeps `d`, or less if a newer behaviour arrives or the senders
     /// are gone (the daemon is stopping).
     async fn wait(&mut self, d: Duration) -> Woke {
         tokio::select! {
-            _ = tokio::time::sleep(d) => Woke::Elapsed,
+            _ = self.sleep(d) => Woke::Elapsed,
             r = self.rx.changed() => if r.is_ok() { Woke::Newer } else { Woke::Closed },
         }
     }
@@ -338,12 +347,12 @@ impl Exec {
                 // recipe starts from this pose.
                 // A plain sleep: a newer behaviour is noticed at the next
                 // step boundary, not consumed here.
-                tokio::time::sleep(self.r.pause / 2).await;
+                self.sleep(self.r.pause / 2).await;
                 self.nudge(0.0, self.r.nod).await?;
             }
             Step::DoubleTake => {
                 self.nudge(self.r.double_take, 0.0).await?;
-                tokio::time::sleep(self.r.pause / 2).await;
+                self.sleep(self.r.pause / 2).await;
                 self.nudge(-self.r.double_take, 0.0).await?;
             }
             Step::Mask(_) if !self.ptz.has_privacy() => {
@@ -442,7 +451,7 @@ impl Exec {
         self.health.known.store(true, Ordering::Relaxed);
         self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
         if self.outage.is_none() {
-            self.outage = Some(Instant::now());
+            self.outage = Some(self.clock.mono());
             warn!(error = %e, "camera command failed; retrying with backoff (logged once until it recovers)");
         } else {
             debug!(error = %e, "camera still failing");
@@ -457,7 +466,7 @@ impl Exec {
         }
         if let Some(since) = self.outage.take() {
             info!(
-                after_s = since.elapsed().as_secs_f64(),
+                after_s = self.clock.mono().saturating_sub(since).as_secs_f64(),
                 "camera commands work again"
             );
         }
