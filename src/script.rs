@@ -8,11 +8,6 @@ use serde::Deserialize;
 use std::path::Path;
 use std::time::Duration;
 
-/// The demo the daemon runs with no configuration: a person appears, a
-/// possible collapse is confirmed and nobody answers (one alert), the
-/// caregiver acknowledges; later a headache is confirmed and answered by
-/// waving (a stand-down).
-pub const DEMO: &str = include_str!("demo-events.jsonl");
 
 #[derive(Debug, Deserialize)]
 struct Line {
@@ -90,7 +85,10 @@ mod tests {
 
     #[test]
     fn the_demo_parses_and_contains_a_silent_and_an_answered_episode() {
-        let s = parse("demo", DEMO).unwrap();
+        // The example script the README points at for `run --events`: a
+        // person appears, a possible collapse nobody answers (one alert),
+        // the caregiver acknowledges; later a headache answered by waving.
+        let s = parse("demo", include_str!("demo-events.jsonl")).unwrap();
         assert!(s.iter().any(|(_, e)| *e
             == Event::Cue {
                 cue: DistressCue::PossibleCollapse,

@@ -46,6 +46,8 @@ pub enum OnvifError {
 }
 
 impl OnvifError {
+    /// Would retrying later plausibly help (a network or a malformed
+    /// answer), as opposed to a refusal or a missing capability?
     pub fn is_transient(&self) -> bool {
         matches!(
             self,

@@ -93,7 +93,8 @@ pub enum TapoError {
 
 impl TapoError {
     /// Would retrying later plausibly help, without a person changing
-    /// anything? (The executor's backoff is for these.)
+    /// anything? The client's own classification, held to by its tests;
+    /// the executor backs off on every failure alike.
     pub fn is_transient(&self) -> bool {
         matches!(
             self,

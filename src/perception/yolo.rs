@@ -124,8 +124,6 @@ pub fn preprocess(rgb: &[u8], w: usize, h: usize, input: &mut Array4<f32>) -> Le
     lb
 }
 
-/// Decodes the raw `[56, N]` output (row-major) into people in frame
-/// pixels: score threshold, class-agnostic NMS, at most `max_det`.
 /// Detection thresholds, as Ultralytics names them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Thresholds {
@@ -134,6 +132,8 @@ pub struct Thresholds {
     pub max_det: usize,
 }
 
+/// Decodes the raw `[56, N]` output (row-major) into people in frame
+/// pixels: score threshold, class-agnostic NMS, at most `max_det`.
 pub fn decode(
     out: &[f32],
     n: usize,
