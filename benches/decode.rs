@@ -8,15 +8,21 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+/// This process's CPU time, all threads, from /proc/self/stat (utime and
+/// stime, in USER_HZ ticks: 100 a second on every Linux nuni runs on).
 fn cpu_time() -> Duration {
-    let mut u = std::mem::MaybeUninit::<libc::rusage>::uninit();
-    // SAFETY: getrusage fills the struct it is given.
-    let u = unsafe {
-        libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr());
-        u.assume_init()
+    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat");
+    // The command name may hold spaces; the fields after it may not.
+    let after = &stat[stat.rfind(')').expect("a stat line") + 2..];
+    let field = |i: usize| -> u64 {
+        after
+            .split(' ')
+            .nth(i)
+            .and_then(|v| v.parse().ok())
+            .expect("a tick count")
     };
-    let tv = |t: libc::timeval| Duration::new(t.tv_sec as u64, t.tv_usec as u32 * 1000);
-    tv(u.ru_utime) + tv(u.ru_stime)
+    // Fields 14 and 15 of the line; 3 is the first after the name.
+    Duration::from_millis((field(11) + field(12)) * 10)
 }
 
 fn main() {

@@ -17,7 +17,7 @@ use tokio::sync::watch;
 
 pub type Sleep = Pin<Box<dyn Future<Output = ()> + Send>>;
 
-pub trait Clock: Send + Sync + 'static {
+pub trait Clock: Send + Sync + std::fmt::Debug + 'static {
     /// Wall-clock time: for timestamps only, never for waits or ages.
     fn now(&self) -> DateTime<Utc>;
     /// Time since an arbitrary origin of this process; never jumps.

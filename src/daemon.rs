@@ -25,6 +25,7 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, error, info, warn};
 
+#[derive(Debug)]
 pub struct RunOptions {
     pub config: Config,
     /// What perception watches, when a source is configured.
@@ -38,6 +39,7 @@ pub struct RunOptions {
 }
 
 /// Where perception's poses come from.
+#[derive(Debug)]
 pub enum Input {
     /// A camera stream or video: decoded, then the pose model.
     Camera {

@@ -1,5 +1,9 @@
 //! Nuni: a question-first bedside monitor. See ARCHITECTURE.md for the map.
 
+// Input from outside the process must never panic the daemon: no unwrap()
+// outside tests (clippy.toml allows it in them).
+#![warn(clippy::unwrap_used)]
+
 pub mod alert;
 pub mod annotate;
 pub mod api;

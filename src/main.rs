@@ -3,6 +3,8 @@
 //! (0 ok, 1 failure, 2 bad usage, 74 unusable state directory or database,
 //! 78 invalid configuration).
 
+#![warn(clippy::unwrap_used)]
+
 mod cli;
 
 use clap::Parser as _;

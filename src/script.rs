@@ -8,7 +8,6 @@ use serde::Deserialize;
 use std::path::Path;
 use std::time::Duration;
 
-
 #[derive(Debug, Deserialize)]
 struct Line {
     t: f64,

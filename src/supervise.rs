@@ -24,6 +24,7 @@ impl std::fmt::Display for Exit {
     }
 }
 
+#[derive(Debug)]
 pub struct Watched<T> {
     name: String,
     thread: JoinHandle<Result<T, String>>,

@@ -112,8 +112,7 @@ fn a_model_with_the_wrong_shape_is_refused_naming_both_shapes() {
     let rt = Runtime::cpu(1).unwrap();
     let wrong = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/skeleton-probe.onnx");
     let err = PoseModel::load(&rt, &wrong, 0.25, 0.7)
-        .err()
-        .expect("a skeleton model is not a pose model")
+        .expect_err("a skeleton model is not a pose model")
         .to_string();
     assert!(
         err.contains(

@@ -180,6 +180,7 @@ struct Done {
     next: Option<Duration>,
 }
 
+#[derive(Debug)]
 pub struct Sender {
     pub outbox: Outbox,
     pub targets: Vec<Target>,

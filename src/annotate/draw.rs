@@ -5,6 +5,7 @@ use crate::perception::pose::{Person, kp};
 
 pub type Rgb = [u8; 3];
 
+#[derive(Debug)]
 pub struct Canvas<'a> {
     pub rgb: &'a mut [u8],
     pub width: u32,

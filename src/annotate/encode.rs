@@ -52,6 +52,17 @@ pub struct H264Writer {
     height: u32,
 }
 
+/// Without its keys, passwords or handles: debug output may reach a log.
+impl std::fmt::Debug for H264Writer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("H264Writer")
+            .field("path", &self.path)
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .finish_non_exhaustive()
+    }
+}
+
 impl H264Writer {
     /// An encoder for `width` x `height` RGB frames at about `fps` (a hint
     /// for rate control; each frame's own time is kept). Odd sizes are

@@ -46,6 +46,7 @@ pub enum AnnotateError {
     Write { path: PathBuf, message: String },
 }
 
+#[derive(Debug)]
 pub struct Options {
     pub video: PathBuf,
     pub out: PathBuf,

@@ -47,7 +47,7 @@ pub enum ApiError {
 }
 
 /// What the handlers can see.
-#[derive(Clone)]
+#[derive(Debug, Clone)]
 pub struct Context {
     pub handle: DriverHandle,
     pub token: Option<Secret>,

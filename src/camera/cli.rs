@@ -27,6 +27,7 @@ pub enum Action {
 }
 
 /// What a command found, for printing as text or JSON.
+#[derive(Debug)]
 pub struct Outcome {
     pub json: Value,
     pub text: String,

@@ -309,6 +309,13 @@ pub struct PakeKeys {
     pub session: TpapKeys,
 }
 
+/// Without its keys, passwords or handles: debug output may reach a log.
+impl std::fmt::Debug for PakeKeys {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PakeKeys").finish_non_exhaustive()
+    }
+}
+
 /// The transcript hash and everything derived from it.
 pub fn pake_keys(
     user_random: &[u8],
@@ -378,6 +385,13 @@ pub struct Prover {
     pub w0: Scalar,
     pub w1: Scalar,
     pub share: ProjectivePoint,
+}
+
+/// Without its keys, passwords or handles: debug output may reach a log.
+impl std::fmt::Debug for Prover {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prover").finish_non_exhaustive()
+    }
 }
 
 impl Prover {

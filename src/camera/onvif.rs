@@ -110,6 +110,13 @@ pub struct Onvif {
     ready: Mutex<Option<Ready>>,
 }
 
+/// Without its keys, passwords or handles: debug output may reach a log.
+impl std::fmt::Debug for Onvif {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Onvif").finish_non_exhaustive()
+    }
+}
+
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")

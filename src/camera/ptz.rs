@@ -31,7 +31,7 @@ pub enum CameraError {
     Config(&'static str),
 }
 
-#[derive(Clone)]
+#[derive(Debug, Clone)]
 pub enum Ptz {
     Tapo(Arc<Tapo>),
     Onvif(Arc<Onvif>),

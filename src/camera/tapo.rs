@@ -170,6 +170,13 @@ pub struct Tapo {
     state: Mutex<State>,
 }
 
+/// Without its keys, passwords or handles: debug output may reach a log.
+impl std::fmt::Debug for Tapo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tapo").finish_non_exhaustive()
+    }
+}
+
 /// Codes that mean "this session is gone: log in again" at the top level.
 /// Beyond the protocol notes' core list (HTTP 401/500, -40401, -40421, -1)
 /// this includes what pytapo and python-kasa also treat as a dead session

@@ -43,7 +43,7 @@ pub enum DriverError {
 }
 
 /// The way in: cheap to clone, one per producer.
-#[derive(Clone)]
+#[derive(Debug, Clone)]
 pub struct DriverHandle {
     tx: mpsc::Sender<Input>,
     view: watch::Receiver<View>,
@@ -83,6 +83,7 @@ impl DriverHandle {
     }
 }
 
+#[derive(Debug)]
 pub struct Spawned {
     pub handle: DriverHandle,
     pub outputs: mpsc::UnboundedReceiver<Output>,

@@ -48,6 +48,7 @@ pub fn default_cache() -> PathBuf {
         .join("nuni/eval")
 }
 
+#[derive(Debug)]
 pub struct Poses<'a> {
     cfg: &'a Config,
     cache: Option<PathBuf>,

@@ -181,6 +181,7 @@ impl ClipResult {
 /// the cue pipeline, what it confirmed to the controller, the controller's
 /// own deadlines at their times, all on the clip's clock. Shared by
 /// `nuni eval` and `nuni annotate`.
+#[derive(Debug)]
 pub struct Replay {
     pl: Pipeline,
     c: Controller,
@@ -675,6 +676,7 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
 }
 
 /// What `nuni eval` was asked to do.
+#[derive(Debug)]
 pub struct Options {
     pub labels: PathBuf,
     pub config: Config,

@@ -16,6 +16,7 @@ use std::path::Path;
 
 /// The main person over the last frames (oldest first); `None` where they
 /// were not seen.
+#[derive(Debug)]
 pub struct Window<'a> {
     pub frames: &'a VecDeque<Option<Person>>,
     pub width: u32,
@@ -23,7 +24,7 @@ pub struct Window<'a> {
     pub min_conf: f32,
 }
 
-pub trait SkeletonClassifier: Send {
+pub trait SkeletonClassifier: Send + std::fmt::Debug {
     /// The distress cue this window shows, if any.
     fn classify(&mut self, w: &Window<'_>) -> Result<Option<DistressCue>, RuntimeError>;
 }
@@ -159,6 +160,7 @@ impl SkeletonClassifier for RuleClassifier {
 /// f32 `[1, M, T, V=17, C=3]` with x, y normalised as PreNormalize2D does
 /// and the keypoint score as the third channel (missing points are zeros),
 /// output `[1, K]` logits in the configured label order.
+#[derive(Debug)]
 pub struct OnnxClassifier {
     session: Session,
     input: Array5<f32>,

@@ -77,6 +77,7 @@ pub enum Observed {
     Company { t: f64, present: bool },
 }
 
+#[derive(Debug)]
 pub struct Pipeline {
     s: Settings,
     tracker: Tracker,

@@ -194,6 +194,7 @@ pub fn decode(
 }
 
 /// The pose model with its input buffer, ready to run frame after frame.
+#[derive(Debug)]
 pub struct PoseModel {
     session: Session,
     input: Array4<f32>,

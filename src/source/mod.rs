@@ -217,6 +217,7 @@ impl Stats {
 }
 
 /// A running source. Dropping it stops the thread.
+#[derive(Debug)]
 pub struct Source {
     slot: Arc<Slot>,
     stats: Arc<Stats>,

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Default)]
+#[derive(Debug, Default)]
 struct Inner {
     latest: Option<Arc<Frame>>,
     /// Whether `latest` has been handed out.
@@ -15,7 +15,7 @@ struct Inner {
     closed: bool,
 }
 
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct Slot {
     inner: Mutex<Inner>,
     ready: Condvar,
