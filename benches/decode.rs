@@ -52,10 +52,7 @@ fn main() {
     while slot.recv_blocking(Duration::from_secs(30)).is_ok() {
         taken += 1;
     }
-    let decoded = src
-        .stats()
-        .frames_decoded
-        .load(std::sync::atomic::Ordering::Relaxed);
+    let decoded = src.stats().counters.frames_decoded.get();
     src.join().unwrap();
     let (wall, cpu) = (wall0.elapsed(), cpu_time() - cpu0);
     println!(

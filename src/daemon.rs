@@ -182,13 +182,20 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     };
 
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
+    let source_stats = source.as_ref().map(|s| s.stats());
+    // One registry, every edge this run has registered into it.
+    let exposition = Arc::new(crate::metrics::Exposition::new(crate::metrics::Edges {
+        daemon: Some(&metrics),
+        webhooks: Some(&counters),
+        source: source_stats.as_ref().map(|s| &s.counters),
+        outbox: true,
+    }));
     let api_ctx = crate::api::Context {
         handle: handle.clone(),
         token: opts.secrets.api_token.clone(),
         outbox: Some(outbox.clone()),
-        sender: Some(counters.clone()),
-        source: source.as_ref().map(|s| s.stats()),
-        metrics: Some(metrics.clone()),
+        source: source_stats,
+        metrics: Some(exposition),
         camera: camera_health,
         fatal: Some(fatal.clone()),
     };
@@ -427,7 +434,6 @@ struct Edges {
 
 impl Edges {
     fn count(&self, action: &Action) {
-        use std::sync::atomic::Ordering::Relaxed;
         let m = &self.metrics;
         match action {
             Action::Transition { to, .. } => m.transition(*to),
@@ -435,15 +441,15 @@ impl Edges {
                 accepts_response: false,
                 ..
             } => {
-                m.prompts.fetch_add(1, Relaxed);
+                m.prompts.inc();
             }
             Action::PublishAlert { .. } => {
-                m.alerts.fetch_add(1, Relaxed);
+                m.alerts.inc();
             }
             Action::Record { record } => match &record.kind {
                 RecordKind::ResponseAccepted { source, .. } => m.response(*source),
                 RecordKind::DuplicateSuppressed { .. } => {
-                    m.duplicates_suppressed.fetch_add(1, Relaxed);
+                    m.duplicates_suppressed.inc();
                 }
                 _ => {}
             },
@@ -523,7 +529,7 @@ impl Edges {
                     .store(false, std::sync::atomic::Ordering::Relaxed);
             }
             Err(mpsc::error::TrySendError::Full(_)) => {
-                self.metrics.records_dropped.fetch_add(1, Relaxed);
+                self.metrics.records_dropped.inc();
                 if !self.records_stalled.swap(true, Relaxed) {
                     warn!(
                         "the disk is not keeping up with episode records; dropping records until it does (alerts are unaffected)"
@@ -531,7 +537,7 @@ impl Edges {
                 }
             }
             Err(mpsc::error::TrySendError::Closed(_)) => {
-                self.metrics.records_dropped.fetch_add(1, Relaxed);
+                self.metrics.records_dropped.inc();
                 error!("the records writer has stopped; episode record lost");
             }
         }
@@ -756,8 +762,7 @@ mod tests {
         }
         drop(tx);
         dispatch(rx, e).await;
-        use std::sync::atomic::Ordering::Relaxed;
-        assert_eq!(metrics.records_dropped.load(Relaxed), 3);
+        assert_eq!(metrics.records_dropped.get(), 3);
         disk.release.send(()).unwrap();
     }
 }

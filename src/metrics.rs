@@ -1,154 +1,310 @@
-//! Counters the edges keep for `/metrics` (Prometheus text format). Plain
-//! atomics: updating one never blocks the controller or perception.
+//! The counters the edges keep, and `/metrics`: one `prometheus-client`
+//! registry that every edge's metrics are registered into, encoded as
+//! OpenMetrics text. The metric names are an interface (SPEC §6): the
+//! dashboards and alerts people build on them must keep working.
+//!
+//! Counters are `prometheus-client` atomics (a labelled one is found under
+//! a read lock, held for the one increment), so updating one never waits on
+//! a scrape; the controller itself counts nothing. The few values that are read rather than
+//! counted (the controller's state, the outbox backlog) are set at scrape
+//! time.
 
 use crate::controller::{ResponseSource, State};
-use std::fmt::Write as _;
-use std::sync::atomic::{AtomicU64, Ordering};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::{Registry, Unit};
 
-/// Upper bounds of the latency histogram buckets, in milliseconds.
-const BUCKETS_MS: [f64; 9] = [5.0, 10.0, 20.0, 40.0, 60.0, 100.0, 200.0, 500.0, 1000.0];
+/// Upper bounds of the inference-time histogram buckets, in seconds.
+const BUCKETS_S: [f64; 9] = [0.005, 0.01, 0.02, 0.04, 0.06, 0.1, 0.2, 0.5, 1.0];
 
-#[derive(Debug, Default)]
-pub struct Histogram {
-    buckets: [AtomicU64; 9],
-    count: AtomicU64,
-    sum_us: AtomicU64,
+type Labels = Vec<(String, String)>;
+
+fn label(key: &str, value: &str) -> Labels {
+    vec![(key.to_owned(), value.to_owned())]
 }
 
-impl Histogram {
-    pub fn observe(&self, ms: f64) {
-        for (b, le) in self.buckets.iter().zip(BUCKETS_MS) {
-            if ms <= le {
-                b.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-        self.count.fetch_add(1, Ordering::Relaxed);
-        self.sum_us
-            .fetch_add((ms * 1000.0) as u64, Ordering::Relaxed);
-    }
-
-    fn render(&self, out: &mut String, name: &str, labels: &str, help: &str) {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
-        for (b, le) in self.buckets.iter().zip(BUCKETS_MS) {
-            let _ = writeln!(
-                out,
-                "{name}_bucket{{{labels},le=\"{}\"}} {}",
-                le / 1000.0,
-                b.load(Ordering::Relaxed)
-            );
-        }
-        let n = self.count.load(Ordering::Relaxed);
-        let _ = writeln!(out, "{name}_bucket{{{labels},le=\"+Inf\"}} {n}");
-        let _ = writeln!(
-            out,
-            "{name}_sum{{{labels}}} {}",
-            self.sum_us.load(Ordering::Relaxed) as f64 / 1e6
-        );
-        let _ = writeln!(out, "{name}_count{{{labels}}} {n}");
-    }
+fn time_histogram() -> Histogram {
+    Histogram::new(BUCKETS_S)
 }
 
-#[derive(Debug, Default)]
+/// What the daemon's own tasks count.
+#[derive(Debug)]
 pub struct Metrics {
-    pub transitions: [AtomicU64; 9],
-    pub prompts: AtomicU64,
-    pub responses: [AtomicU64; 3],
-    pub alerts: AtomicU64,
-    pub duplicates_suppressed: AtomicU64,
-    pub frames_dropped: AtomicU64,
+    transitions: Family<Labels, Counter>,
+    responses: Family<Labels, Counter>,
+    pub prompts: Counter,
+    pub alerts: Counter,
+    pub duplicates_suppressed: Counter,
+    pub frames_dropped: Counter,
     /// Episode records not written because the disk stalled (the queue to
     /// the records writer was full).
-    pub records_dropped: AtomicU64,
-    pub camera_commands: AtomicU64,
-    pub camera_failures: AtomicU64,
-    pub pose_inference: Histogram,
+    pub records_dropped: Counter,
+    pub camera_commands: Counter,
+    pub camera_failures: Counter,
+    inference: Family<Labels, Histogram, fn() -> Histogram>,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics {
+            transitions: Family::default(),
+            responses: Family::default(),
+            prompts: Counter::default(),
+            alerts: Counter::default(),
+            duplicates_suppressed: Counter::default(),
+            frames_dropped: Counter::default(),
+            records_dropped: Counter::default(),
+            camera_commands: Counter::default(),
+            camera_failures: Counter::default(),
+            inference: Family::new_with_constructor(time_histogram),
+        }
+    }
 }
 
 impl Metrics {
     pub fn transition(&self, to: State) {
-        if let Some(i) = State::ALL.iter().position(|s| *s == to) {
-            self.transitions[i].fetch_add(1, Ordering::Relaxed);
-        }
+        self.transitions
+            .get_or_create(&label("to", to.as_str()))
+            .inc();
     }
 
     pub fn response(&self, s: ResponseSource) {
-        let i = match s {
-            ResponseSource::Button => 0,
-            ResponseSource::Waving => 1,
-            ResponseSource::Api => 2,
+        let source = match s {
+            ResponseSource::Button => "button",
+            ResponseSource::Waving => "waving",
+            ResponseSource::Api => "api",
         };
-        self.responses[i].fetch_add(1, Ordering::Relaxed);
+        self.responses.get_or_create(&label("source", source)).inc();
     }
 
-    pub fn render(&self, out: &mut String) {
-        let _ = writeln!(
-            out,
-            "# HELP nuni_transitions_total State changes, by the state entered.\n# TYPE nuni_transitions_total counter"
-        );
-        for (s, n) in State::ALL.iter().zip(&self.transitions) {
-            let _ = writeln!(
-                out,
-                "nuni_transitions_total{{to=\"{s}\"}} {}",
-                n.load(Ordering::Relaxed)
-            );
+    /// One frame's pose path time, in milliseconds.
+    pub fn pose_inference(&self, ms: f64) {
+        self.inference
+            .get_or_create(&label("model", "pose"))
+            .observe(ms / 1000.0);
+    }
+
+    fn register(&self, r: &mut Registry) {
+        // Every label value exists from the start, at 0: a rate over a
+        // series that appears only when it first counts is wrong.
+        for s in State::ALL {
+            let _ = self.transitions.get_or_create(&label("to", s.as_str()));
         }
-        let _ = writeln!(
-            out,
-            "# HELP nuni_responses_total Answers accepted, by source.\n# TYPE nuni_responses_total counter"
-        );
-        for (s, n) in ["button", "waving", "api"].iter().zip(&self.responses) {
-            let _ = writeln!(
-                out,
-                "nuni_responses_total{{source=\"{s}\"}} {}",
-                n.load(Ordering::Relaxed)
-            );
+        for s in ["button", "waving", "api"] {
+            let _ = self.responses.get_or_create(&label("source", s));
         }
+        let _ = self.inference.get_or_create(&label("model", "pose"));
+        r.register(
+            "nuni_transitions",
+            "State changes, by the state entered.",
+            self.transitions.clone(),
+        );
+        r.register(
+            "nuni_responses",
+            "Answers accepted, by source.",
+            self.responses.clone(),
+        );
         let simple = [
             (
-                "nuni_prompts_total",
+                "nuni_prompts",
                 "Questions and replies shown.",
                 &self.prompts,
             ),
-            ("nuni_alerts_total", "Alerts published.", &self.alerts),
+            ("nuni_alerts", "Alerts published.", &self.alerts),
             (
-                "nuni_duplicate_alerts_suppressed_total",
+                "nuni_duplicate_alerts_suppressed",
                 "Alerts suppressed inside the cooldown.",
                 &self.duplicates_suppressed,
             ),
             (
-                "nuni_frames_dropped_total",
+                "nuni_frames_dropped",
                 "Camera frames replaced before perception took them.",
                 &self.frames_dropped,
             ),
             (
-                "nuni_records_dropped_total",
+                "nuni_records_dropped",
                 "Episode records dropped because the disk could not keep up.",
                 &self.records_dropped,
             ),
             (
-                "nuni_camera_commands_total",
+                "nuni_camera_commands",
                 "Pan/tilt, preset and privacy commands the camera accepted.",
                 &self.camera_commands,
             ),
             (
-                "nuni_camera_failures_total",
+                "nuni_camera_failures",
                 "Camera commands that failed (each retried with backoff).",
                 &self.camera_failures,
             ),
         ];
-        for (name, help, v) in simple {
-            let _ = writeln!(
-                out,
-                "# HELP {name} {help}\n# TYPE {name} counter\n{name} {}",
-                v.load(Ordering::Relaxed)
-            );
+        for (name, help, c) in simple {
+            r.register(name, help, c.clone());
         }
-        self.pose_inference.render(
-            out,
-            "nuni_inference_seconds",
-            "model=\"pose\"",
+        r.register_with_unit(
+            "nuni_inference",
             "Pose path time per frame (model call included).",
+            Unit::Seconds,
+            self.inference.clone(),
         );
+    }
+}
+
+/// The alert sender's counters.
+#[derive(Debug, Default)]
+pub struct WebhookCounters {
+    pub attempts: Counter,
+    pub delivered: Counter,
+    pub retries: Counter,
+    pub failed: Counter,
+    pub expired: Counter,
+}
+
+impl WebhookCounters {
+    fn register(&self, r: &mut Registry) {
+        let all = [
+            (
+                "nuni_webhook_attempts",
+                "Webhook delivery attempts.",
+                &self.attempts,
+            ),
+            (
+                "nuni_webhook_delivered",
+                "Webhook deliveries that succeeded.",
+                &self.delivered,
+            ),
+            (
+                "nuni_webhook_retries",
+                "Webhook attempts that will be retried.",
+                &self.retries,
+            ),
+            (
+                "nuni_webhook_failed",
+                "Webhook deliveries refused for good.",
+                &self.failed,
+            ),
+            (
+                "nuni_webhook_expired",
+                "Alerts not delivered in time.",
+                &self.expired,
+            ),
+        ];
+        for (name, help, c) in all {
+            r.register(name, help, c.clone());
+        }
+    }
+}
+
+/// The camera stream's counters.
+#[derive(Debug, Default)]
+pub struct SourceCounters {
+    pub frames_decoded: Counter,
+    pub reconnects: Counter,
+    pub connect_attempts: Counter,
+    pub decode_errors: Counter,
+}
+
+impl SourceCounters {
+    fn register(&self, r: &mut Registry) {
+        let all = [
+            (
+                "nuni_frames_decoded",
+                "Frames decoded from the camera.",
+                &self.frames_decoded,
+            ),
+            (
+                "nuni_source_reconnects",
+                "Camera stream reconnects.",
+                &self.reconnects,
+            ),
+            (
+                "nuni_decode_errors",
+                "Camera stream decode errors.",
+                &self.decode_errors,
+            ),
+        ];
+        for (name, help, c) in all {
+            r.register(name, help, c.clone());
+        }
+    }
+}
+
+/// The one registry behind `/metrics`, with the edges that exist in this
+/// run registered into it.
+#[derive(Debug)]
+pub struct Exposition {
+    registry: Registry,
+    state: Family<Labels, Gauge>,
+    backlog: Option<Gauge>,
+}
+
+/// The edges a run has; `None` for the ones it does not (no camera stream,
+/// no alert targets).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Edges<'a> {
+    pub daemon: Option<&'a Metrics>,
+    pub webhooks: Option<&'a WebhookCounters>,
+    pub source: Option<&'a SourceCounters>,
+    /// Whether there is an outbox whose backlog to report.
+    pub outbox: bool,
+}
+
+/// The content type of [`Exposition::render`]'s output.
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+impl Exposition {
+    pub fn new(edges: Edges<'_>) -> Exposition {
+        let mut registry = Registry::default();
+        let state = Family::<Labels, Gauge>::default();
+        for s in State::ALL {
+            let _ = state.get_or_create(&label("state", s.as_str()));
+        }
+        registry.register(
+            "nuni_controller_state",
+            "1 for the state the controller is in.",
+            state.clone(),
+        );
+        if let Some(m) = edges.webhooks {
+            m.register(&mut registry);
+        }
+        if let Some(m) = edges.source {
+            m.register(&mut registry);
+        }
+        if let Some(m) = edges.daemon {
+            m.register(&mut registry);
+        }
+        let backlog = edges.outbox.then(|| {
+            let g = Gauge::default();
+            registry.register(
+                "nuni_outbox_backlog",
+                "Deliveries still pending.",
+                g.clone(),
+            );
+            g
+        });
+        Exposition {
+            registry,
+            state,
+            backlog,
+        }
+    }
+
+    /// The OpenMetrics text for this moment: `state` is the controller's,
+    /// `backlog` the outbox's pending deliveries if they could be read.
+    pub fn render(&self, state: State, backlog: Option<u64>) -> String {
+        for s in State::ALL {
+            self.state
+                .get_or_create(&label("state", s.as_str()))
+                .set(i64::from(s == state));
+        }
+        if let (Some(g), Some(n)) = (&self.backlog, backlog) {
+            g.set(i64::try_from(n).unwrap_or(i64::MAX));
+        }
+        let mut out = String::new();
+        // Writing to a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
+        out
     }
 }
 
@@ -157,30 +313,45 @@ mod tests {
     use super::*;
 
     #[test]
-    fn renders_counters_and_cumulative_buckets() {
+    fn renders_counters_the_state_and_cumulative_buckets() {
         let m = Metrics::default();
+        let w = WebhookCounters::default();
+        let e = Exposition::new(Edges {
+            daemon: Some(&m),
+            webhooks: Some(&w),
+            source: None,
+            outbox: true,
+        });
         m.transition(State::Ask1);
         m.response(ResponseSource::Waving);
-        m.pose_inference.observe(42.0);
-        m.pose_inference.observe(7.0);
-        let mut s = String::new();
-        m.render(&mut s);
-        assert!(s.contains("nuni_transitions_total{to=\"ask1\"} 1"), "{s}");
-        assert!(
-            s.contains("nuni_responses_total{source=\"waving\"} 1"),
-            "{s}"
-        );
-        assert!(
-            s.contains("nuni_inference_seconds_bucket{model=\"pose\",le=\"0.01\"} 1"),
-            "{s}"
-        );
-        assert!(
-            s.contains("nuni_inference_seconds_bucket{model=\"pose\",le=\"0.06\"} 2"),
-            "{s}"
-        );
-        assert!(
-            s.contains("nuni_inference_seconds_count{model=\"pose\"} 2"),
-            "{s}"
-        );
+        m.pose_inference(42.0);
+        m.pose_inference(7.0);
+        w.delivered.inc();
+        let s = e.render(State::Wait1, Some(3));
+        for line in [
+            "nuni_transitions_total{to=\"ask1\"} 1",
+            "nuni_transitions_total{to=\"stay\"} 0",
+            "nuni_responses_total{source=\"waving\"} 1",
+            "nuni_webhook_delivered_total 1",
+            "nuni_controller_state{state=\"wait1\"} 1",
+            "nuni_controller_state{state=\"idle\"} 0",
+            "nuni_outbox_backlog 3",
+            "# UNIT nuni_inference_seconds seconds",
+            "nuni_inference_seconds_count{model=\"pose\"} 2",
+        ] {
+            assert!(s.lines().any(|l| l == line), "{line} missing from\n{s}");
+        }
+        let bucket = |le: &str| {
+            s.lines()
+                .find(|l| {
+                    l.starts_with("nuni_inference_seconds_bucket")
+                        && l.contains(&format!("le=\"{le}\""))
+                })
+                .map(|l| l.rsplit(' ').next().unwrap_or_default().to_owned())
+        };
+        assert_eq!(bucket("0.01").as_deref(), Some("1"), "{s}");
+        assert_eq!(bucket("0.06").as_deref(), Some("2"), "{s}");
+        assert!(s.ends_with("# EOF\n"), "{s}");
+        assert!(!s.contains("nuni_frames_decoded"), "no source in this run");
     }
 }

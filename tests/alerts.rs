@@ -15,7 +15,6 @@ use nuni::controller::{Alert, EpisodeId, PromptKind, PromptShown};
 use nuni::cue::{CuePath, DistressCue};
 use nuni::store::Store;
 use std::net::SocketAddr;
-use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::Notify;
@@ -317,7 +316,7 @@ async fn a_receiver_that_is_down_gets_the_alert_once_it_is_back() {
     assert_eq!(v["data"]["room"], "bedroom");
     assert_eq!(v["data"]["cue_at"], "2026-12-13T02:59:39Z");
     assert_eq!(v["data"]["prompts"][1]["prompt"], "ask2");
-    assert_eq!(rig.counters.delivered.load(Ordering::Relaxed), 1);
+    assert_eq!(rig.counters.delivered.get(), 1);
     assert_eq!(rig.outbox.backlog().unwrap(), 0);
 }
 
@@ -353,7 +352,7 @@ async fn server_errors_are_retried_with_doubling_backoff_and_the_same_id() {
     let stamps: Vec<(String, i64)> = hits.iter().map(verify).collect();
     assert!(stamps.iter().all(|(id, _)| id == "nuni-ep2"), "{stamps:?}");
     assert!(stamps.windows(2).all(|w| w[0].1 <= w[1].1));
-    assert_eq!(rig.counters.retries.load(Ordering::Relaxed), 3);
+    assert_eq!(rig.counters.retries.get(), 3);
 }
 
 #[tokio::test]
@@ -420,7 +419,7 @@ async fn a_client_error_is_a_permanent_failure_kept_in_the_database() {
         .until("a refusal", "family", |d| d.state == DeliveryState::Failed)
         .await;
     assert_eq!((d.attempts, d.last_status), (1, Some(400)));
-    assert_eq!(rig.counters.failed.load(Ordering::Relaxed), 1);
+    assert_eq!(rig.counters.failed.get(), 1);
     // A day later, poked: nothing more is sent.
     rig.advance_to(t0() + chrono::Duration::days(1));
     rig.wake.notify_one();
@@ -451,7 +450,7 @@ async fn an_alert_older_than_max_age_expires() {
         d.last_error.as_deref(),
         Some("not delivered within alerts.max_age_s")
     );
-    assert_eq!(rig.counters.expired.load(Ordering::Relaxed), 1);
+    assert_eq!(rig.counters.expired.get(), 1);
 }
 
 #[tokio::test]
@@ -581,7 +580,7 @@ async fn a_wall_clock_step_forward_of_days_does_not_expire_an_alert() {
         })
         .await;
     assert_eq!(d.attempts, 2);
-    assert_eq!(rig.counters.expired.load(Ordering::Relaxed), 0);
+    assert_eq!(rig.counters.expired.get(), 0);
 }
 
 #[tokio::test]

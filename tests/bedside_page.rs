@@ -168,7 +168,6 @@ async fn open_page(wait: Duration) -> Page {
         handle: d.handle,
         token: Some(SecretSource::Value("tok".into()).resolve(None).unwrap()),
         outbox: None,
-        sender: None,
         source: None,
         metrics: None,
         camera: None,

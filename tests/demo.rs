@@ -27,7 +27,7 @@ fn start() -> (
 
 #[test]
 fn silence_ends_in_one_verified_alert_at_the_demo_caregiver() {
-    let (child, lines, _, mut seen) = start();
+    let (child, lines, addr, mut seen) = start();
     let mode = wait_for(&lines, "nuni is watching", &mut seen);
     assert!(mode.contains("DEMO"), "{mode}");
     wait_for(&lines, "\"cue\":\"staggering\"", &mut seen);
@@ -38,6 +38,45 @@ fn silence_ends_in_one_verified_alert_at_the_demo_caregiver() {
         &mut seen,
     );
     assert!(got.contains("unresolved_distress"), "{got}");
+
+    // /metrics as Prometheus reads it: the project's own parser accepts it,
+    // and it counted what just happened.
+    let out = std::process::Command::new(python())
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/support/metrics_check.py"
+        ))
+        .arg(format!("http://{addr}/metrics"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        m["content_type"]
+            .as_str()
+            .unwrap()
+            .starts_with("application/openmetrics-text"),
+        "{m}"
+    );
+    let sample = |k: &str| m["samples"][k].as_f64().unwrap_or(-1.0);
+    assert_eq!(sample("nuni_alerts_total{}"), 1.0, "{m}");
+    assert_eq!(sample("nuni_transitions_total{to=\"ask1\"}"), 1.0, "{m}");
+    assert_eq!(sample("nuni_transitions_total{to=\"privacy\"}"), 0.0, "{m}");
+    assert!(sample("nuni_webhook_attempts_total{}") >= 1.0, "{m}");
+    assert_eq!(sample("nuni_controller_state{state=\"stay\"}"), 1.0, "{m}");
+    // The demo replays keypoints: no model runs, the series is there at 0.
+    assert_eq!(
+        sample("nuni_inference_seconds_count{model=\"pose\"}"),
+        0.0,
+        "{m}"
+    );
+    assert_eq!(m["types"]["nuni_inference_seconds"], "histogram", "{m}");
+    assert_eq!(m["units"]["nuni_inference_seconds"], "seconds", "{m}");
+    assert_eq!(m["types"]["nuni_outbox_backlog"], "gauge", "{m}");
     let mut child = child;
     sigterm(&child.0);
     assert_eq!(child.0.wait().unwrap().code(), Some(0));

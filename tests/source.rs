@@ -48,7 +48,7 @@ fn rtsp_frames_arrive_at_size_with_increasing_sequence_and_time() {
     let stats = src.stats();
     assert!(stats.connected.load(Ordering::Relaxed));
     assert!(stats.last_frame_age().unwrap() < Duration::from_secs(5));
-    assert!(stats.frames_decoded.load(Ordering::Relaxed) >= 20);
+    assert!(stats.counters.frames_decoded.get() >= 20);
     src.stop().unwrap();
 }
 
@@ -97,7 +97,7 @@ fn killed_server_is_reconnected_and_frames_resume() {
     // plus RTSP set-up and the first keyframe).
     assert!(gap < Duration::from_secs(2), "gap {gap:?}");
     assert!(after.seq > before);
-    assert!(stats.reconnects.load(Ordering::Relaxed) >= 1);
+    assert!(stats.counters.reconnects.get() >= 1);
     assert!(stats.connected.load(Ordering::Relaxed));
     assert_eq!(stats.last_cause(), None);
     drop(server);
@@ -113,9 +113,9 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
     eventually("a classified failure", || stats.last_cause());
     assert_eq!(stats.last_cause(), Some(Cause::AuthenticationFailed));
     let t = Instant::now();
-    let a0 = stats.connect_attempts.load(Ordering::Relaxed);
+    let a0 = stats.counters.connect_attempts.get();
     std::thread::sleep(Duration::from_secs(5));
-    let attempts = stats.connect_attempts.load(Ordering::Relaxed) - a0;
+    let attempts = stats.counters.connect_attempts.get() - a0;
     // 0.5 s doubling with jitter: a handful in 5 s, never a busy loop.
     assert!(
         (1..=6).contains(&attempts),
@@ -240,7 +240,7 @@ fn files_end_cleanly_fast_or_paced() {
         last = f.seq;
     }
     assert!(last > 0);
-    assert_eq!(src.stats().frames_decoded.load(Ordering::Relaxed), 30);
+    assert_eq!(src.stats().counters.frames_decoded.get(), 30);
     src.join().unwrap();
 
     // Paced: 15 frames at 15 fps cannot come out faster than ~1 s.

@@ -15,7 +15,6 @@ use crate::store::offload;
 use chrono::{DateTime, Utc};
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::Notify;
 use tokio::task::JoinSet;
@@ -143,15 +142,8 @@ pub enum Verdict {
     },
 }
 
-/// Counters for the metrics endpoint.
-#[derive(Debug, Default)]
-pub struct Counters {
-    pub attempts: AtomicU64,
-    pub delivered: AtomicU64,
-    pub retries: AtomicU64,
-    pub failed: AtomicU64,
-    pub expired: AtomicU64,
-}
+/// The sender's counters (registered with the other metrics).
+pub use crate::metrics::WebhookCounters as Counters;
 
 type Key = (String, String);
 
@@ -274,7 +266,7 @@ impl Sender {
                     };
                     let age = p.age(mono);
                     if age > self.policy.max_age {
-                        self.counters.expired.fetch_add(1, Ordering::Relaxed);
+                        self.counters.expired.inc();
                         error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, age_s = age.as_secs(), "alert expired undelivered");
                         self.close(
                             &d,
@@ -423,14 +415,14 @@ impl Attempt {
     /// attempt's start, as the stored wall time for display does.
     async fn run(self) -> Option<Duration> {
         let (at, started) = (self.clock.now(), self.clock.mono());
-        self.counters.attempts.fetch_add(1, Ordering::Relaxed);
+        self.counters.attempts.inc();
         let verdict = send(&self.client, &self.target, &self.due, at).await;
         let attempts = self.due.attempts + 1;
         let (alert, target) = (&self.due.alert_id, &self.target.name);
         let mut retry_in = None;
         let rec = match &verdict {
             Verdict::Delivered(status) => {
-                self.counters.delivered.fetch_add(1, Ordering::Relaxed);
+                self.counters.delivered.inc();
                 info!(alert_id = %alert, target = %target, status, attempts, "alert delivered");
                 AttemptRecord {
                     at,
@@ -446,7 +438,7 @@ impl Attempt {
                 error,
                 retry_after,
             } => {
-                self.counters.retries.fetch_add(1, Ordering::Relaxed);
+                self.counters.retries.inc();
                 // Whole milliseconds, as stored: the plan and what `nuni
                 // alerts` shows agree exactly.
                 let delay = self
@@ -472,7 +464,7 @@ impl Attempt {
                 }
             }
             Verdict::Refused { status, error } => {
-                self.counters.failed.fetch_add(1, Ordering::Relaxed);
+                self.counters.failed.inc();
                 error!(alert_id = %alert, target = %target, error = %error, "alert refused by the receiver; not retrying");
                 AttemptRecord {
                     at,

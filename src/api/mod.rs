@@ -9,10 +9,9 @@
 //! loopback without a token is refused at start-up.
 
 use crate::alert::Outbox;
-use crate::alert::sender::Counters;
 use crate::config::secret::Secret;
 use crate::controller::driver::DriverHandle;
-use crate::controller::{Event, ResponseSource, State};
+use crate::controller::{Event, ResponseSource};
 use crate::source::Stats;
 use axum::Router;
 use axum::body::Bytes;
@@ -23,7 +22,6 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::Deserialize;
-use std::fmt::Write as _;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -52,9 +50,9 @@ pub struct Context {
     pub handle: DriverHandle,
     pub token: Option<Secret>,
     pub outbox: Option<Outbox>,
-    pub sender: Option<Arc<Counters>>,
     pub source: Option<Arc<Stats>>,
-    pub metrics: Option<Arc<crate::metrics::Metrics>>,
+    /// The one registry behind `/metrics`.
+    pub metrics: Option<Arc<crate::metrics::Exposition>>,
     /// `None` for a fixed camera (backend "none").
     pub camera: Option<Arc<crate::camera::executor::CameraHealth>>,
     /// Set once when a part the daemon cannot work without has died (the
@@ -228,79 +226,20 @@ async fn ack(AxState(ctx): AxState<Context>, headers: HeaderMap) -> Response {
 }
 
 async fn metrics(AxState(ctx): AxState<Context>) -> Response {
-    let mut m = String::new();
-    let view = ctx.handle.view().borrow().clone();
-    let _ = writeln!(
-        m,
-        "# HELP nuni_controller_state 1 for the state the controller is in."
-    );
-    let _ = writeln!(m, "# TYPE nuni_controller_state gauge");
-    for s in State::ALL {
-        let _ = writeln!(
-            m,
-            "nuni_controller_state{{state=\"{s}\"}} {}",
-            u8::from(view.state == s)
-        );
-    }
-    let mut counter = |name: &str, help: &str, v: u64| {
-        let _ = writeln!(m, "# HELP {name} {help}\n# TYPE {name} counter\n{name} {v}");
+    let state = ctx.handle.view().borrow().state;
+    let backlog = match ctx.outbox.clone() {
+        Some(o) => match tokio::task::spawn_blocking(move || o.backlog()).await {
+            Ok(Ok(n)) => Some(n as u64),
+            _ => None,
+        },
+        None => None,
     };
-    if let Some(c) = &ctx.sender {
-        counter(
-            "nuni_webhook_attempts_total",
-            "Webhook delivery attempts.",
-            c.attempts.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_webhook_delivered_total",
-            "Webhook deliveries that succeeded.",
-            c.delivered.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_webhook_retries_total",
-            "Webhook attempts that will be retried.",
-            c.retries.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_webhook_failed_total",
-            "Webhook deliveries refused for good.",
-            c.failed.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_webhook_expired_total",
-            "Alerts not delivered in time.",
-            c.expired.load(Ordering::Relaxed),
-        );
-    }
-    if let Some(s) = &ctx.source {
-        counter(
-            "nuni_frames_decoded_total",
-            "Frames decoded from the camera.",
-            s.frames_decoded.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_source_reconnects_total",
-            "Camera stream reconnects.",
-            s.reconnects.load(Ordering::Relaxed),
-        );
-        counter(
-            "nuni_decode_errors_total",
-            "Camera stream decode errors.",
-            s.decode_errors.load(Ordering::Relaxed),
-        );
-    }
-    if let Some(mm) = &ctx.metrics {
-        mm.render(&mut m);
-    }
-    if let Some(o) = ctx.outbox.clone() {
-        if let Ok(Ok(n)) = tokio::task::spawn_blocking(move || o.backlog()).await {
-            let _ = writeln!(
-                m,
-                "# HELP nuni_outbox_backlog Deliveries still pending.\n# TYPE nuni_outbox_backlog gauge\nnuni_outbox_backlog {n}"
-            );
-        }
-    }
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], m).into_response()
+    let text = match &ctx.metrics {
+        Some(e) => e.render(state, backlog),
+        // A bare API (tests, tools): the controller's state alone.
+        None => crate::metrics::Exposition::new(Default::default()).render(state, None),
+    };
+    ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response()
 }
 
 const NOT_ANSWERING: &str = "the controller is not answering";

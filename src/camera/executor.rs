@@ -438,7 +438,7 @@ impl Exec {
     }
 
     fn count(&self) {
-        self.metrics.camera_commands.fetch_add(1, Ordering::Relaxed);
+        self.metrics.camera_commands.inc();
     }
 
     fn failed(&mut self, e: &CameraError) {
@@ -449,7 +449,7 @@ impl Exec {
         }
         self.health.ok.store(false, Ordering::Relaxed);
         self.health.known.store(true, Ordering::Relaxed);
-        self.metrics.camera_failures.fetch_add(1, Ordering::Relaxed);
+        self.metrics.camera_failures.inc();
         if self.outage.is_none() {
             self.outage = Some(self.clock.mono());
             warn!(error = %e, "camera command failed; retrying with backoff (logged once until it recovers)");

@@ -184,12 +184,13 @@ pub fn run_on_frames(
         };
         busy += t0.elapsed();
         frames += 1;
-        metrics
-            .pose_inference
-            .observe(t0.elapsed().as_secs_f64() * 1000.0);
-        metrics
-            .frames_dropped
-            .store(slot.dropped(), Ordering::Relaxed);
+        metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
+        // The slot counts its drops; the counter catches up with it.
+        let dropped = slot.dropped();
+        let counted = metrics.frames_dropped.get();
+        if dropped > counted {
+            metrics.frames_dropped.inc_by(dropped - counted);
+        }
         if frames == 1 {
             info!(
                 ms = t0.elapsed().as_secs_f64() * 1000.0,

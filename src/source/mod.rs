@@ -170,10 +170,8 @@ pub enum SourceError {
 /// Counters for the metrics endpoint and health checks.
 #[derive(Debug, Default)]
 pub struct Stats {
-    pub frames_decoded: AtomicU64,
-    pub reconnects: AtomicU64,
-    pub connect_attempts: AtomicU64,
-    pub decode_errors: AtomicU64,
+    /// Frames, reconnects, connection attempts, decode errors.
+    pub counters: crate::metrics::SourceCounters,
     /// Nanoseconds since `Stats::epoch` of the last frame; 0 = none yet.
     last_frame_ns: AtomicU64,
     pub connected: AtomicBool,
@@ -360,7 +358,7 @@ impl Worker {
             if self.stop.load(Ordering::Relaxed) {
                 break Ok(());
             }
-            self.stats.connect_attempts.fetch_add(1, Ordering::Relaxed);
+            self.stats.counters.connect_attempts.inc();
             match self.connect_and_decode(&mut outage, &shown) {
                 Ended::Stopped => break Ok(()),
                 Ended::FileDone => break Ok(()),
@@ -394,7 +392,7 @@ impl Worker {
                             debug!(url = %shown, cause = %cause, failures, "reconnect failed")
                         }
                     }
-                    self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
+                    self.stats.counters.reconnects.inc();
                     let wait = self.settings.reconnect.delay(failures, fastrand::f64());
                     if self.sleep(wait) {
                         break Ok(());
@@ -540,7 +538,7 @@ impl Worker {
             if let Err(e) = sent {
                 // A damaged packet: count it and go on; the watchdog catches
                 // a stream that only ever sends garbage.
-                self.stats.decode_errors.fetch_add(1, Ordering::Relaxed);
+                self.stats.counters.decode_errors.inc();
                 debug!(error = %e, "packet rejected by the decoder");
             }
             loop {
@@ -549,7 +547,7 @@ impl Worker {
                     Err(ff::Error::Other { errno }) if errno == libc::EAGAIN => break,
                     Err(ff::Error::Eof) => break,
                     Err(e) => {
-                        self.stats.decode_errors.fetch_add(1, Ordering::Relaxed);
+                        self.stats.counters.decode_errors.inc();
                         debug!(error = %e, "decode error");
                         break;
                     }
@@ -582,7 +580,7 @@ impl Worker {
                     continue;
                 };
                 if sws.run(&decoded, &mut rgb).is_err() {
-                    self.stats.decode_errors.fetch_add(1, Ordering::Relaxed);
+                    self.stats.counters.decode_errors.inc();
                     continue;
                 }
                 // A stream's timestamps are outside data: one that no
@@ -611,7 +609,7 @@ impl Worker {
                     height: rgb.height(),
                     rgb: packed(&rgb),
                 };
-                self.stats.frames_decoded.fetch_add(1, Ordering::Relaxed);
+                self.stats.counters.frames_decoded.inc();
                 self.stats.frame_now();
                 crate::fault::panic_at("source-frame");
                 if !delivered {
