@@ -229,7 +229,7 @@ async fn metrics(AxState(ctx): AxState<Context>) -> Response {
     let state = ctx.handle.view().borrow().state;
     let backlog = match ctx.outbox.clone() {
         Some(o) => match tokio::task::spawn_blocking(move || o.backlog()).await {
-            Ok(Ok(n)) => Some(n as u64),
+            Ok(Ok(n)) => Some(n),
             _ => None,
         },
         None => None,
