@@ -141,7 +141,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
                 metrics.clone(),
             );
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::run::run_on_frames(slot, *model, pipeline, h, stop, m)
+                crate::perception::watch::watch_camera(slot, *model, pipeline, h, stop, m)
             })
             .context("cannot start the perception thread")?;
             (Some(src), Some(t))
@@ -150,7 +150,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
             info!(frames = frames.len(), "keypoints source started");
             let (h, stop) = (handle.clone(), stop_perception.clone());
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::run::run_on_jsonl(frames, pipeline, h, stop)
+                crate::perception::watch::replay_keypoints(frames, pipeline, h, stop)
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))

@@ -107,7 +107,7 @@ fn annotate(opts: &Options, out: &std::path::Path) -> Result<Summary, AnnotateEr
     let (poses, origin) = Poses::new(&opts.config, opts.cache.clone()).of(&opts.video)?;
     let mut replay = Replay::new(
         &opts.config,
-        crate::perception::run::pipeline(&opts.config, None)?,
+        crate::perception::build::pipeline(&opts.config, None)?,
     );
     let min_conf = opts.config.perception.keypoint_min_confidence as f32;
 
@@ -259,7 +259,10 @@ mod tests {
 
     fn painted(t: f64, cues: &[(f64, Cue)]) -> Vec<u8> {
         let cfg = Config::default();
-        let replay = Replay::new(&cfg, crate::perception::run::pipeline(&cfg, None).unwrap());
+        let replay = Replay::new(
+            &cfg,
+            crate::perception::build::pipeline(&cfg, None).unwrap(),
+        );
         let mut rgb = vec![128; 320 * 240 * 3];
         let f = PoseFrame {
             t,

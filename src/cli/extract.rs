@@ -19,15 +19,15 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let Args { video, out, config } = args;
-    use nuni::perception::{run, runtime::Runtime};
+    use nuni::perception::{build, extract, runtime::Runtime};
     use std::io::Write as _;
     let cfg = config_or_default(config.as_deref())?;
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
-    let mut model = run::pose_model(&cfg, &rt)?;
+    let mut model = build::pose_model(&cfg, &rt)?;
     let mut w = std::io::BufWriter::new(
         std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?,
     );
-    let n = run::extract(&mut model, &video, |f| {
+    let n = extract::extract(&mut model, &video, |f| {
         let line = serde_json::to_string(&f).map_err(|e| e.to_string())?;
         writeln!(w, "{line}").map_err(|e| format!("{}: {e}", out.display()))
     })?;

@@ -16,13 +16,13 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let Args { keypoints, config } = args;
-    use nuni::perception::{pipeline::Observed, pose, run};
+    use nuni::perception::{build, pipeline::Observed, pose};
     let cfg = config_or_default(config.as_deref())?;
     let name = keypoints.display().to_string();
     let text =
         std::fs::read_to_string(&keypoints).with_context(|| format!("cannot read {name}"))?;
     let frames = pose::parse_jsonl(&name, &text)?;
-    let mut pl = run::pipeline(&cfg, None)?;
+    let mut pl = build::pipeline(&cfg, None)?;
     for f in &frames {
         for o in pl.push(f)? {
             if let Observed::Cue { .. } = o {

@@ -69,7 +69,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(_) => perception_input(&cfg, secrets.source_password.take())?,
         None => Some(daemon::Input::Keypoints {
             frames: nuni::demo::frames(),
-            pipeline: nuni::perception::run::pipeline(&cfg, None)?,
+            pipeline: nuni::perception::build::pipeline(&cfg, None)?,
         }),
     };
     let demo = config.is_none();
@@ -102,7 +102,7 @@ fn perception_input(
     cfg: &Config,
     password: Option<nuni::config::secret::Secret>,
 ) -> anyhow::Result<Option<daemon::Input>> {
-    use nuni::perception::{pose, run, runtime::Runtime};
+    use nuni::perception::{build, pose, runtime::Runtime};
     let url = &cfg.source.url;
     if url.is_empty() {
         return Ok(None);
@@ -113,17 +113,17 @@ fn perception_input(
         let frames = pose::parse_jsonl(url, &text)?;
         return Ok(Some(daemon::Input::Keypoints {
             frames,
-            pipeline: run::pipeline(cfg, None)?,
+            pipeline: build::pipeline(cfg, None)?,
         }));
     }
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
-    let model = Box::new(run::pose_model(cfg, &rt)?);
+    let model = Box::new(build::pose_model(cfg, &rt)?);
     Ok(Some(daemon::Input::Camera {
         source: nuni::source::Settings::from_config(
             &cfg.source,
             password.map(|s| s.expose().to_owned()),
         ),
         model,
-        pipeline: run::pipeline(cfg, Some(&rt))?,
+        pipeline: build::pipeline(cfg, Some(&rt))?,
     }))
 }

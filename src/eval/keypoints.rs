@@ -4,8 +4,9 @@
 //! rules takes seconds.
 
 use crate::config::Config;
+use crate::perception::build;
+use crate::perception::extract::{self, ExtractError};
 use crate::perception::pose::{self, PoseFrame};
-use crate::perception::run::{self, ExtractError};
 use crate::perception::runtime::{Runtime, RuntimeError};
 use crate::perception::yolo::PoseModel;
 use sha2::{Digest, Sha256};
@@ -106,7 +107,7 @@ impl<'a> Poses<'a> {
     fn model(&mut self) -> Result<&mut PoseModel, KeypointsError> {
         if self.model.is_none() {
             let rt = Runtime::from_config(&self.cfg.inference, &self.cfg.daemon.state_dir())?;
-            self.model = Some(run::pose_model(self.cfg, &rt)?);
+            self.model = Some(build::pose_model(self.cfg, &rt)?);
         }
         Ok(self.model.as_mut().expect("just loaded"))
     }
@@ -145,7 +146,7 @@ impl<'a> Poses<'a> {
             }
         }
         let mut frames = Vec::new();
-        run::extract(self.model()?, &name, |f| {
+        extract::extract(self.model()?, &name, |f| {
             frames.push(f);
             Ok(())
         })

@@ -236,7 +236,7 @@ impl Replay {
             });
         }
         for o in self.pl.push(f)? {
-            let event = crate::perception::run::to_event(&o);
+            let event = crate::perception::watch::to_event(&o);
             let waving_in_wait = matches!(
                 o,
                 Observed::Cue {
@@ -709,7 +709,7 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
             clip: l.path.display().to_string(),
             message: e.to_string(),
         })?;
-        let pl = crate::perception::run::pipeline(&opts.config, None).map_err(|source| {
+        let pl = crate::perception::build::pipeline(&opts.config, None).map_err(|source| {
             EvalError::Pipeline {
                 clip: l.path.display().to_string(),
                 source,

@@ -32,7 +32,7 @@ fn label(path: &str, label: Label, onset: Option<f64>) -> ClipLabel {
 
 fn run(l: &ClipLabel, frames: &[PoseFrame]) -> ClipResult {
     let cfg = Config::default();
-    let pl = crate::perception::run::pipeline(&cfg, None).unwrap();
+    let pl = crate::perception::build::pipeline(&cfg, None).unwrap();
     evaluate(&cfg, pl, l, frames).unwrap()
 }
 

@@ -3,12 +3,14 @@
 //! classifier, collapse geometry and debounce, turning frames into
 //! confirmed cues for the controller.
 
+pub mod build;
 pub mod classifier;
+pub mod extract;
 pub mod others;
 pub mod pipeline;
 pub mod pose;
 pub mod rules;
-pub mod run;
 pub mod runtime;
 pub mod track;
+pub mod watch;
 pub mod yolo;

@@ -1,26 +1,44 @@
-//! The newest-only hand-over between the decoding thread and perception.
-//! A slow consumer always gets the most recent frame and never a backlog:
-//! publishing over a frame nobody took counts it as dropped.
+//! The newest-only hand-over between a producer and a slower consumer: the
+//! decoding thread and perception today, and any second model path (the
+//! RGB path) with its own slot. A slow consumer always gets the most recent
+//! item and never a backlog: publishing over one nobody took counts it as
+//! dropped.
 
 use super::Frame;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Debug, Default)]
-struct Inner {
-    latest: Option<Arc<Frame>>,
+#[derive(Debug)]
+struct Inner<T> {
+    latest: Option<Arc<T>>,
     /// Whether `latest` has been handed out.
     taken: bool,
     closed: bool,
 }
 
-#[derive(Debug, Default)]
-pub struct Slot {
-    inner: Mutex<Inner>,
+/// A newest-only slot of `T`s (camera frames by default).
+#[derive(Debug)]
+pub struct Slot<T = Frame> {
+    inner: Mutex<Inner<T>>,
     ready: Condvar,
     notify: tokio::sync::Notify,
     dropped: AtomicU64,
+}
+
+impl<T> Default for Slot<T> {
+    fn default() -> Self {
+        Slot {
+            inner: Mutex::new(Inner {
+                latest: None,
+                taken: false,
+                closed: false,
+            }),
+            ready: Condvar::new(),
+            notify: tokio::sync::Notify::new(),
+            dropped: AtomicU64::new(0),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -31,17 +49,17 @@ pub enum RecvError {
     Timeout,
 }
 
-impl Slot {
-    pub fn new() -> Arc<Slot> {
+impl<T> Slot<T> {
+    pub fn new() -> Arc<Slot<T>> {
         Arc::new(Slot::default())
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner<T>> {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Replaces the frame on offer. Never blocks on the consumer.
-    pub fn publish(&self, frame: Frame) {
+    /// Replaces the item on offer. Never blocks on the consumer.
+    pub fn publish(&self, frame: T) {
         let mut g = self.lock();
         if g.latest.is_some() && !g.taken {
             self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -57,7 +75,7 @@ impl Slot {
     /// Offers a frame and waits until the previous one was taken (or
     /// `stop` is set): for offline extraction, where no frame may be
     /// skipped. Never used on a live camera.
-    pub fn publish_lossless(&self, frame: Frame, stop: &std::sync::atomic::AtomicBool) {
+    pub fn publish_lossless(&self, frame: T, stop: &std::sync::atomic::AtomicBool) {
         let mut g = self.lock();
         while g.latest.is_some() && !g.taken && !g.closed && !stop.load(Ordering::Relaxed) {
             g = self
@@ -88,7 +106,7 @@ impl Slot {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    fn try_take(&self, g: &mut Inner) -> Option<Result<Arc<Frame>, RecvError>> {
+    fn try_take(&self, g: &mut Inner<T>) -> Option<Result<Arc<T>, RecvError>> {
         if !g.taken {
             if let Some(f) = &g.latest {
                 g.taken = true;
@@ -102,7 +120,7 @@ impl Slot {
 
     /// Waits (blocking the thread) for a frame newer than the last one
     /// taken. For perception's inference thread.
-    pub fn recv_blocking(&self, timeout: Duration) -> Result<Arc<Frame>, RecvError> {
+    pub fn recv_blocking(&self, timeout: Duration) -> Result<Arc<T>, RecvError> {
         let end = Instant::now() + timeout;
         let mut g = self.lock();
         loop {
@@ -122,7 +140,7 @@ impl Slot {
     }
 
     /// Waits (asynchronously) for a frame newer than the last one taken.
-    pub async fn recv(&self) -> Result<Arc<Frame>, RecvError> {
+    pub async fn recv(&self) -> Result<Arc<T>, RecvError> {
         loop {
             let notified = self.notify.notified();
             if let Some(r) = self.try_take(&mut self.lock()) {
@@ -181,7 +199,7 @@ mod tests {
 
     #[tokio::test]
     async fn async_consumers_are_woken_by_publish_and_close() {
-        let slot = Slot::new();
+        let slot = Slot::<Frame>::new();
         let s2 = slot.clone();
         let waiter = tokio::spawn(async move { s2.recv().await.map(|f| f.seq) });
         tokio::task::yield_now().await;
@@ -192,5 +210,20 @@ mod tests {
         tokio::task::yield_now().await;
         slot.close();
         assert_eq!(waiter.await.unwrap(), Err(RecvError::Closed));
+    }
+
+    #[test]
+    fn any_item_hands_over_newest_only() {
+        // What a second model path would share: a box, not a frame.
+        let slot = Slot::<[f32; 4]>::new();
+        slot.publish([0.0, 0.0, 1.0, 1.0]);
+        slot.publish([2.0, 2.0, 3.0, 3.0]);
+        let got = slot.recv_blocking(Duration::from_millis(10)).unwrap();
+        assert_eq!(*got, [2.0, 2.0, 3.0, 3.0]);
+        assert_eq!(slot.dropped(), 1);
+        assert_eq!(
+            slot.recv_blocking(Duration::from_millis(10)),
+            Err(RecvError::Timeout)
+        );
     }
 }

@@ -1,105 +1,24 @@
-//! Perception as the daemon runs it: a thread that takes the newest frame,
-//! runs the pose model and the cue pipeline, and sends what it confirmed to
-//! the controller. Also the building blocks of `nuni extract` and `replay`.
+//! Perception as the daemon runs it, on its own thread: the newest camera
+//! frame through the pose model and the cue pipeline (`watch_camera`), or a
+//! keypoints file at its own pace (`replay_keypoints`), and what they
+//! confirm sent to the controller as events.
+//!
+//! A second model path (the RGB path) plugs in beside `watch_camera`: it
+//! takes frames from its own newest-only [`crate::source::Slot`] and the
+//! main person's box from [`super::pipeline::Pipeline::main_person`], and
+//! sends its cues with `CuePath::Rgb` to the same controller.
 
-use super::classifier::{OnnxClassifier, RuleClassifier, SkeletonClassifier};
-use super::pipeline::{Observed, Pipeline, Settings};
+use super::pipeline::{Observed, Pipeline};
 use super::pose::PoseFrame;
-use super::runtime::{Runtime, RuntimeError};
 use super::track::Presence;
 use super::yolo::PoseModel;
-use crate::config::Config;
 use crate::controller::Event;
 use crate::controller::driver::DriverHandle;
 use crate::source::{RecvError, Slot};
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{error, info};
-
-/// The skeleton classifier the configuration asks for.
-pub fn classifier(
-    cfg: &Config,
-    rt: Option<&Runtime>,
-) -> Result<Box<dyn SkeletonClassifier>, RuntimeError> {
-    let p = &cfg.perception;
-    if p.skeleton_model.is_empty() {
-        return Ok(Box::new(RuleClassifier::default()));
-    }
-    let rt = match rt {
-        Some(rt) => rt.clone(),
-        None => Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?,
-    };
-    Ok(Box::new(OnnxClassifier::load(
-        &rt,
-        Path::new(&p.skeleton_model),
-        p.skeleton_labels.clone(),
-        p.skeleton_min_prob as f32,
-    )?))
-}
-
-pub fn pipeline(cfg: &Config, rt: Option<&Runtime>) -> Result<Pipeline, RuntimeError> {
-    Ok(Pipeline::new(
-        Settings::from_config(&cfg.perception),
-        classifier(cfg, rt)?,
-    ))
-}
-
-pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<PoseModel, RuntimeError> {
-    PoseModel::load(
-        rt,
-        Path::new(&cfg.inference.pose_model),
-        cfg.inference.box_threshold as f32,
-        cfg.inference.nms_iou as f32,
-    )
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum ExtractError {
-    #[error(transparent)]
-    Source(#[from] crate::source::SourceError),
-    #[error(transparent)]
-    Model(#[from] RuntimeError),
-    #[error("{0}")]
-    Sink(String),
-}
-
-/// Runs the pose model over every frame of a video, in order (the source
-/// waits for each frame to be taken), handing each frame's poses to `sink`.
-/// Returns the number of frames. For `nuni extract` and `nuni eval`.
-pub fn extract(
-    model: &mut PoseModel,
-    video: &str,
-    mut sink: impl FnMut(PoseFrame) -> Result<(), String>,
-) -> Result<u64, ExtractError> {
-    let mut settings = crate::source::Settings::for_url(video);
-    settings.pace = false;
-    settings.lossless = true;
-    let src = crate::source::Source::spawn(settings)?;
-    let slot = src.frames();
-    let mut n = 0u64;
-    while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
-        let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
-        // A stream without timestamps: count frames at a camera's 15 fps.
-        let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
-        if !(0.0..=super::pose::MAX_T_S).contains(&t) {
-            return Err(ExtractError::Sink(format!(
-                "{video}: frame {n} has a timestamp of {t} s, beyond any recording"
-            )));
-        }
-        sink(PoseFrame {
-            t: (t * 10_000.0).round() / 10_000.0,
-            width: frame.width,
-            height: frame.height,
-            persons,
-        })
-        .map_err(ExtractError::Sink)?;
-        n += 1;
-    }
-    src.join()?;
-    Ok(n)
-}
 
 /// The controller's event for what perception observed.
 pub fn to_event(o: &Observed) -> Option<Event> {
@@ -129,7 +48,7 @@ fn deliver(handle: &DriverHandle, observed: Vec<Observed>) -> bool {
 
 /// Camera frames → pose → cues → controller, until the slot closes or
 /// `stop` is set. Counts inference time for the metrics.
-pub fn run_on_frames(
+pub fn watch_camera(
     slot: Arc<Slot>,
     mut model: PoseModel,
     mut pl: Pipeline,
@@ -212,7 +131,7 @@ pub fn run_on_frames(
 
 /// A keypoints JSONL file as the source: frames at their `t` (paced like a
 /// camera), through the same pipeline.
-pub fn run_on_jsonl(
+pub fn replay_keypoints(
     frames: Vec<PoseFrame>,
     mut pl: Pipeline,
     handle: DriverHandle,

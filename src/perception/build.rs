@@ -1,0 +1,47 @@
+//! The perception parts, built from the configuration: the pose model, the
+//! skeleton classifier the configuration asks for, and the cue pipeline.
+//! Shared by the daemon, `extract`, `replay`, `eval` and `annotate`.
+
+use super::classifier::{OnnxClassifier, RuleClassifier, SkeletonClassifier};
+use super::pipeline::{Pipeline, Settings};
+use super::runtime::{Runtime, RuntimeError};
+use super::yolo::PoseModel;
+use crate::config::Config;
+use std::path::Path;
+
+/// The skeleton classifier the configuration asks for.
+pub fn classifier(
+    cfg: &Config,
+    rt: Option<&Runtime>,
+) -> Result<Box<dyn SkeletonClassifier>, RuntimeError> {
+    let p = &cfg.perception;
+    if p.skeleton_model.is_empty() {
+        return Ok(Box::new(RuleClassifier::default()));
+    }
+    let rt = match rt {
+        Some(rt) => rt.clone(),
+        None => Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?,
+    };
+    Ok(Box::new(OnnxClassifier::load(
+        &rt,
+        Path::new(&p.skeleton_model),
+        p.skeleton_labels.clone(),
+        p.skeleton_min_prob as f32,
+    )?))
+}
+
+pub fn pipeline(cfg: &Config, rt: Option<&Runtime>) -> Result<Pipeline, RuntimeError> {
+    Ok(Pipeline::new(
+        Settings::from_config(&cfg.perception),
+        classifier(cfg, rt)?,
+    ))
+}
+
+pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<PoseModel, RuntimeError> {
+    PoseModel::load(
+        rt,
+        Path::new(&cfg.inference.pose_model),
+        cfg.inference.box_threshold as f32,
+        cfg.inference.nms_iou as f32,
+    )
+}
