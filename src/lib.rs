@@ -24,5 +24,5 @@ pub mod records;
 pub mod script;
 pub mod source;
 pub mod store;
-pub mod supervise;
+pub(crate) mod supervise;
 pub mod trials;

@@ -26,7 +26,6 @@ impl std::fmt::Display for Exit {
 
 #[derive(Debug)]
 pub struct Watched<T> {
-    name: String,
     thread: JoinHandle<Result<T, String>>,
     exit: watch::Receiver<Option<Exit>>,
 }
@@ -48,11 +47,7 @@ pub fn spawn<T: Send + 'static>(
             tx.send_replace(Some(how));
             r
         })?;
-    Ok(Watched {
-        name: name.to_owned(),
-        thread,
-        exit,
-    })
+    Ok(Watched { thread, exit })
 }
 
 fn message(p: &(dyn std::any::Any + Send)) -> String {
@@ -63,10 +58,6 @@ fn message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 impl<T> Watched<T> {
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
     pub fn is_finished(&self) -> bool {
         self.thread.is_finished()
     }
@@ -104,7 +95,7 @@ mod tests {
     async fn a_clean_end_is_announced_with_its_value() {
         let w = spawn("t-ok", || 42u8).unwrap();
         assert_eq!(w.ended().await, Exit::Returned);
-        assert_eq!(w.name(), "t-ok");
+        assert_eq!(w.thread.thread().name(), Some("t-ok"));
         assert_eq!(w.join(), Ok(42));
     }
 }

@@ -10,7 +10,7 @@
 //! `nuni eval` counted.
 
 pub mod draw;
-pub mod encode;
+pub(crate) mod encode;
 
 use crate::config::Config;
 use crate::cue::Cue;

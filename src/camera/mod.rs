@@ -2,11 +2,11 @@
 //! behaviour executor that turns the controller's Table IV behaviours into
 //! pan/tilt motion and privacy.
 
-pub mod breaker;
+pub(crate) mod breaker;
 pub mod cli;
 pub mod crypto;
 pub mod executor;
 pub mod onvif;
 pub mod ptz;
 pub mod tapo;
-pub mod transport;
+pub(crate) mod transport;

@@ -6,11 +6,11 @@
 pub mod build;
 pub mod classifier;
 pub mod extract;
-pub mod others;
+pub(crate) mod others;
 pub mod pipeline;
 pub mod pose;
-pub mod rules;
+pub(crate) mod rules;
 pub mod runtime;
 pub mod track;
-pub mod watch;
+pub(crate) mod watch;
 pub mod yolo;

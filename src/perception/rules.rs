@@ -18,7 +18,6 @@ pub struct Body {
     pub ears: [Option<(f32, f32)>; 2],
     pub eyes: [Option<(f32, f32)>; 2],
     pub wrists: [Option<(f32, f32)>; 2],
-    pub elbows: [Option<(f32, f32)>; 2],
 }
 
 fn mid(a: (f32, f32), b: (f32, f32)) -> (f32, f32) {
@@ -48,7 +47,6 @@ impl Body {
             ears: [pt(kp::LEFT_EAR), pt(kp::RIGHT_EAR)],
             eyes: [pt(kp::LEFT_EYE), pt(kp::RIGHT_EYE)],
             wrists: [pt(kp::LEFT_WRIST), pt(kp::RIGHT_WRIST)],
-            elbows: [pt(kp::LEFT_ELBOW), pt(kp::RIGHT_ELBOW)],
         })
     }
 

@@ -9,8 +9,8 @@
 //! interrupt callback abandons a blocked read). One log line per outage
 //! and one per recovery; the cause is classified.
 
-pub mod slot;
-pub mod url;
+pub(crate) mod slot;
+pub(crate) mod url;
 
 use crate::backoff::Backoff;
 use crate::config;
