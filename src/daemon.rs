@@ -1,10 +1,18 @@
 //! `nuni run`: wires the controller driver to its edges, tells systemd when
 //! it is ready and still alive, and shuts down cleanly on SIGINT/SIGTERM.
 //!
+//! In two steps, the way mini-redis's server takes a bound listener:
+//! [`prepare`] does everything that can fail (database, targets, camera
+//! client, the API's listener) and spawns nothing; [`serve`] takes what
+//! it prepared and its dependencies ([`Deps`]: the shutdown token, the
+//! clock, the service-manager notifier) and spawns the tasks. [`run`] is
+//! the two with signals, the system clock and systemd; a test can serve on
+//! paused time with its own clock and notifier.
+//!
 //! Task ownership (see ARCHITECTURE.md): the driver task owns the
 //! controller; the dispatcher task owns every action after it leaves the
-//! controller; the script task (if any) only sends events; this function
-//! owns the shutdown token and the systemd conversation.
+//! controller; the script task (if any) only sends events; `serve` owns
+//! the shutdown order and the conversation with the service manager.
 
 use crate::alert::sender::{self, Counters, Policy, Sender, Target};
 use crate::alert::{self, Outbox};
@@ -54,11 +62,86 @@ pub enum Input {
     },
 }
 
+/// `nuni run`: prepares (everything that can fail), registers the signal
+/// handlers, and serves with the real clock and systemd.
 pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
-    // Everything that can fail on the configuration or the machine happens
-    // first, before any thread or task exists: a refusal leaves nothing
-    // running to undo, and systemd sees it as a failed start.
-    //
+    let prepared = prepare(opts).await?;
+    let signals = Signals::new()?;
+    // From here on, only spawning.
+    let shutdown = CancellationToken::new();
+    signals.spawn(shutdown.clone());
+    serve(
+        prepared,
+        Deps {
+            shutdown,
+            clock: Arc::new(SystemClock),
+            notifier: Arc::new(Systemd),
+        },
+    )
+    .await
+}
+
+/// What the daemon needs from outside, handed in by the caller (`run`, or
+/// a test on paused time).
+#[derive(Debug)]
+pub struct Deps {
+    /// Cancelled to stop: by the signal handler, or a test.
+    pub shutdown: CancellationToken,
+    /// For every task that waits: deadlines, retries, pauses.
+    pub clock: crate::clock::SharedClock,
+    pub notifier: Arc<dyn Notifier>,
+}
+
+/// The service manager's side of the conversation.
+pub trait Notifier: Send + Sync + std::fmt::Debug {
+    fn notify(&self, states: &[NotifyState<'_>]);
+    /// How often to feed the watchdog; `None` without one.
+    fn watchdog(&self) -> Option<Duration>;
+}
+
+/// systemd: `sd_notify` and `WATCHDOG_USEC`. Not under systemd (no
+/// `NOTIFY_SOCKET`), notifying is a no-op.
+#[derive(Debug)]
+pub struct Systemd;
+
+impl Notifier for Systemd {
+    fn notify(&self, states: &[NotifyState<'_>]) {
+        if let Err(e) = sd_notify::notify(states) {
+            warn!(error = %e, "cannot notify systemd");
+        }
+    }
+
+    fn watchdog(&self) -> Option<Duration> {
+        watchdog_interval()
+    }
+}
+
+/// Everything that could fail, done: the database open and checked, the
+/// first episode id, the alert targets and camera client built, the API's
+/// listener bound. Nothing is running yet.
+#[derive(Debug)]
+pub struct Prepared {
+    opts: RunOptions,
+    store: Store,
+    first_episode: u64,
+    targets: Vec<Target>,
+    policy: Policy,
+    ptz: Option<crate::camera::ptz::Ptz>,
+    listener: tokio::net::TcpListener,
+    bound: std::net::SocketAddr,
+}
+
+impl Prepared {
+    /// Where the API listens.
+    pub fn address(&self) -> std::net::SocketAddr {
+        self.bound
+    }
+}
+
+/// Does everything that can fail on the configuration or the machine,
+/// before any thread or task exists: a refusal leaves nothing running to
+/// undo, and systemd sees it as a failed start.
+pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
     // No outbox, no monitoring: an alert that cannot be kept must not be
     // promised (see ARCHITECTURE.md, "When the outbox is broken").
     let store = Store::open_in(&opts.state_dir)?;
@@ -89,13 +172,37 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     let api_addr: std::net::SocketAddr = opts.config.api.listen.parse().context("api.listen")?;
     let listener = crate::api::bind(api_addr, opts.secrets.api_token.is_some()).await?;
     let bound = listener.local_addr().context("api.listen")?;
-    let signals = Signals::new()?;
+    Ok(Prepared {
+        opts,
+        store,
+        first_episode,
+        targets,
+        policy,
+        ptz,
+        listener,
+        bound,
+    })
+}
 
-    // From here on, only spawning.
-    // One clock for every task that waits: deadlines, retries, pauses.
-    let clock: crate::clock::SharedClock = Arc::new(SystemClock);
-    let shutdown = CancellationToken::new();
-    signals.spawn(shutdown.clone());
+/// Runs until `deps.shutdown` is cancelled (or a thread the daemon cannot
+/// watch without dies), then shuts down in order. Spawns everything; fails
+/// only if a task it owns fails.
+pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
+    let Prepared {
+        opts,
+        store,
+        first_episode,
+        targets,
+        policy,
+        ptz,
+        listener,
+        bound,
+    } = p;
+    let Deps {
+        shutdown,
+        clock,
+        notifier,
+    } = deps;
     let outbox = Outbox::new(store.clone());
     let wake = Arc::new(Notify::new());
     let counters = Arc::new(Counters::default());
@@ -231,9 +338,15 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         .await
         .context("the controller did not start")?;
     info!(mode = %opts.mode, state = %handle.view().borrow().state, "nuni is watching");
-    notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
-    let watchdog = watchdog_interval()
-        .map(|every| tokio::spawn(feed_watchdog(handle.clone(), every, shutdown.clone())));
+    notifier.notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
+    let watchdog = notifier.watchdog().map(|every| {
+        tokio::spawn(feed_watchdog(
+            handle.clone(),
+            every,
+            notifier.clone(),
+            shutdown.clone(),
+        ))
+    });
 
     // Until a signal, or until a thread the daemon cannot watch without
     // dies: then it stops (alerts already decided are committed by the
@@ -242,11 +355,11 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
     if let Some(why) = &died {
         error!(problem = %why, "nuni cannot watch without it; stopping so that systemd restarts nuni");
         let _ = fatal.set(why.clone());
-        notify(&[NotifyState::Status(why)]);
+        notifier.notify(&[NotifyState::Status(why)]);
         shutdown.cancel();
     }
     info!("shutting down");
-    notify(&[NotifyState::Stopping, NotifyState::Status("shutting down")]);
+    notifier.notify(&[NotifyState::Stopping, NotifyState::Status("shutting down")]);
     if let Some(w) = watchdog {
         w.abort();
     }
@@ -365,13 +478,6 @@ impl Signals {
     }
 }
 
-fn notify(states: &[NotifyState<'_>]) {
-    // Not under systemd: NOTIFY_SOCKET is unset and this is a no-op.
-    if let Err(e) = sd_notify::notify(states) {
-        warn!(error = %e, "cannot notify systemd");
-    }
-}
-
 /// Half of `WatchdogSec`, as systemd recommends, or `None` without one.
 fn watchdog_interval() -> Option<Duration> {
     let usec: u64 = std::env::var("WATCHDOG_USEC").ok()?.parse().ok()?;
@@ -385,7 +491,12 @@ fn watchdog_interval() -> Option<Duration> {
 
 /// Pets the watchdog only while the controller still turns, so a wedged
 /// controller gets the daemon restarted instead of silently not asking.
-async fn feed_watchdog(handle: DriverHandle, every: Duration, shutdown: CancellationToken) {
+async fn feed_watchdog(
+    handle: DriverHandle,
+    every: Duration,
+    notifier: Arc<dyn Notifier>,
+    shutdown: CancellationToken,
+) {
     let mut tick = tokio::time::interval(every);
     loop {
         tokio::select! {
@@ -393,7 +504,7 @@ async fn feed_watchdog(handle: DriverHandle, every: Duration, shutdown: Cancella
             () = shutdown.cancelled() => return,
         }
         match tokio::time::timeout(every, handle.ping()).await {
-            Ok(Ok(())) => notify(&[NotifyState::Watchdog]),
+            Ok(Ok(())) => notifier.notify(&[NotifyState::Watchdog]),
             _ => warn!("controller did not answer the watchdog ping; not feeding the watchdog"),
         }
     }
@@ -764,5 +875,81 @@ mod tests {
         dispatch(rx, e).await;
         assert_eq!(metrics.records_dropped.get(), 3);
         disk.release.send(()).unwrap();
+    }
+
+    /// Remembers what the daemon told its service manager.
+    #[derive(Debug, Default)]
+    struct Told(std::sync::Mutex<Vec<String>>);
+
+    impl Notifier for Told {
+        fn notify(&self, states: &[NotifyState<'_>]) {
+            if let Ok(mut t) = self.0.lock() {
+                t.extend(states.iter().map(|s| s.to_string()));
+            }
+        }
+
+        fn watchdog(&self) -> Option<Duration> {
+            Some(Duration::from_secs(10))
+        }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = Config::default();
+        config.api.listen = "127.0.0.1:0".into();
+        let cue = Event::Cue {
+            cue: DistressCue::PossibleCollapse,
+            path: CuePath::Injected,
+        };
+        let prepared = prepare(RunOptions {
+            config,
+            input: None,
+            secrets: Secrets::default(),
+            state_dir: dir.path().to_owned(),
+            script: vec![(Duration::from_secs(1), cue)],
+            mode: "test".into(),
+        })
+        .await
+        .unwrap();
+        let told = Arc::new(Told::default());
+        let shutdown = CancellationToken::new();
+        let start = chrono::DateTime::parse_from_rfc3339("2026-12-16T03:00:00Z")
+            .unwrap()
+            .with_timezone(&chrono::Utc);
+        let daemon = tokio::spawn(serve(
+            prepared,
+            Deps {
+                shutdown: shutdown.clone(),
+                clock: Arc::new(crate::clock::TokioClock::new(start)),
+                notifier: told.clone(),
+            },
+        ));
+        // Silence after the cue: two questions, then the alert at 21 s.
+        tokio::time::sleep(Duration::from_secs(40)).await;
+        shutdown.cancel();
+        daemon.await.unwrap().unwrap();
+
+        let store = Store::open_in(dir.path()).unwrap();
+        let alerts = Outbox::new(store).recent(10).unwrap();
+        assert_eq!(alerts.len(), 1, "{alerts:?}");
+        let a = &alerts[0].body;
+        let at = |k: &str| {
+            chrono::DateTime::parse_from_rfc3339(a["data"][k].as_str().unwrap_or_default())
+                .map(|t| t.with_timezone(&chrono::Utc))
+        };
+        let (Ok(cue_at), Ok(alert_at)) = (at("cue_at"), at("alert_at")) else {
+            panic!("no cue_at/alert_at in {a}");
+        };
+        assert_eq!(cue_at, start + chrono::Duration::seconds(1), "{a}");
+        assert_eq!(alert_at - cue_at, chrono::Duration::seconds(21), "{a}");
+        let told = told.0.lock().unwrap().clone();
+        assert!(told.contains(&"READY=1".to_string()), "{told:?}");
+        assert!(told.contains(&"WATCHDOG=1".to_string()), "{told:?}");
+        assert_eq!(
+            told.last().map(String::as_str),
+            Some("STATUS=shutting down"),
+            "{told:?}"
+        );
     }
 }
