@@ -4,7 +4,7 @@
 For each of four real images it saves the pixels exactly as OpenCV decoded
 them (PNG, lossless, so the Rust test starts from identical pixels) and
 what `ultralytics` predicts on them with the same ONNX model: boxes,
-scores and keypoints in image pixels. The Rust test (tests/pose_reference.rs)
+scores and keypoints in image pixels. The Rust test (tests/perception/pose_reference.rs)
 must match every box and keypoint within 2 px, with no Python at test time.
 
 Needs (developer machines only, not CI): a venv with ultralytics,

@@ -1,5 +1,5 @@
 //! Unit tests of the pure machine on hand-picked sequences. The protocol
-//! trials (tests/trials.rs) and the property tests (tests/controller_props.rs)
+//! trials (tests/trials.rs) and the property tests (tests/props/controller_props.rs)
 //! cover the rest.
 
 use super::*;

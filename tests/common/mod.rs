@@ -1,4 +1,5 @@
 //! Helpers shared by the process-level tests.
+// Each test crate (daemon, perception, camera) uses its own part of these.
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};

@@ -1,9 +1,7 @@
 //! The `nuni` binary as an installer and systemd see it: exit codes,
 //! messages, readiness and watchdog notifications, clean shutdown.
 
-mod common;
-
-use common::{nuni, stderr_lines};
+use crate::common::{nuni, stderr_lines};
 
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;

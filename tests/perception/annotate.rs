@@ -1,9 +1,7 @@
 //! `nuni annotate` on a real picture of a person: the real pose model, the
 //! real encoder, and the output decoded again to see what was drawn.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;

@@ -1,9 +1,7 @@
 //! The FFmpeg source against a real RTSP server (GStreamer's, on
 //! 127.0.0.1) and real files: no mock of FFmpeg anywhere.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nuni::source::{Cause, RecvError, Settings, Source, SourceError};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};

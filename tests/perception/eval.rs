@@ -2,9 +2,7 @@
 //! material (synthetic keypoint scripts and a video rendered here), the
 //! table, the JSON, the keypoint cache, and thresholds that fail the run.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::path::Path;
 
 fn eval(args: &[&str]) -> std::process::Output {

@@ -4,9 +4,7 @@
 //! starts it afresh. Faults are injected through `NUNI_FAULT`, which only
 //! debug builds read.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::process::Stdio;
 
 /// Asserts the run ended with exit 1 and a line naming what died.

@@ -1,9 +1,7 @@
 //! The README's run command: the embedded demo, end to end, as a newcomer
 //! sees it (no configuration at all).
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::process::Stdio;
 
 fn start() -> (

@@ -3,7 +3,7 @@
 
 use std::process::Command;
 
-const UNIT: &str = include_str!("../systemd/nuni.service");
+const UNIT: &str = include_str!("../../systemd/nuni.service");
 
 #[test]
 fn unit_file_passes_systemd_analyze_verify() {

@@ -2,9 +2,7 @@
 //! a damaged, unwritable or uncreatable database stops the start with a
 //! message that says what is wrong, and exit code 74.
 
-mod common;
-
-use common::nuni;
+use crate::common::nuni;
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 

@@ -1,8 +1,6 @@
 //! The bedside page in a real browser (Debian's headless Chromium, driven
 //! over WebDriver by chromedriver) against a real controller and API.
 
-mod common;
-
 use nuni::api::{self, Context};
 use nuni::clock::SystemClock;
 use nuni::config::secret::SecretSource;
@@ -35,7 +33,7 @@ impl Driver {
             std::path::Path::new("/usr/bin/chromium").exists(),
             "/usr/bin/chromium not found: run scripts/setup"
         );
-        let port = common::free_port();
+        let port = crate::common::free_port();
         use std::os::unix::process::CommandExt as _;
         // Its own process group, so the browser it starts dies with it.
         let child = Command::new("chromedriver")

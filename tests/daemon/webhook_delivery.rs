@@ -1,9 +1,7 @@
 //! Delivery checked by an independent implementation (the PyPI
 //! `standardwebhooks` package) and crash safety with real processes.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nuni::alert::sender::{self, Policy, Sender, Target, Verdict};
 use nuni::alert::sign::WebhookKey;
 use nuni::alert::{DeliveryState, Due, Outbox};

@@ -2,9 +2,7 @@
 //! person stands, falls, and stays silent) through the real pipeline and
 //! controller to one alert; and a real video through the real pose model.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::process::Stdio;
 
 /// A standing person who falls at 2 s and lies still.

@@ -7,7 +7,7 @@ use nuni::config::Config;
 use proptest::prelude::*;
 use std::path::Path;
 
-const SHIPPED: &str = include_str!("../config.toml");
+const SHIPPED: &str = include_str!("../../config.toml");
 
 /// A number as TOML can write it, from the reasonable to the absurd.
 fn toml_number() -> impl Strategy<Value = String> {

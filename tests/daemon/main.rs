@@ -1,0 +1,16 @@
+//! The daemon from outside: the alert outbox and sender against real HTTP
+//! receivers, the local API and the bedside page in a real browser, the CLI,
+//! the demo, the database's failures, systemd, dying threads, and delivery
+//! across restarts.
+
+mod alerts;
+mod api;
+mod bedside_page;
+mod cli;
+#[path = "../common/mod.rs"]
+mod common;
+mod demo;
+mod store_failures;
+mod systemd;
+mod thread_death;
+mod webhook_delivery;
