@@ -574,7 +574,9 @@ impl Edges {
         warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
         let names: Vec<String> = self.targets.iter().map(|t| t.name.clone()).collect();
         let (ob, a, body) = (self.outbox.clone(), alert.clone(), payload.clone());
-        let committed = offload(move || ob.commit(&a, &body, &names, chrono::Utc::now())).await;
+        // Created when the controller decided, on the daemon's one clock.
+        let created = out.wall;
+        let committed = offload(move || ob.commit(&a, &body, &names, created)).await;
         let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
         match committed {
             Ok(true) => {
@@ -933,6 +935,8 @@ mod tests {
         let store = Store::open_in(dir.path()).unwrap();
         let alerts = Outbox::new(store).recent(10).unwrap();
         assert_eq!(alerts.len(), 1, "{alerts:?}");
+        // Stored with the daemon's clock, not the machine's.
+        assert_eq!(alerts[0].created, start + chrono::Duration::seconds(22));
         let a = &alerts[0].body;
         let at = |k: &str| {
             chrono::DateTime::parse_from_rfc3339(a["data"][k].as_str().unwrap_or_default())
