@@ -15,17 +15,7 @@ mod pytapo;
 mod tapo;
 mod tapo_emu;
 
-use std::time::Duration;
-
-/// Polls `f` every 10 ms for up to 20 s (real time: the emulators and
-/// clients do real I/O); panics naming `what` if it never holds.
+/// Waits until `f` holds (the shared poller); panics naming `what`.
 pub async fn until(what: &str, mut f: impl FnMut() -> bool) {
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    while std::time::Instant::now() < end {
-        if f() {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    panic!("timed out waiting for {what}");
+    common::until(what, async || f().then_some(())).await
 }

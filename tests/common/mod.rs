@@ -55,14 +55,33 @@ pub fn free_port() -> u16 {
         .port()
 }
 
-/// Polls `f` every 20 ms for up to 30 s of real time.
+/// How long the tests wait for something that must happen, and how often
+/// they look (real time: the tests do real I/O with real processes).
+const PATIENCE: Duration = Duration::from_secs(30);
+const POLL: Duration = Duration::from_millis(10);
+
+/// Polls `f` until it gives a value, for up to 30 s; panics naming `what`.
+/// The one poller of async tests (`eventually` is the same for plain
+/// threads).
+pub async fn until<T>(what: &str, mut f: impl AsyncFnMut() -> Option<T>) -> T {
+    let end = Instant::now() + PATIENCE;
+    while Instant::now() < end {
+        if let Some(v) = f().await {
+            return v;
+        }
+        tokio::time::sleep(POLL).await;
+    }
+    panic!("timed out waiting for {what}");
+}
+
+/// `until` for tests on plain threads.
 pub fn eventually<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let end = Instant::now() + Duration::from_secs(30);
+    let end = Instant::now() + PATIENCE;
     while Instant::now() < end {
         if let Some(v) = f() {
             return v;
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(POLL);
     }
     panic!("timed out waiting for {what}");
 }

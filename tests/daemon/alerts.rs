@@ -219,14 +219,7 @@ impl Rig {
 
     /// Waits (real time, bounded) until the sender has done what `f` wants.
     async fn until(&self, what: &str, target: &str, f: impl Fn(&Delivery) -> bool) -> Delivery {
-        for _ in 0..1_000 {
-            let d = self.delivery(target);
-            if f(&d) {
-                return d;
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        panic!("timed out waiting for {what}: {:?}", self.delivery(target));
+        crate::common::until(what, async || Some(self.delivery(target)).filter(|d| f(d))).await
     }
 
     fn advance_to(&self, t: DateTime<Utc>) {

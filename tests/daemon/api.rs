@@ -86,13 +86,10 @@ impl Rig {
     }
 
     async fn until_state(&self, want: &str) {
-        for _ in 0..200 {
-            if self.state().await == want {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        panic!("never reached {want}, still {}", self.state().await);
+        crate::common::until(&format!("state {want}"), async || {
+            (self.state().await == want).then_some(())
+        })
+        .await
     }
 }
 

@@ -119,16 +119,10 @@ impl Driver {
     }
 
     async fn until_text(&self, s: &str, el: &str, want: &str) {
-        for _ in 0..200 {
-            if self.text(s, el).await == want {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(25)).await;
-        }
-        panic!(
-            "page never showed {want:?}, shows {:?}",
-            self.text(s, el).await
-        );
+        crate::common::until(&format!("the page to show {want:?}"), async || {
+            (self.text(s, el).await == want).then_some(())
+        })
+        .await
     }
 }
 
