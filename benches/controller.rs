@@ -85,7 +85,7 @@ fn main() {
         let shutdown = tokio_util::sync::CancellationToken::new();
         let mut s = driver::spawn(
             ControllerConfig::default(),
-            Arc::new(SystemClock),
+            Arc::new(SystemClock::new()),
             1,
             shutdown.clone(),
         );

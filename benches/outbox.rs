@@ -94,7 +94,7 @@ fn main() {
                     token: None,
                 }],
                 policy,
-                clock: Arc::new(SystemClock),
+                clock: Arc::new(SystemClock::new()),
                 wake: wake.clone(),
                 counters: Arc::new(Counters::default()),
             }

@@ -11,7 +11,7 @@
 use chrono::{DateTime, Utc};
 use std::future::Future;
 use std::pin::Pin;
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::watch;
 
@@ -26,14 +26,26 @@ pub trait Clock: Send + Sync + std::fmt::Debug + 'static {
     fn sleep_until(&self, at: Duration) -> Sleep;
 }
 
-/// The system's clocks: `Utc::now()` and tokio's monotonic `Instant` (so
-/// `tokio::time::pause()` controls it in tests).
-#[derive(Debug, Default, Clone, Copy)]
-pub struct SystemClock;
+/// The system's clocks: `Utc::now()`, and tokio's monotonic `Instant` from
+/// this clock's creation (so `tokio::time::pause()` controls it in tests,
+/// and each runtime's clock is read only by the clocks made in it).
+#[derive(Debug, Clone, Copy)]
+pub struct SystemClock {
+    origin: tokio::time::Instant,
+}
 
-fn origin() -> tokio::time::Instant {
-    static ORIGIN: OnceLock<tokio::time::Instant> = OnceLock::new();
-    *ORIGIN.get_or_init(tokio::time::Instant::now)
+impl SystemClock {
+    pub fn new() -> SystemClock {
+        SystemClock {
+            origin: tokio::time::Instant::now(),
+        }
+    }
+}
+
+impl Default for SystemClock {
+    fn default() -> Self {
+        SystemClock::new()
+    }
 }
 
 impl Clock for SystemClock {
@@ -42,11 +54,11 @@ impl Clock for SystemClock {
     }
 
     fn mono(&self) -> Duration {
-        origin().elapsed()
+        self.origin.elapsed()
     }
 
     fn sleep_until(&self, at: Duration) -> Sleep {
-        let deadline = origin().checked_add(at);
+        let deadline = self.origin.checked_add(at);
         Box::pin(async move {
             match deadline {
                 Some(d) => tokio::time::sleep_until(d).await,
@@ -207,7 +219,7 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn the_system_clock_sleeps_on_monotonic_time() {
-        let c = SystemClock;
+        let c = SystemClock::new();
         let start = c.mono();
         c.sleep_until(start + Duration::from_secs(5)).await;
         assert!(c.mono() >= start + Duration::from_secs(5));

@@ -74,7 +74,7 @@ pub async fn run(opts: RunOptions) -> anyhow::Result<()> {
         prepared,
         Deps {
             shutdown,
-            clock: Arc::new(SystemClock),
+            clock: Arc::new(SystemClock::new()),
             notifier: Arc::new(Systemd),
         },
     )
@@ -185,8 +185,9 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
 }
 
 /// Runs until `deps.shutdown` is cancelled (or a thread the daemon cannot
-/// watch without dies), then shuts down in order. Spawns everything; fails
-/// only if a task it owns fails.
+/// watch without dies), then shuts down in order. Spawns everything; what
+/// can still fail here is starting the camera source or the perception
+/// thread, a controller that does not answer, or a task it owns failing.
 pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let Prepared {
         opts,

@@ -97,8 +97,6 @@ pub fn frames() -> Vec<PoseFrame> {
         .collect()
 }
 
-/// A local caregiver endpoint for the demo: verifies each alert's Standard
-/// Webhooks signature and prints it. Returns its URL.
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
     #[error("the demo caregiver cannot listen: {0}")]
@@ -135,6 +133,8 @@ pub async fn add_caregiver(
     Ok(())
 }
 
+/// A local caregiver endpoint for the demo: verifies each alert's Standard
+/// Webhooks signature and prints it. Returns its URL.
 pub async fn caregiver(key: WebhookKey) -> std::io::Result<String> {
     let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await?;
     let url = format!("http://{}/caregiver", listener.local_addr()?);

@@ -98,44 +98,40 @@ impl Metrics {
         let _ = self.inference.get_or_create(&label("model", "pose"));
         r.register(
             "nuni_transitions",
-            "State changes, by the state entered.",
+            "State changes, by the state entered",
             self.transitions.clone(),
         );
         r.register(
             "nuni_responses",
-            "Answers accepted, by source.",
+            "Answers accepted, by source",
             self.responses.clone(),
         );
         let simple = [
-            (
-                "nuni_prompts",
-                "Questions and replies shown.",
-                &self.prompts,
-            ),
-            ("nuni_alerts", "Alerts published.", &self.alerts),
+            ("nuni_prompts", "Questions and replies shown", &self.prompts),
+            ("nuni_alerts", "Alerts published", &self.alerts),
             (
                 "nuni_duplicate_alerts_suppressed",
-                "Alerts suppressed inside the cooldown.",
+                "Alerts suppressed inside the cooldown",
                 &self.duplicates_suppressed,
             ),
             (
                 "nuni_frames_dropped",
-                "Camera frames replaced before perception took them.",
+                "Camera frames replaced before perception took them",
                 &self.frames_dropped,
             ),
             (
                 "nuni_records_dropped",
-                "Episode records dropped because the disk could not keep up.",
+                "Episode records dropped because the disk could not keep up",
                 &self.records_dropped,
             ),
             (
                 "nuni_camera_commands",
-                "Pan/tilt, preset and privacy commands the camera accepted.",
+                "Pan/tilt, preset and privacy commands the camera accepted",
                 &self.camera_commands,
             ),
             (
                 "nuni_camera_failures",
-                "Camera commands that failed (each retried with backoff).",
+                "Camera commands that failed (each retried with backoff)",
                 &self.camera_failures,
             ),
         ];
@@ -144,7 +140,7 @@ impl Metrics {
         }
         r.register_with_unit(
             "nuni_inference",
-            "Pose path time per frame (model call included).",
+            "Pose path time per frame (model call included)",
             Unit::Seconds,
             self.inference.clone(),
         );
@@ -166,27 +162,27 @@ impl WebhookCounters {
         let all = [
             (
                 "nuni_webhook_attempts",
-                "Webhook delivery attempts.",
+                "Webhook delivery attempts",
                 &self.attempts,
             ),
             (
                 "nuni_webhook_delivered",
-                "Webhook deliveries that succeeded.",
+                "Webhook deliveries that succeeded",
                 &self.delivered,
             ),
             (
                 "nuni_webhook_retries",
-                "Webhook attempts that will be retried.",
+                "Webhook attempts that will be retried",
                 &self.retries,
             ),
             (
                 "nuni_webhook_failed",
-                "Webhook deliveries refused for good.",
+                "Webhook deliveries refused for good",
                 &self.failed,
             ),
             (
                 "nuni_webhook_expired",
-                "Alerts not delivered in time.",
+                "Alerts not delivered in time",
                 &self.expired,
             ),
         ];
@@ -210,17 +206,17 @@ impl SourceCounters {
         let all = [
             (
                 "nuni_frames_decoded",
-                "Frames decoded from the camera.",
+                "Frames decoded from the camera",
                 &self.frames_decoded,
             ),
             (
                 "nuni_source_reconnects",
-                "Camera stream reconnects.",
+                "Camera stream reconnects",
                 &self.reconnects,
             ),
             (
                 "nuni_decode_errors",
-                "Camera stream decode errors.",
+                "Camera stream decode errors",
                 &self.decode_errors,
             ),
         ];
@@ -236,7 +232,9 @@ impl SourceCounters {
 pub struct Exposition {
     registry: Registry,
     state: Family<Labels, Gauge>,
-    backlog: Option<Gauge>,
+    /// One unlabelled series while the backlog can be read; none when it
+    /// cannot (an unreadable outbox must not look like an empty one).
+    backlog: Option<Family<Labels, Gauge>>,
 }
 
 /// The edges a run has; `None` for the ones it does not (no camera stream,
@@ -262,7 +260,7 @@ impl Exposition {
         }
         registry.register(
             "nuni_controller_state",
-            "1 for the state the controller is in.",
+            "1 for the state the controller is in",
             state.clone(),
         );
         if let Some(m) = edges.webhooks {
@@ -275,12 +273,8 @@ impl Exposition {
             m.register(&mut registry);
         }
         let backlog = edges.outbox.then(|| {
-            let g = Gauge::default();
-            registry.register(
-                "nuni_outbox_backlog",
-                "Deliveries still pending.",
-                g.clone(),
-            );
+            let g = Family::<Labels, Gauge>::default();
+            registry.register("nuni_outbox_backlog", "Deliveries still pending", g.clone());
             g
         });
         Exposition {
@@ -298,8 +292,14 @@ impl Exposition {
                 .get_or_create(&label("state", s.as_str()))
                 .set(i64::from(s == state));
         }
-        if let (Some(g), Some(n)) = (&self.backlog, backlog) {
-            g.set(i64::try_from(n).unwrap_or(i64::MAX));
+        if let Some(g) = &self.backlog {
+            match backlog {
+                Some(n) => {
+                    g.get_or_create(&Vec::new())
+                        .set(i64::try_from(n).unwrap_or(i64::MAX));
+                }
+                None => g.clear(),
+            }
         }
         let mut out = String::new();
         // Writing to a String cannot fail.
@@ -353,5 +353,12 @@ mod tests {
         assert_eq!(bucket("0.06").as_deref(), Some("2"), "{s}");
         assert!(s.ends_with("# EOF\n"), "{s}");
         assert!(!s.contains("nuni_frames_decoded"), "no source in this run");
+        assert!(s.contains("# HELP nuni_alerts Alerts published.\n"), "{s}");
+        // An outbox that cannot be read shows no backlog, not a stale one.
+        let s = e.render(State::Idle, None);
+        assert!(
+            !s.lines().any(|l| l.starts_with("nuni_outbox_backlog")),
+            "{s}"
+        );
     }
 }

@@ -42,8 +42,9 @@ pub enum Transport {
     Udp,
 }
 
-/// Everything the source needs, resolved (password included).
-#[derive(Debug, Clone)]
+/// Everything the source needs, resolved (password included; its `Debug`
+/// leaves the password out and redacts the URL).
+#[derive(Clone)]
 pub struct Settings {
     pub url: String,
     pub password: Option<String>,
@@ -62,6 +63,18 @@ pub struct Settings {
     pub reconnect: Backoff,
     /// A connection that stayed up this long resets the backoff.
     pub healthy_after: Duration,
+}
+
+impl std::fmt::Debug for Settings {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Settings")
+            .field("url", &url::redact(&self.url))
+            .field("password", &self.password.as_ref().map(|_| "(set)"))
+            .field("transport", &self.transport)
+            .field("pace", &self.pace)
+            .field("lossless", &self.lossless)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Settings {

@@ -139,7 +139,7 @@ async fn an_answered_episode_on_the_camera() {
         recipes(),
         health.clone(),
         metrics.clone(),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx, stop.clone());
@@ -217,7 +217,7 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
         recipes(),
         health.clone(),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx.clone(), stop.clone());
@@ -268,7 +268,7 @@ async fn a_mask_found_on_at_start_is_lifted_before_any_motion() {
         recipes(),
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     tx.send(nuni::controller::Behaviour::Attending);
     until("attending done", || commands(&emu).len() >= 5).await;
@@ -288,7 +288,7 @@ async fn a_newer_behaviour_supersedes_a_pending_one() {
         r,
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     tx.send(nuni::controller::Behaviour::Attending);
     until("nod", || commands(&emu).len() >= 2).await;
@@ -323,7 +323,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
         recipes(),
         health.clone(),
         metrics.clone(),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     let stop = CancellationToken::new();
     let (h, seen) = controller(ControllerConfig::default(), tx, stop.clone());
@@ -380,7 +380,7 @@ async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
         recipes(),
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     tx.send(nuni::controller::Behaviour::Ambient);
     until("home", || !commands(&emu).is_empty()).await;
@@ -435,7 +435,7 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
         recipes(),
         health.clone(),
         metrics.clone(),
-        Arc::new(nuni::clock::SystemClock),
+        Arc::new(nuni::clock::SystemClock::new()),
     );
     tx.send(nuni::controller::Behaviour::Privacy);
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;

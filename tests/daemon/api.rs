@@ -28,7 +28,7 @@ async fn rig(token: Option<&str>) -> Rig {
     cfg.timings.wait = Duration::from_millis(1500);
     cfg.timings.standdown = Duration::from_millis(50);
     let stop = CancellationToken::new();
-    let d = driver::spawn(cfg, Arc::new(SystemClock), 1, stop.clone());
+    let d = driver::spawn(cfg, Arc::new(SystemClock::new()), 1, stop.clone());
     // Nobody else consumes the actions here.
     let mut outputs = d.outputs;
     tokio::spawn(async move { while outputs.recv().await.is_some() {} });
@@ -233,7 +233,7 @@ async fn an_open_address_without_a_token_is_refused() {
     let stop = CancellationToken::new();
     let d = driver::spawn(
         ControllerConfig::default(),
-        Arc::new(SystemClock),
+        Arc::new(SystemClock::new()),
         1,
         stop.clone(),
     );
@@ -262,7 +262,7 @@ fn wedged_handle() -> driver::DriverHandle {
         rt.block_on(async {
             let d = driver::spawn(
                 ControllerConfig::default(),
-                Arc::new(SystemClock),
+                Arc::new(SystemClock::new()),
                 1,
                 CancellationToken::new(),
             );
@@ -333,7 +333,7 @@ async fn a_dead_thread_fails_healthz_with_what_died() {
     let stop = CancellationToken::new();
     let d = driver::spawn(
         ControllerConfig::default(),
-        Arc::new(SystemClock),
+        Arc::new(SystemClock::new()),
         1,
         stop.clone(),
     );

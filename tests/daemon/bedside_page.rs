@@ -145,7 +145,7 @@ async fn open_page(wait: Duration) -> Page {
     cfg.timings.ask = Duration::from_millis(300);
     cfg.timings.wait = wait;
     let stop = CancellationToken::new();
-    let d = driver::spawn(cfg, Arc::new(SystemClock), 1, stop.clone());
+    let d = driver::spawn(cfg, Arc::new(SystemClock::new()), 1, stop.clone());
     let alerts = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let (mut outputs, count) = (d.outputs, alerts.clone());
     tokio::spawn(async move {
