@@ -166,11 +166,17 @@ fn prompts_are_spoken_by_the_speech_engine_when_speech_is_on() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Real espeak-ng renders "Are you okay?" to a WAV file.
+    // Real espeak-ng renders "Are you okay?" to a WAV file; read it once
+    // it has stopped growing (espeak-ng writes it as it speaks).
+    let mut last = 0;
     let bytes = eventually("the spoken prompt", || {
-        std::fs::read(&wav)
+        let b = std::fs::read(&wav)
             .ok()
-            .filter(|b| b.len() > 4_000 && b.starts_with(b"RIFF"))
+            .filter(|b| b.len() > 4_000 && b.starts_with(b"RIFF"))?;
+        let settled = b.len() == last;
+        last = b.len();
+        std::thread::sleep(std::time::Duration::from_millis(150));
+        settled.then_some(b)
     });
     assert_eq!(&bytes[8..12], b"WAVE");
     // A plausible length for "Are you okay?" at 140 words a minute:
