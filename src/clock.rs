@@ -73,14 +73,15 @@ impl Clock for SystemClock {
 /// on paused time.
 #[derive(Debug, Clone, Copy)]
 pub struct TokioClock {
-    origin: tokio::time::Instant,
+    /// The monotonic side is the system clock's.
+    mono: SystemClock,
     start: DateTime<Utc>,
 }
 
 impl TokioClock {
     pub fn new(start: DateTime<Utc>) -> TokioClock {
         TokioClock {
-            origin: tokio::time::Instant::now(),
+            mono: SystemClock::new(),
             start,
         }
     }
@@ -93,17 +94,11 @@ impl Clock for TokioClock {
     }
 
     fn mono(&self) -> Duration {
-        self.origin.elapsed()
+        self.mono.mono()
     }
 
     fn sleep_until(&self, at: Duration) -> Sleep {
-        let deadline = self.origin.checked_add(at);
-        Box::pin(async move {
-            match deadline {
-                Some(d) => tokio::time::sleep_until(d).await,
-                None => std::future::pending().await,
-            }
-        })
+        self.mono.sleep_until(at)
     }
 }
 

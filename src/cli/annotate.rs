@@ -16,12 +16,8 @@ pub(crate) struct Args {
     /// Thresholds and model from this file (default: the built-in defaults).
     #[arg(long, value_name = "PATH")]
     pub(crate) config: Option<PathBuf>,
-    /// Where poses are cached, shared with `nuni eval` [default: ~/.cache/nuni/eval].
-    #[arg(long, value_name = "DIR")]
-    pub(crate) cache: Option<PathBuf>,
-    /// Run the pose model afresh and keep nothing.
-    #[arg(long, conflicts_with = "cache")]
-    pub(crate) no_cache: bool,
+    #[command(flatten)]
+    pub(crate) cache: super::CacheArgs,
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -30,9 +26,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         out,
         config,
         cache,
-        no_cache,
     } = args;
-    let cache = (!no_cache).then(|| cache.unwrap_or_else(nuni::eval::keypoints::default_cache));
+    let cache = cache.dir();
     let s = nuni::annotate::run(&nuni::annotate::Options {
         video,
         out: out.clone(),

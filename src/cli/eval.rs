@@ -15,12 +15,8 @@ pub(crate) struct Args {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub(crate) json: bool,
-    /// Where extracted keypoints are cached [default: ~/.cache/nuni/eval].
-    #[arg(long, value_name = "DIR")]
-    pub(crate) cache: Option<PathBuf>,
-    /// Extract every video afresh and keep nothing.
-    #[arg(long, conflicts_with = "cache")]
-    pub(crate) no_cache: bool,
+    #[command(flatten)]
+    pub(crate) cache: super::CacheArgs,
     /// Limits the figures must meet (TOML; flags below win over it).
     #[arg(long, value_name = "FILE")]
     pub(crate) thresholds: Option<PathBuf>,
@@ -34,7 +30,6 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         config,
         json,
         cache,
-        no_cache,
         thresholds,
         limits,
     } = args;
@@ -44,7 +39,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(p) => Thresholds::load(p)?,
         None => Thresholds::default(),
     };
-    let cache = (!no_cache).then(|| cache.unwrap_or_else(eval::keypoints::default_cache));
+    let cache = cache.dir();
     let report = eval::run(
         &eval::Options {
             labels,

@@ -85,6 +85,27 @@ pub(crate) fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// Where poses taken from videos are kept, shared by `eval` and `annotate`.
+#[derive(clap::Args)]
+pub(crate) struct CacheArgs {
+    /// Where poses from videos are cached (shared by `eval` and `annotate`) [default: ~/.cache/nuni/eval].
+    #[arg(long, value_name = "DIR")]
+    cache: Option<PathBuf>,
+    /// Run the pose model afresh and keep nothing.
+    #[arg(long, conflicts_with = "cache")]
+    no_cache: bool,
+}
+
+impl CacheArgs {
+    /// The cache directory, or `None` to keep nothing.
+    pub(crate) fn dir(self) -> Option<PathBuf> {
+        (!self.no_cache).then(|| {
+            self.cache
+                .unwrap_or_else(nuni::eval::keypoints::default_cache)
+        })
+    }
+}
+
 /// `sysexits.h` EX_IOERR: the state directory or database is unusable.
 const EXIT_IOERR: u8 = 74;
 

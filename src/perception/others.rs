@@ -17,8 +17,9 @@
 //! Pure: poses and times in, what changed out.
 
 use super::classifier::Debounce;
-use super::pose::{Person, iou};
+use super::pose::{Person, area, inside, iou};
 use super::rules::{Body, CollapseConfig, CollapseRule};
+use super::track::{gap, near};
 use crate::cue::Cue;
 use std::collections::VecDeque;
 
@@ -67,22 +68,11 @@ const COMPANY_REACH: f32 = 2.0;
 /// Whether `b` is within reach of the resident's box `m`.
 fn with(m: &[f32; 4], b: &[f32; 4]) -> bool {
     let size = |x: &[f32; 4]| (x[2] - x[0]).max(x[3] - x[1]);
-    super::track::gap(m, b) <= COMPANY_REACH * size(m).max(size(b))
+    gap(m, b) <= COMPANY_REACH * size(m).max(size(b))
 }
 
 /// Share of a box inside a larger one that makes it a duplicate.
 const NESTED: f32 = 0.7;
-
-fn area(b: &[f32; 4]) -> f32 {
-    (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0)
-}
-
-/// The share of `a` that lies inside `b`.
-fn inside(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    iw * ih / area(a).max(1.0)
-}
 
 #[derive(Debug, Clone)]
 struct Other {
@@ -121,11 +111,7 @@ impl Other {
     fn jump(&self, bbox: &[f32; 4]) -> bool {
         let (a, b) = (&self.bbox, bbox);
         let h = (a[3] - a[1]).max(1.0);
-        let travel = (((a[0] + a[2]) - (b[0] + b[2])).powi(2)
-            + ((a[1] + a[3]) - (b[1] + b[3])).powi(2))
-        .sqrt()
-            / 2.0;
-        (travel + ((b[3] - b[1]) - h).abs()) / h > MAX_JUMP
+        (gap(a, b) + ((b[3] - b[1]) - h).abs()) / h > MAX_JUMP
     }
 
     fn see(&mut self, t: f64, bbox: [f32; 4]) {
@@ -259,10 +245,8 @@ impl Others {
             let best = others
                 .iter()
                 .enumerate()
-                .filter(|(i, b)| !taken[*i] && super::track::near(&o.bbox, b))
-                .min_by(|a, b| {
-                    super::track::gap(&o.bbox, a.1).total_cmp(&super::track::gap(&o.bbox, b.1))
-                });
+                .filter(|(i, b)| !taken[*i] && near(&o.bbox, b))
+                .min_by(|a, b| gap(&o.bbox, a.1).total_cmp(&gap(&o.bbox, b.1)));
             if let Some((i, _)) = best {
                 taken[i] = true;
                 matched[k] = Some(i);

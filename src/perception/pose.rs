@@ -47,7 +47,7 @@ impl Person {
     }
 
     pub fn area(&self) -> f32 {
-        self.width() * self.height()
+        area(&self.bbox)
     }
 
     /// A keypoint if it is at least `min_conf` confident (SPEC §3: below
@@ -66,6 +66,18 @@ pub struct PoseFrame {
     pub width: u32,
     pub height: u32,
     pub persons: Vec<Person>,
+}
+
+/// A box's area (0 for an inverted one).
+pub fn area(b: &[f32; 4]) -> f32 {
+    (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0)
+}
+
+/// The share of box `a` that lies inside box `b`.
+pub fn inside(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    iw * ih / area(a).max(1.0)
 }
 
 /// Intersection over union of two boxes.

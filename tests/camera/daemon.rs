@@ -2,7 +2,6 @@
 //! running `nuni run` ends with the camera facing the wall and masked, and
 //! /healthz and /metrics report the camera.
 
-use std::process::Stdio;
 use std::time::Duration;
 
 use crate::common::{self, Daemon, stderr_lines, wait_for};
@@ -30,11 +29,8 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         ),
     )
     .unwrap();
-    let mut child = common::nuni()
-        .args(["--log-format", "json", "run", "--config"])
-        .arg(&cfg)
+    let mut child = common::json_daemon(&cfg)
         .env("NUNI_TEST_CAMERA_PW", PW)
-        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let lines = stderr_lines(&mut child);

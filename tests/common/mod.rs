@@ -30,6 +30,25 @@ pub fn nuni() -> Command {
     c
 }
 
+/// `nuni --log-format json run --config CFG` with its log on a pipe: the
+/// daemon as the process-level tests watch it (`stderr_lines`).
+pub fn json_daemon(cfg: &Path) -> Command {
+    let mut c = nuni();
+    c.args(["--log-format", "json", "run", "--config"])
+        .arg(cfg)
+        .stderr(std::process::Stdio::piped());
+    c
+}
+
+/// Runs `cmd` to its end: the exit code and what it said on stderr.
+pub fn exit_and_stderr(cmd: &mut Command) -> (Option<i32>, String) {
+    let out = cmd.output().expect("the command starts");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 /// The venv `scripts/setup` makes for third-party test clients.
 pub fn python() -> PathBuf {
     let venv = std::env::var_os("NUNI_VENV")

@@ -1,11 +1,11 @@
 //! The `nuni` binary as an installer and systemd see it: exit codes,
 //! messages, readiness and watchdog notifications, clean shutdown.
 
-use crate::common::{nuni, stderr_lines};
+use crate::common::{exit_and_stderr, json_daemon, nuni, stderr_lines};
 
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
@@ -76,12 +76,8 @@ fn an_open_api_address_without_a_token_is_refused_by_check_config() {
         ),
     );
     // The same rule for --listen, before anything starts.
-    let out = nuni()
-        .args(["run", "--listen", "0.0.0.0:9"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(78));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = exit_and_stderr(nuni().args(["run", "--listen", "0.0.0.0:9"]));
+    assert_eq!(code, Some(78));
     assert!(
         err.starts_with("command line: --listen = 0.0.0.0:9: listening beyond this machine"),
         "{err}"
@@ -165,18 +161,14 @@ fn a_bad_events_script_is_refused_with_its_line() {
         "ev.jsonl",
         "{\"t\": 1, \"event\": \"person_present\"}\n{\"t\": 2, \"event\": \"explode\"}\n",
     );
-    let out = nuni()
-        .args([
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--events",
-            ev.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = exit_and_stderr(nuni().args([
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--events",
+        ev.to_str().unwrap(),
+    ]));
+    assert_eq!(code, Some(1));
     assert!(
         err.contains("ev.jsonl:2: unknown variant `explode`"),
         "{err}"
@@ -205,19 +197,10 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
         "ev.jsonl",
         "{\"t\": 0, \"event\": \"person_present\"}\n{\"t\": 0, \"event\": \"cue\", \"cue\": \"staggering\", \"path\": \"pose\"}\n",
     );
-    let mut child = nuni()
-        .args([
-            "--log-format",
-            "json",
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--events",
-            ev.to_str().unwrap(),
-        ])
+    let mut child = json_daemon(&cfg)
+        .args(["--events", ev.to_str().unwrap()])
         .env("NOTIFY_SOCKET", &sock_path)
         .env("WATCHDOG_USEC", "200000")
-        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
 

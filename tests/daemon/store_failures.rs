@@ -2,7 +2,7 @@
 //! a damaged, unwritable or uncreatable database stops the start with a
 //! message that says what is wrong, and exit code 74.
 
-use crate::common::nuni;
+use crate::common::{exit_and_stderr, nuni};
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 
@@ -28,16 +28,12 @@ fn a_damaged_database_stops_the_start_and_is_left_untouched() {
     let db = state.join("nuni.db");
     let junk: Vec<u8> = (0..16_384u32).map(|i| (i * 7 % 251) as u8).collect();
     std::fs::write(&db, &junk).unwrap();
-    let out = nuni()
-        .args([
-            "run",
-            "--config",
-            config(dir.path(), &state).to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(74));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = exit_and_stderr(nuni().args([
+        "run",
+        "--config",
+        config(dir.path(), &state).to_str().unwrap(),
+    ]));
+    assert_eq!(code, Some(74));
     assert!(
         err.contains(&format!("{}: the database is damaged", db.display())),
         "{err}"
@@ -49,18 +45,16 @@ fn a_damaged_database_stops_the_start_and_is_left_untouched() {
 #[test]
 fn an_uncreatable_state_directory_stops_the_start() {
     let dir = tempfile::tempdir().unwrap();
-    let out = nuni()
-        .args([
+    let (code, err) = exit_and_stderr(
+        nuni().args([
             "run",
             "--config",
             config(dir.path(), Path::new("/proc/nuni-no-such-dir"))
                 .to_str()
                 .unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(74));
-    let err = String::from_utf8_lossy(&out.stderr);
+        ]),
+    );
+    assert_eq!(code, Some(74));
     assert!(
         err.contains("/proc/nuni-no-such-dir: cannot create the state directory"),
         "{err}"

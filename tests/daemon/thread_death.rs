@@ -5,7 +5,6 @@
 //! debug builds read.
 
 use crate::common::*;
-use std::process::Stdio;
 
 /// Asserts the run ended with exit 1 and a line naming what died.
 fn assert_died(code: Option<i32>, lines: &[String], what: &str) {
@@ -18,18 +17,7 @@ fn assert_died(code: Option<i32>, lines: &[String], what: &str) {
 }
 
 fn run_until_exit(cfg: &std::path::Path, fault: &str) -> (Option<i32>, Vec<String>) {
-    let mut child = nuni()
-        .args([
-            "--log-format",
-            "json",
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-        ])
-        .env("NUNI_FAULT", fault)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = json_daemon(cfg).env("NUNI_FAULT", fault).spawn().unwrap();
     let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
     wait_for(&lines, "nuni cannot watch without it", &mut seen);

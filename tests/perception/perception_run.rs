@@ -46,17 +46,7 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
         ),
     )
     .unwrap();
-    let mut child = nuni()
-        .args([
-            "--log-format",
-            "json",
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-        ])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = json_daemon(&cfg).spawn().unwrap();
     let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
     wait_for(&lines, "\"to\":\"attend\"", &mut seen);
@@ -84,17 +74,7 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
     let video = test_video("testsrc-640x360-h264-2s.mp4", "libx264", 2);
     let dir = tempfile::tempdir().unwrap();
     let cfg = video_config(dir.path(), &video);
-    let mut child = nuni()
-        .args([
-            "--log-format",
-            "json",
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-        ])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = json_daemon(&cfg).spawn().unwrap();
     let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
     let loaded = wait_for(&lines, "model loaded", &mut seen);
@@ -117,12 +97,8 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
         ),
     )
     .unwrap();
-    let out = nuni()
-        .args(["run", "--config", cfg.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = exit_and_stderr(nuni().args(["run", "--config", cfg.to_str().unwrap()]));
+    assert_eq!(code, Some(1));
     assert!(
         err.contains("/nonexistent/pose.onnx: cannot load the model: no such file"),
         "{err}"

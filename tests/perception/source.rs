@@ -332,9 +332,8 @@ fn probe_source_command_tells_an_installer_what_the_stream_is() {
     assert!(text.contains("frame rate   15.00 fps"), "{text}");
 
     let url = format!("rtsp://127.0.0.1:{}/stream2", free_port());
-    let out = nuni().args(["probe-source", &url]).output().unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (code, err) = exit_and_stderr(nuni().args(["probe-source", &url]));
+    assert_eq!(code, Some(1));
     assert!(
         err.contains("connection refused (is the camera on and the address right?)"),
         "{err}"
