@@ -22,6 +22,8 @@ test: setup
 lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --locked --all-targets -- -D warnings
+	# The shipped build alone (no `internals`): code nothing uses is an error.
+	$(CARGO) clippy --locked --lib --bins -- -D warnings
 
 bench: setup
 	$(CARGO) bench --locked --bench controller

@@ -13,6 +13,7 @@ use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
+#[cfg(any(test, feature = "internals"))]
 use tokio::sync::watch;
 
 pub type Sleep = Pin<Box<dyn Future<Output = ()> + Send>>;
@@ -102,18 +103,21 @@ impl Clock for TokioClock {
     }
 }
 
+#[cfg(any(test, feature = "internals"))]
 #[derive(Debug, Clone, Copy)]
 struct Reading {
     wall: DateTime<Utc>,
     mono: Duration,
 }
 
-/// A clock that moves only when told to.
+/// A clock that moves only when told to (tests).
+#[cfg(any(test, feature = "internals"))]
 #[derive(Debug, Clone)]
 pub struct ManualClock {
     now: Arc<watch::Sender<Reading>>,
 }
 
+#[cfg(any(test, feature = "internals"))]
 impl ManualClock {
     pub fn new(start: DateTime<Utc>) -> ManualClock {
         ManualClock {
@@ -149,6 +153,7 @@ impl ManualClock {
     }
 }
 
+#[cfg(any(test, feature = "internals"))]
 impl Clock for ManualClock {
     fn now(&self) -> DateTime<Utc> {
         self.now.borrow().wall

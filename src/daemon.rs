@@ -131,13 +131,6 @@ pub struct Prepared {
     bound: std::net::SocketAddr,
 }
 
-impl Prepared {
-    /// Where the API listens.
-    pub fn address(&self) -> std::net::SocketAddr {
-        self.bound
-    }
-}
-
 /// Does everything that can fail on the configuration or the machine,
 /// before any thread or task exists: a refusal leaves nothing running to
 /// undo, and systemd sees it as a failed start.
@@ -733,7 +726,6 @@ mod tests {
 
     fn output(action: Action) -> Output {
         Output {
-            mono: Duration::ZERO,
             instant: Instant::now(),
             wall: chrono::Utc::now(),
             action,

@@ -58,6 +58,7 @@ fn message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 impl<T> Watched<T> {
+    #[cfg(any(test, feature = "internals"))]
     pub fn is_finished(&self) -> bool {
         self.thread.is_finished()
     }

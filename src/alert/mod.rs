@@ -124,7 +124,6 @@ pub struct Due {
     pub alert_id: String,
     pub target: String,
     pub attempts: u32,
-    pub created: DateTime<Utc>,
     /// When the controller decided to alert.
     pub decided: DateTime<Utc>,
     pub body: String,
@@ -165,10 +164,6 @@ pub struct Outbox {
 impl Outbox {
     pub fn new(store: Store) -> Outbox {
         Outbox { store }
-    }
-
-    pub fn store(&self) -> &Store {
-        &self.store
     }
 
     /// Commits the alert and a pending delivery per target in one durable
@@ -213,7 +208,7 @@ impl Outbox {
     pub fn pending(&self) -> Result<Vec<Due>, StoreError> {
         self.store.with(move |c| {
             let mut st = c.prepare(
-                "SELECT d.alert_id, d.target, d.attempts, a.created_ms, a.body, a.decided_ms, d.age_ms
+                "SELECT d.alert_id, d.target, d.attempts, a.body, a.decided_ms, d.age_ms
                  FROM deliveries d JOIN alerts a ON a.id = d.alert_id
                  WHERE d.state = 'pending'
                  ORDER BY a.created_ms, d.alert_id, d.target",
@@ -223,10 +218,9 @@ impl Outbox {
                     alert_id: r.get(0)?,
                     target: r.get(1)?,
                     attempts: r.get(2)?,
-                    created: from_ms(r.get(3)?),
-                    body: r.get(4)?,
-                    decided: from_ms(r.get(5)?),
-                    age: std::time::Duration::from_millis(r.get::<_, i64>(6)?.max(0) as u64),
+                    body: r.get(3)?,
+                    decided: from_ms(r.get(4)?),
+                    age: std::time::Duration::from_millis(r.get::<_, i64>(5)?.max(0) as u64),
                 })
             })?;
             rows.collect()

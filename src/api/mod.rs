@@ -332,7 +332,8 @@ pub fn router(ctx: Context) -> Router {
 }
 
 /// Binds (refusing an open address without a token) and serves until
-/// `shutdown`.
+/// `shutdown` (tests: the daemon binds first, then serves).
+#[cfg(any(test, feature = "internals"))]
 pub async fn serve(
     addr: SocketAddr,
     ctx: Context,

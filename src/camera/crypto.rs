@@ -151,8 +151,6 @@ pub const SPAKE_N: &str = "03d8bbd6c639c62937b04d997f38c3770719c629d7014d49a24b4
 pub enum PakeError {
     #[error("the camera sent a point that is not on P-256")]
     BadPoint,
-    #[error("the camera's confirmation does not match: wrong password, or not the camera")]
-    BadConfirm,
     #[error("unsupported password scheme from the camera: {0}")]
     Scheme(String),
 }

@@ -45,17 +45,6 @@ pub enum OnvifError {
     NoPtzProfile(Option<String>),
 }
 
-impl OnvifError {
-    /// Would retrying later plausibly help (a network or a malformed
-    /// answer), as opposed to a refusal or a missing capability?
-    pub fn is_transient(&self) -> bool {
-        matches!(
-            self,
-            OnvifError::Transport { .. } | OnvifError::Protocol { .. }
-        )
-    }
-}
-
 #[derive(Debug, Clone)]
 pub struct OnvifConfig {
     pub host: String,
@@ -387,31 +376,6 @@ impl Onvif {
             y.clamp(-1.0, 1.0)
         );
         self.ptz("RelativeMove", &inner).await.map(drop)
-    }
-
-    /// Velocity move that the camera stops by itself after `timeout`.
-    pub async fn continuous_move(
-        &self,
-        x: f64,
-        y: f64,
-        timeout: Duration,
-    ) -> Result<(), OnvifError> {
-        let inner = format!(
-            r#"<tptz:Velocity><tt:PanTilt x="{:.4}" y="{:.4}"/></tptz:Velocity><tptz:Timeout>PT{:.1}S</tptz:Timeout>"#,
-            x.clamp(-1.0, 1.0),
-            y.clamp(-1.0, 1.0),
-            timeout.as_secs_f64()
-        );
-        self.ptz("ContinuousMove", &inner).await.map(drop)
-    }
-
-    pub async fn stop(&self) -> Result<(), OnvifError> {
-        self.ptz(
-            "Stop",
-            "<tptz:PanTilt>true</tptz:PanTilt><tptz:Zoom>false</tptz:Zoom>",
-        )
-        .await
-        .map(drop)
     }
 
     pub async fn presets(&self) -> Result<Vec<OnvifPreset>, OnvifError> {

@@ -91,23 +91,6 @@ pub enum TapoError {
     Random(String),
 }
 
-impl TapoError {
-    /// Would retrying later plausibly help, without a person changing
-    /// anything? The client's own classification, held to by its tests;
-    /// the executor backs off on every failure alike.
-    pub fn is_transient(&self) -> bool {
-        matches!(
-            self,
-            TapoError::Transport(_)
-                | TapoError::MotorBusy
-                | TapoError::LockedOut(_)
-                | TapoError::LoginPaused(_)
-                | TapoError::SessionLost(_)
-                | TapoError::Protocol(_)
-        )
-    }
-}
-
 #[derive(Debug, Clone)]
 pub struct TapoConfig {
     pub host: String,
@@ -354,16 +337,6 @@ impl Tapo {
         .map(drop)
     }
 
-    /// Step move towards `direction` degrees (0 ≤ d < 360).
-    pub async fn step(&self, direction: u16) -> Result<(), TapoError> {
-        self.one(
-            "relativeMove",
-            json!({"motor": {"movestep": {"direction": (direction % 360).to_string()}}}),
-        )
-        .await
-        .map(drop)
-    }
-
     pub async fn presets(&self) -> Result<Vec<Preset>, TapoError> {
         let r = self
             .one("getPresetConfig", json!({"preset": {"name": ["preset"]}}))
@@ -443,20 +416,6 @@ impl Tapo {
         )
         .await
         .map(drop)
-    }
-
-    pub async fn led(&self) -> Result<bool, TapoError> {
-        let r = self
-            .one("getLedStatus", json!({"led": {"name": ["config"]}}))
-            .await?;
-        Ok(r["led"]["config"]["enabled"].as_str() == Some("on"))
-    }
-
-    pub async fn set_led(&self, on: bool) -> Result<(), TapoError> {
-        let v = if on { "on" } else { "off" };
-        self.one("setLedStatus", json!({"led": {"config": {"enabled": v}}}))
-            .await
-            .map(drop)
     }
 
     /// Logs in if needed, sends, and on a stale session logs in again and

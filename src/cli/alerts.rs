@@ -1,10 +1,10 @@
 //! List recent alerts and their delivery state per target.
 
 use super::DbArgs;
-use nuni::alert;
+use crate::alert;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     #[command(flatten)]
     pub(crate) db: DbArgs,

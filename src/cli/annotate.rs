@@ -6,7 +6,7 @@ use super::config_or_default;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// The video to annotate.
     pub(crate) video: PathBuf,
@@ -28,7 +28,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         cache,
     } = args;
     let cache = cache.dir();
-    let s = nuni::annotate::run(&nuni::annotate::Options {
+    let s = crate::annotate::run(&crate::annotate::Options {
         video,
         out: out.clone(),
         config: config_or_default(config.as_deref())?,
@@ -36,10 +36,11 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     })?;
     let cues: Vec<String> = s.cues.iter().map(|(t, c)| format!("{c}@{t:.1}")).collect();
     eprintln!(
-        "{} frames ({}x{}) -> {}; cues: {}; asked: {}",
+        "{} frames ({}x{}, poses {}) -> {}; cues: {}; asked: {}",
         s.frames,
         s.width,
         s.height,
+        s.poses_from.as_str(),
         out.display(),
         if cues.is_empty() {
             "-".into()

@@ -2,13 +2,13 @@
 
 use super::credentials_dir;
 use super::runtime;
+use crate::config;
+use crate::config::Config;
 use clap::Subcommand;
-use nuni::config;
-use nuni::config::Config;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// The daemon's configuration (its [camera] section and password source).
     #[arg(
@@ -25,7 +25,7 @@ pub(crate) struct Args {
     pub(crate) action: CameraCommand,
 }
 
-#[derive(Subcommand)]
+#[derive(Debug, Subcommand)]
 pub(crate) enum CameraCommand {
     /// Which login works, model, firmware, motor range, privacy state, presets.
     Probe,
@@ -44,7 +44,7 @@ pub(crate) enum CameraCommand {
     },
 }
 
-#[derive(Subcommand)]
+#[derive(Debug, Subcommand)]
 pub(crate) enum PresetCommand {
     /// Save the current position under NAME (e.g. home, wall).
     Save { name: String },
@@ -61,8 +61,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         action,
     } = args;
     let path = path.as_path();
-    use nuni::camera::cli::{self, Action, PresetOp};
-    use nuni::camera::ptz::Ptz;
+    use crate::camera::cli::{self, Action, PresetOp};
+    use crate::camera::ptz::Ptz;
     let cfg = Config::load(path)?;
     let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
     let Some(ptz) = Ptz::from_config(

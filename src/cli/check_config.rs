@@ -1,11 +1,11 @@
 //! Validate a configuration file and its secrets; exit 78 if invalid.
 
 use super::credentials_dir;
-use nuni::config::Config;
+use crate::config::Config;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     #[arg(value_name = "PATH")]
     pub(crate) path: PathBuf,

@@ -5,7 +5,7 @@ use super::config_or_default;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// A labels file: `[[clip]]` entries with path, label, onset_s, end_s.
     pub(crate) labels: PathBuf,
@@ -21,7 +21,7 @@ pub(crate) struct Args {
     #[arg(long, value_name = "FILE")]
     pub(crate) thresholds: Option<PathBuf>,
     #[command(flatten)]
-    pub(crate) limits: nuni::eval::Thresholds,
+    pub(crate) limits: crate::eval::Thresholds,
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -33,7 +33,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         thresholds,
         limits,
     } = args;
-    use nuni::eval::{self, Thresholds};
+    use crate::eval::{self, Thresholds};
     let cfg = config_or_default(config.as_deref())?;
     let from_file = match &thresholds {
         Some(p) => Thresholds::load(p)?,

@@ -5,7 +5,7 @@ use anyhow::Context as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// A video file or stream URL.
     pub(crate) video: String,
@@ -19,7 +19,7 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let Args { video, out, config } = args;
-    use nuni::perception::{build, extract, runtime::Runtime};
+    use crate::perception::{build, extract, runtime::Runtime};
     use std::io::Write as _;
     let cfg = config_or_default(config.as_deref())?;
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;

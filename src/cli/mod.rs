@@ -1,5 +1,6 @@
-//! The subcommands, one module each: its arguments (`Args`) and what it
-//! does (`run`). `main.rs` only parses and dispatches; here typed errors
+//! The command line: the subcommands, one module each (its arguments,
+//! `Args`, and what it does, `run`). `main.rs` parses and hands the result
+//! to [`run`]; here logging starts, the subcommand runs and typed errors
 //! become messages and exit codes.
 
 mod alerts;
@@ -14,21 +15,21 @@ mod report;
 mod run;
 mod trials;
 
+use crate::config::{self, Config, ConfigError};
+use crate::logging::LogFormat;
+use crate::store::{Store, StoreError};
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use nuni::config::{self, Config, ConfigError};
-use nuni::logging::LogFormat;
-use nuni::store::{Store, StoreError};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-#[derive(Parser)]
+#[derive(Debug, Parser)]
 #[command(
     name = "nuni",
     version,
     about = "Question-first bedside monitor: asks before it alerts"
 )]
-pub(crate) struct Cli {
+pub struct Cli {
     /// Log line format: human (default) or json (for journald or a collector).
     #[arg(long, global = true, value_enum, default_value = "human")]
     pub(crate) log_format: LogFormat,
@@ -39,7 +40,7 @@ pub(crate) struct Cli {
     pub(crate) command: Command,
 }
 
-#[derive(Subcommand)]
+#[derive(Debug, Subcommand)]
 pub(crate) enum Command {
     /// Run the daemon. Without --config it runs the embedded demo.
     Run(run::Args),
@@ -69,7 +70,21 @@ pub(crate) enum Command {
     Trials(trials::Args),
 }
 
-pub(crate) fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
+/// Start logging, run the subcommand, and turn its error into a message and
+/// an exit code (2 when logging cannot start: a bad `--log` filter is bad
+/// usage).
+pub fn run(cli: Cli) -> ExitCode {
+    if let Err(e) = crate::logging::init(cli.log_format, cli.log.as_deref()) {
+        eprintln!("nuni: {e}");
+        return ExitCode::from(2);
+    }
+    match dispatch(cli.command) {
+        Ok(code) => code,
+        Err(e) => failed(&e),
+    }
+}
+
+fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Run(a) => run::run(a),
         Command::CheckConfig(a) => check_config::run(a),
@@ -86,7 +101,7 @@ pub(crate) fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
 }
 
 /// Where poses taken from videos are kept, shared by `eval` and `annotate`.
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct CacheArgs {
     /// Where poses from videos are cached (shared by `eval` and `annotate`) [default: ~/.cache/nuni/eval].
     #[arg(long, value_name = "DIR")]
@@ -101,7 +116,7 @@ impl CacheArgs {
     pub(crate) fn dir(self) -> Option<PathBuf> {
         (!self.no_cache).then(|| {
             self.cache
-                .unwrap_or_else(nuni::eval::keypoints::default_cache)
+                .unwrap_or_else(crate::eval::keypoints::default_cache)
         })
     }
 }
@@ -112,7 +127,7 @@ const EXIT_IOERR: u8 = 74;
 /// What a failed command prints, and its exit code: 78 for an invalid
 /// configuration (each problem on its own line, as `check-config` prints
 /// them), 74 for an unusable state directory or database, 1 for the rest.
-pub(crate) fn failed(e: &anyhow::Error) -> ExitCode {
+fn failed(e: &anyhow::Error) -> ExitCode {
     if let Some(ce) = e.downcast_ref::<ConfigError>() {
         eprintln!("{ce}");
         return ExitCode::from(config::EXIT_CONFIG as u8);
@@ -126,7 +141,7 @@ pub(crate) fn failed(e: &anyhow::Error) -> ExitCode {
 }
 
 /// Where `alerts` and `report` find the database.
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct DbArgs {
     /// The daemon's configuration (for its state directory).
     #[arg(long, value_name = "PATH", default_value = "/etc/nuni/config.toml")]
@@ -143,7 +158,7 @@ impl DbArgs {
             None if self.config.exists() => Config::load(&self.config)?.daemon.state_dir(),
             None => Config::default().daemon.state_dir(),
         };
-        let path = dir.join(nuni::store::DB_FILE);
+        let path = dir.join(crate::store::DB_FILE);
         if !path.exists() {
             anyhow::bail!(
                 "no database at {} (has the daemon run? see --state-dir)",

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// rtsp://USER@HOST:554/stream2, a file, or any URL FFmpeg opens.
     pub(crate) url: String,
@@ -25,7 +25,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         password_file,
         json,
     } = args;
-    use nuni::config::secret::SecretSource;
+    use crate::config::secret::SecretSource;
     let pw = match (password_env, password_file) {
         (Some(v), _) => Some(SecretSource::Env(v)),
         (None, Some(f)) => Some(SecretSource::File(f)),
@@ -33,9 +33,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     .map(|s| s.resolve(None))
     .transpose()?;
-    let mut settings = nuni::source::Settings::for_url(&url);
+    let mut settings = crate::source::Settings::for_url(&url);
     settings.password = pw.map(|p| p.expose().to_owned());
-    let p = nuni::source::probe(&settings)?;
+    let p = crate::source::probe(&settings)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&p)?);
     } else {

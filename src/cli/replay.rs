@@ -5,7 +5,7 @@ use anyhow::Context as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// Keypoints JSONL (from `nuni extract`).
     pub(crate) keypoints: PathBuf,
@@ -16,7 +16,7 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let Args { keypoints, config } = args;
-    use nuni::perception::{build, pipeline::Observed, pose};
+    use crate::perception::{build, pipeline::Observed, pose};
     let cfg = config_or_default(config.as_deref())?;
     let name = keypoints.display().to_string();
     let text =

@@ -1,10 +1,10 @@
 //! Summarise episodes per night: stand-downs, alerts, answer latency, cues.
 
 use super::DbArgs;
-use nuni::records;
+use crate::records;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     #[command(flatten)]
     pub(crate) db: DbArgs,

@@ -2,14 +2,14 @@
 
 use super::credentials_dir;
 use super::runtime;
+use crate::config::Config;
+use crate::daemon;
+use crate::script;
 use anyhow::Context as _;
-use nuni::config::Config;
-use nuni::daemon;
-use nuni::script;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// Configuration file (the documented default is config.toml).
     #[arg(long, value_name = "PATH")]
@@ -68,15 +68,15 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let input = match config {
         Some(_) => perception_input(&cfg, secrets.source_password.take())?,
         None => Some(daemon::Input::Keypoints {
-            frames: nuni::demo::frames(),
-            pipeline: nuni::perception::build::pipeline(&cfg, None)?,
+            frames: crate::demo::frames(),
+            pipeline: crate::perception::build::pipeline(&cfg, None)?,
         }),
     };
     let demo = config.is_none();
     let result = runtime()?.block_on(async move {
         if demo {
             // A local caregiver that verifies and prints the alert.
-            nuni::demo::add_caregiver(&mut cfg, &mut secrets).await?;
+            crate::demo::add_caregiver(&mut cfg, &mut secrets).await?;
         }
         daemon::run(daemon::RunOptions {
             config: cfg,
@@ -100,9 +100,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// bad model stops the start with its shapes named.
 fn perception_input(
     cfg: &Config,
-    password: Option<nuni::config::secret::Secret>,
+    password: Option<crate::config::secret::Secret>,
 ) -> anyhow::Result<Option<daemon::Input>> {
-    use nuni::perception::{build, pose, runtime::Runtime};
+    use crate::perception::{build, pose, runtime::Runtime};
     let url = &cfg.source.url;
     if url.is_empty() {
         return Ok(None);
@@ -119,7 +119,7 @@ fn perception_input(
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
     let model = Box::new(build::pose_model(cfg, &rt)?);
     Ok(Some(daemon::Input::Camera {
-        source: nuni::source::Settings::from_config(
+        source: crate::source::Settings::from_config(
             &cfg.source,
             password.map(|s| s.expose().to_owned()),
         ),

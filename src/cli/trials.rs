@@ -1,13 +1,13 @@
 //! Run the paper's 13 controller trials (Table III) on the real clock.
 
 use super::runtime;
-use nuni::config::Config;
-use nuni::trials as protocol;
+use crate::config::Config;
+use crate::trials as protocol;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-#[derive(clap::Args)]
+#[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// Take the controller timings from this file instead of the defaults.
     #[arg(long, value_name = "PATH")]

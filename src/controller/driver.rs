@@ -23,8 +23,6 @@ use tokio_util::sync::CancellationToken;
 /// One action as it left the controller.
 #[derive(Debug, Clone)]
 pub struct Output {
-    /// Monotonic time since the driver's origin.
-    pub mono: Mono,
     /// The same moment as an instant, for measuring how long edges take.
     pub instant: Instant,
     pub wall: DateTime<Utc>,
@@ -184,7 +182,6 @@ impl Driver {
         for action in actions {
             // Nobody listening is not the controller's problem.
             let _ = self.out.send(Output {
-                mono,
                 instant,
                 wall,
                 action,

@@ -478,10 +478,6 @@ impl Controller {
         self.state
     }
 
-    pub fn config(&self) -> &ControllerConfig {
-        &self.cfg
-    }
-
     pub fn episode(&self) -> Option<EpisodeId> {
         self.episode.as_ref().map(|e| e.id)
     }

@@ -37,6 +37,17 @@ pub enum Origin {
     Extracted,
 }
 
+impl Origin {
+    /// How progress lines name it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Origin::Keypoints => "keypoints",
+            Origin::Cached => "cached",
+            Origin::Extracted => "extracted",
+        }
+    }
+}
+
 /// Bump when what is cached changes meaning.
 const CACHE_FORMAT: &str = "nuni-eval-keypoints-1";
 

@@ -209,10 +209,6 @@ impl Replay {
         }
     }
 
-    pub fn state(&self) -> State {
-        self.c.state()
-    }
-
     pub fn view(&self) -> crate::controller::View {
         self.c.view()
     }
@@ -721,11 +717,7 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
             i + 1,
             l.path.display(),
             frames.len(),
-            match origin {
-                keypoints::Origin::Keypoints => "keypoints",
-                keypoints::Origin::Cached => "cached",
-                keypoints::Origin::Extracted => "extracted",
-            },
+            origin.as_str(),
             started.elapsed().as_secs_f64()
         ));
         clips.push(r);

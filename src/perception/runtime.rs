@@ -84,7 +84,8 @@ impl Runtime {
         })
     }
 
-    /// A CPU runtime on the default library (tests, benches, tools).
+    /// A CPU runtime on the default library (tests, benches).
+    #[cfg(any(test, feature = "internals"))]
     pub fn cpu(threads: usize) -> Result<Runtime, RuntimeError> {
         let library = std::env::var_os("ORT_DYLIB_PATH")
             .map(PathBuf::from)

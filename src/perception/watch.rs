@@ -58,6 +58,7 @@ pub fn watch_camera(
 ) {
     let start = Instant::now();
     let mut frames = 0u64;
+    let mut last_seq = None;
     let mut busy = Duration::ZERO;
     let (mut inference, mut classifier) = (Outage::default(), Outage::default());
     loop {
@@ -104,12 +105,14 @@ pub fn watch_camera(
         busy += t0.elapsed();
         frames += 1;
         metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
-        // The slot counts its drops; the counter catches up with it.
-        let dropped = slot.dropped();
-        let counted = metrics.frames_dropped.get();
-        if dropped > counted {
-            metrics.frames_dropped.inc_by(dropped - counted);
+        // A gap in the source's sequence is frames the slot replaced
+        // while the model was busy with an earlier one.
+        if let Some(last) = last_seq {
+            metrics
+                .frames_dropped
+                .inc_by(frame.seq.saturating_sub(last + 1));
         }
+        last_seq = Some(frame.seq);
         if frames == 1 {
             info!(
                 ms = t0.elapsed().as_secs_f64() * 1000.0,

@@ -244,6 +244,8 @@ impl PoseModel {
         })
     }
 
+    /// The model's input (width, height) (tests).
+    #[cfg(any(test, feature = "internals"))]
     pub fn input_size(&self) -> (usize, usize) {
         (self.input.shape()[3], self.input.shape()[2])
     }

@@ -281,10 +281,13 @@ impl Source {
         self.stats.clone()
     }
 
+    /// Frames replaced in the slot before anyone took them (tests).
+    #[cfg(any(test, feature = "internals"))]
     pub fn dropped(&self) -> u64 {
         self.slot.dropped()
     }
 
+    #[cfg(any(test, feature = "internals"))]
     pub fn is_finished(&self) -> bool {
         self.thread.as_ref().is_none_or(|t| t.is_finished())
     }

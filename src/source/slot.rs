@@ -101,7 +101,8 @@ impl<T> Slot<T> {
         self.lock().closed
     }
 
-    /// Frames published over one that was never taken.
+    /// Frames published over one that was never taken (tests).
+    #[cfg(any(test, feature = "internals"))]
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }
@@ -140,6 +141,7 @@ impl<T> Slot<T> {
     }
 
     /// Waits (asynchronously) for a frame newer than the last one taken.
+    #[cfg(any(test, feature = "internals"))]
     pub async fn recv(&self) -> Result<Arc<T>, RecvError> {
         loop {
             let notified = self.notify.notified();

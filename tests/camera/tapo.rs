@@ -39,8 +39,6 @@ async fn scenario(emu: &Emulator, kind: LoginKind) {
         (d.pan, d.tilt)
     };
     assert_eq!((pan, tilt), (10.0, -5.0));
-    cam.step(180).await.unwrap();
-    assert!(emu.dev().pan < 10.0, "a step towards 180° pans left");
 
     let saved = cam.save_preset("bed").await.unwrap();
     assert_eq!(saved.name, "bed");
@@ -64,9 +62,6 @@ async fn scenario(emu: &Emulator, kind: LoginKind) {
     assert!(err.to_string().contains("privacy mode is on"));
     cam.set_lens_mask(false).await.unwrap();
 
-    cam.set_led(false).await.unwrap();
-    assert!(!cam.led().await.unwrap());
-    assert!(!emu.dev().led);
     // One login for the whole scenario: the session is reused.
     assert_eq!(emu.dev().successful_logins, 1);
 }
@@ -282,7 +277,6 @@ async fn pan_limit_and_motor_busy_map_to_typed_errors() {
     emu.dev().faults.insert("motorMove".into(), -64303);
     let err = cam.move_by(-10, 0).await.unwrap_err();
     assert!(matches!(err, TapoError::MotorBusy), "{err:?}");
-    assert!(err.is_transient());
 }
 
 #[tokio::test]

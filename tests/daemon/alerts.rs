@@ -129,6 +129,7 @@ fn policy() -> Policy {
 }
 
 struct Rig {
+    store: Store,
     outbox: Outbox,
     clock: ManualClock,
     wake: Arc<Notify>,
@@ -143,7 +144,7 @@ impl Rig {
     fn new(targets: &[(&str, String)], policy: Policy) -> Rig {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open_in(dir.path()).unwrap();
-        let outbox = Outbox::new(store);
+        let outbox = Outbox::new(store.clone());
         let clock = ManualClock::new(t0());
         let targets = targets
             .iter()
@@ -156,6 +157,7 @@ impl Rig {
             })
             .collect();
         let mut rig = Rig {
+            store,
             outbox,
             clock,
             wake: Arc::new(Notify::new()),
@@ -497,7 +499,6 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         alert_id: a.alert_id.clone(),
         target: "phone".into(),
         attempts: 0,
-        created: t0(),
         decided: t0(),
         body: alert::body(&a, "nuni-test", "bedroom"),
         age: Duration::ZERO,
@@ -653,8 +654,7 @@ async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
             rig.restart(t0()).await;
         }
         let first = rig
-            .outbox
-            .store()
+            .store
             .with(|c| nuni::records::first_episode_id(c, boot_ms))
             .unwrap();
         let mut a = alert(first);
@@ -663,12 +663,10 @@ async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
         ids.push(a.alert_id);
     }
     assert_ne!(ids[0], ids[1]);
-    for _ in 0..1_000 {
-        if rx.hits().len() == 2 {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    crate::common::until("both alerts delivered", async || {
+        (rx.hits().len() == 2).then_some(())
+    })
+    .await;
     let got: Vec<String> = rx.hits().iter().map(|h| verify(h).0).collect();
     assert_eq!(got, ids);
 }

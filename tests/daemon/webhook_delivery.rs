@@ -34,7 +34,6 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
         alert_id: "nuni-ep42".into(),
         target: "family".into(),
         attempts: 0,
-        created: now,
         decided: now,
         body: r#"{"type":"nuni.alert.unresolved_distress","data":{"cue":"headache"}}"#.into(),
         age: Duration::ZERO,

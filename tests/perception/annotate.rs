@@ -67,7 +67,11 @@ fn annotate_draws_the_main_persons_skeleton_and_box_into_an_h264_file() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(0), "{stderr}");
-    assert!(stderr.contains("30 frames (512x512)"), "{stderr}");
+    // --no-cache: the pose model ran on the video itself.
+    assert!(
+        stderr.contains("30 frames (512x512, poses extracted)"),
+        "{stderr}"
+    );
     // The output, and no temporary file beside it.
     assert_eq!(
         std::fs::read_dir(dir.path()).unwrap().count(),
