@@ -5,7 +5,7 @@
 
 CARGO ?= cargo
 
-.PHONY: setup build run test lint bench trials
+.PHONY: setup build run test lint bench trials demo-follow
 
 setup:
 	@scripts/setup
@@ -30,3 +30,8 @@ bench: setup
 
 trials: build
 	$(CARGO) run --release --locked -- trials
+
+# The follow loop on the Tapo emulator with a simulated person (README,
+# "Keeping the person in view"): the daemon's camera lines.
+demo-follow: setup
+	$(CARGO) test --locked --test camera -- --nocapture --exact follow::the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_them_back

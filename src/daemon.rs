@@ -60,6 +60,12 @@ pub enum Input {
         frames: Vec<crate::perception::pose::PoseFrame>,
         pipeline: crate::perception::pipeline::Pipeline,
     },
+    /// A named pipe of keypoints JSONL (another pose source, tests that
+    /// close the loop through the camera): each line as it arrives.
+    KeypointsStream {
+        path: PathBuf,
+        pipeline: crate::perception::pipeline::Pipeline,
+    },
 }
 
 /// `nuni run`: prepares (everything that can fail), registers the signal
@@ -226,6 +232,19 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
 
     let metrics = Arc::new(crate::metrics::Metrics::default());
     let stop_perception = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    // The camera follows the main person only when there is a camera to
+    // move and a perception to say where they are.
+    let (bearing_tx, bearing_rx) = tokio::sync::watch::channel(None);
+    let follows = ptz.is_some() && opts.input.is_some();
+    let perception_out = || crate::perception::watch::Outputs {
+        handle: handle.clone(),
+        bearings: follows
+            .then(|| crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone())),
+        stop: stop_perception.clone(),
+    };
+    // A thread blocked reading a pipe cannot be told to stop: shutdown does
+    // not wait for it.
+    let mut join_perception = true;
     let (source, perception) = match opts.input {
         Some(Input::Camera {
             source,
@@ -235,23 +254,37 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             let shown = crate::source::url::redact(&source.url);
             let src = crate::source::Source::spawn(source)?;
             info!(url = %shown, "camera source started");
-            let (slot, h, stop, m) = (
-                src.frames(),
-                handle.clone(),
-                stop_perception.clone(),
-                metrics.clone(),
-            );
+            let (slot, out, m) = (src.frames(), perception_out(), metrics.clone());
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::watch_camera(slot, *model, pipeline, h, stop, m)
+                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m)
             })
             .context("cannot start the perception thread")?;
             (Some(src), Some(t))
         }
         Some(Input::Keypoints { frames, pipeline }) => {
             info!(frames = frames.len(), "keypoints source started");
-            let (h, stop) = (handle.clone(), stop_perception.clone());
+            let out = perception_out();
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::replay_keypoints(frames, pipeline, h, stop)
+                crate::perception::watch::replay_keypoints(frames, pipeline, out)
+            })
+            .context("cannot start the perception thread")?;
+            (None, Some(t))
+        }
+        Some(Input::KeypointsStream { path, pipeline }) => {
+            info!(path = %path.display(), "keypoints stream source started");
+            let out = perception_out();
+            join_perception = false;
+            let t = supervise::spawn("nuni-perception", move || {
+                match std::fs::File::open(&path) {
+                    Ok(f) => crate::perception::watch::stream_keypoints(
+                        std::io::BufReader::new(f),
+                        pipeline,
+                        out,
+                    ),
+                    Err(e) => {
+                        tracing::error!(path = %path.display(), error = %e, "cannot open the keypoints stream")
+                    }
+                }
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))
@@ -271,6 +304,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
                 health.clone(),
                 metrics.clone(),
                 clock.clone(),
+                follows.then_some(bearing_rx),
             );
             // Start toward the room; this also lifts a lens mask left on by
             // a previous run, which would otherwise blind the monitor until
@@ -364,7 +398,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     stop_perception.store(true, std::sync::atomic::Ordering::Relaxed);
     let stopped = tokio::task::spawn_blocking(move || {
         let src = source.map(|s| s.stop());
-        if let Some(t) = perception {
+        if let Some(t) = perception.filter(|_| join_perception) {
             let _ = t.join();
         }
         src

@@ -43,6 +43,9 @@ pub struct Metrics {
     pub records_dropped: Counter,
     pub camera_commands: Counter,
     pub camera_failures: Counter,
+    /// Moves made to keep the person in view, and sweep steps.
+    pub camera_follow_moves: Counter,
+    pub camera_sweep_steps: Counter,
     inference: Family<Labels, Histogram, fn() -> Histogram>,
 }
 
@@ -58,6 +61,8 @@ impl Default for Metrics {
             records_dropped: Counter::default(),
             camera_commands: Counter::default(),
             camera_failures: Counter::default(),
+            camera_follow_moves: Counter::default(),
+            camera_sweep_steps: Counter::default(),
             inference: Family::new_with_constructor(time_histogram),
         }
     }
@@ -133,6 +138,16 @@ impl Metrics {
                 "nuni_camera_failures",
                 "Camera commands that failed (each retried with backoff)",
                 &self.camera_failures,
+            ),
+            (
+                "nuni_camera_follow_moves",
+                "Pan/tilt moves made to keep the person in view",
+                &self.camera_follow_moves,
+            ),
+            (
+                "nuni_camera_sweep_steps",
+                "Steps of the sweep across an empty room",
+                &self.camera_sweep_steps,
             ),
         ];
         for (name, help, c) in simple {

@@ -13,6 +13,12 @@
 //! Two invariants live at one choke point ([`Exec::step`]): no motor
 //! command while the lens mask is on, and privacy entry is "wall pose,
 //! then mask on" while leaving is "mask off, then home".
+//!
+//! Between recipes the executor holds the behaviour: it follows the person
+//! from perception's bearings (attending, asking, waiting, staying; see
+//! [`super::follow`]), nods slowly while staying, and sweeps the room when
+//! nobody has been in view for a while. A recipe has the motor to itself:
+//! bearings wait, and those captured while it moved the camera are dropped.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -23,6 +29,7 @@ use crate::clock::SharedClock;
 use tokio::sync::watch;
 use tracing::{debug, info, warn};
 
+use super::follow::{Bearing, Decision, Follow, FollowSettings, Hold, Sweep, SweepSettings};
 use super::ptz::{CameraError, Ptz};
 use crate::backoff::Backoff;
 use crate::config::Camera as CameraConfig;
@@ -39,6 +46,8 @@ pub struct Recipes {
     pub pause: Duration,
     pub reassure_every: Duration,
     pub retry: Backoff,
+    pub follow: FollowSettings,
+    pub sweep: SweepSettings,
 }
 
 impl Recipes {
@@ -55,9 +64,41 @@ impl Recipes {
                 initial: Duration::from_secs_f64(c.retry_initial_s),
                 max: Duration::from_secs_f64(c.retry_max_s),
             },
+            follow: FollowSettings {
+                on: c.follow,
+                hfov_deg: c.hfov_deg,
+                vfov_deg: c.vfov_deg,
+                dead_band: c.follow_dead_band,
+                gain: c.follow_gain,
+                max_step_deg: c.follow_max_step_deg,
+                min_interval: Duration::from_secs_f64(c.follow_min_interval_s),
+                speed_deg_s: c.motor_speed_deg_s,
+                settle: Duration::from_secs_f64(c.follow_settle_s),
+                max_age: Duration::from_secs_f64(c.follow_max_age_s),
+                pan_limit_deg: c.pan_limit_deg,
+                tilt_limit_deg: c.tilt_limit_deg,
+            },
+            sweep: SweepSettings {
+                on: c.sweep,
+                after: Duration::from_secs_f64(c.sweep_after_s),
+                range_deg: c.sweep_range_deg,
+                step_deg: c.sweep_step_deg,
+                step_every: Duration::from_secs_f64(c.sweep_step_s),
+                pause: Duration::from_secs_f64(c.sweep_pause_s),
+                // Validated with the config; an unparsable one cannot get here.
+                hours: super::follow::Hours::parse(&c.sweep_hours)
+                    .unwrap_or(super::follow::Hours::ANY),
+            },
         }
     }
 }
+
+/// Where perception's bearings arrive: newest only, like behaviours.
+pub type BearingRx = watch::Receiver<Option<Bearing>>;
+
+/// A preset move to a pose whose distance from here is unknown (the wall)
+/// is taken as this far, to know when frames show the new view.
+const UNKNOWN_TURN_DEG: f64 = 180.0;
 
 /// One step of a recipe. Offsets are tracked relative to the home preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -158,6 +199,14 @@ enum Woke {
     Closed,
 }
 
+/// What ended a wait while holding a behaviour.
+enum Held {
+    Behaviour(bool),
+    Bearing(bool),
+    Nod,
+    Sweep,
+}
+
 struct Exec {
     ptz: Ptz,
     r: Recipes,
@@ -177,19 +226,28 @@ struct Exec {
     /// When the current outage began, on the clock's monotonic time.
     outage: Option<Duration>,
     clock: SharedClock,
+    /// `None` once perception has gone (or there is none).
+    bearings: Option<BearingRx>,
+    follow: Follow,
+    sweep: Sweep,
 }
 
 /// Starts the executor; it ends when every [`BehaviourTx`] is dropped.
-/// Its pauses and backoff are on `clock`'s monotonic time.
+/// Its pauses and backoff are on `clock`'s monotonic time, and so are the
+/// capture times of the `bearings` it follows.
 pub fn spawn(
     ptz: Ptz,
     recipes: Recipes,
     health: Arc<CameraHealth>,
     metrics: Arc<Metrics>,
     clock: SharedClock,
+    bearings: Option<BearingRx>,
 ) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
     let (tx, rx) = watch::channel(None);
     let exec = Exec {
+        follow: Follow::new(recipes.follow.clone()),
+        sweep: Sweep::new(&recipes.sweep),
+        bearings,
         ptz,
         r: recipes,
         health,
@@ -216,21 +274,19 @@ impl Exec {
                 if let Ok(mut cur) = self.health.behaviour.lock() {
                     *cur = Some(b);
                 }
+                self.follow.set_behaviour(b);
                 let mut failures = 0;
                 loop {
-                    match self.perform(b).await {
+                    self.follow.pause(true);
+                    let done = self.perform(b).await;
+                    self.follow.pause(false);
+                    match done {
                         Ok(Flow::Superseded) => continue 'latest,
                         Ok(Flow::Done) => {
                             self.recovered();
-                            failures = 0;
-                            if b != Behaviour::Reassurance {
-                                break 'latest;
-                            }
-                            // Slow rhythmic nods for as long as we stay.
-                            match self.wait(self.r.reassure_every).await {
-                                Woke::Newer => continue 'latest,
+                            match self.hold(b).await {
                                 Woke::Closed => return,
-                                Woke::Elapsed => {}
+                                Woke::Newer | Woke::Elapsed => continue 'latest,
                             }
                         }
                         Err(e) => {
@@ -247,6 +303,129 @@ impl Exec {
                 }
             }
         }
+    }
+
+    /// Holds behaviour `b` once its recipe is done, until a newer one
+    /// arrives (or the senders are gone): follows the person, nods while
+    /// staying, sweeps an empty room.
+    async fn hold(&mut self, b: Behaviour) -> Woke {
+        let mono = self.clock.mono();
+        let mut nod_at = (b == Behaviour::Reassurance).then(|| mono + self.r.reassure_every);
+        let sweeping = b == Behaviour::Ambient && self.r.sweep.on;
+        let mut sweep_at = sweeping.then(|| mono + self.r.sweep.after);
+        let mut swept = false;
+        loop {
+            let nod = nod_at.map(|t| self.clock.sleep_until(t));
+            let step = sweep_at.map(|t| self.clock.sleep_until(t));
+            let bearings = self.bearings.as_mut();
+            let woke = tokio::select! {
+                r = self.rx.changed() => Held::Behaviour(r.is_ok()),
+                r = async {
+                    match bearings {
+                        Some(rx) => rx.changed().await.is_ok(),
+                        None => std::future::pending().await,
+                    }
+                } => Held::Bearing(r),
+                () = sleep_opt(nod) => Held::Nod,
+                () = sleep_opt(step) => Held::Sweep,
+            };
+            match woke {
+                Held::Behaviour(open) => {
+                    if swept {
+                        info!("sweep stopped");
+                    }
+                    return if open { Woke::Newer } else { Woke::Closed };
+                }
+                Held::Bearing(false) => self.bearings = None,
+                Held::Bearing(true) => {
+                    let Some(bearing) = self.bearings.as_mut().and_then(|rx| *rx.borrow_and_update())
+                    else {
+                        continue;
+                    };
+                    if sweeping {
+                        // Someone may be in view: the room is not empty, and
+                        // the camera holds while perception makes sure.
+                        sweep_at = Some(self.clock.mono() + self.r.sweep.after);
+                    }
+                    self.follow_to(&bearing).await;
+                }
+                Held::Nod => {
+                    // Slow rhythmic nods for as long as we stay.
+                    self.follow.pause(true);
+                    if let Err(e) = self.step(Step::Nod).await {
+                        self.failed(&e);
+                    }
+                    self.follow.pause(false);
+                    nod_at = Some(self.clock.mono() + self.r.reassure_every);
+                }
+                Held::Sweep => {
+                    if !swept {
+                        swept = true;
+                        info!(
+                            after_s = self.r.sweep.after.as_secs_f64(),
+                            range_deg = self.r.sweep.range_deg,
+                            "nobody in view: sweeping the room"
+                        );
+                    }
+                    sweep_at = Some(self.sweep_step().await);
+                }
+            }
+        }
+    }
+
+    /// One bearing through the follow controller, and the move it asks for.
+    async fn follow_to(&mut self, bearing: &Bearing) {
+        let now = self.clock.mono();
+        match self.follow.decide(now, bearing, self.offset) {
+            Decision::Hold(Hold::Off | Hold::Centred) => {}
+            Decision::Hold(why) => debug!(?why, "follow holds"),
+            Decision::Move { pan, tilt } => {
+                info!(
+                    pan,
+                    tilt,
+                    x = bearing.x,
+                    y = bearing.y,
+                    since_capture_ms = now.saturating_sub(bearing.captured).as_millis() as u64,
+                    "following the person"
+                );
+                // Counted as a move even if it fails: it may have started.
+                self.follow.followed(now, pan, tilt);
+                match self.nudge(pan, tilt).await {
+                    Ok(()) => {
+                        self.metrics.camera_follow_moves.inc();
+                        self.recovered();
+                    }
+                    Err(e) => self.failed(&e),
+                }
+            }
+        }
+    }
+
+    /// The next step of the sweep; returns when the one after is due.
+    async fn sweep_step(&mut self) -> Duration {
+        let s = self.r.sweep.clone();
+        let local = self.clock.now().with_timezone(&chrono::Local).time();
+        if !s.hours.allows(local) {
+            if self.offset.0 != 0.0 {
+                info!("outside camera.sweep_hours: back home until they begin");
+                match self.step(Step::Home).await {
+                    Ok(()) => self.recovered(),
+                    Err(e) => self.failed(&e),
+                }
+            }
+            return self.clock.mono() + Duration::from_secs(60);
+        }
+        let (pan, at_end) = self.sweep.next(self.offset.0);
+        if pan != 0.0 {
+            match self.nudge(pan, 0.0).await {
+                Ok(()) => {
+                    self.metrics.camera_sweep_steps.inc();
+                    self.recovered();
+                }
+                Err(e) => self.failed(&e),
+            }
+        }
+        self.clock.mono() + if at_end { s.pause } else { s.step_every }
     }
 
     fn sleep(&self, d: Duration) -> crate::clock::Sleep {
@@ -325,7 +504,13 @@ impl Exec {
         match step {
             Step::Home => {
                 let name = self.r.home.clone();
+                let turn = if self.away {
+                    UNKNOWN_TURN_DEG
+                } else {
+                    self.offset.0.abs() + self.offset.1.abs()
+                };
                 self.preset(&name).await?;
+                self.follow.moved(self.clock.mono(), turn, 0.0);
                 self.offset = (0.0, 0.0);
                 self.away = false;
             }
@@ -335,6 +520,7 @@ impl Exec {
                 self.away = true;
                 let name = self.r.wall.clone();
                 self.preset(&name).await?;
+                self.follow.moved(self.clock.mono(), UNKNOWN_TURN_DEG, 0.0);
                 self.offset = (0.0, 0.0);
             }
             Step::Lean => {
@@ -386,11 +572,17 @@ impl Exec {
         if pan == 0.0 && tilt == 0.0 {
             return Ok(());
         }
+        // Follow and sweep moves come here directly, not through `step`.
+        if self.mask == Some(true) {
+            debug!(pan, tilt, "lens mask on: no motor command");
+            return Ok(());
+        }
         self.ptz
             .nudge(pan, tilt)
             .await
             .inspect_err(|e| self.refused(e))?;
         self.count();
+        self.follow.moved(self.clock.mono(), pan, tilt);
         self.offset = (self.offset.0 + pan, self.offset.1 + tilt);
         Ok(())
     }
@@ -470,6 +662,13 @@ impl Exec {
                 "camera commands work again"
             );
         }
+    }
+}
+
+async fn sleep_opt(s: Option<crate::clock::Sleep>) {
+    match s {
+        Some(s) => s.await,
+        None => std::future::pending().await,
     }
 }
 

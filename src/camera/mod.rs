@@ -6,6 +6,7 @@ pub(crate) mod breaker;
 pub mod cli;
 pub mod crypto;
 pub mod executor;
+pub mod follow;
 pub mod onvif;
 pub mod ptz;
 pub mod tapo;

@@ -6,7 +6,7 @@ use crate::config::Config;
 use crate::daemon;
 use crate::script;
 use anyhow::Context as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Debug, clap::Args)]
@@ -107,6 +107,12 @@ fn perception_input(
     if url.is_empty() {
         return Ok(None);
     }
+    if url.ends_with(".jsonl") && is_pipe(Path::new(url)) {
+        return Ok(Some(daemon::Input::KeypointsStream {
+            path: url.into(),
+            pipeline: build::pipeline(cfg, None)?,
+        }));
+    }
     if url.ends_with(".jsonl") {
         let text = std::fs::read_to_string(url)
             .with_context(|| format!("source.url: cannot read {url}"))?;
@@ -126,4 +132,11 @@ fn perception_input(
         model,
         pipeline: build::pipeline(cfg, Some(&rt))?,
     }))
+}
+
+/// A named pipe is read as a stream, line by line; reading it whole would
+/// wait for its writer to finish.
+fn is_pipe(path: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt as _;
+    std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo())
 }

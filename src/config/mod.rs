@@ -296,6 +296,25 @@ pub struct Camera {
     pub reassure_every_s: f64,
     pub retry_initial_s: f64,
     pub retry_max_s: f64,
+    pub follow: bool,
+    pub hfov_deg: f64,
+    pub vfov_deg: f64,
+    pub follow_dead_band: f64,
+    pub follow_gain: f64,
+    pub follow_max_step_deg: f64,
+    pub follow_min_interval_s: f64,
+    pub motor_speed_deg_s: f64,
+    pub follow_settle_s: f64,
+    pub follow_max_age_s: f64,
+    pub pan_limit_deg: f64,
+    pub tilt_limit_deg: f64,
+    pub sweep: bool,
+    pub sweep_after_s: f64,
+    pub sweep_range_deg: f64,
+    pub sweep_step_deg: f64,
+    pub sweep_step_s: f64,
+    pub sweep_pause_s: f64,
+    pub sweep_hours: String,
 }
 
 impl Default for Camera {
@@ -318,6 +337,25 @@ impl Default for Camera {
             reassure_every_s: 12.0,
             retry_initial_s: 2.0,
             retry_max_s: 60.0,
+            follow: true,
+            hfov_deg: 100.0,
+            vfov_deg: 56.0,
+            follow_dead_band: 0.333,
+            follow_gain: 0.7,
+            follow_max_step_deg: 20.0,
+            follow_min_interval_s: 1.0,
+            motor_speed_deg_s: 30.0,
+            follow_settle_s: 0.4,
+            follow_max_age_s: 1.5,
+            pan_limit_deg: 170.0,
+            tilt_limit_deg: 30.0,
+            sweep: true,
+            sweep_after_s: 60.0,
+            sweep_range_deg: 60.0,
+            sweep_step_deg: 10.0,
+            sweep_step_s: 4.0,
+            sweep_pause_s: 10.0,
+            sweep_hours: "07:00-22:00".into(),
         }
     }
 }
@@ -651,6 +689,93 @@ impl Config {
             3_600.0,
             "must be at least camera.retry_initial_s and at most 3600 seconds",
         );
+        for (key, x) in [
+            ("camera.hfov_deg", cam.hfov_deg),
+            ("camera.vfov_deg", cam.vfov_deg),
+        ] {
+            v.range(key, x, 10.0, 180.0, "must be between 10 and 180 degrees");
+        }
+        v.range(
+            "camera.follow_dead_band",
+            cam.follow_dead_band,
+            0.0,
+            0.9,
+            "must be between 0 and 0.9 (a share of the frame; 0.333 is the middle third)",
+        );
+        v.range(
+            "camera.follow_gain",
+            cam.follow_gain,
+            0.05,
+            1.0,
+            "must be between 0.05 and 1 (the share of the offset one move corrects)",
+        );
+        for (key, x) in [
+            ("camera.follow_max_step_deg", cam.follow_max_step_deg),
+            ("camera.sweep_step_deg", cam.sweep_step_deg),
+        ] {
+            v.range(key, x, 1.0, 90.0, "must be between 1 and 90 degrees");
+        }
+        v.range(
+            "camera.follow_min_interval_s",
+            cam.follow_min_interval_s,
+            0.0,
+            60.0,
+            "must be between 0 and 60 seconds",
+        );
+        v.range(
+            "camera.motor_speed_deg_s",
+            cam.motor_speed_deg_s,
+            1.0,
+            360.0,
+            "must be between 1 and 360 degrees per second",
+        );
+        v.range(
+            "camera.follow_settle_s",
+            cam.follow_settle_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.range(
+            "camera.follow_max_age_s",
+            cam.follow_max_age_s,
+            0.1,
+            10.0,
+            "must be between 0.1 and 10 seconds",
+        );
+        v.range(
+            "camera.pan_limit_deg",
+            cam.pan_limit_deg,
+            0.0,
+            180.0,
+            "must be between 0 and 180 degrees",
+        );
+        v.range(
+            "camera.tilt_limit_deg",
+            cam.tilt_limit_deg,
+            0.0,
+            90.0,
+            "must be between 0 and 90 degrees",
+        );
+        v.seconds("camera.sweep_after_s", cam.sweep_after_s, 86_400.0);
+        v.range(
+            "camera.sweep_range_deg",
+            cam.sweep_range_deg,
+            0.0,
+            cam.pan_limit_deg.clamp(0.0, 180.0),
+            "must be between 0 and camera.pan_limit_deg degrees",
+        );
+        v.seconds("camera.sweep_step_s", cam.sweep_step_s, 600.0);
+        v.range(
+            "camera.sweep_pause_s",
+            cam.sweep_pause_s,
+            0.0,
+            3_600.0,
+            "must be between 0 and 3600 seconds",
+        );
+        if let Err(e) = crate::camera::follow::Hours::parse(&cam.sweep_hours) {
+            v.problem("camera.sweep_hours", &e);
+        }
         for (key, name) in [
             ("camera.home_preset", &cam.home_preset),
             ("camera.wall_preset", &cam.wall_preset),

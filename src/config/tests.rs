@@ -230,3 +230,23 @@ fn unreadable_file_is_a_config_error() {
         "{e}"
     );
 }
+
+#[test]
+fn follow_and_sweep_keys_are_checked_by_name() {
+    assert_eq!(
+        err("[camera]\nfollow_dead_band = 1.5\nsweep_hours = \"7-22\"\n"),
+        "config.toml:2: camera.follow_dead_band = 1.5: must be between 0 and 0.9 (a share of the frame; 0.333 is the middle third)\n\
+         config.toml:3: camera.sweep_hours = \"7-22\": must be \"HH:MM-HH:MM\" (like \"07:00-22:00\") or empty, not \"7-22\""
+    );
+    let e = err("[camera]\npan_limit_deg = 40.0\nsweep_range_deg = 60.0\n");
+    assert_eq!(
+        e,
+        "config.toml:3: camera.sweep_range_deg = 60.0: must be between 0 and camera.pan_limit_deg degrees"
+    );
+    let e = err("[camera]\nmotor_speed_deg_s = 0\n");
+    assert!(e.starts_with("config.toml:2: camera.motor_speed_deg_s = 0: "), "{e}");
+    // Night quiet hours may wrap midnight; empty is any time.
+    let c = parse("[camera]\nsweep_hours = \"09:30-21:00\"\nfollow = false\n").unwrap();
+    assert!(!c.camera.follow);
+    assert!(parse("[camera]\nsweep_hours = \"\"\n").is_ok());
+}

@@ -75,7 +75,21 @@ pub enum Observed {
     /// A second, moving person arrived (`true`) or left.
     #[serde(skip)]
     Company { t: f64, present: bool },
+    /// Where the main person is, for the camera to keep them in view: the
+    /// box's centre and the head, in fractions of the frame. At most every
+    /// [`BEARING_EVERY_S`], only while the main person is tracked.
+    #[serde(skip)]
+    Bearing {
+        t: f64,
+        x: f64,
+        y: f64,
+        head: Option<(f64, f64)>,
+    },
 }
+
+/// The follow loop needs no more than 5 bearings a second: the camera
+/// moves at most about once a second.
+pub const BEARING_EVERY_S: f64 = 0.2;
 
 #[derive(Debug)]
 pub struct Pipeline {
@@ -87,6 +101,40 @@ pub struct Pipeline {
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
     debounce: Debounce,
+    last_bearing: Option<f64>,
+}
+
+/// The main person's bearing in `f`, if the frame has a size.
+fn bearing(f: &PoseFrame, p: &Person, min_conf: f32) -> Option<Observed> {
+    use super::pose::kp;
+    let (w, h) = (f64::from(f.width), f64::from(f.height));
+    if w < 1.0 || h < 1.0 {
+        return None;
+    }
+    let b = p.bbox;
+    let at = |x: f32, y: f32| ((f64::from(x) / w).clamp(0.0, 1.0), (f64::from(y) / h).clamp(0.0, 1.0));
+    let (x, y) = at((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    // The nose, else the mean of the eyes and ears that are seen.
+    let seen = |i: usize| p.keypoints.get(i).filter(|k| k[2] >= min_conf);
+    let head = seen(kp::NOSE).map(|k| (k[0], k[1])).or_else(|| {
+        let face: Vec<_> = [kp::LEFT_EYE, kp::RIGHT_EYE, kp::LEFT_EAR, kp::RIGHT_EAR]
+            .into_iter()
+            .filter_map(seen)
+            .collect();
+        (!face.is_empty()).then(|| {
+            let n = face.len() as f32;
+            (
+                face.iter().map(|k| k[0]).sum::<f32>() / n,
+                face.iter().map(|k| k[1]).sum::<f32>() / n,
+            )
+        })
+    });
+    Some(Observed::Bearing {
+        t: f.t,
+        x,
+        y,
+        head: head.map(|(hx, hy)| at(hx, hy)),
+    })
 }
 
 impl Pipeline {
@@ -105,6 +153,7 @@ impl Pipeline {
             window: VecDeque::with_capacity(s.window_frames),
             classifier,
             debounce: Debounce::default(),
+            last_bearing: None,
         }
     }
 
@@ -133,6 +182,14 @@ impl Pipeline {
             out.push(Observed::Company { t: f.t, present });
         }
         let person = obs.main.map(|(_, p)| p);
+        if let Some(p) = &person {
+            if self.last_bearing.is_none_or(|l| f.t - l >= BEARING_EVERY_S || f.t < l) {
+                if let Some(b) = bearing(f, p, self.s.min_conf) {
+                    self.last_bearing = Some(f.t);
+                    out.push(b);
+                }
+            }
+        }
         let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));
         let g = self.gestures.update(f.t, body.as_ref());
         let fell = self.collapse.update(f.t, person.as_ref(), body.as_ref());

@@ -114,25 +114,27 @@ pub fn parse_jsonl(file: &str, text: &str) -> Result<Vec<PoseFrame>, JsonlError>
             line: i + 1,
             message,
         };
-        let f: PoseFrame = serde_json::from_str(line).map_err(|e| err(e.to_string()))?;
-        if !(f.t.is_finite() && (0.0..=MAX_T_S).contains(&f.t)) {
-            return Err(err(format!(
-                "t = {}: must be seconds from 0 to {MAX_T_S}",
-                f.t
-            )));
-        }
-        if out.last().is_some_and(|p| f.t < p.t) {
-            return Err(err(format!("t = {}: earlier than the line before", f.t)));
-        }
-        if let Some(p) = f.persons.iter().find(|p| p.keypoints.len() != kp::COUNT) {
-            return Err(err(format!(
-                "a person has {} keypoints; expected 17 (COCO order)",
-                p.keypoints.len()
-            )));
-        }
-        out.push(f);
+        out.push(parse_line(line, out.last().map(|f| f.t)).map_err(err)?);
     }
     Ok(out)
+}
+
+/// One keypoints line, after one at `previous_t` (if any).
+pub fn parse_line(line: &str, previous_t: Option<f64>) -> Result<PoseFrame, String> {
+    let f: PoseFrame = serde_json::from_str(line).map_err(|e| e.to_string())?;
+    if !(f.t.is_finite() && (0.0..=MAX_T_S).contains(&f.t)) {
+        return Err(format!("t = {}: must be seconds from 0 to {MAX_T_S}", f.t));
+    }
+    if previous_t.is_some_and(|p| f.t < p) {
+        return Err(format!("t = {}: earlier than the line before", f.t));
+    }
+    if let Some(p) = f.persons.iter().find(|p| p.keypoints.len() != kp::COUNT) {
+        return Err(format!(
+            "a person has {} keypoints; expected 17 (COCO order)",
+            p.keypoints.len()
+        ));
+    }
+    Ok(f)
 }
 
 #[cfg(test)]

@@ -3,6 +3,9 @@
 //! keypoints file at its own pace (`replay_keypoints`), and what they
 //! confirm sent to the controller as events.
 //!
+//! The main person's bearing goes to the camera's follow loop instead
+//! ([`Bearings`]), stamped with the capture time on the daemon's clock.
+//!
 //! A second model path (the RGB path) plugs in beside `watch_camera`: it
 //! takes frames from its own newest-only [`crate::source::Slot`] and the
 //! main person's box from [`super::pipeline::Pipeline::main_person`], and
@@ -12,6 +15,8 @@ use super::pipeline::{Observed, Pipeline};
 use super::pose::PoseFrame;
 use super::track::Presence;
 use super::yolo::PoseModel;
+use crate::camera::follow::Bearing;
+use crate::clock::SharedClock;
 use crate::controller::Event;
 use crate::controller::driver::DriverHandle;
 use crate::source::{RecvError, Slot};
@@ -20,9 +25,46 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{error, info};
 
+/// Where the main person is, for the camera (newest only: a camera busy
+/// with a move reads the latest when it is done).
+#[derive(Debug, Clone)]
+pub struct Bearings {
+    tx: tokio::sync::watch::Sender<Option<Bearing>>,
+    clock: SharedClock,
+}
+
+impl Bearings {
+    /// Bearings stamped on `clock`, the one the camera executor runs on.
+    pub fn new(tx: tokio::sync::watch::Sender<Option<Bearing>>, clock: SharedClock) -> Bearings {
+        Bearings { tx, clock }
+    }
+
+    /// `o`'s bearing, if it is one, for a frame captured `ago`.
+    fn send(&self, o: &Observed, ago: Duration) {
+        if let Observed::Bearing { x, y, head, .. } = *o {
+            self.tx.send_replace(Some(Bearing {
+                x,
+                y,
+                head,
+                captured: self.clock.mono().saturating_sub(ago),
+            }));
+        }
+    }
+}
+
+/// Where a perception loop sends what it sees, and how it is told to stop.
+#[derive(Debug)]
+pub struct Outputs {
+    pub handle: DriverHandle,
+    /// `None` without a camera to move.
+    pub bearings: Option<Bearings>,
+    pub stop: Arc<AtomicBool>,
+}
+
 /// The controller's event for what perception observed.
 pub fn to_event(o: &Observed) -> Option<Event> {
     match o {
+        Observed::Bearing { .. } => None,
         Observed::Cue { cue, path, .. } => Event::from_cue(*cue, *path),
         Observed::Presence { presence, .. } => Some(match presence {
             Presence::Present => Event::PersonPresent,
@@ -32,10 +74,20 @@ pub fn to_event(o: &Observed) -> Option<Event> {
     }
 }
 
-fn deliver(handle: &DriverHandle, observed: Vec<Observed>) -> bool {
+/// What perception observed in a frame captured `ago`: events to the
+/// controller, the bearing to the camera.
+fn deliver(
+    handle: &DriverHandle,
+    bearings: Option<&Bearings>,
+    observed: Vec<Observed>,
+    ago: Duration,
+) -> bool {
     for o in &observed {
         if let Observed::Cue { cue, t, .. } = o {
             info!(cue = %cue, t, "cue confirmed");
+        }
+        if let Some(b) = bearings {
+            b.send(o, ago);
         }
         if let Some(e) = to_event(o) {
             if handle.send_blocking(e).is_err() {
@@ -52,10 +104,14 @@ pub fn watch_camera(
     slot: Arc<Slot>,
     mut model: PoseModel,
     mut pl: Pipeline,
-    handle: DriverHandle,
-    stop: Arc<AtomicBool>,
+    out: Outputs,
     metrics: Arc<crate::metrics::Metrics>,
 ) {
+    let Outputs {
+        handle,
+        bearings,
+        stop,
+    } = out;
     let start = Instant::now();
     let mut frames = 0u64;
     let mut last_seq = None;
@@ -119,7 +175,7 @@ pub fn watch_camera(
                 "first frame through the pose path"
             );
         }
-        if !deliver(&handle, observed) {
+        if !deliver(&handle, bearings.as_ref(), observed, frame.captured.elapsed()) {
             break;
         }
     }
@@ -134,12 +190,12 @@ pub fn watch_camera(
 
 /// A keypoints JSONL file as the source: frames at their `t` (paced like a
 /// camera), through the same pipeline.
-pub fn replay_keypoints(
-    frames: Vec<PoseFrame>,
-    mut pl: Pipeline,
-    handle: DriverHandle,
-    stop: Arc<AtomicBool>,
-) {
+pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) {
+    let Outputs {
+        handle,
+        bearings,
+        stop,
+    } = out;
     let start = Instant::now();
     let mut classifier = Outage::default();
     for f in frames {
@@ -159,7 +215,7 @@ pub fn replay_keypoints(
         match pl.push(&f) {
             Ok(o) => {
                 classifier.ok("skeleton classifier");
-                if !deliver(&handle, o) {
+                if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
                     return;
                 }
             }
@@ -169,6 +225,56 @@ pub fn replay_keypoints(
         }
     }
     info!("keypoints source ended");
+}
+
+/// A keypoints stream (a named pipe: another pose source, or a test that
+/// closes the loop through the camera) as the source: each line through
+/// the pipeline as it arrives, at its own `t`. A bad line is logged with
+/// its number and skipped; the stream's end ends perception.
+pub fn stream_keypoints(reader: impl std::io::BufRead, mut pl: Pipeline, out: Outputs) {
+    let Outputs {
+        handle,
+        bearings,
+        stop,
+    } = out;
+    let mut classifier = Outage::default();
+    let mut last_t = None;
+    for (i, line) in reader.lines().enumerate() {
+        if stop.load(Ordering::Relaxed) {
+            return;
+        }
+        let line = match line {
+            Ok(l) => l,
+            Err(e) => {
+                error!(error = %e, "keypoints stream unreadable");
+                return;
+            }
+        };
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f = match super::pose::parse_line(&line, last_t) {
+            Ok(f) => f,
+            Err(e) => {
+                tracing::warn!(line = i + 1, error = %e, "keypoints line skipped");
+                continue;
+            }
+        };
+        last_t = Some(f.t);
+        crate::fault::panic_at("perception-frame");
+        match pl.push(&f) {
+            Ok(o) => {
+                classifier.ok("skeleton classifier");
+                if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
+                    return;
+                }
+            }
+            Err(e) => {
+                classifier.failed("skeleton classifier failed", &e);
+            }
+        }
+    }
+    info!("keypoints stream ended");
 }
 
 /// A model error that repeats on every frame is one problem, not fifteen

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use chrono::{TimeZone, Utc};
 use nuni::camera::executor::{self, BehaviourTx, CameraHealth, Recipes};
+use nuni::camera::follow::{FollowSettings, Hours, SweepSettings};
 use nuni::camera::ptz::Ptz;
 use nuni::camera::tapo::{LoginKind, Tapo, TapoConfig};
 use nuni::clock::TokioClock;
@@ -21,9 +22,9 @@ use tokio_util::sync::CancellationToken;
 use crate::tapo_emu::{Config, Emulator, Login};
 use crate::until;
 
-const PW: &str = "cloud-Pass-123";
+pub(crate) const PW: &str = "cloud-Pass-123";
 
-fn recipes() -> Recipes {
+pub(crate) fn recipes() -> Recipes {
     Recipes {
         home: "home".into(),
         wall: "wall".into(),
@@ -36,10 +37,35 @@ fn recipes() -> Recipes {
             initial: Duration::from_millis(50),
             max: Duration::from_millis(200),
         },
+        // Quick, as the emulator's motor is instant; no sweep unless a test
+        // asks for one.
+        follow: FollowSettings {
+            on: true,
+            hfov_deg: 100.0,
+            vfov_deg: 56.0,
+            dead_band: 1.0 / 3.0,
+            gain: 0.7,
+            max_step_deg: 20.0,
+            min_interval: Duration::from_millis(100),
+            speed_deg_s: 1000.0,
+            settle: Duration::from_millis(30),
+            max_age: Duration::from_secs(1),
+            pan_limit_deg: 170.0,
+            tilt_limit_deg: 30.0,
+        },
+        sweep: SweepSettings {
+            on: false,
+            after: Duration::from_millis(300),
+            range_deg: 20.0,
+            step_deg: 10.0,
+            step_every: Duration::from_millis(100),
+            pause: Duration::from_millis(200),
+            hours: Hours::ANY,
+        },
     }
 }
 
-fn tapo(port: u16, timeout: Duration) -> Ptz {
+pub(crate) fn tapo(port: u16, timeout: Duration) -> Ptz {
     Ptz::Tapo(Arc::new(
         Tapo::new(TapoConfig {
             host: "127.0.0.1".into(),
@@ -54,7 +80,7 @@ fn tapo(port: u16, timeout: Duration) -> Ptz {
 }
 
 /// An emulator with "home" (id 1, straight ahead) and "wall" (id 2).
-async fn camera() -> Emulator {
+pub(crate) async fn camera() -> Emulator {
     let emu = Emulator::start(Config::new(Login::Secure, PW)).await;
     emu.dev().presets = vec![
         ("1".into(), "home".into(), 0.0, 0.0),
@@ -64,7 +90,7 @@ async fn camera() -> Emulator {
 }
 
 /// The control calls that change something, as "method args".
-fn commands(emu: &Emulator) -> Vec<String> {
+pub(crate) fn commands(emu: &Emulator) -> Vec<String> {
     emu.dev()
         .calls
         .iter()
@@ -140,6 +166,7 @@ async fn an_answered_episode_on_the_camera() {
         health.clone(),
         metrics.clone(),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx, stop.clone());
@@ -218,6 +245,7 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
         health.clone(),
         Arc::new(Metrics::default()),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx.clone(), stop.clone());
@@ -269,6 +297,7 @@ async fn a_mask_found_on_at_start_is_lifted_before_any_motion() {
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     tx.send(nuni::controller::Behaviour::Attending);
     until("attending done", || commands(&emu).len() >= 5).await;
@@ -289,6 +318,7 @@ async fn a_newer_behaviour_supersedes_a_pending_one() {
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     tx.send(nuni::controller::Behaviour::Attending);
     until("nod", || commands(&emu).len() >= 2).await;
@@ -324,6 +354,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
         health.clone(),
         metrics.clone(),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     let stop = CancellationToken::new();
     let (h, seen) = controller(ControllerConfig::default(), tx, stop.clone());
@@ -381,6 +412,7 @@ async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     tx.send(nuni::controller::Behaviour::Ambient);
     until("home", || !commands(&emu).is_empty()).await;
@@ -436,6 +468,7 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
         health.clone(),
         metrics.clone(),
         Arc::new(nuni::clock::SystemClock::new()),
+        None,
     );
     tx.send(nuni::controller::Behaviour::Privacy);
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;

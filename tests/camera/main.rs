@@ -1,13 +1,14 @@
 //! Camera actuation against emulators: our Tapo and ONVIF clients, the
 //! same scenarios with the independent PyPI clients (pytapo,
 //! onvif-zeep-async), and the behaviour executor driven by a controller
-//! episode.
+//! episode, following the person and sweeping an empty room.
 
 mod cli;
 #[path = "../common/mod.rs"]
 mod common;
 mod daemon;
 mod executor;
+mod follow;
 mod onvif;
 mod onvif_emu;
 mod pyclient;

@@ -604,3 +604,34 @@ fn falling_off_a_chair_after_sitting_a_while_is_a_collapse() {
     assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
     assert!(c[0].0 > 6.0 && c[0].0 < 7.5, "{c:?}");
 }
+
+#[test]
+fn the_main_persons_bearing_at_most_five_times_a_second_and_only_while_tracked() {
+    // Someone standing for 2 s, gone for 2 s (nothing tracked), back.
+    let obs = run(6.0, |t| (!(2.0..4.0).contains(&t)).then(standing));
+    let bearings: Vec<(f64, f64, f64, Option<(f64, f64)>)> = obs
+        .iter()
+        .filter_map(|o| match *o {
+            Observed::Bearing { t, x, y, head } => Some((t, x, y, head)),
+            _ => None,
+        })
+        .collect();
+    assert!(bearings.len() >= 15, "{bearings:?}");
+    assert!(
+        bearings.windows(2).all(|w| w[1].0 - w[0].0 >= 0.2 - 1e-9),
+        "more than 5 a second: {bearings:?}"
+    );
+    assert!(
+        bearings.iter().all(|b| !(2.0..4.0).contains(&b.0)),
+        "a bearing with nobody there: {bearings:?}"
+    );
+    // The standing figure's box centre and nose, as fractions of 640x360.
+    let k = standing();
+    let p = person(&k);
+    let (_, x, y, head) = bearings[0];
+    assert!((x - f64::from(p.bbox[0] + p.bbox[2]) / 2.0 / 640.0).abs() < 1e-6);
+    assert!((y - f64::from(p.bbox[1] + p.bbox[3]) / 2.0 / 360.0).abs() < 1e-6);
+    let (hx, hy) = head.expect("the nose is seen");
+    assert!((hx - f64::from(k[0].0) / 640.0).abs() < 1e-6);
+    assert!((hy - f64::from(k[0].1) / 360.0).abs() < 1e-6);
+}
