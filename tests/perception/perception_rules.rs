@@ -609,7 +609,8 @@ fn falling_off_a_chair_after_sitting_a_while_is_a_collapse() {
 fn the_main_persons_bearing_at_most_five_times_a_second_and_only_while_tracked() {
     // Someone standing for 2 s, gone for 2 s (nothing tracked), back.
     let obs = run(6.0, |t| (!(2.0..4.0).contains(&t)).then(standing));
-    let bearings: Vec<(f64, f64, f64, Option<(f64, f64)>)> = obs
+    type Seen = (f64, f64, f64, Option<(f64, f64)>);
+    let bearings: Vec<Seen> = obs
         .iter()
         .filter_map(|o| match *o {
             Observed::Bearing { t, x, y, head } => Some((t, x, y, head)),
