@@ -236,10 +236,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // move and a perception to say where they are.
     let (bearing_tx, bearing_rx) = tokio::sync::watch::channel(None);
     let follows = ptz.is_some() && opts.input.is_some();
+    // Only a camera stream lags behind the world; keypoints are as of now.
+    let stream_delay = match opts.input {
+        Some(Input::Camera { .. }) => Duration::from_secs_f64(opts.config.camera.stream_delay_s),
+        _ => Duration::ZERO,
+    };
     let perception_out = || crate::perception::watch::Outputs {
         handle: handle.clone(),
-        bearings: follows
-            .then(|| crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone())),
+        bearings: follows.then(|| {
+            crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone(), stream_delay)
+        }),
         stop: stop_perception.clone(),
     };
     // A thread blocked reading a pipe cannot be told to stop: shutdown does
@@ -275,16 +281,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             let out = perception_out();
             join_perception = false;
             let t = supervise::spawn("nuni-perception", move || {
-                match std::fs::File::open(&path) {
-                    Ok(f) => crate::perception::watch::stream_keypoints(
-                        std::io::BufReader::new(f),
-                        pipeline,
-                        out,
-                    ),
-                    Err(e) => {
-                        tracing::error!(path = %path.display(), error = %e, "cannot open the keypoints stream")
-                    }
-                }
+                crate::perception::watch::stream_keypoints(&path, pipeline, out)
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))

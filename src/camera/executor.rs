@@ -307,36 +307,53 @@ impl Exec {
 
     /// Holds behaviour `b` once its recipe is done, until a newer one
     /// arrives (or the senders are gone): follows the person, nods while
-    /// staying, sweeps an empty room.
+    /// staying, sweeps an empty room. Returns `Elapsed` to have `b`
+    /// performed again when the lens mask's state is lost (a refused move):
+    /// performing reads it before any motion.
     async fn hold(&mut self, b: Behaviour) -> Woke {
         let mono = self.clock.mono();
         let mut nod_at = (b == Behaviour::Reassurance).then(|| mono + self.r.reassure_every);
-        let sweeping = b == Behaviour::Ambient && self.r.sweep.on;
+        // Without perception nothing could say the room is not empty.
+        let sweeping = b == Behaviour::Ambient && self.r.sweep.on && self.bearings.is_some();
         let mut sweep_at = sweeping.then(|| mono + self.r.sweep.after);
         let mut swept = false;
+        // Follow and sweep moves that fail back off like a recipe's retries.
+        let mut failures = 0;
+        let mut quiet_until = Duration::ZERO;
         loop {
+            if self.ptz.has_privacy() && self.mask.is_none() {
+                return Woke::Elapsed;
+            }
             let nod = nod_at.map(|t| self.clock.sleep_until(t));
-            let step = sweep_at.map(|t| self.clock.sleep_until(t));
+            let step = sweep_at.map(|t| self.clock.sleep_until(t.max(quiet_until)));
             let bearings = self.bearings.as_mut();
             let woke = tokio::select! {
+                // A newer behaviour (privacy above all) before anything else.
+                biased;
                 r = self.rx.changed() => Held::Behaviour(r.is_ok()),
+                () = sleep_opt(nod) => Held::Nod,
+                () = sleep_opt(step) => Held::Sweep,
                 r = async {
                     match bearings {
                         Some(rx) => rx.changed().await.is_ok(),
                         None => std::future::pending().await,
                     }
                 } => Held::Bearing(r),
-                () = sleep_opt(nod) => Held::Nod,
-                () = sleep_opt(step) => Held::Sweep,
             };
-            match woke {
+            let done = match woke {
                 Held::Behaviour(open) => {
                     if swept {
                         info!("sweep stopped");
                     }
                     return if open { Woke::Newer } else { Woke::Closed };
                 }
-                Held::Bearing(false) => self.bearings = None,
+                Held::Bearing(false) => {
+                    // Perception has gone: nothing to follow, and no way
+                    // to know the room is empty.
+                    self.bearings = None;
+                    sweep_at = None;
+                    continue;
+                }
                 Held::Bearing(true) => {
                     let Some(bearing) = self.bearings.as_mut().and_then(|rx| *rx.borrow_and_update())
                     else {
@@ -347,16 +364,15 @@ impl Exec {
                         // the camera holds while perception makes sure.
                         sweep_at = Some(self.clock.mono() + self.r.sweep.after);
                     }
-                    self.follow_to(&bearing).await;
+                    if self.clock.mono() < quiet_until {
+                        continue;
+                    }
+                    self.follow_to(&bearing).await
                 }
                 Held::Nod => {
                     // Slow rhythmic nods for as long as we stay.
-                    self.follow.pause(true);
-                    if let Err(e) = self.step(Step::Nod).await {
-                        self.failed(&e);
-                    }
-                    self.follow.pause(false);
                     nod_at = Some(self.clock.mono() + self.r.reassure_every);
+                    self.step(Step::Nod).await
                 }
                 Held::Sweep => {
                     if !swept {
@@ -367,18 +383,37 @@ impl Exec {
                             "nobody in view: sweeping the room"
                         );
                     }
-                    sweep_at = Some(self.sweep_step().await);
+                    let (next, done) = self.sweep_step().await;
+                    sweep_at = Some(next);
+                    done
+                }
+            };
+            match done {
+                Ok(()) => {
+                    if failures > 0 {
+                        self.recovered();
+                    }
+                    failures = 0;
+                }
+                Err(e) => {
+                    failures += 1;
+                    self.failed(&e);
+                    quiet_until =
+                        self.clock.mono() + self.r.retry.delay(failures, fastrand::f64());
                 }
             }
         }
     }
 
     /// One bearing through the follow controller, and the move it asks for.
-    async fn follow_to(&mut self, bearing: &Bearing) {
+    async fn follow_to(&mut self, bearing: &Bearing) -> Result<(), CameraError> {
         let now = self.clock.mono();
         match self.follow.decide(now, bearing, self.offset) {
-            Decision::Hold(Hold::Off | Hold::Centred) => {}
-            Decision::Hold(why) => debug!(?why, "follow holds"),
+            Decision::Hold(Hold::Off | Hold::Centred) => Ok(()),
+            Decision::Hold(why) => {
+                debug!(?why, "follow holds");
+                Ok(())
+            }
             Decision::Move { pan, tilt } => {
                 info!(
                     pan,
@@ -390,42 +425,38 @@ impl Exec {
                 );
                 // Counted as a move even if it fails: it may have started.
                 self.follow.followed(now, pan, tilt);
-                match self.nudge(pan, tilt).await {
-                    Ok(()) => {
-                        self.metrics.camera_follow_moves.inc();
-                        self.recovered();
-                    }
-                    Err(e) => self.failed(&e),
-                }
+                self.nudge(pan, tilt).await?;
+                self.metrics.camera_follow_moves.inc();
+                Ok(())
             }
         }
     }
 
-    /// The next step of the sweep; returns when the one after is due.
-    async fn sweep_step(&mut self) -> Duration {
+    /// The next step of the sweep: when the one after is due, and how
+    /// this one went.
+    async fn sweep_step(&mut self) -> (Duration, Result<(), CameraError>) {
         let s = self.r.sweep.clone();
         let local = self.clock.now().with_timezone(&chrono::Local).time();
         if !s.hours.allows(local) {
+            let mut done = Ok(());
             if self.offset.0 != 0.0 {
                 info!("outside camera.sweep_hours: back home until they begin");
-                match self.step(Step::Home).await {
-                    Ok(()) => self.recovered(),
-                    Err(e) => self.failed(&e),
-                }
+                done = self.step(Step::Home).await;
             }
-            return self.clock.mono() + Duration::from_secs(60);
+            return (self.clock.mono() + Duration::from_secs(60), done);
         }
         let (pan, at_end) = self.sweep.next(self.offset.0);
+        let mut done = Ok(());
         if pan != 0.0 {
-            match self.nudge(pan, 0.0).await {
-                Ok(()) => {
-                    self.metrics.camera_sweep_steps.inc();
-                    self.recovered();
-                }
-                Err(e) => self.failed(&e),
+            done = self.nudge(pan, 0.0).await;
+            if done.is_ok() {
+                self.metrics.camera_sweep_steps.inc();
             }
         }
-        self.clock.mono() + if at_end { s.pause } else { s.step_every }
+        // Never sooner than a step's time, so a range too small to move
+        // in cannot spin.
+        let rest = s.step_every + if at_end { s.pause } else { Duration::ZERO };
+        (self.clock.mono() + rest, done)
     }
 
     fn sleep(&self, d: Duration) -> crate::clock::Sleep {
@@ -572,9 +603,10 @@ impl Exec {
         if pan == 0.0 && tilt == 0.0 {
             return Ok(());
         }
-        // Follow and sweep moves come here directly, not through `step`.
-        if self.mask == Some(true) {
-            debug!(pan, tilt, "lens mask on: no motor command");
+        // Follow and sweep moves come here directly, not through `step`;
+        // a camera with a lens mask moves only while it is known to be off.
+        if self.ptz.has_privacy() && self.mask != Some(false) {
+            debug!(pan, tilt, "lens mask on or unknown: no motor command");
             return Ok(());
         }
         self.ptz

@@ -33,7 +33,8 @@ pub struct Bearing {
     pub y: f64,
     /// The head (nose, or the eyes' and ears' mean) when it is visible.
     pub head: Option<(f64, f64)>,
-    /// When the frame was captured, on the executor's monotonic clock.
+    /// When the camera took the frame, on the executor's monotonic clock
+    /// (decoded, less the stream's delay, `camera.stream_delay_s`).
     pub captured: Duration,
 }
 
@@ -178,7 +179,8 @@ impl Follow {
         if now < self.still_from {
             return Decision::Hold(Hold::Moving);
         }
-        if b.captured < self.still_from {
+        // A frame from the future is a clock mix-up: not to be trusted.
+        if b.captured < self.still_from || b.captured > now {
             return Decision::Hold(Hold::Stale);
         }
         if now.saturating_sub(b.captured) > self.s.max_age {

@@ -306,6 +306,7 @@ pub struct Camera {
     pub motor_speed_deg_s: f64,
     pub follow_settle_s: f64,
     pub follow_max_age_s: f64,
+    pub stream_delay_s: f64,
     pub pan_limit_deg: f64,
     pub tilt_limit_deg: f64,
     pub sweep: bool,
@@ -347,6 +348,7 @@ impl Default for Camera {
             motor_speed_deg_s: 30.0,
             follow_settle_s: 0.4,
             follow_max_age_s: 1.5,
+            stream_delay_s: 0.8,
             pan_limit_deg: 170.0,
             tilt_limit_deg: 30.0,
             sweep: true,
@@ -744,6 +746,13 @@ impl Config {
             "must be between 0.1 and 10 seconds",
         );
         v.range(
+            "camera.stream_delay_s",
+            cam.stream_delay_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.range(
             "camera.pan_limit_deg",
             cam.pan_limit_deg,
             0.0,
@@ -765,7 +774,13 @@ impl Config {
             cam.pan_limit_deg.clamp(0.0, 180.0),
             "must be between 0 and camera.pan_limit_deg degrees",
         );
-        v.seconds("camera.sweep_step_s", cam.sweep_step_s, 600.0);
+        v.range(
+            "camera.sweep_step_s",
+            cam.sweep_step_s,
+            0.1,
+            600.0,
+            "must be between 0.1 and 600 seconds",
+        );
         v.range(
             "camera.sweep_pause_s",
             cam.sweep_pause_s,

@@ -4,7 +4,9 @@
 //! confirm sent to the controller as events.
 //!
 //! The main person's bearing goes to the camera's follow loop instead
-//! ([`Bearings`]), stamped with the capture time on the daemon's clock.
+//! ([`Bearings`]), dated on the daemon's clock: when the frame was decoded,
+//! less the stream's delay (a keypoints file or pipe: when the line was
+//! read).
 //!
 //! A second model path (the RGB path) plugs in beside `watch_camera`: it
 //! takes frames from its own newest-only [`crate::source::Slot`] and the
@@ -31,12 +33,20 @@ use tracing::{error, info};
 pub struct Bearings {
     tx: tokio::sync::watch::Sender<Option<Bearing>>,
     clock: SharedClock,
+    delay: Duration,
 }
 
 impl Bearings {
-    /// Bearings stamped on `clock`, the one the camera executor runs on.
-    pub fn new(tx: tokio::sync::watch::Sender<Option<Bearing>>, clock: SharedClock) -> Bearings {
-        Bearings { tx, clock }
+    /// Bearings dated on `clock`, the one the camera executor runs on, for
+    /// frames that reach perception `delay` after the camera took them.
+    /// (Read from the perception thread: the system clock is the same
+    /// monotonic clock in and out of the runtime.)
+    pub fn new(
+        tx: tokio::sync::watch::Sender<Option<Bearing>>,
+        clock: SharedClock,
+        delay: Duration,
+    ) -> Bearings {
+        Bearings { tx, clock, delay }
     }
 
     /// `o`'s bearing, if it is one, for a frame captured `ago`.
@@ -46,7 +56,7 @@ impl Bearings {
                 x,
                 y,
                 head,
-                captured: self.clock.mono().saturating_sub(ago),
+                captured: self.clock.mono().saturating_sub(ago + self.delay),
             }));
         }
     }
@@ -229,52 +239,108 @@ pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) 
 
 /// A keypoints stream (a named pipe: another pose source, or a test that
 /// closes the loop through the camera) as the source: each line through
-/// the pipeline as it arrives, at its own `t`. A bad line is logged with
-/// its number and skipped; the stream's end ends perception.
-pub fn stream_keypoints(reader: impl std::io::BufRead, mut pl: Pipeline, out: Outputs) {
+/// the pipeline as it arrives, at its own `t`. A bad line (not JSON, out of
+/// order, too long) is skipped and counted in the log; when the writer
+/// closes, the pipe is opened again for the next one, whose `t` may start
+/// over.
+pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) {
     let Outputs {
         handle,
         bearings,
         stop,
     } = out;
     let mut classifier = Outage::default();
-    let mut last_t = None;
-    for (i, line) in reader.lines().enumerate() {
-        if stop.load(Ordering::Relaxed) {
-            return;
-        }
-        let line = match line {
-            Ok(l) => l,
+    let mut skipped = 0u64;
+    let mut buf = Vec::new();
+    loop {
+        // Blocks until a writer opens the pipe.
+        let mut reader = match std::fs::File::open(path) {
+            Ok(f) => std::io::BufReader::new(f),
             Err(e) => {
-                error!(error = %e, "keypoints stream unreadable");
+                error!(path = %path.display(), error = %e, "cannot open the keypoints stream");
                 return;
             }
         };
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f = match super::pose::parse_line(&line, last_t) {
-            Ok(f) => f,
-            Err(e) => {
-                tracing::warn!(line = i + 1, error = %e, "keypoints line skipped");
-                continue;
+        let mut last_t = None;
+        let mut line_no = 0usize;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return;
             }
-        };
-        last_t = Some(f.t);
-        crate::fault::panic_at("perception-frame");
-        match pl.push(&f) {
-            Ok(o) => {
-                classifier.ok("skeleton classifier");
-                if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
+            let whole = match read_line(&mut reader, &mut buf) {
+                Ok(None) => break,
+                Ok(Some(whole)) => whole,
+                Err(e) => {
+                    error!(error = %e, "keypoints stream unreadable");
                     return;
                 }
+            };
+            line_no += 1;
+            let text = String::from_utf8_lossy(&buf);
+            if text.trim().is_empty() {
+                continue;
             }
-            Err(e) => {
-                classifier.failed("skeleton classifier failed", &e);
+            let parsed = if whole {
+                super::pose::parse_line(&text, last_t)
+            } else {
+                Err(format!("longer than {MAX_STREAM_LINE} bytes"))
+            };
+            let f = match parsed {
+                Ok(f) => f,
+                Err(e) => {
+                    skipped += 1;
+                    // The first few, then one in a thousand: a writer gone
+                    // wrong must not flood the journal.
+                    if skipped <= 5 || skipped % 1000 == 0 {
+                        tracing::warn!(line = line_no, skipped, error = %e, "keypoints line skipped");
+                    }
+                    continue;
+                }
+            };
+            last_t = Some(f.t);
+            crate::fault::panic_at("perception-frame");
+            match pl.push(&f) {
+                Ok(o) => {
+                    classifier.ok("skeleton classifier");
+                    if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    classifier.failed("skeleton classifier failed", &e);
+                }
             }
         }
+        info!("keypoints stream writer closed; waiting for the next one");
     }
-    info!("keypoints stream ended");
+}
+
+/// The longest keypoints line a stream may send (a frame of many people is
+/// a few kilobytes).
+const MAX_STREAM_LINE: usize = 1 << 20;
+
+/// One line into `buf`, without reading more than [`MAX_STREAM_LINE`] of
+/// it: `None` at the end, else whether the line was whole (a longer one is
+/// read to its end and dropped).
+fn read_line(r: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
+    use std::io::{BufRead as _, Read as _};
+    buf.clear();
+    let n = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', buf)?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if buf.ends_with(b"\n") || n < MAX_STREAM_LINE {
+        return Ok(Some(true));
+    }
+    // Too long: skip to its end.
+    let mut rest = Vec::new();
+    loop {
+        rest.clear();
+        let m = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', &mut rest)?;
+        if m == 0 || rest.ends_with(b"\n") {
+            return Ok(Some(false));
+        }
+    }
 }
 
 /// A model error that repeats on every frame is one problem, not fifteen
@@ -320,7 +386,22 @@ impl Outage {
 
 #[cfg(test)]
 mod tests {
-    use super::Outage;
+    use super::{MAX_STREAM_LINE, Outage, read_line};
+
+    #[test]
+    fn stream_lines_are_read_whole_and_an_overlong_one_is_dropped() {
+        let long = "x".repeat(MAX_STREAM_LINE + 10);
+        let text = format!("{{\"t\":0}}\n{long}\n{{\"t\":1}}\nlast");
+        let mut r = std::io::BufReader::new(text.as_bytes());
+        let mut buf = Vec::new();
+        let mut got = Vec::new();
+        while let Some(whole) = read_line(&mut r, &mut buf).unwrap() {
+            got.push((whole, String::from_utf8_lossy(&buf).len().min(20)));
+        }
+        // The long line is reported not whole (and not kept beyond the
+        // limit); the last line counts without its newline.
+        assert_eq!(got, [(true, 8), (false, 20), (true, 8), (true, 4)]);
+    }
 
     #[test]
     fn a_repeating_error_is_loud_once_per_outage() {

@@ -152,6 +152,20 @@ async fn following_turns_to_a_person_off_to_the_side_and_the_offset_stays_true()
 }
 
 #[tokio::test]
+async fn the_camera_stops_at_its_pan_limit_and_holds_there() {
+    let r = rig(|r| r.follow.pan_limit_deg = 30.0).await;
+    r.tx.send(Behaviour::Waiting);
+    let end = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < end {
+        r.look((80.0, 0.0));
+        tokio::time::sleep(Duration::from_millis(40)).await;
+    }
+    // Dead reckoning knows where the limit is: 20 + 10, then nothing.
+    assert_eq!(moves(&r.emu), [(20, 0), (10, 0)]);
+    assert_eq!(r.emu.dev().pan, 30.0);
+}
+
+#[tokio::test]
 async fn camera_follow_false_keeps_to_the_behaviours() {
     let r = rig(|r| r.follow.on = false).await;
     r.tx.send(Behaviour::Attending);
@@ -246,7 +260,8 @@ async fn onvif_follows_with_relative_moves() {
         Some(rx),
     );
     tx.send(Behaviour::Waiting);
-    // Far right and a little high: 20° right (the cap), 5° up.
+    // Far right and a little high: 20° right (the cap), and 0.2 of the
+    // frame high: 0.2 × 56° × 0.7 = 7.8, 7° up in whole degrees.
     bearings.send_replace(Some(Bearing {
         x: 0.9,
         y: 0.3,
@@ -335,8 +350,14 @@ async fn the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_t
     let start = Instant::now();
     let dt = 1.0 / 15.0;
     let mut t = 0.0;
+    // The picture turns with the motor, at the daemon's default 30°/s:
+    // frames written while it turns show the person part way, which the
+    // follow loop must not take for the new view.
+    let view = std::cell::Cell::new(0.0f64);
     let mut frame = async |world: Option<f64>, w: &mut std::fs::File| {
-        w.write_all(person_line(t, world, emu.dev().pan).as_bytes())
+        let to = emu.dev().pan;
+        view.set(view.get() + (to - view.get()).clamp(-30.0 * dt, 30.0 * dt));
+        w.write_all(person_line(t, world, view.get()).as_bytes())
             .unwrap();
         t += dt;
         let next = start + Duration::from_secs_f64(t);
@@ -359,7 +380,7 @@ async fn the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_t
     let mut centred_since: Option<Instant> = None;
     loop {
         world = (world + 10.0 * dt).min(45.0);
-        let cam = emu.dev().pan;
+        let cam = view.get();
         let x = 0.5 + (world - cam) / HFOV;
         if (x - 0.5).abs() > 1.0 / 6.0 {
             left_band.get_or_insert_with(Instant::now);
@@ -442,7 +463,7 @@ async fn the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_t
     // They come back into the picture, where the camera looks now: the
     // sweep stops and a nod greets them.
     loop {
-        let cam = emu.dev().pan;
+        let cam = view.get();
         frame(Some(cam), &mut w).await;
         if moves(&emu)[swept_from..].contains(&(0, -5)) {
             break;
@@ -456,7 +477,7 @@ async fn the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_t
     wait_for(&lines, "sweep stopped", &mut seen_lines);
     let greeted_back = moves(&emu).len();
     for _ in 0..15 {
-        let cam = emu.dev().pan;
+        let cam = view.get();
         frame(Some(cam), &mut w).await;
     }
     let after: Vec<_> = moves(&emu)[greeted_back..].to_vec();

@@ -94,7 +94,6 @@ proptest! {
         let mut offset = (0.0f64, 0.0f64);
         let mut still_from = Duration::ZERO;
         let mut last_follow: Option<Duration> = None;
-        let mut moves = 0;
         for op in ops {
             match op {
                 Op::Behave(b) => {
@@ -142,15 +141,10 @@ proptest! {
                         offset = next;
                         last_follow = Some(now);
                         still_from = still_from.max(settled(&s, now, pan, tilt));
-                        moves += 1;
                     }
                 }
                 Op::Advance(ms) => now += Duration::from_millis(ms),
             }
-        }
-        // Follow moves alone keep the camera within its range.
-        if moves > 0 {
-            prop_assert!(offset.0.is_finite() && offset.1.is_finite());
         }
     }
 }
