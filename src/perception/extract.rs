@@ -30,6 +30,7 @@ pub fn extract(
     let src = crate::source::Source::spawn(settings)?;
     let slot = src.frames();
     let mut n = 0u64;
+    let mut last_t = 0.0f64;
     while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
         let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
         // A stream without timestamps: count frames at a camera's 15 fps.
@@ -39,6 +40,10 @@ pub fn extract(
                 "{video}: frame {n} has a timestamp of {t} s, beyond any recording"
             )));
         }
+        // Keypoints JSONL is in time order: a timestamp that steps back (a
+        // live stream's first frames under FFmpeg 4) is held at the last.
+        let t = t.max(last_t);
+        last_t = t;
         sink(PoseFrame {
             t: (t * 10_000.0).round() / 10_000.0,
             width: frame.width,

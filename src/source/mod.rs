@@ -441,8 +441,10 @@ impl Worker {
                 Transport::Udp => "udp",
             };
             o.set("rtsp_transport", t);
-            // FFmpeg >= 5 calls the RTSP socket I/O timeout `timeout` (µs).
-            o.set("timeout", &self.settings.io_timeout.as_micros().to_string());
+            o.set(
+                rtsp_timeout_option(ff::format::version()),
+                &self.settings.io_timeout.as_micros().to_string(),
+            );
         } else if !url::is_file(&self.settings.url) {
             o.set(
                 "rw_timeout",
@@ -656,7 +658,13 @@ impl Worker {
                     }
                 } else {
                     Ended::Failed {
-                        cause: Cause::EndOfStream,
+                        // FFmpeg 4 reports a read the watchdog interrupted
+                        // as the end of the stream.
+                        cause: if fired.load(Ordering::Relaxed) {
+                            Cause::Timeout
+                        } else {
+                            Cause::EndOfStream
+                        },
                         delivered,
                         up_for: started.elapsed(),
                     }
@@ -795,8 +803,28 @@ pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
     }
 }
 
+/// The RTSP socket I/O timeout's option (µs) for the libavformat that is
+/// loaded: `timeout` from FFmpeg 5 (libavformat 59). FFmpeg 4 (JetPack 6's
+/// 4.4) calls it `stimeout`, and there `timeout` makes the demuxer *listen*
+/// for the camera to connect instead of connecting to it.
+fn rtsp_timeout_option(libavformat_version: u32) -> &'static str {
+    if libavformat_version >> 16 >= 59 {
+        "timeout"
+    } else {
+        "stimeout"
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_rtsp_timeout_is_named_for_the_ffmpeg_loaded() {
+        // libavformat 58.45 (FFmpeg 4.3/4.4), 59.27 (5.1), 61.7 (7.1).
+        assert_eq!(super::rtsp_timeout_option((58 << 16) | (45 << 8)), "stimeout");
+        assert_eq!(super::rtsp_timeout_option((59 << 16) | (27 << 8)), "timeout");
+        assert_eq!(super::rtsp_timeout_option((61 << 16) | (7 << 8)), "timeout");
+    }
+
     use super::*;
 
     #[test]
