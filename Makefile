@@ -5,7 +5,7 @@
 
 CARGO ?= cargo
 
-.PHONY: setup build run test lint bench trials demo-follow
+.PHONY: setup build run test lint bench trials demo-follow package check-arm64
 
 setup:
 	@scripts/setup
@@ -35,3 +35,13 @@ trials: build
 # "Keeping the person in view"): the daemon's camera lines.
 demo-follow: setup
 	$(CARGO) test --locked --test camera -- --nocapture --exact follow::the_daemon_follows_a_walking_person_sweeps_when_they_leave_and_greets_them_back
+
+# The Debian package for the Jetson (arm64, cross-built here; README,
+# "Install"), and its checks under qemu-user (scripts/check-arm64).
+package:
+	scripts/setup --cross
+	scripts/package
+
+check-arm64:
+	scripts/setup --cross
+	scripts/check-arm64

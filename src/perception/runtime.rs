@@ -15,7 +15,7 @@ use tracing::info;
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
     #[error(
-        "no ONNX Runtime library: set inference.library or ORT_DYLIB_PATH (scripts/setup puts the CPU build in ~/.cache/nuni/ort)"
+        "no ONNX Runtime library: set inference.library or ORT_DYLIB_PATH (in a source tree, scripts/setup puts the CPU build in ~/.cache/nuni/ort; for the service, README \"Install\")"
     )]
     NoLibrary,
     #[error("cannot load ONNX Runtime from {path}: {reason}", path = .path.display())]
@@ -126,7 +126,10 @@ impl Runtime {
             reason,
         };
         if !model.exists() {
-            return Err(err("no such file (see `scripts/prepare-models`)".into()));
+            return Err(err(
+                "no such file: make it with `nuni-prepare-models` (installed with the package) or `scripts/prepare-models` (in a source tree)"
+                    .into(),
+            ));
         }
         let trt = ep::TensorRT::default()
             .with_fp16(true)

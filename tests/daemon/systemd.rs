@@ -13,7 +13,7 @@ fn unit_file_passes_systemd_analyze_verify() {
     let unit = dir.path().join("nuni.service");
     std::fs::write(
         &unit,
-        UNIT.replace("/usr/local/bin/nuni", env!("CARGO_BIN_EXE_nuni")),
+        UNIT.replace("/usr/bin/nuni", env!("CARGO_BIN_EXE_nuni")),
     )
     .unwrap();
     let out = Command::new("systemd-analyze")
