@@ -44,6 +44,9 @@ pub struct Runtime {
     pub providers: Vec<Provider>,
     pub require_gpu: bool,
     pub intra_threads: usize,
+    /// Whether idle intra-op threads spin waiting for work (faster on idle
+    /// cores, much slower on cores something else needs).
+    pub spinning: bool,
     pub trt_cache: PathBuf,
 }
 
@@ -80,6 +83,7 @@ impl Runtime {
             providers: c.providers.clone(),
             require_gpu: c.require_gpu,
             intra_threads: c.intra_threads as usize,
+            spinning: c.intra_spinning,
             trt_cache: state_dir.join("trt-cache"),
         })
     }
@@ -96,6 +100,7 @@ impl Runtime {
             providers: vec![Provider::Cpu],
             require_gpu: false,
             intra_threads: threads,
+            spinning: false,
             trt_cache: std::env::temp_dir().join("nuni-trt-cache"),
         })
     }
@@ -171,11 +176,13 @@ impl Runtime {
             .map_err(|e| err(e.to_string()))?
             .with_intra_threads(self.intra_threads.max(1))
             .map_err(|e| err(e.to_string()))?
+            .with_intra_op_spinning(self.spinning)
+            .map_err(|e| err(e.to_string()))?
             .with_execution_providers(eps)
             .map_err(|e| err(e.to_string()))?
             .commit_from_file(model)
             .map_err(|e| err(e.to_string()))?;
-        info!(model = name, path = %model.display(), provider = ?chosen, threads = self.intra_threads, "model loaded");
+        info!(model = name, path = %model.display(), provider = ?chosen, threads = self.intra_threads, spinning = self.spinning, "model loaded");
         Ok(session)
     }
 }
