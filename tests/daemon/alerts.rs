@@ -135,6 +135,7 @@ struct Rig {
     wake: Arc<Notify>,
     counters: Arc<Counters>,
     stop: CancellationToken,
+    sender: Option<tokio::task::JoinHandle<()>>,
     targets: Vec<Target>,
     policy: Policy,
     _dir: tempfile::TempDir,
@@ -163,6 +164,7 @@ impl Rig {
             wake: Arc::new(Notify::new()),
             counters: Arc::new(Counters::default()),
             stop: CancellationToken::new(),
+            sender: None,
             targets,
             policy,
             _dir: dir,
@@ -172,7 +174,7 @@ impl Rig {
     }
 
     fn start(&mut self) {
-        tokio::spawn(
+        self.sender = Some(tokio::spawn(
             Sender {
                 outbox: self.outbox.clone(),
                 targets: self.targets.clone(),
@@ -182,7 +184,7 @@ impl Rig {
                 counters: self.counters.clone(),
             }
             .run(self.stop.clone()),
-        );
+        ));
     }
 
     /// The process dies and a new one starts on the same database with a
@@ -190,7 +192,10 @@ impl Rig {
     /// outbox.
     async fn restart(&mut self, wall: DateTime<Utc>) {
         self.stop.cancel();
-        tokio::task::yield_now().await;
+        // Dead before the next one starts, as a process is.
+        if let Some(s) = self.sender.take() {
+            s.await.unwrap();
+        }
         self.stop = CancellationToken::new();
         self.clock = ManualClock::new(wall);
         self.wake = Arc::new(Notify::new());
@@ -663,10 +668,17 @@ async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
         ids.push(a.alert_id);
     }
     assert_ne!(ids[0], ids[1]);
+    // At least once: the first run may have been stopped between sending
+    // its alert and recording it, and the second sends it again (the
+    // receiver knows it by its id).
+    let delivered = || {
+        let mut got: Vec<String> = rx.hits().iter().map(|h| verify(h).0).collect();
+        got.dedup();
+        got
+    };
     crate::common::until("both alerts delivered", async || {
-        (rx.hits().len() == 2).then_some(())
+        (delivered().len() >= 2).then_some(())
     })
     .await;
-    let got: Vec<String> = rx.hits().iter().map(|h| verify(h).0).collect();
-    assert_eq!(got, ids);
+    assert_eq!(delivered(), ids);
 }
