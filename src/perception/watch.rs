@@ -71,6 +71,24 @@ pub struct Outputs {
     pub stop: Arc<AtomicBool>,
 }
 
+impl Outputs {
+    /// One keypoints frame (a file's or a stream's, as of now) through the
+    /// pipeline and out; false once the controller has gone.
+    fn keypoints(&self, pl: &mut Pipeline, f: &PoseFrame, classifier: &mut Outage) -> bool {
+        crate::fault::panic_at("perception-frame");
+        match pl.push(f) {
+            Ok(o) => {
+                classifier.ok("skeleton classifier");
+                deliver(&self.handle, self.bearings.as_ref(), o, Duration::ZERO)
+            }
+            Err(e) => {
+                classifier.failed("skeleton classifier failed", &e);
+                true
+            }
+        }
+    }
+}
+
 /// The controller's event for what perception observed.
 pub fn to_event(o: &Observed) -> Option<Event> {
     match o {
@@ -201,11 +219,6 @@ pub fn watch_camera(
 /// A keypoints JSONL file as the source: frames at their `t` (paced like a
 /// camera), through the same pipeline.
 pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) {
-    let Outputs {
-        handle,
-        bearings,
-        stop,
-    } = out;
     let start = Instant::now();
     let mut classifier = Outage::default();
     for f in frames {
@@ -216,22 +229,13 @@ pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) 
             .and_then(|d| start.checked_add(d))
             .unwrap_or(start);
         while Instant::now() < due {
-            if stop.load(Ordering::Relaxed) {
+            if out.stop.load(Ordering::Relaxed) {
                 return;
             }
             std::thread::sleep((due - Instant::now()).min(Duration::from_millis(50)));
         }
-        crate::fault::panic_at("perception-frame");
-        match pl.push(&f) {
-            Ok(o) => {
-                classifier.ok("skeleton classifier");
-                if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
-                    return;
-                }
-            }
-            Err(e) => {
-                classifier.failed("skeleton classifier failed", &e);
-            }
+        if !out.keypoints(&mut pl, &f, &mut classifier) {
+            return;
         }
     }
     info!("keypoints source ended");
@@ -244,11 +248,6 @@ pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) 
 /// closes, the pipe is opened again for the next one, whose `t` may start
 /// over.
 pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) {
-    let Outputs {
-        handle,
-        bearings,
-        stop,
-    } = out;
     let mut classifier = Outage::default();
     let mut skipped = 0u64;
     let mut buf = Vec::new();
@@ -264,7 +263,7 @@ pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) 
         let mut last_t = None;
         let mut line_no = 0usize;
         loop {
-            if stop.load(Ordering::Relaxed) {
+            if out.stop.load(Ordering::Relaxed) {
                 return;
             }
             let whole = match read_line(&mut reader, &mut buf) {
@@ -298,17 +297,8 @@ pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) 
                 }
             };
             last_t = Some(f.t);
-            crate::fault::panic_at("perception-frame");
-            match pl.push(&f) {
-                Ok(o) => {
-                    classifier.ok("skeleton classifier");
-                    if !deliver(&handle, bearings.as_ref(), o, Duration::ZERO) {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    classifier.failed("skeleton classifier failed", &e);
-                }
+            if !out.keypoints(&mut pl, &f, &mut classifier) {
+                return;
             }
         }
         info!("keypoints stream writer closed; waiting for the next one");

@@ -65,6 +65,24 @@ pub(crate) fn recipes() -> Recipes {
     }
 }
 
+/// An ONVIF emulator (user "u", password "p") and our client for it.
+pub(crate) async fn onvif() -> (crate::onvif_emu::OnvifEmulator, Ptz) {
+    use nuni::camera::onvif::{Onvif, OnvifConfig};
+    let emu = crate::onvif_emu::OnvifEmulator::start("u", "p", chrono::Duration::zero()).await;
+    let ptz = Ptz::Onvif(Arc::new(
+        Onvif::new(OnvifConfig {
+            host: "127.0.0.1".into(),
+            port: emu.addr.port(),
+            username: "u".into(),
+            password: "p".into(),
+            profile: None,
+            timeout: Duration::from_secs(5),
+        })
+        .unwrap(),
+    ));
+    (emu, ptz)
+}
+
 pub(crate) fn tapo(port: u16, timeout: Duration) -> Ptz {
     Ptz::Tapo(Arc::new(
         Tapo::new(TapoConfig {
@@ -447,19 +465,7 @@ async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
 /// counts no failure for the missing mask.
 #[tokio::test]
 async fn onvif_privacy_faces_the_wall_without_failing() {
-    use nuni::camera::onvif::{Onvif, OnvifConfig};
-    let emu = crate::onvif_emu::OnvifEmulator::start("u", "p", chrono::Duration::zero()).await;
-    let ptz = Ptz::Onvif(Arc::new(
-        Onvif::new(OnvifConfig {
-            host: "127.0.0.1".into(),
-            port: emu.addr.port(),
-            username: "u".into(),
-            password: "p".into(),
-            profile: None,
-            timeout: Duration::from_secs(5),
-        })
-        .unwrap(),
-    ));
+    let (emu, ptz) = onvif().await;
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
     let (tx, _exec) = executor::spawn(

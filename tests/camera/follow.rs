@@ -235,20 +235,7 @@ async fn an_empty_room_is_swept_until_someone_is_there_then_a_nod() {
 /// camera's normalised range.
 #[tokio::test]
 async fn onvif_follows_with_relative_moves() {
-    use nuni::camera::onvif::{Onvif, OnvifConfig};
-    use nuni::camera::ptz::Ptz;
-    let emu = crate::onvif_emu::OnvifEmulator::start("u", "p", chrono::Duration::zero()).await;
-    let ptz = Ptz::Onvif(Arc::new(
-        Onvif::new(OnvifConfig {
-            host: "127.0.0.1".into(),
-            port: emu.addr.port(),
-            username: "u".into(),
-            password: "p".into(),
-            profile: None,
-            timeout: Duration::from_secs(5),
-        })
-        .unwrap(),
-    ));
+    let (emu, ptz) = crate::executor::onvif().await;
     let clock = Arc::new(SystemClock::new());
     let (bearings, rx) = watch::channel(None);
     let (tx, _exec) = executor::spawn(

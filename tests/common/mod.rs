@@ -315,14 +315,25 @@ pub fn scene_jsonl(secs: f64, fall_at: Option<f64>, other: impl Fn(f64) -> Optio
 /// A daemon config in `dir` that watches `video` through the shipped pose
 /// model on the CPU, its API on a free loopback port.
 pub fn video_config(dir: &Path, video: &Path) -> PathBuf {
+    daemon_config(
+        dir,
+        &format!(
+            "[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
+            video.display(),
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+}
+
+/// `dir/nuni.toml`: the API on a free loopback port, state in `dir/state`,
+/// then `rest` (more sections).
+pub fn daemon_config(dir: &Path, rest: &str) -> PathBuf {
     let cfg = dir.join("nuni.toml");
     std::fs::write(
         &cfg,
         format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[inference]\npose_model = \"{}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n",
-            dir.join("state").display(),
-            video.display(),
-            env!("CARGO_MANIFEST_DIR")
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n{rest}",
+            dir.join("state").display()
         ),
     )
     .unwrap();

@@ -148,14 +148,7 @@ fn bad_usage_exits_2_and_help_lists_the_commands() {
 #[test]
 fn a_bad_events_script_is_refused_with_its_line() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write(
-        dir.path(),
-        "nuni.toml",
-        &format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n",
-            dir.path().join("state").display()
-        ),
-    );
+    let cfg = crate::common::daemon_config(dir.path(), "");
     let ev = write(
         dir.path(),
         "ev.jsonl",
@@ -184,14 +177,7 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     let sock = UnixDatagram::bind(&sock_path).unwrap();
     sock.set_read_timeout(Some(Duration::from_secs(20)))
         .unwrap();
-    let cfg = write(
-        dir.path(),
-        "nuni.toml",
-        &format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n",
-            dir.path().join("state").display()
-        ),
-    );
+    let cfg = crate::common::daemon_config(dir.path(), "");
     let ev = write(
         dir.path(),
         "ev.jsonl",

@@ -38,16 +38,10 @@ fn a_perception_thread_panic_stops_the_daemon_non_zero_naming_it() {
         persons: vec![nuni::demo::pose(320.0, 0.0, 0.0)],
     };
     std::fs::write(&kp, serde_json::to_string(&frame).unwrap() + "\n").unwrap();
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n",
-            dir.path().join("state").display(),
-            kp.display()
-        ),
-    )
-    .unwrap();
+    let cfg = crate::common::daemon_config(
+        dir.path(),
+        &format!("[source]\nurl = \"{}\"\n", kp.display()),
+    );
     let (code, lines) = run_until_exit(&cfg, "perception-frame");
     assert_died(
         code,

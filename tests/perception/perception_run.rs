@@ -36,16 +36,13 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
         (Some("possible_collapse"), Some("pose"))
     );
 
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\n[controller]\nask_s = 0.2\nwait_s = 0.4\n",
-            dir.path().join("state").display(),
+    let cfg = crate::common::daemon_config(
+        dir.path(),
+        &format!(
+            "[source]\nurl = \"{}\"\n[controller]\nask_s = 0.2\nwait_s = 0.4\n",
             kp.display()
         ),
-    )
-    .unwrap();
+    );
     let mut child = json_daemon(&cfg).spawn().unwrap();
     let lines = stderr_lines(&mut child);
     let mut seen = Vec::new();
@@ -88,15 +85,10 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
 #[test]
 fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
-            dir.path().join("state").display()
-        ),
-    )
-    .unwrap();
+    let cfg = crate::common::daemon_config(
+        dir.path(),
+        "[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
+    );
     let (code, err) = exit_and_stderr(nuni().args(["run", "--config", cfg.to_str().unwrap()]));
     assert_eq!(code, Some(1));
     assert!(
@@ -115,16 +107,13 @@ fn prompts_are_spoken_by_the_speech_engine_when_speech_is_on() {
     assert!(v.status.success(), "espeak-ng --version failed");
     let dir = tempfile::tempdir().unwrap();
     let wav = dir.path().join("said.wav");
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[display]\nspeech = true\nspeech_command = [\"espeak-ng\", \"-w\", \"{}\"]\n",
-            dir.path().join("state").display(),
+    let cfg = crate::common::daemon_config(
+        dir.path(),
+        &format!(
+            "[display]\nspeech = true\nspeech_command = [\"espeak-ng\", \"-w\", \"{}\"]\n",
             wav.display()
         ),
-    )
-    .unwrap();
+    );
     let ev = dir.path().join("ev.jsonl");
     std::fs::write(
         &ev,

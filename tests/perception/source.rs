@@ -346,16 +346,13 @@ fn probe_source_command_tells_an_installer_what_the_stream_is() {
 fn the_daemon_keeps_running_with_wrong_camera_credentials() {
     let server = RtspServer::start(&video(), 0, Some(("admin", "right")));
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n[source]\nurl = \"{}\"\npassword = {{ env = \"NUNI_TEST_RTSP_PW\" }}\n",
-            dir.path().join("state").display(),
+    let cfg = crate::common::daemon_config(
+        dir.path(),
+        &format!(
+            "[source]\nurl = \"{}\"\npassword = {{ env = \"NUNI_TEST_RTSP_PW\" }}\n",
             server.url(Some("admin"))
         ),
-    )
-    .unwrap();
+    );
     let mut child = nuni()
         .args(["run", "--config", cfg.to_str().unwrap()])
         .env("NUNI_TEST_RTSP_PW", "wrong-pw-xyz")
