@@ -250,3 +250,26 @@ fn follow_and_sweep_keys_are_checked_by_name() {
     assert!(!c.camera.follow);
     assert!(parse("[camera]\nsweep_hours = \"\"\n").is_ok());
 }
+
+#[test]
+fn the_rgb_contract_is_checked_by_key_and_labels_map_to_cues() {
+    assert_eq!(
+        err("[rgb]\nspan_frames = 8\nrange = [1.0, -1.0]\n"),
+        "config.toml:2: rgb.span_frames = 8: must be between 16 and 300\n\
+         config.toml:3: rgb.range = [1.0, -1.0]: must be [lo, hi] with lo < hi, or empty to use mean and std"
+    );
+    let e = err("[rgb]\nlabels = [\"a\", \"faceplanting\"]\n\n[rgb.map]\nfaceplanting = \"fall\"\nzebra = \"ignore\"\n");
+    assert!(e.contains("maps \"faceplanting\" to \"fall\": expected a cue"), "{e}");
+    assert!(e.contains("maps \"zebra\", which is not in rgb.labels"), "{e}");
+    let c = parse(
+        "[rgb]\nlabels = [\"headache\", \"faceplanting\", \"dancing\", \"normal\"]\n\n[rgb.map]\nfaceplanting = \"possible_collapse\"\nheadache = \"ignore\"\n",
+    )
+    .unwrap();
+    use crate::cue::Cue;
+    assert_eq!(
+        c.rgb.cues(),
+        [None, Some(Cue::PossibleCollapse), None, Some(Cue::Normal)]
+    );
+    // The default labels are the paper's six, each its own cue.
+    assert_eq!(Config::default().rgb.cues().iter().flatten().count(), 6);
+}

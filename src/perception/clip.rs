@@ -54,6 +54,33 @@ pub struct ClipSpec {
     pub margin: f32,
 }
 
+impl ClipSpec {
+    pub fn from_config(c: &crate::config::Rgb) -> ClipSpec {
+        let f = |v: &[f64]| [v[0] as f32, v[1] as f32, v[2] as f32];
+        ClipSpec {
+            frames: c.frames as usize,
+            span: c.span_frames as usize,
+            size: c.size as usize,
+            layout: match c.layout {
+                crate::config::RgbLayout::Ncthw => Layout::Ncthw,
+                crate::config::RgbLayout::Nthwc => Layout::Nthwc,
+            },
+            // Validated with the config: three values each, or a range.
+            scale: match c.range.as_slice() {
+                [lo, hi] => Scale::Range {
+                    lo: *lo as f32,
+                    hi: *hi as f32,
+                },
+                _ => Scale::MeanStd {
+                    mean: f(&c.mean),
+                    std: f(&c.std),
+                },
+            },
+            margin: c.margin as f32,
+        }
+    }
+}
+
 /// The last `span` frames, each with the main person's box (if seen).
 /// Frames are shared with the source (`Arc`), never copied.
 #[derive(Debug)]
