@@ -54,6 +54,8 @@ pub enum Input {
         source: crate::source::Settings,
         model: Box<crate::perception::yolo::PoseModel>,
         pipeline: crate::perception::pipeline::Pipeline,
+        /// The RGB path beside the pose path (`rgb.model` set).
+        rgb: Option<Box<crate::perception::rgb::RgbPath>>,
     },
     /// A keypoints JSONL file (demos, tests): poses at their recorded times.
     Keypoints {
@@ -251,18 +253,43 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // A thread blocked reading a pipe cannot be told to stop: shutdown does
     // not wait for it.
     let mut join_perception = true;
+    let mut rgb_thread = None;
     let (source, perception) = match opts.input {
         Some(Input::Camera {
             source,
             model,
             pipeline,
+            rgb,
         }) => {
+            // The RGB thread first: the pose thread's feed closes its slot
+            // when it ends, whichever way.
+            let feed = match rgb {
+                Some(path) => {
+                    let slot = crate::source::Slot::new();
+                    let (h, stop, m) = (handle.clone(), stop_perception.clone(), metrics.clone());
+                    let feed = crate::perception::rgb::Feed::new(
+                        path.spec.span,
+                        path.stride,
+                        slot.clone(),
+                        metrics.clone(),
+                    );
+                    rgb_thread = Some(
+                        supervise::spawn("nuni-rgb", move || {
+                            crate::perception::rgb::run(slot, *path, h, stop, m)
+                        })
+                        .context("cannot start the RGB path's thread")?,
+                    );
+                    info!("rgb path started");
+                    Some(feed)
+                }
+                None => None,
+            };
             let shown = crate::source::url::redact(&source.url);
             let src = crate::source::Source::spawn(source)?;
             info!(url = %shown, "camera source started");
             let (slot, out, m) = (src.frames(), perception_out(), metrics.clone());
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m)
+                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
             })
             .context("cannot start the perception thread")?;
             (Some(src), Some(t))
@@ -376,7 +403,13 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // Until a signal, or until a thread the daemon cannot watch without
     // dies: then it stops (alerts already decided are committed by the
     // drain below) and exits non-zero, so systemd starts it afresh.
-    let died = watch_threads(source.as_ref(), perception.as_ref(), &shutdown).await;
+    let died = watch_threads(
+        source.as_ref(),
+        perception.as_ref(),
+        rgb_thread.as_ref(),
+        &shutdown,
+    )
+    .await;
     if let Some(why) = &died {
         error!(problem = %why, "nuni cannot watch without it; stopping so that systemd restarts nuni");
         let _ = fatal.set(why.clone());
@@ -396,6 +429,9 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let stopped = tokio::task::spawn_blocking(move || {
         let src = source.map(|s| s.stop());
         if let Some(t) = perception.filter(|_| join_perception) {
+            let _ = t.join();
+        }
+        if let Some(t) = rgb_thread {
             let _ = t.join();
         }
         src
@@ -429,19 +465,23 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     }
 }
 
-/// Waits for a signal, or for the source or perception thread to die.
-/// Returns what died, or `None` for an orderly stop. A file source that has
-/// been read to its end, and a perception thread that ends after it (or
-/// after its keypoints), are orderly; a panic is not, and neither is
-/// perception ending while the camera still delivers.
+/// Waits for a signal, or for the source, perception or RGB thread to
+/// die. Returns what died, or `None` for an orderly stop. A file source
+/// that has been read to its end, and a perception thread that ends after
+/// it (or after its keypoints), are orderly, and so is the RGB thread
+/// ending after perception; a panic is not, and neither is perception
+/// ending while the camera still delivers or the RGB path ending while
+/// perception runs.
 async fn watch_threads(
     source: Option<&crate::source::Source>,
     perception: Option<&supervise::Watched<()>>,
+    rgb: Option<&supervise::Watched<()>>,
     shutdown: &CancellationToken,
 ) -> Option<String> {
     use supervise::Exit;
     let mut source_end = source.map(|s| Box::pin(s.ended()));
     let mut perception_end = perception.map(|p| Box::pin(p.ended()));
+    let mut rgb_end = rgb.map(|p| Box::pin(p.ended()));
     loop {
         tokio::select! {
             () = shutdown.cancelled() => return None,
@@ -462,6 +502,16 @@ async fn watch_threads(
                         return Some("the perception thread stopped while the camera runs".into());
                     }
                     Exit::Returned => info!("perception has ended"),
+                }
+            }
+            exit = async { rgb_end.as_mut().expect("guarded").await }, if rgb_end.is_some() => {
+                rgb_end = None;
+                match exit {
+                    Exit::Panicked(m) => return Some(format!("the RGB path's thread died (panicked: {m})")),
+                    Exit::Returned if perception_end.is_some() => {
+                        return Some("the RGB path stopped while perception runs".into());
+                    }
+                    Exit::Returned => info!("the RGB path has ended"),
                 }
             }
         }

@@ -17,7 +17,8 @@ use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::{Registry, Unit};
 
 /// Upper bounds of the inference-time histogram buckets, in seconds.
-const BUCKETS_S: [f64; 9] = [0.005, 0.01, 0.02, 0.04, 0.06, 0.1, 0.2, 0.5, 1.0];
+// Up to 5 s: a video classifier on a CPU takes a second or more a clip.
+const BUCKETS_S: [f64; 11] = [0.005, 0.01, 0.02, 0.04, 0.06, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0];
 
 type Labels = Vec<(String, String)>;
 
@@ -46,6 +47,11 @@ pub struct Metrics {
     /// Moves made to keep the person in view, and sweep steps.
     pub camera_follow_moves: Counter,
     pub camera_sweep_steps: Counter,
+    /// RGB clips classified, skipped (the model was still busy with an
+    /// earlier one), and not made (nobody in the span).
+    pub rgb_clips: Counter,
+    pub rgb_clips_skipped: Counter,
+    pub rgb_clips_without_person: Counter,
     inference: Family<Labels, Histogram, fn() -> Histogram>,
 }
 
@@ -63,6 +69,9 @@ impl Default for Metrics {
             camera_failures: Counter::default(),
             camera_follow_moves: Counter::default(),
             camera_sweep_steps: Counter::default(),
+            rgb_clips: Counter::default(),
+            rgb_clips_skipped: Counter::default(),
+            rgb_clips_without_person: Counter::default(),
             inference: Family::new_with_constructor(time_histogram),
         }
     }
@@ -91,6 +100,13 @@ impl Metrics {
             .observe(ms / 1000.0);
     }
 
+    /// One RGB clip's model time, in milliseconds.
+    pub fn rgb_inference(&self, ms: f64) {
+        self.inference
+            .get_or_create(&label("model", "rgb"))
+            .observe(ms / 1000.0);
+    }
+
     fn register(&self, r: &mut Registry) {
         // Every label value exists from the start, at 0: a rate over a
         // series that appears only when it first counts is wrong.
@@ -101,6 +117,7 @@ impl Metrics {
             let _ = self.responses.get_or_create(&label("source", s));
         }
         let _ = self.inference.get_or_create(&label("model", "pose"));
+        let _ = self.inference.get_or_create(&label("model", "rgb"));
         r.register(
             "nuni_transitions",
             "State changes, by the state entered",
@@ -149,13 +166,28 @@ impl Metrics {
                 "Steps of the sweep across an empty room",
                 &self.camera_sweep_steps,
             ),
+            (
+                "nuni_rgb_clips",
+                "RGB clips classified by the video model",
+                &self.rgb_clips,
+            ),
+            (
+                "nuni_rgb_clips_skipped",
+                "RGB clips skipped because the video model was still busy with an earlier one",
+                &self.rgb_clips_skipped,
+            ),
+            (
+                "nuni_rgb_clips_without_person",
+                "RGB clips not made because nobody was tracked in their span",
+                &self.rgb_clips_without_person,
+            ),
         ];
         for (name, help, c) in simple {
             r.register(name, help, c.clone());
         }
         r.register_with_unit(
             "nuni_inference",
-            "Pose path time per frame (model call included)",
+            "Model time: the pose path per frame (pose model and cue pipeline), the RGB path per clip (the video model)",
             Unit::Seconds,
             self.inference.clone(),
         );

@@ -124,6 +124,7 @@ fn perception_input(
     }
     let rt = Runtime::from_config(&cfg.inference, &cfg.daemon.state_dir())?;
     let model = Box::new(build::pose_model(cfg, &rt)?);
+    let rgb = crate::perception::rgb::RgbPath::from_config(cfg, &rt)?.map(Box::new);
     Ok(Some(daemon::Input::Camera {
         source: crate::source::Settings::from_config(
             &cfg.source,
@@ -131,6 +132,7 @@ fn perception_input(
         ),
         model,
         pipeline: build::pipeline(cfg, Some(&rt))?,
+        rgb,
     }))
 }
 

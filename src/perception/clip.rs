@@ -5,7 +5,9 @@
 //! each cropped and resized (bilinear) to `size`; scaled; laid out as the
 //! model wants (`ncthw`, SPEC §4, or `nthwc`).
 //!
-//! Work in progress for #13 (not wired into the daemon yet).
+//! The ring lives on the pose thread; a clone of it (the frames' `Arc`s,
+//! not their pixels) is what the RGB thread gets, and the clip is built
+//! there, off the pose path.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -83,7 +85,7 @@ impl ClipSpec {
 
 /// The last `span` frames, each with the main person's box (if seen).
 /// Frames are shared with the source (`Arc`), never copied.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct FrameRing {
     span: usize,
     frames: VecDeque<(Arc<Frame>, Option<[f32; 4]>)>,

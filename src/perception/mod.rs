@@ -5,13 +5,12 @@
 
 pub mod build;
 pub mod classifier;
-// Work in progress for #13: not yet read by the daemon.
-#[allow(dead_code)]
-pub(crate) mod clip;
+pub mod clip;
 pub mod extract;
 pub(crate) mod others;
 pub mod pipeline;
 pub mod pose;
+pub mod rgb;
 pub(crate) mod rules;
 pub mod runtime;
 pub mod track;

@@ -8,10 +8,11 @@
 //! less the stream's delay (a keypoints file or pipe: when the line was
 //! read).
 //!
-//! A second model path (the RGB path) plugs in beside `watch_camera`: it
-//! takes frames from its own newest-only [`crate::source::Slot`] and the
-//! main person's box from [`super::pipeline::Pipeline::main_person`], and
-//! sends its cues with `CuePath::Rgb` to the same controller.
+//! The RGB path runs beside `watch_camera` on its own thread
+//! ([`super::rgb`]): each frame the pose path has seen goes into its ring
+//! with the main person's box ([`super::pipeline::Pipeline::main_person`]),
+//! which costs the pose path an `Arc` clone; clips are handed over
+//! newest-only, so the video model never holds up a pose frame.
 
 use super::pipeline::{Observed, Pipeline};
 use super::pose::PoseFrame;
@@ -127,13 +128,15 @@ fn deliver(
 }
 
 /// Camera frames → pose → cues → controller, until the slot closes or
-/// `stop` is set. Counts inference time for the metrics.
+/// `stop` is set. Counts inference time for the metrics. With `rgb`, each
+/// frame and the main person's box also go to the RGB path's ring.
 pub fn watch_camera(
     slot: Arc<Slot>,
     mut model: PoseModel,
     mut pl: Pipeline,
     out: Outputs,
     metrics: Arc<crate::metrics::Metrics>,
+    mut rgb: Option<super::rgb::Feed>,
 ) {
     let Outputs {
         handle,
@@ -188,6 +191,9 @@ pub fn watch_camera(
         };
         busy += t0.elapsed();
         frames += 1;
+        if let Some(feed) = rgb.as_mut() {
+            feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), t);
+        }
         metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
         // A gap in the source's sequence is frames the slot replaced
         // while the model was busy with an earlier one.
@@ -337,7 +343,7 @@ fn read_line(r: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Resul
 /// lines a second: logged when it starts (and when its message changes), at
 /// debug level while it lasts, and once more when frames get through again.
 #[derive(Debug, Default)]
-struct Outage {
+pub(crate) struct Outage {
     since: Option<Instant>,
     last: String,
     frames: u64,
@@ -345,7 +351,7 @@ struct Outage {
 
 impl Outage {
     /// Records a failure; true when it was logged at error level.
-    fn failed(&mut self, what: &str, e: &dyn std::fmt::Display) -> bool {
+    pub(crate) fn failed(&mut self, what: &str, e: &dyn std::fmt::Display) -> bool {
         let msg = e.to_string();
         self.frames += 1;
         let loud = self.since.is_none() || msg != self.last;
@@ -360,7 +366,7 @@ impl Outage {
     }
 
     /// Records a success; the outage's length if one just ended.
-    fn ok(&mut self, what: &str) -> Option<Duration> {
+    pub(crate) fn ok(&mut self, what: &str) -> Option<Duration> {
         let since = self.since.take()?;
         let d = since.elapsed();
         info!(

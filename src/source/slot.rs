@@ -58,10 +58,12 @@ impl<T> Slot<T> {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Replaces the item on offer. Never blocks on the consumer.
-    pub fn publish(&self, frame: T) {
+    /// Replaces the item on offer. Never blocks on the consumer. True
+    /// when it replaced one nobody took (a dropped item).
+    pub fn publish(&self, frame: T) -> bool {
         let mut g = self.lock();
-        if g.latest.is_some() && !g.taken {
+        let replaced = g.latest.is_some() && !g.taken;
+        if replaced {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
         g.latest = Some(Arc::new(frame));
@@ -70,6 +72,7 @@ impl<T> Slot<T> {
         self.ready.notify_all();
         self.notify.notify_waiters();
         self.notify.notify_one();
+        replaced
     }
 
     /// Offers a frame and waits until the previous one was taken (or

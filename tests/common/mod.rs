@@ -195,6 +195,26 @@ pub fn test_video(name: &str, codec: &str, seconds: u32) -> PathBuf {
     path
 }
 
+/// `seconds` at 15 fps of a still photograph of a person (the pose
+/// reference's astronaut, 512x512), in `dir`.
+pub fn person_video(dir: &Path, seconds: u32) -> PathBuf {
+    let png = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pose/astronaut.png");
+    let out = dir.join("astronaut.mp4");
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-loop", "1", "-i"])
+        .arg(&png)
+        .arg("-t")
+        .arg(seconds.to_string())
+        .args([
+            "-r", "15", "-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p",
+        ])
+        .arg(&out)
+        .status()
+        .expect("ffmpeg not found: run scripts/setup");
+    assert!(status.success());
+    out
+}
+
 /// GStreamer's RTSP server (tests/support/rtsp_server.py) as a child.
 pub struct RtspServer {
     child: Child,

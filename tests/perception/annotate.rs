@@ -2,27 +2,9 @@
 //! real encoder, and the output decoded again to see what was drawn.
 
 use crate::common::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
-
-/// Two seconds at 15 fps of a still photograph of a person (the pose
-/// reference's astronaut, 512x512).
-fn person_video(dir: &Path) -> PathBuf {
-    let png = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pose/astronaut.png");
-    let out = dir.join("astronaut.mp4");
-    let status = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-loop", "1", "-i"])
-        .arg(&png)
-        .args([
-            "-t", "2", "-r", "15", "-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p",
-        ])
-        .arg(&out)
-        .status()
-        .expect("ffmpeg not found: run scripts/setup");
-    assert!(status.success());
-    out
-}
 
 /// Every frame of a video, decoded by nuni's own source: (width, height,
 /// RGB) each.
@@ -54,7 +36,7 @@ fn amber(p: [u8; 3]) -> bool {
 #[test]
 fn annotate_draws_the_main_persons_skeleton_and_box_into_an_h264_file() {
     let dir = tempfile::tempdir().unwrap();
-    let video = person_video(dir.path());
+    let video = person_video(dir.path(), 2);
     let out = dir.path().join("annotated.mp4");
     let before_run: usize = std::fs::read_dir(dir.path()).unwrap().count();
     let run = nuni()

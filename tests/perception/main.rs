@@ -9,5 +9,6 @@ mod eval;
 mod perception_rules;
 mod perception_run;
 mod pose_reference;
+mod rgb;
 mod skeleton_onnx;
 mod source;

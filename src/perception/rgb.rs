@@ -1,0 +1,415 @@
+//! The RGB path (SPEC §4): a video classifier beside the pose path, on its
+//! own thread. The pose thread keeps the last `span` frames with the main
+//! person's box ([`Feed`]) and every `stride` frames hands a copy of that
+//! ring (the frames' `Arc`s) to this path through a newest-only slot; a
+//! clip still waiting when the next one comes is skipped and counted, never
+//! queued, so a slow model costs RGB clips and never pose frames.
+//!
+//! Here the clip is built (crop, resize, scale, layout: [`super::clip`]),
+//! run, turned into probabilities, and each class debounced over clips
+//! ([`Verdicts`]). Its cues go to the same controller with
+//! `CuePath::Rgb`; the two paths are never fused.
+
+use super::classifier::Debounce;
+use super::clip::{Clip, ClipSpec, FrameRing};
+use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_of};
+use crate::config;
+use crate::cue::{Cue, CuePath};
+use crate::source::{Frame, RecvError, Slot};
+use ort::session::Session;
+use ort::value::TensorRef;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tracing::{debug, info};
+
+/// A video classifier: a clip in, one logit per configured label out.
+pub trait ClipModel: Send + std::fmt::Debug {
+    fn logits(&mut self, clip: &Clip) -> Result<Vec<f32>, RuntimeError>;
+}
+
+/// The configured ONNX model, its shapes checked against the config.
+#[derive(Debug)]
+pub struct OnnxClipModel {
+    session: Session,
+    shape: [usize; 5],
+}
+
+impl OnnxClipModel {
+    /// Opens `path` and checks its input against `spec` (a dynamic axis
+    /// fits any size) and its output against one logit per label; a
+    /// mismatch names both shapes.
+    pub fn load(
+        rt: &Runtime,
+        path: &Path,
+        spec: &ClipSpec,
+        labels: usize,
+    ) -> Result<OnnxClipModel, RuntimeError> {
+        let session = rt.session(path, "rgb")?;
+        let (t, s) = (spec.frames as i64, spec.size as i64);
+        let want: [i64; 5] = match spec.layout {
+            super::clip::Layout::Ncthw => [1, 3, t, s, s],
+            super::clip::Layout::Nthwc => [1, t, s, s, 3],
+        };
+        let bad = |what: &str, expected: String, actual: Option<Vec<i64>>| RuntimeError::Shape {
+            model: path.to_owned(),
+            what: what.into(),
+            expected,
+            actual: actual.map_or("no such tensor".into(), |s| fmt_shape(&s)),
+        };
+        let inp = shape_of(&session, true, 0);
+        let fits = |have: &[i64], want: &[i64]| {
+            have.len() == want.len() && have.iter().zip(want).all(|(h, w)| *h < 0 || h == w)
+        };
+        if !inp.as_deref().is_some_and(|i| fits(i, &want)) {
+            return Err(bad(
+                "input",
+                format!("{} (rgb.layout, rgb.frames, rgb.size)", fmt_shape(&want)),
+                inp,
+            ));
+        }
+        let out = shape_of(&session, false, 0);
+        if !out.as_deref().is_some_and(|o| fits(o, &[1, labels as i64])) {
+            return Err(bad(
+                "output",
+                format!("[1, {labels}] (one logit per label in rgb.labels)"),
+                out,
+            ));
+        }
+        let shape = want.map(|d| d as usize);
+        Ok(OnnxClipModel { session, shape })
+    }
+}
+
+impl ClipModel for OnnxClipModel {
+    fn logits(&mut self, clip: &Clip) -> Result<Vec<f32>, RuntimeError> {
+        let run = |e: ort::Error| RuntimeError::Run(e.to_string());
+        if clip.shape != self.shape {
+            return Err(RuntimeError::Run(format!(
+                "clip of shape {:?}, the model takes {:?}",
+                clip.shape, self.shape
+            )));
+        }
+        let shape: Vec<usize> = clip.shape.to_vec();
+        let view = TensorRef::from_array_view((shape, clip.data.as_slice())).map_err(run)?;
+        let out = self.session.run(ort::inputs![view]).map_err(run)?;
+        let (_, data) = out[0].try_extract_tensor::<f32>().map_err(run)?;
+        Ok(data.to_vec())
+    }
+}
+
+/// From logits to confirmed cues: the most probable label, if at least
+/// `min_prob` and meaning a cue, is a positive clip for that cue; a cue is
+/// confirmed after `confirmations` positive clips in a row, once per onset.
+#[derive(Debug, Clone)]
+pub struct Verdicts {
+    /// What each logit means (`None`: ignored).
+    cues: Vec<Option<Cue>>,
+    min_prob: f32,
+    confirmations: u32,
+    debounce: Debounce,
+}
+
+impl Verdicts {
+    pub fn from_config(c: &config::Rgb) -> Verdicts {
+        Verdicts {
+            cues: c.cues(),
+            min_prob: c.min_prob as f32,
+            confirmations: c.confirmations,
+            debounce: Debounce::default(),
+        }
+    }
+
+    /// The most probable label's index and probability (softmax).
+    pub fn top(logits: &[f32]) -> Option<(usize, f32)> {
+        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        if !max.is_finite() {
+            return None;
+        }
+        let sum: f32 = logits.iter().map(|l| (l - max).exp()).sum();
+        logits
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (i, (l - max).exp() / sum))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// One clip's logits in; the cues it confirmed out.
+    pub fn feed(&mut self, logits: &[f32]) -> Vec<Cue> {
+        let positive = Verdicts::top(logits)
+            .filter(|(_, p)| *p >= self.min_prob)
+            .and_then(|(i, _)| self.cues.get(i).copied().flatten())
+            .filter(|c| *c != Cue::Normal);
+        let mut seen: Vec<Cue> = self.cues.iter().flatten().copied().collect();
+        seen.sort_by_key(|c| c.as_str());
+        seen.dedup();
+        seen.into_iter()
+            .filter(|&cue| cue != Cue::Normal)
+            .filter(|&cue| {
+                self.debounce
+                    .feed(cue, positive == Some(cue), self.confirmations)
+            })
+            .collect()
+    }
+
+    /// A clip that could not be made (nobody in the span) breaks every run.
+    pub fn reset(&mut self) {
+        self.debounce.reset();
+    }
+}
+
+/// What the pose thread hands over: the ring as it was, and the clip time
+/// of its newest frame.
+#[derive(Debug)]
+pub struct Span {
+    pub ring: FrameRing,
+    pub t: f64,
+}
+
+/// The pose thread's end: the ring, and a clip offered every `stride`
+/// frames once it is full.
+#[derive(Debug)]
+pub struct Feed {
+    ring: FrameRing,
+    stride: usize,
+    since: usize,
+    slot: Arc<Slot<Span>>,
+    skipped: Arc<crate::metrics::Metrics>,
+}
+
+impl Feed {
+    pub fn new(
+        span: usize,
+        stride: usize,
+        slot: Arc<Slot<Span>>,
+        metrics: Arc<crate::metrics::Metrics>,
+    ) -> Feed {
+        Feed {
+            ring: FrameRing::new(span),
+            stride: stride.max(1),
+            since: 0,
+            slot,
+            skipped: metrics,
+        }
+    }
+
+    /// A frame the pose path has seen, with the main person's box; offers
+    /// a clip when one is due. Never blocks.
+    pub fn push(&mut self, frame: Arc<Frame>, main_box: Option<[f32; 4]>, t: f64) {
+        self.ring.push(frame, main_box);
+        self.since += 1;
+        if !self.ring.is_full() || self.since < self.stride {
+            return;
+        }
+        self.since = 0;
+        let span = Span {
+            ring: self.ring.clone(),
+            t,
+        };
+        if self.slot.publish(span) {
+            self.skipped.rgb_clips_skipped.inc();
+        }
+    }
+
+    /// No more frames: the RGB thread ends.
+    pub fn close(&self) {
+        self.slot.close();
+    }
+}
+
+impl Drop for Feed {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// What the RGB thread needs, built before anything starts.
+#[derive(Debug)]
+pub struct RgbPath {
+    pub spec: ClipSpec,
+    pub stride: usize,
+    pub model: Box<dyn ClipModel>,
+    pub verdicts: Verdicts,
+    /// The labels, for the log.
+    pub labels: Vec<String>,
+}
+
+impl RgbPath {
+    /// The configured RGB path, or `None` when `rgb.model` is empty. The
+    /// model's session gets its own thread budget (`rgb.intra_threads`)
+    /// and the pose model's providers.
+    pub fn from_config(cfg: &config::Config, rt: &Runtime) -> Result<Option<RgbPath>, RuntimeError> {
+        let c = &cfg.rgb;
+        if c.model.is_empty() {
+            return Ok(None);
+        }
+        let spec = ClipSpec::from_config(c);
+        let rt = Runtime {
+            intra_threads: c.intra_threads as usize,
+            ..rt.clone()
+        };
+        let model = OnnxClipModel::load(&rt, Path::new(&c.model), &spec, c.labels.len())?;
+        Ok(Some(RgbPath {
+            spec,
+            stride: c.stride_frames as usize,
+            model: Box::new(model),
+            verdicts: Verdicts::from_config(c),
+            labels: c.labels.clone(),
+        }))
+    }
+
+    /// One span to its cues (and the top label, for the log); `Ok(None)`
+    /// when nobody was in the span.
+    pub fn classify(&mut self, span: &Span) -> Result<Option<Classified>, RuntimeError> {
+        let Some(clip) = super::clip::build(&span.ring, &self.spec) else {
+            self.verdicts.reset();
+            return Ok(None);
+        };
+        let t0 = Instant::now();
+        let logits = self.model.logits(&clip)?;
+        let took = t0.elapsed();
+        let top = Verdicts::top(&logits)
+            .map(|(i, p)| (self.labels.get(i).cloned().unwrap_or_default(), p));
+        Ok(Some(Classified {
+            cues: self.verdicts.feed(&logits),
+            top,
+            took,
+        }))
+    }
+}
+
+/// One clip's outcome.
+#[derive(Debug)]
+pub struct Classified {
+    pub cues: Vec<Cue>,
+    pub top: Option<(String, f32)>,
+    pub took: Duration,
+}
+
+/// The RGB thread: spans from `slot` until it closes or `stop` is set,
+/// cues to `handle` with `CuePath::Rgb`.
+pub fn run(
+    slot: Arc<Slot<Span>>,
+    mut path: RgbPath,
+    handle: crate::controller::driver::DriverHandle,
+    stop: Arc<AtomicBool>,
+    metrics: Arc<crate::metrics::Metrics>,
+) {
+    let (mut clips, mut busy) = (0u64, Duration::ZERO);
+    let mut failing = super::watch::Outage::default();
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let span = match slot.recv_blocking(Duration::from_millis(200)) {
+            Ok(s) => s,
+            Err(RecvError::Timeout) => continue,
+            Err(RecvError::Closed) => break,
+        };
+        crate::fault::panic_at("rgb-clip");
+        let c = match path.classify(&span) {
+            Ok(Some(c)) => {
+                failing.ok("rgb inference");
+                c
+            }
+            Ok(None) => {
+                metrics.rgb_clips_without_person.inc();
+                continue;
+            }
+            Err(e) => {
+                failing.failed("rgb inference failed", &e);
+                continue;
+            }
+        };
+        clips += 1;
+        busy += c.took;
+        metrics.rgb_clips.inc();
+        metrics.rgb_inference(c.took.as_secs_f64() * 1000.0);
+        let (label, p) = c.top.clone().unwrap_or_default();
+        let ms = c.took.as_secs_f64() * 1000.0;
+        if clips == 1 || clips % 60 == 0 {
+            info!(clips, t = span.t, top = %label, p, ms, "rgb clip classified");
+        } else {
+            debug!(clips, t = span.t, top = %label, p, ms, "rgb clip classified");
+        }
+        for cue in c.cues {
+            info!(cue = %cue, path = "rgb", t = span.t, "cue confirmed");
+            if let Some(e) = crate::controller::Event::from_cue(cue, CuePath::Rgb) {
+                if handle.send_blocking(e).is_err() {
+                    return;
+                }
+            }
+        }
+    }
+    if clips > 0 {
+        info!(
+            clips,
+            mean_ms = busy.as_secs_f64() * 1000.0 / clips as f64,
+            "rgb path stopped"
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn verdicts(labels: &[&str], map: &[(&str, &str)]) -> Verdicts {
+        let c = config::Rgb {
+            labels: labels.iter().map(|s| s.to_string()).collect(),
+            map: map.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
+            min_prob: 0.5,
+            confirmations: 3,
+            ..config::Rgb::default()
+        };
+        Verdicts::from_config(&c)
+    }
+
+    #[test]
+    fn a_cue_is_confirmed_after_its_run_of_clips_once_per_onset() {
+        let mut v = verdicts(&["normal", "headache", "possible_collapse"], &[]);
+        let headache = [0.0, 5.0, 0.0];
+        let fall = [0.0, 0.0, 5.0];
+        assert!(v.feed(&headache).is_empty());
+        assert!(v.feed(&headache).is_empty());
+        assert_eq!(v.feed(&headache), [Cue::Headache]);
+        assert!(v.feed(&headache).is_empty(), "once per onset");
+        // Another class breaks the run; each class counts its own.
+        assert!(v.feed(&fall).is_empty());
+        assert!(v.feed(&headache).is_empty());
+        assert!(v.feed(&fall).is_empty());
+        assert!(v.feed(&fall).is_empty());
+        assert_eq!(v.feed(&fall), [Cue::PossibleCollapse]);
+    }
+
+    #[test]
+    fn unsure_clips_and_ignored_labels_are_no_cue() {
+        let mut v = verdicts(
+            &["faceplanting", "headbanging", "dancing"],
+            &[("faceplanting", "possible_collapse"), ("headbanging", "ignore")],
+        );
+        for _ in 0..5 {
+            // Top class but below min_prob (three near-equal logits).
+            assert!(v.feed(&[0.1, 0.0, 0.0]).is_empty());
+            // Sure, but ignored, and unmapped.
+            assert!(v.feed(&[0.0, 9.0, 0.0]).is_empty());
+            assert!(v.feed(&[0.0, 0.0, 9.0]).is_empty());
+        }
+        assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty());
+        assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty());
+        assert_eq!(v.feed(&[9.0, 0.0, 0.0]), [Cue::PossibleCollapse]);
+        v.reset();
+        assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty(), "a reset starts the run over");
+    }
+
+    #[test]
+    fn top_is_the_softmax_maximum_and_nan_is_nothing() {
+        let (i, p) = Verdicts::top(&[1.0, 3.0, 1.0]).unwrap();
+        assert_eq!(i, 1);
+        let want = 3f32.exp() / (2.0 * 1f32.exp() + 3f32.exp());
+        assert!((p - want).abs() < 1e-6);
+        assert!(Verdicts::top(&[f32::NAN, f32::NAN]).is_none());
+        assert!(Verdicts::top(&[]).is_none());
+    }
+}
