@@ -53,6 +53,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", eval::render(&report.clips, &report.totals));
+        print!("{}", eval::render_paths(&report.by_path, &report.totals));
     }
     for f in &report.failures {
         eprintln!("nuni eval: below threshold: {f}");

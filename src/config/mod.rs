@@ -244,10 +244,16 @@ pub struct Rgb {
     pub range: Vec<f64>,
     pub margin: f64,
     pub labels: Vec<String>,
+    /// One label per line (`#` comments, blank lines skipped); when set,
+    /// replaces `labels` (a Kinetics model has 400).
+    pub labels_file: String,
     pub map: std::collections::BTreeMap<String, String>,
     pub min_prob: f64,
     pub confirmations: u32,
     pub intra_threads: u32,
+    /// The RGB thread's nice value (0-19): how far it yields to the pose
+    /// path when both want the CPU.
+    pub nice: u32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
@@ -281,10 +287,12 @@ impl Default for Rgb {
             ]
             .map(String::from)
             .to_vec(),
+            labels_file: String::new(),
             map: Default::default(),
             min_prob: 0.5,
             confirmations: 5,
             intra_threads: 1,
+            nice: 10,
         }
     }
 }
@@ -604,9 +612,32 @@ impl Config {
             file: file.to_owned(),
             problems,
         };
-        let config: Config =
+        let mut config: Config =
             toml::from_str(text).map_err(|e| fail(vec![serde_problem(&e, &index, text)]))?;
-        let problems = config.validate(&index, text);
+        let mut problems = Vec::new();
+        if !config.rgb.labels_file.is_empty() {
+            match std::fs::read_to_string(&config.rgb.labels_file) {
+                Ok(t) => {
+                    config.rgb.labels = t
+                        .lines()
+                        .map(str::trim)
+                        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                        .map(String::from)
+                        .collect();
+                }
+                Err(e) => {
+                    let mut v = Validator {
+                        index: &index,
+                        text,
+                        problems: Vec::new(),
+                    };
+                    let file = &config.rgb.labels_file;
+                    v.problem("rgb.labels_file", &format!("cannot read {file}: {e}"));
+                    problems = v.problems;
+                }
+            }
+        }
+        problems.extend(config.validate(&index, text));
         if problems.is_empty() {
             Ok(config)
         } else {
@@ -913,6 +944,7 @@ impl Config {
         v.int_range("rgb.size", rgb.size, 32, 512);
         v.int_range("rgb.confirmations", rgb.confirmations, 1, 30);
         v.int_range("rgb.intra_threads", rgb.intra_threads, 1, 64);
+        v.int_range("rgb.nice", rgb.nice, 0, 19);
         v.range("rgb.margin", rgb.margin, 0.0, 1.0, "must be between 0 and 1 (a share of the box)");
         v.range("rgb.min_prob", rgb.min_prob, 0.0, 1.0, "must be between 0 and 1");
         if rgb.range.is_empty() {

@@ -273,3 +273,24 @@ fn the_rgb_contract_is_checked_by_key_and_labels_map_to_cues() {
     // The default labels are the paper's six, each its own cue.
     assert_eq!(Config::default().rgb.cues().iter().flatten().count(), 6);
 }
+
+#[test]
+fn rgb_labels_can_come_from_a_file_and_a_missing_one_is_named() {
+    let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/models/i3d-kinetics400-labels.txt");
+    let c = parse(&format!(
+        "[rgb]\nlabels_file = \"{labels}\"\n\n[rgb.map]\nfaceplanting = \"possible_collapse\"\n"
+    ))
+    .unwrap();
+    // The shipped Kinetics-400 list, its comment lines skipped.
+    assert_eq!(c.rgb.labels.len(), 400);
+    assert_eq!(c.rgb.labels[0], "abseiling");
+    let cues = c.rgb.cues();
+    let fall = c.rgb.labels.iter().position(|l| l == "faceplanting").unwrap();
+    assert_eq!(cues[fall], Some(crate::cue::Cue::PossibleCollapse));
+    assert_eq!(cues.iter().flatten().count(), 1, "every other class ignored");
+    let e = err("[rgb]\nlabels_file = \"/nonexistent/labels.txt\"\n");
+    assert!(
+        e.starts_with("config.toml:2: rgb.labels_file = \"/nonexistent/labels.txt\": cannot read /nonexistent/labels.txt"),
+        "{e}"
+    );
+}

@@ -71,14 +71,14 @@ pub struct Poses<'a> {
     model: Option<PoseModel>,
 }
 
-fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
+pub(super) fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
     KeypointsError::File {
         path: path.to_owned(),
         message: e.to_string(),
     }
 }
 
-fn sha256_of(path: &Path) -> Result<String, KeypointsError> {
+pub(super) fn sha256_of(path: &Path) -> Result<String, KeypointsError> {
     use std::io::Read as _;
     let mut f = std::fs::File::open(path).map_err(|e| file_error(path, e))?;
     let mut h = Sha256::new();
@@ -93,7 +93,7 @@ fn sha256_of(path: &Path) -> Result<String, KeypointsError> {
     Ok(hex(&h.finalize()))
 }
 
-fn hex(bytes: &[u8]) -> String {
+pub(super) fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 

@@ -8,10 +8,11 @@
 //! through the pose model, a cache, a keypoints file) is `keypoints`'.
 
 pub mod keypoints;
+pub mod rgb;
 
 use crate::config::Config;
 use crate::controller::{Action, Controller, Now, RecordKind, State};
-use crate::cue::Cue;
+use crate::cue::{Cue, CuePath};
 use crate::perception::pipeline::{Observed, Pipeline};
 use crate::perception::pose::PoseFrame;
 use crate::perception::runtime::RuntimeError;
@@ -132,6 +133,7 @@ impl Labels {
 pub struct CueAt {
     pub t: f64,
     pub cue: Cue,
+    pub path: CuePath,
 }
 
 /// What one clip came to.
@@ -185,6 +187,8 @@ impl ClipResult {
 pub struct Replay {
     pl: Pipeline,
     c: Controller,
+    /// Whether the pose path's cues count (off: the RGB path alone).
+    pose_cues: bool,
 }
 
 /// What one step of a replay produced, in order.
@@ -206,6 +210,37 @@ impl Replay {
         Replay {
             pl: pipeline,
             c: Controller::new(cfg.controller_config(), clip_now(0.0), 1),
+            pose_cues: true,
+        }
+    }
+
+    /// The controller's own deadlines up to clip time `t`, at their times.
+    fn deadlines(&mut self, t: f64, on: &mut impl FnMut(Step)) {
+        while let Some(d) = self.c.next_deadline().filter(|d| d.as_secs_f64() <= t) {
+            let at = d.as_secs_f64();
+            let actions = self
+                .c
+                .handle(clip_now(at), crate::controller::Event::DeadlineReached);
+            on(Step::Actions {
+                t: at,
+                actions,
+                waving_in_wait: false,
+            });
+        }
+    }
+
+    /// A cue from another path (the RGB path) at clip time `t`.
+    pub fn cue(&mut self, t: f64, cue: Cue, path: CuePath, mut on: impl FnMut(Step)) {
+        self.deadlines(t, &mut on);
+        let waving_in_wait = cue == Cue::Waving && self.c.state().accepts_response();
+        on(Step::Observed(Observed::Cue { t, cue, path }));
+        if let Some(e) = crate::controller::Event::from_cue(cue, path) {
+            let actions = self.c.handle(clip_now(t), e);
+            on(Step::Actions {
+                t,
+                actions,
+                waving_in_wait,
+            });
         }
     }
 
@@ -219,19 +254,11 @@ impl Replay {
     }
 
     pub fn push(&mut self, f: &PoseFrame, mut on: impl FnMut(Step)) -> Result<(), RuntimeError> {
-        // The controller's own deadlines up to this frame, at their times.
-        while let Some(d) = self.c.next_deadline().filter(|d| d.as_secs_f64() <= f.t) {
-            let t = d.as_secs_f64();
-            let actions = self
-                .c
-                .handle(clip_now(t), crate::controller::Event::DeadlineReached);
-            on(Step::Actions {
-                t,
-                actions,
-                waving_in_wait: false,
-            });
-        }
+        self.deadlines(f.t, &mut on);
         for o in self.pl.push(f)? {
+            if !self.pose_cues && matches!(o, Observed::Cue { .. }) {
+                continue;
+            }
             let event = crate::perception::watch::to_event(&o);
             let waving_in_wait = matches!(
                 o,
@@ -266,15 +293,35 @@ fn clip_now(t: f64) -> Now {
     }
 }
 
-/// Runs one clip's poses through a fresh pipeline and controller.
+/// Which paths' cues an evaluation counts.
+#[derive(Debug, Clone, Copy)]
+pub struct Paths<'a> {
+    pub pose: bool,
+    /// The RGB path's scored clips, when it counts.
+    pub rgb: Option<&'a [rgb::Scored]>,
+}
+
+impl Paths<'_> {
+    pub const POSE: Paths<'static> = Paths {
+        pose: true,
+        rgb: None,
+    };
+}
+
+/// Runs one clip's poses through a fresh pipeline and controller (with the
+/// RGB path's clips, when `paths` has them, at their times).
 pub fn evaluate(
     cfg: &Config,
     pipeline: Pipeline,
     label: &ClipLabel,
     frames: &[PoseFrame],
+    paths: Paths<'_>,
 ) -> Result<ClipResult, EvalError> {
     let clip = label.path.display().to_string();
     let mut replay = Replay::new(cfg, pipeline);
+    replay.pose_cues = paths.pose;
+    let mut verdicts = crate::perception::rgb::Verdicts::from_config(&cfg.rgb);
+    let mut scored = paths.rgb.unwrap_or_default().iter().peekable();
     let mut r = ClipResult {
         path: clip.clone(),
         label: label.label,
@@ -317,17 +364,30 @@ pub fn evaluate(
             }
         }
     };
+    let step = |r: &mut ClipResult, step: Step| match step {
+        Step::Observed(Observed::Cue { t, cue, path }) => r.cues.push(CueAt { t, cue, path }),
+        Step::Observed(_) => {}
+        Step::Actions {
+            t,
+            actions,
+            waving_in_wait,
+        } => note(r, t, actions, waving_in_wait),
+    };
     for f in frames {
+        // The RGB path's clips that ended by this frame, as the daemon
+        // would have had them (a clip's cue at its last frame's time).
+        while let Some(s) = scored.next_if(|s| s.t <= f.t) {
+            match &s.logits {
+                Some(l) => {
+                    for cue in verdicts.feed(l) {
+                        replay.cue(s.t, cue, CuePath::Rgb, |st| step(&mut r, st));
+                    }
+                }
+                None => verdicts.reset(),
+            }
+        }
         replay
-            .push(f, |step| match step {
-                Step::Observed(Observed::Cue { t, cue, .. }) => r.cues.push(CueAt { t, cue }),
-                Step::Observed(_) => {}
-                Step::Actions {
-                    t,
-                    actions,
-                    waving_in_wait,
-                } => note(&mut r, t, actions, waving_in_wait),
-            })
+            .push(f, |st| step(&mut r, st))
             .map_err(|source| EvalError::Pipeline {
                 clip: clip.clone(),
                 source,
@@ -594,7 +654,10 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
         let cues: Vec<String> = r
             .cues
             .iter()
-            .map(|c| format!("{}@{:.1}", c.cue.as_str(), c.t))
+            .map(|c| match c.path {
+                CuePath::Rgb => format!("{}@{:.1}/rgb", c.cue.as_str(), c.t),
+                _ => format!("{}@{:.1}", c.cue.as_str(), c.t),
+            })
             .collect();
         let mut extra = String::new();
         if r.stood_down_by_waving {
@@ -671,6 +734,34 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
     s
 }
 
+/// With the RGB path on: each path on its own and both together, as the
+/// paper's Table I rows.
+pub fn render_paths(by_path: &BTreeMap<String, Totals>, both: &Totals) -> String {
+    let mut s = String::new();
+    if by_path.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "\n{:<10} {:>17} {:>22} {:>18}",
+        "path", "question triggers", "unnecessary questions", "waving recognised"
+    );
+    for (name, t) in by_path
+        .iter()
+        .map(|(n, t)| (n.as_str(), t))
+        .chain([("both", both)])
+    {
+        let _ = writeln!(
+            s,
+            "{name:<10} {:>17} {:>22} {:>18}",
+            format!("{}/{}", t.triggers, t.falls),
+            format!("{}/{}", t.unnecessary, t.daily_life),
+            format!("{}/{}", t.waving_recognised, t.waving_clips),
+        );
+    }
+    s
+}
+
 /// What `nuni eval` was asked to do.
 #[derive(Debug)]
 pub struct Options {
@@ -684,8 +775,13 @@ pub struct Options {
 /// What `nuni eval` found.
 #[derive(Debug, Serialize)]
 pub struct Report {
+    /// Every path the configuration runs (with the RGB path on: both,
+    /// never fused, either one's cue asking), as the daemon would.
     pub clips: Vec<ClipResult>,
     pub totals: Totals,
+    /// With the RGB path on, each path on its own ("pose", "rgb"), the
+    /// paper's Table I rows for its variants.
+    pub by_path: BTreeMap<String, Totals>,
     /// The thresholds the totals missed, in words; empty when all are met.
     pub failures: Vec<String>,
 }
@@ -696,24 +792,59 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
     let labels = Labels::load(&opts.labels)?;
     let base = opts.labels.parent().unwrap_or(Path::new("."));
     let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone());
+    let rgb_on = !opts.config.rgb.model.is_empty();
+    let mut scores = rgb_on.then(|| rgb::Scores::new(&opts.config, opts.cache.clone()));
     let mut clips = Vec::new();
+    let (mut pose_only, mut rgb_only) = (Vec::new(), Vec::new());
     let n = labels.clip.len();
     for (i, l) in labels.clip.iter().enumerate() {
         let path = base.join(&l.path);
         let started = std::time::Instant::now();
-        let (frames, origin) = poses.of(&path).map_err(|e| EvalError::Clip {
+        let clip_error = |e: keypoints::KeypointsError| EvalError::Clip {
             clip: l.path.display().to_string(),
             message: e.to_string(),
-        })?;
-        let pl = crate::perception::build::pipeline(&opts.config, None).map_err(|source| {
-            EvalError::Pipeline {
-                clip: l.path.display().to_string(),
-                source,
+        };
+        let (frames, origin) = poses.of(&path).map_err(clip_error)?;
+        let pl = || {
+            crate::perception::build::pipeline(&opts.config, None).map_err(|source| {
+                EvalError::Pipeline {
+                    clip: l.path.display().to_string(),
+                    source,
+                }
+            })
+        };
+        let mut rgb_note = String::new();
+        let r = match scores.as_mut() {
+            // A keypoints file has no pixels: its clip counts for the pose
+            // path only.
+            Some(s) if origin != keypoints::Origin::Keypoints => {
+                let (scored, cached) = s.of(&path, &frames).map_err(clip_error)?;
+                rgb_note = format!(
+                    ", {} rgb clips {}",
+                    scored.len(),
+                    if cached { "cached" } else { "scored" }
+                );
+                let rgb = Some(scored.as_slice());
+                pose_only.push(evaluate(&opts.config, pl()?, l, &frames, Paths::POSE)?);
+                rgb_only.push(evaluate(
+                    &opts.config,
+                    pl()?,
+                    l,
+                    &frames,
+                    Paths { pose: false, rgb },
+                )?);
+                evaluate(&opts.config, pl()?, l, &frames, Paths { pose: true, rgb })?
             }
-        })?;
-        let r = evaluate(&opts.config, pl, l, &frames)?;
+            _ => {
+                let r = evaluate(&opts.config, pl()?, l, &frames, Paths::POSE)?;
+                if rgb_on {
+                    pose_only.push(r.clone());
+                }
+                r
+            }
+        };
         progress(&format!(
-            "[{}/{n}] {}: {} frames ({}, {:.1} s)",
+            "[{}/{n}] {}: {} frames ({}{rgb_note}, {:.1} s)",
             i + 1,
             l.path.display(),
             frames.len(),
@@ -724,9 +855,15 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
     }
     let totals = totals(&clips);
     let failures = opts.thresholds.failures(&totals);
+    let mut by_path = BTreeMap::new();
+    if rgb_on {
+        by_path.insert("pose".to_owned(), self::totals(&pose_only));
+        by_path.insert("rgb".to_owned(), self::totals(&rgb_only));
+    }
     Ok(Report {
         clips,
         totals,
+        by_path,
         failures,
     })
 }

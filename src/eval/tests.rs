@@ -33,7 +33,105 @@ fn label(path: &str, label: Label, onset: Option<f64>) -> ClipLabel {
 fn run(l: &ClipLabel, frames: &[PoseFrame]) -> ClipResult {
     let cfg = Config::default();
     let pl = crate::perception::build::pipeline(&cfg, None).unwrap();
-    evaluate(&cfg, pl, l, frames).unwrap()
+    evaluate(&cfg, pl, l, frames, Paths::POSE).unwrap()
+}
+
+/// The RGB path's clips every 0.5 s over `secs`: "possible_collapse" sure
+/// from `fall_from` on (never, for `None`), "normal" before; none made
+/// (nobody in the span) where `empty` says.
+fn scored(secs: f64, fall_from: Option<f64>, empty: impl Fn(f64) -> bool) -> Vec<rgb::Scored> {
+    (1..(secs * 2.0) as usize)
+        .map(|i| {
+            let t = i as f64 / 2.0;
+            let fall = fall_from.is_some_and(|f| t >= f);
+            rgb::Scored {
+                t,
+                logits: (!empty(t)).then(|| if fall { vec![0.0, 9.0] } else { vec![9.0, 0.0] }),
+            }
+        })
+        .collect()
+}
+
+fn rgb_config() -> Config {
+    let mut cfg = Config::default();
+    cfg.rgb.model = "i3d.onnx".into();
+    cfg.rgb.labels = vec!["normal".into(), "possible_collapse".into()];
+    cfg.rgb.confirmations = 2;
+    cfg
+}
+
+fn run_paths(l: &ClipLabel, frames: &[PoseFrame], paths: Paths<'_>) -> ClipResult {
+    let cfg = rgb_config();
+    let pl = crate::perception::build::pipeline(&cfg, None).unwrap();
+    evaluate(&cfg, pl, l, frames, paths).unwrap()
+}
+
+#[test]
+fn the_rgb_path_alone_asks_at_its_own_confirmed_cue() {
+    // The pose path sees no fall; the RGB path does from 3.0 s: two sure
+    // clips (3.0, 3.5) confirm it.
+    let l = label("fall.mp4", Label::Fall, Some(2.5));
+    let frames = clip(8.0, None);
+    let s = scored(8.0, Some(3.0), |_| false);
+    let rgb = Some(s.as_slice());
+    let r = run_paths(&l, &frames, Paths { pose: false, rgb });
+    assert_eq!(r.asked_at, Some(3.5));
+    assert_eq!(
+        r.cues
+            .iter()
+            .map(|c| (c.t, c.cue, c.path))
+            .collect::<Vec<_>>(),
+        [(3.5, Cue::PossibleCollapse, CuePath::Rgb)]
+    );
+    assert!((r.latency_s.unwrap() - 1.0).abs() < 1e-9);
+    // A span without the person breaks the run of sure clips.
+    let gap = scored(8.0, Some(3.0), |t| t == 3.5);
+    let r = run_paths(
+        &l,
+        &frames,
+        Paths {
+            pose: false,
+            rgb: Some(gap.as_slice()),
+        },
+    );
+    assert_eq!(
+        r.asked_at,
+        Some(4.5),
+        "3.0, then none at 3.5: 4.0 and 4.5 confirm"
+    );
+    // The pose path alone never asks on this clip.
+    assert_eq!(run_paths(&l, &frames, Paths::POSE).asked_at, None);
+}
+
+#[test]
+fn pose_cues_are_left_out_for_the_rgb_path_alone_and_both_ask_once() {
+    let l = label("fall.mp4", Label::Fall, Some(2.0));
+    let frames = clip(8.0, Some(2.0));
+    let none = scored(8.0, None, |_| false);
+    let r = run_paths(
+        &l,
+        &frames,
+        Paths {
+            pose: false,
+            rgb: Some(none.as_slice()),
+        },
+    );
+    assert!(r.cues.is_empty() && r.asked_at.is_none(), "{:?}", r.cues);
+    // Both see the fall: one question, at the first path's cue; the
+    // other's cue changes nothing.
+    let s = scored(8.0, Some(2.5), |_| false);
+    let both = run_paths(
+        &l,
+        &frames,
+        Paths {
+            pose: true,
+            rgb: Some(s.as_slice()),
+        },
+    );
+    let pose = run_paths(&l, &frames, Paths::POSE);
+    assert_eq!(both.asked_at, pose.asked_at);
+    assert!(both.cues.iter().any(|c| c.path == CuePath::Rgb));
+    assert!(both.correct());
 }
 
 #[test]

@@ -233,6 +233,8 @@ pub struct RgbPath {
     pub verdicts: Verdicts,
     /// The labels, for the log.
     pub labels: Vec<String>,
+    /// The RGB thread's nice value (`rgb.nice`).
+    pub nice: i32,
 }
 
 impl RgbPath {
@@ -256,6 +258,7 @@ impl RgbPath {
             model: Box::new(model),
             verdicts: Verdicts::from_config(c),
             labels: c.labels.clone(),
+            nice: c.nice as i32,
         }))
     }
 
@@ -296,6 +299,7 @@ pub fn run(
     stop: Arc<AtomicBool>,
     metrics: Arc<crate::metrics::Metrics>,
 ) {
+    lower_priority(path.nice);
     let (mut clips, mut busy) = (0u64, Duration::ZERO);
     let mut failing = super::watch::Outage::default();
     loop {
@@ -348,6 +352,20 @@ pub fn run(
             mean_ms = busy.as_secs_f64() * 1000.0 / clips as f64,
             "rgb path stopped"
         );
+    }
+}
+
+/// Gives this thread (only: Linux nice values are per thread) a lower
+/// CPU priority, so that a video model that wants a whole core takes it
+/// from idle time rather than from the pose path. Raising one's own nice
+/// value needs no privilege.
+fn lower_priority(nice: i32) {
+    if nice <= 0 {
+        return;
+    }
+    let tid = rustix::thread::gettid();
+    if let Err(e) = rustix::process::setpriority_process(Some(tid), nice) {
+        tracing::warn!(nice, error = %e, "cannot lower the RGB thread's priority");
     }
 }
 

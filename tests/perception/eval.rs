@@ -218,3 +218,65 @@ fn a_carer_moving_about_snoozes_the_question_and_a_still_visitor_does_not() {
     assert!(v["clips"][0]["asked_at"].as_f64().unwrap() > 6.0, "{v}");
     assert_eq!(v["totals"]["triggers"], 2);
 }
+
+#[test]
+fn with_the_rgb_path_on_eval_reports_each_path_and_both() {
+    // The keypoint clips (pose path only: no pixels) and a real person on
+    // video, labelled daily life, beside a video model that always says
+    // "possible_collapse": the RGB path's unnecessary question, and only
+    // its.
+    let dir = tempfile::tempdir().unwrap();
+    let video = person_video(dir.path(), 4);
+    let labels = setup(dir.path(), Some(&video));
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[inference]\npose_model = \"{root}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n\
+             [rgb]\nmodel = \"{root}/tests/fixtures/rgb-constant.onnx\"\nframes = 4\nspan_frames = 8\n\
+             stride_frames = 4\nsize = 32\nlabels = [\"normal\", \"possible_collapse\"]\nconfirmations = 2\n",
+            root = env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .unwrap();
+    let cache = dir.path().join("cache");
+    let args = [
+        labels.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--cache",
+        cache.to_str().unwrap(),
+    ];
+    let first = eval(&args);
+    let (table, err) = (
+        String::from_utf8_lossy(&first.stdout),
+        String::from_utf8_lossy(&first.stderr),
+    );
+    // 60 frames: the first clip at the 8th frame, then every 4th.
+    assert!(
+        err.contains("[3/3]") && err.contains("14 rgb clips scored"),
+        "{err}"
+    );
+    let row = |name: &str| {
+        table
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .map(|l| l.split_whitespace().skip(1).collect::<Vec<_>>())
+            .unwrap_or_else(|| panic!("no {name} row in\n{table}"))
+    };
+    assert_eq!(row("pose"), ["1/1", "0/2", "0/0"], "{table}");
+    assert_eq!(row("rgb"), ["0/0", "1/1", "0/0"], "{table}");
+    assert_eq!(row("both"), ["1/1", "1/2", "0/0"], "{table}");
+    let video_row = table
+        .lines()
+        .find(|l| l.starts_with(&video.display().to_string()))
+        .unwrap();
+    assert!(
+        video_row.contains("possible_collapse@") && video_row.contains("/rgb"),
+        "{video_row}"
+    );
+    // Scored once: the second run reads the model's outputs from the cache.
+    let second = eval(&args);
+    assert!(String::from_utf8_lossy(&second.stderr).contains("14 rgb clips cached"));
+    assert_eq!(first.stdout, second.stdout);
+}

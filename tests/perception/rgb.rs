@@ -239,6 +239,7 @@ async fn a_slow_video_model_never_delays_the_pose_paths_cues() {
         }),
         verdicts: Verdicts::from_config(&rgb_cfg),
         labels: rgb_cfg.labels.clone(),
+        nice: 10,
     };
     let slot = Slot::<Span>::new();
     let stop = Arc::new(AtomicBool::new(false));

@@ -1,0 +1,168 @@
+//! The RGB path's outputs on an evaluated clip: the video decoded again,
+//! each frame with the main person's box from the clip's own poses (the
+//! same pipeline the daemon runs), a clip every `stride_frames` through the
+//! video model, in order and none skipped (the evaluation measures the
+//! model, not this machine's speed). Cached by the video's, the model's and
+//! the poses' content and the clip contract, like the keypoints: the model
+//! costs about a second a clip on a CPU.
+
+use super::keypoints::{KeypointsError, file_error, hex, sha256_of};
+use crate::config::Config;
+use crate::perception::clip::{self, ClipSpec, FrameRing};
+use crate::perception::pose::PoseFrame;
+use crate::perception::rgb::{ClipModel, OnnxClipModel};
+use crate::perception::runtime::Runtime;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// One clip's place in the video and what the model said (`None`: nobody
+/// was tracked in its span, so no clip was made).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scored {
+    pub t: f64,
+    pub logits: Option<Vec<f32>>,
+}
+
+/// Bump when what is cached changes meaning.
+const CACHE_FORMAT: &str = "nuni-eval-rgb-1";
+
+#[derive(Debug)]
+pub struct Scores<'a> {
+    cfg: &'a Config,
+    cache: Option<PathBuf>,
+    model_hash: Option<String>,
+    /// Loaded at the first clip not in the cache.
+    model: Option<OnnxClipModel>,
+}
+
+impl<'a> Scores<'a> {
+    pub fn new(cfg: &'a Config, cache: Option<PathBuf>) -> Scores<'a> {
+        Scores {
+            cfg,
+            cache,
+            model_hash: None,
+            model: None,
+        }
+    }
+
+    fn model(&mut self) -> Result<&mut OnnxClipModel, KeypointsError> {
+        if self.model.is_none() {
+            let c = &self.cfg.rgb;
+            let rt = Runtime::from_config(&self.cfg.inference, &self.cfg.daemon.state_dir())?;
+            let rt = Runtime {
+                intra_threads: c.intra_threads as usize,
+                ..rt
+            };
+            self.model = Some(OnnxClipModel::load(
+                &rt,
+                Path::new(&c.model),
+                &ClipSpec::from_config(c),
+                c.labels.len(),
+            )?);
+        }
+        Ok(self.model.as_mut().expect("just loaded"))
+    }
+
+    /// The video's clips, scored; `poses` are its frames' poses, one per
+    /// decoded frame, in order (as `keypoints::Poses` extracts them).
+    pub fn of(
+        &mut self,
+        video: &Path,
+        poses: &[PoseFrame],
+    ) -> Result<(Vec<Scored>, bool), KeypointsError> {
+        let c = &self.cfg.rgb;
+        if self.model_hash.is_none() {
+            self.model_hash = Some(sha256_of(Path::new(&c.model))?);
+        }
+        let key = {
+            let mut h = Sha256::new();
+            let spec = format!("{:?} stride {}", ClipSpec::from_config(c), c.stride_frames);
+            let poses_json = serde_json::to_string(poses).map_err(|e| file_error(video, e))?;
+            let settings = format!(
+                "{:?}",
+                crate::perception::pipeline::Settings::from_config(&self.cfg.perception)
+            );
+            for part in [
+                CACHE_FORMAT,
+                &sha256_of(video)?,
+                self.model_hash.as_deref().unwrap_or_default(),
+                &spec,
+                &settings,
+                &poses_json,
+            ] {
+                h.update(part.as_bytes());
+                h.update([0]);
+            }
+            hex(&h.finalize())
+        };
+        let cached = self
+            .cache
+            .as_ref()
+            .map(|d| d.join(format!("{key}.rgb.json")));
+        if let Some(p) = cached.as_ref().filter(|p| p.is_file()) {
+            if let Some(s) = std::fs::read(p)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<Vec<Scored>>(&b).ok())
+            {
+                return Ok((s, true));
+            }
+        }
+        let scored = self.score(video, poses)?;
+        if let Some(p) = cached {
+            let dir = p.parent().unwrap_or(Path::new("."));
+            std::fs::create_dir_all(dir).map_err(|e| file_error(dir, e))?;
+            let tmp = p.with_extension("json.tmp");
+            let bytes = serde_json::to_vec(&scored).map_err(|e| file_error(&tmp, e))?;
+            std::fs::write(&tmp, bytes).map_err(|e| file_error(&tmp, e))?;
+            std::fs::rename(&tmp, &p).map_err(|e| file_error(&p, e))?;
+        }
+        Ok((scored, false))
+    }
+
+    fn score(&mut self, video: &Path, poses: &[PoseFrame]) -> Result<Vec<Scored>, KeypointsError> {
+        let c = self.cfg.rgb.clone();
+        let spec = ClipSpec::from_config(&c);
+        let stride = c.stride_frames.max(1) as usize;
+        let mut pl = crate::perception::build::pipeline(self.cfg, None)?;
+        let mut settings = crate::source::Settings::for_url(&video.display().to_string());
+        settings.pace = false;
+        settings.lossless = true;
+        let extract = |e: crate::source::SourceError| KeypointsError::Extract {
+            path: video.to_owned(),
+            source: e.into(),
+        };
+        let src = crate::source::Source::spawn(settings).map_err(extract)?;
+        let slot = src.frames();
+        let mut ring = FrameRing::new(spec.span);
+        let (mut out, mut i, mut since) = (Vec::new(), 0usize, 0usize);
+        while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
+            let Some(p) = poses.get(i) else {
+                return Err(file_error(
+                    video,
+                    format!(
+                        "has more frames than its poses ({}): extracted from another file?",
+                        poses.len()
+                    ),
+                ));
+            };
+            i += 1;
+            pl.push(p)?;
+            ring.push(frame, pl.main_person().map(|m| m.bbox));
+            since += 1;
+            if !ring.is_full() || since < stride {
+                continue;
+            }
+            since = 0;
+            let logits = match clip::build(&ring, &spec) {
+                Some(clip) => Some(self.model()?.logits(&clip)?),
+                None => None,
+            };
+            out.push(Scored { t: p.t, logits });
+        }
+        drop(slot);
+        src.join().map_err(extract)?;
+        Ok(out)
+    }
+}
