@@ -270,6 +270,11 @@ fn the_rgb_contract_is_checked_by_key_and_labels_map_to_cues() {
         c.rgb.cues(),
         [None, Some(Cue::PossibleCollapse), None, Some(Cue::Normal)]
     );
+    assert_eq!(
+        err("[rgb]\nnice = 20\nintra_threads = 0\n"),
+        "config.toml:3: rgb.intra_threads = 0: must be between 1 and 64\n\
+         config.toml:2: rgb.nice = 20: must be between 0 and 19"
+    );
     // The default labels are the paper's six, each its own cue.
     assert_eq!(Config::default().rgb.cues().iter().flatten().count(), 6);
 }

@@ -175,7 +175,7 @@ pub struct Feed {
     stride: usize,
     since: usize,
     slot: Arc<Slot<Span>>,
-    skipped: Arc<crate::metrics::Metrics>,
+    metrics: Arc<crate::metrics::Metrics>,
 }
 
 impl Feed {
@@ -190,7 +190,7 @@ impl Feed {
             stride: stride.max(1),
             since: 0,
             slot,
-            skipped: metrics,
+            metrics,
         }
     }
 
@@ -208,7 +208,7 @@ impl Feed {
             t,
         };
         if self.slot.publish(span) {
-            self.skipped.rgb_clips_skipped.inc();
+            self.metrics.rgb_clips_skipped.inc();
         }
     }
 

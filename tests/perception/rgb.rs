@@ -387,4 +387,13 @@ fn the_daemon_runs_the_rgb_path_beside_the_pose_path_and_its_cue_is_asked_about(
     );
     sigterm(&child.0);
     assert_eq!(child.0.wait().unwrap().code(), Some(0));
+    // The episode log says which path asked.
+    let out = nuni()
+        .args(["report", "--json", "--state-dir"])
+        .arg(dir.path().join("state"))
+        .output()
+        .unwrap();
+    let nights: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(nights[0]["by_path"]["rgb"], 1, "{nights}");
+    assert!(nights[0]["by_path"].get("pose").is_none(), "{nights}");
 }
