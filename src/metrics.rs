@@ -385,6 +385,9 @@ mod tests {
             "nuni_outbox_backlog 3",
             "# UNIT nuni_inference_seconds seconds",
             "nuni_inference_seconds_count{model=\"pose\"} 2",
+            // The RGB path's series exist from the start, at 0.
+            "nuni_inference_seconds_count{model=\"rgb\"} 0",
+            "nuni_rgb_clips_skipped_total 0",
         ] {
             assert!(s.lines().any(|l| l == line), "{line} missing from\n{s}");
         }
@@ -392,6 +395,7 @@ mod tests {
             s.lines()
                 .find(|l| {
                     l.starts_with("nuni_inference_seconds_bucket")
+                        && l.contains("model=\"pose\"")
                         && l.contains(&format!("le=\"{le}\""))
                 })
                 .map(|l| l.rsplit(' ').next().unwrap_or_default().to_owned())
