@@ -95,7 +95,12 @@ fn pose_pass(
         };
         pl.push(&pf).unwrap();
         if let Some(feed) = feed.as_deref_mut() {
-            feed.push(f.clone(), pl.main_person().map(|p| p.bbox), t);
+            feed.push(
+                f.clone(),
+                pl.main_person().map(|p| p.bbox),
+                pl.identity(),
+                t,
+            );
         }
         n += 1;
     }
@@ -180,6 +185,7 @@ fn main() {
             spans.push(Span {
                 ring: ring.clone(),
                 t,
+                identity: pl.identity(),
             });
         }
     }

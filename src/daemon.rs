@@ -254,6 +254,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // not wait for it.
     let mut join_perception = true;
     let mut rgb_thread = None;
+    let mut rgb_slot = None;
     let (source, perception) = match opts.input {
         Some(Input::Camera {
             source,
@@ -266,6 +267,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             let feed = match rgb {
                 Some(path) => {
                     let slot = crate::source::Slot::new();
+                    rgb_slot = Some(slot.clone());
                     let (h, stop, m) = (handle.clone(), stop_perception.clone(), metrics.clone());
                     let feed = crate::perception::rgb::Feed::new(
                         path.spec.span,
@@ -406,7 +408,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let died = watch_threads(
         source.as_ref(),
         perception.as_ref(),
-        rgb_thread.as_ref(),
+        rgb_thread.as_ref().zip(rgb_slot.as_deref()),
         &shutdown,
     )
     .await;
@@ -475,13 +477,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
 async fn watch_threads(
     source: Option<&crate::source::Source>,
     perception: Option<&supervise::Watched<()>>,
-    rgb: Option<&supervise::Watched<()>>,
+    rgb: Option<(
+        &supervise::Watched<()>,
+        &crate::source::Slot<crate::perception::rgb::Span>,
+    )>,
     shutdown: &CancellationToken,
 ) -> Option<String> {
     use supervise::Exit;
     let mut source_end = source.map(|s| Box::pin(s.ended()));
     let mut perception_end = perception.map(|p| Box::pin(p.ended()));
-    let mut rgb_end = rgb.map(|p| Box::pin(p.ended()));
+    let mut rgb_end = rgb.map(|(t, _)| Box::pin(t.ended()));
     loop {
         tokio::select! {
             () = shutdown.cancelled() => return None,
@@ -508,7 +513,10 @@ async fn watch_threads(
                 rgb_end = None;
                 match exit {
                     Exit::Panicked(m) => return Some(format!("the RGB path's thread died (panicked: {m})")),
-                    Exit::Returned if perception_end.is_some() => {
+                    // Perception's feed closes the slot as it ends (it may
+                    // be seen to end first); the RGB path leaving an open
+                    // slot left clips nobody classifies.
+                    Exit::Returned if rgb.is_some_and(|(_, s)| !s.is_closed()) => {
                         return Some("the RGB path stopped while perception runs".into());
                     }
                     Exit::Returned => info!("the RGB path has ended"),

@@ -107,6 +107,11 @@ fn perception_input(
     if url.is_empty() {
         return Ok(None);
     }
+    if url.ends_with(".jsonl") && !cfg.rgb.model.is_empty() {
+        tracing::warn!(
+            "rgb.model is set but source.url is keypoints, which have no pixels: the RGB path is off"
+        );
+    }
     if url.ends_with(".jsonl") && is_pipe(Path::new(url)) {
         return Ok(Some(daemon::Input::KeypointsStream {
             path: url.into(),

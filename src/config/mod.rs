@@ -251,8 +251,9 @@ pub struct Rgb {
     pub min_prob: f64,
     pub confirmations: u32,
     pub intra_threads: u32,
-    /// The RGB thread's nice value (0-19): how far it yields to the pose
-    /// path when both want the CPU.
+    /// How much lower than the daemon's the RGB thread's priority is
+    /// (nice, 0-19): how far it yields to the pose path when both want the
+    /// CPU.
     pub nice: u32,
 }
 

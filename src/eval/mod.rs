@@ -322,6 +322,7 @@ pub fn evaluate(
     replay.pose_cues = paths.pose;
     let mut verdicts = crate::perception::rgb::Verdicts::from_config(&cfg.rgb);
     let mut scored = paths.rgb.unwrap_or_default().iter().peekable();
+    let mut rgb_identity = None;
     let mut r = ClipResult {
         path: clip.clone(),
         label: label.label,
@@ -377,6 +378,9 @@ pub fn evaluate(
         // The RGB path's clips that ended by this frame, as the daemon
         // would have had them (a clip's cue at its last frame's time).
         while let Some(s) = scored.next_if(|s| s.t <= f.t) {
+            if rgb_identity.replace(s.identity) != Some(s.identity) {
+                verdicts.reset();
+            }
             match &s.logits {
                 Some(l) => {
                     for cue in verdicts.feed(l) {

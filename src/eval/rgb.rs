@@ -8,10 +8,11 @@
 
 use super::keypoints::{KeypointsError, file_error, hex, sha256_of};
 use crate::config::Config;
-use crate::perception::clip::{self, ClipSpec, FrameRing};
+use crate::perception::clip::{self, ClipSpec};
 use crate::perception::pose::PoseFrame;
-use crate::perception::rgb::{ClipModel, OnnxClipModel};
+use crate::perception::rgb::{ClipModel, Feed, OnnxClipModel, Span};
 use crate::perception::runtime::Runtime;
+use crate::source::Slot;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -23,10 +24,13 @@ use std::time::Duration;
 pub struct Scored {
     pub t: f64,
     pub logits: Option<Vec<f32>>,
+    /// Whose clip (`Pipeline::identity`): runs of verdicts start over
+    /// when it changes, as in the daemon.
+    pub identity: u64,
 }
 
 /// Bump when what is cached changes meaning.
-const CACHE_FORMAT: &str = "nuni-eval-rgb-1";
+const CACHE_FORMAT: &str = "nuni-eval-rgb-2";
 
 #[derive(Debug)]
 pub struct Scores<'a> {
@@ -102,9 +106,13 @@ impl<'a> Scores<'a> {
             .as_ref()
             .map(|d| d.join(format!("{key}.rgb.json")));
         if let Some(p) = cached.as_ref().filter(|p| p.is_file()) {
+            // A damaged entry, or one for another number of labels, is
+            // made again.
+            let labels = c.labels.len();
             if let Some(s) = std::fs::read(p)
                 .ok()
                 .and_then(|b| serde_json::from_slice::<Vec<Scored>>(&b).ok())
+                .filter(|s| s.iter().flat_map(|s| &s.logits).all(|l| l.len() == labels))
             {
                 return Ok((s, true));
             }
@@ -135,8 +143,11 @@ impl<'a> Scores<'a> {
         };
         let src = crate::source::Source::spawn(settings).map_err(extract)?;
         let slot = src.frames();
-        let mut ring = FrameRing::new(spec.span);
-        let (mut out, mut i, mut since) = (Vec::new(), 0usize, 0usize);
+        // The daemon's own feed (stride, identity, resolution), each clip
+        // taken as soon as it is offered: none skipped.
+        let spans = Slot::<Span>::new();
+        let mut feed = Feed::new(spec.span, stride, spans.clone(), Default::default());
+        let (mut out, mut i) = (Vec::new(), 0usize);
         while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
             let Some(p) = poses.get(i) else {
                 return Err(file_error(
@@ -149,17 +160,19 @@ impl<'a> Scores<'a> {
             };
             i += 1;
             pl.push(p)?;
-            ring.push(frame, pl.main_person().map(|m| m.bbox));
-            since += 1;
-            if !ring.is_full() || since < stride {
+            feed.push(frame, pl.main_person().map(|m| m.bbox), pl.identity(), p.t);
+            let Ok(span) = spans.recv_blocking(Duration::ZERO) else {
                 continue;
-            }
-            since = 0;
-            let logits = match clip::build(&ring, &spec) {
+            };
+            let logits = match clip::build(&span.ring, &spec) {
                 Some(clip) => Some(self.model()?.logits(&clip)?),
                 None => None,
             };
-            out.push(Scored { t: p.t, logits });
+            out.push(Scored {
+                t: span.t,
+                logits,
+                identity: span.identity,
+            });
         }
         drop(slot);
         src.join().map_err(extract)?;

@@ -47,6 +47,7 @@ fn scored(secs: f64, fall_from: Option<f64>, empty: impl Fn(f64) -> bool) -> Vec
             rgb::Scored {
                 t,
                 logits: (!empty(t)).then(|| if fall { vec![0.0, 9.0] } else { vec![9.0, 0.0] }),
+                identity: 1,
             }
         })
         .collect()

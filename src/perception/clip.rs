@@ -99,11 +99,27 @@ impl FrameRing {
         }
     }
 
+    /// Adds the newest frame. A frame of another size than the last (the
+    /// stream's resolution changed on a reconnect) starts the ring over:
+    /// boxes of two resolutions have no common crop.
     pub fn push(&mut self, frame: Arc<Frame>, main_box: Option<[f32; 4]>) {
+        if self
+            .frames
+            .back()
+            .is_some_and(|(f, _)| (f.width, f.height) != (frame.width, frame.height))
+        {
+            self.clear();
+        }
         if self.frames.len() == self.span {
             self.frames.pop_front();
         }
         self.frames.push_back((frame, main_box));
+    }
+
+    /// Forgets every frame (another main person: their boxes are not
+    /// this person's).
+    pub fn clear(&mut self) {
+        self.frames.clear();
     }
 
     pub fn is_full(&self) -> bool {
@@ -158,6 +174,9 @@ pub fn build(ring: &FrameRing, spec: &ClipSpec) -> Option<Clip> {
         .reduce(|a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])])?;
     let (w, h) = {
         let f = &ring.frames.back()?.0;
+        if f.width == 0 || f.height == 0 {
+            return None;
+        }
         (f.width as f32, f.height as f32)
     };
     let crop = square_crop(union, spec.margin, w, h);
@@ -267,6 +286,23 @@ mod tests {
             empty.push(frame(i, 64, 48), None);
         }
         assert!(build(&empty, &spec(Layout::Ncthw)).is_none());
+    }
+
+    #[test]
+    fn a_change_of_resolution_starts_the_ring_over() {
+        let mut ring = FrameRing::new(10);
+        for i in 0..10 {
+            ring.push(frame(i, 64, 48), Some([8.0, 8.0, 24.0, 24.0]));
+        }
+        assert!(ring.is_full());
+        ring.push(frame(10, 32, 24), Some([4.0, 4.0, 12.0, 12.0]));
+        assert!(!ring.is_full(), "only the new size's frame is left");
+        assert!(build(&ring, &spec(Layout::Ncthw)).is_none());
+        for i in 11..20 {
+            ring.push(frame(i, 32, 24), Some([4.0, 4.0, 12.0, 12.0]));
+        }
+        let c = build(&ring, &spec(Layout::Ncthw)).unwrap();
+        assert!(c.crop[2] <= 32.0 && c.crop[3] <= 24.0, "{:?}", c.crop);
     }
 
     #[test]

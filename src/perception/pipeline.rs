@@ -102,6 +102,8 @@ pub struct Pipeline {
     classifier: Box<dyn SkeletonClassifier>,
     debounce: Debounce,
     last_bearing: Option<f64>,
+    /// Counts changes of the main person's identity.
+    identity: u64,
 }
 
 /// The main person's bearing in `f`, if the frame has a size.
@@ -154,7 +156,14 @@ impl Pipeline {
             classifier,
             debounce: Debounce::default(),
             last_bearing: None,
+            identity: 0,
         }
+    }
+
+    /// Which main person this is: it changes whenever someone else becomes
+    /// the main person, so another path's history can start over too.
+    pub fn identity(&self) -> u64 {
+        self.identity
     }
 
     /// The main person of the last frame, if seen.
@@ -167,6 +176,7 @@ impl Pipeline {
         let mut out = Vec::new();
         let obs = self.tracker.update(f.t, &f.persons);
         if obs.new_identity {
+            self.identity += 1;
             // Someone else's history must not complete this person's cue.
             self.gestures.reset();
             self.collapse.reset();

@@ -34,6 +34,7 @@ pub trait ClipModel: Send + std::fmt::Debug {
 pub struct OnnxClipModel {
     session: Session,
     shape: [usize; 5],
+    labels: usize,
 }
 
 impl OnnxClipModel {
@@ -78,7 +79,11 @@ impl OnnxClipModel {
             ));
         }
         let shape = want.map(|d| d as usize);
-        Ok(OnnxClipModel { session, shape })
+        Ok(OnnxClipModel {
+            session,
+            shape,
+            labels,
+        })
     }
 }
 
@@ -95,6 +100,14 @@ impl ClipModel for OnnxClipModel {
         let view = TensorRef::from_array_view((shape, clip.data.as_slice())).map_err(run)?;
         let out = self.session.run(ort::inputs![view]).map_err(run)?;
         let (_, data) = out[0].try_extract_tensor::<f32>().map_err(run)?;
+        // A dynamic output axis passes the check at load: hold it here.
+        if data.len() != self.labels {
+            return Err(RuntimeError::Run(format!(
+                "the model gave {} outputs for {} labels (rgb.labels)",
+                data.len(),
+                self.labels
+            )));
+        }
         Ok(data.to_vec())
     }
 }
@@ -159,12 +172,13 @@ impl Verdicts {
     }
 }
 
-/// What the pose thread hands over: the ring as it was, and the clip time
-/// of its newest frame.
+/// What the pose thread hands over: the ring as it was, the clip time of
+/// its newest frame, and whose it is (`Pipeline::identity`).
 #[derive(Debug)]
 pub struct Span {
     pub ring: FrameRing,
     pub t: f64,
+    pub identity: u64,
 }
 
 /// The pose thread's end: the ring, and a clip offered every `stride`
@@ -174,6 +188,7 @@ pub struct Feed {
     ring: FrameRing,
     stride: usize,
     since: usize,
+    identity: u64,
     slot: Arc<Slot<Span>>,
     metrics: Arc<crate::metrics::Metrics>,
 }
@@ -189,14 +204,21 @@ impl Feed {
             ring: FrameRing::new(span),
             stride: stride.max(1),
             since: 0,
+            identity: 0,
             slot,
             metrics,
         }
     }
 
-    /// A frame the pose path has seen, with the main person's box; offers
-    /// a clip when one is due. Never blocks.
-    pub fn push(&mut self, frame: Arc<Frame>, main_box: Option<[f32; 4]>, t: f64) {
+    /// A frame the pose path has seen, with the main person's box and
+    /// identity; offers a clip when one is due. Another main person starts
+    /// the ring over, as the pose path's own window does. Never blocks.
+    pub fn push(&mut self, frame: Arc<Frame>, main_box: Option<[f32; 4]>, identity: u64, t: f64) {
+        if identity != self.identity {
+            self.identity = identity;
+            self.ring.clear();
+            self.since = 0;
+        }
         self.ring.push(frame, main_box);
         self.since += 1;
         if !self.ring.is_full() || self.since < self.stride {
@@ -206,6 +228,7 @@ impl Feed {
         let span = Span {
             ring: self.ring.clone(),
             t,
+            identity,
         };
         if self.slot.publish(span) {
             self.metrics.rgb_clips_skipped.inc();
@@ -233,14 +256,18 @@ pub struct RgbPath {
     pub verdicts: Verdicts,
     /// The labels, for the log.
     pub labels: Vec<String>,
-    /// The RGB thread's nice value (`rgb.nice`).
+    /// How much lower than the daemon's the RGB thread's priority is
+    /// (`rgb.nice`).
     pub nice: i32,
+    /// Whose clips the verdicts' runs are about.
+    identity: Option<u64>,
 }
 
 impl RgbPath {
     /// The configured RGB path, or `None` when `rgb.model` is empty. The
     /// model's session gets its own thread budget (`rgb.intra_threads`)
-    /// and the pose model's providers.
+    /// and the pose model's providers; its idle threads never spin (a
+    /// background path must not hold a core it is not using).
     pub fn from_config(cfg: &config::Config, rt: &Runtime) -> Result<Option<RgbPath>, RuntimeError> {
         let c = &cfg.rgb;
         if c.model.is_empty() {
@@ -249,28 +276,55 @@ impl RgbPath {
         let spec = ClipSpec::from_config(c);
         let rt = Runtime {
             intra_threads: c.intra_threads as usize,
+            spinning: false,
             ..rt.clone()
         };
         let model = OnnxClipModel::load(&rt, Path::new(&c.model), &spec, c.labels.len())?;
-        Ok(Some(RgbPath {
+        Ok(Some(RgbPath::new(
             spec,
-            stride: c.stride_frames as usize,
-            model: Box::new(model),
-            verdicts: Verdicts::from_config(c),
-            labels: c.labels.clone(),
-            nice: c.nice as i32,
-        }))
+            c.stride_frames as usize,
+            Box::new(model),
+            Verdicts::from_config(c),
+            c.labels.clone(),
+            c.nice as i32,
+        )))
+    }
+
+    pub fn new(
+        spec: ClipSpec,
+        stride: usize,
+        model: Box<dyn ClipModel>,
+        verdicts: Verdicts,
+        labels: Vec<String>,
+        nice: i32,
+    ) -> RgbPath {
+        RgbPath {
+            spec,
+            stride,
+            model,
+            verdicts,
+            labels,
+            nice,
+            identity: None,
+        }
     }
 
     /// One span to its cues (and the top label, for the log); `Ok(None)`
     /// when nobody was in the span.
     pub fn classify(&mut self, span: &Span) -> Result<Option<Classified>, RuntimeError> {
+        // Another person's clips must not complete this person's cue.
+        if self.identity.replace(span.identity) != Some(span.identity) {
+            self.verdicts.reset();
+        }
         let Some(clip) = super::clip::build(&span.ring, &self.spec) else {
             self.verdicts.reset();
             return Ok(None);
         };
         let t0 = Instant::now();
-        let logits = self.model.logits(&clip)?;
+        let logits = self.model.logits(&clip).inspect_err(|_| {
+            // A failed clip is not a positive one: runs start over.
+            self.verdicts.reset();
+        })?;
         let took = t0.elapsed();
         let top = Verdicts::top(&logits)
             .map(|(i, p)| (self.labels.get(i).cloned().unwrap_or_default(), p));
@@ -355,15 +409,19 @@ pub fn run(
     }
 }
 
-/// Gives this thread (only: Linux nice values are per thread) a lower
-/// CPU priority, so that a video model that wants a whole core takes it
-/// from idle time rather than from the pose path. Raising one's own nice
-/// value needs no privilege.
-fn lower_priority(nice: i32) {
-    if nice <= 0 {
+/// Gives this thread (only: Linux nice values are per thread) a priority
+/// `by` lower than the daemon's, so that a video model that wants a whole
+/// core takes it from idle time rather than from the pose path. Lowering
+/// one's own priority needs no privilege. ONNX Runtime's pool threads
+/// (`rgb.intra_threads` above 1) were made at load, on the main thread,
+/// and keep the daemon's priority.
+fn lower_priority(by: i32) {
+    if by <= 0 {
         return;
     }
     let tid = rustix::thread::gettid();
+    let now = rustix::process::getpriority_process(Some(tid)).unwrap_or(0);
+    let nice = (now + by).min(19);
     if let Err(e) = rustix::process::setpriority_process(Some(tid), nice) {
         tracing::warn!(nice, error = %e, "cannot lower the RGB thread's priority");
     }
@@ -419,6 +477,74 @@ mod tests {
         assert_eq!(v.feed(&[9.0, 0.0, 0.0]), [Cue::PossibleCollapse]);
         v.reset();
         assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty(), "a reset starts the run over");
+    }
+
+    /// Says "possible_collapse" (surely), or fails, as told.
+    #[derive(Debug)]
+    struct Scripted(std::collections::VecDeque<bool>);
+
+    impl ClipModel for Scripted {
+        fn logits(&mut self, _: &Clip) -> Result<Vec<f32>, RuntimeError> {
+            match self.0.pop_front() {
+                Some(true) => Ok(vec![0.0, 9.0]),
+                _ => Err(RuntimeError::Run("scripted failure".into())),
+            }
+        }
+    }
+
+    fn span(identity: u64) -> Span {
+        let mut ring = FrameRing::new(2);
+        for seq in 0..2 {
+            ring.push(
+                Arc::new(Frame {
+                    seq,
+                    captured: Instant::now(),
+                    pts: None,
+                    width: 8,
+                    height: 8,
+                    rgb: vec![0; 8 * 8 * 3],
+                }),
+                Some([1.0, 1.0, 6.0, 6.0]),
+            );
+        }
+        Span {
+            ring,
+            t: 0.0,
+            identity,
+        }
+    }
+
+    #[test]
+    fn another_person_or_a_failed_clip_starts_the_runs_over() {
+        let c = config::Rgb {
+            labels: vec!["normal".into(), "possible_collapse".into()],
+            confirmations: 2,
+            frames: 2,
+            span_frames: 2,
+            size: 4,
+            ..config::Rgb::default()
+        };
+        let script = [true, true, true, false, true, true];
+        let mut path = RgbPath::new(
+            ClipSpec::from_config(&c),
+            1,
+            Box::new(Scripted(script.into_iter().collect())),
+            Verdicts::from_config(&c),
+            c.labels.clone(),
+            0,
+        );
+        let mut cues = |identity| match path.classify(&span(identity)) {
+            Ok(Some(c)) => Ok(c.cues),
+            Ok(None) => Ok(vec![]),
+            Err(_) => Err(()),
+        };
+        assert_eq!(cues(1), Ok(vec![]));
+        // The second sure clip is someone else's: not a confirmation.
+        assert_eq!(cues(2), Ok(vec![]));
+        assert_eq!(cues(2), Ok(vec![Cue::PossibleCollapse]));
+        assert_eq!(cues(2), Err(()));
+        assert_eq!(cues(2), Ok(vec![]), "after a failure, one sure clip is not two");
+        assert_eq!(cues(2), Ok(vec![Cue::PossibleCollapse]));
     }
 
     #[test]

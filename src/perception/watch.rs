@@ -192,7 +192,7 @@ pub fn watch_camera(
         busy += t0.elapsed();
         frames += 1;
         if let Some(feed) = rgb.as_mut() {
-            feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), t);
+            feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), t);
         }
         metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
         // A gap in the source's sequence is frames the slot replaced

@@ -91,7 +91,7 @@ fn the_clip_tensor_reaches_the_model_element_by_element() {
         let step = 17.0 / 32.0;
         let mut checked = 0;
         for t in 0..4 {
-            // 16 of 10 frames uniformly, first and last: 0, 3, 6, 9.
+            // 4 of 10 frames uniformly, first and last: 0, 3, 6, 9.
             let seq = 100.0 + [0.0, 3.0, 6.0, 9.0][t];
             for y in 0..32 {
                 for x in 0..32 {
@@ -193,6 +193,7 @@ fn pose_cues(
             feed.push(
                 frame(i as u64, 64, 48),
                 pl.main_person().map(|p| p.bbox),
+                pl.identity(),
                 f.t,
             );
         }
@@ -229,18 +230,18 @@ async fn a_slow_video_model_never_delays_the_pose_paths_cues() {
         confirmations: 1,
         ..nuni::config::Rgb::default()
     };
-    let path = RgbPath {
-        spec: spec(Layout::Ncthw, Scale::Range { lo: 0.0, hi: 1.0 }),
-        stride: 4,
-        model: Box::new(Gated {
+    let path = RgbPath::new(
+        spec(Layout::Ncthw, Scale::Range { lo: 0.0, hi: 1.0 }),
+        4,
+        Box::new(Gated {
             calls: calls.clone(),
             entered: entered_tx,
             release: release.clone(),
         }),
-        verdicts: Verdicts::from_config(&rgb_cfg),
-        labels: rgb_cfg.labels.clone(),
-        nice: 10,
-    };
+        Verdicts::from_config(&rgb_cfg),
+        rgb_cfg.labels.clone(),
+        10,
+    );
     let slot = Slot::<Span>::new();
     let stop = Arc::new(AtomicBool::new(false));
     let rgb = {
@@ -385,8 +386,15 @@ fn the_daemon_runs_the_rgb_path_beside_the_pose_path_and_its_cue_is_asked_about(
         count("nuni_inference_seconds_count{model=\"rgb\"}") >= 2.0,
         "{text}"
     );
+    // The video's end is an orderly end for both paths, whichever is
+    // seen to end first.
+    wait_for(&lines, "the RGB path has ended", &mut seen);
     sigterm(&child.0);
     assert_eq!(child.0.wait().unwrap().code(), Some(0));
+    assert!(
+        !seen.iter().any(|l| l.contains("stopped while")),
+        "{seen:?}"
+    );
     // The episode log says which path asked.
     let out = nuni()
         .args(["report", "--json", "--state-dir"])
