@@ -6,7 +6,7 @@
 
 use super::pose::Person;
 use super::rules::{Body, dist};
-use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_of};
+use super::runtime::{Runtime, RuntimeError, shape_error, shape_of};
 use crate::cue::DistressCue;
 use ndarray::Array5;
 use ort::session::Session;
@@ -176,11 +176,8 @@ impl OnnxClassifier {
         min_prob: f32,
     ) -> Result<OnnxClassifier, RuntimeError> {
         let session = rt.session(path, "skeleton")?;
-        let bad = |what: &str, expected: String, actual: Option<Vec<i64>>| RuntimeError::Shape {
-            model: path.to_owned(),
-            what: what.into(),
-            expected,
-            actual: actual.map_or("no such tensor".into(), |s| fmt_shape(&s)),
+        let bad = |what: &str, expected: String, actual: Option<Vec<i64>>| {
+            shape_error(path, what, expected, actual)
         };
         let inp = shape_of(&session, true, 0);
         let (m, t) = match inp.as_deref() {

@@ -225,24 +225,9 @@ pub fn build(ring: &FrameRing, spec: &ClipSpec) -> Option<Clip> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::time::Instant;
 
-    /// A frame whose pixel (x, y) is (x, y, seq) in R, G, B.
     fn frame(seq: u64, w: u32, h: u32) -> Arc<Frame> {
-        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
-        for y in 0..h {
-            for x in 0..w {
-                rgb.extend_from_slice(&[x as u8, y as u8, seq as u8]);
-            }
-        }
-        Arc::new(Frame {
-            seq,
-            captured: Instant::now(),
-            pts: None,
-            width: w,
-            height: h,
-            rgb,
-        })
+        Arc::new(Frame::ramp(seq, w, h))
     }
 
     fn spec(layout: Layout) -> ClipSpec {

@@ -12,7 +12,7 @@
 
 use super::classifier::Debounce;
 use super::clip::{Clip, ClipSpec, FrameRing};
-use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_of};
+use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_error, shape_of};
 use crate::config;
 use crate::cue::{Cue, CuePath};
 use crate::source::{Frame, RecvError, Slot};
@@ -53,11 +53,8 @@ impl OnnxClipModel {
             super::clip::Layout::Ncthw => [1, 3, t, s, s],
             super::clip::Layout::Nthwc => [1, t, s, s, 3],
         };
-        let bad = |what: &str, expected: String, actual: Option<Vec<i64>>| RuntimeError::Shape {
-            model: path.to_owned(),
-            what: what.into(),
-            expected,
-            actual: actual.map_or("no such tensor".into(), |s| fmt_shape(&s)),
+        let bad = |what: &str, expected: String, actual: Option<Vec<i64>>| {
+            shape_error(path, what, expected, actual)
         };
         let inp = shape_of(&session, true, 0);
         let fits = |have: &[i64], want: &[i64]| {
@@ -495,17 +492,7 @@ mod tests {
     fn span(identity: u64) -> Span {
         let mut ring = FrameRing::new(2);
         for seq in 0..2 {
-            ring.push(
-                Arc::new(Frame {
-                    seq,
-                    captured: Instant::now(),
-                    pts: None,
-                    width: 8,
-                    height: 8,
-                    rgb: vec![0; 8 * 8 * 3],
-                }),
-                Some([1.0, 1.0, 6.0, 6.0]),
-            );
+            ring.push(Arc::new(Frame::ramp(seq, 8, 8)), Some([1.0, 1.0, 6.0, 6.0]));
         }
         Span {
             ring,

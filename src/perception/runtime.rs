@@ -200,6 +200,17 @@ pub fn shape_of(session: &Session, input: bool, index: usize) -> Option<Vec<i64>
         .map(|s| s.iter().copied().collect())
 }
 
+/// A model whose tensor `what` is not the `expected` shape (`actual`:
+/// what it declares, if it has the tensor at all).
+pub fn shape_error(model: &Path, what: &str, expected: String, actual: Option<Vec<i64>>) -> RuntimeError {
+    RuntimeError::Shape {
+        model: model.to_owned(),
+        what: what.into(),
+        expected,
+        actual: actual.map_or("no such tensor".into(), |s| fmt_shape(&s)),
+    }
+}
+
 pub fn fmt_shape(s: &[i64]) -> String {
     let parts: Vec<String> = s
         .iter()

@@ -36,6 +36,28 @@ pub struct Frame {
     pub rgb: Vec<u8>,
 }
 
+impl Frame {
+    /// A `w`×`h` frame whose pixel (x, y) is (x, y, seq) in R, G, B (each
+    /// mod 256): every value says where it came from (tests, benches).
+    #[cfg(any(test, feature = "internals"))]
+    pub fn ramp(seq: u64, w: u32, h: u32) -> Frame {
+        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                rgb.extend_from_slice(&[x as u8, y as u8, seq as u8]);
+            }
+        }
+        Frame {
+            seq,
+            captured: Instant::now(),
+            pts: None,
+            width: w,
+            height: h,
+            rgb,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transport {
     Tcp,

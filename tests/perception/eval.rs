@@ -9,6 +9,18 @@ fn eval(args: &[&str]) -> std::process::Output {
     nuni().arg("eval").args(args).output().unwrap()
 }
 
+/// `LABELS --config CFG --cache CACHE`.
+fn with_cache(labels: &Path, cfg: &Path, cache: &Path) -> [String; 5] {
+    let s = |p: &Path| p.display().to_string();
+    [
+        s(labels),
+        "--config".into(),
+        s(cfg),
+        "--cache".into(),
+        s(cache),
+    ]
+}
+
 fn setup(dir: &Path, video: Option<&Path>) -> std::path::PathBuf {
     std::fs::write(dir.join("fall.jsonl"), person_jsonl(8.0, Some(2.0))).unwrap();
     std::fs::write(dir.join("still.jsonl"), person_jsonl(8.0, None)).unwrap();
@@ -128,13 +140,8 @@ fn a_video_goes_through_the_pose_model_once_then_comes_from_the_cache() {
     )
     .unwrap();
     let cache = dir.path().join("cache");
-    let args = [
-        labels.to_str().unwrap(),
-        "--config",
-        cfg.to_str().unwrap(),
-        "--cache",
-        cache.to_str().unwrap(),
-    ];
+    let args = with_cache(&labels, &cfg, &cache);
+    let args = args.each_ref().map(String::as_str);
     let first = eval(&args);
     let err = String::from_utf8_lossy(&first.stderr);
     assert_eq!(first.status.code(), Some(0), "{err}");
@@ -240,13 +247,8 @@ fn with_the_rgb_path_on_eval_reports_each_path_and_both() {
     )
     .unwrap();
     let cache = dir.path().join("cache");
-    let args = [
-        labels.to_str().unwrap(),
-        "--config",
-        cfg.to_str().unwrap(),
-        "--cache",
-        cache.to_str().unwrap(),
-    ];
+    let args = with_cache(&labels, &cfg, &cache);
+    let args = args.each_ref().map(String::as_str);
     let first = eval(&args);
     let (table, err) = (
         String::from_utf8_lossy(&first.stdout),

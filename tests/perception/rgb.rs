@@ -16,7 +16,7 @@ use nuni::source::{Frame, Slot};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -26,20 +26,7 @@ fn fixture(name: &str) -> PathBuf {
 
 /// A frame whose pixel (x, y) is (x, y, seq) in R, G, B.
 fn frame(seq: u64, w: u32, h: u32) -> Arc<Frame> {
-    let mut rgb = Vec::with_capacity((w * h * 3) as usize);
-    for y in 0..h {
-        for x in 0..w {
-            rgb.extend_from_slice(&[x as u8, y as u8, seq as u8]);
-        }
-    }
-    Arc::new(Frame {
-        seq,
-        captured: Instant::now(),
-        pts: None,
-        width: w,
-        height: h,
-        rgb,
-    })
+    Arc::new(Frame::ramp(seq, w, h))
 }
 
 fn spec(layout: Layout, scale: Scale) -> ClipSpec {
