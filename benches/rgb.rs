@@ -124,26 +124,17 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(20.0);
-    let mut cfg = nuni::config::Config::default();
-    cfg.rgb.model = rgb_model.display().to_string();
-    cfg.rgb.layout = nuni::config::RgbLayout::Nthwc;
-    cfg.rgb.range = vec![-1.0, 1.0];
-    cfg.rgb.labels_file = root()
-        .join("models/i3d-kinetics400-labels.txt")
-        .display()
-        .to_string();
-    cfg.rgb.labels = std::fs::read_to_string(&cfg.rgb.labels_file)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .map(String::from)
-        .collect();
-    if let Some(n) = std::env::var("NUNI_RGB_NICE")
+    // README's I3D section, read as the daemon reads it.
+    let nice: u32 = std::env::var("NUNI_RGB_NICE")
         .ok()
         .and_then(|s| s.parse().ok())
-    {
-        cfg.rgb.nice = n;
-    }
+        .unwrap_or(nuni::config::Rgb::default().nice);
+    let section = format!(
+        "[rgb]\nmodel = \"{}\"\nlayout = \"nthwc\"\nrange = [-1.0, 1.0]\nlabels_file = \"{}\"\nnice = {nice}\n",
+        rgb_model.display(),
+        root().join("models/i3d-kinetics400-labels.txt").display()
+    );
+    let cfg = nuni::config::Config::parse(Path::new("rgb bench"), &section).unwrap();
     let mut rt = Runtime::cpu(cfg.inference.intra_threads as usize).unwrap();
     rt.spinning = cfg.inference.intra_spinning;
     let mut pose = PoseModel::load(&rt, &pose_path, 0.25, 0.7).unwrap();

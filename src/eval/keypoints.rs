@@ -69,6 +69,8 @@ pub struct Poses<'a> {
     /// Loaded at the first video not in the cache, so a run that only
     /// changes the rules never starts ONNX Runtime.
     model: Option<PoseModel>,
+    /// Each video's key, once hashed.
+    keys: std::collections::HashMap<PathBuf, String>,
 }
 
 pub(super) fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
@@ -105,6 +107,7 @@ impl<'a> Poses<'a> {
             cache,
             model_hash: None,
             model: None,
+            keys: Default::default(),
         }
     }
 
@@ -123,12 +126,13 @@ impl<'a> Poses<'a> {
         Ok(self.model.as_mut().expect("just loaded"))
     }
 
-    /// The clip's poses, and how they were had.
-    pub fn of(&mut self, path: &Path) -> Result<(Vec<PoseFrame>, Origin), KeypointsError> {
-        let name = path.display().to_string();
-        if path.extension().is_some_and(|e| e == "jsonl") {
-            let text = std::fs::read_to_string(path).map_err(|e| file_error(path, e))?;
-            return Ok((pose::parse_jsonl(&name, &text)?, Origin::Keypoints));
+    /// What a video's poses are cached under: its content, the model's,
+    /// and the detection thresholds (hashed once per video). The poses
+    /// follow from it, so whatever is derived from them (the RGB path's
+    /// clips) can be cached under it too.
+    pub fn key(&mut self, path: &Path) -> Result<String, KeypointsError> {
+        if let Some(k) = self.keys.get(path) {
+            return Ok(k.clone());
         }
         let video_hash = sha256_of(path)?;
         let inf = &self.cfg.inference;
@@ -148,6 +152,18 @@ impl<'a> Poses<'a> {
             }
             hex(&h.finalize())
         };
+        self.keys.insert(path.to_owned(), key.clone());
+        Ok(key)
+    }
+
+    /// The clip's poses, and how they were had.
+    pub fn of(&mut self, path: &Path) -> Result<(Vec<PoseFrame>, Origin), KeypointsError> {
+        let name = path.display().to_string();
+        if path.extension().is_some_and(|e| e == "jsonl") {
+            let text = std::fs::read_to_string(path).map_err(|e| file_error(path, e))?;
+            return Ok((pose::parse_jsonl(&name, &text)?, Origin::Keypoints));
+        }
+        let key = self.key(path)?;
         let cached = self.cache.as_ref().map(|d| d.join(format!("{key}.jsonl")));
         if let Some(c) = cached.as_ref().filter(|c| c.is_file()) {
             let text = std::fs::read_to_string(c).map_err(|e| file_error(c, e))?;

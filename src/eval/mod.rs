@@ -232,16 +232,7 @@ impl Replay {
     /// A cue from another path (the RGB path) at clip time `t`.
     pub fn cue(&mut self, t: f64, cue: Cue, path: CuePath, mut on: impl FnMut(Step)) {
         self.deadlines(t, &mut on);
-        let waving_in_wait = cue == Cue::Waving && self.c.state().accepts_response();
-        on(Step::Observed(Observed::Cue { t, cue, path }));
-        if let Some(e) = crate::controller::Event::from_cue(cue, path) {
-            let actions = self.c.handle(clip_now(t), e);
-            on(Step::Actions {
-                t,
-                actions,
-                waving_in_wait,
-            });
-        }
+        self.observe(t, Observed::Cue { t, cue, path }, &mut on);
     }
 
     pub fn view(&self) -> crate::controller::View {
@@ -259,25 +250,30 @@ impl Replay {
             if !self.pose_cues && matches!(o, Observed::Cue { .. }) {
                 continue;
             }
-            let event = crate::perception::watch::to_event(&o);
-            let waving_in_wait = matches!(
-                o,
-                Observed::Cue {
-                    cue: Cue::Waving,
-                    ..
-                }
-            ) && self.c.state().accepts_response();
-            on(Step::Observed(o));
-            if let Some(e) = event {
-                let actions = self.c.handle(clip_now(f.t), e);
-                on(Step::Actions {
-                    t: f.t,
-                    actions,
-                    waving_in_wait,
-                });
-            }
+            self.observe(f.t, o, &mut on);
         }
         Ok(())
+    }
+
+    /// What perception observed at clip time `t`, to the controller.
+    fn observe(&mut self, t: f64, o: Observed, on: &mut impl FnMut(Step)) {
+        let event = crate::perception::watch::to_event(&o);
+        let waving_in_wait = matches!(
+            o,
+            Observed::Cue {
+                cue: Cue::Waving,
+                ..
+            }
+        ) && self.c.state().accepts_response();
+        on(Step::Observed(o));
+        if let Some(e) = event {
+            let actions = self.c.handle(clip_now(t), e);
+            on(Step::Actions {
+                t,
+                actions,
+                waving_in_wait,
+            });
+        }
     }
 }
 
@@ -822,7 +818,8 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
             // A keypoints file has no pixels: its clip counts for the pose
             // path only.
             Some(s) if origin != keypoints::Origin::Keypoints => {
-                let (scored, cached) = s.of(&path, &frames).map_err(clip_error)?;
+                let key = poses.key(&path).map_err(clip_error)?;
+                let (scored, cached) = s.of(&path, &key, &frames).map_err(clip_error)?;
                 rgb_note = format!(
                     ", {} rgb clips {}",
                     scored.len(),

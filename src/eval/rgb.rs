@@ -30,7 +30,7 @@ pub struct Scored {
 }
 
 /// Bump when what is cached changes meaning.
-const CACHE_FORMAT: &str = "nuni-eval-rgb-2";
+const CACHE_FORMAT: &str = "nuni-eval-rgb-3";
 
 #[derive(Debug)]
 pub struct Scores<'a> {
@@ -53,27 +53,20 @@ impl<'a> Scores<'a> {
 
     fn model(&mut self) -> Result<&mut OnnxClipModel, KeypointsError> {
         if self.model.is_none() {
-            let c = &self.cfg.rgb;
             let rt = Runtime::from_config(&self.cfg.inference, &self.cfg.daemon.state_dir())?;
-            let rt = Runtime {
-                intra_threads: c.intra_threads as usize,
-                ..rt
-            };
-            self.model = Some(OnnxClipModel::load(
-                &rt,
-                Path::new(&c.model),
-                &ClipSpec::from_config(c),
-                c.labels.len(),
-            )?);
+            self.model = Some(OnnxClipModel::from_config(&self.cfg.rgb, &rt)?);
         }
         Ok(self.model.as_mut().expect("just loaded"))
     }
 
     /// The video's clips, scored; `poses` are its frames' poses, one per
-    /// decoded frame, in order (as `keypoints::Poses` extracts them).
+    /// decoded frame, in order, and `poses_key` what they are cached under
+    /// (`keypoints::Poses::key`: the video's and the pose model's content),
+    /// which the scores' own key builds on.
     pub fn of(
         &mut self,
         video: &Path,
+        poses_key: &str,
         poses: &[PoseFrame],
     ) -> Result<(Vec<Scored>, bool), KeypointsError> {
         let c = &self.cfg.rgb;
@@ -83,18 +76,17 @@ impl<'a> Scores<'a> {
         let key = {
             let mut h = Sha256::new();
             let spec = format!("{:?} stride {}", ClipSpec::from_config(c), c.stride_frames);
-            let poses_json = serde_json::to_string(poses).map_err(|e| file_error(video, e))?;
+            // The main person's boxes come from the poses through these.
             let settings = format!(
                 "{:?}",
                 crate::perception::pipeline::Settings::from_config(&self.cfg.perception)
             );
             for part in [
                 CACHE_FORMAT,
-                &sha256_of(video)?,
+                poses_key,
                 self.model_hash.as_deref().unwrap_or_default(),
                 &spec,
                 &settings,
-                &poses_json,
             ] {
                 h.update(part.as_bytes());
                 h.update([0]);

@@ -38,6 +38,19 @@ pub struct OnnxClipModel {
 }
 
 impl OnnxClipModel {
+    /// The model `c` names, with its own thread budget
+    /// (`rgb.intra_threads`), `rt`'s providers, and idle threads that
+    /// never spin (a background path must not hold a core it is not
+    /// using).
+    pub fn from_config(c: &config::Rgb, rt: &Runtime) -> Result<OnnxClipModel, RuntimeError> {
+        let rt = Runtime {
+            intra_threads: c.intra_threads as usize,
+            spinning: false,
+            ..rt.clone()
+        };
+        OnnxClipModel::load(&rt, Path::new(&c.model), &ClipSpec::from_config(c), c.labels.len())
+    }
+
     /// Opens `path` and checks its input against `spec` (a dynamic axis
     /// fits any size) and its output against one logit per label; a
     /// mismatch names both shapes.
@@ -116,6 +129,8 @@ impl ClipModel for OnnxClipModel {
 pub struct Verdicts {
     /// What each logit means (`None`: ignored).
     cues: Vec<Option<Cue>>,
+    /// The distinct cues those mean, `normal` left out: each has a run.
+    classes: Vec<Cue>,
     min_prob: f32,
     confirmations: u32,
     debounce: Debounce,
@@ -123,8 +138,13 @@ pub struct Verdicts {
 
 impl Verdicts {
     pub fn from_config(c: &config::Rgb) -> Verdicts {
+        let cues = c.cues();
+        let mut classes: Vec<Cue> = cues.iter().flatten().copied().filter(|c| *c != Cue::Normal).collect();
+        classes.sort_by_key(|c| c.as_str());
+        classes.dedup();
         Verdicts {
-            cues: c.cues(),
+            cues,
+            classes,
             min_prob: c.min_prob as f32,
             confirmations: c.confirmations,
             debounce: Debounce::default(),
@@ -151,15 +171,11 @@ impl Verdicts {
             .filter(|(_, p)| *p >= self.min_prob)
             .and_then(|(i, _)| self.cues.get(i).copied().flatten())
             .filter(|c| *c != Cue::Normal);
-        let mut seen: Vec<Cue> = self.cues.iter().flatten().copied().collect();
-        seen.sort_by_key(|c| c.as_str());
-        seen.dedup();
-        seen.into_iter()
-            .filter(|&cue| cue != Cue::Normal)
-            .filter(|&cue| {
-                self.debounce
-                    .feed(cue, positive == Some(cue), self.confirmations)
-            })
+        let (debounce, needed) = (&mut self.debounce, self.confirmations);
+        self.classes
+            .iter()
+            .copied()
+            .filter(|&cue| debounce.feed(cue, positive == Some(cue), needed))
             .collect()
     }
 
@@ -231,16 +247,12 @@ impl Feed {
             self.metrics.rgb_clips_skipped.inc();
         }
     }
-
-    /// No more frames: the RGB thread ends.
-    pub fn close(&self) {
-        self.slot.close();
-    }
 }
 
 impl Drop for Feed {
+    /// No more frames: the RGB thread ends.
     fn drop(&mut self) {
-        self.close();
+        self.slot.close();
     }
 }
 
@@ -261,24 +273,17 @@ pub struct RgbPath {
 }
 
 impl RgbPath {
-    /// The configured RGB path, or `None` when `rgb.model` is empty. The
-    /// model's session gets its own thread budget (`rgb.intra_threads`)
-    /// and the pose model's providers; its idle threads never spin (a
-    /// background path must not hold a core it is not using).
+    /// The configured RGB path (its model as
+    /// [`OnnxClipModel::from_config`] opens it), or `None` when
+    /// `rgb.model` is empty.
     pub fn from_config(cfg: &config::Config, rt: &Runtime) -> Result<Option<RgbPath>, RuntimeError> {
         let c = &cfg.rgb;
         if c.model.is_empty() {
             return Ok(None);
         }
-        let spec = ClipSpec::from_config(c);
-        let rt = Runtime {
-            intra_threads: c.intra_threads as usize,
-            spinning: false,
-            ..rt.clone()
-        };
-        let model = OnnxClipModel::load(&rt, Path::new(&c.model), &spec, c.labels.len())?;
+        let model = OnnxClipModel::from_config(c, rt)?;
         Ok(Some(RgbPath::new(
-            spec,
+            ClipSpec::from_config(c),
             c.stride_frames as usize,
             Box::new(model),
             Verdicts::from_config(c),
