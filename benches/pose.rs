@@ -134,6 +134,7 @@ fn main() {
                 width: *w as u32,
                 height: *h as u32,
                 persons,
+                camera: None,
             })
             .unwrap();
             path_time += t.elapsed();

@@ -92,6 +92,7 @@ fn pose_pass(
             width: f.width,
             height: f.height,
             persons,
+            camera: None,
         };
         pl.push(&pf).unwrap();
         if let Some(feed) = feed.as_deref_mut() {
@@ -169,6 +170,7 @@ fn main() {
             width: f.width,
             height: f.height,
             persons,
+            camera: None,
         })
         .unwrap();
         ring.push(f.clone(), pl.main_person().map(|p| p.bbox));

@@ -243,12 +243,21 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         Some(Input::Camera { .. }) => Duration::from_secs_f64(opts.config.camera.stream_delay_s),
         _ => Duration::ZERO,
     };
+    // Made before perception starts: it reads where the camera points.
+    let camera_health = ptz
+        .is_some()
+        .then(|| Arc::new(crate::camera::executor::CameraHealth::default()));
+    let floor_file = crate::perception::watch::FloorFile {
+        path: opts.state_dir.join("floor.json"),
+    };
     let perception_out = || crate::perception::watch::Outputs {
         handle: handle.clone(),
         bearings: follows.then(|| {
             crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone(), stream_delay)
         }),
         stop: stop_perception.clone(),
+        aim: camera_health.clone(),
+        floor: Some(floor_file.clone()),
     };
     // A thread blocked reading a pipe cannot be told to stop: shutdown does
     // not wait for it.
@@ -290,6 +299,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             let src = crate::source::Source::spawn(source)?;
             info!(url = %shown, "camera source started");
             let (slot, out, m) = (src.frames(), perception_out(), metrics.clone());
+            let pipeline = pipeline.with_floor(floor_file.load());
             let t = supervise::spawn("nuni-perception", move || {
                 crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
             })
@@ -321,9 +331,8 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         }
     };
 
-    let (camera, camera_health) = match ptz {
-        Some(ptz) => {
-            let health = Arc::new(crate::camera::executor::CameraHealth::default());
+    let (camera, camera_health) = match (ptz, camera_health) {
+        (Some(ptz), Some(health)) => {
             let (tx, _task) = crate::camera::executor::spawn(
                 ptz,
                 crate::camera::executor::Recipes::from_config(&opts.config.camera),
@@ -339,7 +348,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             info!(backend = ?opts.config.camera.backend, "camera actuation on");
             (Some(tx), Some(health))
         }
-        None => (None, None),
+        _ => (None, None),
     };
 
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());

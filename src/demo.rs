@@ -92,6 +92,7 @@ pub fn frames() -> Vec<PoseFrame> {
                 width: 640,
                 height: 360,
                 persons,
+                camera: None,
             }
         })
         .collect()

@@ -269,6 +269,7 @@ mod tests {
             width: 320,
             height: 240,
             persons: vec![],
+            camera: None,
         };
         paint(
             &mut Canvas {

@@ -141,9 +141,31 @@ pub struct CameraHealth {
     privacy: AtomicU8,
     problem: Mutex<Option<String>>,
     behaviour: Mutex<Option<Behaviour>>,
+    /// Where the camera points, degrees (pan, tilt) from home, as dead
+    /// reckoned...
+    aim: Mutex<(f64, f64)>,
+    /// ...unless it is turned to the wall.
+    walled: AtomicBool,
 }
 
 impl CameraHealth {
+    /// Where the camera points: degrees (pan, tilt) from home, dead
+    /// reckoned from the moves made (home before the first). `None` while
+    /// it is turned to the wall, where nothing in view is the room.
+    pub fn aim(&self) -> Option<(f64, f64)> {
+        if self.walled.load(Ordering::Relaxed) {
+            return None;
+        }
+        self.aim.lock().ok().map(|a| *a)
+    }
+
+    fn set_aim(&self, aim: Option<(f64, f64)>) {
+        self.walled.store(aim.is_none(), Ordering::Relaxed);
+        if let (Some(to), Ok(mut a)) = (aim, self.aim.lock()) {
+            *a = to;
+        }
+    }
+
     pub fn privacy(&self) -> Option<bool> {
         match self.privacy.load(Ordering::Relaxed) {
             1 => Some(false),
@@ -544,6 +566,7 @@ impl Exec {
                 self.follow.moved(self.clock.mono(), turn, 0.0);
                 self.offset = (0.0, 0.0);
                 self.away = false;
+                self.health.set_aim(Some(self.offset));
             }
             Step::Wall => {
                 // Counted as away before the move: a half-done turn must
@@ -553,6 +576,7 @@ impl Exec {
                 self.preset(&name).await?;
                 self.follow.moved(self.clock.mono(), UNKNOWN_TURN_DEG, 0.0);
                 self.offset = (0.0, 0.0);
+                self.health.set_aim(None);
             }
             Step::Lean => {
                 let d = -self.r.lean - self.offset.1;
@@ -616,6 +640,9 @@ impl Exec {
         self.count();
         self.follow.moved(self.clock.mono(), pan, tilt);
         self.offset = (self.offset.0 + pan, self.offset.1 + tilt);
+        if !self.away {
+            self.health.set_aim(Some(self.offset));
+        }
         Ok(())
     }
 

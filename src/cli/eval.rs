@@ -22,6 +22,24 @@ pub(crate) struct Args {
     pub(crate) thresholds: Option<PathBuf>,
     #[command(flatten)]
     pub(crate) limits: crate::eval::Thresholds,
+    /// Fit every frame into the camera's 640x360 substream before the pose
+    /// model, as nuni sees it live (the figure that counts; smaller videos
+    /// are left as they are).
+    #[arg(long)]
+    pub(crate) as_camera: bool,
+    /// Hold each clip's last frame this many seconds more, as if the scene
+    /// stayed as it ends (a person on the floor stays there).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    pub(crate) hold_last: f64,
+    /// Also print the totals per group: `source` (the file name up to its
+    /// first `_`).
+    #[arg(long, value_name = "GROUP")]
+    pub(crate) by: Option<By>,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub(crate) enum By {
+    Source,
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -32,7 +50,13 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         cache,
         thresholds,
         limits,
+        as_camera,
+        hold_last,
+        by,
     } = args;
+    if !(hold_last.is_finite() && (0.0..=3600.0).contains(&hold_last)) {
+        anyhow::bail!("--hold-last {hold_last}: must be seconds between 0 and 3600");
+    }
     use crate::eval::{self, Thresholds};
     let cfg = config_or_default(config.as_deref())?;
     let from_file = match &thresholds {
@@ -46,6 +70,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             config: cfg,
             cache,
             thresholds: limits.or(from_file),
+            fit: as_camera.then_some(crate::perception::extract::CAMERA_SIZE),
+            hold_last_s: hold_last,
         },
         |line| eprintln!("{line}"),
     )?;
@@ -53,6 +79,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", eval::render(&report.clips, &report.totals));
+        if matches!(by, Some(By::Source)) {
+            print!("{}", eval::render_by_source(&report.totals));
+        }
         print!("{}", eval::render_paths(&report.by_path, &report.totals));
     }
     for f in &report.failures {

@@ -27,7 +27,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut w = std::io::BufWriter::new(
         std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?,
     );
-    let n = extract::extract(&mut model, &video, |f| {
+    let n = extract::extract(&mut model, &video, None, |f| {
         let line = serde_json::to_string(&f).map_err(|e| e.to_string())?;
         writeln!(w, "{line}").map_err(|e| format!("{}: {e}", out.display()))
     })?;

@@ -149,6 +149,11 @@ pub struct Perception {
     pub collapse_window_s: f64,
     pub collapse_hip_drop_share: f64,
     pub collapse_hip_drop_min_ratio: f64,
+    pub down_s: f64,
+    pub down_stand_ratio: f64,
+    pub down_low_height: f64,
+    pub down_floor_margin: f64,
+    pub down_rest_drop: f64,
     pub palm_hold_s: f64,
     pub palm_head_clearance: f64,
     pub company_snooze: bool,
@@ -170,6 +175,11 @@ impl Default for Perception {
             collapse_window_s: 4.0,
             collapse_hip_drop_share: 0.6,
             collapse_hip_drop_min_ratio: 0.8,
+            down_s: 4.0,
+            down_stand_ratio: 0.7,
+            down_low_height: 0.6,
+            down_floor_margin: 0.2,
+            down_rest_drop: 0.25,
             palm_hold_s: 1.0,
             palm_head_clearance: 0.85,
             company_snooze: true,
@@ -690,6 +700,35 @@ impl Config {
                 "must be above perception.collapse_upright_ratio and at most perception.collapse_aspect_ratio",
             );
         }
+        v.seconds("perception.down_s", p.down_s, 600.0);
+        v.range(
+            "perception.down_stand_ratio",
+            p.down_stand_ratio,
+            0.2,
+            1.0,
+            "must be between 0.2 and 1 (box width over height)",
+        );
+        v.range(
+            "perception.down_low_height",
+            p.down_low_height,
+            0.1,
+            1.0,
+            "must be between 0.1 and 1 (shares of the standing height)",
+        );
+        v.range(
+            "perception.down_floor_margin",
+            p.down_floor_margin,
+            0.0,
+            1.0,
+            "must be between 0 and 1 (shares of the standing height)",
+        );
+        v.range(
+            "perception.down_rest_drop",
+            p.down_rest_drop,
+            0.05,
+            2.0,
+            "must be between 0.05 and 2 (shares of the body's length)",
+        );
         v.seconds("perception.palm_hold_s", p.palm_hold_s, 10.0);
         v.range(
             "perception.palm_head_clearance",

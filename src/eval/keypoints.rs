@@ -71,6 +71,8 @@ pub struct Poses<'a> {
     model: Option<PoseModel>,
     /// Each video's key, once hashed.
     keys: std::collections::HashMap<PathBuf, String>,
+    /// Frames scaled down to fit this size before the model (`--as-camera`).
+    fit: Option<(u32, u32)>,
 }
 
 pub(super) fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
@@ -108,7 +110,16 @@ impl<'a> Poses<'a> {
             model_hash: None,
             model: None,
             keys: Default::default(),
+            fit: None,
         }
+    }
+
+    /// Every video's frames scaled down to fit inside `size` (aspect kept)
+    /// before the model, as the camera's substream would deliver them.
+    pub fn fitting(mut self, size: Option<(u32, u32)>) -> Self {
+        self.fit = size;
+        self.keys.clear();
+        self
     }
 
     fn model_hash(&mut self) -> Result<String, KeypointsError> {
@@ -138,6 +149,8 @@ impl<'a> Poses<'a> {
         let inf = &self.cfg.inference;
         let (box_threshold, nms_iou) = (inf.box_threshold, inf.nms_iou);
         let model_hash = self.model_hash()?;
+        // The video's own size keeps the key it always had.
+        let fit = self.fit.map(|(w, h)| format!("fit {w}x{h}"));
         let key = {
             let mut h = Sha256::new();
             for part in [
@@ -146,7 +159,10 @@ impl<'a> Poses<'a> {
                 &model_hash,
                 &box_threshold.to_string(),
                 &nms_iou.to_string(),
-            ] {
+            ]
+            .into_iter()
+            .chain(fit.as_deref())
+            {
                 h.update(part.as_bytes());
                 h.update([0]);
             }
@@ -173,7 +189,8 @@ impl<'a> Poses<'a> {
             }
         }
         let mut frames = Vec::new();
-        extract::extract(self.model()?, &name, |f| {
+        let fit = self.fit;
+        extract::extract(self.model()?, &name, fit, |f| {
             frames.push(f);
             Ok(())
         })

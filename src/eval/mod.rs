@@ -140,6 +140,8 @@ pub struct CueAt {
 #[derive(Debug, Clone, Serialize)]
 pub struct ClipResult {
     pub path: String,
+    /// The clip's source (`source_of`), counted on its own.
+    pub source: String,
     pub label: Label,
     pub view: Option<String>,
     pub onset_s: Option<f64>,
@@ -150,6 +152,10 @@ pub struct ClipResult {
     pub asked_at: Option<f64>,
     /// First distress cue minus the labelled onset (falls that were asked).
     pub latency_s: Option<f64>,
+    /// The question's time minus the labelled end of the fall (when the
+    /// person came to rest), for falls that were asked; negative when the
+    /// question came while they were still falling.
+    pub asked_after_end_s: Option<f64>,
     /// A `waving` answered a question in a wait window.
     pub stood_down_by_waving: bool,
     /// A `palm` put the monitor into privacy (camera to the wall).
@@ -321,6 +327,7 @@ pub fn evaluate(
     let mut rgb_identity = None;
     let mut r = ClipResult {
         path: clip.clone(),
+        source: source_of(&label.path),
         label: label.label,
         view: label.view.clone(),
         onset_s: label.onset_s,
@@ -329,6 +336,7 @@ pub fn evaluate(
         cues: Vec::new(),
         asked_at: None,
         latency_s: None,
+        asked_after_end_s: None,
         stood_down_by_waving: false,
         privacy: false,
         company: Vec::new(),
@@ -405,6 +413,12 @@ pub fn evaluate(
             (Some(c), Some(onset)) if label.label == Label::Fall => Some(c.t - onset),
             _ => None,
         };
+        if label.label == Label::Fall {
+            r.asked_after_end_s = r
+                .asked_at
+                .zip(label.end_s.or(label.onset_s))
+                .map(|(a, e)| a - e);
+        }
     }
     Ok(r)
 }
@@ -444,8 +458,13 @@ pub struct Totals {
     pub macro_recall: f64,
     pub median_latency_s: Option<f64>,
     pub worst_latency_s: Option<f64>,
+    /// The latest question after a fall's labelled end (the person at
+    /// rest), over the falls that were asked.
+    pub worst_asked_after_end_s: Option<f64>,
     /// The same counts for each labelled view.
     pub by_view: BTreeMap<String, ViewTally>,
+    /// ...and for each source (`source_of`).
+    pub by_source: BTreeMap<String, ViewTally>,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -500,19 +519,28 @@ pub fn totals(results: &[ClipResult]) -> Totals {
             (lat[n / 2 - 1] + lat[n / 2]) / 2.0
         }
     });
-    let mut by_view: BTreeMap<String, ViewTally> = BTreeMap::new();
-    for r in results {
-        let Some(view) = &r.view else { continue };
-        let v = by_view.entry(view.clone()).or_default();
-        let asked = u32::from(r.asked_at.is_some());
-        if is_fall(r) {
-            v.falls += 1;
-            v.triggers += asked;
-        } else {
-            v.daily_life += 1;
-            v.unnecessary += asked;
+    let tally = |group: &dyn Fn(&ClipResult) -> Option<String>| {
+        let mut by: BTreeMap<String, ViewTally> = BTreeMap::new();
+        for r in results {
+            let Some(key) = group(r) else { continue };
+            let v = by.entry(key).or_default();
+            let asked = u32::from(r.asked_at.is_some());
+            if is_fall(r) {
+                v.falls += 1;
+                v.triggers += asked;
+            } else {
+                v.daily_life += 1;
+                v.unnecessary += asked;
+            }
         }
-    }
+        by
+    };
+    let by_view = tally(&|r| r.view.clone());
+    let by_source = tally(&|r| Some(r.source.clone()));
+    let worst_asked_after_end_s = results
+        .iter()
+        .filter_map(|r| r.asked_after_end_s)
+        .max_by(f64::total_cmp);
     let triggers = count(&|r| is_fall(r) && r.asked_at.is_some());
     let falls = count(&is_fall);
     Totals {
@@ -533,7 +561,9 @@ pub fn totals(results: &[ClipResult]) -> Totals {
         },
         median_latency_s: median,
         worst_latency_s: lat.last().copied(),
+        worst_asked_after_end_s,
         by_view,
+        by_source,
     }
 }
 
@@ -556,6 +586,9 @@ pub struct Thresholds {
     pub min_macro_recall: Option<f64>,
     #[arg(long, value_name = "SECONDS")]
     pub max_median_latency_s: Option<f64>,
+    /// Every asked fall asked at most this long after its labelled end.
+    #[arg(long, value_name = "SECONDS")]
+    pub max_asked_after_end_s: Option<f64>,
 }
 
 impl Thresholds {
@@ -585,6 +618,7 @@ impl Thresholds {
             min_waving_recognised: self.min_waving_recognised.or(file.min_waving_recognised),
             min_macro_recall: self.min_macro_recall.or(file.min_macro_recall),
             max_median_latency_s: self.max_median_latency_s.or(file.max_median_latency_s),
+            max_asked_after_end_s: self.max_asked_after_end_s.or(file.max_asked_after_end_s),
         }
     }
 
@@ -627,6 +661,13 @@ impl Thresholds {
                 None => out.push(format!(
                     "median latency: none measured, allows at most {w} s"
                 )),
+            }
+        }
+        if let Some(w) = self.max_asked_after_end_s {
+            if let Some(m) = t.worst_asked_after_end_s.filter(|m| *m > w) {
+                out.push(format!(
+                    "question after the person came to rest: {m:.1} s, allows at most {w} s"
+                ));
             }
         }
         out
@@ -716,6 +757,12 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
         t.median_latency_s.map_or("-".into(), |l| format!("{l:.2}")),
         t.worst_latency_s.map_or("-".into(), |l| format!("{l:.2}"))
     );
+    let _ = writeln!(
+        s,
+        "asked after rest      worst {} s (question time minus the fall's labelled end)",
+        t.worst_asked_after_end_s
+            .map_or("-".into(), |l| format!("{l:+.1}"))
+    );
     let _ = writeln!(s, "macro recall          {:.3}", t.macro_recall);
     for (view, v) in &t.by_view {
         let _ = writeln!(
@@ -729,6 +776,26 @@ pub fn render(results: &[ClipResult], t: &Totals) -> String {
             s,
             "  {cue:<16} on {} clips where expected, {} where not",
             n.expected, n.unexpected
+        );
+    }
+    s
+}
+
+/// The totals per source (`nuni eval --by source`): a rule that helps one
+/// source and costs another shows here.
+pub fn render_by_source(t: &Totals) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n{:<24} {:>13} {:>24}",
+        "source", "falls asked", "daily-life clips asked"
+    );
+    for (source, v) in &t.by_source {
+        let _ = writeln!(
+            s,
+            "{source:<24} {:>13} {:>24}",
+            format!("{}/{}", v.triggers, v.falls),
+            format!("{}/{}", v.unnecessary, v.daily_life),
         );
     }
     s
@@ -770,6 +837,69 @@ pub struct Options {
     /// Where extracted keypoints are kept; `None` keeps nothing.
     pub cache: Option<PathBuf>,
     pub thresholds: Thresholds,
+    /// Each frame scaled down to fit this size before the pose model
+    /// (`--as-camera`: the camera's 640x360 substream); `None`: as recorded.
+    pub fit: Option<(u32, u32)>,
+    /// Seconds the clip's last frame is held after its end, as if the scene
+    /// stayed as it ends (`--hold-last`); 0: the clip as it is.
+    pub hold_last_s: f64,
+}
+
+/// The clip's frames, then its last frame held for `secs` more at the
+/// clip's own frame interval: the person on the floor at the end stays
+/// there, the person in bed stays in bed. A last frame where the detector
+/// missed everyone (it flickers on a body on the floor) is not how the
+/// scene ends: the last frame of the final second with anyone in it is
+/// held instead (none: the empty frame is). The held frames are that
+/// detection exactly, so nothing the pose model would add (jitter, a
+/// missed frame) is in them.
+pub fn hold_last(mut frames: Vec<PoseFrame>, secs: f64) -> Vec<PoseFrame> {
+    let n = frames.len();
+    if n < 2 || secs.is_nan() || secs <= 0.0 {
+        return frames;
+    }
+    // The median interval of the last second of frames: robust to a
+    // duplicated or dropped frame at the end.
+    let mut dts: Vec<f64> = frames[n.saturating_sub(16)..]
+        .windows(2)
+        .map(|w| w[1].t - w[0].t)
+        .filter(|d| *d > 0.0)
+        .collect();
+    dts.sort_by(f64::total_cmp);
+    let Some(&dt) = dts.get(dts.len() / 2) else {
+        return frames;
+    };
+    let end = frames[n - 1].t;
+    let last = frames
+        .iter()
+        .rev()
+        .take_while(|f| end - f.t <= 1.0)
+        .find(|f| !f.persons.is_empty())
+        .unwrap_or(&frames[n - 1])
+        .clone();
+    let count = (secs / dt).round() as usize;
+    frames.reserve(count);
+    for k in 1..=count {
+        let mut f = last.clone();
+        f.t = end + k as f64 * dt;
+        frames.push(f);
+    }
+    frames
+}
+
+/// A clip's source: its file name up to the first `_` (`upfall`,
+/// `gmdcsa24`, ...), the data set or channel it came from.
+pub fn source_of(path: &Path) -> String {
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    match name.split_once('_') {
+        Some((s, _)) if !s.is_empty() => s.to_owned(),
+        _ => name
+            .rsplit_once('.')
+            .map_or(name.clone(), |(stem, _)| stem.to_owned()),
+    }
 }
 
 /// What `nuni eval` found.
@@ -791,7 +921,7 @@ pub struct Report {
 pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, EvalError> {
     let labels = Labels::load(&opts.labels)?;
     let base = opts.labels.parent().unwrap_or(Path::new("."));
-    let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone());
+    let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone()).fitting(opts.fit);
     let rgb_on = !opts.config.rgb.model.is_empty();
     let mut scores = rgb_on.then(|| rgb::Scores::new(&opts.config, opts.cache.clone()));
     let mut clips = Vec::new();
@@ -805,6 +935,7 @@ pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, Eva
             message: e.to_string(),
         };
         let (frames, origin) = poses.of(&path).map_err(clip_error)?;
+        let frames = hold_last(frames, opts.hold_last_s);
         let pl = || {
             crate::perception::build::pipeline(&opts.config, None).map_err(|source| {
                 EvalError::Pipeline {

@@ -13,6 +13,7 @@ fn clip(secs: f64, fall_at: Option<f64>) -> Vec<PoseFrame> {
                 width: 640,
                 height: 360,
                 persons: vec![crate::demo::pose(320.0, deg, 0.0)],
+                camera: None,
             }
         })
         .collect()
@@ -267,4 +268,90 @@ fn labels_files_are_checked_with_the_clip_named() {
         let e = Labels::parse("l.toml", text).unwrap_err().to_string();
         assert!(e.starts_with("l.toml: ") && e.contains(want), "{e}");
     }
+}
+
+#[test]
+fn the_last_frame_is_held_at_the_clips_own_interval() {
+    let frames = clip(2.0, None);
+    let last = frames.last().unwrap().clone();
+    let held = hold_last(frames.clone(), 3.0);
+    // 3 s more at 15 fps.
+    assert_eq!(held.len(), frames.len() + 45);
+    assert_eq!(held[..frames.len()], frames[..]);
+    for (k, f) in held[frames.len()..].iter().enumerate() {
+        assert!(
+            (f.t - (last.t + (k + 1) as f64 / 15.0)).abs() < 1e-9,
+            "{}",
+            f.t
+        );
+        assert_eq!(f.persons, last.persons);
+    }
+    assert_eq!(hold_last(frames.clone(), 0.0).len(), frames.len());
+    assert_eq!(hold_last(frames[..1].to_vec(), 5.0).len(), 1);
+
+    // A last frame where the detector missed the person: the last one of
+    // the final second that has them is held, after the clip's end.
+    let mut missed = frames.clone();
+    missed.last_mut().unwrap().persons.clear();
+    let seen = missed[missed.len() - 2].clone();
+    let held = hold_last(missed.clone(), 1.0);
+    let after = &held[missed.len()..];
+    assert_eq!(after.len(), 15);
+    assert!(after.iter().all(|f| f.persons == seen.persons));
+    assert!((after[0].t - (last.t + 1.0 / 15.0)).abs() < 1e-9);
+    // Nobody in the final second: the empty frame is how it ends.
+    let mut gone = frames.clone();
+    for f in gone.iter_mut().rev().take(20) {
+        f.persons.clear();
+    }
+    assert!(
+        hold_last(gone, 1.0)
+            .iter()
+            .rev()
+            .take(15)
+            .all(|f| f.persons.is_empty())
+    );
+}
+
+#[test]
+fn how_long_after_the_falls_end_the_question_came_is_measured() {
+    let frames = clip(1.5, Some(0.3));
+    let mut l = label("upfall_x.mp4", Label::Fall, Some(0.3));
+    l.end_s = Some(1.1);
+    let held = run(&l, &hold_last(frames, 20.0));
+    let asked = held.asked_at.expect("asked once held");
+    assert!(
+        (held.asked_after_end_s.unwrap() - (asked - 1.1)).abs() < 1e-9,
+        "{held:?}"
+    );
+    assert_eq!(held.source, "upfall");
+}
+
+#[test]
+fn sources_are_the_file_names_up_to_the_first_underscore() {
+    assert_eq!(source_of(Path::new("falls/upfall_s1_t3.mp4")), "upfall");
+    assert_eq!(
+        source_of(Path::new("bedroom/normal/gmdcsa24_s4_adl19.mp4")),
+        "gmdcsa24"
+    );
+    assert_eq!(source_of(Path::new("falls/plain.mp4")), "plain");
+    assert_eq!(source_of(Path::new("_odd.mp4")), "_odd");
+    let mut results = vec![
+        run(
+            &label("a_1.mp4", Label::Fall, Some(1.0)),
+            &clip(4.0, Some(1.0)),
+        ),
+        run(&label("a_2.mp4", Label::Normal, None), &clip(4.0, None)),
+        run(&label("b_1.mp4", Label::Fall, Some(1.0)), &clip(4.0, None)),
+    ];
+    results[2].source = source_of(Path::new("b_1.mp4"));
+    let t = totals(&results);
+    let (a, b) = (&t.by_source["a"], &t.by_source["b"]);
+    assert_eq!(
+        (a.falls, a.triggers, a.daily_life, a.unnecessary),
+        (1, 1, 1, 0)
+    );
+    assert_eq!((b.falls, b.triggers), (1, 0));
+    let text = render_by_source(&t);
+    assert!(text.contains("a") && text.contains("1/1"), "{text}");
 }

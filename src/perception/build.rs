@@ -31,10 +31,9 @@ pub fn classifier(
 }
 
 pub fn pipeline(cfg: &Config, rt: Option<&Runtime>) -> Result<Pipeline, RuntimeError> {
-    Ok(Pipeline::new(
-        Settings::from_config(&cfg.perception),
-        classifier(cfg, rt)?,
-    ))
+    let mut s = Settings::from_config(&cfg.perception);
+    s.fov = (cfg.camera.hfov_deg, cfg.camera.vfov_deg);
+    Ok(Pipeline::new(s, classifier(cfg, rt)?))
 }
 
 pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<PoseModel, RuntimeError> {

@@ -16,17 +16,26 @@ pub enum ExtractError {
     Sink(String),
 }
 
+/// The camera's substream (Tapo C220 stream2): what nuni watches live.
+pub const CAMERA_SIZE: (u32, u32) = (640, 360);
+
 /// Runs the pose model over every frame of a video, in order (the source
 /// waits for each frame to be taken), handing each frame's poses to `sink`.
-/// Returns the number of frames. For `nuni extract` and `nuni eval`.
+/// `fit`: each frame is first scaled down to fit inside this size, aspect
+/// kept (`None`: the video's own size). Returns the number of frames. For
+/// `nuni extract` and `nuni eval`.
 pub fn extract(
     model: &mut PoseModel,
     video: &str,
+    fit: Option<(u32, u32)>,
     mut sink: impl FnMut(PoseFrame) -> Result<(), String>,
 ) -> Result<u64, ExtractError> {
     let mut settings = crate::source::Settings::for_url(video);
     settings.pace = false;
     settings.lossless = true;
+    if let Some((w, h)) = fit {
+        (settings.max_width, settings.max_height) = (w, h);
+    }
     let src = crate::source::Source::spawn(settings)?;
     let slot = src.frames();
     let mut n = 0u64;
@@ -49,6 +58,7 @@ pub fn extract(
             width: frame.width,
             height: frame.height,
             persons,
+            camera: None,
         })
         .map_err(ExtractError::Sink)?;
         n += 1;

@@ -4,6 +4,7 @@
 //! is here, so the daemon, `nuni replay` and the tests share one path.
 
 use super::classifier::{Debounce, SkeletonClassifier, Window};
+use super::down::{DownConfig, DownRule, Floor};
 use super::others::{CompanyConfig, Others, OthersConfig};
 use super::pose::{Person, PoseFrame};
 use super::rules::{Body, CollapseConfig, CollapseRule, GestureConfig, GestureRules};
@@ -21,8 +22,12 @@ pub struct Settings {
     pub confirm_skeleton: u32,
     pub confirm_gesture_collapse: u32,
     pub collapse: CollapseConfig,
+    pub down: DownConfig,
     pub gestures: GestureConfig,
     pub tracker: TrackerConfig,
+    /// The camera's horizontal and vertical field of view, degrees: how a
+    /// pan or tilt moves the picture.
+    pub fov: (f64, f64),
     /// Watch for a second, moving person (`None`: company snooze is off).
     pub company: Option<CompanyConfig>,
 }
@@ -41,12 +46,20 @@ impl Settings {
                 hip_drop_share: p.collapse_hip_drop_share as f32,
                 hip_drop_min_ratio: p.collapse_hip_drop_min_ratio as f32,
             },
+            down: DownConfig {
+                down_s: p.down_s,
+                stand_ratio: p.down_stand_ratio as f32,
+                low_height: p.down_low_height as f32,
+                floor_margin: p.down_floor_margin as f32,
+                rest_drop: p.down_rest_drop as f32,
+            },
             gestures: GestureConfig {
                 palm_hold_s: p.palm_hold_s,
                 palm_head_clearance: p.palm_head_clearance as f32,
                 ..GestureConfig::default()
             },
             tracker: TrackerConfig::default(),
+            fov: (100.0, 56.0),
             company: p.company_snooze.then_some(CompanyConfig {
                 after_s: p.company_after_s,
             }),
@@ -97,6 +110,9 @@ pub struct Pipeline {
     tracker: Tracker,
     gestures: GestureRules,
     collapse: CollapseRule,
+    down: DownRule,
+    /// The last frame's `possible_collapse` verdict.
+    collapsed: bool,
     others: Others,
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
@@ -146,6 +162,8 @@ impl Pipeline {
             tracker: Tracker::new(s.tracker),
             gestures: GestureRules::new(s.gestures),
             collapse: CollapseRule::new(s.collapse),
+            down: DownRule::new(s.down, Floor::default()),
+            collapsed: false,
             others: Others::new(OthersConfig {
                 company: s.company,
                 collapse: s.collapse,
@@ -166,6 +184,18 @@ impl Pipeline {
         self.identity
     }
 
+    /// Where people have stood, in the camera's home view: what the daemon
+    /// keeps across restarts.
+    pub fn floor(&self) -> &Floor {
+        self.down.floor()
+    }
+
+    /// The floor learned before (a previous run's).
+    pub fn with_floor(mut self, floor: Floor) -> Pipeline {
+        self.down = DownRule::new(self.s.down, floor);
+        self
+    }
+
     /// The main person of the last frame, if seen.
     pub fn main_person(&self) -> Option<&Person> {
         self.window.back()?.as_ref()
@@ -180,6 +210,8 @@ impl Pipeline {
             // Someone else's history must not complete this person's cue.
             self.gestures.reset();
             self.collapse.reset();
+            self.down.reset();
+            self.collapsed = false;
             self.window.clear();
             self.debounce.reset();
         }
@@ -203,6 +235,23 @@ impl Pipeline {
         let body = person.as_ref().and_then(|p| Body::of(p, self.s.min_conf));
         let g = self.gestures.update(f.t, body.as_ref());
         let fell = self.collapse.update(f.t, person.as_ref(), body.as_ref());
+        // The floor is where it is in the room, wherever the camera turned.
+        let home = |p: &Person| {
+            super::down::in_home_view(p, (f.width, f.height), f.camera, self.s.fov)
+        };
+        let main_home = person.as_ref().map(home);
+        let main_body = main_home.as_ref().map(|p| (p, Body::of(p, self.s.min_conf)));
+        let everyone: Vec<Person> = f.persons.iter().map(home).collect();
+        let down = self.down.update(
+            f.t,
+            main_body.as_ref().map(|(p, b)| (*p, b.as_ref())),
+            &everyone,
+        );
+        // A fall the motion rule saw, followed by the person staying down,
+        // is one fall: the cue holds (and is not confirmed again) while
+        // they stay down.
+        let collapse = fell || down || (self.collapsed && self.down.is_down());
+        self.collapsed = collapse;
         if others.collapse {
             // Someone else fell: asked about as the main person's would be.
             out.push(Observed::Cue {
@@ -231,7 +280,7 @@ impl Pipeline {
         let verdicts = [
             (Cue::Waving, g.waving, fast),
             (Cue::Palm, g.palm, fast),
-            (Cue::PossibleCollapse, fell, fast),
+            (Cue::PossibleCollapse, collapse, fast),
             (
                 Cue::ClutchingChest,
                 skeleton == Some(crate::cue::DistressCue::ClutchingChest),

@@ -66,6 +66,10 @@ pub struct PoseFrame {
     pub width: u32,
     pub height: u32,
     pub persons: Vec<Person>,
+    /// Where the camera pointed: degrees from home, `[pan, tilt]` (+pan
+    /// right, +tilt up). Absent: at home (a fixed camera, a recording).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<[f64; 2]>,
 }
 
 /// A box's area (0 for an inverted one).
@@ -160,6 +164,7 @@ mod tests {
                 score: 0.91,
                 keypoints: vec![[1.0, 2.0, 0.9]; 17],
             }],
+            camera: None,
         };
         let line = serde_json::to_string(&f).unwrap();
         assert!(line.starts_with(r#"{"t":0.0667,"width":640,"height":360,"persons":[{"bbox":[1.0,2.0,3.0,4.0],"score":0.91"#));

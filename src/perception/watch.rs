@@ -26,7 +26,7 @@ use crate::source::{RecvError, Slot};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use tracing::{error, info};
+use tracing::{error, info, warn};
 
 /// Where the main person is, for the camera (newest only: a camera busy
 /// with a move reads the latest when it is done).
@@ -70,6 +70,79 @@ pub struct Outputs {
     /// `None` without a camera to move.
     pub bearings: Option<Bearings>,
     pub stop: Arc<AtomicBool>,
+    /// Where the camera points (`None`: a fixed camera, always at home).
+    pub aim: Option<Arc<crate::camera::executor::CameraHealth>>,
+    /// Where the learned floor is kept across restarts (`None`: nowhere).
+    pub floor: Option<FloorFile>,
+}
+
+/// The floor perception learned (where people stood), kept in the state
+/// directory so that a restart still knows where the floor is.
+#[derive(Debug, Clone)]
+pub struct FloorFile {
+    pub path: std::path::PathBuf,
+}
+
+/// The floor is written at most this often: footprints change while
+/// someone walks about, and a few lost seconds of them cost nothing.
+const FLOOR_SAVE_EVERY: Duration = Duration::from_secs(30);
+
+impl FloorFile {
+    /// The floor kept by a previous run; none (or an unreadable file,
+    /// which is said once) is an empty floor, learned again.
+    pub fn load(&self) -> super::down::Floor {
+        match std::fs::read_to_string(&self.path) {
+            Ok(text) => match serde_json::from_str::<Vec<super::down::Footprint>>(&text) {
+                Ok(prints) => {
+                    info!(footprints = prints.len(), path = %self.path.display(), "floor loaded");
+                    super::down::Floor::from_footprints(prints)
+                }
+                Err(e) => {
+                    warn!(path = %self.path.display(), error = %e, "floor file unreadable: learning the floor again");
+                    super::down::Floor::default()
+                }
+            },
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => super::down::Floor::default(),
+            Err(e) => {
+                warn!(path = %self.path.display(), error = %e, "floor file unreadable: learning the floor again");
+                super::down::Floor::default()
+            }
+        }
+    }
+
+    /// Writes the floor whole or not at all.
+    pub fn save(&self, floor: &super::down::Floor) -> std::io::Result<()> {
+        let prints: Vec<_> = floor.footprints().copied().collect();
+        let text = serde_json::to_string(&prints).map_err(std::io::Error::other)?;
+        let tmp = self.path.with_extension("json.tmp");
+        std::fs::write(&tmp, text)?;
+        std::fs::rename(&tmp, &self.path)
+    }
+}
+
+/// Saves the pipeline's floor when it changed, at most every
+/// `FLOOR_SAVE_EVERY` (and once more at the end, `force`).
+#[derive(Debug, Default)]
+struct FloorSaver {
+    saved: Option<(Instant, u64)>,
+}
+
+impl FloorSaver {
+    fn tick(&mut self, file: Option<&FloorFile>, pl: &Pipeline, force: bool) {
+        let Some(file) = file else { return };
+        let version = pl.floor().version();
+        let due = match self.saved {
+            None => version > 0,
+            Some((at, v)) => v != version && (force || at.elapsed() >= FLOOR_SAVE_EVERY),
+        };
+        if !due {
+            return;
+        }
+        if let Err(e) = file.save(pl.floor()) {
+            warn!(path = %file.path.display(), error = %e, "cannot keep the floor");
+        }
+        self.saved = Some((Instant::now(), version));
+    }
 }
 
 impl Outputs {
@@ -142,7 +215,10 @@ pub fn watch_camera(
         handle,
         bearings,
         stop,
+        aim,
+        floor,
     } = out;
+    let mut floor_saver = FloorSaver::default();
     let start = Instant::now();
     let mut frames = 0u64;
     let mut last_seq = None;
@@ -178,6 +254,7 @@ pub fn watch_camera(
             width: frame.width,
             height: frame.height,
             persons,
+            camera: aim.as_ref().and_then(|a| a.aim()).map(|(p, t)| [p, t]),
         };
         let observed = match pl.push(&pf) {
             Ok(o) => {
@@ -209,10 +286,12 @@ pub fn watch_camera(
                 "first frame through the pose path"
             );
         }
+        floor_saver.tick(floor.as_ref(), &pl, false);
         if !deliver(&handle, bearings.as_ref(), observed, frame.captured.elapsed()) {
             break;
         }
     }
+    floor_saver.tick(floor.as_ref(), &pl, true);
     if frames > 0 {
         info!(
             frames,

@@ -283,6 +283,7 @@ fn person_line(t: f64, world_deg: Option<f64>, cam_deg: f64) -> String {
         width: 640,
         height: 360,
         persons,
+        camera: None,
     };
     serde_json::to_string(&f).unwrap() + "\n"
 }

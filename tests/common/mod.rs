@@ -326,6 +326,7 @@ pub fn scene_jsonl(secs: f64, fall_at: Option<f64>, other: impl Fn(f64) -> Optio
                 width: 640,
                 height: 360,
                 persons,
+                camera: None,
             };
             serde_json::to_string(&frame).unwrap() + "\n"
         })

@@ -36,6 +36,7 @@ fn a_perception_thread_panic_stops_the_daemon_non_zero_naming_it() {
         width: 640,
         height: 360,
         persons: vec![nuni::demo::pose(320.0, 0.0, 0.0)],
+        camera: None,
     };
     std::fs::write(&kp, serde_json::to_string(&frame).unwrap() + "\n").unwrap();
     let cfg = crate::common::daemon_config(

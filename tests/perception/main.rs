@@ -8,6 +8,7 @@ mod common;
 mod eval;
 mod perception_rules;
 mod perception_run;
+mod person_down;
 mod pose_reference;
 mod rgb;
 mod skeleton_onnx;

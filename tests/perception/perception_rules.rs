@@ -97,6 +97,7 @@ fn run_people(s: Settings, secs: f64, people: impl Fn(f64) -> Vec<Person>) -> Ve
                 width: 640,
                 height: 360,
                 persons,
+                camera: None,
             })
             .unwrap(),
         );
@@ -148,11 +149,17 @@ fn lying_in_bed_for_ten_minutes_never_fires() {
 }
 
 #[test]
-fn lying_down_slowly_over_ten_seconds_does_not_fire() {
-    let obs = run(16.0, |t| {
+fn lying_down_slowly_on_the_floor_is_no_fall_but_is_asked_about_once_they_stay_down() {
+    // Ten seconds from standing to lying: the fall rule's window passes
+    // with no cue. On the floor where they stood, though, the person who
+    // stays down is asked about (by design: in a bedroom, a person on the
+    // floor should be asked), perception.down_s after coming to rest.
+    let obs = run(22.0, |t| {
         Some(tilted(90.0 * ((t - 2.0) / 10.0).clamp(0.0, 1.0)))
     });
-    assert_eq!(only(&obs), []);
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::PossibleCollapse], "{c:?}");
+    assert!(c[0].0 >= 12.0 && c[0].0 <= 12.0 + 10.0, "{c:?}");
 }
 
 fn waving(hz: f64) -> impl Fn(f64) -> Option<Pts> {
@@ -335,6 +342,7 @@ fn missing_keypoints_count_as_missing() {
                 width: 640,
                 height: 360,
                 persons: vec![p],
+                camera: None,
             })
             .unwrap(),
         );
@@ -373,9 +381,10 @@ fn a_fall_toward_an_elevated_camera_is_a_possible_collapse() {
     assert!(c[0].0 > 3.0 && c[0].0 < 4.5, "{c:?}");
 
     // An installer who asks for a drop of the whole standing height gets
-    // only the aspect rule, which this fall does not meet.
+    // only the aspect rule, which this fall does not meet (and, with the
+    // person-down rule given a minute, nothing else within the clip).
     let cfg: nuni::config::Config =
-        toml::from_str("[perception]\ncollapse_hip_drop_share = 0.9\n").unwrap();
+        toml::from_str("[perception]\ncollapse_hip_drop_share = 0.9\ndown_s = 60.0\n").unwrap();
     let obs = run_with(Settings::from_config(&cfg.perception), 8.0, |t| {
         let p = ease(t, 3.0, 0.8);
         Some(lowered(p, 1.0 - 0.65 * p, 1.0 + 0.3 * p))
