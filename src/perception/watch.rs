@@ -461,7 +461,35 @@ impl Outage {
 
 #[cfg(test)]
 mod tests {
-    use super::{MAX_STREAM_LINE, Outage, read_line};
+    use super::{FloorFile, MAX_STREAM_LINE, Outage, read_line};
+    use crate::perception::down::{Floor, Footprint};
+
+    #[test]
+    fn the_floor_is_kept_whole_across_a_restart_and_a_bad_file_is_a_new_floor() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = FloorFile {
+            path: dir.path().join("floor.json"),
+        };
+        // Nothing kept yet: an empty floor.
+        assert_eq!(file.load().footprints().count(), 0);
+        let prints = [
+            Footprint { x: 300.0, y: 900.0, height: 700.0 },
+            Footprint { x: 1400.0, y: 850.0, height: 640.0 },
+        ];
+        file.save(&Floor::from_footprints(prints)).unwrap();
+        let back: Vec<Footprint> = file.load().footprints().copied().collect();
+        assert_eq!(back, prints);
+        // Loaded is not changed: nothing to write again.
+        assert_eq!(file.load().version(), 0);
+        assert!(!dir.path().join("floor.json.tmp").exists());
+        // A damaged file (a torn write by another tool, a disk error) is
+        // learned again, not a failure to start.
+        std::fs::write(&file.path, "[{\"x\": 1").unwrap();
+        assert_eq!(file.load().footprints().count(), 0);
+        // Footprints that make no sense are not kept.
+        std::fs::write(&file.path, r#"[{"x": 1, "y": 2, "height": -5}]"#).unwrap();
+        assert_eq!(file.load().footprints().count(), 0);
+    }
 
     #[test]
     fn stream_lines_are_read_whole_and_an_overlong_one_is_dropped() {

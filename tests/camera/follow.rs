@@ -55,6 +55,7 @@ struct Rig {
     clock: Arc<SystemClock>,
     bearings: watch::Sender<Option<Bearing>>,
     tx: executor::BehaviourTx,
+    health: Arc<CameraHealth>,
 }
 
 async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
@@ -63,10 +64,11 @@ async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
     let (bearings, rx) = watch::channel(None);
     let mut r = recipes();
     tune(&mut r);
+    let health = Arc::new(CameraHealth::default());
     let (tx, _exec) = executor::spawn(
         tapo(emu.port(), Duration::from_secs(5)),
         r,
-        Arc::new(CameraHealth::default()),
+        health.clone(),
         Arc::new(Metrics::default()),
         clock.clone(),
         Some(rx),
@@ -76,6 +78,7 @@ async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
         clock,
         bearings,
         tx,
+        health,
     }
 }
 
@@ -142,6 +145,10 @@ async fn following_turns_to_a_person_off_to_the_side_and_the_offset_stays_true()
         tokio::time::sleep(Duration::from_millis(40)).await;
     }
     assert_eq!(moves(&r.emu).len(), before);
+    // Where perception is told the camera points (to keep the floor it
+    // learned where it is in the room) is where the camera is.
+    assert_eq!(r.health.aim(), Some(pan_tilt(&r.emu)));
+    assert_ne!(r.health.aim(), Some((0.0, 0.0)));
 
     // The lean-in is absolute from home: right only if the executor's
     // dead reckoning counted the follow moves.
@@ -149,6 +156,7 @@ async fn following_turns_to_a_person_off_to_the_side_and_the_offset_stays_true()
     until("leaning in", || r.emu.dev().tilt == -4.0).await;
     r.tx.send(Behaviour::Ambient);
     until("home", || pan_tilt(&r.emu) == (0.0, 0.0)).await;
+    until("aim home", || r.health.aim() == Some((0.0, 0.0))).await;
 }
 
 #[tokio::test]
