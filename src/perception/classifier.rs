@@ -75,6 +75,10 @@ fn hand_on_chest(b: &Body) -> bool {
     })
 }
 
+/// How far the shoulders must lean over the hips, in shoulder widths, to
+/// count as a sway to that side.
+const SWAY: f32 = 0.35;
+
 /// How far above the nose the forehead ends, in shoulder widths: a wrist
 /// on the forehead or at the temple sits 0.1-0.3 above the nose; resting
 /// on the crown of the head, 0.35-1.0 (measured on real clips).
@@ -146,9 +150,18 @@ impl SkeletonClassifier for RuleClassifier {
             })
             .collect();
         if upright >= need && leans.len() >= need {
-            let left = leans.iter().filter(|&&l| l < -0.35).count();
-            let right = leans.iter().filter(|&&l| l > 0.35).count();
-            if left * 6 >= leans.len() && right * 6 >= leans.len() {
+            let left = leans.iter().filter(|&&l| l < -SWAY).count();
+            let right = leans.iter().filter(|&&l| l > SWAY).count();
+            // Swaying is back and forth: one side, the other, and back.
+            // Leaning one way and then the other once (walking in bent
+            // over, then tipping the head back to drink) is not.
+            let mut sides = leans
+                .iter()
+                .filter(|l| l.abs() > SWAY)
+                .map(|&l| l > 0.0)
+                .collect::<Vec<_>>();
+            sides.dedup();
+            if left * 6 >= leans.len() && right * 6 >= leans.len() && sides.len() >= 3 {
                 return Ok(Some(DistressCue::Staggering));
             }
         }

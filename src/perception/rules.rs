@@ -13,6 +13,9 @@ use std::collections::VecDeque;
 pub struct Body {
     pub shoulder_mid: (f32, f32),
     pub shoulder_width: f32,
+    /// The unit of a hand's movements: the shoulder width, or half the
+    /// torso's length when that is more (a person turned side-on).
+    pub reach: f32,
     pub hip_mid: Option<(f32, f32)>,
     pub nose: Option<(f32, f32)>,
     pub ears: [Option<(f32, f32)>; 2],
@@ -33,15 +36,23 @@ impl Body {
     pub fn of(p: &Person, min_conf: f32) -> Option<Body> {
         let ls = p.point(kp::LEFT_SHOULDER, min_conf)?;
         let rs = p.point(kp::RIGHT_SHOULDER, min_conf)?;
-        let sw = dist(ls, rs).max(p.width() * 0.25).max(1.0);
         let pt = |i| p.point(i, min_conf);
         let hip_mid = match (pt(kp::LEFT_HIP), pt(kp::RIGHT_HIP)) {
             (Some(a), Some(b)) => Some(mid(a, b)),
             (a, b) => a.or(b),
         };
+        let sw = dist(ls, rs).max(p.width() * 0.25).max(1.0);
+        // Turned side-on, the shoulders are a few pixels apart, and a
+        // hand's swing or its distance from the face measured in them
+        // becomes huge (a hand raising a bottle to drink "waves"): the
+        // torso's half length is the least such a length may be measured
+        // in (facing the camera, the shoulders are wider than that, and
+        // nothing changes).
+        let half_torso = hip_mid.map_or(0.0, |h| dist(mid(ls, rs), h) * SIDE_ON_FLOOR);
         Some(Body {
             shoulder_mid: mid(ls, rs),
             shoulder_width: sw,
+            reach: sw.max(half_torso),
             hip_mid,
             nose: pt(kp::NOSE),
             ears: [pt(kp::LEFT_EAR), pt(kp::RIGHT_EAR)],
@@ -86,7 +97,7 @@ impl Body {
         let above = w.1 < self.shoulder_mid.1 - 0.1 * self.shoulder_width;
         let face_clear = self
             .head()
-            .is_none_or(|h| dist(w, h) > 0.6 * self.shoulder_width);
+            .is_none_or(|h| dist(w, h) > 0.6 * self.reach);
         (above && face_clear).then_some(w)
     }
 
@@ -114,6 +125,10 @@ impl Body {
         (self.facing_upright() && clear).then_some(w)
     }
 }
+
+/// The least shoulder width, as a share of the torso's length (facing the
+/// camera: 0.6-0.9; side-on: 0.1-0.3).
+const SIDE_ON_FLOOR: f32 = 0.5;
 
 /// Torso length, in shoulder widths, of someone facing the camera.
 const PALM_TORSO_MIN: f32 = 0.8;
@@ -243,8 +258,8 @@ impl GestureRules {
         let mut g = Gestures::default();
         let rel = |b: &Body, w: (f32, f32)| {
             (
-                (w.0 - b.shoulder_mid.0) / b.shoulder_width,
-                (w.1 - b.shoulder_mid.1) / b.shoulder_width,
+                (w.0 - b.shoulder_mid.0) / b.reach,
+                (w.1 - b.shoulder_mid.1) / b.reach,
             )
         };
         for side in 0..2 {

@@ -310,6 +310,39 @@ fn swaying_from_side_to_side_while_standing_is_staggering() {
 }
 
 #[test]
+fn leaning_one_way_and_then_the_other_once_is_no_sway() {
+    // Walking in bent forward (1.5 s), then standing leaning back to drink
+    // (3 s): each side held, never swung back: not staggering.
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        let lean = if t < 1.5 { 0.5 * S } else { -0.5 * S };
+        for p in k.iter_mut().take(11) {
+            p.0 += lean;
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
+fn drinking_from_a_bottle_turned_side_on_is_no_wave() {
+    // Side-on, the shoulders are a quarter as far apart; the hand holds a
+    // bottle at the mouth, tipping it a few pixels back and forth.
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        for p in k.iter_mut() {
+            p.0 = CX + (p.0 - CX) * 0.25;
+        }
+        let nose = k[0];
+        let tip = 3.0 * ((2.0 * std::f64::consts::PI * 1.5 * t).sin() as f32);
+        k[10] = (nose.0 + 6.0 + tip, nose.1 + 4.0);
+        k[8] = (nose.0 + 8.0, nose.1 + 0.9 * S);
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
 fn presence_comes_and_goes_with_the_person() {
     let obs = run(12.0, |t| (2.0..6.0).contains(&t).then(standing));
     let p: Vec<(f64, Presence)> = obs
