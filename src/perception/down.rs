@@ -32,7 +32,7 @@
 //!
 //! Pure: poses, time and the camera's pose in, a yes or no out.
 
-use super::pose::{Person, iou};
+use super::pose::{Person, iou, kp};
 use super::rules::Body;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -224,6 +224,17 @@ pub fn in_home_view(
     }
 }
 
+/// Whether the feet are in the picture: a box cut off by the frame's edge
+/// ends there, not on the floor.
+fn feet_seen(p: &Person) -> bool {
+    [kp::LEFT_ANKLE, kp::RIGHT_ANKLE]
+        .iter()
+        .any(|&i| p.point(i, FEET_CONF).is_some())
+}
+
+/// A keypoint at least this sure is seen (SPEC §3).
+const FEET_CONF: f32 = 0.35;
+
 /// Where the hips are, else the box's middle.
 fn hips_y(p: &Person, body: Option<&Body>) -> f32 {
     body.and_then(|b| b.hip_mid)
@@ -255,6 +266,21 @@ impl DownRule {
     /// Whether the person is down now, for however long.
     pub fn is_down(&self) -> bool {
         self.down.is_some()
+    }
+
+    /// Someone else in view (home-view pixels): standing, narrow, their
+    /// feet in the picture, they leave a footprint too. The floor is the
+    /// floor whoever stood on it.
+    pub fn other(&mut self, p: &Person, body: Option<&Body>) {
+        let h = p.height();
+        let upright = body.is_some_and(|b| b.upright());
+        if upright && p.width() <= NARROW * h && feet_seen(p) {
+            self.floor.stood(Footprint {
+                x: (p.bbox[0] + p.bbox[2]) / 2.0,
+                y: p.bbox[3],
+                height: h,
+            });
+        }
     }
 
     /// A new main person: their postures start over; the floor stays.
@@ -303,7 +329,7 @@ impl DownRule {
         } else {
             self.standing.iter().all(|s| h >= SEATED_HEIGHT * s.1)
         };
-        if upright && ratio <= self.cfg.stand_ratio && tall {
+        if upright && ratio <= self.cfg.stand_ratio && tall && feet_seen(p) {
             // Standing: a footprint, and no longer down or at rest. The
             // height is the tallest of the last moments standing: the
             // first frames of a fall or a slide still look upright, in a

@@ -241,6 +241,10 @@ impl Pipeline {
         };
         let main_home = person.as_ref().map(home);
         let main_body = main_home.as_ref().map(|p| (p, Body::of(p, self.s.min_conf)));
+        for o in &obs.others {
+            let o = home(o);
+            self.down.other(&o, Body::of(&o, self.s.min_conf).as_ref());
+        }
         let everyone: Vec<Person> = f.persons.iter().map(home).collect();
         let down = self.down.update(
             f.t,

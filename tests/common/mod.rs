@@ -198,8 +198,16 @@ pub fn test_video(name: &str, codec: &str, seconds: u32) -> PathBuf {
 /// `seconds` at 15 fps of a still photograph of a person (the pose
 /// reference's astronaut, 512x512), in `dir`.
 pub fn person_video(dir: &Path, seconds: u32) -> PathBuf {
-    let png = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pose/astronaut.png");
-    let out = dir.join("astronaut.mp4");
+    still_video(dir, "astronaut.png", seconds)
+}
+
+/// `seconds` at 15 fps of one of the pose reference's photographs
+/// (tests/fixtures/pose), in `dir`.
+pub fn still_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
+    let png = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/pose")
+        .join(photo);
+    let out = dir.join(Path::new(photo).with_extension("mp4"));
     let status = Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-loop", "1", "-i"])
         .arg(&png)

@@ -83,6 +83,41 @@ fn a_video_runs_through_the_real_pose_model_in_the_daemon() {
 }
 
 #[test]
+fn the_daemon_keeps_the_floor_it_learned_and_knows_it_after_a_restart() {
+    // Pedestrians standing in a real photograph, through the real pose
+    // model: where their feet are is the floor.
+    let dir = tempfile::tempdir().unwrap();
+    let video = crate::common::still_video(dir.path(), "vtest-510.png", 2);
+    let cfg = video_config(dir.path(), &video);
+    let floor = dir.path().join("state/floor.json");
+    let run = |expect: &str| {
+        let mut child = json_daemon(&cfg).spawn().unwrap();
+        let lines = stderr_lines(&mut child);
+        let mut seen = Vec::new();
+        let line = wait_for(&lines, expect, &mut seen);
+        wait_for(&lines, "perception stopped", &mut seen);
+        sigterm(&child);
+        assert_eq!(child.wait().unwrap().code(), Some(0));
+        line
+    };
+    run("first frame through the pose path");
+    let text = std::fs::read_to_string(&floor).expect("the floor is kept in the state directory");
+    let prints: Vec<serde_json::Value> = serde_json::from_str(&text).unwrap();
+    assert!(!prints.is_empty(), "{text}");
+    for p in &prints {
+        // Home-view units: 1000 per frame height, the feet low in it.
+        let (y, h) = (p["y"].as_f64().unwrap(), p["height"].as_f64().unwrap());
+        assert!(h > 50.0 && h <= 1000.0 && y > h * 0.5 && y <= 1100.0, "{p}");
+    }
+    // Restarted, it starts from that floor.
+    let loaded = run("floor loaded");
+    assert!(
+        loaded.contains(&format!("\"footprints\":{}", prints.len())),
+        "{loaded}"
+    );
+}
+
+#[test]
 fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = crate::common::daemon_config(

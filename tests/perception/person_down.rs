@@ -303,3 +303,40 @@ fn the_camera_sweeping_while_someone_lies_in_bed_is_no_drop() {
     });
     assert_eq!(cues, Vec::<f64>::new());
 }
+
+#[test]
+fn a_visitor_standing_beside_someone_lying_marks_the_floor_under_them() {
+    // Found lying from the first frame (no footprint of their own); a
+    // visitor, smaller in view, stands beside them for 3 s and leaves.
+    let lying = |t: f64| wobble(person(&STANDING, 430.0, 320.0, 270.0, 90.0), t, 1.0);
+    let alone = run(&mut pipeline(), 0.0, 20.0, |t| (vec![lying(t)], None));
+    assert_eq!(
+        alone,
+        Vec::<f64>::new(),
+        "nobody stood: not known to be the floor"
+    );
+    let cues = run(&mut pipeline(), 0.0, 20.0, |t| {
+        let mut v = vec![lying(t)];
+        if t < 3.0 {
+            v.push(wobble(person(&STANDING, 300.0, 330.0, 180.0, 0.0), t, 1.0));
+        }
+        (v, None)
+    });
+    assert_eq!(cues.len(), 1, "{cues:?}");
+}
+
+#[test]
+fn a_person_whose_feet_are_out_of_the_picture_leaves_no_footprint() {
+    // Standing with the feet below the frame's edge (the ankles unseen):
+    // the box ends at the edge, which is not the floor.
+    let mut pl = pipeline();
+    run(&mut pl, 0.0, 3.0, |t| {
+        let mut p = wobble(person(&STANDING, 300.0, 400.0, 420.0, 0.0), t, 1.0);
+        for i in [15, 16] {
+            p.keypoints[i][2] = 0.1;
+        }
+        p.bbox[3] = p.bbox[3].min(H as f32);
+        (vec![p], None)
+    });
+    assert_eq!(pl.floor().footprints().count(), 0);
+}
