@@ -74,6 +74,8 @@ const UNSURE: Rgb = [110, 110, 130];
 const CAPTION: Rgb = [235, 235, 235];
 const DISTRESS: Rgb = [255, 96, 80];
 const GESTURE: Rgb = [110, 220, 120];
+/// Footprints: where people stood, the floor the person-down rule knows.
+const FLOOR: Rgb = [60, 230, 200];
 /// Seconds a cue's caption stays up after it was confirmed.
 const CUE_CAPTION_S: f64 = 4.0;
 
@@ -233,8 +235,22 @@ fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &Replay, cues: &[(f64, Cue)]
     if let Some(m) = main {
         c.person(m, min_conf, 2 * unit + 1, MAIN);
     }
+    // The floor as the person-down rule knows it: a short line under each
+    // footprint, a fifth of the standing height wide.
+    let pl = replay.pipeline();
+    let frame = (f.width, f.height);
+    for p in pl.floor().footprints() {
+        let at = |x: f32| {
+            crate::perception::down::in_picture((x, p.y), frame, f.camera, pl.fov())
+        };
+        let half = 0.1 * p.height;
+        c.line(at(p.x - half), at(p.x + half), unit, FLOOR);
+    }
     let view = replay.view();
     let mut line = format!("{:6.2} s  {}", f.t, view.state);
+    if pl.down() {
+        line.push_str("  down");
+    }
     if view.company {
         line.push_str("  company");
     }
@@ -299,5 +315,43 @@ mod tests {
         let later = painted(1.5 + CUE_CAPTION_S + 0.5, &cues);
         assert_eq!(count(&later, DISTRESS), 0);
         assert_eq!(count(&later, GESTURE), 0);
+    }
+
+    #[test]
+    fn the_floor_is_drawn_under_where_people_stood() {
+        let cfg = Config::default();
+        let mut replay = Replay::new(
+            &cfg,
+            crate::perception::build::pipeline(&cfg, None).unwrap(),
+        );
+        // The demo's person, standing in a 640x360 frame, feet at y 220.
+        let standing = PoseFrame {
+            t: 0.0,
+            width: 640,
+            height: 360,
+            persons: vec![crate::demo::pose(320.0, 0.0, 0.0)],
+            camera: None,
+        };
+        let feet = standing.persons[0].bbox[3];
+        for i in 0..5 {
+            let f = PoseFrame {
+                t: f64::from(i) / 15.0,
+                ..standing.clone()
+            };
+            replay.push(&f, |_| {}).unwrap();
+        }
+        let mut rgb = vec![0; 640 * 360 * 3];
+        let mut c = Canvas {
+            rgb: &mut rgb,
+            width: 640,
+            height: 360,
+        };
+        paint(&mut c, &standing, &replay, &[], 0.35);
+        let at = |x: usize, y: usize| &rgb[(y * 640 + x) * 3..(y * 640 + x) * 3 + 3];
+        let y = feet.round() as usize;
+        let drawn = (y.saturating_sub(2)..=y + 2).any(|y| at(320, y) == FLOOR);
+        assert!(drawn, "no floor line at the feet (y {y})");
+        // Nowhere else: nothing of that colour far from the feet.
+        assert!((0..100).all(|y| at(320, y) != FLOOR));
     }
 }

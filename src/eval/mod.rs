@@ -250,6 +250,11 @@ impl Replay {
         self.pl.main_person()
     }
 
+    /// The pipeline, for what it learned (the floor) and knows (down).
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pl
+    }
+
     pub fn push(&mut self, f: &PoseFrame, mut on: impl FnMut(Step)) -> Result<(), RuntimeError> {
         self.deadlines(f.t, &mut on);
         for o in self.pl.push(f)? {

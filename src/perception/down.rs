@@ -235,6 +235,22 @@ fn feet_seen(p: &Person) -> bool {
 /// A keypoint at least this sure is seen (SPEC §3).
 const FEET_CONF: f32 = 0.35;
 
+/// A home-view point back in the picture of a frame taken with the camera
+/// at `camera` (the inverse of [`in_home_view`]), for drawing the floor.
+pub fn in_picture(
+    (x, y): (f32, f32),
+    frame: (u32, u32),
+    camera: Option<[f64; 2]>,
+    fov: (f64, f64),
+) -> (f32, f32) {
+    let (w, h) = (frame.0.max(1) as f32, frame.1.max(1) as f32);
+    let k = HOME_UNITS / h;
+    let [pan, tilt] = camera.unwrap_or([0.0, 0.0]);
+    let dx = (pan / fov.0.max(1.0)) as f32 * w * k;
+    let dy = -(tilt / fov.1.max(1.0)) as f32 * HOME_UNITS;
+    ((x - dx) / k, (y - dy) / k)
+}
+
 /// Where the hips are, else the box's middle.
 fn hips_y(p: &Person, body: Option<&Body>) -> f32 {
     body.and_then(|b| b.hip_mid)

@@ -190,6 +190,16 @@ impl Pipeline {
         self.down.floor()
     }
 
+    /// Whether the main person is down (on the floor, for however long).
+    pub fn down(&self) -> bool {
+        self.down.is_down()
+    }
+
+    /// The camera's field of view the pipeline measures moves with.
+    pub fn fov(&self) -> (f64, f64) {
+        self.s.fov
+    }
+
     /// The floor learned before (a previous run's).
     pub fn with_floor(mut self, floor: Floor) -> Pipeline {
         self.down = DownRule::new(self.s.down, floor);
