@@ -33,7 +33,7 @@
 //! Pure: poses, time and the camera's pose in, a yes or no out.
 
 use super::pose::{Person, iou, kp};
-use super::rules::Body;
+use super::rules::{Body, Still};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -174,8 +174,8 @@ const WEAK_SCORE: f32 = 0.25;
 pub struct DownRule {
     cfg: DownConfig,
     floor: Floor,
-    /// Recent non-standing postures (time, box middle y, length), for a rest.
-    still: VecDeque<(f64, f32, f32)>,
+    /// Recent non-standing postures' box middle, for a rest.
+    still: Still,
     rest: Option<Rest>,
     /// Where this person last stood, unless they have sat or lain still
     /// since.
@@ -266,7 +266,7 @@ impl DownRule {
         DownRule {
             cfg,
             floor,
-            still: VecDeque::new(),
+            still: Still::default(),
             rest: None,
             stand: None,
             standing: VecDeque::new(),
@@ -405,16 +405,7 @@ impl DownRule {
         // longer counts as standing: sitting down and then lying back on
         // the bed is not going down from standing. A fall or a slide
         // passes through here moving.
-        self.still.push_back((t, mid, length));
-        while self.still.len() > 2 && t - self.still[1].0 >= REST_HOLD_S {
-            self.still.pop_front();
-        }
-        let span = t - self.still.front().map_or(t, |s| s.0);
-        let (lo, hi) = self
-            .still
-            .iter()
-            .fold((f32::MAX, f32::MIN), |(lo, hi), s| (lo.min(s.1), hi.max(s.1)));
-        if span >= REST_HOLD_S && hi - lo <= REST_STILL * length {
+        if self.still.held(t, mid, REST_HOLD_S, REST_STILL * length) {
             self.rest = Some(Rest { mid_y: mid, length });
             self.stand = None;
         }

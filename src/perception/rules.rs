@@ -282,6 +282,34 @@ impl GestureRules {
     }
 }
 
+/// One value over the last moments: whether it has held still. One
+/// sample at least `hold` old is kept, whatever the frame rate.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Still {
+    samples: VecDeque<(f64, f32)>,
+}
+
+impl Still {
+    /// `v` at `t`; true once the samples span `hold` seconds and stay
+    /// within `within` of each other.
+    pub(crate) fn held(&mut self, t: f64, v: f32, hold: f64, within: f32) -> bool {
+        self.samples.push_back((t, v));
+        while self.samples.len() > 2 && t - self.samples[1].0 >= hold {
+            self.samples.pop_front();
+        }
+        let span = t - self.samples.front().map_or(t, |s| s.0);
+        let (lo, hi) = self
+            .samples
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(lo, hi), s| (lo.min(s.1), hi.max(s.1)));
+        span >= hold && hi - lo <= within
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.samples.clear();
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CollapseConfig {
     /// Width/height at or above which the person is lying (paper: 1.35).
@@ -314,9 +342,9 @@ pub struct CollapseRule {
     /// Upright frames of the window: time, hip height in the image, box
     /// height.
     upright: VecDeque<(f64, f32, f32)>,
-    /// The last second of a posture between upright and lying: time, hip
+    /// The last second of a posture between upright and lying: hip
     /// height, box height.
-    between: VecDeque<(f64, f32, f32)>,
+    between: Still,
     /// Where the person sat still (time, hip height, box height) since they
     /// were last upright.
     seat: Option<(f64, f32, f32)>,
@@ -340,7 +368,7 @@ impl CollapseRule {
             cfg,
             last_upright: None,
             upright: VecDeque::new(),
-            between: VecDeque::new(),
+            between: Still::default(),
             seat: None,
         }
     }
@@ -375,20 +403,7 @@ impl CollapseRule {
         match hip {
             // Sitting: the torso upright, the box no longer tall.
             Some(h) if r < self.cfg.ratio && body.is_some_and(|b| b.upright()) => {
-                self.between.push_back((t, h, p.height()));
-                // Keep one sample at least SEAT_HOLD_S old, whatever the
-                // frame rate.
-                while self.between.len() > 2 && t - self.between[1].0 >= SEAT_HOLD_S {
-                    self.between.pop_front();
-                }
-                let span = t - self.between.front().map_or(t, |b| b.0);
-                let (lo, hi) = self
-                    .between
-                    .iter()
-                    .fold((f32::MAX, f32::MIN), |(lo, hi), b| {
-                        (lo.min(b.1), hi.max(b.1))
-                    });
-                if span >= SEAT_HOLD_S && hi - lo <= SEAT_STILL * p.height() {
+                if self.between.held(t, h, SEAT_HOLD_S, SEAT_STILL * p.height()) {
                     // Sat down: what came before is not the start of a fall.
                     // The seat follows the hips: a descent slow enough to
                     // look still at every moment is lying down, not falling
