@@ -191,6 +191,17 @@ pub struct DownRule {
 /// `HOME_UNITS` high, whatever its pixel size.
 pub const HOME_UNITS: f32 = 1000.0;
 
+/// Picture pixels to home-view units: the scale, then the shift (pan and
+/// tilt over the field of view, in frames).
+fn home_shift(frame: (u32, u32), camera: Option<[f64; 2]>, fov: (f64, f64)) -> (f32, f32, f32) {
+    let (w, h) = (frame.0.max(1) as f32, frame.1.max(1) as f32);
+    let k = HOME_UNITS / h;
+    let [pan, tilt] = camera.unwrap_or([0.0, 0.0]);
+    let dx = (pan / fov.0.max(1.0)) as f32 * w * k;
+    let dy = -(tilt / fov.1.max(1.0)) as f32 * HOME_UNITS;
+    (k, dx, dy)
+}
+
 /// `p` as the camera at home would have seen it: scaled to `HOME_UNITS`
 /// per frame height and shifted back by where the camera pointed
 /// (`camera`: pan, tilt degrees from home; `fov`: the picture's horizontal
@@ -202,11 +213,7 @@ pub fn in_home_view(
     camera: Option<[f64; 2]>,
     fov: (f64, f64),
 ) -> Person {
-    let (w, h) = (frame.0.max(1) as f32, frame.1.max(1) as f32);
-    let k = HOME_UNITS / h;
-    let [pan, tilt] = camera.unwrap_or([0.0, 0.0]);
-    let dx = (pan / fov.0.max(1.0)) as f32 * w * k;
-    let dy = -(tilt / fov.1.max(1.0)) as f32 * HOME_UNITS;
+    let (k, dx, dy) = home_shift(frame, camera, fov);
     let map = |x: f32, y: f32| (x * k + dx, y * k + dy);
     let (x0, y0) = map(p.bbox[0], p.bbox[1]);
     let (x1, y1) = map(p.bbox[2], p.bbox[3]);
@@ -243,11 +250,7 @@ pub fn in_picture(
     camera: Option<[f64; 2]>,
     fov: (f64, f64),
 ) -> (f32, f32) {
-    let (w, h) = (frame.0.max(1) as f32, frame.1.max(1) as f32);
-    let k = HOME_UNITS / h;
-    let [pan, tilt] = camera.unwrap_or([0.0, 0.0]);
-    let dx = (pan / fov.0.max(1.0)) as f32 * w * k;
-    let dy = -(tilt / fov.1.max(1.0)) as f32 * HOME_UNITS;
+    let (k, dx, dy) = home_shift(frame, camera, fov);
     ((x - dx) / k, (y - dy) / k)
 }
 
@@ -410,5 +413,38 @@ impl DownRule {
             self.stand = None;
         }
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_goes_to_the_home_view_and_back_wherever_the_camera_points() {
+        let p = Person {
+            bbox: [100.0, 50.0, 200.0, 300.0],
+            score: 0.9,
+            keypoints: vec![[150.0, 120.0, 0.9]],
+        };
+        let fov = (100.0, 56.0);
+        for camera in [None, Some([20.0, -5.0]), Some([-35.0, 12.0])] {
+            let home = in_home_view(&p, (640, 360), camera, fov);
+            let (x, y) = in_picture(
+                (home.keypoints[0][0], home.keypoints[0][1]),
+                (640, 360),
+                camera,
+                fov,
+            );
+            assert!((x - 150.0).abs() < 1e-3 && (y - 120.0).abs() < 1e-3, "{camera:?}");
+        }
+        // A pan of a whole field of view to the right puts what is now in
+        // the picture's left edge a frame's width to the right of home.
+        let home = in_home_view(&p, (640, 360), Some([100.0, 0.0]), fov);
+        let per_px = HOME_UNITS / 360.0;
+        assert!((home.bbox[0] - (100.0 + 640.0) * per_px).abs() < 1e-2);
+        // Tilted down, the room shows higher in the picture: home is lower.
+        let home = in_home_view(&p, (640, 360), Some([0.0, -28.0]), fov);
+        assert!((home.bbox[1] - (50.0 * per_px + 500.0)).abs() < 1e-2);
     }
 }
