@@ -22,9 +22,9 @@ pub(crate) struct Args {
     pub(crate) thresholds: Option<PathBuf>,
     #[command(flatten)]
     pub(crate) limits: crate::eval::Thresholds,
-    /// Fit every frame into the camera's 640x360 substream before the pose
-    /// model, as nuni sees it live (the figure that counts; smaller videos
-    /// are left as they are).
+    /// Each video as the camera's substream would send it: at most 15
+    /// frames a second, each fitted into 640x360 (aspect kept) before the
+    /// pose model, as nuni sees it live (the figure that counts).
     #[arg(long)]
     pub(crate) as_camera: bool,
     /// Hold each clip's last frame this many seconds more, as if the scene
@@ -70,7 +70,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             config: cfg,
             cache,
             thresholds: limits.or(from_file),
-            fit: as_camera.then_some(crate::perception::extract::CAMERA_SIZE),
+            camera: as_camera.then_some(crate::perception::extract::CAMERA),
             hold_last_s: hold_last,
         },
         |line| eprintln!("{line}"),

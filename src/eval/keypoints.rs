@@ -71,8 +71,8 @@ pub struct Poses<'a> {
     model: Option<PoseModel>,
     /// Each video's key, once hashed.
     keys: std::collections::HashMap<PathBuf, String>,
-    /// Frames scaled down to fit this size before the model (`--as-camera`).
-    fit: Option<(u32, u32)>,
+    /// Frames as the camera would have sent them (`--as-camera`).
+    camera: Option<extract::AsCamera>,
 }
 
 pub(super) fn file_error(path: &Path, e: impl std::fmt::Display) -> KeypointsError {
@@ -110,14 +110,15 @@ impl<'a> Poses<'a> {
             model_hash: None,
             model: None,
             keys: Default::default(),
-            fit: None,
+            camera: None,
         }
     }
 
-    /// Every video's frames scaled down to fit inside `size` (aspect kept)
-    /// before the model, as the camera's substream would deliver them.
-    pub fn fitting(mut self, size: Option<(u32, u32)>) -> Self {
-        self.fit = size;
+    /// Every video as the camera's substream would have sent it: its frame
+    /// rate at most the camera's, each frame scaled down to fit its size
+    /// (aspect kept) before the model.
+    pub fn seen_by(mut self, camera: Option<extract::AsCamera>) -> Self {
+        self.camera = camera;
         self.keys.clear();
         self
     }
@@ -150,7 +151,9 @@ impl<'a> Poses<'a> {
         let (box_threshold, nms_iou) = (inf.box_threshold, inf.nms_iou);
         let model_hash = self.model_hash()?;
         // The video's own size keeps the key it always had.
-        let fit = self.fit.map(|(w, h)| format!("fit {w}x{h}"));
+        let fit = self
+            .camera
+            .map(|c| format!("camera {}x{}@{}", c.size.0, c.size.1, c.fps));
         let key = {
             let mut h = Sha256::new();
             for part in [
@@ -189,8 +192,8 @@ impl<'a> Poses<'a> {
             }
         }
         let mut frames = Vec::new();
-        let fit = self.fit;
-        extract::extract(self.model()?, &name, fit, |f| {
+        let camera = self.camera;
+        extract::extract(self.model()?, &name, camera, |f| {
             frames.push(f);
             Ok(())
         })

@@ -842,9 +842,9 @@ pub struct Options {
     /// Where extracted keypoints are kept; `None` keeps nothing.
     pub cache: Option<PathBuf>,
     pub thresholds: Thresholds,
-    /// Each frame scaled down to fit this size before the pose model
-    /// (`--as-camera`: the camera's 640x360 substream); `None`: as recorded.
-    pub fit: Option<(u32, u32)>,
+    /// The video as the camera would have sent it (`--as-camera`: the
+    /// 640x360 substream at 15 fps); `None`: as recorded.
+    pub camera: Option<crate::perception::extract::AsCamera>,
     /// Seconds the clip's last frame is held after its end, as if the scene
     /// stayed as it ends (`--hold-last`); 0: the clip as it is.
     pub hold_last_s: f64,
@@ -926,7 +926,7 @@ pub struct Report {
 pub fn run(opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report, EvalError> {
     let labels = Labels::load(&opts.labels)?;
     let base = opts.labels.parent().unwrap_or(Path::new("."));
-    let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone()).fitting(opts.fit);
+    let mut poses = keypoints::Poses::new(&opts.config, opts.cache.clone()).seen_by(opts.camera);
     let rgb_on = !opts.config.rgb.model.is_empty();
     let mut scores = rgb_on.then(|| rgb::Scores::new(&opts.config, opts.cache.clone()));
     let mut clips = Vec::new();

@@ -16,34 +16,81 @@ pub enum ExtractError {
     Sink(String),
 }
 
+/// What the camera would have sent of a recording: each frame fitted into
+/// `size` (aspect kept), and no more than `fps` frames a second.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AsCamera {
+    pub size: (u32, u32),
+    pub fps: f64,
+}
+
 /// The camera's substream (Tapo C220 stream2): what nuni watches live.
-pub const CAMERA_SIZE: (u32, u32) = (640, 360);
+pub const CAMERA: AsCamera = AsCamera {
+    size: (640, 360),
+    fps: 15.0,
+};
+
+/// Which frames of a recording at its own rate a camera sending at most
+/// `fps` frames a second would have sent: a frame is kept when it is due,
+/// the next one due a frame interval later (or from this one, if the
+/// recording had a gap), so 30 fps keeps every other frame and 18 fps
+/// fifteen of each eighteen.
+#[derive(Debug, Clone, Copy)]
+struct Pace {
+    interval: f64,
+    due: f64,
+}
+
+impl Pace {
+    fn new(fps: f64) -> Pace {
+        Pace {
+            interval: 1.0 / fps.max(1.0),
+            due: f64::NEG_INFINITY,
+        }
+    }
+
+    fn keep(&mut self, t: f64) -> bool {
+        // A millisecond of slack: recorded timestamps are rounded.
+        if t + 1e-3 < self.due {
+            return false;
+        }
+        self.due = if t - self.due > self.interval {
+            t + self.interval
+        } else {
+            self.due + self.interval
+        };
+        true
+    }
+}
 
 /// Runs the pose model over every frame of a video, in order (the source
 /// waits for each frame to be taken), handing each frame's poses to `sink`.
-/// `fit`: each frame is first scaled down to fit inside this size, aspect
-/// kept (`None`: the video's own size). Returns the number of frames. For
-/// `nuni extract` and `nuni eval`.
+/// `camera`: only the frames such a camera would have sent, each scaled
+/// down to its size first (`None`: every frame at the video's own size).
+/// Returns the number of frames. For `nuni extract` and `nuni eval`.
 pub fn extract(
     model: &mut PoseModel,
     video: &str,
-    fit: Option<(u32, u32)>,
+    camera: Option<AsCamera>,
     mut sink: impl FnMut(PoseFrame) -> Result<(), String>,
 ) -> Result<u64, ExtractError> {
     let mut settings = crate::source::Settings::for_url(video);
     settings.pace = false;
     settings.lossless = true;
-    if let Some((w, h)) = fit {
-        (settings.max_width, settings.max_height) = (w, h);
+    if let Some(c) = camera {
+        (settings.max_width, settings.max_height) = c.size;
     }
+    let mut pace = camera.map(|c| Pace::new(c.fps));
     let src = crate::source::Source::spawn(settings)?;
     let slot = src.frames();
-    let mut n = 0u64;
+    let (mut n, mut decoded) = (0u64, 0u64);
     let mut last_t = 0.0f64;
     while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
-        let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
         // A stream without timestamps: count frames at a camera's 15 fps.
-        let t = frame.pts.map_or(n as f64 / 15.0, |p| p.as_secs_f64());
+        let t = frame
+            .pts
+            .map_or(decoded as f64 / 15.0, |p| p.as_secs_f64());
+        decoded += 1;
         if !(0.0..=super::pose::MAX_T_S).contains(&t) {
             return Err(ExtractError::Sink(format!(
                 "{video}: frame {n} has a timestamp of {t} s, beyond any recording"
@@ -53,6 +100,10 @@ pub fn extract(
         // live stream's first frames under FFmpeg 4) is held at the last.
         let t = t.max(last_t);
         last_t = t;
+        if pace.as_mut().is_some_and(|p| !p.keep(t)) {
+            continue;
+        }
+        let persons = model.detect(&frame.rgb, frame.width as usize, frame.height as usize)?;
         sink(PoseFrame {
             t: (t * 10_000.0).round() / 10_000.0,
             width: frame.width,
@@ -65,4 +116,34 @@ pub fn extract(
     }
     src.join()?;
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pace;
+
+    fn kept(fps_in: f64, secs: f64) -> Vec<f64> {
+        let mut p = Pace::new(15.0);
+        (0..(fps_in * secs) as usize)
+            .map(|i| i as f64 / fps_in)
+            .filter(|&t| p.keep(t))
+            .collect()
+    }
+
+    #[test]
+    fn a_recording_is_paced_as_the_camera_would_send_it() {
+        // 30 fps: every other frame.
+        let k = kept(30.0, 2.0);
+        assert_eq!(k.len(), 30);
+        assert!(k.windows(2).all(|w| (w[1] - w[0] - 1.0 / 15.0).abs() < 1e-9));
+        // 18 fps: fifteen a second, never two closer than a frame of 18.
+        let k = kept(18.0, 4.0);
+        assert_eq!(k.len(), 60);
+        assert!(k.windows(2).all(|w| w[1] - w[0] < 2.5 / 18.0));
+        // Slower than the camera: every frame.
+        assert_eq!(kept(10.0, 3.0).len(), 30);
+        // A gap in the recording starts the pace again from the next frame.
+        let mut p = Pace::new(15.0);
+        assert!(p.keep(0.0) && p.keep(5.0) && !p.keep(5.03) && p.keep(5.07));
+    }
 }
