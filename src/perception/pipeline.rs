@@ -255,7 +255,13 @@ impl Pipeline {
             let o = home(o);
             self.down.other(&o, Body::of(&o, self.s.min_conf).as_ref());
         }
-        let everyone: Vec<Person> = f.persons.iter().map(home).collect();
+        // Everyone else is looked at only for a person down whom the
+        // tracker let go.
+        let everyone: Vec<Person> = if main_home.is_none() && self.down.is_down() {
+            f.persons.iter().map(home).collect()
+        } else {
+            Vec::new()
+        };
         let down = self.down.update(
             f.t,
             main_body.as_ref().map(|(p, b)| (*p, b.as_ref())),

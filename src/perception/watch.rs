@@ -91,20 +91,23 @@ impl FloorFile {
     /// The floor kept by a previous run; none (or an unreadable file,
     /// which is said once) is an empty floor, learned again.
     pub fn load(&self) -> super::down::Floor {
-        match std::fs::read_to_string(&self.path) {
-            Ok(text) => match serde_json::from_str::<Vec<super::down::Footprint>>(&text) {
-                Ok(prints) => {
-                    info!(footprints = prints.len(), path = %self.path.display(), "floor loaded");
-                    super::down::Floor::from_footprints(prints)
+        let read = std::fs::read_to_string(&self.path).map_err(|e| {
+            (e.kind() != std::io::ErrorKind::NotFound).then(|| e.to_string())
+        });
+        let prints = read.and_then(|text| {
+            serde_json::from_str::<Vec<super::down::Footprint>>(&text).map_err(|e| Some(e.to_string()))
+        });
+        match prints {
+            Ok(prints) => {
+                let floor = super::down::Floor::from_footprints(prints);
+                let footprints = floor.footprints().count();
+                info!(footprints, path = %self.path.display(), "floor loaded");
+                floor
+            }
+            Err(problem) => {
+                if let Some(error) = problem {
+                    warn!(path = %self.path.display(), %error, "floor file unreadable: learning the floor again");
                 }
-                Err(e) => {
-                    warn!(path = %self.path.display(), error = %e, "floor file unreadable: learning the floor again");
-                    super::down::Floor::default()
-                }
-            },
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => super::down::Floor::default(),
-            Err(e) => {
-                warn!(path = %self.path.display(), error = %e, "floor file unreadable: learning the floor again");
                 super::down::Floor::default()
             }
         }
