@@ -129,6 +129,9 @@ impl Notifier for Systemd {
 /// listener bound. Nothing is running yet.
 #[derive(Debug)]
 pub struct Prepared {
+    /// Held until the process ends: this daemon's claim on the state
+    /// directory.
+    _lock: crate::lock::StateLock,
     opts: RunOptions,
     store: Store,
     first_episode: u64,
@@ -143,6 +146,9 @@ pub struct Prepared {
 /// before any thread or task exists: a refusal leaves nothing running to
 /// undo, and systemd sees it as a failed start.
 pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
+    // First of all: a second daemon on this directory must change nothing
+    // (not even close the running one's episode as left by a restart).
+    let lock = crate::lock::StateLock::acquire(&opts.state_dir)?;
     // No outbox, no monitoring: an alert that cannot be kept must not be
     // promised (see ARCHITECTURE.md, "When the outbox is broken").
     let store = Store::open_in(&opts.state_dir)?;
@@ -174,6 +180,7 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
     let listener = crate::api::bind(api_addr, opts.secrets.api_token.is_some()).await?;
     let bound = listener.local_addr().context("api.listen")?;
     Ok(Prepared {
+        _lock: lock,
         opts,
         store,
         first_episode,
@@ -191,6 +198,7 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
 /// thread, a controller that does not answer, or a task it owns failing.
 pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let Prepared {
+        _lock,
         opts,
         store,
         first_episode,
@@ -429,6 +437,10 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     }
     info!("shutting down");
     notifier.notify(&[NotifyState::Stopping, NotifyState::Status("shutting down")]);
+    if crate::fault::active("wedged-shutdown") {
+        // What a shutdown stuck on a device or a disk looks like.
+        std::future::pending::<()>().await;
+    }
     if let Some(w) = watchdog {
         w.abort();
     }
@@ -559,14 +571,56 @@ impl Signals {
         })
     }
 
+    /// The first signal starts the orderly shutdown; a second one, while
+    /// it runs, ends the process at once (exit 128 + the signal's number),
+    /// so a wedged shutdown never needs SIGKILL. Committed alerts are on
+    /// disk already: exiting here loses none of them.
     fn spawn(mut self, shutdown: CancellationToken) {
         tokio::spawn(async move {
-            tokio::select! {
-                _ = self.term.recv() => info!("SIGTERM received"),
-                _ = self.int.recv() => info!("SIGINT received"),
-            }
+            let first = self.next().await;
+            // Cancel before logging: the log may be what fails.
             shutdown.cancel();
+            info!(
+                signal = first.name(),
+                "shutting down on a signal (a second one exits at once)"
+            );
+            let second = self.next().await;
+            error!(
+                signal = second.name(),
+                "second signal during shutdown: exiting now"
+            );
+            std::process::exit(second.exit_code());
         });
+    }
+
+    async fn next(&mut self) -> Signal {
+        tokio::select! {
+            _ = self.term.recv() => Signal::Term,
+            _ = self.int.recv() => Signal::Int,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Signal {
+    Term,
+    Int,
+}
+
+impl Signal {
+    fn name(self) -> &'static str {
+        match self {
+            Signal::Term => "SIGTERM",
+            Signal::Int => "SIGINT",
+        }
+    }
+
+    /// The shell's convention for a process ended by the signal.
+    fn exit_code(self) -> i32 {
+        128 + match self {
+            Signal::Term => libc::SIGTERM,
+            Signal::Int => libc::SIGINT,
+        }
     }
 }
 

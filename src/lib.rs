@@ -33,5 +33,6 @@ internal!(
 pub(crate) mod daemon;
 pub(crate) mod eval;
 pub(crate) mod fault;
+pub(crate) mod lock;
 pub(crate) mod logging;
 pub(crate) mod supervise;

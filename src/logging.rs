@@ -30,7 +30,12 @@ pub fn init(format: LogFormat, filter: Option<&str>) -> Result<(), FilterError> 
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_ansi(std::io::stderr().is_terminal())
-        .with_writer(std::io::stderr);
+        .with_writer(std::io::stderr)
+        // A log line that cannot be written (journald restarting, a closed
+        // pipe) is lost, nothing more: the fallback report of that failure
+        // is an `eprintln!`, which panics the task that logged (the signal
+        // handler, so SIGTERM went unheeded).
+        .log_internal_errors(false);
     // A second init (tests calling main twice) is harmless; ignore it.
     let _ = match format {
         LogFormat::Human => builder.try_init(),

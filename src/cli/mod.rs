@@ -124,19 +124,30 @@ impl CacheArgs {
 /// `sysexits.h` EX_IOERR: the state directory or database is unusable.
 const EXIT_IOERR: u8 = 74;
 
+/// Writes to stderr, and loses the line if stderr is gone (`eprintln!`
+/// panics then, and the exit code would be a panic's).
+fn say(line: std::fmt::Arguments<'_>) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
 /// What a failed command prints, and its exit code: 78 for an invalid
 /// configuration (each problem on its own line, as `check-config` prints
-/// them), 74 for an unusable state directory or database, 1 for the rest.
+/// them), 74 for an unusable or already used state directory or database, 1 for the rest.
 fn failed(e: &anyhow::Error) -> ExitCode {
     if let Some(ce) = e.downcast_ref::<ConfigError>() {
-        eprintln!("{ce}");
+        say(format_args!("{ce}"));
         return ExitCode::from(config::EXIT_CONFIG as u8);
     }
     if let Some(se) = e.downcast_ref::<StoreError>() {
-        eprintln!("nuni: {se}");
+        say(format_args!("nuni: {se}"));
         return ExitCode::from(EXIT_IOERR);
     }
-    eprintln!("nuni: {e:#}");
+    if let Some(le) = e.downcast_ref::<crate::lock::LockError>() {
+        say(format_args!("nuni: {le}"));
+        return ExitCode::from(EXIT_IOERR);
+    }
+    say(format_args!("nuni: {e:#}"));
     ExitCode::FAILURE
 }
 

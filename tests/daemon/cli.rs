@@ -233,7 +233,7 @@ fn run_notifies_systemd_and_shuts_down_cleanly_on_sigterm() {
     for needle in [
         "\"to\":\"attend\"",
         "\"to\":\"ask1\"",
-        "SIGTERM received",
+        "\"signal\":\"SIGTERM\"",
         "shutdown complete",
         "\"final_state\":\"ask1\"",
     ] {
