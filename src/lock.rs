@@ -19,6 +19,18 @@ pub const LOCK_FILE: &str = "nuni.lock";
 pub enum LockError {
     #[error("{dir}: another nuni is running on this state directory ({holder}); stop it first, or give this one its own daemon.state_dir", dir = .dir.display(), holder = holder(*.pid))]
     Held { dir: PathBuf, pid: Option<u32> },
+    #[error("{path}: cannot create the state directory: {source}", path = .path.display())]
+    StateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: the state directory is not writable ({source}); nuni will not run without a working outbox", path = .path.display())]
+    ReadOnly {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: cannot lock the state directory: {source}", path = .path.display())]
     Io {
         path: PathBuf,
@@ -46,14 +58,25 @@ impl StateLock {
             path: path.clone(),
             source,
         };
-        std::fs::create_dir_all(dir).map_err(io)?;
+        std::fs::create_dir_all(dir).map_err(|source| LockError::StateDir {
+            path: dir.to_owned(),
+            source,
+        })?;
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .open(&path)
-            .map_err(io)?;
+            .map_err(|source| match source.kind() {
+                std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::ReadOnlyFilesystem => {
+                    LockError::ReadOnly {
+                        path: dir.to_owned(),
+                        source,
+                    }
+                }
+                _ => io(source),
+            })?;
         use rustix::fs::{FlockOperation, flock};
         match flock(&file, FlockOperation::NonBlockingLockExclusive) {
             Ok(()) => {}

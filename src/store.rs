@@ -67,6 +67,11 @@ const MIGRATIONS: &[&str] = &[
     r#"
     ALTER TABLE deliveries ADD COLUMN age_ms INTEGER NOT NULL DEFAULT 0;
     "#,
+    // 3: when `age_ms` was stored (wall ms), so the time until the next run
+    // (a restart, a crash, a power cut) counts too.
+    r#"
+    ALTER TABLE deliveries ADD COLUMN age_at_ms INTEGER;
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

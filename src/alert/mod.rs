@@ -127,8 +127,10 @@ pub struct Due {
     /// When the controller decided to alert.
     pub decided: DateTime<Utc>,
     pub body: String,
-    /// Monotonic time this delivery had been pending, summed over the runs
-    /// before this one, as of its last stored attempt.
+    /// How long this delivery has been pending: the monotonic time summed
+    /// over the runs before this one, as last stored, plus the wall time
+    /// since it was stored (the rest of that run and the time the daemon
+    /// was down; nothing if the wall clock reads earlier).
     pub age: std::time::Duration,
 }
 
@@ -205,22 +207,28 @@ impl Outbox {
 
     /// Every pending delivery. The sender schedules them itself, on
     /// monotonic time; the table holds what is owed, not when.
-    pub fn pending(&self) -> Result<Vec<Due>, StoreError> {
+    pub fn pending(&self, now: DateTime<Utc>) -> Result<Vec<Due>, StoreError> {
+        let now = ms(now);
         self.store.with(move |c| {
+            // Rows from before `age_at_ms` stored their age at their last
+            // attempt (or had none, at creation).
             let mut st = c.prepare(
-                "SELECT d.alert_id, d.target, d.attempts, a.body, a.decided_ms, d.age_ms
+                "SELECT d.alert_id, d.target, d.attempts, a.body, a.decided_ms, d.age_ms,
+                        COALESCE(d.age_at_ms, d.last_ms, a.created_ms)
                  FROM deliveries d JOIN alerts a ON a.id = d.alert_id
                  WHERE d.state = 'pending'
                  ORDER BY a.created_ms, d.alert_id, d.target",
             )?;
             let rows = st.query_map([], |r| {
+                let stored = r.get::<_, i64>(5)?.max(0);
+                let since = now.saturating_sub(r.get::<_, i64>(6)?).max(0);
                 Ok(Due {
                     alert_id: r.get(0)?,
                     target: r.get(1)?,
                     attempts: r.get(2)?,
                     body: r.get(3)?,
                     decided: from_ms(r.get(4)?),
-                    age: std::time::Duration::from_millis(r.get::<_, i64>(5)?.max(0) as u64),
+                    age: std::time::Duration::from_millis(stored.saturating_add(since) as u64),
                 })
             })?;
             rows.collect()
@@ -239,7 +247,8 @@ impl Outbox {
         self.store.with(move |c| {
             c.execute(
                 "UPDATE deliveries SET attempts = attempts + 1, state = ?3, next_ms = ?4, last_ms = ?5,
-                        last_status = ?6, last_error = ?7, done_ms = ?8, age_ms = MAX(age_ms, ?9)
+                        last_status = ?6, last_error = ?7, done_ms = ?8, age_ms = MAX(age_ms, ?9),
+                        age_at_ms = ?5
                  WHERE alert_id = ?1 AND target = ?2",
                 params![
                     a,
@@ -267,6 +276,27 @@ impl Outbox {
                 "UPDATE deliveries SET next_ms = ?1 WHERE state = 'pending'",
                 [ms(now)],
             )
+        })
+    }
+
+    /// Stores how old each pending delivery is now (the sender does at
+    /// shutdown and now and then), so the next run starts from there.
+    pub fn store_ages(
+        &self,
+        ages: Vec<(String, String, std::time::Duration)>,
+        now: DateTime<Utc>,
+    ) -> Result<(), StoreError> {
+        let now = ms(now);
+        self.store.with(move |c| {
+            let tx = c.transaction()?;
+            for (a, t, age) in &ages {
+                tx.execute(
+                    "UPDATE deliveries SET age_ms = MAX(age_ms, ?3), age_at_ms = ?4
+                     WHERE alert_id = ?1 AND target = ?2 AND state = 'pending'",
+                    params![a, t, i64::try_from(age.as_millis()).unwrap_or(i64::MAX), now],
+                )?;
+            }
+            tx.commit()
         })
     }
 

@@ -163,7 +163,19 @@ impl Plan {
         self.age_before
             .saturating_add(mono.saturating_sub(self.seen))
     }
+
+    /// The monotonic time at which it is older than `max_age`.
+    fn expires(&self, max_age: Duration) -> Duration {
+        self.seen
+            .saturating_add(max_age.saturating_sub(self.age_before))
+            .saturating_add(Duration::from_millis(1))
+    }
 }
+
+/// How often the ages of pending deliveries are stored while they wait (a
+/// wall-clock step while the daemon is down can cost at most this much of
+/// their age; the time itself is counted either way).
+const STORE_AGES: Duration = Duration::from_secs(30);
 
 /// An attempt's end: the monotonic time of the next attempt, or `None`
 /// when the delivery is closed.
@@ -223,13 +235,18 @@ impl Sender {
         let mut in_flight: JoinSet<Done> = JoinSet::new();
         let mut reported: HashSet<Key> = HashSet::new();
         let mut plan: HashMap<Key, Plan> = HashMap::new();
+        let mut ages_stored = self.clock.mono();
         loop {
             while let Some(joined) = in_flight.try_join_next() {
                 self.settle(&mut plan, joined);
             }
             let (now, mono) = (self.clock.now(), self.clock.mono());
+            if mono.saturating_sub(ages_stored) >= STORE_AGES {
+                ages_stored = mono;
+                self.store_ages(&plan).await;
+            }
             let ob = self.outbox.clone();
-            let pending = match offload(move || ob.pending()).await {
+            let pending = match offload(move || ob.pending(now)).await {
                 Ok(d) => Some(d),
                 Err(e) => {
                     error!(error = %e, "cannot read the outbox; will retry");
@@ -250,20 +267,12 @@ impl Sender {
                         seen: mono,
                         in_flight: false,
                     });
-                    if p.in_flight || p.due > mono {
+                    if p.in_flight {
                         continue;
                     }
-                    let Some(target) = targets.get(&d.target).cloned() else {
-                        self.close(
-                            &d,
-                            DeliveryState::Failed,
-                            "target no longer in the configuration",
-                            now,
-                        )
-                        .await;
-                        plan.remove(&key);
-                        continue;
-                    };
+                    // Expiry is checked whenever it is seen, not only when
+                    // an attempt is due: a long backoff must not outlive
+                    // `max_age`.
                     let age = p.age(mono);
                     if age > self.policy.max_age {
                         self.counters.expired.inc();
@@ -278,6 +287,20 @@ impl Sender {
                         plan.remove(&key);
                         continue;
                     }
+                    if p.due > mono {
+                        continue;
+                    }
+                    let Some(target) = targets.get(&d.target).cloned() else {
+                        self.close(
+                            &d,
+                            DeliveryState::Failed,
+                            "target no longer in the configuration",
+                            now,
+                        )
+                        .await;
+                        plan.remove(&key);
+                        continue;
+                    };
                     p.in_flight = true;
                     if d.attempts == 0 {
                         let since =
@@ -295,6 +318,7 @@ impl Sender {
                         counters: self.counters.clone(),
                         quiet: !first_failure,
                         age,
+                        planned: mono,
                     };
                     in_flight.spawn(async move {
                         let next = job.run().await;
@@ -303,7 +327,12 @@ impl Sender {
                 }
             }
 
-            let next = plan.values().filter(|p| !p.in_flight).map(|p| p.due).min();
+            let max_age = self.policy.max_age;
+            let next = plan
+                .values()
+                .filter(|p| !p.in_flight)
+                .map(|p| p.due.min(p.expires(max_age)))
+                .min();
             let sleep = match next {
                 Some(at) => self.clock.sleep_until(at),
                 None => Box::pin(std::future::pending()),
@@ -317,6 +346,7 @@ impl Sender {
                 () = tokio::time::sleep(RESCAN) => {}
                 () = shutdown.cancelled() => {
                     in_flight.abort_all();
+                    self.store_ages(&plan).await;
                     return;
                 }
             }
@@ -344,6 +374,22 @@ impl Sender {
             _ => {
                 plan.remove(&done.key);
             }
+        }
+    }
+
+    /// Stores every planned delivery's age as of now.
+    async fn store_ages(&self, plan: &HashMap<Key, Plan>) {
+        if plan.is_empty() {
+            return;
+        }
+        let (now, mono) = (self.clock.now(), self.clock.mono());
+        let ages = plan
+            .iter()
+            .map(|((a, t), p)| (a.clone(), t.clone(), p.age(mono)))
+            .collect();
+        let ob = self.outbox.clone();
+        if let Err(e) = offload(move || ob.store_ages(ages, now)).await {
+            warn!(error = %e, "cannot store the ages of pending alerts");
         }
     }
 
@@ -404,8 +450,9 @@ struct Attempt {
     clock: SharedClock,
     counters: Arc<Counters>,
     quiet: bool,
-    /// The delivery's monotonic age when this attempt started.
+    /// The delivery's age at `planned` (monotonic), when it was spawned.
     age: Duration,
+    planned: Duration,
 }
 
 impl Attempt {
@@ -414,6 +461,8 @@ impl Attempt {
     /// attempt's start, as the stored wall time for display does.
     async fn run(self) -> Option<Duration> {
         let (at, started) = (self.clock.now(), self.clock.mono());
+        // Stored with `at`: the age at that same moment.
+        let age = self.age.saturating_add(started.saturating_sub(self.planned));
         self.counters.attempts.inc();
         let verdict = send(&self.client, &self.target, &self.due, at).await;
         let attempts = self.due.attempts + 1;
@@ -429,7 +478,7 @@ impl Attempt {
                     next: at,
                     status: Some(*status),
                     error: None,
-                    age: self.age,
+                    age,
                 }
             }
             Verdict::Retry {
@@ -459,7 +508,7 @@ impl Attempt {
                         .unwrap_or(at),
                     status: *status,
                     error: Some(error.clone()),
-                    age: self.age,
+                    age,
                 }
             }
             Verdict::Refused { status, error } => {
@@ -471,7 +520,7 @@ impl Attempt {
                     next: at,
                     status: *status,
                     error: Some(error.clone()),
-                    age: self.age,
+                    age,
                 }
             }
         };

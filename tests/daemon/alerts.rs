@@ -202,6 +202,19 @@ impl Rig {
         self.start();
     }
 
+    /// The same, but the process is killed: nothing runs at its end.
+    async fn kill_and_restart(&mut self, wall: DateTime<Utc>) {
+        if let Some(s) = self.sender.take() {
+            s.abort();
+            let _ = s.await;
+        }
+        self.stop.cancel();
+        self.stop = CancellationToken::new();
+        self.clock = ManualClock::new(wall);
+        self.wake = Arc::new(Notify::new());
+        self.start();
+    }
+
     /// What the daemon's dispatcher does with a published alert.
     fn publish(&self, a: &Alert, targets: &[&str]) -> String {
         let body = alert::body(a, "nuni-test", "bedroom");
@@ -645,6 +658,53 @@ async fn an_age_survives_a_restart_and_still_expires_on_monotonic_time() {
         .until("expiry", "family", |d| d.state == DeliveryState::Expired)
         .await;
     assert_eq!(d.attempts, 4);
+}
+
+/// Ten runs of 10 s, 1 s apart, against a receiver that never takes it:
+/// the alert is 40 s old during the fourth run (7 s in), and expires then,
+/// not at some later start, however the runs end (SIGTERM or SIGKILL).
+#[tokio::test]
+async fn an_alert_pending_across_ten_short_runs_expires_on_time() {
+    let rx = Receiver::start(|_| Reply::Status(503)).await;
+    let mut p = policy();
+    p.max_age = Duration::from_secs(40);
+    let mut rig = Rig::new(&[("family", rx.url())], p);
+    rig.publish(&alert(24), &["family"]);
+    rig.until("a 503", "family", |d| d.attempts == 1).await;
+    let mut age = 0;
+    'runs: for run in 0..10 {
+        if run > 0 {
+            let back = rig.clock.now() + chrono::Duration::seconds(1);
+            if run % 2 == 0 {
+                rig.restart(back).await;
+            } else {
+                rig.kill_and_restart(back).await;
+            }
+            age += 1;
+        }
+        for _ in 0..10 {
+            rig.clock.advance(Duration::from_secs(1));
+            age += 1;
+            if age <= 40 {
+                tokio::task::yield_now().await;
+                assert_eq!(
+                    rig.delivery("family").state,
+                    DeliveryState::Pending,
+                    "expired at {age} s"
+                );
+            } else {
+                let d = rig
+                    .until("expiry", "family", |d| d.state == DeliveryState::Expired)
+                    .await;
+                assert_eq!(run, 3, "expired in the wrong run");
+                // The wall clock moved as the age did (restarts 1 s later).
+                assert_eq!(d.done, Some(t0() + chrono::Duration::seconds(41)), "{d:?}");
+                break 'runs;
+            }
+        }
+    }
+    assert_eq!(age, 41);
+    assert_eq!(rig.counters.expired.get(), 1);
 }
 
 #[tokio::test]

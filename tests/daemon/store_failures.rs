@@ -93,7 +93,8 @@ fn a_read_only_database_stops_the_start() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(74), "{err}");
-    assert!(err.contains("the database is not writable"), "{err}");
+    // Refused at the state directory's lock, before the database is opened.
+    assert!(err.contains("is not writable"), "{err}");
     assert!(
         err.contains("will not run without a working outbox"),
         "{err}"
