@@ -15,6 +15,8 @@ use crate::store::{Store, StoreError};
 use chrono::{DateTime, Utc};
 use rusqlite::params;
 use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The JSON body caregivers' receivers get. Built once, stored, and sent
 /// byte-for-byte identical on every retry (the signature covers it).
@@ -161,11 +163,54 @@ fn from_ms(ms: i64) -> DateTime<Utc> {
 #[derive(Debug, Clone)]
 pub struct Outbox {
     store: Store,
+    /// Whether a bounded backlog read is still waiting on the store.
+    reading: Arc<AtomicBool>,
+}
+
+/// Why [`Outbox::backlog_within`] has no number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum BacklogError {
+    #[error("the outbox did not answer within {0:?}")]
+    Slow(std::time::Duration),
+    #[error("the outbox is not answering (an earlier read is still waiting)")]
+    Busy,
+    #[error("the outbox cannot be read")]
+    Failed,
 }
 
 impl Outbox {
     pub fn new(store: Store) -> Outbox {
-        Outbox { store }
+        Outbox {
+            store,
+            reading: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    /// The backlog, or why not within `limit` (a stalled disk, the store
+    /// held). At most one read waits on the store at a time: with the disk
+    /// stalled, a scrape every few seconds must not pile up blocked threads.
+    pub async fn backlog_within(&self, limit: std::time::Duration) -> Result<u64, BacklogError> {
+        let deadline = tokio::time::Instant::now() + limit;
+        // Two readers at once (a scrape and a health check) is normal: the
+        // second waits its turn, within the same limit.
+        while self.reading.swap(true, Ordering::AcqRel) {
+            if tokio::time::Instant::now() >= deadline {
+                return Err(BacklogError::Busy);
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+        let limit = deadline.saturating_duration_since(tokio::time::Instant::now());
+        let (ob, reading) = (self.clone(), self.reading.clone());
+        let read = tokio::task::spawn_blocking(move || {
+            let n = ob.backlog();
+            reading.store(false, Ordering::Release);
+            n
+        });
+        match tokio::time::timeout(limit, read).await {
+            Ok(Ok(Ok(n))) => Ok(n),
+            Ok(_) => Err(BacklogError::Failed),
+            Err(_) => Err(BacklogError::Slow(limit)),
+        }
     }
 
     /// Commits the alert and a pending delivery per target in one durable

@@ -227,10 +227,11 @@ async fn ack(AxState(ctx): AxState<Context>, headers: HeaderMap) -> Response {
 
 async fn metrics(AxState(ctx): AxState<Context>) -> Response {
     let state = ctx.handle.view().borrow().state;
-    let backlog = match ctx.outbox.clone() {
-        Some(o) => match tokio::task::spawn_blocking(move || o.backlog()).await {
-            Ok(Ok(n)) => Some(n),
-            _ => None,
+    // A scrape must not hang on a held store: the reason, within a second.
+    let backlog = match &ctx.outbox {
+        Some(o) => match o.backlog_within(CONTROLLER_WAIT).await {
+            Ok(n) => Some(n),
+            Err(e) => return error(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
         },
         None => None,
     };
@@ -261,17 +262,14 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
             "problem": s.last_cause().map(|c| c.to_string()),
         })
     });
-    let outbox = match ctx.outbox.clone() {
-        Some(o) => {
-            let read = tokio::task::spawn_blocking(move || o.backlog());
-            match tokio::time::timeout(CONTROLLER_WAIT, read).await {
-                Ok(Ok(Ok(n))) => serde_json::json!({ "ok": true, "backlog": n }),
-                _ => {
-                    problems.push("the outbox cannot be read".into());
-                    serde_json::json!({ "ok": false })
-                }
+    let outbox = match &ctx.outbox {
+        Some(o) => match o.backlog_within(CONTROLLER_WAIT).await {
+            Ok(n) => serde_json::json!({ "ok": true, "backlog": n }),
+            Err(e) => {
+                problems.push(e.to_string());
+                serde_json::json!({ "ok": false })
             }
-        }
+        },
         None => serde_json::Value::Null,
     };
     // A camera that cannot move is reported but does not fail the check:

@@ -381,3 +381,75 @@ async fn company_shows_in_the_state_and_holds_an_injected_cue() {
     r.post("/api/v1/inject", CUE, Some("tok")).await;
     r.until_state("wait1").await;
 }
+
+#[tokio::test]
+async fn a_held_store_gets_metrics_and_healthz_503s_with_the_reason_within_a_second() {
+    let stop = CancellationToken::new();
+    let d = driver::spawn(
+        ControllerConfig::default(),
+        Arc::new(SystemClock::new()),
+        1,
+        stop.clone(),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let store = nuni::store::Store::open_in(dir.path()).unwrap();
+    let mut ctx = bare_context(d.handle);
+    ctx.outbox = Some(nuni::alert::Outbox::new(store.clone()));
+    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(10))
+        .build()
+        .unwrap();
+    let get = |path: &'static str| {
+        let http = http.clone();
+        async move {
+            let r = http
+                .get(format!("http://{addr}{path}"))
+                .send()
+                .await
+                .expect("it must answer");
+            (r.status().as_u16(), r.text().await.unwrap())
+        }
+    };
+    assert_eq!(get("/metrics").await.0, 200);
+    // A writer that never finishes (a stalled disk) holds the store.
+    let (held_tx, held_rx) = std::sync::mpsc::channel();
+    let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+    let holder = {
+        let store = store.clone();
+        std::thread::spawn(move || {
+            store
+                .with(|_| {
+                    held_tx.send(()).unwrap();
+                    let _ = release_rx.recv();
+                    Ok(())
+                })
+                .unwrap();
+        })
+    };
+    held_rx.recv().unwrap();
+    // Scraped again and again while it is held: each answer is a 503 with
+    // the reason, not a hang (and reads do not pile up behind the lock).
+    for _ in 0..3 {
+        let (status, body) = get("/metrics").await;
+        assert_eq!(status, 503, "{body}");
+        assert!(body.contains("the outbox"), "{body}");
+    }
+    let (status, body) = get("/healthz").await;
+    assert_eq!(status, 503, "{body}");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert!(
+        v["problems"][0].as_str().unwrap().contains("the outbox"),
+        "{v}"
+    );
+    release_tx.send(()).unwrap();
+    holder.join().unwrap();
+    let (status, body) = crate::common::until("metrics again", async || {
+        Some(get("/metrics").await).filter(|(s, _)| *s == 200)
+    })
+    .await;
+    assert!(body.contains("nuni_"), "{status} {body}");
+    stop.cancel();
+}
