@@ -85,6 +85,7 @@ fn main() {
         };
         tokio::spawn(
             Sender {
+                client: Sender::client(&policy).unwrap(),
                 outbox: outbox.clone(),
                 targets: vec![Target {
                     name: "sink".into(),

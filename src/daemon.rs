@@ -22,7 +22,7 @@ use crate::controller::driver::{self, DriverHandle, Output};
 use crate::controller::{Action, Event, RecordKind};
 use crate::records;
 use crate::store::{Store, offload};
-use crate::supervise;
+use crate::supervise::{self, OnEnd, Supervisor};
 use anyhow::Context as _;
 use sd_notify::NotifyState;
 use std::path::PathBuf;
@@ -137,6 +137,7 @@ pub struct Prepared {
     first_episode: u64,
     targets: Vec<Target>,
     policy: Policy,
+    client: reqwest::Client,
     ptz: Option<crate::camera::ptz::Ptz>,
     listener: tokio::net::TcpListener,
     bound: std::net::SocketAddr,
@@ -172,6 +173,7 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
         );
     }
     let policy = Policy::from_config(&opts.config.alerts);
+    let client = Sender::client(&policy).context("cannot set up the HTTP client for alerts")?;
     let ptz = crate::camera::ptz::Ptz::from_config(
         &opts.config.camera,
         opts.secrets.camera_password.as_ref().map(|s| s.expose()),
@@ -186,6 +188,7 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
         first_episode,
         targets,
         policy,
+        client,
         ptz,
         listener,
         bound,
@@ -204,6 +207,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         first_episode,
         targets,
         policy,
+        client,
         ptz,
         listener,
         bound,
@@ -216,9 +220,13 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let outbox = Outbox::new(store.clone());
     let wake = Arc::new(Notify::new());
     let counters = Arc::new(Counters::default());
+    // Every worker, registered as it is spawned with what its end means
+    // (ARCHITECTURE.md, "Tasks and ownership").
+    let mut workers = Supervisor::default();
     let sender_stop = CancellationToken::new();
-    let sender_task = tokio::spawn(
+    let sender_task = supervise::task(
         Sender {
+            client: client.clone(),
             outbox: outbox.clone(),
             targets: targets.clone(),
             policy,
@@ -228,6 +236,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         }
         .run(sender_stop.clone()),
     );
+    workers.watch("alert sender", sender_task.ended(), OnEnd::Fatal);
 
     let driver::Spawned {
         handle,
@@ -239,6 +248,8 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         first_episode,
         shutdown.clone(),
     );
+    let task = supervise::adopt(task);
+    workers.watch("controller", task.ended(), OnEnd::Fatal);
 
     let metrics = Arc::new(crate::metrics::Metrics::default());
     let stop_perception = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -338,10 +349,40 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             (None, None)
         }
     };
+    if let Some(src) = &source {
+        // A video file read to its end ends the source, orderly.
+        workers.watch("source thread", src.ended(), OnEnd::MayEnd);
+    }
+    if let Some(t) = &perception {
+        // The source closes the slot as it ends; perception leaving an
+        // open slot left frames nobody looks at.
+        let slot = source.as_ref().map(|s| s.frames());
+        workers.watch(
+            "perception thread",
+            t.ended(),
+            OnEnd::EndsWhen {
+                orderly: Box::new(move || slot.as_ref().is_none_or(|s| s.is_closed())),
+                otherwise: "the perception thread stopped while the camera runs",
+            },
+        );
+    }
+    if let (Some(t), Some(slot)) = (&rgb_thread, rgb_slot.clone()) {
+        // Perception's feed closes the slot as it ends (it may be seen to
+        // end first); the RGB path leaving an open slot left clips nobody
+        // classifies.
+        workers.watch(
+            "RGB path's thread",
+            t.ended(),
+            OnEnd::EndsWhen {
+                orderly: Box::new(move || slot.is_closed()),
+                otherwise: "the RGB path stopped while perception runs",
+            },
+        );
+    }
 
     let (camera, camera_health) = match (ptz, camera_health) {
         (Some(ptz), Some(health)) => {
-            let (tx, _task) = crate::camera::executor::spawn(
+            let (tx, exec) = crate::camera::executor::channel(
                 ptz,
                 crate::camera::executor::Recipes::from_config(&opts.config.camera),
                 health.clone(),
@@ -349,6 +390,20 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
                 clock.clone(),
                 follows.then_some(bearing_rx),
             );
+            // Restarted in place after a panic: asking and alerting work
+            // without the camera, and restarting the daemon for it would
+            // end the episode it is in.
+            let m = metrics.clone();
+            let t = supervise::task(supervise::restarting(
+                "camera executor",
+                clock.clone(),
+                shutdown.clone(),
+                move || exec.run(),
+                move || {
+                    m.worker_restarts.inc();
+                },
+            ));
+            workers.watch("camera executor", t.ended(), OnEnd::Fatal);
             // Start toward the room; this also lifts a lens mask left on by
             // a previous run, which would otherwise blind the monitor until
             // someone was seen (never, behind a mask).
@@ -377,11 +432,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         camera: camera_health,
         fatal: Some(fatal.clone()),
     };
-    let api_task = crate::api::serve_on(listener, api_ctx, shutdown.clone());
+    // The API outlives the drain: /healthz says why the daemon is
+    // stopping (a dead worker) until the very end.
+    let api_stop = CancellationToken::new();
+    let api_task = supervise::adopt(crate::api::serve_on(listener, api_ctx, api_stop.clone()));
+    workers.watch("local API", api_task.ended(), OnEnd::Fatal);
     info!(address = %bound, "local API listening");
 
     let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-    let records_task = tokio::spawn(write_records(store.clone(), records_rx));
+    let records_task = supervise::task(write_records(store.clone(), records_rx));
+    workers.watch("records writer", records_task.ended(), OnEnd::Fatal);
     let edges = Edges {
         speech: opts
             .config
@@ -398,10 +458,15 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         camera,
         records: records_tx,
         records_stalled: std::sync::atomic::AtomicBool::new(false),
+        client,
     };
-    let dispatcher = tokio::spawn(dispatch(outputs, edges));
-    let script = (!opts.script.is_empty())
-        .then(|| tokio::spawn(replay(handle.clone(), opts.script, shutdown.clone())));
+    let dispatcher = supervise::task(dispatch(outputs, edges));
+    workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);
+    let script = (!opts.script.is_empty()).then(|| {
+        let t = supervise::task(replay(handle.clone(), opts.script, shutdown.clone()));
+        workers.watch("events script", t.ended(), OnEnd::MayEnd);
+        t
+    });
 
     // Make sure the controller answers before telling systemd we are up.
     handle
@@ -411,24 +476,20 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     info!(mode = %opts.mode, state = %handle.view().borrow().state, "nuni is watching");
     notifier.notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
     let watchdog = notifier.watchdog().map(|every| {
-        tokio::spawn(feed_watchdog(
+        let t = supervise::task(feed_watchdog(
             handle.clone(),
             every,
             notifier.clone(),
             shutdown.clone(),
-        ))
+        ));
+        workers.watch("watchdog feeder", t.ended(), OnEnd::Fatal);
+        t
     });
 
-    // Until a signal, or until a thread the daemon cannot watch without
-    // dies: then it stops (alerts already decided are committed by the
-    // drain below) and exits non-zero, so systemd starts it afresh.
-    let died = watch_threads(
-        source.as_ref(),
-        perception.as_ref(),
-        rgb_thread.as_ref().zip(rgb_slot.as_deref()),
-        &shutdown,
-    )
-    .await;
+    // Until a signal, or until a worker the daemon cannot do without dies:
+    // then it stops (alerts already decided are committed by the drain
+    // below) and exits non-zero, so systemd starts it afresh.
+    let died = workers.until_fatal(&shutdown).await;
     if let Some(why) = &died {
         error!(problem = %why, "nuni cannot watch without it; stopping so that systemd restarts nuni");
         let _ = fatal.set(why.clone());
@@ -466,84 +527,33 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     drop(handle);
     // The driver drains what was queued; then its output channel closes and
     // the dispatcher finishes the rest.
-    let controller = task.await.context("controller task failed")?;
-    dispatcher.await.context("dispatcher task failed")?;
+    let controller = task
+        .join()
+        .await
+        .map_err(|e| anyhow::anyhow!("controller task failed: {e}"))?;
+    if let Err(e) = dispatcher.join().await {
+        // Died already (and said so): what it had not dispatched is lost
+        // from this run, never from the outbox.
+        warn!(error = %e, "the dispatcher had failed");
+    }
     // The dispatcher has dropped the records queue; the writer finishes what
     // is queued unless the disk is stalled.
-    if tokio::time::timeout(Duration::from_secs(5), records_task)
+    if tokio::time::timeout(Duration::from_secs(5), records_task.join())
         .await
         .is_err()
     {
         warn!("episode records still queued at exit were not written (the disk is stalled)");
     }
     sender_stop.cancel();
-    let _ = sender_task.await;
+    let _ = sender_task.join().await;
     // Event streams end when the controller does; do not wait forever on
     // a client that never reads.
-    let _ = tokio::time::timeout(Duration::from_secs(3), api_task).await;
+    api_stop.cancel();
+    let _ = tokio::time::timeout(Duration::from_secs(3), api_task.join()).await;
     info!(final_state = %controller.state(), "shutdown complete");
     match died {
         Some(why) => Err(anyhow::anyhow!("{why}")),
         None => Ok(()),
-    }
-}
-
-/// Waits for a signal, or for the source, perception or RGB thread to
-/// die. Returns what died, or `None` for an orderly stop. A file source
-/// that has been read to its end, and a perception thread that ends after
-/// it (or after its keypoints), are orderly, and so is the RGB thread
-/// ending after perception; a panic is not, and neither is perception
-/// ending while the camera still delivers or the RGB path ending while
-/// perception runs.
-async fn watch_threads(
-    source: Option<&crate::source::Source>,
-    perception: Option<&supervise::Watched<()>>,
-    rgb: Option<(
-        &supervise::Watched<()>,
-        &crate::source::Slot<crate::perception::rgb::Span>,
-    )>,
-    shutdown: &CancellationToken,
-) -> Option<String> {
-    use supervise::Exit;
-    let mut source_end = source.map(|s| Box::pin(s.ended()));
-    let mut perception_end = perception.map(|p| Box::pin(p.ended()));
-    let mut rgb_end = rgb.map(|(t, _)| Box::pin(t.ended()));
-    loop {
-        tokio::select! {
-            () = shutdown.cancelled() => return None,
-            exit = async { source_end.as_mut().expect("guarded").await }, if source_end.is_some() => {
-                source_end = None;
-                match exit {
-                    Exit::Panicked(m) => return Some(format!("the source thread died (panicked: {m})")),
-                    Exit::Returned => info!("the camera source has ended"),
-                }
-            }
-            exit = async { perception_end.as_mut().expect("guarded").await }, if perception_end.is_some() => {
-                perception_end = None;
-                match exit {
-                    Exit::Panicked(m) => return Some(format!("the perception thread died (panicked: {m})")),
-                    // The source closes the slot as it ends; perception
-                    // leaving an open slot left frames nobody looks at.
-                    Exit::Returned if source.is_some_and(|s| !s.frames().is_closed()) => {
-                        return Some("the perception thread stopped while the camera runs".into());
-                    }
-                    Exit::Returned => info!("perception has ended"),
-                }
-            }
-            exit = async { rgb_end.as_mut().expect("guarded").await }, if rgb_end.is_some() => {
-                rgb_end = None;
-                match exit {
-                    Exit::Panicked(m) => return Some(format!("the RGB path's thread died (panicked: {m})")),
-                    // Perception's feed closes the slot as it ends (it may
-                    // be seen to end first); the RGB path leaving an open
-                    // slot left clips nobody classifies.
-                    Exit::Returned if rgb.is_some_and(|(_, s)| !s.is_closed()) => {
-                        return Some("the RGB path stopped while perception runs".into());
-                    }
-                    Exit::Returned => info!("the RGB path has ended"),
-                }
-            }
-        }
     }
 }
 
@@ -687,6 +697,8 @@ struct Edges {
     records: mpsc::Sender<crate::controller::Record>,
     /// Set while records are being dropped, so a stall warns once.
     records_stalled: std::sync::atomic::AtomicBool,
+    /// For alerts delivered from memory when the outbox cannot take them.
+    client: reqwest::Client,
 }
 
 impl Edges {
@@ -748,7 +760,8 @@ impl Edges {
     fn deliver_unpersisted(&self, alert: &crate::controller::Alert, payload: &str) {
         for t in self.targets.clone() {
             let (id, body, policy) = (alert.alert_id.clone(), payload.to_owned(), self.policy);
-            tokio::spawn(sender::deliver_unpersisted(t, id, body, policy));
+            let client = self.client.clone();
+            tokio::spawn(sender::deliver_unpersisted(client, t, id, body, policy));
         }
     }
 
@@ -941,6 +954,7 @@ mod tests {
             camera: None,
             records,
             records_stalled: std::sync::atomic::AtomicBool::new(false),
+            client: reqwest::Client::new(),
         }
     }
 

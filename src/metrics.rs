@@ -47,6 +47,8 @@ pub struct Metrics {
     /// Moves made to keep the person in view, and sweep steps.
     pub camera_follow_moves: Counter,
     pub camera_sweep_steps: Counter,
+    /// Workers restarted in place after a panic (the camera executor).
+    pub worker_restarts: Counter,
     /// RGB clips classified, skipped (the model was still busy with an
     /// earlier one), and not made (nobody in the span).
     pub rgb_clips: Counter,
@@ -69,6 +71,7 @@ impl Default for Metrics {
             camera_failures: Counter::default(),
             camera_follow_moves: Counter::default(),
             camera_sweep_steps: Counter::default(),
+            worker_restarts: Counter::default(),
             rgb_clips: Counter::default(),
             rgb_clips_skipped: Counter::default(),
             rgb_clips_without_person: Counter::default(),
@@ -165,6 +168,11 @@ impl Metrics {
                 "nuni_camera_sweep_steps",
                 "Steps of the sweep across an empty room",
                 &self.camera_sweep_steps,
+            ),
+            (
+                "nuni_worker_restarts",
+                "Workers restarted in place after a panic (the camera executor)",
+                &self.worker_restarts,
             ),
             (
                 "nuni_rgb_clips",

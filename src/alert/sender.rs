@@ -186,6 +186,9 @@ struct Done {
 
 #[derive(Debug)]
 pub struct Sender {
+    /// Made before anything is spawned ([`Sender::client`]): building it
+    /// can fail (no TLS backend), and that must fail the start.
+    pub client: reqwest::Client,
     pub outbox: Outbox,
     pub targets: Vec<Target>,
     pub policy: Policy,
@@ -196,7 +199,7 @@ pub struct Sender {
 }
 
 impl Sender {
-    pub fn client(policy: &Policy) -> reqwest::Client {
+    pub fn client(policy: &Policy) -> Result<reqwest::Client, reqwest::Error> {
         reqwest::Client::builder()
             .timeout(policy.timeout)
             .connect_timeout(policy.timeout)
@@ -205,7 +208,6 @@ impl Sender {
             .redirect(reqwest::redirect::Policy::none())
             .user_agent(concat!("nuni/", env!("CARGO_PKG_VERSION")))
             .build()
-            .expect("a client with these settings always builds")
     }
 
     /// Runs until `shutdown`. Attempts in flight are abandoned then; the
@@ -217,7 +219,7 @@ impl Sender {
     /// failed attempt it is due when the backoff has passed, however the
     /// wall clock is stepped meanwhile.
     pub async fn run(self, shutdown: CancellationToken) {
-        let client = Self::client(&self.policy);
+        let client = self.client.clone();
         let targets: Arc<HashMap<String, Target>> = Arc::new(
             self.targets
                 .iter()
@@ -237,6 +239,7 @@ impl Sender {
         let mut plan: HashMap<Key, Plan> = HashMap::new();
         let mut ages_stored = self.clock.mono();
         loop {
+            crate::fault::panic_at("sender");
             while let Some(joined) = in_flight.try_join_next() {
                 self.settle(&mut plan, joined);
             }
@@ -406,8 +409,13 @@ impl Sender {
 /// deliver it from memory with the same policy, so a broken disk delays
 /// nothing. Lost if the process dies meanwhile, which is why this is only
 /// the fallback.
-pub async fn deliver_unpersisted(target: Target, alert_id: String, body: String, policy: Policy) {
-    let client = Sender::client(&policy);
+pub async fn deliver_unpersisted(
+    client: reqwest::Client,
+    target: Target,
+    alert_id: String,
+    body: String,
+    policy: Policy,
+) {
     let now = Utc::now();
     let due = Due {
         alert_id,

@@ -255,8 +255,10 @@ struct Exec {
 }
 
 /// Starts the executor; it ends when every [`BehaviourTx`] is dropped.
+/// (The daemon runs it through [`channel`], to restart it after a panic.)
 /// Its pauses and backoff are on `clock`'s monotonic time, and so are the
 /// capture times of the `bearings` it follows.
+#[cfg(any(test, feature = "internals"))]
 pub fn spawn(
     ptz: Ptz,
     recipes: Recipes,
@@ -265,25 +267,74 @@ pub fn spawn(
     clock: SharedClock,
     bearings: Option<BearingRx>,
 ) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
+    let (tx, exec) = channel(ptz, recipes, health, metrics, clock, bearings);
+    (tx, tokio::spawn(exec.run()))
+}
+
+/// What an executor is made of, kept so that one can be made again: the
+/// daemon restarts it in place after a panic (see `supervise::restarting`).
+#[derive(Debug, Clone)]
+pub struct Executor {
+    ptz: Ptz,
+    recipes: Recipes,
+    health: Arc<CameraHealth>,
+    metrics: Arc<Metrics>,
+    clock: SharedClock,
+    bearings: Option<BearingRx>,
+    rx: watch::Receiver<Option<Behaviour>>,
+}
+
+/// The sending side, and the executor to run (and run again) behind it.
+pub fn channel(
+    ptz: Ptz,
+    recipes: Recipes,
+    health: Arc<CameraHealth>,
+    metrics: Arc<Metrics>,
+    clock: SharedClock,
+    bearings: Option<BearingRx>,
+) -> (BehaviourTx, Executor) {
     let (tx, rx) = watch::channel(None);
-    let exec = Exec {
-        follow: Follow::new(recipes.follow.clone()),
-        sweep: Sweep::new(&recipes.sweep),
-        bearings,
+    let exec = Executor {
         ptz,
-        r: recipes,
+        recipes,
         health,
         metrics,
-        rx,
-        offset: (0.0, 0.0),
-        mask: None,
-        away: false,
-        said_no_mask: false,
-        presets: HashMap::new(),
-        outage: None,
         clock,
+        bearings,
+        rx,
     };
-    (BehaviourTx(Arc::new(tx)), tokio::spawn(exec.run()))
+    (BehaviourTx(Arc::new(tx)), exec)
+}
+
+impl Executor {
+    /// A fresh executor, which starts with the behaviour asked for last
+    /// (where the camera is, it does not know: it reads the mask again and
+    /// starts its dead reckoning from the next preset move).
+    pub fn run(&self) -> impl std::future::Future<Output = ()> + Send + use<> {
+        let mut rx = self.rx.clone();
+        if rx.borrow().is_some() {
+            rx.mark_changed();
+        }
+        let r = self.recipes.clone();
+        Exec {
+            follow: Follow::new(r.follow.clone()),
+            sweep: Sweep::new(&r.sweep),
+            bearings: self.bearings.clone(),
+            ptz: self.ptz.clone(),
+            r,
+            health: self.health.clone(),
+            metrics: self.metrics.clone(),
+            rx,
+            offset: (0.0, 0.0),
+            mask: None,
+            away: false,
+            said_no_mask: false,
+            presets: HashMap::new(),
+            outage: None,
+            clock: self.clock.clone(),
+        }
+        .run()
+    }
 }
 
 impl Exec {
@@ -495,6 +546,7 @@ impl Exec {
     }
 
     async fn perform(&mut self, b: Behaviour) -> Result<Flow, CameraError> {
+        crate::fault::panic_once_at("camera-perform");
         let mut steps: Vec<Step> = Vec::new();
         if self.ptz.has_privacy() {
             if self.mask.is_none() {

@@ -121,6 +121,66 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     drop(daemon);
 }
 
+/// A panic in the camera executor does not stop the daemon (asking and
+/// alerting work without the camera, and a restart would end the episode
+/// it is in): it is restarted in place, counted, and drives the camera.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_camera_executor_panic_restarts_it_in_place() {
+    let emu = Emulator::start(Config::new(Login::Tpap, PW)).await;
+    emu.dev().presets = vec![("1".into(), "home".into(), 0.0, 0.0)];
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("config.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n\n[api]\nlisten = \"127.0.0.1:0\"\n\n\
+             [camera]\nbackend = \"tapo\"\nhost = \"127.0.0.1\"\nport = {}\npassword = {{ env = \"NUNI_TEST_CAMERA_PW\" }}\nstep_pause_s = 0.05\n",
+            dir.path().display(),
+            emu.port()
+        ),
+    )
+    .unwrap();
+    let mut child = common::json_daemon(&cfg)
+        .env("NUNI_TEST_CAMERA_PW", PW)
+        // Its first move panics; the next life goes on.
+        .env("NUNI_FAULT", "camera-perform")
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let mut daemon = Daemon(child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
+    let base = format!("http://{}", v["address"].as_str().unwrap());
+    let died = wait_for(&lines, "worker died; restarting it", &mut seen);
+    assert!(died.contains("camera executor"), "{died}");
+    assert!(died.contains("injected fault: camera-perform"), "{died}");
+    // The new executor carries on with what was asked (home at start).
+    until("home after the restart", || {
+        emu.dev()
+            .calls
+            .iter()
+            .any(|c| c.method == "motorMoveToPreset")
+    })
+    .await;
+    let http = reqwest::Client::new();
+    let health = health_until(&http, &base, "a healthy daemon", |h| h["ok"] == true).await;
+    assert_eq!(health["camera"]["behaviour"], "ambient", "{health}");
+    let metrics = http
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.lines().any(|l| l == "nuni_worker_restarts_total 1"),
+        "{metrics}"
+    );
+    assert_eq!(daemon.0.try_wait().unwrap(), None, "the daemon stopped");
+}
+
 /// Polls `/healthz` until `want` holds for its JSON, for up to 30 s.
 async fn health_until(
     http: &reqwest::Client,

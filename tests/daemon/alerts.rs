@@ -176,6 +176,7 @@ impl Rig {
     fn start(&mut self) {
         self.sender = Some(tokio::spawn(
             Sender {
+                client: Sender::client(&self.policy).unwrap(),
                 outbox: self.outbox.clone(),
                 targets: self.targets.clone(),
                 policy: self.policy,
@@ -521,7 +522,8 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         body: alert::body(&a, "nuni-test", "bedroom"),
         age: Duration::ZERO,
     };
-    let v = nuni::alert::sender::send(&Sender::client(&policy()), &target, &due, t0()).await;
+    let v =
+        nuni::alert::sender::send(&Sender::client(&policy()).unwrap(), &target, &due, t0()).await;
     assert_eq!(v, nuni::alert::sender::Verdict::Delivered(200));
     let hit = &rx.hits()[0];
     assert_eq!(hit.headers["title"], "Nuni (bedroom): no answer");

@@ -64,3 +64,63 @@ fn a_source_thread_panic_stops_the_daemon_non_zero_naming_it() {
         "the source thread died (panicked: injected fault: source-frame)",
     );
 }
+
+/// A config with an alert target and a keypoints source of a person who
+/// stands still for a long while.
+fn quiet_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let kp = dir.join("still.jsonl");
+    std::fs::write(&kp, person_jsonl(600.0, None)).unwrap();
+    crate::common::daemon_config(dir, &format!("[source]\nurl = \"{}\"\n", kp.display()))
+}
+
+#[test]
+fn an_alert_sender_panic_stops_the_daemon_non_zero_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = quiet_config(dir.path());
+    let (code, lines) = run_until_exit(&cfg, "sender");
+    assert_died(
+        code,
+        &lines,
+        "the alert sender died (panicked: injected fault: sender)",
+    );
+    assert!(lines.iter().any(|l| l.contains("shutdown complete")));
+}
+
+#[test]
+fn healthz_names_the_dead_sender_while_the_daemon_shuts_down() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = quiet_config(dir.path());
+    // The shutdown is held so that /healthz can be asked before the exit.
+    let mut child = json_daemon(&cfg)
+        .env("NUNI_FAULT", "sender,wedged-shutdown")
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let _child = Daemon(child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
+    let addr = v["address"].as_str().unwrap().to_owned();
+    wait_for(&lines, "nuni cannot watch without it", &mut seen);
+    let (status, body) = get(&addr, "/healthz");
+    assert_eq!(status, 503, "{body}");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        v["problems"][0], "the alert sender died (panicked: injected fault: sender)",
+        "{v}"
+    );
+}
+
+/// A plain HTTP/1.0 GET: the status and the body.
+fn get(addr: &str, path: &str) -> (u16, String) {
+    use std::io::{Read as _, Write as _};
+    let mut c = std::net::TcpStream::connect(addr).unwrap();
+    c.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(c, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut text = String::new();
+    c.read_to_string(&mut text).unwrap();
+    let status = text.split(' ').nth(1).unwrap().parse().unwrap();
+    let body = text.split_once("\r\n\r\n").unwrap().1.to_owned();
+    (status, body)
+}

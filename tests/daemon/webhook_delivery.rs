@@ -28,7 +28,7 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
         max: Duration::from_secs(1),
         max_age: Duration::from_secs(60),
     };
-    let client = Sender::client(&policy);
+    let client = Sender::client(&policy).unwrap();
     let now = chrono::Utc::now();
     let due = Due {
         alert_id: "nuni-ep42".into(),

@@ -375,7 +375,7 @@ fn the_daemon_runs_the_rgb_path_beside_the_pose_path_and_its_cue_is_asked_about(
     );
     // The video's end is an orderly end for both paths, whichever is
     // seen to end first.
-    wait_for(&lines, "the RGB path has ended", &mut seen);
+    wait_for(&lines, "the RGB path's thread has ended", &mut seen);
     sigterm(&child.0);
     assert_eq!(child.0.wait().unwrap().code(), Some(0));
     assert!(
