@@ -132,7 +132,9 @@ impl Default for Source {
             pace: true,
             decode_threads: 1,
             reconnect_initial_s: 0.5,
-            reconnect_max_s: 10.0,
+            // A LAN camera that comes back is streaming again within 2 s
+            // (refusals back off further, see `source::Cause::passing`).
+            reconnect_max_s: 1.0,
             healthy_after_s: 30.0,
         }
     }

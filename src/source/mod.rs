@@ -149,6 +149,22 @@ pub enum Cause {
     Other(String),
 }
 
+impl Cause {
+    /// Whether the camera is likely back soon (it restarted, the network
+    /// blinked): retried at most `reconnect_max_s` apart. A wrong password
+    /// or path is not fixed by retrying, and a camera counts failed logins.
+    fn passing(&self) -> bool {
+        !matches!(
+            self,
+            Cause::AuthenticationFailed | Cause::StreamNotFound | Cause::NoVideoStream
+        )
+    }
+}
+
+/// How far apart refused connections (a wrong password or path) are
+/// retried at most.
+const REFUSED_MAX: Duration = Duration::from_secs(30);
+
 impl std::fmt::Display for Cause {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -431,7 +447,14 @@ impl Worker {
                         }
                     }
                     self.stats.counters.reconnects.inc();
-                    let wait = self.settings.reconnect.delay(failures, fastrand::f64());
+                    let schedule = match outage.as_ref() {
+                        Some((_, c)) if !c.passing() => Backoff {
+                            max: self.settings.reconnect.max.max(REFUSED_MAX),
+                            ..self.settings.reconnect
+                        },
+                        _ => self.settings.reconnect,
+                    };
+                    let wait = schedule.delay(failures, fastrand::f64());
                     if self.sleep(wait) {
                         break Ok(());
                     }

@@ -64,9 +64,8 @@ fn frames_are_scaled_down_keeping_the_aspect_ratio() {
 fn killed_server_is_reconnected_and_frames_resume() {
     let server = RtspServer::start(&video(), 0, None);
     let port = server.port;
-    let mut s = settings(&server.url(None));
-    s.reconnect.initial = Duration::from_millis(250);
-    s.reconnect.max = Duration::from_secs(1);
+    // The default schedule, as a new user runs it.
+    let s = settings(&server.url(None));
     let src = Source::spawn(s).unwrap();
     let before = take(&src, 5).last().unwrap().seq;
     server.kill();
@@ -75,6 +74,9 @@ fn killed_server_is_reconnected_and_frames_resume() {
         (!stats.connected.load(Ordering::Relaxed)).then_some(())
     });
     assert!(stats.last_cause().is_some());
+    // Down for 4 s, as a camera rebooting its stream: long enough for the
+    // backoff to have grown to its cap.
+    std::thread::sleep(Duration::from_secs(4));
     let server = RtspServer::start(&video(), port, None);
     let back = Instant::now();
     let slot = src.frames();
@@ -91,8 +93,8 @@ fn killed_server_is_reconnected_and_frames_resume() {
         "frames resumed {:.0} ms after the server was back",
         gap.as_secs_f64() * 1000.0
     );
-    // Goal: under 2 s (the next reconnect attempt, at most 1 s away here,
-    // plus RTSP set-up and the first keyframe).
+    // Goal: under 2 s (the next reconnect attempt, at most 1 s away by
+    // default, plus RTSP set-up and the first keyframe).
     assert!(gap < Duration::from_secs(2), "gap {gap:?}");
     assert!(after.seq > before);
     assert!(stats.counters.reconnects.get() >= 1);
