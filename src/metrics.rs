@@ -39,6 +39,8 @@ pub struct Metrics {
     pub alerts: Counter,
     pub duplicates_suppressed: Counter,
     pub frames_dropped: Counter,
+    /// Frames the pose model failed on (counted apart from drops).
+    pub inference_failures: Counter,
     /// Episode records not written because the disk stalled (the queue to
     /// the records writer was full).
     pub records_dropped: Counter,
@@ -66,6 +68,7 @@ impl Default for Metrics {
             alerts: Counter::default(),
             duplicates_suppressed: Counter::default(),
             frames_dropped: Counter::default(),
+            inference_failures: Counter::default(),
             records_dropped: Counter::default(),
             camera_commands: Counter::default(),
             camera_failures: Counter::default(),
@@ -143,6 +146,11 @@ impl Metrics {
                 "nuni_frames_dropped",
                 "Camera frames replaced before perception took them",
                 &self.frames_dropped,
+            ),
+            (
+                "nuni_inference_failures",
+                "Camera frames the pose model failed on",
+                &self.inference_failures,
             ),
             (
                 "nuni_records_dropped",
@@ -268,6 +276,11 @@ impl SourceCounters {
                 "nuni_source_reconnects",
                 "Camera stream reconnects",
                 &self.reconnects,
+            ),
+            (
+                "nuni_source_connect_attempts",
+                "Camera stream connection attempts (the first one included)",
+                &self.connect_attempts,
             ),
             (
                 "nuni_decode_errors",
@@ -413,6 +426,30 @@ mod tests {
         assert!(s.ends_with("# EOF\n"), "{s}");
         assert!(!s.contains("nuni_frames_decoded"), "no source in this run");
         assert!(s.contains("# HELP nuni_alerts Alerts published.\n"), "{s}");
+        // The source's counters, every one of them, when there is a source.
+        let src = SourceCounters::default();
+        src.connect_attempts.inc_by(3);
+        src.reconnects.inc_by(2);
+        let with_source = Exposition::new(Edges {
+            daemon: Some(&m),
+            webhooks: None,
+            source: Some(&src),
+            outbox: false,
+        })
+        .render(State::Idle, None);
+        for line in [
+            "nuni_source_connect_attempts_total 3",
+            "nuni_source_reconnects_total 2",
+            "nuni_frames_decoded_total 0",
+            "nuni_decode_errors_total 0",
+            "nuni_inference_failures_total 0",
+            "nuni_worker_restarts_total 0",
+        ] {
+            assert!(
+                with_source.lines().any(|l| l == line),
+                "{line} missing from\n{with_source}"
+            );
+        }
         // An outbox that cannot be read shows no backlog, not a stale one.
         let s = e.render(State::Idle, None);
         assert!(

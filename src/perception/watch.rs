@@ -203,6 +203,23 @@ fn deliver(
     true
 }
 
+/// Frames the slot replaced while the model was busy with an earlier one:
+/// the gaps in the source's sequence numbers between the frames taken.
+#[derive(Debug, Default)]
+struct SeqGaps {
+    last: Option<u64>,
+}
+
+impl SeqGaps {
+    fn replaced(&mut self, seq: u64) -> u64 {
+        let gap = self
+            .last
+            .map_or(0, |last| seq.saturating_sub(last.saturating_add(1)));
+        self.last = Some(seq);
+        gap
+    }
+}
+
 /// Camera frames → pose → cues → controller, until the slot closes or
 /// `stop` is set. Counts inference time for the metrics. With `rgb`, each
 /// frame and the main person's box also go to the RGB path's ring.
@@ -224,7 +241,7 @@ pub fn watch_camera(
     let mut floor_saver = FloorSaver::default();
     let start = Instant::now();
     let mut frames = 0u64;
-    let mut last_seq = None;
+    let mut gaps = SeqGaps::default();
     let mut busy = Duration::ZERO;
     let (mut inference, mut classifier) = (Outage::default(), Outage::default());
     loop {
@@ -237,6 +254,9 @@ pub fn watch_camera(
             Err(RecvError::Closed) => break,
         };
         crate::fault::panic_at("perception-frame");
+        // Counted as it is taken, so a frame whose inference fails is a
+        // failure, not a drop.
+        metrics.frames_dropped.inc_by(gaps.replaced(frame.seq));
         let t0 = Instant::now();
         let persons = match model.detect(&frame.rgb, frame.width as usize, frame.height as usize) {
             Ok(p) => {
@@ -244,6 +264,7 @@ pub fn watch_camera(
                 p
             }
             Err(e) => {
+                metrics.inference_failures.inc();
                 inference.failed("pose inference failed", &e);
                 continue;
             }
@@ -275,14 +296,6 @@ pub fn watch_camera(
             feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), t);
         }
         metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
-        // A gap in the source's sequence is frames the slot replaced
-        // while the model was busy with an earlier one.
-        if let Some(last) = last_seq {
-            metrics
-                .frames_dropped
-                .inc_by(frame.seq.saturating_sub(last + 1));
-        }
-        last_seq = Some(frame.seq);
         if frames == 1 {
             info!(
                 ms = t0.elapsed().as_secs_f64() * 1000.0,
@@ -464,8 +477,17 @@ impl Outage {
 
 #[cfg(test)]
 mod tests {
-    use super::{FloorFile, MAX_STREAM_LINE, Outage, read_line};
+    use super::{FloorFile, MAX_STREAM_LINE, Outage, SeqGaps, read_line};
     use crate::perception::down::{Floor, Footprint};
+
+    #[test]
+    fn only_frames_never_taken_are_dropped() {
+        let mut g = SeqGaps::default();
+        // 3 was taken (its inference may have failed): no drop; 5 and 6
+        // were replaced in the slot before they were taken.
+        let dropped: Vec<u64> = [1, 2, 3, 4, 7, 8].iter().map(|&s| g.replaced(s)).collect();
+        assert_eq!(dropped, [0, 0, 0, 0, 2, 0]);
+    }
 
     #[test]
     fn the_floor_is_kept_whole_across_a_restart_and_a_bad_file_is_a_new_floor() {
