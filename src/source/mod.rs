@@ -10,7 +10,7 @@
 //! and one per recovery; the cause is classified.
 
 pub(crate) mod slot;
-pub(crate) mod url;
+pub mod url;
 
 use crate::backoff::Backoff;
 use crate::config;

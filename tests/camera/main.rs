@@ -15,6 +15,7 @@ mod pyclient;
 mod pytapo;
 mod tapo;
 mod tapo_emu;
+mod tapo_fuzz;
 
 /// Waits until `f` holds (the shared poller); panics naming `what`.
 pub async fn until(what: &str, mut f: impl FnMut() -> bool) {

@@ -825,3 +825,80 @@ impl Device {
         }
     }
 }
+
+/// A camera that answers each request with whatever `reply(path, n)` says
+/// (`n` counts requests from 0), over the same TLS as the emulator: what
+/// a broken or hostile device on the LAN could send.
+pub struct Scripted {
+    addr: std::net::SocketAddr,
+    task: tokio::task::JoinHandle<()>,
+}
+
+pub type Replies = Arc<dyn Fn(&str, usize) -> (u16, Vec<u8>) + Send + Sync>;
+
+impl Scripted {
+    pub async fn start(reply: Replies) -> Scripted {
+        let listener = tokio::net::TcpListener::bind(("127.0.0.1", 0))
+            .await
+            .unwrap();
+        let addr = listener.local_addr().unwrap();
+        // One key for every case: RSA generation is the slow part.
+        static ACCEPTOR: std::sync::OnceLock<Arc<SslAcceptor>> = std::sync::OnceLock::new();
+        let acceptor = ACCEPTOR
+            .get_or_init(|| Arc::new(acceptor(Tls::Modern)))
+            .clone();
+        let count = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let task = tokio::spawn(async move {
+            loop {
+                let Ok((tcp, _)) = listener.accept().await else {
+                    return;
+                };
+                let (reply, acceptor, count) = (reply.clone(), acceptor.clone(), count.clone());
+                tokio::spawn(async move {
+                    let Ok(ssl) = openssl::ssl::Ssl::new(acceptor.context()) else {
+                        return;
+                    };
+                    let Ok(mut tls) = tokio_openssl::SslStream::new(ssl, tcp) else {
+                        return;
+                    };
+                    if std::pin::Pin::new(&mut tls).accept().await.is_err() {
+                        return;
+                    }
+                    let svc =
+                        hyper::service::service_fn(move |req: Request<hyper::body::Incoming>| {
+                            let (reply, count) = (reply.clone(), count.clone());
+                            async move {
+                                let path = req.uri().path().to_string();
+                                let _ = req.into_body().collect().await;
+                                let n = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                                let (status, body) = reply(&path, n);
+                                Ok::<_, std::convert::Infallible>(reply_raw(status, body))
+                            }
+                        });
+                    let _ = hyper::server::conn::http1::Builder::new()
+                        .serve_connection(TokioIo::new(tls), svc)
+                        .await;
+                });
+            }
+        });
+        Scripted { addr, task }
+    }
+
+    pub fn port(&self) -> u16 {
+        self.addr.port()
+    }
+}
+
+impl Drop for Scripted {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+fn reply_raw(status: u16, body: Vec<u8>) -> Resp {
+    Response::builder()
+        .status(status)
+        .header("Content-Type", "application/json; charset=UTF-8")
+        .body(Full::new(Bytes::from(body)))
+        .unwrap_or_else(|_| reply(500, "text/plain", Vec::new()))
+}

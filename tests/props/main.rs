@@ -4,3 +4,4 @@
 mod controller_props;
 mod follow_props;
 mod parser_props;
+mod wire_props;
