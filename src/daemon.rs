@@ -440,7 +440,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     info!(address = %bound, "local API listening");
 
     let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-    let records_task = supervise::task(write_records(store.clone(), records_rx));
+    let records_task = supervise::task(write_records(store.clone(), records_rx, clock.clone()));
     workers.watch("records writer", records_task.ended(), OnEnd::Fatal);
     let edges = Edges {
         speech: opts
@@ -822,11 +822,48 @@ const RECORD_QUEUE: usize = 512;
 
 /// The records writer: owns the episode log's writes, in order, off the
 /// dispatch path. Ends when the dispatcher drops its sender.
-async fn write_records(store: Store, mut rx: mpsc::Receiver<crate::controller::Record>) {
+/// Writes the episode records in order. A write that fails for a reason
+/// that passes (a full disk, an I/O error) is tried again, with backoff,
+/// while later records wait in the queue (beyond it they are dropped and
+/// counted): a night's episodes must not vanish from `nuni report` because
+/// the disk was full for a minute. Others are logged and skipped.
+async fn write_records(
+    store: Store,
+    mut rx: mpsc::Receiver<crate::controller::Record>,
+    clock: crate::clock::SharedClock,
+) {
+    let backoff = crate::backoff::Backoff {
+        initial: Duration::from_millis(500),
+        max: Duration::from_secs(10),
+    };
     while let Some(r) = rx.recv().await {
-        if let Err(e) = store.call(move |c| records::apply(c, &r)).await {
-            // Records are the nightly log, not the safety path: log and go on.
-            error!(error = %e, "cannot store an episode record");
+        let r = Arc::new(r);
+        let mut failures = 0u32;
+        loop {
+            let rec = r.clone();
+            match store.call(move |c| records::apply(c, &rec)).await {
+                Ok(()) => {
+                    if failures > 0 {
+                        info!(failures, "episode records are being stored again");
+                    }
+                    break;
+                }
+                Err(e) if e.is_transient() => {
+                    failures += 1;
+                    if failures == 1 {
+                        error!(error = %e, "cannot store an episode record; retrying with backoff");
+                    }
+                    let at = clock
+                        .mono()
+                        .saturating_add(backoff.delay(failures, fastrand::f64()));
+                    clock.sleep_until(at).await;
+                }
+                Err(e) => {
+                    // Records are the nightly log, not the safety path.
+                    error!(error = %e, "cannot store an episode record; skipping it");
+                    break;
+                }
+            }
         }
     }
 }
@@ -965,7 +1002,7 @@ mod tests {
         let disk = stalled_store();
         let spoken = disk._dir.path().join("spoken.txt");
         let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-        let writer = tokio::spawn(write_records(disk.store.clone(), records_rx));
+        let writer = tokio::spawn(write_records(disk.store.clone(), records_rx, Arc::new(SystemClock::new())));
         let speech = vec![
             "sh".into(),
             "-c".into(),

@@ -108,6 +108,27 @@ pub enum StoreError {
     Sql(#[from] rusqlite::Error),
 }
 
+impl StoreError {
+    /// Whether trying again later can succeed: a full disk, an I/O error,
+    /// a lock held too long. A constraint or a damaged file will not heal.
+    pub fn is_transient(&self) -> bool {
+        use rusqlite::ErrorCode;
+        match self {
+            StoreError::Sql(e) => matches!(
+                e.sqlite_error_code(),
+                Some(
+                    ErrorCode::DiskFull
+                        | ErrorCode::SystemIoFailure
+                        | ErrorCode::DatabaseBusy
+                        | ErrorCode::DatabaseLocked
+                        | ErrorCode::OutOfMemory
+                )
+            ),
+            _ => false,
+        }
+    }
+}
+
 /// A shared handle. SQLite calls are short (single-row writes, small
 /// reads), so callers on the async runtime run them through
 /// [`Store::call`], which moves them to the blocking pool.
@@ -301,6 +322,27 @@ fn classify(path: &Path, e: rusqlite::Error) -> StoreError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_full_disk_is_transient_and_a_broken_constraint_is_not() {
+        let full = StoreError::Sql(rusqlite::Error::SqliteFailure(
+            rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_FULL),
+            None,
+        ));
+        assert!(full.is_transient());
+        let constraint = StoreError::Sql(rusqlite::Error::SqliteFailure(
+            rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CONSTRAINT),
+            None,
+        ));
+        assert!(!constraint.is_transient());
+        assert!(
+            !StoreError::Corrupt {
+                path: "x".into(),
+                detail: "y".into()
+            }
+            .is_transient()
+        );
+    }
 
     #[test]
     fn opens_migrates_and_reopens() {
