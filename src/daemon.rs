@@ -841,7 +841,9 @@ async fn write_records(
         let mut failures = 0u32;
         loop {
             let rec = r.clone();
-            match store.call(move |c| records::apply(c, &rec)).await {
+            let written = store.call(move |c| records::apply(c, &rec)).await;
+            store.wrote(&written);
+            match written {
                 Ok(()) => {
                     if failures > 0 {
                         info!(failures, "episode records are being stored again");
@@ -1002,7 +1004,11 @@ mod tests {
         let disk = stalled_store();
         let spoken = disk._dir.path().join("spoken.txt");
         let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-        let writer = tokio::spawn(write_records(disk.store.clone(), records_rx, Arc::new(SystemClock::new())));
+        let writer = tokio::spawn(write_records(
+            disk.store.clone(),
+            records_rx,
+            Arc::new(SystemClock::new()),
+        ));
         let speech = vec![
             "sh".into(),
             "-c".into(),

@@ -136,6 +136,9 @@ impl StoreError {
 pub struct Store {
     conn: Arc<Mutex<rusqlite::Connection>>,
     path: PathBuf,
+    /// Why the last write failed, until one succeeds: `/healthz` names it
+    /// (a full disk), since reads still work then.
+    write_failure: Arc<Mutex<Option<String>>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -215,6 +218,7 @@ impl Store {
         Ok(Store {
             conn: Arc::new(Mutex::new(conn)),
             path: p,
+            write_failure: Arc::default(),
         })
     }
 
@@ -249,7 +253,22 @@ impl Store {
         Ok(Store {
             conn: Arc::new(Mutex::new(conn)),
             path: p,
+            write_failure: Arc::default(),
         })
+    }
+
+    /// Notes how a write ended (the writers call this: the outbox's commit
+    /// and attempts, the episode records).
+    pub fn wrote<T>(&self, result: &Result<T, StoreError>) {
+        let now = result.as_ref().err().map(|e| e.to_string());
+        if let Ok(mut f) = self.write_failure.lock() {
+            *f = now;
+        }
+    }
+
+    /// Why the database cannot be written now, if it cannot.
+    pub fn write_failure(&self) -> Option<String> {
+        self.write_failure.lock().ok().and_then(|f| f.clone())
     }
 
     pub fn path(&self) -> &Path {

@@ -186,6 +186,27 @@ impl Outbox {
         }
     }
 
+    /// Why the database cannot be written now (a full disk), if it cannot.
+    /// While a write has failed, one small write is tried first (within
+    /// `limit`), so a disk that has been freed is seen as such before the
+    /// next alert or record needs it.
+    pub async fn write_failure(&self, limit: std::time::Duration) -> Option<String> {
+        self.store.write_failure()?;
+        let store = self.store.clone();
+        let probe = tokio::task::spawn_blocking(move || {
+            let r = store.with(|c| {
+                c.execute(
+                    "INSERT INTO meta (key, value) VALUES ('write_probe', ?1)
+                     ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                    [Utc::now().to_rfc3339()],
+                )
+            });
+            store.wrote(&r);
+        });
+        let _ = tokio::time::timeout(limit, probe).await;
+        self.store.write_failure()
+    }
+
     /// The backlog, or why not within `limit` (a stalled disk, the store
     /// held). At most one read waits on the store at a time: with the disk
     /// stalled, a scrape every few seconds must not pile up blocked threads.
@@ -230,7 +251,7 @@ impl Outbox {
         );
         let body = body.to_owned();
         let targets = targets.to_vec();
-        self.store.with(move |c| {
+        let r = self.store.with(move |c| {
             let tx = c.transaction()?;
             let inserted = tx.execute(
                 "INSERT INTO alerts (id, episode_id, created_ms, decided_ms, body) VALUES (?1, ?2, ?3, ?4, ?5)
@@ -247,7 +268,9 @@ impl Outbox {
             }
             tx.commit()?;
             Ok(inserted == 1)
-        })
+        });
+        self.store.wrote(&r);
+        r
     }
 
     /// Every pending delivery. The sender schedules them itself, on
@@ -289,7 +312,7 @@ impl Outbox {
     ) -> Result<(), StoreError> {
         let done = (rec.state != DeliveryState::Pending).then(|| ms(rec.at));
         let (a, t, rec) = (alert_id.to_owned(), target.to_owned(), rec.clone());
-        self.store.with(move |c| {
+        let r = self.store.with(move |c| {
             c.execute(
                 "UPDATE deliveries SET attempts = attempts + 1, state = ?3, next_ms = ?4, last_ms = ?5,
                         last_status = ?6, last_error = ?7, done_ms = ?8, age_ms = MAX(age_ms, ?9),
@@ -308,7 +331,9 @@ impl Outbox {
                 ],
             )?;
             Ok(())
-        })
+        });
+        self.store.wrote(&r);
+        r
     }
 
     /// Shows every pending delivery as due now. Called once when the

@@ -246,10 +246,27 @@ async fn metrics(AxState(ctx): AxState<Context>) -> Response {
 const NOT_ANSWERING: &str = "the controller is not answering";
 
 async fn healthz(AxState(ctx): AxState<Context>) -> Response {
-    let controller = matches!(
-        tokio::time::timeout(CONTROLLER_WAIT, ctx.handle.ping()).await,
-        Ok(Ok(()))
-    );
+    // The three waits run side by side, each bounded: the answer comes
+    // within a second whatever is stuck.
+    let ping = async {
+        matches!(
+            tokio::time::timeout(CONTROLLER_WAIT, ctx.handle.ping()).await,
+            Ok(Ok(()))
+        )
+    };
+    let unwritable = async {
+        match &ctx.outbox {
+            Some(o) => o.write_failure(CONTROLLER_WAIT).await,
+            None => None,
+        }
+    };
+    let backlog = async {
+        match &ctx.outbox {
+            Some(o) => Some(o.backlog_within(CONTROLLER_WAIT).await),
+            None => None,
+        }
+    };
+    let (controller, unwritable, backlog) = tokio::join!(ping, unwritable, backlog);
     let fatal = ctx.fatal.as_ref().and_then(|f| f.get().cloned());
     let mut problems: Vec<String> = fatal.into_iter().collect();
     if !controller {
@@ -262,14 +279,17 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
             "problem": s.last_cause().map(|c| c.to_string()),
         })
     });
-    let outbox = match &ctx.outbox {
-        Some(o) => match o.backlog_within(CONTROLLER_WAIT).await {
-            Ok(n) => serde_json::json!({ "ok": true, "backlog": n }),
-            Err(e) => {
-                problems.push(e.to_string());
-                serde_json::json!({ "ok": false })
-            }
-        },
+    if let Some(why) = unwritable {
+        // Reads work on a full disk; the alerts and records written now
+        // are not kept (alerts go out from memory).
+        problems.push(format!("the database cannot be written: {why}"));
+    }
+    let outbox = match backlog {
+        Some(Ok(n)) => serde_json::json!({ "ok": true, "backlog": n }),
+        Some(Err(e)) => {
+            problems.push(e.to_string());
+            serde_json::json!({ "ok": false })
+        }
         None => serde_json::Value::Null,
     };
     // A camera that cannot move is reported but does not fail the check:

@@ -114,12 +114,19 @@ pub struct PyReceiver {
 
 impl PyReceiver {
     pub fn start(port: u16, secret: &str) -> PyReceiver {
+        Self::start_with_mode(port, secret, None)
+    }
+
+    /// With a mode file the receiver reads per request ("ok", "500",
+    /// "hang"): the soak's faults.
+    pub fn start_with_mode(port: u16, secret: &str, mode: Option<&Path>) -> PyReceiver {
         let script =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/webhook_receiver.py");
         let mut child = Command::new(python())
             .arg(script)
             .arg(port.to_string())
             .arg(secret)
+            .args(mode)
             .stdout(Stdio::piped())
             .spawn()
             .unwrap();

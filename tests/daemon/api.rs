@@ -453,3 +453,50 @@ async fn a_held_store_gets_metrics_and_healthz_503s_with_the_reason_within_a_sec
     assert!(body.contains("nuni_"), "{status} {body}");
     stop.cancel();
 }
+
+#[tokio::test]
+async fn healthz_names_a_database_that_cannot_be_written_until_it_can() {
+    let stop = CancellationToken::new();
+    let d = driver::spawn(
+        ControllerConfig::default(),
+        Arc::new(SystemClock::new()),
+        1,
+        stop.clone(),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let store = nuni::store::Store::open_in(dir.path()).unwrap();
+    let outbox = nuni::alert::Outbox::new(store.clone());
+    let mut ctx = bare_context(d.handle);
+    ctx.outbox = Some(outbox.clone());
+    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+    let get = || async {
+        let r = reqwest::get(format!("http://{addr}/healthz"))
+            .await
+            .unwrap();
+        let status = r.status().as_u16();
+        let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+        (status, v)
+    };
+    assert_eq!(get().await.0, 200);
+    // Writes refused (as on a full disk; reads still work), and one fails.
+    store
+        .with(|c| c.execute_batch("PRAGMA query_only = ON"))
+        .unwrap();
+    let failed = store.with(|c| c.execute("INSERT INTO meta (key, value) VALUES ('x', 'y')", []));
+    assert!(failed.is_err());
+    store.wrote(&failed);
+    let (status, v) = get().await;
+    assert_eq!(status, 503, "{v}");
+    let problem = v["problems"][0].as_str().unwrap();
+    assert!(problem.starts_with("the database cannot be written"), "{v}");
+    assert_eq!(v["outbox"]["ok"], true, "reads still work: {v}");
+    // The disk is back: the health check's own small write sees it.
+    store
+        .with(|c| c.execute_batch("PRAGMA query_only = OFF"))
+        .unwrap();
+    let (status, v) = get().await;
+    assert_eq!(status, 200, "{v}");
+    stop.cancel();
+}
