@@ -23,7 +23,6 @@ use nuni::perception::yolo::PoseModel;
 use nuni::source::{Frame, Slot};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 fn root() -> &'static Path {
@@ -218,7 +217,7 @@ fn main() {
     );
     let metrics = Arc::new(nuni::metrics::Metrics::default());
     let slot = Slot::<Span>::new();
-    let stop = Arc::new(AtomicBool::new(false));
+    let stop = tokio_util::sync::CancellationToken::new();
     let thread = {
         let (slot, h, stop, m) = (
             slot.clone(),

@@ -252,7 +252,8 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     workers.watch("controller", task.ended(), OnEnd::Fatal);
 
     let metrics = Arc::new(crate::metrics::Metrics::default());
-    let stop_perception = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    // The threads obey the same shutdown as the tasks.
+    let stop_perception = shutdown.clone();
     // The camera follows the main person only when there is a camera to
     // move and a perception to say where they are.
     let (bearing_tx, bearing_rx) = tokio::sync::watch::channel(None);
@@ -509,7 +510,8 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         s.abort();
     }
     // Perception first: no new cue after the decision to stop.
-    stop_perception.store(true, std::sync::atomic::Ordering::Relaxed);
+    // (The shutdown token is cancelled: the perception and RGB threads
+    // see it at their next frame.)
     let stopped = tokio::task::spawn_blocking(move || {
         let src = source.map(|s| s.stop());
         if let Some(t) = perception.filter(|_| join_perception) {

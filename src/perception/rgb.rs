@@ -20,7 +20,6 @@ use ort::session::Session;
 use ort::value::TensorRef;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{debug, info};
 
@@ -352,14 +351,14 @@ pub fn run(
     slot: Arc<Slot<Span>>,
     mut path: RgbPath,
     handle: crate::controller::driver::DriverHandle,
-    stop: Arc<AtomicBool>,
+    stop: tokio_util::sync::CancellationToken,
     metrics: Arc<crate::metrics::Metrics>,
 ) {
     lower_priority(path.nice);
     let (mut clips, mut busy) = (0u64, Duration::ZERO);
     let mut failing = super::watch::Outage::default();
     loop {
-        if stop.load(Ordering::Relaxed) {
+        if stop.is_cancelled() {
             break;
         }
         let span = match slot.recv_blocking(Duration::from_millis(200)) {

@@ -24,7 +24,6 @@ use crate::controller::Event;
 use crate::controller::driver::DriverHandle;
 use crate::source::{RecvError, Slot};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{error, info, warn};
 
@@ -69,7 +68,8 @@ pub struct Outputs {
     pub handle: DriverHandle,
     /// `None` without a camera to move.
     pub bearings: Option<Bearings>,
-    pub stop: Arc<AtomicBool>,
+    /// The daemon's shutdown, which tasks obey too.
+    pub stop: tokio_util::sync::CancellationToken,
     /// Where the camera points (`None`: a fixed camera, always at home).
     pub aim: Option<Arc<crate::camera::executor::CameraHealth>>,
     /// Where the learned floor is kept across restarts (`None`: nowhere).
@@ -245,7 +245,7 @@ pub fn watch_camera(
     let mut busy = Duration::ZERO;
     let (mut inference, mut classifier) = (Outage::default(), Outage::default());
     loop {
-        if stop.load(Ordering::Relaxed) {
+        if stop.is_cancelled() {
             break;
         }
         let frame = match slot.recv_blocking(Duration::from_millis(200)) {
@@ -330,7 +330,7 @@ pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) 
             .and_then(|d| start.checked_add(d))
             .unwrap_or(start);
         while Instant::now() < due {
-            if out.stop.load(Ordering::Relaxed) {
+            if out.stop.is_cancelled() {
                 return;
             }
             std::thread::sleep((due - Instant::now()).min(Duration::from_millis(50)));
@@ -364,7 +364,7 @@ pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) 
         let mut last_t = None;
         let mut line_no = 0usize;
         loop {
-            if out.stop.load(Ordering::Relaxed) {
+            if out.stop.is_cancelled() {
                 return;
             }
             let whole = match read_line(&mut reader, &mut buf) {

@@ -14,7 +14,7 @@ use nuni::perception::rgb::{ClipModel, Feed, OnnxClipModel, RgbPath, Span, Verdi
 use nuni::perception::runtime::{Runtime, RuntimeError};
 use nuni::source::{Frame, Slot};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
@@ -230,7 +230,7 @@ async fn a_slow_video_model_never_delays_the_pose_paths_cues() {
         10,
     );
     let slot = Slot::<Span>::new();
-    let stop = Arc::new(AtomicBool::new(false));
+    let stop = tokio_util::sync::CancellationToken::new();
     let rgb = {
         let (slot, h, stop, m) = (
             slot.clone(),
