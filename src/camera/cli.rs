@@ -10,20 +10,42 @@ use serde_json::{Value, json};
 use super::ptz::{CameraError, Ptz};
 use crate::config::Camera as CameraConfig;
 
-#[derive(Debug, Clone, PartialEq)]
-pub enum PresetOp {
-    List,
-    Save(String),
-    Delete(String),
-    Goto(String),
+/// The commands, as the command line spells them (`nuni camera ...`):
+/// one definition for parsing and for running.
+#[derive(Debug, Clone, PartialEq, clap::Subcommand)]
+pub enum Action {
+    /// Which login works, model, firmware, motor range, privacy state, presets.
+    Probe,
+    /// Relative move in degrees: positive PAN turns right, positive TILT up.
+    #[command(allow_negative_numbers = true)]
+    Move { pan: f64, tilt: f64 },
+    /// Privacy mode (the lens mask) on or off.
+    Privacy {
+        #[arg(value_enum)]
+        state: OnOff,
+    },
+    /// List presets, or save / delete / go to one (by id or name).
+    Presets {
+        /// Without one: list them.
+        #[command(subcommand)]
+        op: Option<PresetOp>,
+    },
 }
 
-#[derive(Debug, Clone, PartialEq)]
-pub enum Action {
-    Probe,
-    Move { pan: f64, tilt: f64 },
-    Privacy(bool),
-    Presets(PresetOp),
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(Debug, Clone, PartialEq, clap::Subcommand)]
+pub enum PresetOp {
+    /// Save the current position under NAME (e.g. home, wall).
+    Save { name: String },
+    /// Delete a preset by id or name.
+    Delete { preset: String },
+    /// Move to a preset by id or name.
+    Goto { preset: String },
 }
 
 /// What a command found, for printing as text or JSON.
@@ -53,8 +75,8 @@ pub async fn run(ptz: &Ptz, cfg: &CameraConfig, action: Action) -> Result<Outcom
                 text: format!("moved pan {pan:+} deg, tilt {tilt:+} deg\n"),
             })
         }
-        Action::Privacy(on) => {
-            ptz.set_privacy(on).await?;
+        Action::Privacy { state } => {
+            ptz.set_privacy(state == OnOff::On).await?;
             let now = ptz.privacy().await?;
             Ok(Outcome {
                 json: json!({"privacy": now}),
@@ -64,19 +86,23 @@ pub async fn run(ptz: &Ptz, cfg: &CameraConfig, action: Action) -> Result<Outcom
                 ),
             })
         }
-        Action::Presets(op) => presets(ptz, cfg, op).await,
+        Action::Presets { op } => presets(ptz, cfg, op).await,
     }
 }
 
-async fn presets(ptz: &Ptz, cfg: &CameraConfig, op: PresetOp) -> Result<Outcome, CameraError> {
+async fn presets(
+    ptz: &Ptz,
+    cfg: &CameraConfig,
+    op: Option<PresetOp>,
+) -> Result<Outcome, CameraError> {
     let find = |list: &[(String, String)], key: &str| {
         list.iter()
             .find(|(id, name)| id == key || name == key)
             .map(|(id, _)| id.clone())
     };
     match &op {
-        PresetOp::List => {}
-        PresetOp::Save(name) => match ptz {
+        None => {}
+        Some(PresetOp::Save { name }) => match ptz {
             Ptz::Tapo(t) => {
                 t.save_preset(name).await?;
             }
@@ -86,7 +112,7 @@ async fn presets(ptz: &Ptz, cfg: &CameraConfig, op: PresetOp) -> Result<Outcome,
                 ));
             }
         },
-        PresetOp::Delete(key) => {
+        Some(PresetOp::Delete { preset: key }) => {
             let list = ptz.presets().await?;
             let id = find(&list, key).ok_or_else(|| CameraError::NoPreset(key.clone()))?;
             match ptz {
@@ -98,7 +124,7 @@ async fn presets(ptz: &Ptz, cfg: &CameraConfig, op: PresetOp) -> Result<Outcome,
                 }
             }
         }
-        PresetOp::Goto(key) => {
+        Some(PresetOp::Goto { preset: key }) => {
             let list = ptz.presets().await?;
             let id = find(&list, key).ok_or_else(|| CameraError::NoPreset(key.clone()))?;
             ptz.goto_preset_id(&id).await?;
@@ -106,7 +132,7 @@ async fn presets(ptz: &Ptz, cfg: &CameraConfig, op: PresetOp) -> Result<Outcome,
     }
     let list = ptz.presets().await?;
     let mut text = String::new();
-    if let PresetOp::Goto(k) = &op {
+    if let Some(PresetOp::Goto { preset: k }) = &op {
         let _ = writeln!(text, "moved to preset {k}");
     }
     if list.is_empty() {

@@ -4,7 +4,6 @@ use super::credentials_dir;
 use super::runtime;
 use crate::config;
 use crate::config::Config;
-use clap::Subcommand;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -22,36 +21,7 @@ pub(crate) struct Args {
     #[arg(long, global = true)]
     pub(crate) json: bool,
     #[command(subcommand)]
-    pub(crate) action: CameraCommand,
-}
-
-#[derive(Debug, Subcommand)]
-pub(crate) enum CameraCommand {
-    /// Which login works, model, firmware, motor range, privacy state, presets.
-    Probe,
-    /// Relative move in degrees: positive PAN turns right, positive TILT up.
-    #[command(allow_negative_numbers = true)]
-    Move { pan: f64, tilt: f64 },
-    /// Privacy mode (the lens mask) on or off.
-    Privacy {
-        #[arg(value_parser = ["on", "off"])]
-        state: String,
-    },
-    /// List presets, or save / delete / go to one (by id or name).
-    Presets {
-        #[command(subcommand)]
-        op: Option<PresetCommand>,
-    },
-}
-
-#[derive(Debug, Subcommand)]
-pub(crate) enum PresetCommand {
-    /// Save the current position under NAME (e.g. home, wall).
-    Save { name: String },
-    /// Delete a preset by id or name.
-    Delete { preset: String },
-    /// Move to a preset by id or name.
-    Goto { preset: String },
+    pub(crate) action: crate::camera::cli::Action,
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -61,7 +31,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         action,
     } = args;
     let path = path.as_path();
-    use crate::camera::cli::{self, Action, PresetOp};
+    use crate::camera::cli;
     use crate::camera::ptz::Ptz;
     let cfg = Config::load(path)?;
     let secrets = cfg.resolve_secrets(path, credentials_dir().as_deref())?;
@@ -75,17 +45,6 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             path.display()
         );
         return Ok(ExitCode::from(config::EXIT_CONFIG as u8));
-    };
-    let action = match action {
-        CameraCommand::Probe => Action::Probe,
-        CameraCommand::Move { pan, tilt } => Action::Move { pan, tilt },
-        CameraCommand::Privacy { state } => Action::Privacy(state == "on"),
-        CameraCommand::Presets { op } => Action::Presets(match op {
-            None => PresetOp::List,
-            Some(PresetCommand::Save { name }) => PresetOp::Save(name),
-            Some(PresetCommand::Delete { preset }) => PresetOp::Delete(preset),
-            Some(PresetCommand::Goto { preset }) => PresetOp::Goto(preset),
-        }),
     };
     match runtime()?.block_on(cli::run(&ptz, &cfg.camera, action)) {
         Ok(out) => {
