@@ -215,7 +215,7 @@ fn main() {
         1,
         shutdown.clone(),
     );
-    let metrics = Arc::new(nuni::metrics::Metrics::default());
+    let metrics = Arc::new(nuni::perception::counters::PerceptionCounters::default());
     let slot = Slot::<Span>::new();
     let stop = tokio_util::sync::CancellationToken::new();
     let thread = {

@@ -11,7 +11,9 @@ use crate::backoff::Backoff;
 use crate::clock::SharedClock;
 use crate::config::secret::Secret;
 use crate::config::{self, WebhookKind};
+use crate::metrics::{Counted, Registry};
 use crate::store::offload;
+use prometheus_client::metrics::counter::Counter;
 use chrono::{DateTime, Utc};
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
@@ -143,7 +145,51 @@ pub enum Verdict {
 }
 
 /// The sender's counters (registered with the other metrics).
-pub use crate::metrics::WebhookCounters as Counters;
+/// The alert sender's counters.
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub attempts: Counter,
+    pub delivered: Counter,
+    pub retries: Counter,
+    pub failed: Counter,
+    pub expired: Counter,
+}
+
+impl Counted for Counters {
+    fn register(&self, r: &mut Registry) {
+        let all = [
+            (
+                "nuni_webhook_attempts",
+                "Webhook delivery attempts",
+                &self.attempts,
+            ),
+            (
+                "nuni_webhook_delivered",
+                "Webhook deliveries that succeeded",
+                &self.delivered,
+            ),
+            (
+                "nuni_webhook_retries",
+                "Webhook attempts that will be retried",
+                &self.retries,
+            ),
+            (
+                "nuni_webhook_failed",
+                "Webhook deliveries refused for good",
+                &self.failed,
+            ),
+            (
+                "nuni_webhook_expired",
+                "Alerts not delivered in time",
+                &self.expired,
+            ),
+        ];
+        for (name, help, c) in all {
+            r.register(name, help, c.clone());
+        }
+    }
+}
+
 
 type Key = (String, String);
 

@@ -238,7 +238,7 @@ async fn metrics(AxState(ctx): AxState<Context>) -> Response {
     let text = match &ctx.metrics {
         Some(e) => e.render(state, backlog),
         // A bare API (tests, tools): the controller's state alone.
-        None => crate::metrics::Exposition::new(Default::default()).render(state, None),
+        None => crate::metrics::Exposition::new(&[], false).render(state, None),
     };
     ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response()
 }

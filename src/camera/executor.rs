@@ -34,7 +34,8 @@ use super::ptz::{CameraError, Ptz};
 use crate::backoff::Backoff;
 use crate::config::Camera as CameraConfig;
 use crate::controller::Behaviour;
-use crate::metrics::Metrics;
+use crate::metrics::{Counted, Registry, register_counters};
+use prometheus_client::metrics::counter::Counter;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recipes {
@@ -229,11 +230,51 @@ enum Held {
     Sweep,
 }
 
+/// What the executor counts.
+#[derive(Debug, Default)]
+pub struct CameraCounters {
+    pub commands: Counter,
+    pub failures: Counter,
+    /// Moves made to keep the person in view, and sweep steps.
+    pub follow_moves: Counter,
+    pub sweep_steps: Counter,
+}
+
+impl Counted for CameraCounters {
+    fn register(&self, r: &mut Registry) {
+        register_counters(
+            r,
+            &[
+                (
+                    "nuni_camera_commands",
+                    "Pan/tilt, preset and privacy commands the camera accepted",
+                    &self.commands,
+                ),
+                (
+                    "nuni_camera_failures",
+                    "Camera commands that failed (each retried with backoff)",
+                    &self.failures,
+                ),
+                (
+                    "nuni_camera_follow_moves",
+                    "Pan/tilt moves made to keep the person in view",
+                    &self.follow_moves,
+                ),
+                (
+                    "nuni_camera_sweep_steps",
+                    "Steps of the sweep across an empty room",
+                    &self.sweep_steps,
+                ),
+            ],
+        );
+    }
+}
+
 struct Exec {
     ptz: Ptz,
     r: Recipes,
     health: Arc<CameraHealth>,
-    metrics: Arc<Metrics>,
+    metrics: Arc<CameraCounters>,
     rx: watch::Receiver<Option<Behaviour>>,
     /// Pan/tilt in degrees from home, by dead reckoning since the last
     /// preset move.
@@ -263,7 +304,7 @@ pub fn spawn(
     ptz: Ptz,
     recipes: Recipes,
     health: Arc<CameraHealth>,
-    metrics: Arc<Metrics>,
+    metrics: Arc<CameraCounters>,
     clock: SharedClock,
     bearings: Option<BearingRx>,
 ) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
@@ -278,7 +319,7 @@ pub struct Executor {
     ptz: Ptz,
     recipes: Recipes,
     health: Arc<CameraHealth>,
-    metrics: Arc<Metrics>,
+    metrics: Arc<CameraCounters>,
     clock: SharedClock,
     bearings: Option<BearingRx>,
     rx: watch::Receiver<Option<Behaviour>>,
@@ -289,7 +330,7 @@ pub fn channel(
     ptz: Ptz,
     recipes: Recipes,
     health: Arc<CameraHealth>,
-    metrics: Arc<Metrics>,
+    metrics: Arc<CameraCounters>,
     clock: SharedClock,
     bearings: Option<BearingRx>,
 ) -> (BehaviourTx, Executor) {
@@ -499,7 +540,7 @@ impl Exec {
                 // Counted as a move even if it fails: it may have started.
                 self.follow.followed(now, pan, tilt);
                 self.nudge(pan, tilt).await?;
-                self.metrics.camera_follow_moves.inc();
+                self.metrics.follow_moves.inc();
                 Ok(())
             }
         }
@@ -523,7 +564,7 @@ impl Exec {
         if pan != 0.0 {
             done = self.nudge(pan, 0.0).await;
             if done.is_ok() {
-                self.metrics.camera_sweep_steps.inc();
+                self.metrics.sweep_steps.inc();
             }
         }
         // Never sooner than a step's time, so a range too small to move
@@ -741,7 +782,7 @@ impl Exec {
     }
 
     fn count(&self) {
-        self.metrics.camera_commands.inc();
+        self.metrics.commands.inc();
     }
 
     fn failed(&mut self, e: &CameraError) {
@@ -752,7 +793,7 @@ impl Exec {
         }
         self.health.ok.store(false, Ordering::Relaxed);
         self.health.known.store(true, Ordering::Relaxed);
-        self.metrics.camera_failures.inc();
+        self.metrics.failures.inc();
         if self.outage.is_none() {
             self.outage = Some(self.clock.mono());
             warn!(error = %e, "camera command failed; retrying with backoff (logged once until it recovers)");

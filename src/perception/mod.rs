@@ -6,6 +6,7 @@
 pub mod build;
 pub mod classifier;
 pub mod clip;
+pub mod counters;
 pub mod down;
 pub mod extract;
 pub(crate) mod others;

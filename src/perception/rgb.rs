@@ -202,7 +202,7 @@ pub struct Feed {
     since: usize,
     identity: u64,
     slot: Arc<Slot<Span>>,
-    metrics: Arc<crate::metrics::Metrics>,
+    metrics: Arc<crate::perception::counters::PerceptionCounters>,
 }
 
 impl Feed {
@@ -210,7 +210,7 @@ impl Feed {
         span: usize,
         stride: usize,
         slot: Arc<Slot<Span>>,
-        metrics: Arc<crate::metrics::Metrics>,
+        metrics: Arc<crate::perception::counters::PerceptionCounters>,
     ) -> Feed {
         Feed {
             ring: FrameRing::new(span),
@@ -352,7 +352,7 @@ pub fn run(
     mut path: RgbPath,
     handle: crate::controller::driver::DriverHandle,
     stop: tokio_util::sync::CancellationToken,
-    metrics: Arc<crate::metrics::Metrics>,
+    metrics: Arc<crate::perception::counters::PerceptionCounters>,
 ) {
     lower_priority(path.nice);
     let (mut clips, mut busy) = (0u64, Duration::ZERO);

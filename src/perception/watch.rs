@@ -228,7 +228,7 @@ pub fn watch_camera(
     mut model: PoseModel,
     mut pl: Pipeline,
     out: Outputs,
-    metrics: Arc<crate::metrics::Metrics>,
+    metrics: Arc<crate::perception::counters::PerceptionCounters>,
     mut rgb: Option<super::rgb::Feed>,
 ) {
     let Outputs {

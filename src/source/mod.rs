@@ -13,6 +13,8 @@ pub(crate) mod slot;
 pub mod url;
 
 use crate::backoff::Backoff;
+use crate::metrics::{Counted, Registry};
+use prometheus_client::metrics::counter::Counter;
 use crate::config;
 use crate::supervise::{self, Watched};
 use ffmpeg_next as ff;
@@ -218,11 +220,50 @@ pub enum SourceError {
     Panicked(String),
 }
 
+/// The camera stream's counters.
+#[derive(Debug, Default)]
+pub struct SourceCounters {
+    pub frames_decoded: Counter,
+    pub reconnects: Counter,
+    pub connect_attempts: Counter,
+    pub decode_errors: Counter,
+}
+
+impl Counted for SourceCounters {
+    fn register(&self, r: &mut Registry) {
+        let all = [
+            (
+                "nuni_frames_decoded",
+                "Frames decoded from the camera",
+                &self.frames_decoded,
+            ),
+            (
+                "nuni_source_reconnects",
+                "Camera stream reconnects",
+                &self.reconnects,
+            ),
+            (
+                "nuni_source_connect_attempts",
+                "Camera stream connection attempts (the first one included)",
+                &self.connect_attempts,
+            ),
+            (
+                "nuni_decode_errors",
+                "Camera stream decode errors",
+                &self.decode_errors,
+            ),
+        ];
+        for (name, help, c) in all {
+            r.register(name, help, c.clone());
+        }
+    }
+}
+
 /// Counters for the metrics endpoint and health checks.
 #[derive(Debug, Default)]
 pub struct Stats {
     /// Frames, reconnects, connection attempts, decode errors.
-    pub counters: crate::metrics::SourceCounters,
+    pub counters: SourceCounters,
     /// Nanoseconds since `Stats::epoch` of the last frame; 0 = none yet.
     last_frame_ns: AtomicU64,
     pub connected: AtomicBool,

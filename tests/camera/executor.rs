@@ -7,6 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use chrono::{TimeZone, Utc};
+use nuni::camera::executor::CameraCounters as Metrics;
 use nuni::camera::executor::{self, BehaviourTx, CameraHealth, Recipes};
 use nuni::camera::follow::{FollowSettings, Hours, SweepSettings};
 use nuni::camera::ptz::Ptz;
@@ -15,7 +16,6 @@ use nuni::clock::TokioClock;
 use nuni::controller::driver;
 use nuni::controller::{Action, ControllerConfig, Event, ResponseSource, State};
 use nuni::cue::{CuePath, DistressCue};
-use nuni::metrics::Metrics;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
@@ -244,12 +244,9 @@ async fn an_answered_episode_on_the_camera() {
             "no command was refused"
         );
     }
-    until("all replies counted", || {
-        metrics.camera_commands.get() == 11
-    })
-    .await;
+    until("all replies counted", || metrics.commands.get() == 11).await;
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;
-    assert_eq!(metrics.camera_failures.get(), 0);
+    assert_eq!(metrics.failures.get(), 0);
     stop.cancel();
 }
 
@@ -407,7 +404,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
         .expect("an alert");
     assert_eq!(alert, Duration::from_secs(21));
     // Meanwhile the executor kept failing, counted it and said why.
-    assert!(metrics.camera_failures.get() >= 2);
+    assert!(metrics.failures.get() >= 2);
     assert!(!health.ok.load(Ordering::Relaxed));
     // First the timeouts, then the login breaker holding back (each
     // unanswered login counts towards the camera's lockout).
@@ -479,11 +476,11 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
     tx.send(nuni::controller::Behaviour::Privacy);
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;
     assert_eq!(emu.ptz().pan, 0.9, "the emulator's wall preset");
-    assert_eq!(metrics.camera_failures.get(), 0);
+    assert_eq!(metrics.failures.get(), 0);
     // Leaving the wall goes home first; this camera has no "home" preset,
     // which is a named, counted failure.
     tx.send(nuni::controller::Behaviour::Waiting);
-    until("failure", || metrics.camera_failures.get() > 0).await;
+    until("failure", || metrics.failures.get() > 0).await;
     assert!(
         health
             .problem()

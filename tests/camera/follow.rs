@@ -7,11 +7,11 @@ use std::io::Write as _;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use nuni::camera::executor::CameraCounters as Metrics;
 use nuni::camera::executor::{self, CameraHealth};
 use nuni::camera::follow::Bearing;
 use nuni::clock::{Clock, SystemClock};
 use nuni::controller::Behaviour;
-use nuni::metrics::Metrics;
 use tokio::sync::watch;
 
 use crate::executor::{camera, commands, recipes, tapo};

@@ -208,7 +208,7 @@ async fn a_slow_video_model_never_delays_the_pose_paths_cues() {
         1,
         shutdown.clone(),
     );
-    let metrics = Arc::new(nuni::metrics::Metrics::default());
+    let metrics = Arc::new(nuni::perception::counters::PerceptionCounters::default());
     let calls = Arc::new(AtomicUsize::new(0));
     let release = Arc::new((Mutex::new(false), Condvar::new()));
     let (entered_tx, entered) = std::sync::mpsc::channel();

@@ -14,6 +14,8 @@
 //! controller; the script task (if any) only sends events; `serve` owns
 //! the shutdown order and the conversation with the service manager.
 
+pub(crate) mod counters;
+
 use crate::alert::sender::{self, Counters, Policy, Sender, Target};
 use crate::alert::{self, Outbox};
 use crate::clock::SystemClock;
@@ -251,7 +253,11 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let task = supervise::adopt(task);
     workers.watch("controller", task.ended(), OnEnd::Fatal);
 
-    let metrics = Arc::new(crate::metrics::Metrics::default());
+    // Each part's counters, registered below into the one registry
+    // (always, at 0 where the part is off: the series exist from the start).
+    let daemon_counters = Arc::new(counters::DaemonCounters::default());
+    let perception_counters = Arc::new(crate::perception::counters::PerceptionCounters::default());
+    let camera_counters = Arc::new(crate::camera::executor::CameraCounters::default());
     // The threads obey the same shutdown as the tasks.
     let stop_perception = shutdown.clone();
     // The camera follows the main person only when there is a camera to
@@ -297,12 +303,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
                 Some(path) => {
                     let slot = crate::source::Slot::new();
                     rgb_slot = Some(slot.clone());
-                    let (h, stop, m) = (handle.clone(), stop_perception.clone(), metrics.clone());
+                    let (h, stop, m) = (
+                        handle.clone(),
+                        stop_perception.clone(),
+                        perception_counters.clone(),
+                    );
                     let feed = crate::perception::rgb::Feed::new(
                         path.spec.span,
                         path.stride,
                         slot.clone(),
-                        metrics.clone(),
+                        perception_counters.clone(),
                     );
                     rgb_thread = Some(
                         supervise::spawn("nuni-rgb", move || {
@@ -318,7 +328,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             let shown = crate::source::url::redact(&source.url);
             let src = crate::source::Source::spawn(source)?;
             info!(url = %shown, "camera source started");
-            let (slot, out, m) = (src.frames(), perception_out(), metrics.clone());
+            let (slot, out, m) = (src.frames(), perception_out(), perception_counters.clone());
             let pipeline = pipeline.with_floor(floor_file.load());
             let t = supervise::spawn("nuni-perception", move || {
                 crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
@@ -387,14 +397,14 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
                 ptz,
                 crate::camera::executor::Recipes::from_config(&opts.config.camera),
                 health.clone(),
-                metrics.clone(),
+                camera_counters.clone(),
                 clock.clone(),
                 follows.then_some(bearing_rx),
             );
             // Restarted in place after a panic: asking and alerting work
             // without the camera, and restarting the daemon for it would
             // end the episode it is in.
-            let m = metrics.clone();
+            let m = daemon_counters.clone();
             let t = supervise::task(supervise::restarting(
                 "camera executor",
                 clock.clone(),
@@ -418,12 +428,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
     let source_stats = source.as_ref().map(|s| s.stats());
     // One registry, every edge this run has registered into it.
-    let exposition = Arc::new(crate::metrics::Exposition::new(crate::metrics::Edges {
-        daemon: Some(&metrics),
-        webhooks: Some(&counters),
-        source: source_stats.as_ref().map(|s| &s.counters),
-        outbox: true,
-    }));
+    let mut parts: Vec<&dyn crate::metrics::Counted> = vec![
+        &*counters,
+        &*daemon_counters,
+        &*perception_counters,
+        &*camera_counters,
+    ];
+    if let Some(s) = &source_stats {
+        parts.push(&s.counters);
+    }
+    let exposition = Arc::new(crate::metrics::Exposition::new(&parts, true));
     let api_ctx = crate::api::Context {
         handle: handle.clone(),
         token: opts.secrets.api_token.clone(),
@@ -449,7 +463,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             .display
             .speech
             .then(|| opts.config.display.speech_command.clone()),
-        metrics: metrics.clone(),
+        metrics: daemon_counters.clone(),
         outbox,
         wake,
         targets,
@@ -686,7 +700,7 @@ async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: 
 struct Edges {
     /// The speech program and its arguments, when speech is on.
     speech: Option<Vec<String>>,
-    metrics: Arc<crate::metrics::Metrics>,
+    metrics: Arc<counters::DaemonCounters>,
     outbox: Outbox,
     wake: Arc<Notify>,
     targets: Vec<Target>,
@@ -985,7 +999,7 @@ mod tests {
     ) -> Edges {
         Edges {
             speech,
-            metrics: Arc::new(crate::metrics::Metrics::default()),
+            metrics: Arc::new(counters::DaemonCounters::default()),
             outbox: Outbox::new(store.clone()),
             wake: Arc::new(Notify::new()),
             targets: Vec::new(),

@@ -1,0 +1,93 @@
+//! What perception counts: frames it never took (replaced in the slot
+//! while the model was busy), frames the pose model failed on, RGB clips
+//! classified, skipped and not made, and the models' time.
+
+use crate::metrics::{Counted, Labels, Registry, Unit, label, register_counters, time_histogram};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::histogram::Histogram;
+
+#[derive(Debug)]
+pub struct PerceptionCounters {
+    pub frames_dropped: Counter,
+    /// Frames the pose model failed on (counted apart from drops).
+    pub inference_failures: Counter,
+    /// RGB clips classified, skipped (the model was still busy with an
+    /// earlier one), and not made (nobody in the span).
+    pub rgb_clips: Counter,
+    pub rgb_clips_skipped: Counter,
+    pub rgb_clips_without_person: Counter,
+    inference: Family<Labels, Histogram, fn() -> Histogram>,
+}
+
+impl Default for PerceptionCounters {
+    fn default() -> Self {
+        PerceptionCounters {
+            frames_dropped: Counter::default(),
+            inference_failures: Counter::default(),
+            rgb_clips: Counter::default(),
+            rgb_clips_skipped: Counter::default(),
+            rgb_clips_without_person: Counter::default(),
+            inference: Family::new_with_constructor(time_histogram),
+        }
+    }
+}
+
+impl PerceptionCounters {
+    /// One frame's pose path time, in milliseconds.
+    pub fn pose_inference(&self, ms: f64) {
+        self.inference
+            .get_or_create(&label("model", "pose"))
+            .observe(ms / 1000.0);
+    }
+
+    /// One RGB clip's model time, in milliseconds.
+    pub fn rgb_inference(&self, ms: f64) {
+        self.inference
+            .get_or_create(&label("model", "rgb"))
+            .observe(ms / 1000.0);
+    }
+}
+
+impl Counted for PerceptionCounters {
+    fn register(&self, r: &mut Registry) {
+        let _ = self.inference.get_or_create(&label("model", "pose"));
+        let _ = self.inference.get_or_create(&label("model", "rgb"));
+        register_counters(
+            r,
+            &[
+                (
+                    "nuni_frames_dropped",
+                    "Camera frames replaced before perception took them",
+                    &self.frames_dropped,
+                ),
+                (
+                    "nuni_inference_failures",
+                    "Camera frames the pose model failed on",
+                    &self.inference_failures,
+                ),
+                (
+                    "nuni_rgb_clips",
+                    "RGB clips classified by the video model",
+                    &self.rgb_clips,
+                ),
+                (
+                    "nuni_rgb_clips_skipped",
+                    "RGB clips skipped because the video model was still busy with an earlier one",
+                    &self.rgb_clips_skipped,
+                ),
+                (
+                    "nuni_rgb_clips_without_person",
+                    "RGB clips not made because nobody was tracked in their span",
+                    &self.rgb_clips_without_person,
+                ),
+            ],
+        );
+        r.register_with_unit(
+            "nuni_inference",
+            "Model time: the pose path per frame (pose model and cue pipeline), the RGB path per clip (the video model)",
+            Unit::Seconds,
+            self.inference.clone(),
+        );
+    }
+}
