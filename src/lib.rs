@@ -30,6 +30,7 @@ internal!(
     perception, records, script, source, store, trials,
 );
 
+pub(crate) mod clip_run;
 pub(crate) mod daemon;
 pub(crate) mod eval;
 pub(crate) mod fault;

@@ -6,7 +6,7 @@
 //!
 //! The poses are `nuni eval`'s (the same cache: a clip already evaluated is
 //! not run through the model again) and the cues and states are a
-//! [`Replay`] on the clip's clock, so the picture shows exactly what
+//! [`ClipRun`] on the clip's clock, so the picture shows exactly what
 //! `nuni eval` counted.
 
 pub mod draw;
@@ -15,7 +15,7 @@ pub(crate) mod encode;
 use crate::config::Config;
 use crate::cue::Cue;
 use crate::eval::keypoints::{KeypointsError, Origin, Poses};
-use crate::eval::{Replay, Step};
+use crate::clip_run::{ClipRun, Step};
 use crate::perception::pipeline::Observed;
 use crate::perception::pose::PoseFrame;
 use crate::perception::runtime::RuntimeError;
@@ -107,7 +107,7 @@ pub fn run(opts: &Options) -> Result<Summary, AnnotateError> {
 fn annotate(opts: &Options, out: &std::path::Path) -> Result<Summary, AnnotateError> {
     let name = opts.video.display().to_string();
     let (poses, origin) = Poses::new(&opts.config, opts.cache.clone()).of(&opts.video)?;
-    let mut replay = Replay::new(
+    let mut replay = ClipRun::new(
         &opts.config,
         crate::perception::build::pipeline(&opts.config, None)?,
     );
@@ -215,7 +215,7 @@ fn fps_of(frames: &[PoseFrame]) -> u32 {
 
 /// One frame's overlay: everyone else thin, the main person thick and in
 /// amber, then the captions.
-fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &Replay, cues: &[(f64, Cue)], min_conf: f32) {
+fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &ClipRun, cues: &[(f64, Cue)], min_conf: f32) {
     let unit = (c.height as i64 / 240).max(1);
     let main = replay.main_person();
     let sure = crate::perception::track::TrackerConfig::default().min_score;
@@ -275,7 +275,7 @@ mod tests {
 
     fn painted(t: f64, cues: &[(f64, Cue)]) -> Vec<u8> {
         let cfg = Config::default();
-        let replay = Replay::new(
+        let replay = ClipRun::new(
             &cfg,
             crate::perception::build::pipeline(&cfg, None).unwrap(),
         );
@@ -320,7 +320,7 @@ mod tests {
     #[test]
     fn the_floor_is_drawn_under_where_people_stood() {
         let cfg = Config::default();
-        let mut replay = Replay::new(
+        let mut replay = ClipRun::new(
             &cfg,
             crate::perception::build::pipeline(&cfg, None).unwrap(),
         );

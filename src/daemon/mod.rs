@@ -340,7 +340,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             info!(frames = frames.len(), "keypoints source started");
             let out = perception_out();
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::replay_keypoints(frames, pipeline, out)
+                crate::perception::watch::keypoints_file(frames, pipeline, out)
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))
@@ -478,7 +478,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let dispatcher = supervise::task(dispatch(outputs, edges));
     workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);
     let script = (!opts.script.is_empty()).then(|| {
-        let t = supervise::task(replay(handle.clone(), opts.script, shutdown.clone()));
+        let t = supervise::task(play_events(handle.clone(), opts.script, shutdown.clone()));
         workers.watch("events script", t.ended(), OnEnd::MayEnd);
         t
     });
@@ -682,7 +682,11 @@ async fn feed_watchdog(
     }
 }
 
-async fn replay(handle: DriverHandle, script: Vec<(Duration, Event)>, shutdown: CancellationToken) {
+async fn play_events(
+    handle: DriverHandle,
+    script: Vec<(Duration, Event)>,
+    shutdown: CancellationToken,
+) {
     let start = Instant::now();
     for (at, event) in script {
         tokio::select! {

@@ -1,6 +1,6 @@
 //! Perception as the daemon runs it, on its own thread: the newest camera
 //! frame through the pose model and the cue pipeline (`watch_camera`), or a
-//! keypoints file at its own pace (`replay_keypoints`), and what they
+//! keypoints file at its own pace (`keypoints_file`), and what they
 //! confirm sent to the controller as events.
 //!
 //! The main person's bearing goes to the camera's follow loop instead
@@ -319,7 +319,7 @@ pub fn watch_camera(
 
 /// A keypoints JSONL file as the source: frames at their `t` (paced like a
 /// camera), through the same pipeline.
-pub fn replay_keypoints(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) {
+pub fn keypoints_file(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) {
     let start = Instant::now();
     let mut classifier = Outage::default();
     for f in frames {
