@@ -1,0 +1,256 @@
+//! Every action after it leaves the controller: counted, spoken, sent to
+//! the camera, committed to the outbox (alerts, in order) and written to
+//! the episode log (off the dispatch path, by the records writer).
+
+use super::counters::DaemonCounters;
+use crate::alert::sender::{self, Policy, Target};
+use crate::alert::{self, Outbox};
+use crate::controller::driver::Output;
+use crate::controller::{Action, RecordKind};
+use crate::records;
+use crate::store::{Store, offload};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{Notify, mpsc};
+use tracing::{debug, error, info, warn};
+
+/// What the dispatcher hands actions to.
+pub(super) struct Edges {
+    /// The speech program and its arguments, when speech is on.
+    pub(super) speech: Option<Vec<String>>,
+    pub(super) metrics: Arc<DaemonCounters>,
+    pub(super) outbox: Outbox,
+    pub(super) wake: Arc<Notify>,
+    pub(super) targets: Vec<Target>,
+    pub(super) policy: Policy,
+    pub(super) device: String,
+    pub(super) room: String,
+    /// The behaviour executor's slot; `None` for a fixed camera.
+    pub(super) camera: Option<crate::camera::executor::BehaviourTx>,
+    /// The records writer's queue.
+    pub(super) records: mpsc::Sender<crate::controller::Record>,
+    /// Set while records are being dropped, so a stall warns once.
+    pub(super) records_stalled: std::sync::atomic::AtomicBool,
+    /// For alerts delivered from memory when the outbox cannot take them.
+    pub(super) client: reqwest::Client,
+}
+
+impl Edges {
+    fn count(&self, action: &Action) {
+        let m = &self.metrics;
+        match action {
+            Action::Transition { to, .. } => m.transition(*to),
+            Action::ShowPrompt {
+                accepts_response: false,
+                ..
+            } => {
+                m.prompts.inc();
+            }
+            Action::PublishAlert { .. } => {
+                m.alerts.inc();
+            }
+            Action::Record { record } => match &record.kind {
+                RecordKind::ResponseAccepted { source, .. } => m.response(*source),
+                RecordKind::DuplicateSuppressed { .. } => {
+                    m.duplicates_suppressed.inc();
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+
+    /// Commits the alert before the dispatcher looks at the next action.
+    async fn alert(&self, out: &Output, alert: &crate::controller::Alert) {
+        let payload = alert::body(alert, &self.device, &self.room);
+        warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
+        let names: Vec<String> = self.targets.iter().map(|t| t.name.clone()).collect();
+        let (ob, a, body) = (self.outbox.clone(), alert.clone(), payload.clone());
+        // Created when the controller decided, on the daemon's one clock.
+        let created = out.wall;
+        let committed = offload(move || ob.commit(&a, &body, &names, created)).await;
+        let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
+        match committed {
+            Ok(true) => {
+                info!(alert_id = %alert.alert_id, decision_to_commit_ms = elapsed_ms, "alert committed to the outbox");
+                self.wake.notify_one();
+            }
+            Ok(false) => {
+                // An id already in the outbox: ids are allocated past every
+                // stored one, so this is a bug, and this alert is not the
+                // stored one. Do not let the stored row stand in for it.
+                error!(alert_id = %alert.alert_id, "an alert with this id is already in the outbox; delivering this one from memory without persistence");
+                self.deliver_unpersisted(alert, &payload);
+            }
+            Err(e) => {
+                // The disk failed under us. Do not drop the alert: send it
+                // from memory, retrying, while the log shouts.
+                error!(alert_id = %alert.alert_id, error = %e, "cannot commit the alert; delivering it from memory without persistence");
+                self.deliver_unpersisted(alert, &payload);
+            }
+        }
+    }
+
+    fn deliver_unpersisted(&self, alert: &crate::controller::Alert, payload: &str) {
+        for t in self.targets.clone() {
+            let (id, body, policy) = (alert.alert_id.clone(), payload.to_owned(), self.policy);
+            let client = self.client.clone();
+            tokio::spawn(sender::deliver_unpersisted(client, t, id, body, policy));
+        }
+    }
+
+    /// Speaks in a child process that nobody waits for: a slow or missing
+    /// speech engine never holds up the next action.
+    fn speak(&self, text: &str) {
+        let Some(cmd) = &self.speech else { return };
+        let Some((prog, args)) = cmd.split_first() else {
+            return;
+        };
+        match tokio::process::Command::new(prog)
+            .args(args)
+            .arg(text)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .kill_on_drop(false)
+            .spawn()
+        {
+            Ok(mut child) => {
+                tokio::spawn(async move {
+                    let _ = child.wait().await;
+                });
+            }
+            Err(e) => warn!(program = %prog, error = %e, "cannot speak the prompt"),
+        }
+    }
+
+    /// Hands the record to the records writer without waiting: the nightly
+    /// log must never delay a question. A full queue (the disk stalled)
+    /// drops the record, counted, with one warning per stall.
+    fn record(&self, record: &crate::controller::Record) {
+        use std::sync::atomic::Ordering::Relaxed;
+        match self.records.try_send(record.clone()) {
+            Ok(()) => {
+                self.records_stalled
+                    .store(false, std::sync::atomic::Ordering::Relaxed);
+            }
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                self.metrics.records_dropped.inc();
+                if !self.records_stalled.swap(true, Relaxed) {
+                    warn!(
+                        "the disk is not keeping up with episode records; dropping records until it does (alerts are unaffected)"
+                    );
+                }
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => {
+                self.metrics.records_dropped.inc();
+                error!("the records writer has stopped; episode record lost");
+            }
+        }
+    }
+}
+
+/// How many episode records may wait for the disk. An episode makes a
+/// handful, so this is minutes of stall at the worst rate.
+pub(super) const RECORD_QUEUE: usize = 512;
+
+/// The records writer: owns the episode log's writes, in order, off the
+/// dispatch path, and ends when the dispatcher drops its sender. A write that fails for a reason
+/// that passes (a full disk, an I/O error) is tried again, with backoff,
+/// while later records wait in the queue (beyond it they are dropped and
+/// counted): a night's episodes must not vanish from `nuni report` because
+/// the disk was full for a minute. Others are logged and skipped.
+pub(super) async fn write_records(
+    store: Store,
+    mut rx: mpsc::Receiver<crate::controller::Record>,
+    clock: crate::clock::SharedClock,
+) {
+    let backoff = crate::backoff::Backoff {
+        initial: Duration::from_millis(500),
+        max: Duration::from_secs(10),
+    };
+    while let Some(r) = rx.recv().await {
+        let r = Arc::new(r);
+        let mut failures = 0u32;
+        loop {
+            let rec = r.clone();
+            let written = store.call(move |c| records::apply(c, &rec)).await;
+            store.wrote(&written);
+            match written {
+                Ok(()) => {
+                    if failures > 0 {
+                        info!(failures, "episode records are being stored again");
+                    }
+                    break;
+                }
+                Err(e) if e.is_transient() => {
+                    failures += 1;
+                    if failures == 1 {
+                        error!(error = %e, "cannot store an episode record; retrying with backoff");
+                    }
+                    let at = clock
+                        .mono()
+                        .saturating_add(backoff.delay(failures, fastrand::f64()));
+                    clock.sleep_until(at).await;
+                }
+                Err(e) => {
+                    // Records are the nightly log, not the safety path.
+                    error!(error = %e, "cannot store an episode record; skipping it");
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// The edge for actions, taken strictly in order: an alert is committed to
+/// the outbox before the next action is even looked at. The display and
+/// camera subscribe here as they arrive.
+pub(super) async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
+    while let Some(out) = outputs.recv().await {
+        edges.count(&out.action);
+        match &out.action {
+            Action::Transition {
+                from, to, episode, ..
+            } => {
+                info!(from = %from, to = %to, episode = episode.map(|e| e.0), "state change");
+            }
+            Action::ShowPrompt {
+                text,
+                accepts_response,
+                ..
+            } => {
+                if *accepts_response {
+                    info!(prompt = %text, "answer window open");
+                } else {
+                    info!(prompt = %text, "prompt");
+                }
+            }
+            Action::ClearPrompt => debug!("prompt cleared"),
+            Action::Speak { text } => edges.speak(text),
+            Action::Behave { behaviour } => {
+                debug!(?behaviour, "behaviour");
+                if let Some(c) = &edges.camera {
+                    c.send(*behaviour);
+                }
+            }
+            Action::PublishAlert { alert } => edges.alert(&out, alert).await,
+            Action::Record { record } => {
+                edges.record(record);
+                log_record(record);
+            }
+        }
+    }
+}
+
+fn log_record(record: &crate::controller::Record) {
+    match &record.kind {
+        RecordKind::DuplicateSuppressed { duplicate_of } => {
+            info!(duplicate_of = %duplicate_of, "duplicate alert suppressed");
+        }
+        RecordKind::ResponseAccepted {
+            source, latency_ms, ..
+        } => info!(?source, latency_ms, "answer accepted"),
+        kind => debug!(?kind, episode = record.episode.map(|e| e.0), "record"),
+    }
+}
