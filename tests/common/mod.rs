@@ -140,7 +140,11 @@ impl PyReceiver {
         let (tx, lines) = mpsc::channel();
         std::thread::spawn(move || {
             for line in out.map_while(Result::ok) {
-                let _ = tx.send(serde_json::from_str(&line).unwrap());
+                // A line that is not JSON is kept as text, so a test sees it
+                // (and this reader never dies, which would close the
+                // receiver's output under it).
+                let v = serde_json::from_str(&line).unwrap_or(serde_json::Value::String(line));
+                let _ = tx.send(v);
             }
         });
         PyReceiver { child, port, lines }

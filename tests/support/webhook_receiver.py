@@ -15,6 +15,7 @@ client has long given up by then).
 """
 import json
 import sys
+import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -35,6 +36,9 @@ def main() -> None:
     port, secret = int(sys.argv[1]), sys.argv[2]
     mode_file = sys.argv[3] if len(sys.argv) > 3 else None
     hook = Webhook(secret)
+    # One line at a time: requests are handled on threads, and lines
+    # written at once would interleave.
+    out = threading.Lock()
 
     class Handler(BaseHTTPRequestHandler):
         def do_POST(self) -> None:  # noqa: N802 (http.server's naming)
@@ -58,7 +62,8 @@ def main() -> None:
             except WebhookVerificationError as e:
                 status = 400
                 line = {"ok": False, "error": str(e), "status": status}
-            print(json.dumps(line), flush=True)
+            with out:
+                print(json.dumps(line), flush=True)
             try:
                 self.send_response(status)
                 self.send_header("content-length", "0")
