@@ -17,6 +17,7 @@
 pub(crate) mod counters;
 mod dispatch;
 mod signals;
+mod threads;
 
 use dispatch::{Edges, RECORD_QUEUE, dispatch, write_records};
 use signals::{Signals, feed_watchdog, watchdog_interval};
@@ -290,112 +291,13 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         aim: camera_health.clone(),
         floor: Some(floor_file.clone()),
     };
-    // A thread blocked reading a pipe cannot be told to stop: shutdown does
-    // not wait for it.
-    let mut join_perception = true;
-    let mut rgb_thread = None;
-    let mut rgb_slot = None;
-    let (source, perception) = match opts.input {
-        Some(Input::Camera {
-            source,
-            model,
-            pipeline,
-            rgb,
-        }) => {
-            // The RGB thread first: the pose thread's feed closes its slot
-            // when it ends, whichever way.
-            let feed = match rgb {
-                Some(path) => {
-                    let slot = crate::source::Slot::new();
-                    rgb_slot = Some(slot.clone());
-                    let (h, stop, m) = (
-                        handle.clone(),
-                        stop_perception.clone(),
-                        perception_counters.clone(),
-                    );
-                    let feed = crate::perception::rgb::Feed::new(
-                        path.spec.span,
-                        path.stride,
-                        slot.clone(),
-                        perception_counters.clone(),
-                    );
-                    rgb_thread = Some(
-                        supervise::spawn("nuni-rgb", move || {
-                            crate::perception::rgb::run(slot, *path, h, stop, m)
-                        })
-                        .context("cannot start the RGB path's thread")?,
-                    );
-                    info!("rgb path started");
-                    Some(feed)
-                }
-                None => None,
-            };
-            let shown = crate::source::url::redact(&source.url);
-            let src = crate::source::Source::spawn(source)?;
-            info!(url = %shown, "camera source started");
-            let (slot, out, m) = (src.frames(), perception_out(), perception_counters.clone());
-            let pipeline = pipeline.with_floor(floor_file.load());
-            let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
-            })
-            .context("cannot start the perception thread")?;
-            (Some(src), Some(t))
-        }
-        Some(Input::Keypoints { frames, pipeline }) => {
-            info!(frames = frames.len(), "keypoints source started");
-            let out = perception_out();
-            let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::keypoints_file(frames, pipeline, out)
-            })
-            .context("cannot start the perception thread")?;
-            (None, Some(t))
-        }
-        Some(Input::KeypointsStream { path, pipeline }) => {
-            info!(path = %path.display(), "keypoints stream source started");
-            let out = perception_out();
-            join_perception = false;
-            let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::stream_keypoints(&path, pipeline, out)
-            })
-            .context("cannot start the perception thread")?;
-            (None, Some(t))
-        }
-        None => {
-            info!("no camera source configured (source.url is empty)");
-            (None, None)
-        }
-    };
-    if let Some(src) = &source {
-        // A video file read to its end ends the source, orderly.
-        workers.watch("source thread", src.ended(), OnEnd::MayEnd);
-    }
-    if let Some(t) = &perception {
-        // The source closes the slot as it ends; perception leaving an
-        // open slot left frames nobody looks at.
-        let slot = source.as_ref().map(|s| s.frames());
-        workers.watch(
-            "perception thread",
-            t.ended(),
-            OnEnd::EndsWhen {
-                orderly: Box::new(move || slot.as_ref().is_none_or(|s| s.is_closed())),
-                otherwise: "the perception thread stopped while the camera runs",
-            },
-        );
-    }
-    if let (Some(t), Some(slot)) = (&rgb_thread, rgb_slot.clone()) {
-        // Perception's feed closes the slot as it ends (it may be seen to
-        // end first); the RGB path leaving an open slot left clips nobody
-        // classifies.
-        workers.watch(
-            "RGB path's thread",
-            t.ended(),
-            OnEnd::EndsWhen {
-                orderly: Box::new(move || slot.is_closed()),
-                otherwise: "the RGB path stopped while perception runs",
-            },
-        );
-    }
-
+    let threads = threads::spawn(
+        opts.input,
+        perception_out,
+        &perception_counters,
+        &floor_file,
+        &mut workers,
+    )?;
     let (camera, camera_health) = match (ptz, camera_health) {
         (Some(ptz), Some(health)) => {
             let (tx, exec) = crate::camera::executor::channel(
@@ -431,7 +333,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     };
 
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
-    let source_stats = source.as_ref().map(|s| s.stats());
+    let source_stats = threads.source_stats();
     // One registry, every edge this run has registered into it.
     let mut parts: Vec<&dyn crate::metrics::Counted> = vec![
         &*counters,
@@ -531,17 +433,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // Perception first: no new cue after the decision to stop.
     // (The shutdown token is cancelled: the perception and RGB threads
     // see it at their next frame.)
-    let stopped = tokio::task::spawn_blocking(move || {
-        let src = source.map(|s| s.stop());
-        if let Some(t) = perception.filter(|_| join_perception) {
-            let _ = t.join();
-        }
-        if let Some(t) = rgb_thread {
-            let _ = t.join();
-        }
-        src
-    })
-    .await;
+    let stopped = tokio::task::spawn_blocking(move || threads.stop()).await;
     if let Ok(Some(Err(e))) = stopped {
         warn!(error = %e, "camera source had failed");
     }

@@ -1,0 +1,159 @@
+//! The source, perception and RGB threads of a run, started from its
+//! input and registered with the supervisor with what their ends mean; and
+//! stopped in order at shutdown.
+
+use super::Input;
+use crate::perception::counters::PerceptionCounters;
+use crate::perception::watch::{FloorFile, Outputs};
+use crate::supervise::{self, OnEnd, Supervisor};
+use anyhow::Context as _;
+use std::sync::Arc;
+use tracing::info;
+
+pub(super) struct Threads {
+    source: Option<crate::source::Source>,
+    perception: Option<supervise::Watched<()>>,
+    rgb: Option<supervise::Watched<()>>,
+    /// A thread blocked reading a pipe cannot be told to stop: shutdown
+    /// does not wait for it.
+    join_perception: bool,
+}
+
+/// Starts what `input` needs (nothing without one); `out` makes the
+/// perception thread's outputs.
+pub(super) fn spawn(
+    input: Option<Input>,
+    out: impl Fn() -> Outputs,
+    perception_counters: &Arc<PerceptionCounters>,
+    floor_file: &FloorFile,
+    workers: &mut Supervisor,
+) -> anyhow::Result<Threads> {
+    let perception_out = out;
+    let mut join_perception = true;
+    let mut rgb_thread = None;
+    let mut rgb_slot = None;
+    let (source, perception) = match input {
+        Some(Input::Camera {
+            source,
+            model,
+            pipeline,
+            rgb,
+        }) => {
+            // The RGB thread first: the pose thread's feed closes its slot
+            // when it ends, whichever way.
+            let feed = match rgb {
+                Some(path) => {
+                    let slot = crate::source::Slot::new();
+                    rgb_slot = Some(slot.clone());
+                    let o = perception_out();
+                    let (h, stop, m) = (o.handle, o.stop, perception_counters.clone());
+                    let feed = crate::perception::rgb::Feed::new(
+                        path.spec.span,
+                        path.stride,
+                        slot.clone(),
+                        perception_counters.clone(),
+                    );
+                    rgb_thread = Some(
+                        supervise::spawn("nuni-rgb", move || {
+                            crate::perception::rgb::run(slot, *path, h, stop, m)
+                        })
+                        .context("cannot start the RGB path's thread")?,
+                    );
+                    info!("rgb path started");
+                    Some(feed)
+                }
+                None => None,
+            };
+            let shown = crate::source::url::redact(&source.url);
+            let src = crate::source::Source::spawn(source)?;
+            info!(url = %shown, "camera source started");
+            let (slot, out, m) = (src.frames(), perception_out(), perception_counters.clone());
+            let pipeline = pipeline.with_floor(floor_file.load());
+            let t = supervise::spawn("nuni-perception", move || {
+                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
+            })
+            .context("cannot start the perception thread")?;
+            (Some(src), Some(t))
+        }
+        Some(Input::Keypoints { frames, pipeline }) => {
+            info!(frames = frames.len(), "keypoints source started");
+            let out = perception_out();
+            let t = supervise::spawn("nuni-perception", move || {
+                crate::perception::watch::keypoints_file(frames, pipeline, out)
+            })
+            .context("cannot start the perception thread")?;
+            (None, Some(t))
+        }
+        Some(Input::KeypointsStream { path, pipeline }) => {
+            info!(path = %path.display(), "keypoints stream source started");
+            let out = perception_out();
+            join_perception = false;
+            let t = supervise::spawn("nuni-perception", move || {
+                crate::perception::watch::stream_keypoints(&path, pipeline, out)
+            })
+            .context("cannot start the perception thread")?;
+            (None, Some(t))
+        }
+        None => {
+            info!("no camera source configured (source.url is empty)");
+            (None, None)
+        }
+    };
+    if let Some(src) = &source {
+        // A video file read to its end ends the source, orderly.
+        workers.watch("source thread", src.ended(), OnEnd::MayEnd);
+    }
+    if let Some(t) = &perception {
+        // The source closes the slot as it ends; perception leaving an
+        // open slot left frames nobody looks at.
+        let slot = source.as_ref().map(|s| s.frames());
+        workers.watch(
+            "perception thread",
+            t.ended(),
+            OnEnd::EndsWhen {
+                orderly: Box::new(move || slot.as_ref().is_none_or(|s| s.is_closed())),
+                otherwise: "the perception thread stopped while the camera runs",
+            },
+        );
+    }
+    if let (Some(t), Some(slot)) = (&rgb_thread, rgb_slot.clone()) {
+        // Perception's feed closes the slot as it ends (it may be seen to
+        // end first); the RGB path leaving an open slot left clips nobody
+        // classifies.
+        workers.watch(
+            "RGB path's thread",
+            t.ended(),
+            OnEnd::EndsWhen {
+                orderly: Box::new(move || slot.is_closed()),
+                otherwise: "the RGB path stopped while perception runs",
+            },
+        );
+    }
+
+    Ok(Threads {
+        source,
+        perception,
+        rgb: rgb_thread,
+        join_perception,
+    })
+}
+
+impl Threads {
+    pub(super) fn source_stats(&self) -> Option<Arc<crate::source::Stats>> {
+        self.source.as_ref().map(|s| s.stats())
+    }
+
+    /// Blocking: the source first (perception then sees its slot close;
+    /// the shutdown token is cancelled already), then the threads joined.
+    /// The source's own failure, if it had one.
+    pub(super) fn stop(self) -> Option<Result<(), crate::source::SourceError>> {
+        let src = self.source.map(|s| s.stop());
+        if let Some(t) = self.perception.filter(|_| self.join_perception) {
+            let _ = t.join();
+        }
+        if let Some(t) = self.rgb {
+            let _ = t.join();
+        }
+        src
+    }
+}
