@@ -295,23 +295,6 @@ struct Exec {
     sweep: Sweep,
 }
 
-/// Starts the executor; it ends when every [`BehaviourTx`] is dropped.
-/// (The daemon runs it through [`channel`], to restart it after a panic.)
-/// Its pauses and backoff are on `clock`'s monotonic time, and so are the
-/// capture times of the `bearings` it follows.
-#[cfg(any(test, feature = "internals"))]
-pub fn spawn(
-    ptz: Ptz,
-    recipes: Recipes,
-    health: Arc<CameraHealth>,
-    metrics: Arc<CameraCounters>,
-    clock: SharedClock,
-    bearings: Option<BearingRx>,
-) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
-    let (tx, exec) = channel(ptz, recipes, health, metrics, clock, bearings);
-    (tx, tokio::spawn(exec.run()))
-}
-
 /// What an executor is made of, kept so that one can be made again: the
 /// daemon restarts it in place after a panic (see `supervise::restarting`).
 #[derive(Debug, Clone)]
@@ -325,7 +308,10 @@ pub struct Executor {
     rx: watch::Receiver<Option<Behaviour>>,
 }
 
-/// The sending side, and the executor to run (and run again) behind it.
+/// The sending side, and the executor to run (and run again) behind it:
+/// `tokio::spawn(exec.run())`. A run ends when every [`BehaviourTx`] is
+/// dropped; its pauses and backoff are on `clock`'s monotonic time, and so
+/// are the capture times of the `bearings` it follows.
 pub fn channel(
     ptz: Ptz,
     recipes: Recipes,

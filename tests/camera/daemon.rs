@@ -18,27 +18,12 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
         ("2".into(), "wall".into(), 170.0, 0.0),
     ];
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("config.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[daemon]\nstate_dir = \"{}\"\n\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\n[controller]\nprivacy_timeout_s = 3\n\n\
-             [camera]\nbackend = \"tapo\"\nhost = \"127.0.0.1\"\nport = {}\npassword = {{ env = \"NUNI_TEST_CAMERA_PW\" }}\nstep_pause_s = 0.05\n",
-            dir.path().display(),
-            emu.port()
-        ),
-    )
-    .unwrap();
-    let mut child = common::json_daemon(&cfg)
-        .env("NUNI_TEST_CAMERA_PW", PW)
-        .spawn()
-        .unwrap();
-    let lines = stderr_lines(&mut child);
-    let daemon = Daemon(child);
-    let mut seen = Vec::new();
-    let l = wait_for(&lines, "local API listening", &mut seen);
-    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
-    let base = format!("http://{}", v["address"].as_str().unwrap());
+    let (daemon, lines, mut seen, base) = start(
+        &dir,
+        &emu,
+        "[api]\nlisten = \"127.0.0.1:0\"\ntoken = { value = \"tok\" }\n[controller]\nprivacy_timeout_s = 3\n",
+        None,
+    );
     let http = reqwest::Client::new();
     // At start the executor turns the camera toward the room (home).
     until("home at start", || {
@@ -129,29 +114,13 @@ async fn a_camera_executor_panic_restarts_it_in_place() {
     let emu = Emulator::start(Config::new(Login::Tpap, PW)).await;
     emu.dev().presets = vec![("1".into(), "home".into(), 0.0, 0.0)];
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("config.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[daemon]\nstate_dir = \"{}\"\n\n[api]\nlisten = \"127.0.0.1:0\"\n\n\
-             [camera]\nbackend = \"tapo\"\nhost = \"127.0.0.1\"\nport = {}\npassword = {{ env = \"NUNI_TEST_CAMERA_PW\" }}\nstep_pause_s = 0.05\n",
-            dir.path().display(),
-            emu.port()
-        ),
-    )
-    .unwrap();
-    let mut child = common::json_daemon(&cfg)
-        .env("NUNI_TEST_CAMERA_PW", PW)
-        // Its first move panics; the next life goes on.
-        .env("NUNI_FAULT", "camera-perform")
-        .spawn()
-        .unwrap();
-    let lines = stderr_lines(&mut child);
-    let mut daemon = Daemon(child);
-    let mut seen = Vec::new();
-    let l = wait_for(&lines, "local API listening", &mut seen);
-    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
-    let base = format!("http://{}", v["address"].as_str().unwrap());
+    // Its first move panics; the next life goes on.
+    let (mut daemon, lines, mut seen, base) = start(
+        &dir,
+        &emu,
+        "[api]\nlisten = \"127.0.0.1:0\"\n",
+        Some("camera-perform"),
+    );
     let died = wait_for(&lines, "worker died; restarting it", &mut seen);
     assert!(died.contains("camera executor"), "{died}");
     assert!(died.contains("injected fault: camera-perform"), "{died}");
@@ -216,4 +185,44 @@ impl JsonValue for reqwest::Response {
     async fn json_value(self) -> serde_json::Value {
         serde_json::from_str(&self.text().await.unwrap()).unwrap()
     }
+}
+
+/// `nuni run` with the Tapo emulator as its camera and `rest` (its [api]
+/// and more) in the config, the fault `fault` injected: the daemon, its
+/// log lines, the lines seen so far and the API's base URL.
+fn start(
+    dir: &tempfile::TempDir,
+    emu: &Emulator,
+    rest: &str,
+    fault: Option<&str>,
+) -> (
+    Daemon,
+    std::sync::mpsc::Receiver<String>,
+    Vec<String>,
+    String,
+) {
+    let cfg = dir.path().join("config.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n{rest}\n\
+             [camera]\nbackend = \"tapo\"\nhost = \"127.0.0.1\"\nport = {}\npassword = {{ env = \"NUNI_TEST_CAMERA_PW\" }}\nstep_pause_s = 0.05\n",
+            dir.path().display(),
+            emu.port()
+        ),
+    )
+    .unwrap();
+    let mut cmd = common::json_daemon(&cfg);
+    cmd.env("NUNI_TEST_CAMERA_PW", PW);
+    if let Some(f) = fault {
+        cmd.env("NUNI_FAULT", f);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let lines = stderr_lines(&mut child);
+    let daemon = Daemon(child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
+    let base = format!("http://{}", v["address"].as_str().unwrap());
+    (daemon, lines, seen, base)
 }

@@ -178,7 +178,7 @@ async fn an_answered_episode_on_the_camera() {
     let emu = camera().await;
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         health.clone(),
@@ -186,6 +186,7 @@ async fn an_answered_episode_on_the_camera() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx, stop.clone());
 
@@ -254,7 +255,7 @@ async fn an_answered_episode_on_the_camera() {
 async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
     let emu = camera().await;
     let health = Arc::new(CameraHealth::default());
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         health.clone(),
@@ -262,6 +263,7 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx.clone(), stop.clone());
 
@@ -306,7 +308,7 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
 async fn a_mask_found_on_at_start_is_lifted_before_any_motion() {
     let emu = camera().await;
     emu.dev().lens_mask = true;
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         Arc::new(CameraHealth::default()),
@@ -314,6 +316,7 @@ async fn a_mask_found_on_at_start_is_lifted_before_any_motion() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Attending);
     until("attending done", || commands(&emu).len() >= 5).await;
     assert_eq!(
@@ -327,7 +330,7 @@ async fn a_newer_behaviour_supersedes_a_pending_one() {
     let emu = camera().await;
     let mut r = recipes();
     r.pause = Duration::from_millis(400);
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         r,
         Arc::new(CameraHealth::default()),
@@ -335,6 +338,7 @@ async fn a_newer_behaviour_supersedes_a_pending_one() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Attending);
     until("nod", || commands(&emu).len() >= 2).await;
     // Mid-recipe (in the pause before the lean), two newer ones arrive;
@@ -363,7 +367,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
     });
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(port, Duration::from_secs(5)),
         recipes(),
         health.clone(),
@@ -371,6 +375,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, seen) = controller(ControllerConfig::default(), tx, stop.clone());
 
@@ -421,7 +426,7 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
 #[tokio::test]
 async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
     let emu = camera().await;
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         Arc::new(CameraHealth::default()),
@@ -429,6 +434,7 @@ async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Ambient);
     until("home", || !commands(&emu).is_empty()).await;
     emu.dev().lens_mask = true;
@@ -465,7 +471,7 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
     let (emu, ptz) = onvif().await;
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         ptz,
         recipes(),
         health.clone(),
@@ -473,6 +479,7 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
         Arc::new(nuni::clock::SystemClock::new()),
         None,
     );
+    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Privacy);
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;
     assert_eq!(emu.ptz().pan, 0.9, "the emulator's wall preset");

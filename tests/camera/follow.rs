@@ -65,7 +65,7 @@ async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
     let mut r = recipes();
     tune(&mut r);
     let health = Arc::new(CameraHealth::default());
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         tapo(emu.port(), Duration::from_secs(5)),
         r,
         health.clone(),
@@ -73,6 +73,7 @@ async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
         clock.clone(),
         Some(rx),
     );
+    let _exec = tokio::spawn(exec.run());
     Rig {
         emu,
         clock,
@@ -246,7 +247,7 @@ async fn onvif_follows_with_relative_moves() {
     let (emu, ptz) = crate::executor::onvif().await;
     let clock = Arc::new(SystemClock::new());
     let (bearings, rx) = watch::channel(None);
-    let (tx, _exec) = executor::spawn(
+    let (tx, exec) = executor::channel(
         ptz,
         recipes(),
         Arc::new(CameraHealth::default()),
@@ -254,6 +255,7 @@ async fn onvif_follows_with_relative_moves() {
         clock.clone(),
         Some(rx),
     );
+    let _exec = tokio::spawn(exec.run());
     tx.send(Behaviour::Waiting);
     // Far right and a little high: 20° right (the cap), and 0.2 of the
     // frame high: 0.2 × 56° × 0.7 = 7.8, 7° up in whole degrees.

@@ -214,31 +214,12 @@ impl Emulator {
             ..Device::default()
         }));
         let acceptor = Arc::new(acceptor(cfg.tls));
-        let (d, c) = (device.clone(), cfg);
-        let task = tokio::spawn(async move {
-            loop {
-                let Ok((tcp, _)) = listener.accept().await else {
-                    return;
-                };
-                let (d, c, acceptor) = (d.clone(), c.clone(), acceptor.clone());
-                tokio::spawn(async move {
-                    let Ok(ssl) = openssl::ssl::Ssl::new(acceptor.context()) else {
-                        return;
-                    };
-                    let Ok(mut tls) = tokio_openssl::SslStream::new(ssl, tcp) else {
-                        return;
-                    };
-                    if std::pin::Pin::new(&mut tls).accept().await.is_err() {
-                        return;
-                    }
-                    let svc =
-                        hyper::service::service_fn(move |req| handle(d.clone(), c.clone(), req));
-                    let _ = hyper::server::conn::http1::Builder::new()
-                        .serve_connection(TokioIo::new(tls), svc)
-                        .await;
-                });
-            }
-        });
+        let d = device.clone();
+        let task = serve_tls(
+            listener,
+            acceptor,
+            Arc::new(move |req| Box::pin(handle(d.clone(), cfg.clone(), req))),
+        );
         Emulator { addr, device, task }
     }
 
@@ -265,6 +246,47 @@ impl Emulator {
 }
 
 type Resp = Response<Full<Bytes>>;
+
+type Handler = Arc<
+    dyn Fn(
+            Request<hyper::body::Incoming>,
+        ) -> std::pin::Pin<
+            Box<dyn std::future::Future<Output = Result<Resp, std::convert::Infallible>> + Send>,
+        > + Send
+        + Sync,
+>;
+
+/// Accepts TLS connections on `listener` and serves HTTP/1.1 on each with
+/// `handler`, until the task is aborted.
+fn serve_tls(
+    listener: tokio::net::TcpListener,
+    acceptor: Arc<SslAcceptor>,
+    handler: Handler,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        loop {
+            let Ok((tcp, _)) = listener.accept().await else {
+                return;
+            };
+            let (acceptor, handler) = (acceptor.clone(), handler.clone());
+            tokio::spawn(async move {
+                let Ok(ssl) = openssl::ssl::Ssl::new(acceptor.context()) else {
+                    return;
+                };
+                let Ok(mut tls) = tokio_openssl::SslStream::new(ssl, tcp) else {
+                    return;
+                };
+                if std::pin::Pin::new(&mut tls).accept().await.is_err() {
+                    return;
+                }
+                let svc = hyper::service::service_fn(move |req| handler(req));
+                let _ = hyper::server::conn::http1::Builder::new()
+                    .serve_connection(TokioIo::new(tls), svc)
+                    .await;
+            });
+        }
+    })
+}
 
 fn reply(status: u16, content_type: &str, body: Vec<u8>) -> Resp {
     Response::builder()
@@ -848,39 +870,20 @@ impl Scripted {
             .get_or_init(|| Arc::new(acceptor(Tls::Modern)))
             .clone();
         let count = Arc::new(std::sync::atomic::AtomicUsize::new(0));
-        let task = tokio::spawn(async move {
-            loop {
-                let Ok((tcp, _)) = listener.accept().await else {
-                    return;
-                };
-                let (reply, acceptor, count) = (reply.clone(), acceptor.clone(), count.clone());
-                tokio::spawn(async move {
-                    let Ok(ssl) = openssl::ssl::Ssl::new(acceptor.context()) else {
-                        return;
-                    };
-                    let Ok(mut tls) = tokio_openssl::SslStream::new(ssl, tcp) else {
-                        return;
-                    };
-                    if std::pin::Pin::new(&mut tls).accept().await.is_err() {
-                        return;
-                    }
-                    let svc =
-                        hyper::service::service_fn(move |req: Request<hyper::body::Incoming>| {
-                            let (reply, count) = (reply.clone(), count.clone());
-                            async move {
-                                let path = req.uri().path().to_string();
-                                let _ = req.into_body().collect().await;
-                                let n = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                                let (status, body) = reply(&path, n);
-                                Ok::<_, std::convert::Infallible>(reply_raw(status, body))
-                            }
-                        });
-                    let _ = hyper::server::conn::http1::Builder::new()
-                        .serve_connection(TokioIo::new(tls), svc)
-                        .await;
-                });
-            }
-        });
+        let task = serve_tls(
+            listener,
+            acceptor,
+            Arc::new(move |req: Request<hyper::body::Incoming>| {
+                let (reply, count) = (reply.clone(), count.clone());
+                Box::pin(async move {
+                    let path = req.uri().path().to_string();
+                    let _ = req.into_body().collect().await;
+                    let n = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let (status, body) = reply(&path, n);
+                    Ok(reply_raw(status, body))
+                })
+            }),
+        );
         Scripted { addr, task }
     }
 

@@ -384,20 +384,7 @@ async fn company_shows_in_the_state_and_holds_an_injected_cue() {
 
 #[tokio::test]
 async fn a_held_store_gets_metrics_and_healthz_503s_with_the_reason_within_a_second() {
-    let stop = CancellationToken::new();
-    let d = driver::spawn(
-        ControllerConfig::default(),
-        Arc::new(SystemClock::new()),
-        1,
-        stop.clone(),
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let store = nuni::store::Store::open_in(dir.path()).unwrap();
-    let mut ctx = bare_context(d.handle);
-    ctx.outbox = Some(nuni::alert::Outbox::new(store.clone()));
-    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
-        .await
-        .unwrap();
+    let (addr, store, _dir, stop) = with_store().await;
     let http = reqwest::Client::builder()
         .timeout(Duration::from_secs(10))
         .build()
@@ -456,21 +443,7 @@ async fn a_held_store_gets_metrics_and_healthz_503s_with_the_reason_within_a_sec
 
 #[tokio::test]
 async fn healthz_names_a_database_that_cannot_be_written_until_it_can() {
-    let stop = CancellationToken::new();
-    let d = driver::spawn(
-        ControllerConfig::default(),
-        Arc::new(SystemClock::new()),
-        1,
-        stop.clone(),
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let store = nuni::store::Store::open_in(dir.path()).unwrap();
-    let outbox = nuni::alert::Outbox::new(store.clone());
-    let mut ctx = bare_context(d.handle);
-    ctx.outbox = Some(outbox.clone());
-    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
-        .await
-        .unwrap();
+    let (addr, store, _dir, stop) = with_store().await;
     let get = || async {
         let r = reqwest::get(format!("http://{addr}/healthz"))
             .await
@@ -499,4 +472,29 @@ async fn healthz_names_a_database_that_cannot_be_written_until_it_can() {
     let (status, v) = get().await;
     assert_eq!(status, 200, "{v}");
     stop.cancel();
+}
+
+/// The API over a real controller and a real store in a temporary
+/// directory: its address, the store, the directory and the stop token.
+async fn with_store() -> (
+    std::net::SocketAddr,
+    nuni::store::Store,
+    tempfile::TempDir,
+    CancellationToken,
+) {
+    let stop = CancellationToken::new();
+    let d = driver::spawn(
+        ControllerConfig::default(),
+        Arc::new(SystemClock::new()),
+        1,
+        stop.clone(),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let store = nuni::store::Store::open_in(dir.path()).unwrap();
+    let mut ctx = bare_context(d.handle);
+    ctx.outbox = Some(nuni::alert::Outbox::new(store.clone()));
+    let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
+        .await
+        .unwrap();
+    (addr, store, dir, stop)
 }
