@@ -1,0 +1,286 @@
+//! `[camera]`: the pan-tilt camera, its behaviours and the follow loop.
+
+use super::Validator;
+use super::secret::SecretSource;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraBackend {
+    /// A fixed camera: behaviours are logged, not performed.
+    #[default]
+    None,
+    Tapo,
+    Onvif,
+}
+
+/// Which Tapo login to use; `auto` detects (and remembers) it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraLogin {
+    #[default]
+    Auto,
+    Tpap,
+    Secure,
+    Legacy,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Camera {
+    pub backend: CameraBackend,
+    pub host: Option<String>,
+    /// 0 = the backend's own (Tapo 443, ONVIF 2020).
+    pub port: u16,
+    pub username: Option<String>,
+    pub password: Option<SecretSource>,
+    pub login: CameraLogin,
+    pub onvif_profile: Option<String>,
+    pub timeout_s: f64,
+    pub home_preset: String,
+    pub wall_preset: String,
+    pub nod_deg: f64,
+    pub double_take_deg: f64,
+    pub lean_deg: f64,
+    pub step_pause_s: f64,
+    pub reassure_every_s: f64,
+    pub retry_initial_s: f64,
+    pub retry_max_s: f64,
+    pub follow: bool,
+    pub hfov_deg: f64,
+    pub vfov_deg: f64,
+    pub follow_dead_band: f64,
+    pub follow_gain: f64,
+    pub follow_max_step_deg: f64,
+    pub follow_min_interval_s: f64,
+    pub motor_speed_deg_s: f64,
+    pub follow_settle_s: f64,
+    pub follow_max_age_s: f64,
+    pub stream_delay_s: f64,
+    pub pan_limit_deg: f64,
+    pub tilt_limit_deg: f64,
+    pub sweep: bool,
+    pub sweep_after_s: f64,
+    pub sweep_range_deg: f64,
+    pub sweep_step_deg: f64,
+    pub sweep_step_s: f64,
+    pub sweep_pause_s: f64,
+    pub sweep_hours: String,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            backend: CameraBackend::None,
+            host: None,
+            port: 0,
+            username: None,
+            password: None,
+            login: CameraLogin::Auto,
+            onvif_profile: None,
+            timeout_s: 5.0,
+            home_preset: "home".into(),
+            wall_preset: "wall".into(),
+            nod_deg: 5.0,
+            double_take_deg: 10.0,
+            lean_deg: 4.0,
+            step_pause_s: 0.8,
+            reassure_every_s: 12.0,
+            retry_initial_s: 2.0,
+            retry_max_s: 60.0,
+            follow: true,
+            hfov_deg: 100.0,
+            vfov_deg: 56.0,
+            follow_dead_band: 0.333,
+            follow_gain: 0.7,
+            follow_max_step_deg: 20.0,
+            follow_min_interval_s: 1.0,
+            motor_speed_deg_s: 30.0,
+            follow_settle_s: 0.4,
+            follow_max_age_s: 1.5,
+            stream_delay_s: 0.8,
+            pan_limit_deg: 170.0,
+            tilt_limit_deg: 30.0,
+            sweep: true,
+            sweep_after_s: 60.0,
+            sweep_range_deg: 60.0,
+            sweep_step_deg: 10.0,
+            sweep_step_s: 4.0,
+            sweep_pause_s: 10.0,
+            sweep_hours: "07:00-22:00".into(),
+        }
+    }
+}
+
+impl Camera {
+    /// Every range and rule of this section, as `KEY: PROBLEM`s.
+    pub(super) fn check(&self, v: &mut Validator<'_>) {
+        let cam = self;
+        if cam.backend != CameraBackend::None {
+            if cam.host.as_deref().is_none_or(|h| h.trim().is_empty()) {
+                v.problem(
+                    "camera.backend",
+                    "needs camera.host (the camera's IP address or name)",
+                );
+            }
+            if cam.password.is_none() {
+                v.problem(
+                    "camera.backend",
+                    "needs camera.password (a file, env or credential source)",
+                );
+            }
+            if cam.backend == CameraBackend::Onvif && cam.username.is_none() {
+                v.problem(
+                    "camera.backend",
+                    "onvif needs camera.username (the camera account from the Tapo app)",
+                );
+            }
+        }
+        if cam.backend == CameraBackend::Tapo
+            && cam.username.as_deref().is_some_and(|u| u != "admin")
+        {
+            v.problem(
+                "camera.username",
+                "must be \"admin\" for the Tapo local API (with the cloud account password)",
+            );
+        }
+        v.range(
+            "camera.timeout_s",
+            cam.timeout_s,
+            0.5,
+            60.0,
+            "must be between 0.5 and 60 seconds",
+        );
+        for (key, x) in [
+            ("camera.nod_deg", cam.nod_deg),
+            ("camera.double_take_deg", cam.double_take_deg),
+            ("camera.lean_deg", cam.lean_deg),
+        ] {
+            v.range(key, x, 0.0, 45.0, "must be between 0 and 45 degrees");
+        }
+        v.range(
+            "camera.step_pause_s",
+            cam.step_pause_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.seconds("camera.reassure_every_s", cam.reassure_every_s, 3_600.0);
+        v.seconds("camera.retry_initial_s", cam.retry_initial_s, 600.0);
+        v.range(
+            "camera.retry_max_s",
+            cam.retry_max_s,
+            cam.retry_initial_s,
+            3_600.0,
+            "must be at least camera.retry_initial_s and at most 3600 seconds",
+        );
+        for (key, x) in [
+            ("camera.hfov_deg", cam.hfov_deg),
+            ("camera.vfov_deg", cam.vfov_deg),
+        ] {
+            v.range(key, x, 10.0, 180.0, "must be between 10 and 180 degrees");
+        }
+        v.range(
+            "camera.follow_dead_band",
+            cam.follow_dead_band,
+            0.0,
+            0.9,
+            "must be between 0 and 0.9 (a share of the frame; 0.333 is the middle third)",
+        );
+        v.range(
+            "camera.follow_gain",
+            cam.follow_gain,
+            0.05,
+            1.0,
+            "must be between 0.05 and 1 (the share of the offset one move corrects)",
+        );
+        for (key, x) in [
+            ("camera.follow_max_step_deg", cam.follow_max_step_deg),
+            ("camera.sweep_step_deg", cam.sweep_step_deg),
+        ] {
+            v.range(key, x, 1.0, 90.0, "must be between 1 and 90 degrees");
+        }
+        v.range(
+            "camera.follow_min_interval_s",
+            cam.follow_min_interval_s,
+            0.0,
+            60.0,
+            "must be between 0 and 60 seconds",
+        );
+        v.range(
+            "camera.motor_speed_deg_s",
+            cam.motor_speed_deg_s,
+            1.0,
+            360.0,
+            "must be between 1 and 360 degrees per second",
+        );
+        v.range(
+            "camera.follow_settle_s",
+            cam.follow_settle_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.range(
+            "camera.follow_max_age_s",
+            cam.follow_max_age_s,
+            0.1,
+            10.0,
+            "must be between 0.1 and 10 seconds",
+        );
+        v.range(
+            "camera.stream_delay_s",
+            cam.stream_delay_s,
+            0.0,
+            10.0,
+            "must be between 0 and 10 seconds",
+        );
+        v.range(
+            "camera.pan_limit_deg",
+            cam.pan_limit_deg,
+            0.0,
+            180.0,
+            "must be between 0 and 180 degrees",
+        );
+        v.range(
+            "camera.tilt_limit_deg",
+            cam.tilt_limit_deg,
+            0.0,
+            90.0,
+            "must be between 0 and 90 degrees",
+        );
+        v.seconds("camera.sweep_after_s", cam.sweep_after_s, 86_400.0);
+        v.range(
+            "camera.sweep_range_deg",
+            cam.sweep_range_deg,
+            0.0,
+            cam.pan_limit_deg.clamp(0.0, 180.0),
+            "must be between 0 and camera.pan_limit_deg degrees",
+        );
+        v.range(
+            "camera.sweep_step_s",
+            cam.sweep_step_s,
+            0.1,
+            600.0,
+            "must be between 0.1 and 600 seconds",
+        );
+        v.range(
+            "camera.sweep_pause_s",
+            cam.sweep_pause_s,
+            0.0,
+            3_600.0,
+            "must be between 0 and 3600 seconds",
+        );
+        if let Err(e) = crate::camera::follow::Hours::parse(&cam.sweep_hours) {
+            v.problem("camera.sweep_hours", &e);
+        }
+        for (key, name) in [
+            ("camera.home_preset", &cam.home_preset),
+            ("camera.wall_preset", &cam.wall_preset),
+        ] {
+            if cam.backend != CameraBackend::None && name.trim().is_empty() {
+                v.problem(key, "must name a preset saved on the camera");
+            }
+        }
+    }
+}
