@@ -103,7 +103,7 @@ pub enum DemoError {
     #[error("the demo caregiver cannot listen: {0}")]
     Listen(#[from] std::io::Error),
     #[error("the demo caregiver's key: {0}")]
-    Key(#[from] crate::alert::sign::KeyError),
+    Key(#[from] crate::config::secret::KeyError),
     #[error("the demo caregiver's secret: {0}")]
     Secret(#[from] crate::config::secret::SecretError),
 }

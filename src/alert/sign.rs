@@ -16,31 +16,13 @@ impl std::fmt::Debug for WebhookKey {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum KeyError {
-    #[error(
-        "a signing secret must look like whsec_ followed by base64 (as the receiver's dashboard shows it)"
-    )]
-    NotBase64,
-    #[error(
-        "the signing secret decodes to {0} bytes; use at least 24 (Standard Webhooks recommends 24 to 64)"
-    )]
-    TooShort(usize),
-}
+pub use crate::config::secret::KeyError;
 
 impl WebhookKey {
     /// Accepts `whsec_<base64>` (the specification's form) or bare base64,
     /// as the reference libraries do.
     pub fn parse(secret: &str) -> Result<WebhookKey, KeyError> {
-        let b64 = secret
-            .trim()
-            .strip_prefix("whsec_")
-            .unwrap_or(secret.trim());
-        let key = B64.decode(b64).map_err(|_| KeyError::NotBase64)?;
-        if key.len() < 24 {
-            return Err(KeyError::TooShort(key.len()));
-        }
-        Ok(WebhookKey(key))
+        crate::config::secret::webhook_key_bytes(secret).map(WebhookKey)
     }
 
     fn mac(&self, id: &str, timestamp: i64, body: &[u8]) -> Hmac<Sha256> {

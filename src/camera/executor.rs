@@ -86,9 +86,7 @@ impl Recipes {
                 step_deg: c.sweep_step_deg,
                 step_every: Duration::from_secs_f64(c.sweep_step_s),
                 pause: Duration::from_secs_f64(c.sweep_pause_s),
-                // Validated with the config; an unparsable one cannot get here.
-                hours: super::follow::Hours::parse(&c.sweep_hours)
-                    .unwrap_or(super::follow::Hours::ANY),
+                hours: c.sweep_hours(),
             },
         }
     }

@@ -19,7 +19,6 @@
 
 use std::time::Duration;
 
-use chrono::NaiveTime;
 
 use crate::controller::Behaviour;
 
@@ -295,51 +294,12 @@ impl Sweep {
     }
 }
 
-/// The hours of the day the sweep may run, local time: `"07:00-22:00"`, or
-/// one that wraps midnight (`"22:00-06:00"`). Empty: any time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Hours(Option<(NaiveTime, NaiveTime)>);
-
-impl Hours {
-    pub const ANY: Hours = Hours(None);
-
-    /// Parses `"HH:MM-HH:MM"` (or an empty string).
-    pub fn parse(s: &str) -> Result<Hours, String> {
-        let s = s.trim();
-        if s.is_empty() {
-            return Ok(Hours::ANY);
-        }
-        let bad = || format!("must be \"HH:MM-HH:MM\" (like \"07:00-22:00\") or empty, not {s:?}");
-        let (a, b) = s.split_once('-').ok_or_else(bad)?;
-        let time = |t: &str| {
-            let t = t.trim();
-            if t == "24:00" {
-                // The end of the day, for "00:00-24:00".
-                return NaiveTime::from_hms_nano_opt(23, 59, 59, 999_999_999).ok_or_else(bad);
-            }
-            NaiveTime::parse_from_str(t, "%H:%M").map_err(|_| bad())
-        };
-        let (from, to) = (time(a)?, time(b)?);
-        if from == to {
-            return Err(format!(
-                "{s:?} is an empty span; leave it empty for any time"
-            ));
-        }
-        Ok(Hours(Some((from, to))))
-    }
-
-    pub fn allows(&self, t: NaiveTime) -> bool {
-        match self.0 {
-            None => true,
-            Some((from, to)) if from < to => from <= t && t < to,
-            Some((from, to)) => t >= from || t < to,
-        }
-    }
-}
+pub use crate::config::Hours;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use chrono::NaiveTime;
 
     fn settings() -> FollowSettings {
         FollowSettings {

@@ -2,6 +2,7 @@
 
 use super::Validator;
 use super::secret::SecretSource;
+use chrono::NaiveTime;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
@@ -271,7 +272,7 @@ impl Camera {
             3_600.0,
             "must be between 0 and 3600 seconds",
         );
-        if let Err(e) = crate::camera::follow::Hours::parse(&cam.sweep_hours) {
+        if let Err(e) = Hours::parse(&cam.sweep_hours) {
             v.problem("camera.sweep_hours", &e);
         }
         for (key, name) in [
@@ -282,5 +283,55 @@ impl Camera {
                 v.problem(key, "must name a preset saved on the camera");
             }
         }
+    }
+}
+
+/// The hours of the day the sweep may run, local time: `"07:00-22:00"`, or
+/// one that wraps midnight (`"22:00-06:00"`). Empty: any time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Hours(Option<(NaiveTime, NaiveTime)>);
+
+impl Hours {
+    pub const ANY: Hours = Hours(None);
+
+    /// Parses `"HH:MM-HH:MM"` (or an empty string).
+    pub fn parse(s: &str) -> Result<Hours, String> {
+        let s = s.trim();
+        if s.is_empty() {
+            return Ok(Hours::ANY);
+        }
+        let bad = || format!("must be \"HH:MM-HH:MM\" (like \"07:00-22:00\") or empty, not {s:?}");
+        let (a, b) = s.split_once('-').ok_or_else(bad)?;
+        let time = |t: &str| {
+            let t = t.trim();
+            if t == "24:00" {
+                // The end of the day, for "00:00-24:00".
+                return NaiveTime::from_hms_nano_opt(23, 59, 59, 999_999_999).ok_or_else(bad);
+            }
+            NaiveTime::parse_from_str(t, "%H:%M").map_err(|_| bad())
+        };
+        let (from, to) = (time(a)?, time(b)?);
+        if from == to {
+            return Err(format!(
+                "{s:?} is an empty span; leave it empty for any time"
+            ));
+        }
+        Ok(Hours(Some((from, to))))
+    }
+
+    pub fn allows(&self, t: NaiveTime) -> bool {
+        match self.0 {
+            None => true,
+            Some((from, to)) if from < to => from <= t && t < to,
+            Some((from, to)) => t >= from || t < to,
+        }
+    }
+}
+
+impl Camera {
+    /// `sweep_hours` as hours (checked by [`Camera::check`], so a value
+    /// that does not parse never gets this far; any time, if it did).
+    pub fn sweep_hours(&self) -> Hours {
+        Hours::parse(&self.sweep_hours).unwrap_or(Hours::ANY)
     }
 }

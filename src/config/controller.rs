@@ -1,7 +1,6 @@
 //! `[controller]` and `[prompts]`: the controller's timings (SPEC §5) and what it says.
 
 use super::Validator;
-use crate::controller::Timings;
 use serde::{Deserialize, Serialize};
 
 /// SPEC §5: the controller's timings, in seconds.
@@ -18,16 +17,17 @@ pub struct Controller {
 }
 
 impl Default for Controller {
+    /// The paper's numbers (2.5 s, 8 s, 2 s, 15 s) and ours for the points
+    /// it leaves open.
     fn default() -> Self {
-        let t = Timings::default();
         Controller {
-            ask_s: t.ask.as_secs_f64(),
-            wait_s: t.wait.as_secs_f64(),
-            standdown_s: t.standdown.as_secs_f64(),
-            alert_cooldown_s: t.alert_cooldown.as_secs_f64(),
-            attend_absent_s: t.attend_absent.as_secs_f64(),
-            stay_timeout_s: t.stay_timeout.as_secs_f64(),
-            privacy_timeout_s: t.privacy.as_secs_f64(),
+            ask_s: 2.5,
+            wait_s: 8.0,
+            standdown_s: 2.0,
+            alert_cooldown_s: 15.0,
+            attend_absent_s: 30.0,
+            stay_timeout_s: 600.0,
+            privacy_timeout_s: 600.0,
         }
     }
 }
@@ -56,8 +56,29 @@ impl Controller {
     }
 }
 
-/// `[prompts]`: what is said, shown across the room.
-pub(super) fn check_prompts(p: &crate::controller::Prompts, v: &mut Validator<'_>) {
+/// `[prompts]`: what is said and shown across the room.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Prompts {
+    pub ask1: String,
+    pub ask2: String,
+    pub standdown: String,
+    pub stay: String,
+}
+
+impl Default for Prompts {
+    fn default() -> Self {
+        Prompts {
+            ask1: "Are you okay?".into(),
+            ask2: "Can you hear me?".into(),
+            standdown: "Okay. Rest well.".into(),
+            stay: "I've told them. I'll stay with you.".into(),
+        }
+    }
+}
+
+/// `[prompts]`: each one said, and shown across the room.
+pub(super) fn check_prompts(p: &Prompts, v: &mut Validator<'_>) {
         for (key, text) in [
             ("prompts.ask1", &p.ask1),
             ("prompts.ask2", &p.ask2),

@@ -29,14 +29,12 @@ pub use perception::*;
 pub use rgb::*;
 pub use source::*;
 
-use crate::controller::{ControllerConfig, Prompts, Timings};
 use locate::SpanIndex;
 use secret::{Secret, SecretSource};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// `sysexits.h` EX_CONFIG: what systemd and installers expect for "your
 /// configuration is wrong", distinct from a crash.
@@ -211,22 +209,6 @@ impl Config {
         v.problems
     }
 
-    pub fn controller_config(&self) -> ControllerConfig {
-        let c = &self.controller;
-        let d = Duration::from_secs_f64;
-        ControllerConfig {
-            timings: Timings {
-                ask: d(c.ask_s),
-                wait: d(c.wait_s),
-                standdown: d(c.standdown_s),
-                alert_cooldown: d(c.alert_cooldown_s),
-                attend_absent: d(c.attend_absent_s),
-                stay_timeout: d(c.stay_timeout_s),
-                privacy: d(c.privacy_timeout_s),
-            },
-            prompts: self.prompts.clone(),
-        }
-    }
 
     /// Reads every configured secret. Errors name the key and the source,
     /// never the secret.
@@ -260,7 +242,7 @@ impl Config {
             };
         let any = |_: &str| Ok(());
         let signing_key = |s: &str| {
-            crate::alert::sign::WebhookKey::parse(s)
+            secret::webhook_key_bytes(s)
                 .map(|_| ())
                 .map_err(|e| e.to_string())
         };
@@ -374,6 +356,10 @@ fn serde_problem(e: &toml::de::Error, index: &SpanIndex, text: &str) -> Problem 
         message,
     }
 }
+
+// The tests read durations out of the settings they check.
+#[cfg(test)]
+use std::time::Duration;
 
 #[cfg(test)]
 mod tests;

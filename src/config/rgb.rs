@@ -73,26 +73,6 @@ impl Default for Rgb {
 }
 
 impl Rgb {
-    /// What each of the model's outputs means, in logit order: a cue, or
-    /// `None` for a label to ignore. A label named like a cue is that cue
-    /// unless `map` says otherwise; any other label is ignored unless
-    /// mapped.
-    pub fn cues(&self) -> Vec<Option<crate::cue::Cue>> {
-        self.labels
-            .iter()
-            .map(|l| {
-                let meant = self.map.get(l).map_or(l.as_str(), String::as_str);
-                if meant == "ignore" {
-                    None
-                } else {
-                    meant.parse().ok()
-                }
-            })
-            .collect()
-    }
-}
-
-impl Rgb {
     /// Every range and rule of this section, as `KEY: PROBLEM`s.
     pub(super) fn check(&self, v: &mut Validator<'_>) {
         let rgb = self;

@@ -176,3 +176,34 @@ mod tests {
         assert!(matches!(err, SecretError::Empty(_)));
     }
 }
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeyError {
+    #[error(
+        "a signing secret must look like whsec_ followed by base64 (as the receiver's dashboard shows it)"
+    )]
+    NotBase64,
+    #[error(
+        "the signing secret decodes to {0} bytes; use at least 24 (Standard Webhooks recommends 24 to 64)"
+    )]
+    TooShort(usize),
+}
+
+/// The key bytes of a webhook signing secret: `whsec_<base64>` (the
+/// Standard Webhooks form) or bare base64, as the reference libraries take
+/// it, at least 24 bytes. Checked here, when the secrets are resolved;
+/// `alert::sign::WebhookKey` signs with them.
+pub fn webhook_key_bytes(secret: &str) -> Result<Vec<u8>, KeyError> {
+    use base64::Engine as _;
+    let b64 = secret
+        .trim()
+        .strip_prefix("whsec_")
+        .unwrap_or(secret.trim());
+    let key = base64::engine::general_purpose::STANDARD
+        .decode(b64)
+        .map_err(|_| KeyError::NotBase64)?;
+    if key.len() < 24 {
+        return Err(KeyError::TooShort(key.len()));
+    }
+    Ok(key)
+}

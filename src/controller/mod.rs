@@ -176,14 +176,8 @@ pub enum PromptKind {
     Stay,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Prompts {
-    pub ask1: String,
-    pub ask2: String,
-    pub standdown: String,
-    pub stay: String,
-}
+/// What is said: defined with the configuration's `[prompts]`.
+pub use crate::config::Prompts;
 
 impl Prompts {
     pub fn text(&self, kind: PromptKind) -> &str {
@@ -196,16 +190,6 @@ impl Prompts {
     }
 }
 
-impl Default for Prompts {
-    fn default() -> Self {
-        Prompts {
-            ask1: "Are you okay?".into(),
-            ask2: "Can you hear me?".into(),
-            standdown: "Okay. Rest well.".into(),
-            stay: "I've told them. I'll stay with you.".into(),
-        }
-    }
-}
 
 /// Every duration the controller uses. All must be non-zero (the config
 /// layer checks), which is what guarantees the machine always makes
@@ -223,16 +207,35 @@ pub struct Timings {
 
 impl Default for Timings {
     /// The paper's numbers (2.5 s, 8 s, 2 s, 15 s) and ours for the points
-    /// it leaves open.
+    /// it leaves open: the configuration's defaults, defined there once.
     fn default() -> Self {
+        Timings::from_config(&crate::config::Controller::default())
+    }
+}
+
+impl Timings {
+    /// The `[controller]` section's seconds as durations.
+    pub fn from_config(c: &crate::config::Controller) -> Timings {
+        let d = Duration::from_secs_f64;
         Timings {
-            ask: Duration::from_millis(2500),
-            wait: Duration::from_secs(8),
-            standdown: Duration::from_secs(2),
-            alert_cooldown: Duration::from_secs(15),
-            attend_absent: Duration::from_secs(30),
-            stay_timeout: Duration::from_secs(600),
-            privacy: Duration::from_secs(600),
+            ask: d(c.ask_s),
+            wait: d(c.wait_s),
+            standdown: d(c.standdown_s),
+            alert_cooldown: d(c.alert_cooldown_s),
+            attend_absent: d(c.attend_absent_s),
+            stay_timeout: d(c.stay_timeout_s),
+            privacy: d(c.privacy_timeout_s),
+        }
+    }
+}
+
+impl crate::config::Config {
+    /// The controller's settings from this configuration (here, so that
+    /// the configuration knows nothing of the controller).
+    pub fn controller_config(&self) -> ControllerConfig {
+        ControllerConfig {
+            timings: Timings::from_config(&self.controller),
+            prompts: self.prompts.clone(),
         }
     }
 }

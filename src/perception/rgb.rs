@@ -428,6 +428,29 @@ fn lower_priority(by: i32) {
     }
 }
 
+// Here, not in `config`: the configuration names labels; what they mean
+// as cues is perception's.
+impl crate::config::Rgb {
+    /// What each of the model's outputs means, in logit order: a cue, or
+    /// `None` for a label to ignore. A label named like a cue is that cue
+    /// unless `map` says otherwise; any other label is ignored unless
+    /// mapped.
+    pub fn cues(&self) -> Vec<Option<crate::cue::Cue>> {
+        self.labels
+            .iter()
+            .map(|l| {
+                let meant = self.map.get(l).map_or(l.as_str(), String::as_str);
+                if meant == "ignore" {
+                    None
+                } else {
+                    meant.parse().ok()
+                }
+            })
+            .collect()
+    }
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;
