@@ -228,6 +228,10 @@ const STORE_AGES: Duration = Duration::from_secs(30);
 struct Done {
     key: Key,
     next: Option<Duration>,
+    /// A delivered (or refused) attempt whose result the outbox could not
+    /// take (a full disk): kept here and stored again until it lands, and
+    /// never sent again meanwhile.
+    unrecorded: Option<AttemptRecord>,
 }
 
 #[derive(Debug)]
@@ -284,11 +288,13 @@ impl Sender {
         let mut reported: HashSet<Key> = HashSet::new();
         let mut plan: HashMap<Key, Plan> = HashMap::new();
         let mut ages_stored = self.clock.mono();
+        let mut unrecorded: HashMap<Key, AttemptRecord> = HashMap::new();
         loop {
             crate::fault::panic_at("sender");
             while let Some(joined) = in_flight.try_join_next() {
-                self.settle(&mut plan, joined);
+                self.settle(&mut plan, &mut unrecorded, joined);
             }
+            self.record_again(&mut unrecorded).await;
             let (now, mono) = (self.clock.now(), self.clock.mono());
             if mono.saturating_sub(ages_stored) >= STORE_AGES {
                 ages_stored = mono;
@@ -310,6 +316,10 @@ impl Sender {
                 plan.retain(|k, _| owed.contains(k));
                 for d in pending {
                     let key = (d.alert_id.clone(), d.target.clone());
+                    // Sent already; only its result is still to be stored.
+                    if unrecorded.contains_key(&key) {
+                        continue;
+                    }
                     let p = plan.entry(key.clone()).or_insert(Plan {
                         due: mono,
                         age_before: d.age,
@@ -370,8 +380,12 @@ impl Sender {
                         planned: mono,
                     };
                     in_flight.spawn(async move {
-                        let next = job.run().await;
-                        Done { key, next }
+                        let (next, unrecorded) = job.run().await;
+                        Done {
+                            key,
+                            next,
+                            unrecorded,
+                        }
                     });
                 }
             }
@@ -382,6 +396,13 @@ impl Sender {
                 .filter(|p| !p.in_flight)
                 .map(|p| p.due.min(p.expires(max_age)))
                 .min();
+            // A result the outbox could not take is stored again in a second.
+            let next = if unrecorded.is_empty() {
+                next
+            } else {
+                let again = mono.saturating_add(Duration::from_secs(1));
+                Some(next.map_or(again, |n| n.min(again)))
+            };
             let sleep = match next {
                 Some(at) => self.clock.sleep_until(at),
                 None => Box::pin(std::future::pending()),
@@ -389,12 +410,13 @@ impl Sender {
             tokio::select! {
                 () = sleep => {}
                 () = self.wake.notified() => {}
-                Some(joined) = in_flight.join_next() => self.settle(&mut plan, joined),
+                Some(joined) = in_flight.join_next() => self.settle(&mut plan, &mut unrecorded, joined),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
                 () = tokio::time::sleep(RESCAN) => {}
                 () = shutdown.cancelled() => {
                     in_flight.abort_all();
+                    self.record_again(&mut unrecorded).await;
                     self.store_ages(&plan).await;
                     return;
                 }
@@ -403,7 +425,12 @@ impl Sender {
     }
 
     /// An attempt has finished: plan its retry, or forget a closed one.
-    fn settle(&self, plan: &mut HashMap<Key, Plan>, joined: Result<Done, tokio::task::JoinError>) {
+    fn settle(
+        &self,
+        plan: &mut HashMap<Key, Plan>,
+        unrecorded: &mut HashMap<Key, AttemptRecord>,
+        joined: Result<Done, tokio::task::JoinError>,
+    ) {
         let done = match joined {
             Ok(done) => done,
             Err(e) => {
@@ -415,6 +442,11 @@ impl Sender {
                 return;
             }
         };
+        if let Some(rec) = done.unrecorded {
+            plan.remove(&done.key);
+            unrecorded.insert(done.key, rec);
+            return;
+        }
         match (done.next, plan.get_mut(&done.key)) {
             (Some(due), Some(p)) => {
                 p.in_flight = false;
@@ -423,6 +455,28 @@ impl Sender {
             _ => {
                 plan.remove(&done.key);
             }
+        }
+    }
+
+    /// Stores the results the outbox could not take earlier; what it takes
+    /// now leaves the set.
+    async fn record_again(&self, unrecorded: &mut HashMap<Key, AttemptRecord>) {
+        if unrecorded.is_empty() {
+            return;
+        }
+        let (ob, all) = (self.outbox.clone(), unrecorded.clone());
+        let stored: Vec<Key> = offload(move || {
+            all.into_iter()
+                .filter(|((a, t), rec)| ob.record(a, t, rec).is_ok())
+                .map(|(k, _)| k)
+                .collect()
+        })
+        .await;
+        if !stored.is_empty() {
+            info!(deliveries = stored.len(), "delivery results stored after the outbox came back");
+        }
+        for k in stored {
+            unrecorded.remove(&k);
         }
     }
 
@@ -513,7 +567,7 @@ impl Attempt {
     /// Makes the attempt and stores its result; returns the monotonic time
     /// of the next attempt, if there is one. Backoff counts from the
     /// attempt's start, as the stored wall time for display does.
-    async fn run(self) -> Option<Duration> {
+    async fn run(self) -> (Option<Duration>, Option<AttemptRecord>) {
         let (at, started) = (self.clock.now(), self.clock.mono());
         // Stored with `at`: the age at that same moment.
         let age = self.age.saturating_add(started.saturating_sub(self.planned));
@@ -578,14 +632,17 @@ impl Attempt {
                 }
             }
         };
-        let (ob, a, t) = (self.outbox.clone(), alert.clone(), target.clone());
-        if let Err(e) = offload(move || ob.record(&a, &t, &rec)).await {
-            error!(error = %e, "cannot store the delivery result; the next start repeats the attempt");
-            // Still pending in the outbox: retried after the same wait.
-            let wait = retry_in.unwrap_or_else(|| self.policy.backoff(attempts, fastrand::f64()));
-            return Some(started.saturating_add(wait));
+        let (ob, a, t, r) = (self.outbox.clone(), alert.clone(), target.clone(), rec.clone());
+        if let Err(e) = offload(move || ob.record(&a, &t, &r)).await {
+            if retry_in.is_none() {
+                // Delivered (or refused for good): never send it again for
+                // want of a row; store the result when the outbox takes it.
+                error!(error = %e, "cannot store the delivery result; keeping it to store again (not sending again)");
+                return (None, Some(rec));
+            }
+            error!(error = %e, "cannot store the delivery result; retrying the delivery after its wait");
         }
-        retry_in.map(|wait| started.saturating_add(wait))
+        (retry_in.map(|wait| started.saturating_add(wait)), None)
     }
 }
 

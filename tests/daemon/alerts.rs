@@ -709,6 +709,54 @@ async fn an_alert_pending_across_ten_short_runs_expires_on_time() {
     assert_eq!(rig.counters.expired.get(), 1);
 }
 
+/// Found by the soak: the disk fills after the alert is committed, so the
+/// delivery's result cannot be stored. It was sent again, and again (22
+/// times in an hour's run); now it is sent once, and its result stored
+/// when the disk is back.
+#[tokio::test]
+async fn a_delivered_alert_whose_result_cannot_be_stored_is_not_sent_again() {
+    let rx = Receiver::start(|_| Reply::Status(200)).await;
+    let rig = Rig::new(&[("family", rx.url())], policy());
+    // Writes refused from now on (as on a full disk); reads still work.
+    let body = alert::body(&alert(25), "nuni-test", "bedroom");
+    assert!(
+        rig.outbox
+            .commit(&alert(25), &body, &["family".into()], rig.clock.now())
+            .unwrap()
+    );
+    rig.store
+        .with(|c| c.execute_batch("PRAGMA query_only = ON"))
+        .unwrap();
+    rig.wake.notify_one();
+    crate::common::until("the delivery", async || {
+        (rx.hits().len() == 1).then_some(())
+    })
+    .await;
+    for _ in 0..5 {
+        rig.clock.advance(Duration::from_secs(2));
+        rig.wake.notify_one();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(
+        rx.hits().len(),
+        1,
+        "sent again while its result could not be stored"
+    );
+    assert_eq!(rig.delivery("family").state, DeliveryState::Pending);
+    // The disk is back: the result is stored, and still nothing is resent.
+    rig.store
+        .with(|c| c.execute_batch("PRAGMA query_only = OFF"))
+        .unwrap();
+    rig.clock.advance(Duration::from_secs(1));
+    let d = rig
+        .until("the result stored", "family", |d| {
+            d.state == DeliveryState::Delivered
+        })
+        .await;
+    assert_eq!(d.last_status, Some(200));
+    assert_eq!(rx.hits().len(), 1);
+}
+
 #[tokio::test]
 async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
     let rx = Receiver::start(|_| Reply::Status(200)).await;
