@@ -16,7 +16,6 @@ use chrono::{DateTime, Utc};
 use rusqlite::params;
 use serde::Serialize;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The JSON body caregivers' receivers get. Built once, stored, and sent
 /// byte-for-byte identical on every retry (the signature covers it).
@@ -163,8 +162,8 @@ fn from_ms(ms: i64) -> DateTime<Utc> {
 #[derive(Debug, Clone)]
 pub struct Outbox {
     store: Store,
-    /// Whether a bounded backlog read is still waiting on the store.
-    reading: Arc<AtomicBool>,
+    /// One bounded backlog read on the store at a time.
+    reading: Arc<tokio::sync::Semaphore>,
 }
 
 /// Why [`Outbox::backlog_within`] has no number.
@@ -182,7 +181,7 @@ impl Outbox {
     pub fn new(store: Store) -> Outbox {
         Outbox {
             store,
-            reading: Arc::new(AtomicBool::new(false)),
+            reading: Arc::new(tokio::sync::Semaphore::new(1)),
         }
     }
 
@@ -211,23 +210,22 @@ impl Outbox {
     /// held). At most one read waits on the store at a time: with the disk
     /// stalled, a scrape every few seconds must not pile up blocked threads.
     pub async fn backlog_within(&self, limit: std::time::Duration) -> Result<u64, BacklogError> {
-        let deadline = tokio::time::Instant::now() + limit;
         // Two readers at once (a scrape and a health check) is normal: the
         // second waits its turn, within the same limit.
-        while self.reading.swap(true, Ordering::AcqRel) {
-            if tokio::time::Instant::now() >= deadline {
-                return Err(BacklogError::Busy);
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-        }
-        let limit = deadline.saturating_duration_since(tokio::time::Instant::now());
-        let (ob, reading) = (self.clone(), self.reading.clone());
+        let deadline = tokio::time::Instant::now() + limit;
+        let permit = tokio::time::timeout_at(deadline, self.reading.clone().acquire_owned())
+            .await
+            .map_err(|_| BacklogError::Busy)?
+            .map_err(|_| BacklogError::Failed)?;
+        let ob = self.clone();
+        // The permit goes with the read: it is free again when the read
+        // returns, however long after the caller gave up.
         let read = tokio::task::spawn_blocking(move || {
             let n = ob.backlog();
-            reading.store(false, Ordering::Release);
+            drop(permit);
             n
         });
-        match tokio::time::timeout(limit, read).await {
+        match tokio::time::timeout_at(deadline, read).await {
             Ok(Ok(Ok(n))) => Ok(n),
             Ok(_) => Err(BacklogError::Failed),
             Err(_) => Err(BacklogError::Slow(limit)),

@@ -73,26 +73,10 @@ fn a_second_daemon_on_one_state_directory_exits_74_naming_it_and_the_pid_and_cha
     );
 
     // The reading commands work beside the running daemon.
-    let out = nuni()
-        .args(["alerts", "--state-dir"])
-        .arg(&state)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let out = nuni()
-        .args(["report", "--state-dir"])
-        .arg(&state)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    for command in ["alerts", "report"] {
+        let (code, err) = exit_and_stderr(nuni().args([command, "--state-dir"]).arg(&state));
+        assert_eq!(code, Some(0), "nuni {command}: {err}");
+    }
 }
 
 #[test]

@@ -34,14 +34,10 @@ use std::time::{Duration, Instant};
 const TOKEN: &str = "soak-token";
 const CAMERA_PW: &str = "cloud-Pass-123";
 
-/// One line of the daemon's JSON log, when it was read.
-struct Line {
-    v: Value,
-}
-
 struct Nuni {
     child: Child,
-    lines: mpsc::Receiver<Line>,
+    /// The daemon's JSON log lines (a line that is not JSON as a string).
+    lines: mpsc::Receiver<Value>,
     api: String,
 }
 
@@ -61,7 +57,7 @@ impl Nuni {
         std::thread::spawn(move || {
             for l in BufReader::new(err).lines().map_while(Result::ok) {
                 let v = serde_json::from_str(&l).unwrap_or(Value::String(l));
-                if tx.send(Line { v }).is_err() {
+                if tx.send(v).is_err() {
                     return;
                 }
             }
@@ -83,7 +79,7 @@ impl Nuni {
 
     /// Collects what the daemon has logged so far.
     fn drain(&self, log: &mut Vec<Value>) {
-        log.extend(self.lines.try_iter().map(|l| l.v));
+        log.extend(self.lines.try_iter());
     }
 
     fn wait_for(&self, log: &mut Vec<Value>, message: &str, limit: Duration) -> Value {
@@ -94,9 +90,9 @@ impl Nuni {
                 .lines
                 .recv_timeout(left)
                 .unwrap_or_else(|_| panic!("the daemon never logged {message:?}"));
-            log.push(l.v.clone());
-            if l.v["message"].as_str().is_some_and(|m| m.contains(message)) {
-                return l.v;
+            log.push(l.clone());
+            if l["message"].as_str().is_some_and(|m| m.contains(message)) {
+                return l;
             }
         }
     }
