@@ -14,7 +14,7 @@ use nuni::perception::classifier::RuleClassifier;
 use nuni::perception::pipeline::{Pipeline, Settings};
 use nuni::perception::pose::PoseFrame;
 use nuni::perception::runtime::Runtime;
-use nuni::perception::yolo::PoseModel;
+use nuni::perception::yolo::YoloPose;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -108,7 +108,7 @@ fn main() {
     let rounds = if full { 100 } else { 2 };
     let model_path = root().join("models/yolo11n-pose.onnx");
     let rt = Runtime::cpu(2).unwrap();
-    let mut model = PoseModel::load(&rt, &model_path, 0.25, 0.7).unwrap();
+    let mut model = YoloPose::load(&rt, &model_path, 0.25, 0.7).unwrap();
     let video = bench_video(if full { 20 } else { 2 });
     let imgs = frames(&video, 2);
 

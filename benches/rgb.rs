@@ -19,7 +19,7 @@ use nuni::perception::pipeline::{Pipeline, Settings};
 use nuni::perception::pose::PoseFrame;
 use nuni::perception::rgb::{Feed, RgbPath, Span};
 use nuni::perception::runtime::Runtime;
-use nuni::perception::yolo::PoseModel;
+use nuni::perception::yolo::YoloPose;
 use nuni::source::{Frame, Slot};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -71,7 +71,7 @@ fn decode(video: &Path) -> Vec<Arc<Frame>> {
 /// The pose path over `frames`, round and round for `secs`: frames per
 /// second, each also fed to `feed` when there is one.
 fn pose_pass(
-    model: &mut PoseModel,
+    model: &mut YoloPose,
     frames: &[Arc<Frame>],
     secs: f64,
     mut feed: Option<&mut Feed>,
@@ -137,7 +137,7 @@ fn main() {
     let cfg = nuni::config::Config::parse(Path::new("rgb bench"), &section).unwrap();
     let mut rt = Runtime::cpu(cfg.inference.intra_threads as usize).unwrap();
     rt.spinning = cfg.inference.intra_spinning;
-    let mut pose = PoseModel::load(&rt, &pose_path, 0.25, 0.7).unwrap();
+    let mut pose = YoloPose::load(&rt, &pose_path, 0.25, 0.7).unwrap();
     let mut rgb = RgbPath::from_config(&cfg, &rt)
         .unwrap()
         .expect("rgb.model set");

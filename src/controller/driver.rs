@@ -81,6 +81,38 @@ impl DriverHandle {
     }
 }
 
+/// A handle with no controller behind it: what is sent waits here, for a
+/// test of an edge that sends events (perception) to read.
+#[cfg(test)]
+pub(crate) struct Detached {
+    rx: mpsc::Receiver<Input>,
+    _view: watch::Sender<View>,
+}
+
+#[cfg(test)]
+impl Detached {
+    pub(crate) fn new() -> (DriverHandle, Detached) {
+        let (tx, rx) = mpsc::channel(1024);
+        let now = Now {
+            mono: Mono::ZERO,
+            wall: DateTime::<Utc>::UNIX_EPOCH,
+        };
+        let view = Controller::new(ControllerConfig::default(), now, 1).view();
+        let (view_tx, view) = watch::channel(view);
+        (DriverHandle { tx, view }, Detached { rx, _view: view_tx })
+    }
+
+    /// The events sent so far.
+    pub(crate) fn events(&mut self) -> Vec<Event> {
+        std::iter::from_fn(|| self.rx.try_recv().ok())
+            .filter_map(|i| match i {
+                Input::Event(e) => Some(e),
+                Input::Ping(_) => None,
+            })
+            .collect()
+    }
+}
+
 #[derive(Debug)]
 pub struct Spawned {
     pub handle: DriverHandle,

@@ -60,7 +60,7 @@ pub enum Input {
     /// A camera stream or video: decoded, then the pose model.
     Camera {
         source: crate::source::Settings,
-        model: Box<crate::perception::yolo::PoseModel>,
+        model: Box<dyn crate::perception::pose::PoseModel>,
         pipeline: crate::perception::pipeline::Pipeline,
         /// The RGB path beside the pose path (`rgb.model` set).
         rgb: Option<Box<crate::perception::rgb::RgbPath>>,

@@ -4,7 +4,8 @@
 
 use super::Input;
 use crate::perception::counters::PerceptionCounters;
-use crate::perception::watch::{FloorFile, Outputs};
+use crate::perception::frames::{Images, KeypointsFile, KeypointsPipe};
+use crate::perception::watch::{FloorFile, Outputs, perceive};
 use crate::supervise::{self, OnEnd, Supervisor};
 use anyhow::Context as _;
 use std::sync::Arc;
@@ -70,26 +71,29 @@ pub(super) fn spawn(
             let (slot, out, m) = (src.frames(), perception_out(), perception_counters.clone());
             let pipeline = pipeline.with_floor(floor_file.load());
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::watch_camera(slot, *model, pipeline, out, m, feed)
+                let mut images = Images(slot);
+                perceive(&mut images, Some(model), pipeline, out, m, feed)
             })
             .context("cannot start the perception thread")?;
             (Some(src), Some(t))
         }
         Some(Input::Keypoints { frames, pipeline }) => {
             info!(frames = frames.len(), "keypoints source started");
-            let out = perception_out();
+            let (out, m) = (posed(perception_out()), perception_counters.clone());
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::keypoints_file(frames, pipeline, out)
+                let mut file = KeypointsFile::new(frames);
+                perceive(&mut file, None, pipeline, out, m, None)
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))
         }
         Some(Input::KeypointsStream { path, pipeline }) => {
             info!(path = %path.display(), "keypoints stream source started");
-            let out = perception_out();
+            let (out, m) = (posed(perception_out()), perception_counters.clone());
             join_perception = false;
             let t = supervise::spawn("nuni-perception", move || {
-                crate::perception::watch::stream_keypoints(&path, pipeline, out)
+                let mut pipe = KeypointsPipe::new(path);
+                perceive(&mut pipe, None, pipeline, out, m, None)
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))
@@ -136,6 +140,12 @@ pub(super) fn spawn(
         rgb: rgb_thread,
         join_perception,
     })
+}
+
+/// Outputs for poses that are not the camera's: the floor they stand on is
+/// not the room's, and must not replace the one kept for the camera.
+fn posed(out: Outputs) -> Outputs {
+    Outputs { floor: None, ..out }
 }
 
 impl Threads {

@@ -8,7 +8,7 @@ use crate::perception::build;
 use crate::perception::extract::{self, ExtractError};
 use crate::perception::pose::{self, PoseFrame};
 use crate::perception::runtime::{Runtime, RuntimeError};
-use crate::perception::yolo::PoseModel;
+use crate::perception::yolo::YoloPose;
 use sha2::{Digest, Sha256};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -68,7 +68,7 @@ pub struct Poses<'a> {
     model_hash: Option<String>,
     /// Loaded at the first video not in the cache, so a run that only
     /// changes the rules never starts ONNX Runtime.
-    model: Option<PoseModel>,
+    model: Option<YoloPose>,
     /// Each video's key, once hashed.
     keys: std::collections::HashMap<PathBuf, String>,
     /// Frames as the camera would have sent them (`--as-camera`).
@@ -130,7 +130,7 @@ impl<'a> Poses<'a> {
         Ok(self.model_hash.clone().expect("just read"))
     }
 
-    fn model(&mut self) -> Result<&mut PoseModel, KeypointsError> {
+    fn model(&mut self) -> Result<&mut YoloPose, KeypointsError> {
         if self.model.is_none() {
             let rt = Runtime::from_config(&self.cfg.inference, &self.cfg.daemon.state_dir())?;
             self.model = Some(build::pose_model(self.cfg, &rt)?);

@@ -5,7 +5,7 @@
 use super::classifier::{OnnxClassifier, RuleClassifier, SkeletonClassifier};
 use super::pipeline::{Pipeline, Settings};
 use super::runtime::{Runtime, RuntimeError};
-use super::yolo::PoseModel;
+use super::yolo::YoloPose;
 use crate::config::Config;
 use std::path::Path;
 
@@ -36,8 +36,8 @@ pub fn pipeline(cfg: &Config, rt: Option<&Runtime>) -> Result<Pipeline, RuntimeE
     Ok(Pipeline::new(s, classifier(cfg, rt)?))
 }
 
-pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<PoseModel, RuntimeError> {
-    PoseModel::load(
+pub fn pose_model(cfg: &Config, rt: &Runtime) -> Result<YoloPose, RuntimeError> {
+    YoloPose::load(
         rt,
         Path::new(&cfg.inference.pose_model),
         cfg.inference.box_threshold as f32,

@@ -125,6 +125,12 @@ impl FrameRing {
     pub fn is_full(&self) -> bool {
         self.frames.len() == self.span
     }
+
+    /// Each frame's sequence number and main person's box, oldest first.
+    #[cfg(test)]
+    pub(crate) fn contents(&self) -> Vec<(u64, Option<[f32; 4]>)> {
+        self.frames.iter().map(|(f, b)| (f.seq, *b)).collect()
+    }
 }
 
 /// A clip ready for the model: its shape and values, in `layout` order.

@@ -3,7 +3,7 @@
 
 use super::pose::PoseFrame;
 use super::runtime::RuntimeError;
-use super::yolo::PoseModel;
+use super::yolo::YoloPose;
 use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
@@ -69,7 +69,7 @@ impl Pace {
 /// down to its size first (`None`: every frame at the video's own size).
 /// Returns the number of frames. For `nuni extract` and `nuni eval`.
 pub fn extract(
-    model: &mut PoseModel,
+    model: &mut YoloPose,
     video: &str,
     camera: Option<AsCamera>,
     mut sink: impl FnMut(PoseFrame) -> Result<(), String>,

@@ -4,6 +4,19 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A pose model: a packed RGB24 frame in, the people in it out (frame
+/// pixels). [`super::yolo::YoloPose`] on ONNX Runtime is the one the daemon
+/// runs; the perception thread takes any, so its own logic is tested with
+/// fakes.
+pub trait PoseModel: Send + std::fmt::Debug {
+    fn detect(
+        &mut self,
+        rgb: &[u8],
+        w: usize,
+        h: usize,
+    ) -> Result<Vec<Person>, super::runtime::RuntimeError>;
+}
+
 /// COCO keypoint order (17 points).
 pub mod kp {
     pub const NOSE: usize = 0;

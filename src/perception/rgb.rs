@@ -15,7 +15,8 @@ use super::clip::{Clip, ClipSpec, FrameRing};
 use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_error, shape_of};
 use crate::config;
 use crate::cue::{Cue, CuePath};
-use crate::source::{Frame, RecvError, Slot};
+use super::worker::{self, Outage, Step};
+use crate::source::{Frame, Slot};
 use ort::session::Session;
 use ort::value::TensorRef;
 use std::path::Path;
@@ -348,25 +349,15 @@ pub struct Classified {
 /// The RGB thread: spans from `slot` until it closes or `stop` is set,
 /// cues to `handle` with `CuePath::Rgb`.
 pub fn run(
-    slot: Arc<Slot<Span>>,
+    mut slot: Arc<Slot<Span>>,
     mut path: RgbPath,
     handle: crate::controller::driver::DriverHandle,
     stop: tokio_util::sync::CancellationToken,
     metrics: Arc<crate::perception::counters::PerceptionCounters>,
 ) {
     lower_priority(path.nice);
-    let (mut clips, mut busy) = (0u64, Duration::ZERO);
-    let mut failing = super::watch::Outage::default();
-    loop {
-        if stop.is_cancelled() {
-            break;
-        }
-        let span = match slot.recv_blocking(Duration::from_millis(200)) {
-            Ok(s) => s,
-            Err(RecvError::Timeout) => continue,
-            Err(RecvError::Closed) => break,
-        };
-        crate::fault::panic_at("rgb-clip");
+    let mut failing = Outage::default();
+    let tally = worker::run(&mut slot, &stop, "rgb-clip", |span, tally| {
         let c = match path.classify(&span) {
             Ok(Some(c)) => {
                 failing.ok("rgb inference");
@@ -374,15 +365,14 @@ pub fn run(
             }
             Ok(None) => {
                 metrics.rgb_clips_without_person.inc();
-                continue;
+                return Step::Passed;
             }
             Err(e) => {
                 failing.failed("rgb inference failed", &e);
-                continue;
+                return Step::Passed;
             }
         };
-        clips += 1;
-        busy += c.took;
+        let clips = tally.done + 1;
         metrics.rgb_clips.inc();
         metrics.rgb_inference(c.took.as_secs_f64() * 1000.0);
         let (label, p) = c.top.clone().unwrap_or_default();
@@ -396,17 +386,14 @@ pub fn run(
             info!(cue = %cue, path = "rgb", t = span.t, "cue confirmed");
             if let Some(e) = crate::controller::Event::from_cue(cue, CuePath::Rgb) {
                 if handle.send_blocking(e).is_err() {
-                    return;
+                    return Step::End;
                 }
             }
         }
-    }
-    if clips > 0 {
-        info!(
-            clips,
-            mean_ms = busy.as_secs_f64() * 1000.0 / clips as f64,
-            "rgb path stopped"
-        );
+        Step::Done(c.took)
+    });
+    if tally.done > 0 {
+        info!(clips = tally.done, mean_ms = tally.mean_ms(), "rgb path stopped");
     }
 }
 

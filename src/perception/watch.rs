@@ -1,31 +1,31 @@
-//! Perception as the daemon runs it, on its own thread: the newest camera
-//! frame through the pose model and the cue pipeline (`watch_camera`), or a
-//! keypoints file at its own pace (`keypoints_file`), and what they
-//! confirm sent to the controller as events.
+//! Perception as the daemon runs it, on its own thread ([`perceive`]):
+//! each frame from its [`FrameSource`] (the newest camera image through the
+//! pose model, or a keypoints file's or stream's poses) through the cue
+//! pipeline, and what it confirms sent to the controller as events.
 //!
 //! The main person's bearing goes to the camera's follow loop instead
 //! ([`Bearings`]), dated on the daemon's clock: when the frame was decoded,
 //! less the stream's delay (a keypoints file or pipe: when the line was
 //! read).
 //!
-//! The RGB path runs beside `watch_camera` on its own thread
+//! The RGB path runs beside the pose thread on its own thread
 //! ([`super::rgb`]): each frame the pose path has seen goes into its ring
 //! with the main person's box ([`super::pipeline::Pipeline::main_person`]),
 //! which costs the pose path an `Arc` clone; clips are handed over
 //! newest-only, so the video model never holds up a pose frame.
 
+use super::frames::{FrameSource, Sample};
 use super::pipeline::{Observed, Pipeline};
-use super::pose::PoseFrame;
+use super::pose::{PoseFrame, PoseModel};
 use super::track::Presence;
-use super::yolo::PoseModel;
+use super::worker::{self, Outage, Step};
 use crate::camera::follow::Bearing;
 use crate::clock::SharedClock;
 use crate::controller::Event;
 use crate::controller::driver::DriverHandle;
-use crate::source::{RecvError, Slot};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
 /// Where the main person is, for the camera (newest only: a camera busy
 /// with a move reads the latest when it is done).
@@ -148,24 +148,6 @@ impl FloorSaver {
     }
 }
 
-impl Outputs {
-    /// One keypoints frame (a file's or a stream's, as of now) through the
-    /// pipeline and out; false once the controller has gone.
-    fn keypoints(&self, pl: &mut Pipeline, f: &PoseFrame, classifier: &mut Outage) -> bool {
-        crate::fault::panic_at("perception-frame");
-        match pl.push(f) {
-            Ok(o) => {
-                classifier.ok("skeleton classifier");
-                deliver(&self.handle, self.bearings.as_ref(), o, Duration::ZERO)
-            }
-            Err(e) => {
-                classifier.failed("skeleton classifier failed", &e);
-                true
-            }
-        }
-    }
-}
-
 /// The controller's event for what perception observed.
 pub fn to_event(o: &Observed) -> Option<Event> {
     match o {
@@ -220,12 +202,14 @@ impl SeqGaps {
     }
 }
 
-/// Camera frames → pose → cues → controller, until the slot closes or
-/// `stop` is set. Counts inference time for the metrics. With `rgb`, each
-/// frame and the main person's box also go to the RGB path's ring.
-pub fn watch_camera(
-    slot: Arc<Slot>,
-    mut model: PoseModel,
+/// The pose thread: frames from `source` through the pose model (images)
+/// and the cue pipeline, to the controller and the camera, until the source
+/// ends, `stop` is set or the controller has gone. Counts inference time
+/// for the metrics. With `rgb`, each image and the main person's box also
+/// go to the RGB path's ring.
+pub fn perceive(
+    source: &mut dyn FrameSource,
+    mut model: Option<Box<dyn PoseModel>>,
     mut pl: Pipeline,
     out: Outputs,
     metrics: Arc<crate::perception::counters::PerceptionCounters>,
@@ -240,45 +224,40 @@ pub fn watch_camera(
     } = out;
     let mut floor_saver = FloorSaver::default();
     let start = Instant::now();
-    let mut frames = 0u64;
     let mut gaps = SeqGaps::default();
-    let mut busy = Duration::ZERO;
     let (mut inference, mut classifier) = (Outage::default(), Outage::default());
-    loop {
-        if stop.is_cancelled() {
-            break;
-        }
-        let frame = match slot.recv_blocking(Duration::from_millis(200)) {
-            Ok(f) => f,
-            Err(RecvError::Timeout) => continue,
-            Err(RecvError::Closed) => break,
-        };
-        crate::fault::panic_at("perception-frame");
-        // Counted as it is taken, so a frame whose inference fails is a
-        // failure, not a drop.
-        metrics.frames_dropped.inc_by(gaps.replaced(frame.seq));
+    let tally = worker::run(source, &stop, "perception-frame", |sample, tally| {
         let t0 = Instant::now();
-        let persons = match model.detect(&frame.rgb, frame.width as usize, frame.height as usize) {
-            Ok(p) => {
-                inference.ok("pose inference");
-                p
+        let (pf, image) = match sample {
+            Sample::Posed(pf) => (pf, None),
+            Sample::Image(frame) => {
+                // Counted as it is taken, so a frame whose inference fails
+                // is a failure, not a drop.
+                metrics.frames_dropped.inc_by(gaps.replaced(frame.seq));
+                let Some(model) = model.as_mut() else {
+                    inference.failed("pose inference failed", &"images but no pose model");
+                    return Step::Passed;
+                };
+                let persons = match model.detect(&frame.rgb, frame.width as usize, frame.height as usize) {
+                    Ok(p) => {
+                        inference.ok("pose inference");
+                        p
+                    }
+                    Err(e) => {
+                        metrics.inference_failures.inc();
+                        inference.failed("pose inference failed", &e);
+                        return Step::Passed;
+                    }
+                };
+                let pf = PoseFrame {
+                    t: frame.captured.saturating_duration_since(start).as_secs_f64(),
+                    width: frame.width,
+                    height: frame.height,
+                    persons,
+                    camera: aim.as_ref().and_then(|a| a.aim()).map(|(p, t)| [p, t]),
+                };
+                (pf, Some(frame))
             }
-            Err(e) => {
-                metrics.inference_failures.inc();
-                inference.failed("pose inference failed", &e);
-                continue;
-            }
-        };
-        let t = frame
-            .captured
-            .saturating_duration_since(start)
-            .as_secs_f64();
-        let pf = PoseFrame {
-            t,
-            width: frame.width,
-            height: frame.height,
-            persons,
-            camera: aim.as_ref().and_then(|a| a.aim()).map(|(p, t)| [p, t]),
         };
         let observed = match pl.push(&pf) {
             Ok(o) => {
@@ -287,197 +266,38 @@ pub fn watch_camera(
             }
             Err(e) => {
                 classifier.failed("skeleton classifier failed", &e);
-                continue;
+                return Step::Passed;
             }
         };
-        busy += t0.elapsed();
-        frames += 1;
-        if let Some(feed) = rgb.as_mut() {
-            feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), t);
-        }
-        metrics.pose_inference(t0.elapsed().as_secs_f64() * 1000.0);
-        if frames == 1 {
-            info!(
-                ms = t0.elapsed().as_secs_f64() * 1000.0,
-                "first frame through the pose path"
-            );
+        let took = t0.elapsed();
+        // A posed frame's `t` is its own, and it was read just now.
+        let mut ago = Duration::ZERO;
+        if let Some(frame) = &image {
+            ago = frame.captured.elapsed();
+            if let Some(feed) = rgb.as_mut() {
+                feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), pf.t);
+            }
+            metrics.pose_inference(took.as_secs_f64() * 1000.0);
+            if tally.done == 0 {
+                info!(ms = took.as_secs_f64() * 1000.0, "first frame through the pose path");
+            }
         }
         floor_saver.tick(floor.as_ref(), &pl, false);
-        if !deliver(&handle, bearings.as_ref(), observed, frame.captured.elapsed()) {
-            break;
+        if !deliver(&handle, bearings.as_ref(), observed, ago) {
+            return Step::End;
         }
-    }
+        // Only images are the pose path's work; posed frames cost nothing.
+        if image.is_some() { Step::Done(took) } else { Step::Passed }
+    });
     floor_saver.tick(floor.as_ref(), &pl, true);
-    if frames > 0 {
-        info!(
-            frames,
-            mean_ms = busy.as_secs_f64() * 1000.0 / frames as f64,
-            "perception stopped"
-        );
-    }
-}
-
-/// A keypoints JSONL file as the source: frames at their `t` (paced like a
-/// camera), through the same pipeline.
-pub fn keypoints_file(frames: Vec<PoseFrame>, mut pl: Pipeline, out: Outputs) {
-    let start = Instant::now();
-    let mut classifier = Outage::default();
-    for f in frames {
-        // `t` is bounded by the parser; a frame past any representable
-        // instant is due now rather than a panic.
-        let due = Duration::try_from_secs_f64(f.t)
-            .ok()
-            .and_then(|d| start.checked_add(d))
-            .unwrap_or(start);
-        while Instant::now() < due {
-            if out.stop.is_cancelled() {
-                return;
-            }
-            std::thread::sleep((due - Instant::now()).min(Duration::from_millis(50)));
-        }
-        if !out.keypoints(&mut pl, &f, &mut classifier) {
-            return;
-        }
-    }
-    info!("keypoints source ended");
-}
-
-/// A keypoints stream (a named pipe: another pose source, or a test that
-/// closes the loop through the camera) as the source: each line through
-/// the pipeline as it arrives, at its own `t`. A bad line (not JSON, out of
-/// order, too long) is skipped and counted in the log; when the writer
-/// closes, the pipe is opened again for the next one, whose `t` may start
-/// over.
-pub fn stream_keypoints(path: &std::path::Path, mut pl: Pipeline, out: Outputs) {
-    let mut classifier = Outage::default();
-    let mut skipped = 0u64;
-    let mut buf = Vec::new();
-    loop {
-        // Blocks until a writer opens the pipe.
-        let mut reader = match std::fs::File::open(path) {
-            Ok(f) => std::io::BufReader::new(f),
-            Err(e) => {
-                error!(path = %path.display(), error = %e, "cannot open the keypoints stream");
-                return;
-            }
-        };
-        let mut last_t = None;
-        let mut line_no = 0usize;
-        loop {
-            if out.stop.is_cancelled() {
-                return;
-            }
-            let whole = match read_line(&mut reader, &mut buf) {
-                Ok(None) => break,
-                Ok(Some(whole)) => whole,
-                Err(e) => {
-                    error!(error = %e, "keypoints stream unreadable");
-                    return;
-                }
-            };
-            line_no += 1;
-            let text = String::from_utf8_lossy(&buf);
-            if text.trim().is_empty() {
-                continue;
-            }
-            let parsed = if whole {
-                super::pose::parse_line(&text, last_t)
-            } else {
-                Err(format!("longer than {MAX_STREAM_LINE} bytes"))
-            };
-            let f = match parsed {
-                Ok(f) => f,
-                Err(e) => {
-                    skipped += 1;
-                    // The first few, then one in a thousand: a writer gone
-                    // wrong must not flood the journal.
-                    if skipped <= 5 || skipped % 1000 == 0 {
-                        tracing::warn!(line = line_no, skipped, error = %e, "keypoints line skipped");
-                    }
-                    continue;
-                }
-            };
-            last_t = Some(f.t);
-            if !out.keypoints(&mut pl, &f, &mut classifier) {
-                return;
-            }
-        }
-        info!("keypoints stream writer closed; waiting for the next one");
-    }
-}
-
-/// The longest keypoints line a stream may send (a frame of many people is
-/// a few kilobytes).
-const MAX_STREAM_LINE: usize = 1 << 20;
-
-/// One line into `buf`, without reading more than [`MAX_STREAM_LINE`] of
-/// it: `None` at the end, else whether the line was whole (a longer one is
-/// read to its end and dropped).
-fn read_line(r: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
-    use std::io::{BufRead as _, Read as _};
-    buf.clear();
-    let n = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', buf)?;
-    if n == 0 {
-        return Ok(None);
-    }
-    if buf.ends_with(b"\n") || n < MAX_STREAM_LINE {
-        return Ok(Some(true));
-    }
-    // Too long: skip to its end.
-    let mut rest = Vec::new();
-    loop {
-        rest.clear();
-        let m = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', &mut rest)?;
-        if m == 0 || rest.ends_with(b"\n") {
-            return Ok(Some(false));
-        }
-    }
-}
-
-/// A model error that repeats on every frame is one problem, not fifteen
-/// lines a second: logged when it starts (and when its message changes), at
-/// debug level while it lasts, and once more when frames get through again.
-#[derive(Debug, Default)]
-pub(crate) struct Outage {
-    since: Option<Instant>,
-    last: String,
-    frames: u64,
-}
-
-impl Outage {
-    /// Records a failure; true when it was logged at error level.
-    pub(crate) fn failed(&mut self, what: &str, e: &dyn std::fmt::Display) -> bool {
-        let msg = e.to_string();
-        self.frames += 1;
-        let loud = self.since.is_none() || msg != self.last;
-        if loud {
-            error!(error = %msg, "{what}; logging again only when it changes or recovers");
-        } else {
-            tracing::debug!(error = %msg, frames = self.frames, "{what} again");
-        }
-        self.since.get_or_insert_with(Instant::now);
-        self.last = msg;
-        loud
-    }
-
-    /// Records a success; the outage's length if one just ended.
-    pub(crate) fn ok(&mut self, what: &str) -> Option<Duration> {
-        let since = self.since.take()?;
-        let d = since.elapsed();
-        info!(
-            frames_failed = self.frames,
-            outage_s = d.as_secs_f64(),
-            "{what} works again"
-        );
-        self.frames = 0;
-        self.last.clear();
-        Some(d)
+    if tally.done > 0 {
+        info!(frames = tally.done, mean_ms = tally.mean_ms(), "perception stopped");
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{FloorFile, MAX_STREAM_LINE, Outage, SeqGaps, read_line};
+    use super::{FloorFile, SeqGaps};
     use crate::perception::down::{Floor, Footprint};
 
     #[test]
@@ -515,39 +335,245 @@ mod tests {
         std::fs::write(&file.path, r#"[{"x": 1, "y": 2, "height": -5}]"#).unwrap();
         assert_eq!(file.load().footprints().count(), 0);
     }
+}
 
-    #[test]
-    fn stream_lines_are_read_whole_and_an_overlong_one_is_dropped() {
-        let long = "x".repeat(MAX_STREAM_LINE + 10);
-        let text = format!("{{\"t\":0}}\n{long}\n{{\"t\":1}}\nlast");
-        let mut r = std::io::BufReader::new(text.as_bytes());
-        let mut buf = Vec::new();
-        let mut got = Vec::new();
-        while let Some(whole) = read_line(&mut r, &mut buf).unwrap() {
-            got.push((whole, String::from_utf8_lossy(&buf).len().min(20)));
+/// The pose thread driven by in-memory sources and fake models: no ONNX
+/// Runtime, no FFmpeg, milliseconds.
+#[cfg(test)]
+mod perceive_tests {
+    use super::{Bearings, Outputs, perceive};
+    use crate::controller::Event;
+    use crate::controller::driver::{Detached, DriverHandle};
+    use crate::perception::classifier::RuleClassifier;
+    use crate::perception::counters::PerceptionCounters;
+    use crate::perception::frames::{Images, KeypointsFile, Sample};
+    use crate::perception::pipeline::{Pipeline, Settings};
+    use crate::perception::pose::{Person, PoseFrame, PoseModel};
+    use crate::perception::runtime::RuntimeError;
+    use crate::perception::worker::Inbox;
+    use crate::source::{Frame, Slot};
+    use std::collections::VecDeque;
+    use std::sync::{Arc, mpsc};
+    use std::time::{Duration, Instant};
+    use tokio_util::sync::CancellationToken;
+
+    const W: u32 = 320;
+    const H: u32 = 240;
+
+    fn standing() -> Person {
+        Person {
+            bbox: [100.0, 50.0, 180.0, 230.0],
+            score: 0.9,
+            keypoints: vec![[0.0, 0.0, 0.0]; 17],
         }
-        // The long line is reported not whole (and not kept beyond the
-        // limit); the last line counts without its newline.
-        assert_eq!(got, [(true, 8), (false, 20), (true, 8), (true, 4)]);
+    }
+
+    /// Frame `seq`, taken `at` (its blue channel says which it is).
+    fn image(seq: u64, at: Instant) -> Sample {
+        let mut f = Frame::ramp(seq, W, H);
+        f.captured = at;
+        Sample::Image(Arc::new(f))
+    }
+
+    /// Images 1..=n, a camera's 15 a second, all taken after perception
+    /// starts (so each has its own `t`).
+    fn images(n: u64) -> VecDeque<Sample> {
+        let base = Instant::now() + Duration::from_secs(1);
+        (1..=n)
+            .map(|s| image(s, base + Duration::from_millis(66 * s)))
+            .collect()
+    }
+
+    /// A model that answers frame by frame as `answer` says, and tells
+    /// `calls` which frame it was given.
+    struct Fake<F> {
+        answer: F,
+        calls: mpsc::Sender<u64>,
+    }
+
+    impl<F> std::fmt::Debug for Fake<F> {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("Fake")
+        }
+    }
+
+    impl<F: FnMut(u64) -> Result<Vec<Person>, RuntimeError> + Send> PoseModel for Fake<F> {
+        fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
+            assert_eq!((w, h, rgb.len()), (W as usize, H as usize, (W * H * 3) as usize));
+            let seq = u64::from(rgb[2]);
+            let _ = self.calls.send(seq);
+            (self.answer)(seq)
+        }
+    }
+
+    fn fake(
+        answer: impl FnMut(u64) -> Result<Vec<Person>, RuntimeError> + Send + 'static,
+    ) -> (Option<Box<dyn PoseModel>>, mpsc::Receiver<u64>) {
+        let (calls, rx) = mpsc::channel();
+        (Some(Box::new(Fake { answer, calls })), rx)
+    }
+
+    fn pipeline() -> Pipeline {
+        Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()))
+    }
+
+    fn outputs(handle: DriverHandle, stop: &CancellationToken, bearings: Option<Bearings>) -> Outputs {
+        Outputs {
+            handle,
+            bearings,
+            stop: stop.clone(),
+            aim: None,
+            floor: None,
+        }
     }
 
     #[test]
-    fn a_repeating_error_is_loud_once_per_outage() {
-        let mut o = Outage::default();
-        let loud: Vec<bool> = (0..30)
-            .map(|_| o.failed("inference failed", &"shape"))
+    fn an_inference_outage_costs_its_frames_and_the_person_is_seen_after_it() {
+        let (handle, mut controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let metrics = Arc::new(PerceptionCounters::default());
+        let (model, calls) = fake(|seq| {
+            if (3..=6).contains(&seq) {
+                Err(RuntimeError::Run("the accelerator went away".into()))
+            } else {
+                Ok(vec![standing()])
+            }
+        });
+        let mut source = images(10);
+        perceive(&mut source, model, pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
+        assert_eq!(calls.try_iter().collect::<Vec<_>>(), (1..=10).collect::<Vec<_>>());
+        assert_eq!(metrics.inference_failures.get(), 4);
+        // Failed frames are failures, not drops.
+        assert_eq!(metrics.frames_dropped.get(), 0);
+        // Present after three frames the model saw the person in (1, 2, 7):
+        // the outage neither lost the person nor invented an absence.
+        assert_eq!(controller.events(), [Event::PersonPresent]);
+    }
+
+    #[test]
+    fn a_stuck_model_misses_frames_and_then_gets_the_newest() {
+        let (handle, _controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let metrics = Arc::new(PerceptionCounters::default());
+        let (entered_tx, entered) = mpsc::channel();
+        let (release, release_rx) = mpsc::channel::<()>();
+        let (model, calls) = fake(move |seq| {
+            if seq == 1 {
+                entered_tx.send(()).unwrap();
+                release_rx.recv().unwrap();
+            }
+            Ok(vec![])
+        });
+        let slot: Arc<Slot<Frame>> = Slot::new();
+        let thread = std::thread::spawn({
+            let (slot, metrics, stop) = (slot.clone(), metrics.clone(), stop.clone());
+            move || {
+                let out = outputs(handle, &stop, None);
+                perceive(&mut Images(slot), model, pipeline(), out, metrics, None)
+            }
+        });
+        let now = Instant::now();
+        let publish = |seq| match image(seq, now) {
+            Sample::Image(f) => slot.publish(Arc::unwrap_or_clone(f)),
+            Sample::Posed(_) => unreachable!(),
+        };
+        publish(1);
+        entered.recv().unwrap();
+        // The model is stuck on frame 1 while the camera goes on.
+        for seq in 2..=9 {
+            publish(seq);
+        }
+        release.send(()).unwrap();
+        assert_eq!(calls.recv().unwrap(), 1);
+        assert_eq!(calls.recv().unwrap(), 9, "the newest frame, not the next");
+        slot.close();
+        thread.join().unwrap();
+        assert_eq!(metrics.frames_dropped.get(), 7);
+        assert!(calls.try_recv().is_err());
+    }
+
+    #[test]
+    fn each_image_goes_to_the_rgb_feed_with_the_main_persons_box() {
+        let (handle, _controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let metrics = Arc::new(PerceptionCounters::default());
+        let spans = Slot::new();
+        let feed = crate::perception::rgb::Feed::new(3, 3, spans.clone(), metrics.clone());
+        let (model, _calls) = fake(|seq| Ok(if seq == 2 { vec![] } else { vec![standing()] }));
+        let mut source = images(3);
+        perceive(&mut source, model, pipeline(), outputs(handle, &stop, None), metrics, Some(feed));
+        let span = spans.recv_blocking(Duration::ZERO).expect("a span of three frames");
+        let b = Some(standing().bbox);
+        // Frame 2 had nobody in it: it is in the ring without a box.
+        assert_eq!(span.ring.contents(), [(1, b), (2, None), (3, b)]);
+        assert_eq!(span.identity, 1);
+        assert!(span.t > 0.0);
+        // Perception has ended, and with it the RGB path's input.
+        assert!(spans.is_closed());
+    }
+
+    #[test]
+    fn the_bearing_is_dated_when_the_camera_took_the_frame() {
+        let (handle, _controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let clock = crate::clock::ManualClock::new(chrono::DateTime::UNIX_EPOCH);
+        clock.advance(Duration::from_secs(100));
+        let (tx, rx) = tokio::sync::watch::channel(None);
+        let delay = Duration::from_millis(500);
+        let bearings = Bearings::new(tx, Arc::new(clock), delay);
+        let (model, _calls) = fake(|_| Ok(vec![standing()]));
+        // Decoded two seconds ago: the model was slow, or the slot full.
+        let taken = Instant::now().checked_sub(Duration::from_secs(2)).unwrap();
+        let mut source = VecDeque::from([image(1, taken)]);
+        let out = outputs(handle, &stop, Some(bearings));
+        perceive(&mut source, model, pipeline(), out, Default::default(), None);
+        let b = rx.borrow().expect("a bearing");
+        assert_eq!((b.x, b.y), (140.0 / 320.0, 140.0 / 240.0));
+        // 100 s now, less the 2 s since decoding, less the stream's delay
+        // (and the few milliseconds this test took).
+        let want = Duration::from_millis(97_500);
+        assert!(b.captured <= want && b.captured > want - Duration::from_millis(300), "{b:?}");
+    }
+
+    #[test]
+    fn posed_frames_need_no_model_and_cost_no_inference() {
+        let (handle, mut controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let metrics = Arc::new(PerceptionCounters::default());
+        let frames = (0..4)
+            .map(|i| PoseFrame {
+                t: f64::from(i) * 0.01,
+                width: W,
+                height: H,
+                persons: vec![standing()],
+                camera: None,
+            })
             .collect();
-        assert_eq!(loud.iter().filter(|l| **l).count(), 1);
-        assert!(loud[0]);
-        assert!(
-            o.failed("inference failed", &"another error"),
-            "a new cause is news"
-        );
-        assert!(o.ok("inference").is_some());
-        assert!(o.ok("inference").is_none(), "one recovery line");
-        assert!(
-            o.failed("inference failed", &"shape"),
-            "a new outage is news"
-        );
+        let mut file = KeypointsFile::new(frames);
+        perceive(&mut file, None, pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
+        assert_eq!(controller.events(), [Event::PersonPresent]);
+        assert_eq!(metrics.inference_failures.get(), 0);
+    }
+
+    /// A camera that never runs out of frames.
+    struct Endless(u64);
+
+    impl Inbox<Sample> for Endless {
+        fn next(&mut self, _: &CancellationToken) -> Option<Sample> {
+            self.0 += 1;
+            Some(image(self.0 % 200, Instant::now()))
+        }
+    }
+
+    #[test]
+    fn perception_ends_when_the_controller_has_gone() {
+        let (handle, controller) = Detached::new();
+        drop(controller);
+        let stop = CancellationToken::new();
+        let (model, calls) = fake(|_| Ok(vec![standing()]));
+        let out = outputs(handle, &stop, None);
+        perceive(&mut Endless(0), model, pipeline(), out, Default::default(), None);
+        // The third frame made the first event, which nobody could take.
+        assert_eq!(calls.try_iter().count(), 3);
     }
 }

@@ -195,7 +195,7 @@ pub fn decode(
 
 /// The pose model with its input buffer, ready to run frame after frame.
 #[derive(Debug)]
-pub struct PoseModel {
+pub struct YoloPose {
     session: Session,
     input: Array4<f32>,
     anchors: usize,
@@ -204,9 +204,9 @@ pub struct PoseModel {
     pub max_det: usize,
 }
 
-impl PoseModel {
+impl YoloPose {
     /// Loads and checks the model: input `[1, 3, H, W]`, output `[1, 56, N]`.
-    pub fn load(rt: &Runtime, path: &Path, conf: f32, iou: f32) -> Result<PoseModel, RuntimeError> {
+    pub fn load(rt: &Runtime, path: &Path, conf: f32, iou: f32) -> Result<YoloPose, RuntimeError> {
         let session = rt.session(path, "pose")?;
         let bad = |what: &str, expected: &str, actual: Option<Vec<i64>>| RuntimeError::Shape {
             model: path.to_owned(),
@@ -234,7 +234,7 @@ impl PoseModel {
             Some([1, rows, n]) if *rows == ROWS as i64 && *n > 0 => *n as usize,
             _ => return Err(bad("output", "[1, 56, N] (17 COCO keypoints)", outp)),
         };
-        Ok(PoseModel {
+        Ok(YoloPose {
             session,
             input: Array4::from_elem((1, 3, in_h, in_w), PAD),
             anchors,
@@ -274,6 +274,12 @@ impl PoseModel {
             max_det: self.max_det,
         };
         Ok(decode(&out, self.anchors, &lb, w, h, th))
+    }
+}
+
+impl super::pose::PoseModel for YoloPose {
+    fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
+        YoloPose::detect(self, rgb, w, h)
     }
 }
 

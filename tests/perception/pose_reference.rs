@@ -4,7 +4,7 @@
 
 use nuni::perception::pose::{Person, iou};
 use nuni::perception::runtime::Runtime;
-use nuni::perception::yolo::PoseModel;
+use nuni::perception::yolo::YoloPose;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -49,7 +49,7 @@ fn boxes_and_keypoints_match_ultralytics_within_2_px() {
         serde_json::from_str(&std::fs::read_to_string(fixtures().join("expected.json")).unwrap())
             .unwrap();
     let rt = Runtime::cpu(2).unwrap();
-    let mut model = PoseModel::load(&rt, &model_path(), exp.conf, exp.iou).unwrap();
+    let mut model = YoloPose::load(&rt, &model_path(), exp.conf, exp.iou).unwrap();
     assert_eq!(model.input_size(), (640, 384));
     let mut worst = (0.0f32, 0.0f32);
     let mut total = 0;
@@ -111,7 +111,7 @@ fn boxes_and_keypoints_match_ultralytics_within_2_px() {
 fn a_model_with_the_wrong_shape_is_refused_naming_both_shapes() {
     let rt = Runtime::cpu(1).unwrap();
     let wrong = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/skeleton-probe.onnx");
-    let err = PoseModel::load(&rt, &wrong, 0.25, 0.7)
+    let err = YoloPose::load(&rt, &wrong, 0.25, 0.7)
         .expect_err("a skeleton model is not a pose model")
         .to_string();
     assert!(
@@ -137,7 +137,7 @@ fn require_gpu_refuses_a_cpu_only_runtime() {
         nuni::config::Provider::Cpu,
     ];
     rt.require_gpu = true;
-    let err = PoseModel::load(&rt, &model_path(), 0.25, 0.7)
+    let err = YoloPose::load(&rt, &model_path(), 0.25, 0.7)
         .err()
         .unwrap()
         .to_string();
@@ -147,5 +147,5 @@ fn require_gpu_refuses_a_cpu_only_runtime() {
     );
     // Without the flag the same runtime falls back to the CPU and works.
     rt.require_gpu = false;
-    assert!(PoseModel::load(&rt, &model_path(), 0.25, 0.7).is_ok());
+    assert!(YoloPose::load(&rt, &model_path(), 0.25, 0.7).is_ok());
 }
