@@ -7,6 +7,7 @@
 //! attempt is written back, so a restart resumes exactly where the last
 //! process stopped, and every retry carries the same `webhook-id`.
 
+pub mod post;
 pub mod sender;
 pub mod sign;
 

@@ -5,6 +5,8 @@
 //! database across restarts), so tests move time by hand; the HTTP itself
 //! is real.
 
+use super::post::MAX_RETRY_AFTER;
+use super::post::{Verdict, send};
 use super::sign::WebhookKey;
 use super::{AttemptRecord, DeliveryState, Due, Outbox};
 use crate::backoff::Backoff;
@@ -22,10 +24,6 @@ use tokio::sync::Notify;
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, error, info, warn};
-
-/// A `Retry-After` longer than this is not believed: an alert must not be
-/// parked for a day because a receiver said so.
-const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
 
 const RESCAN: Duration = Duration::from_secs(30);
 
@@ -129,21 +127,6 @@ impl Target {
     }
 }
 
-/// What one attempt came to.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Verdict {
-    Delivered(u16),
-    Retry {
-        status: Option<u16>,
-        error: String,
-        retry_after: Option<Duration>,
-    },
-    Refused {
-        status: Option<u16>,
-        error: String,
-    },
-}
-
 /// The sender's counters (registered with the other metrics).
 /// The alert sender's counters.
 #[derive(Debug, Default)]
@@ -234,6 +217,65 @@ struct Done {
     unrecorded: Option<AttemptRecord>,
 }
 
+/// What the sender knows between passes over the outbox.
+#[derive(Default)]
+struct Book {
+    plan: HashMap<Key, Plan>,
+    /// Each attempt's task returns its own `Done`.
+    in_flight: JoinSet<Done>,
+    /// Results still to be stored (see [`Done::unrecorded`]).
+    unrecorded: HashMap<Key, AttemptRecord>,
+    /// Deliveries whose first failure was logged loudly already.
+    reported: HashSet<Key>,
+}
+
+impl Book {
+    /// An attempt has finished: plan its retry, or forget a closed one.
+    fn settle(&mut self, joined: Result<Done, tokio::task::JoinError>) {
+        let done = match joined {
+            Ok(done) => done,
+            Err(e) => {
+                // Aborted only at shutdown; a panic is a bug, and that
+                // delivery waits for the next start.
+                if e.is_panic() {
+                    error!(error = %e, "an alert delivery attempt panicked");
+                }
+                return;
+            }
+        };
+        if let Some(rec) = done.unrecorded {
+            self.plan.remove(&done.key);
+            self.unrecorded.insert(done.key, rec);
+            return;
+        }
+        match (done.next, self.plan.get_mut(&done.key)) {
+            (Some(due), Some(p)) => {
+                p.in_flight = false;
+                p.due = due;
+            }
+            _ => {
+                self.plan.remove(&done.key);
+            }
+        }
+    }
+
+    /// When the sender must look again: the next attempt or expiry, and in
+    /// a second while a result waits to be stored.
+    fn next_wake(&self, mono: Duration, max_age: Duration) -> Option<Duration> {
+        let next = self
+            .plan
+            .values()
+            .filter(|p| !p.in_flight)
+            .map(|p| p.due.min(p.expires(max_age)))
+            .min();
+        if self.unrecorded.is_empty() {
+            return next;
+        }
+        let again = mono.saturating_add(Duration::from_secs(1));
+        Some(next.map_or(again, |n| n.min(again)))
+    }
+}
+
 #[derive(Debug)]
 pub struct Sender {
     /// Made before anything is spawned ([`Sender::client`]): building it
@@ -269,13 +311,11 @@ impl Sender {
     /// failed attempt it is due when the backoff has passed, however the
     /// wall clock is stepped meanwhile.
     pub async fn run(self, shutdown: CancellationToken) {
-        let client = self.client.clone();
-        let targets: Arc<HashMap<String, Target>> = Arc::new(
-            self.targets
-                .iter()
-                .map(|t| (t.name.clone(), t.clone()))
-                .collect(),
-        );
+        let targets: HashMap<String, Target> = self
+            .targets
+            .iter()
+            .map(|t| (t.name.clone(), t.clone()))
+            .collect();
         let ob = self.outbox.clone();
         let now = self.clock.now();
         match offload(move || ob.resume_all(now)).await {
@@ -283,178 +323,121 @@ impl Sender {
             Ok(_) => {}
             Err(e) => error!(error = %e, "cannot read the outbox; will retry"),
         }
-        // Each attempt's task returns its own `Done`.
-        let mut in_flight: JoinSet<Done> = JoinSet::new();
-        let mut reported: HashSet<Key> = HashSet::new();
-        let mut plan: HashMap<Key, Plan> = HashMap::new();
+        let mut book = Book::default();
         let mut ages_stored = self.clock.mono();
-        let mut unrecorded: HashMap<Key, AttemptRecord> = HashMap::new();
         loop {
             crate::fault::panic_at("sender");
-            while let Some(joined) = in_flight.try_join_next() {
-                self.settle(&mut plan, &mut unrecorded, joined);
+            while let Some(joined) = book.in_flight.try_join_next() {
+                book.settle(joined);
             }
-            self.record_again(&mut unrecorded).await;
+            self.record_again(&mut book.unrecorded).await;
             let (now, mono) = (self.clock.now(), self.clock.mono());
             if mono.saturating_sub(ages_stored) >= STORE_AGES {
                 ages_stored = mono;
-                self.store_ages(&plan).await;
+                self.store_ages(&book.plan).await;
             }
             let ob = self.outbox.clone();
-            let pending = match offload(move || ob.pending(now)).await {
-                Ok(d) => Some(d),
-                Err(e) => {
-                    error!(error = %e, "cannot read the outbox; will retry");
-                    None
-                }
-            };
-            if let Some(pending) = pending {
-                let owed: HashSet<Key> = pending
-                    .iter()
-                    .map(|d| (d.alert_id.clone(), d.target.clone()))
-                    .collect();
-                plan.retain(|k, _| owed.contains(k));
-                for d in pending {
-                    let key = (d.alert_id.clone(), d.target.clone());
-                    // Sent already; only its result is still to be stored.
-                    if unrecorded.contains_key(&key) {
-                        continue;
-                    }
-                    let p = plan.entry(key.clone()).or_insert(Plan {
-                        due: mono,
-                        age_before: d.age,
-                        seen: mono,
-                        in_flight: false,
-                    });
-                    if p.in_flight {
-                        continue;
-                    }
-                    // Expiry is checked whenever it is seen, not only when
-                    // an attempt is due: a long backoff must not outlive
-                    // `max_age`.
-                    let age = p.age(mono);
-                    if age > self.policy.max_age {
-                        self.counters.expired.inc();
-                        error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, age_s = age.as_secs(), "alert expired undelivered");
-                        self.close(
-                            &d,
-                            DeliveryState::Expired,
-                            "not delivered within alerts.max_age_s",
-                            now,
-                        )
-                        .await;
-                        plan.remove(&key);
-                        continue;
-                    }
-                    if p.due > mono {
-                        continue;
-                    }
-                    let Some(target) = targets.get(&d.target).cloned() else {
-                        self.close(
-                            &d,
-                            DeliveryState::Failed,
-                            "target no longer in the configuration",
-                            now,
-                        )
-                        .await;
-                        plan.remove(&key);
-                        continue;
-                    };
-                    p.in_flight = true;
-                    if d.attempts == 0 {
-                        let since =
-                            (now - d.decided).num_microseconds().unwrap_or(0) as f64 / 1000.0;
-                        info!(alert_id = %d.alert_id, target = %d.target, since_decision_ms = since, "delivering alert");
-                    }
-                    let first_failure = reported.insert(key.clone());
-                    let job = Attempt {
-                        client: client.clone(),
-                        target,
-                        due: d,
-                        outbox: self.outbox.clone(),
-                        policy: self.policy,
-                        clock: self.clock.clone(),
-                        counters: self.counters.clone(),
-                        quiet: !first_failure,
-                        age,
-                        planned: mono,
-                    };
-                    in_flight.spawn(async move {
-                        let (next, unrecorded) = job.run().await;
-                        Done {
-                            key,
-                            next,
-                            unrecorded,
-                        }
-                    });
-                }
+            match offload(move || ob.pending(now)).await {
+                Ok(pending) => self.schedule(&mut book, pending, &targets, now, mono).await,
+                Err(e) => error!(error = %e, "cannot read the outbox; will retry"),
             }
-
-            let max_age = self.policy.max_age;
-            let next = plan
-                .values()
-                .filter(|p| !p.in_flight)
-                .map(|p| p.due.min(p.expires(max_age)))
-                .min();
-            // A result the outbox could not take is stored again in a second.
-            let next = if unrecorded.is_empty() {
-                next
-            } else {
-                let again = mono.saturating_add(Duration::from_secs(1));
-                Some(next.map_or(again, |n| n.min(again)))
-            };
-            let sleep = match next {
+            let sleep = match book.next_wake(mono, self.policy.max_age) {
                 Some(at) => self.clock.sleep_until(at),
                 None => Box::pin(std::future::pending()),
             };
             tokio::select! {
                 () = sleep => {}
                 () = self.wake.notified() => {}
-                Some(joined) = in_flight.join_next() => self.settle(&mut plan, &mut unrecorded, joined),
+                Some(joined) = book.in_flight.join_next() => book.settle(joined),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
                 () = tokio::time::sleep(RESCAN) => {}
                 () = shutdown.cancelled() => {
-                    in_flight.abort_all();
-                    self.record_again(&mut unrecorded).await;
-                    self.store_ages(&plan).await;
+                    book.in_flight.abort_all();
+                    self.record_again(&mut book.unrecorded).await;
+                    self.store_ages(&book.plan).await;
                     return;
                 }
             }
         }
     }
 
-    /// An attempt has finished: plan its retry, or forget a closed one.
-    fn settle(
+    /// One pass over what the outbox owes: attempts what is due, closes
+    /// what has expired or lost its target, forgets what is no longer owed.
+    async fn schedule(
         &self,
-        plan: &mut HashMap<Key, Plan>,
-        unrecorded: &mut HashMap<Key, AttemptRecord>,
-        joined: Result<Done, tokio::task::JoinError>,
+        book: &mut Book,
+        pending: Vec<Due>,
+        targets: &HashMap<String, Target>,
+        now: DateTime<Utc>,
+        mono: Duration,
     ) {
-        let done = match joined {
-            Ok(done) => done,
-            Err(e) => {
-                // Aborted only at shutdown; a panic is a bug, and that
-                // delivery waits for the next start.
-                if e.is_panic() {
-                    error!(error = %e, "an alert delivery attempt panicked");
+        let owed: HashSet<Key> = pending
+            .iter()
+            .map(|d| (d.alert_id.clone(), d.target.clone()))
+            .collect();
+        book.plan.retain(|k, _| owed.contains(k));
+        for d in pending {
+            let key = (d.alert_id.clone(), d.target.clone());
+            // Sent already; only its result is still to be stored.
+            if book.unrecorded.contains_key(&key) {
+                continue;
+            }
+            let p = book.plan.entry(key.clone()).or_insert(Plan {
+                due: mono,
+                age_before: d.age,
+                seen: mono,
+                in_flight: false,
+            });
+            if p.in_flight {
+                continue;
+            }
+            // Expiry is checked whenever it is seen, not only when an
+            // attempt is due: a long backoff must not outlive `max_age`.
+            let age = p.age(mono);
+            if age > self.policy.max_age {
+                self.counters.expired.inc();
+                error!(alert_id = %d.alert_id, target = %d.target, attempts = d.attempts, age_s = age.as_secs(), "alert expired undelivered");
+                let why = "not delivered within alerts.max_age_s";
+                self.close(&d, DeliveryState::Expired, why, now).await;
+                book.plan.remove(&key);
+                continue;
+            }
+            if p.due > mono {
+                continue;
+            }
+            let Some(target) = targets.get(&d.target).cloned() else {
+                let why = "target no longer in the configuration";
+                self.close(&d, DeliveryState::Failed, why, now).await;
+                book.plan.remove(&key);
+                continue;
+            };
+            p.in_flight = true;
+            if d.attempts == 0 {
+                let since = (now - d.decided).num_microseconds().unwrap_or(0) as f64 / 1000.0;
+                info!(alert_id = %d.alert_id, target = %d.target, since_decision_ms = since, "delivering alert");
+            }
+            let first_failure = book.reported.insert(key.clone());
+            let job = Attempt {
+                client: self.client.clone(),
+                target,
+                due: d,
+                outbox: self.outbox.clone(),
+                policy: self.policy,
+                clock: self.clock.clone(),
+                counters: self.counters.clone(),
+                quiet: !first_failure,
+                age,
+                planned: mono,
+            };
+            book.in_flight.spawn(async move {
+                let (next, unrecorded) = job.run().await;
+                Done {
+                    key,
+                    next,
+                    unrecorded,
                 }
-                return;
-            }
-        };
-        if let Some(rec) = done.unrecorded {
-            plan.remove(&done.key);
-            unrecorded.insert(done.key, rec);
-            return;
-        }
-        match (done.next, plan.get_mut(&done.key)) {
-            (Some(due), Some(p)) => {
-                p.in_flight = false;
-                p.due = due;
-            }
-            _ => {
-                plan.remove(&done.key);
-            }
+            });
         }
     }
 
@@ -646,133 +629,9 @@ impl Attempt {
     }
 }
 
-/// One HTTP attempt, classified.
-pub async fn send(
-    client: &reqwest::Client,
-    target: &Target,
-    due: &Due,
-    now: DateTime<Utc>,
-) -> Verdict {
-    let req = match target.kind {
-        WebhookKind::Standard => {
-            let ts = now.timestamp();
-            let mut r = client
-                .post(target.url.clone())
-                .header("content-type", "application/json")
-                .header("webhook-id", &due.alert_id)
-                .header("webhook-timestamp", ts.to_string())
-                .body(due.body.clone());
-            if let Some(key) = &target.key {
-                r = r.header(
-                    "webhook-signature",
-                    key.sign(&due.alert_id, ts, due.body.as_bytes()),
-                );
-            }
-            r
-        }
-        WebhookKind::Ntfy => {
-            let (title, message) = ntfy_text(&due.body);
-            let mut r = client
-                .post(target.url.clone())
-                .header("Title", title)
-                .header("Priority", "urgent")
-                .header("Tags", "rotating_light")
-                .header("X-Nuni-Alert-Id", &due.alert_id)
-                .body(message);
-            if let Some(token) = &target.token {
-                r = r.bearer_auth(token.expose());
-            }
-            r
-        }
-    };
-    match req.send().await {
-        Ok(resp) => classify(
-            resp.status().as_u16(),
-            resp.headers()
-                .get("retry-after")
-                .and_then(|v| v.to_str().ok()),
-            now,
-        ),
-        Err(e) => Verdict::Retry {
-            status: None,
-            error: describe(&e),
-            retry_after: None,
-        },
-    }
-}
-
-/// Sorts an HTTP status into delivered, retry later, or refused for good.
-pub fn classify(status: u16, retry_after: Option<&str>, now: DateTime<Utc>) -> Verdict {
-    match status {
-        200..=299 => Verdict::Delivered(status),
-        408 | 425 | 429 | 500..=599 => Verdict::Retry {
-            status: Some(status),
-            error: format!("HTTP {status}"),
-            retry_after: retry_after.and_then(|v| parse_retry_after(v, now)),
-        },
-        300..=399 => Verdict::Refused {
-            status: Some(status),
-            error: format!("HTTP {status}: the URL redirects; configure the final URL"),
-        },
-        _ => Verdict::Refused {
-            status: Some(status),
-            error: format!("HTTP {status}"),
-        },
-    }
-}
-
-/// `Retry-After` is either seconds or an HTTP date.
-pub fn parse_retry_after(v: &str, now: DateTime<Utc>) -> Option<Duration> {
-    let v = v.trim();
-    if let Ok(secs) = v.parse::<u64>() {
-        return Some(Duration::from_secs(secs));
-    }
-    let at = DateTime::parse_from_rfc2822(v).ok()?;
-    Some(
-        (at.with_timezone(&Utc) - now)
-            .to_std()
-            .unwrap_or(Duration::ZERO),
-    )
-}
-
-/// The root cause in plain words ("connection refused", "timed out").
-fn describe(e: &reqwest::Error) -> String {
-    let kind = if e.is_timeout() {
-        "timed out"
-    } else if e.is_connect() {
-        "cannot connect"
-    } else {
-        "request failed"
-    };
-    let mut root: &dyn std::error::Error = e;
-    while let Some(next) = root.source() {
-        root = next;
-    }
-    format!("{kind}: {root}")
-}
-
-/// An ntfy notification's title and text, from the stored JSON body.
-fn ntfy_text(body: &str) -> (String, String) {
-    let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
-    let d = &v["data"];
-    let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
-    let title = format!("Nuni ({}): no answer", s("room"));
-    let message = format!(
-        "{} asked twice after seeing {} ({} path) and got no answer. Cue at {}, alert at {}. Alert {}.",
-        s("device"),
-        s("cue").replace('_', " "),
-        s("path"),
-        s("cue_at"),
-        s("alert_at"),
-        s("alert_id")
-    );
-    (title, message)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use chrono::TimeZone;
 
     fn policy() -> Policy {
         Policy {
@@ -810,44 +669,5 @@ mod tests {
             p.next_delay(1, 0.0, Some(Duration::from_secs(86_400))),
             MAX_RETRY_AFTER
         );
-    }
-
-    #[test]
-    fn statuses_are_sorted_as_the_issue_says() {
-        let now = Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap();
-        assert_eq!(classify(204, None, now), Verdict::Delivered(204));
-        for s in [429, 500, 502, 503, 408] {
-            assert!(
-                matches!(classify(s, None, now), Verdict::Retry { .. }),
-                "{s}"
-            );
-        }
-        for s in [400, 401, 403, 404, 410, 301] {
-            assert!(
-                matches!(classify(s, None, now), Verdict::Refused { .. }),
-                "{s}"
-            );
-        }
-        assert_eq!(
-            classify(429, Some("7"), now),
-            Verdict::Retry {
-                status: Some(429),
-                error: "HTTP 429".into(),
-                retry_after: Some(Duration::from_secs(7))
-            }
-        );
-        assert_eq!(
-            parse_retry_after("Sun, 13 Dec 2026 03:01:00 GMT", now),
-            Some(Duration::from_secs(60))
-        );
-        assert_eq!(parse_retry_after("soon", now), None);
-    }
-
-    #[test]
-    fn ntfy_text_names_room_cue_and_path() {
-        let body = r#"{"data":{"room":"bedroom","device":"nuni","cue":"possible_collapse","path":"pose","cue_at":"a","alert_at":"b","alert_id":"nuni-ep1"}}"#;
-        let (title, msg) = ntfy_text(body);
-        assert_eq!(title, "Nuni (bedroom): no answer");
-        assert!(msg.contains("possible collapse (pose path)"), "{msg}");
     }
 }

@@ -522,9 +522,8 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         body: alert::body(&a, "nuni-test", "bedroom"),
         age: Duration::ZERO,
     };
-    let v =
-        nuni::alert::sender::send(&Sender::client(&policy()).unwrap(), &target, &due, t0()).await;
-    assert_eq!(v, nuni::alert::sender::Verdict::Delivered(200));
+    let v = nuni::alert::post::send(&Sender::client(&policy()).unwrap(), &target, &due, t0()).await;
+    assert_eq!(v, nuni::alert::post::Verdict::Delivered(200));
     let hit = &rx.hits()[0];
     assert_eq!(hit.headers["title"], "Nuni (bedroom): no answer");
     assert_eq!(hit.headers["priority"], "urgent");

@@ -2,7 +2,8 @@
 //! `standardwebhooks` package) and crash safety with real processes.
 
 use crate::common::*;
-use nuni::alert::sender::{self, Policy, Sender, Target, Verdict};
+use nuni::alert::post::{self, Verdict};
+use nuni::alert::sender::{Policy, Sender, Target};
 use nuni::alert::sign::WebhookKey;
 use nuni::alert::{DeliveryState, Due, Outbox};
 use nuni::config::WebhookKind;
@@ -38,7 +39,7 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
         body: r#"{"type":"nuni.alert.unresolved_distress","data":{"cue":"headache"}}"#.into(),
         age: Duration::ZERO,
     };
-    let v = sender::send(&client, &target(&rx.url(), SECRET), &due, now).await;
+    let v = post::send(&client, &target(&rx.url(), SECRET), &due, now).await;
     assert_eq!(v, Verdict::Delivered(204));
     let line = rx.lines.recv_timeout(Duration::from_secs(10)).unwrap();
     assert_eq!(line["ok"], true, "{line}");
@@ -47,7 +48,7 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
 
     // Signed with another key: the receiver must refuse, and 400 is final.
     let other = "whsec_AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA";
-    let v = sender::send(&client, &target(&rx.url(), other), &due, now).await;
+    let v = post::send(&client, &target(&rx.url(), other), &due, now).await;
     assert!(
         matches!(
             v,

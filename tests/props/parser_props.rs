@@ -118,8 +118,8 @@ proptest! {
     #[test]
     fn retry_after_never_panics(v in "\\PC{0,40}|[0-9]{1,25}", secs in -10_000_000_000i64..10_000_000_000) {
         let now = chrono::DateTime::from_timestamp(secs, 0).unwrap();
-        let _ = nuni::alert::sender::parse_retry_after(&v, now);
-        if let Some(d) = nuni::alert::sender::parse_retry_after(&v, now) {
+        let _ = nuni::alert::post::parse_retry_after(&v, now);
+        if let Some(d) = nuni::alert::post::parse_retry_after(&v, now) {
             // Whatever it says, the policy caps it.
             let p = nuni::alert::sender::Policy::from_config(&nuni::config::Config::default().alerts);
             prop_assert!(p.next_delay(1, 0.5, Some(d)) <= std::time::Duration::from_secs(3600));

@@ -1,0 +1,197 @@
+//! One alert, one HTTP request: the request each kind of target takes
+//! (Standard Webhooks, signed; ntfy), and what its answer means for the
+//! delivery (delivered, retry later, refused for good).
+
+use super::Due;
+use super::sender::Target;
+use crate::config::WebhookKind;
+use chrono::{DateTime, Utc};
+use std::time::Duration;
+
+/// A `Retry-After` longer than this is not believed: an alert must not be
+/// parked for a day because a receiver said so.
+pub(super) const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
+
+/// What one attempt came to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    Delivered(u16),
+    Retry {
+        status: Option<u16>,
+        error: String,
+        retry_after: Option<Duration>,
+    },
+    Refused {
+        status: Option<u16>,
+        error: String,
+    },
+}
+
+/// One HTTP attempt, classified.
+pub async fn send(
+    client: &reqwest::Client,
+    target: &Target,
+    due: &Due,
+    now: DateTime<Utc>,
+) -> Verdict {
+    let req = match target.kind {
+        WebhookKind::Standard => {
+            let ts = now.timestamp();
+            let mut r = client
+                .post(target.url.clone())
+                .header("content-type", "application/json")
+                .header("webhook-id", &due.alert_id)
+                .header("webhook-timestamp", ts.to_string())
+                .body(due.body.clone());
+            if let Some(key) = &target.key {
+                r = r.header(
+                    "webhook-signature",
+                    key.sign(&due.alert_id, ts, due.body.as_bytes()),
+                );
+            }
+            r
+        }
+        WebhookKind::Ntfy => {
+            let (title, message) = ntfy_text(&due.body);
+            let mut r = client
+                .post(target.url.clone())
+                .header("Title", title)
+                .header("Priority", "urgent")
+                .header("Tags", "rotating_light")
+                .header("X-Nuni-Alert-Id", &due.alert_id)
+                .body(message);
+            if let Some(token) = &target.token {
+                r = r.bearer_auth(token.expose());
+            }
+            r
+        }
+    };
+    match req.send().await {
+        Ok(resp) => classify(
+            resp.status().as_u16(),
+            resp.headers()
+                .get("retry-after")
+                .and_then(|v| v.to_str().ok()),
+            now,
+        ),
+        Err(e) => Verdict::Retry {
+            status: None,
+            error: describe(&e),
+            retry_after: None,
+        },
+    }
+}
+
+/// Sorts an HTTP status into delivered, retry later, or refused for good.
+pub fn classify(status: u16, retry_after: Option<&str>, now: DateTime<Utc>) -> Verdict {
+    match status {
+        200..=299 => Verdict::Delivered(status),
+        408 | 425 | 429 | 500..=599 => Verdict::Retry {
+            status: Some(status),
+            error: format!("HTTP {status}"),
+            retry_after: retry_after.and_then(|v| parse_retry_after(v, now)),
+        },
+        300..=399 => Verdict::Refused {
+            status: Some(status),
+            error: format!("HTTP {status}: the URL redirects; configure the final URL"),
+        },
+        _ => Verdict::Refused {
+            status: Some(status),
+            error: format!("HTTP {status}"),
+        },
+    }
+}
+
+/// `Retry-After` is either seconds or an HTTP date.
+pub fn parse_retry_after(v: &str, now: DateTime<Utc>) -> Option<Duration> {
+    let v = v.trim();
+    if let Ok(secs) = v.parse::<u64>() {
+        return Some(Duration::from_secs(secs));
+    }
+    let at = DateTime::parse_from_rfc2822(v).ok()?;
+    Some(
+        (at.with_timezone(&Utc) - now)
+            .to_std()
+            .unwrap_or(Duration::ZERO),
+    )
+}
+
+/// The root cause in plain words ("connection refused", "timed out").
+fn describe(e: &reqwest::Error) -> String {
+    let kind = if e.is_timeout() {
+        "timed out"
+    } else if e.is_connect() {
+        "cannot connect"
+    } else {
+        "request failed"
+    };
+    let mut root: &dyn std::error::Error = e;
+    while let Some(next) = root.source() {
+        root = next;
+    }
+    format!("{kind}: {root}")
+}
+
+/// An ntfy notification's title and text, from the stored JSON body.
+fn ntfy_text(body: &str) -> (String, String) {
+    let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
+    let d = &v["data"];
+    let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
+    let title = format!("Nuni ({}): no answer", s("room"));
+    let message = format!(
+        "{} asked twice after seeing {} ({} path) and got no answer. Cue at {}, alert at {}. Alert {}.",
+        s("device"),
+        s("cue").replace('_', " "),
+        s("path"),
+        s("cue_at"),
+        s("alert_at"),
+        s("alert_id")
+    );
+    (title, message)
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use chrono::TimeZone;
+
+    #[test]
+    fn statuses_are_sorted_as_the_issue_says() {
+        let now = Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap();
+        assert_eq!(classify(204, None, now), Verdict::Delivered(204));
+        for s in [429, 500, 502, 503, 408] {
+            assert!(
+                matches!(classify(s, None, now), Verdict::Retry { .. }),
+                "{s}"
+            );
+        }
+        for s in [400, 401, 403, 404, 410, 301] {
+            assert!(
+                matches!(classify(s, None, now), Verdict::Refused { .. }),
+                "{s}"
+            );
+        }
+        assert_eq!(
+            classify(429, Some("7"), now),
+            Verdict::Retry {
+                status: Some(429),
+                error: "HTTP 429".into(),
+                retry_after: Some(Duration::from_secs(7))
+            }
+        );
+        assert_eq!(
+            parse_retry_after("Sun, 13 Dec 2026 03:01:00 GMT", now),
+            Some(Duration::from_secs(60))
+        );
+        assert_eq!(parse_retry_after("soon", now), None);
+    }
+
+    #[test]
+    fn ntfy_text_names_room_cue_and_path() {
+        let body = r#"{"data":{"room":"bedroom","device":"nuni","cue":"possible_collapse","path":"pose","cue_at":"a","alert_at":"b","alert_id":"nuni-ep1"}}"#;
+        let (title, msg) = ntfy_text(body);
+        assert_eq!(title, "Nuni (bedroom): no answer");
+        assert!(msg.contains("possible collapse (pose path)"), "{msg}");
+    }
+}
