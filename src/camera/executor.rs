@@ -29,68 +29,12 @@ use crate::clock::SharedClock;
 use tokio::sync::watch;
 use tracing::{debug, info, warn};
 
-use super::follow::{Bearing, Decision, Follow, FollowSettings, Hold, Sweep, SweepSettings};
+use super::follow::{Bearing, Decision, Follow, Hold, Sweep};
+use super::recipe::{Recipes, Step, recipe};
 use super::ptz::{CameraError, Ptz};
-use crate::backoff::Backoff;
-use crate::config::Camera as CameraConfig;
 use crate::controller::Behaviour;
 use crate::metrics::{Counted, Registry, register_counters};
 use prometheus_client::metrics::counter::Counter;
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Recipes {
-    pub home: String,
-    pub wall: String,
-    pub nod: f64,
-    pub double_take: f64,
-    pub lean: f64,
-    pub pause: Duration,
-    pub reassure_every: Duration,
-    pub retry: Backoff,
-    pub follow: FollowSettings,
-    pub sweep: SweepSettings,
-}
-
-impl Recipes {
-    pub fn from_config(c: &CameraConfig) -> Recipes {
-        Recipes {
-            home: c.home_preset.clone(),
-            wall: c.wall_preset.clone(),
-            nod: c.nod_deg,
-            double_take: c.double_take_deg,
-            lean: c.lean_deg,
-            pause: Duration::from_secs_f64(c.step_pause_s),
-            reassure_every: Duration::from_secs_f64(c.reassure_every_s),
-            retry: Backoff {
-                initial: Duration::from_secs_f64(c.retry_initial_s),
-                max: Duration::from_secs_f64(c.retry_max_s),
-            },
-            follow: FollowSettings {
-                on: c.follow,
-                hfov_deg: c.hfov_deg,
-                vfov_deg: c.vfov_deg,
-                dead_band: c.follow_dead_band,
-                gain: c.follow_gain,
-                max_step_deg: c.follow_max_step_deg,
-                min_interval: Duration::from_secs_f64(c.follow_min_interval_s),
-                speed_deg_s: c.motor_speed_deg_s,
-                settle: Duration::from_secs_f64(c.follow_settle_s),
-                max_age: Duration::from_secs_f64(c.follow_max_age_s),
-                pan_limit_deg: c.pan_limit_deg,
-                tilt_limit_deg: c.tilt_limit_deg,
-            },
-            sweep: SweepSettings {
-                on: c.sweep,
-                after: Duration::from_secs_f64(c.sweep_after_s),
-                range_deg: c.sweep_range_deg,
-                step_deg: c.sweep_step_deg,
-                step_every: Duration::from_secs_f64(c.sweep_step_s),
-                pause: Duration::from_secs_f64(c.sweep_pause_s),
-                hours: c.sweep_hours(),
-            },
-        }
-    }
-}
 
 /// Where perception's bearings arrive: newest only, like behaviours.
 pub type BearingRx = watch::Receiver<Option<Bearing>>;
@@ -98,37 +42,6 @@ pub type BearingRx = watch::Receiver<Option<Bearing>>;
 /// A preset move to a pose whose distance from here is unknown (the wall)
 /// is taken as this far, to know when frames show the new view.
 const UNKNOWN_TURN_DEG: f64 = 180.0;
-
-/// One step of a recipe. Offsets are tracked relative to the home preset.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Step {
-    Home,
-    Wall,
-    /// Tilt forward to the lean-in pose (absolute, so repeats don't add up).
-    Lean,
-    /// Tilt down and back up by the nod amplitude.
-    Nod,
-    /// Pan away and back: the C220 has no roll, so this stands in for a
-    /// head tilt.
-    DoubleTake,
-    Pause,
-    Mask(bool),
-}
-
-/// Table IV as steps (the lid is the lens mask when fully shut, a no-op
-/// otherwise).
-pub fn recipe(b: Behaviour) -> &'static [Step] {
-    use Step::*;
-    match b {
-        Behaviour::Ambient => &[Home],
-        Behaviour::Attending => &[Nod, Pause, Lean],
-        Behaviour::HesitateThenAsk => &[DoubleTake, Pause, Pause, Lean],
-        Behaviour::Waiting => &[],
-        Behaviour::StandDown => &[Nod, Pause, Home],
-        Behaviour::Reassurance => &[Nod],
-        Behaviour::Privacy => &[Wall, Pause, Mask(true)],
-    }
-}
 
 /// What the rest of the daemon can see of the camera.
 #[derive(Debug, Default)]

@@ -9,5 +9,6 @@ pub mod executor;
 pub mod follow;
 pub mod onvif;
 pub mod ptz;
+pub mod recipe;
 pub mod tapo;
 pub(crate) mod transport;

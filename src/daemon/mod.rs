@@ -302,7 +302,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         (Some(ptz), Some(health)) => {
             let (tx, exec) = crate::camera::executor::channel(
                 ptz,
-                crate::camera::executor::Recipes::from_config(&opts.config.camera),
+                crate::camera::recipe::Recipes::from_config(&opts.config.camera),
                 health.clone(),
                 camera_counters.clone(),
                 clock.clone(),

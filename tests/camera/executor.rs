@@ -8,9 +8,10 @@ use std::time::Duration;
 
 use chrono::{TimeZone, Utc};
 use nuni::camera::executor::CameraCounters as Metrics;
-use nuni::camera::executor::{self, BehaviourTx, CameraHealth, Recipes};
+use nuni::camera::executor::{self, BehaviourTx, CameraHealth};
 use nuni::camera::follow::{FollowSettings, Hours, SweepSettings};
 use nuni::camera::ptz::Ptz;
+use nuni::camera::recipe::Recipes;
 use nuni::camera::tapo::{LoginKind, Tapo, TapoConfig};
 use nuni::clock::TokioClock;
 use nuni::controller::driver;

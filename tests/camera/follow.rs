@@ -58,7 +58,7 @@ struct Rig {
     health: Arc<CameraHealth>,
 }
 
-async fn rig(tune: impl FnOnce(&mut executor::Recipes)) -> Rig {
+async fn rig(tune: impl FnOnce(&mut nuni::camera::recipe::Recipes)) -> Rig {
     let emu = camera().await;
     let clock = Arc::new(SystemClock::new());
     let (bearings, rx) = watch::channel(None);

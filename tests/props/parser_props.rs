@@ -53,7 +53,7 @@ fn use_config(cfg: &Config) {
     let _ = nuni::alert::sender::Policy::from_config(&cfg.alerts);
     let _ = nuni::source::Settings::from_config(&cfg.source, None);
     let _ = nuni::perception::pipeline::Settings::from_config(&cfg.perception);
-    let _ = nuni::camera::executor::Recipes::from_config(&cfg.camera);
+    let _ = nuni::camera::recipe::Recipes::from_config(&cfg.camera);
 }
 
 proptest! {
