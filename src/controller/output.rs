@@ -1,0 +1,173 @@
+//! What comes out of the controller: the actions the edges carry out (the
+//! behaviour for the camera, the prompt and speech for the person, the
+//! alert for caregivers) and the records that make up an episode's history.
+
+use super::{EpisodeId, PromptKind, ResponseSource, State};
+use crate::cue::{CuePath, DistressCue};
+use chrono::{DateTime, Utc};
+use serde::{Deserialize, Serialize};
+
+/// Table IV's behaviour vocabulary; the camera module turns each into PTZ
+/// motion for the installed camera.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Behaviour {
+    /// Toward the room, near-still; a slow sweep.
+    Ambient,
+    /// Turn to the person (greeting nod), lean in.
+    Attending,
+    /// Brief pan away-and-back, a pause, a forward tilt.
+    HesitateThenAsk,
+    /// Hold the attending pose, near-still.
+    Waiting,
+    /// Single nod, slow return to home.
+    StandDown,
+    /// Steady gaze, slow rhythmic nods.
+    Reassurance,
+    /// Pan to the wall, lens mask on.
+    Privacy,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PromptShown {
+    pub prompt: PromptKind,
+    pub at: DateTime<Utc>,
+}
+
+/// What goes to caregivers. No image or video ever does.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Alert {
+    pub alert_id: String,
+    pub episode_id: EpisodeId,
+    /// Always [`Alert::LABEL`]: the alert means "distress that nobody
+    /// answered", not "the model saw X".
+    pub label: String,
+    pub cue: DistressCue,
+    pub path: CuePath,
+    pub cue_at: DateTime<Utc>,
+    pub alert_at: DateTime<Utc>,
+    pub prompts: Vec<PromptShown>,
+}
+
+impl Alert {
+    pub const LABEL: &'static str = "unresolved_distress";
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// A valid answer in a wait window spared the alert.
+    StoodDown,
+    /// Silence; one alert was published.
+    Alerted,
+    /// Silence, but an alert had gone out less than the cooldown before.
+    DuplicateSuppressed,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndedBy {
+    StanddownElapsed,
+    CaregiverAck,
+    StayTimeout,
+}
+
+/// One line of an episode's history, for the records database and the
+/// nightly report. Emitted in the order things happened.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum RecordKind {
+    EpisodeStarted {
+        cue: DistressCue,
+        path: CuePath,
+    },
+    StateEntered {
+        state: State,
+    },
+    /// A distress cue that arrived while an episode or privacy was already
+    /// running: it changes nothing but is kept for the false-intervention log.
+    CueIgnored {
+        cue: DistressCue,
+        path: CuePath,
+        state: State,
+    },
+    /// A distress cue that started no question because a second, moving
+    /// person was with the resident (company snooze).
+    CueSnoozed {
+        cue: DistressCue,
+        path: CuePath,
+    },
+    /// Company arrived or left.
+    Company {
+        present: bool,
+    },
+    /// A gesture (palm) that has no meaning in the current state.
+    GestureIgnored {
+        state: State,
+    },
+    ResponseAccepted {
+        source: ResponseSource,
+        /// From the moment the question being answered was first shown.
+        latency_ms: u64,
+        prompt: PromptKind,
+    },
+    ResponseIgnored {
+        source: ResponseSource,
+        state: State,
+    },
+    AckIgnored {
+        state: State,
+    },
+    AlertPublished {
+        alert_id: String,
+    },
+    /// No alert because one had gone out within the cooldown; `duplicate_of`
+    /// names it. Used both for a whole escalation and for a repeat cue in
+    /// `Stay`.
+    DuplicateSuppressed {
+        duplicate_of: String,
+    },
+    EpisodeEnded {
+        outcome: Outcome,
+        ended_by: EndedBy,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Record {
+    pub episode: Option<EpisodeId>,
+    pub at: DateTime<Utc>,
+    #[serde(flatten)]
+    pub kind: RecordKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "action", rename_all = "snake_case")]
+pub enum Action {
+    Transition {
+        from: State,
+        to: State,
+        episode: Option<EpisodeId>,
+        at: DateTime<Utc>,
+    },
+    ShowPrompt {
+        prompt: PromptKind,
+        text: String,
+        /// Whether the "I'm okay" button is live.
+        accepts_response: bool,
+    },
+    ClearPrompt,
+    Speak {
+        text: String,
+    },
+    Behave {
+        behaviour: Behaviour,
+    },
+    PublishAlert {
+        alert: Alert,
+    },
+    Record {
+        record: Record,
+    },
+}
+
