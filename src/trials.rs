@@ -9,7 +9,7 @@
 
 use crate::clock::TokioClock;
 use crate::controller::driver;
-use crate::controller::{Action, ControllerConfig, Event, RecordKind, ResponseSource, State};
+use crate::controller::{Action, ControllerConfig, Event, RecordKind, ResponseSource, State, Timings};
 use crate::cue::{CuePath, DistressCue};
 use chrono::{TimeZone, Utc};
 use serde::Serialize;
@@ -199,17 +199,31 @@ fn secs_opt<S: serde::Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S
 /// Runs one trial to its end. `tolerance` is how late (never early) an
 /// observed timing may be and still count as correct.
 pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration) -> TrialResult {
+    let timings = cfg.timings;
+    let played = play(&trial, cfg).await;
+    judge(trial, played, timings, tolerance)
+}
+
+/// What a trial's run showed: every action as it left the controller, when
+/// each step went in, and the controller as it ended (`None`: it panicked).
+struct Played {
+    seen: Vec<(Instant, Action)>,
+    injected: Vec<Instant>,
+    controller: Option<crate::controller::Controller>,
+}
+
+/// The trial's steps into a fresh controller at their offsets, on tokio's
+/// (paused) clock, until its end.
+async fn play(trial: &Trial, cfg: ControllerConfig) -> Played {
     let shutdown = CancellationToken::new();
     let wall = Arc::new(TokioClock::new(
         Utc.with_ymd_and_hms(2026, 1, 1, 3, 0, 0).unwrap(),
     ));
-    let timings = cfg.timings;
     let driver::Spawned {
         handle,
         mut outputs,
         task,
     } = driver::spawn(cfg, wall, 1, shutdown.clone());
-
     let observer = tokio::spawn(async move {
         let mut seen = Vec::new();
         while let Some(out) = outputs.recv().await {
@@ -217,7 +231,6 @@ pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration)
         }
         seen
     });
-
     let start = Instant::now();
     let mut injected = Vec::with_capacity(trial.steps.len());
     for (offset, event) in &trial.steps {
@@ -232,7 +245,20 @@ pub async fn run_trial(trial: Trial, cfg: ControllerConfig, tolerance: Duration)
     drop(handle);
     let controller = task.await.ok();
     let seen = observer.await.unwrap_or_default();
+    Played {
+        seen,
+        injected,
+        controller,
+    }
+}
 
+/// The trial's expectations against what its run showed.
+fn judge(trial: Trial, played: Played, timings: Timings, tolerance: Duration) -> TrialResult {
+    let Played {
+        seen,
+        injected,
+        controller,
+    } = played;
     let mut failures = Vec::new();
     let states: Vec<State> = seen
         .iter()

@@ -145,27 +145,16 @@ impl Camera {
                 "must be \"admin\" for the Tapo local API (with the cloud account password)",
             );
         }
-        v.range(
-            "camera.timeout_s",
-            cam.timeout_s,
-            0.5,
-            60.0,
-            "must be between 0.5 and 60 seconds",
-        );
-        for (key, x) in [
-            ("camera.nod_deg", cam.nod_deg),
-            ("camera.double_take_deg", cam.double_take_deg),
-            ("camera.lean_deg", cam.lean_deg),
+        // Declared once each, in the file's order: key, value, range, unit.
+        for (key, x, lo, hi, unit) in [
+            ("camera.timeout_s", cam.timeout_s, 0.5, 60.0, "seconds"),
+            ("camera.nod_deg", cam.nod_deg, 0.0, 45.0, "degrees"),
+            ("camera.double_take_deg", cam.double_take_deg, 0.0, 45.0, "degrees"),
+            ("camera.lean_deg", cam.lean_deg, 0.0, 45.0, "degrees"),
+            ("camera.step_pause_s", cam.step_pause_s, 0.0, 10.0, "seconds"),
         ] {
-            v.range(key, x, 0.0, 45.0, "must be between 0 and 45 degrees");
+            v.between(key, x, lo, hi, unit);
         }
-        v.range(
-            "camera.step_pause_s",
-            cam.step_pause_s,
-            0.0,
-            10.0,
-            "must be between 0 and 10 seconds",
-        );
         v.seconds("camera.reassure_every_s", cam.reassure_every_s, 3_600.0);
         v.seconds("camera.retry_initial_s", cam.retry_initial_s, 600.0);
         v.range(
@@ -175,81 +164,23 @@ impl Camera {
             3_600.0,
             "must be at least camera.retry_initial_s and at most 3600 seconds",
         );
-        for (key, x) in [
-            ("camera.hfov_deg", cam.hfov_deg),
-            ("camera.vfov_deg", cam.vfov_deg),
+        for (key, x, lo, hi, unit) in [
+            ("camera.hfov_deg", cam.hfov_deg, 10.0, 180.0, "degrees"),
+            ("camera.vfov_deg", cam.vfov_deg, 10.0, 180.0, "degrees"),
+            ("camera.follow_dead_band", cam.follow_dead_band, 0.0, 0.9, "(a share of the frame; 0.333 is the middle third)"),
+            ("camera.follow_gain", cam.follow_gain, 0.05, 1.0, "(the share of the offset one move corrects)"),
+            ("camera.follow_max_step_deg", cam.follow_max_step_deg, 1.0, 90.0, "degrees"),
+            ("camera.sweep_step_deg", cam.sweep_step_deg, 1.0, 90.0, "degrees"),
+            ("camera.follow_min_interval_s", cam.follow_min_interval_s, 0.0, 60.0, "seconds"),
+            ("camera.motor_speed_deg_s", cam.motor_speed_deg_s, 1.0, 360.0, "degrees per second"),
+            ("camera.follow_settle_s", cam.follow_settle_s, 0.0, 10.0, "seconds"),
+            ("camera.follow_max_age_s", cam.follow_max_age_s, 0.1, 10.0, "seconds"),
+            ("camera.stream_delay_s", cam.stream_delay_s, 0.0, 10.0, "seconds"),
+            ("camera.pan_limit_deg", cam.pan_limit_deg, 0.0, 180.0, "degrees"),
+            ("camera.tilt_limit_deg", cam.tilt_limit_deg, 0.0, 90.0, "degrees"),
         ] {
-            v.range(key, x, 10.0, 180.0, "must be between 10 and 180 degrees");
+            v.between(key, x, lo, hi, unit);
         }
-        v.range(
-            "camera.follow_dead_band",
-            cam.follow_dead_band,
-            0.0,
-            0.9,
-            "must be between 0 and 0.9 (a share of the frame; 0.333 is the middle third)",
-        );
-        v.range(
-            "camera.follow_gain",
-            cam.follow_gain,
-            0.05,
-            1.0,
-            "must be between 0.05 and 1 (the share of the offset one move corrects)",
-        );
-        for (key, x) in [
-            ("camera.follow_max_step_deg", cam.follow_max_step_deg),
-            ("camera.sweep_step_deg", cam.sweep_step_deg),
-        ] {
-            v.range(key, x, 1.0, 90.0, "must be between 1 and 90 degrees");
-        }
-        v.range(
-            "camera.follow_min_interval_s",
-            cam.follow_min_interval_s,
-            0.0,
-            60.0,
-            "must be between 0 and 60 seconds",
-        );
-        v.range(
-            "camera.motor_speed_deg_s",
-            cam.motor_speed_deg_s,
-            1.0,
-            360.0,
-            "must be between 1 and 360 degrees per second",
-        );
-        v.range(
-            "camera.follow_settle_s",
-            cam.follow_settle_s,
-            0.0,
-            10.0,
-            "must be between 0 and 10 seconds",
-        );
-        v.range(
-            "camera.follow_max_age_s",
-            cam.follow_max_age_s,
-            0.1,
-            10.0,
-            "must be between 0.1 and 10 seconds",
-        );
-        v.range(
-            "camera.stream_delay_s",
-            cam.stream_delay_s,
-            0.0,
-            10.0,
-            "must be between 0 and 10 seconds",
-        );
-        v.range(
-            "camera.pan_limit_deg",
-            cam.pan_limit_deg,
-            0.0,
-            180.0,
-            "must be between 0 and 180 degrees",
-        );
-        v.range(
-            "camera.tilt_limit_deg",
-            cam.tilt_limit_deg,
-            0.0,
-            90.0,
-            "must be between 0 and 90 degrees",
-        );
         v.seconds("camera.sweep_after_s", cam.sweep_after_s, 86_400.0);
         v.range(
             "camera.sweep_range_deg",
@@ -258,20 +189,12 @@ impl Camera {
             cam.pan_limit_deg.clamp(0.0, 180.0),
             "must be between 0 and camera.pan_limit_deg degrees",
         );
-        v.range(
-            "camera.sweep_step_s",
-            cam.sweep_step_s,
-            0.1,
-            600.0,
-            "must be between 0.1 and 600 seconds",
-        );
-        v.range(
-            "camera.sweep_pause_s",
-            cam.sweep_pause_s,
-            0.0,
-            3_600.0,
-            "must be between 0 and 3600 seconds",
-        );
+        for (key, x, lo, hi, unit) in [
+            ("camera.sweep_step_s", cam.sweep_step_s, 0.1, 600.0, "seconds"),
+            ("camera.sweep_pause_s", cam.sweep_pause_s, 0.0, 3_600.0, "seconds"),
+        ] {
+            v.between(key, x, lo, hi, unit);
+        }
         if let Err(e) = Hours::parse(&cam.sweep_hours) {
             v.problem("camera.sweep_hours", &e);
         }

@@ -39,13 +39,7 @@ impl Controller {
         v.seconds("controller.ask_s", c.ask_s, 60.0);
         v.seconds("controller.wait_s", c.wait_s, 600.0);
         v.seconds("controller.standdown_s", c.standdown_s, 60.0);
-        v.range(
-            "controller.alert_cooldown_s",
-            c.alert_cooldown_s,
-            0.0,
-            86_400.0,
-            "must be between 0 and 86400 seconds",
-        );
+        v.between("controller.alert_cooldown_s", c.alert_cooldown_s, 0.0, 86_400.0, "seconds");
         v.seconds("controller.attend_absent_s", c.attend_absent_s, 3_600.0);
         v.seconds("controller.stay_timeout_s", c.stay_timeout_s, 86_400.0);
         v.seconds(

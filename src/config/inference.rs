@@ -51,20 +51,8 @@ impl Inference {
             );
         }
         v.int_range("inference.intra_threads", inf.intra_threads, 1, 64);
-        v.range(
-            "inference.box_threshold",
-            inf.box_threshold,
-            0.0,
-            1.0,
-            "must be between 0 and 1",
-        );
-        v.range(
-            "inference.nms_iou",
-            inf.nms_iou,
-            0.0,
-            1.0,
-            "must be between 0 and 1",
-        );
+        v.between("inference.box_threshold", inf.box_threshold, 0.0, 1.0, "");
+        v.between("inference.nms_iou", inf.nms_iou, 0.0, 1.0, "");
         if inf.pose_model.trim().is_empty() {
             v.problem("inference.pose_model", "must name the pose model file");
         }

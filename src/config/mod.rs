@@ -314,6 +314,14 @@ impl Validator<'_> {
         }
     }
 
+    /// `x` within `lo..=hi`, and the message says so in `unit`'s terms
+    /// ("seconds", or a parenthesis that says what the number is a share
+    /// of).
+    fn between(&mut self, key: &str, x: f64, lo: f64, hi: f64, unit: &str) {
+        let sep = if unit.is_empty() { "" } else { " " };
+        self.range(key, x, lo, hi, &format!("must be between {lo} and {hi}{sep}{unit}"));
+    }
+
     fn seconds(&mut self, key: &str, x: f64, max: f64) {
         if !(x.is_finite() && x > 0.0) {
             self.problem(key, "must be > 0");

@@ -86,8 +86,8 @@ impl Rgb {
         v.int_range("rgb.confirmations", rgb.confirmations, 1, 30);
         v.int_range("rgb.intra_threads", rgb.intra_threads, 1, 64);
         v.int_range("rgb.nice", rgb.nice, 0, 19);
-        v.range("rgb.margin", rgb.margin, 0.0, 1.0, "must be between 0 and 1 (a share of the box)");
-        v.range("rgb.min_prob", rgb.min_prob, 0.0, 1.0, "must be between 0 and 1");
+        v.between("rgb.margin", rgb.margin, 0.0, 1.0, "(a share of the box)");
+        v.between("rgb.min_prob", rgb.min_prob, 0.0, 1.0, "");
         if rgb.range.is_empty() {
             if rgb.mean.len() != 3 || rgb.mean.iter().any(|m| !m.is_finite()) {
                 v.problem("rgb.mean", "must be three numbers, one per channel (R, G, B)");

@@ -207,10 +207,12 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
 /// watch without dies), then shuts down in order. Spawns everything; what
 /// can still fail here is starting the camera source or the perception
 /// thread, a controller that does not answer, or a task it owns failing.
+/// (Over 120 lines: the daemon's wiring, read in the order it starts; each
+/// phase with a name of its own is a function.)
 pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let Prepared {
         _lock,
-        opts,
+        mut opts,
         store,
         first_episode,
         targets,
@@ -231,20 +233,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // Every worker, registered as it is spawned with what its end means
     // (ARCHITECTURE.md, "Tasks and ownership").
     let mut workers = Supervisor::default();
-    let sender_stop = CancellationToken::new();
-    let sender_task = supervise::task(
-        Sender {
-            client: client.clone(),
-            outbox: outbox.clone(),
-            targets: targets.clone(),
-            policy,
-            clock: clock.clone(),
-            wake: wake.clone(),
-            counters: counters.clone(),
-        }
-        .run(sender_stop.clone()),
-    );
-    workers.watch("alert sender", sender_task.ended(), OnEnd::Fatal);
+    let sender = Sender {
+        client: client.clone(),
+        outbox: outbox.clone(),
+        targets: targets.clone(),
+        policy,
+        clock: clock.clone(),
+        wake: wake.clone(),
+        counters: counters.clone(),
+    };
+    let sender = stoppable("alert sender", |stop| sender.run(stop), &mut workers);
 
     let driver::Spawned {
         handle,
@@ -264,73 +262,21 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let daemon_counters = Arc::new(counters::DaemonCounters::default());
     let perception_counters = Arc::new(crate::perception::counters::PerceptionCounters::default());
     let camera_counters = Arc::new(crate::camera::executor::CameraCounters::default());
-    // The threads obey the same shutdown as the tasks.
-    let stop_perception = shutdown.clone();
-    // The camera follows the main person only when there is a camera to
-    // move and a perception to say where they are.
-    let (bearing_tx, bearing_rx) = tokio::sync::watch::channel(None);
-    let follows = ptz.is_some() && opts.input.is_some();
-    // Only a camera stream lags behind the world; keypoints are as of now.
-    let stream_delay = match opts.input {
-        Some(Input::Camera { .. }) => Duration::from_secs_f64(opts.config.camera.stream_delay_s),
-        _ => Duration::ZERO,
+    let input = opts.input.take();
+    let wiring = Wiring {
+        handle: &handle,
+        clock: &clock,
+        shutdown: &shutdown,
+        daemon: &daemon_counters,
+        perception: &perception_counters,
+        camera: &camera_counters,
     };
-    // Made before perception starts: it reads where the camera points.
-    let camera_health = ptz
-        .is_some()
-        .then(|| Arc::new(crate::camera::executor::CameraHealth::default()));
-    let floor_file = crate::perception::watch::FloorFile {
-        path: opts.state_dir.join("floor.json"),
-    };
-    let perception_out = || crate::perception::watch::Outputs {
-        handle: handle.clone(),
-        bearings: follows.then(|| {
-            crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone(), stream_delay)
-        }),
-        stop: stop_perception.clone(),
-        aim: camera_health.clone(),
-        floor: Some(floor_file.clone()),
-    };
-    let threads = threads::spawn(
-        opts.input,
-        perception_out,
-        &perception_counters,
-        &floor_file,
-        &mut workers,
-    )?;
-    let (camera, camera_health) = match (ptz, camera_health) {
-        (Some(ptz), Some(health)) => {
-            let (tx, exec) = crate::camera::executor::channel(
-                ptz,
-                crate::camera::recipe::Recipes::from_config(&opts.config.camera),
-                health.clone(),
-                camera_counters.clone(),
-                clock.clone(),
-                follows.then_some(bearing_rx),
-            );
-            // Restarted in place after a panic: asking and alerting work
-            // without the camera, and restarting the daemon for it would
-            // end the episode it is in.
-            let m = daemon_counters.clone();
-            let t = supervise::task(supervise::restarting(
-                "camera executor",
-                clock.clone(),
-                shutdown.clone(),
-                move || exec.run(),
-                move || {
-                    m.worker_restarts.inc();
-                },
-            ));
-            workers.watch("camera executor", t.ended(), OnEnd::Fatal);
-            // Start toward the room; this also lifts a lens mask left on by
-            // a previous run, which would otherwise blind the monitor until
-            // someone was seen (never, behind a mask).
-            tx.send(crate::controller::Behaviour::Ambient);
-            info!(backend = ?opts.config.camera.backend, "camera actuation on");
-            (Some(tx), Some(health))
-        }
-        _ => (None, None),
-    };
+    let watching = start_watching(&opts, input, ptz, wiring, &mut workers)?;
+    let Watching {
+        threads,
+        camera,
+        camera_health,
+    } = watching;
 
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
     let source_stats = threads.source_stats();
@@ -390,28 +336,149 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         t
     });
 
-    // Make sure the controller answers before telling systemd we are up.
-    handle
-        .ping()
-        .await
-        .context("the controller did not start")?;
-    info!(mode = %opts.mode, state = %handle.view().borrow().state, "nuni is watching");
-    notifier.notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
-    let watchdog = notifier.watchdog().map(|every| {
-        let t = supervise::task(feed_watchdog(
-            handle.clone(),
-            every,
-            notifier.clone(),
-            shutdown.clone(),
-        ));
-        workers.watch("watchdog feeder", t.ended(), OnEnd::Fatal);
-        t
-    });
+    let watchdog = ready(&handle, &opts.mode, &notifier, &shutdown, &mut workers).await?;
 
     // Until a signal, or until a worker the daemon cannot do without dies:
     // then it stops (alerts already decided are committed by the drain
     // below) and exits non-zero, so systemd starts it afresh.
-    let died = workers.until_fatal(&shutdown).await;
+    let died = until_stopped(workers, &shutdown, &fatal, notifier.as_ref()).await;
+    Running {
+        watchdog,
+        script,
+        threads,
+        handle,
+        controller: task,
+        dispatcher,
+        records: records_task,
+        sender,
+        api: (api_stop, api_task),
+    }
+    .drain()
+    .await?;
+    match died {
+        Some(why) => Err(anyhow::anyhow!("{why}")),
+        None => Ok(()),
+    }
+}
+
+/// What the parts `start_watching` starts are wired to: the controller,
+/// the clock, the shutdown, and each part's counters.
+struct Wiring<'a> {
+    handle: &'a DriverHandle,
+    clock: &'a crate::clock::SharedClock,
+    shutdown: &'a CancellationToken,
+    daemon: &'a Arc<counters::DaemonCounters>,
+    perception: &'a Arc<crate::perception::counters::PerceptionCounters>,
+    camera: &'a Arc<crate::camera::executor::CameraCounters>,
+}
+
+/// The eyes of a run: the source, perception and RGB threads, and the
+/// camera's executor.
+struct Watching {
+    threads: threads::Threads,
+    camera: Option<crate::camera::executor::BehaviourTx>,
+    camera_health: Option<Arc<crate::camera::executor::CameraHealth>>,
+}
+
+/// Starts perception on the run's input and, with a camera to move, the
+/// executor that moves it (following the person perception sees).
+fn start_watching(
+    opts: &RunOptions,
+    input: Option<Input>,
+    ptz: Option<crate::camera::ptz::Ptz>,
+    wiring: Wiring<'_>,
+    workers: &mut Supervisor,
+) -> anyhow::Result<Watching> {
+    let Wiring {
+        handle,
+        clock,
+        shutdown,
+        ..
+    } = wiring;
+    // The camera follows the main person only when there is a camera to
+    // move and a perception to say where they are.
+    let (bearing_tx, bearing_rx) = tokio::sync::watch::channel(None);
+    let follows = ptz.is_some() && input.is_some();
+    // Only a camera stream lags behind the world; keypoints are as of now.
+    let stream_delay = match input {
+        Some(Input::Camera { .. }) => Duration::from_secs_f64(opts.config.camera.stream_delay_s),
+        _ => Duration::ZERO,
+    };
+    // Made before perception starts: it reads where the camera points.
+    let camera_health = ptz
+        .is_some()
+        .then(|| Arc::new(crate::camera::executor::CameraHealth::default()));
+    let floor_file = crate::perception::watch::FloorFile {
+        path: opts.state_dir.join("floor.json"),
+    };
+    // The threads obey the same shutdown as the tasks.
+    let perception_out = || crate::perception::watch::Outputs {
+        handle: handle.clone(),
+        bearings: follows.then(|| {
+            crate::perception::watch::Bearings::new(bearing_tx.clone(), clock.clone(), stream_delay)
+        }),
+        stop: shutdown.clone(),
+        aim: camera_health.clone(),
+        floor: Some(floor_file.clone()),
+    };
+    let threads = threads::spawn(
+        input,
+        perception_out,
+        wiring.perception,
+        &floor_file,
+        workers,
+    )?;
+    let (Some(ptz), Some(health)) = (ptz, camera_health) else {
+        return Ok(Watching {
+            threads,
+            camera: None,
+            camera_health: None,
+        });
+    };
+    let (tx, exec) = crate::camera::executor::channel(
+        ptz,
+        crate::camera::recipe::Recipes::from_config(&opts.config.camera),
+        health.clone(),
+        wiring.camera.clone(),
+        clock.clone(),
+        follows.then_some(bearing_rx),
+    );
+    // Restarted in place after a panic: asking and alerting work without
+    // the camera, and restarting the daemon for it would end the episode
+    // it is in.
+    let m = wiring.daemon.clone();
+    let t = supervise::task(supervise::restarting(
+        "camera executor",
+        clock.clone(),
+        shutdown.clone(),
+        move || exec.run(),
+        move || {
+            m.worker_restarts.inc();
+        },
+    ));
+    workers.watch("camera executor", t.ended(), OnEnd::Fatal);
+    // Start toward the room; this also lifts a lens mask left on by a
+    // previous run, which would otherwise blind the monitor until someone
+    // was seen (never, behind a mask).
+    tx.send(crate::controller::Behaviour::Ambient);
+    info!(backend = ?opts.config.camera.backend, "camera actuation on");
+    Ok(Watching {
+        threads,
+        camera: Some(tx),
+        camera_health: Some(health),
+    })
+}
+
+/// Until a signal, or until a worker the daemon cannot do without dies:
+/// then it stops (alerts already decided are committed by the drain) and
+/// exits non-zero, so systemd starts it afresh. Why it died, if it did.
+async fn until_stopped(
+    workers: Supervisor,
+    shutdown: &CancellationToken,
+    fatal: &std::sync::OnceLock<String>,
+    notifier: &dyn Notifier,
+) -> Option<String> {
+    let died = workers.until_fatal(shutdown).await;
     if let Some(why) = &died {
         error!(problem = %why, "nuni cannot watch without it; stopping so that systemd restarts nuni");
         let _ = fatal.set(why.clone());
@@ -424,49 +491,111 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         // What a shutdown stuck on a device or a disk looks like.
         std::future::pending::<()>().await;
     }
-    if let Some(w) = watchdog {
-        w.abort();
-    }
-    if let Some(s) = script {
-        s.abort();
-    }
-    // Perception first: no new cue after the decision to stop.
-    // (The shutdown token is cancelled: the perception and RGB threads
-    // see it at their next frame.)
-    let stopped = tokio::task::spawn_blocking(move || threads.stop()).await;
-    if let Ok(Some(Err(e))) = stopped {
-        warn!(error = %e, "camera source had failed");
-    }
-    drop(handle);
-    // The driver drains what was queued; then its output channel closes and
-    // the dispatcher finishes the rest.
-    let controller = task
-        .join()
+    died
+}
+
+/// A task that stops when told (its own token, apart from the daemon's
+/// shutdown: the drain stops it in its turn), watched as fatal.
+fn stoppable<F: std::future::Future<Output = ()> + Send + 'static>(
+    name: &'static str,
+    make: impl FnOnce(CancellationToken) -> F,
+    workers: &mut Supervisor,
+) -> (CancellationToken, supervise::Task<()>) {
+    let stop = CancellationToken::new();
+    let task = supervise::task(make(stop.clone()));
+    workers.watch(name, task.ended(), OnEnd::Fatal);
+    (stop, task)
+}
+
+/// Once the controller answers: tells systemd the daemon is up and starts
+/// feeding its watchdog (when it has one).
+async fn ready(
+    handle: &DriverHandle,
+    mode: &impl std::fmt::Display,
+    notifier: &Arc<dyn Notifier>,
+    shutdown: &CancellationToken,
+    workers: &mut Supervisor,
+) -> anyhow::Result<Option<supervise::Task<()>>> {
+    handle
+        .ping()
         .await
-        .map_err(|e| anyhow::anyhow!("controller task failed: {e}"))?;
-    if let Err(e) = dispatcher.join().await {
-        // Died already (and said so): what it had not dispatched is lost
-        // from this run, never from the outbox.
-        warn!(error = %e, "the dispatcher had failed");
-    }
-    // The dispatcher has dropped the records queue; the writer finishes what
-    // is queued unless the disk is stalled.
-    if tokio::time::timeout(Duration::from_secs(5), records_task.join())
-        .await
-        .is_err()
-    {
-        warn!("episode records still queued at exit were not written (the disk is stalled)");
-    }
-    sender_stop.cancel();
-    let _ = sender_task.join().await;
-    // Event streams end when the controller does; do not wait forever on
-    // a client that never reads.
-    api_stop.cancel();
-    let _ = tokio::time::timeout(Duration::from_secs(3), api_task.join()).await;
-    info!(final_state = %controller.state(), "shutdown complete");
-    match died {
-        Some(why) => Err(anyhow::anyhow!("{why}")),
-        None => Ok(()),
+        .context("the controller did not start")?;
+    info!(mode = %mode, state = %handle.view().borrow().state, "nuni is watching");
+    notifier.notify(&[NotifyState::Ready, NotifyState::Status("watching")]);
+    Ok(notifier.watchdog().map(|every| {
+        let t = supervise::task(feed_watchdog(
+            handle.clone(),
+            every,
+            notifier.clone(),
+            shutdown.clone(),
+        ));
+        workers.watch("watchdog feeder", t.ended(), OnEnd::Fatal);
+        t
+    }))
+}
+
+/// What a run holds while it watches, stopped in order by `drain`.
+struct Running {
+    watchdog: Option<supervise::Task<()>>,
+    script: Option<supervise::Task<()>>,
+    threads: threads::Threads,
+    handle: DriverHandle,
+    controller: supervise::Task<crate::controller::Controller>,
+    dispatcher: supervise::Task<()>,
+    records: supervise::Task<()>,
+    sender: (CancellationToken, supervise::Task<()>),
+    api: (CancellationToken, supervise::Task<()>),
+}
+
+impl Running {
+    /// Perception first (no new cue after the decision to stop), then the
+    /// controller's queue, the dispatcher, the records and the sender; the
+    /// API last.
+    async fn drain(self) -> anyhow::Result<()> {
+        if let Some(w) = self.watchdog {
+            w.abort();
+        }
+        if let Some(s) = self.script {
+            s.abort();
+        }
+        // The shutdown token is cancelled: the perception and RGB threads
+        // see it at their next frame.
+        let threads = self.threads;
+        let stopped = tokio::task::spawn_blocking(move || threads.stop()).await;
+        if let Ok(Some(Err(e))) = stopped {
+            warn!(error = %e, "camera source had failed");
+        }
+        drop(self.handle);
+        // The driver drains what was queued; then its output channel closes
+        // and the dispatcher finishes the rest.
+        let controller = self
+            .controller
+            .join()
+            .await
+            .map_err(|e| anyhow::anyhow!("controller task failed: {e}"))?;
+        if let Err(e) = self.dispatcher.join().await {
+            // Died already (and said so): what it had not dispatched is
+            // lost from this run, never from the outbox.
+            warn!(error = %e, "the dispatcher had failed");
+        }
+        // The dispatcher has dropped the records queue; the writer finishes
+        // what is queued unless the disk is stalled.
+        if tokio::time::timeout(Duration::from_secs(5), self.records.join())
+            .await
+            .is_err()
+        {
+            warn!("episode records still queued at exit were not written (the disk is stalled)");
+        }
+        let (sender_stop, sender) = self.sender;
+        sender_stop.cancel();
+        let _ = sender.join().await;
+        // Event streams end when the controller does; do not wait forever
+        // on a client that never reads.
+        let (api_stop, api) = self.api;
+        api_stop.cancel();
+        let _ = tokio::time::timeout(Duration::from_secs(3), api.join()).await;
+        info!(final_state = %controller.state(), "shutdown complete");
+        Ok(())
     }
 }
 
