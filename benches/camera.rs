@@ -19,11 +19,7 @@ use tapo_emu::{Config, Emulator, Login};
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let (logins, commands) = if full { (20, 200) } else { (2, 5) };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = support::runtime();
     rt.block_on(async {
         for (login, name) in [
             (Login::Legacy, "legacy"),

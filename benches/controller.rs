@@ -4,6 +4,9 @@
 //! A bench binary rather than criterion: two numbers, no plotting, and it
 //! builds in seconds on the 2-core development machines.
 
+mod support;
+use support::summary;
+
 use chrono::Utc;
 use nuni::clock::SystemClock;
 use nuni::controller::driver;
@@ -76,11 +79,7 @@ fn main() {
         el.as_secs_f64()
     );
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = support::runtime();
     rt.block_on(async {
         let shutdown = tokio_util::sync::CancellationToken::new();
         let mut s = driver::spawn(
@@ -101,15 +100,7 @@ fn main() {
             s.outputs.recv().await.unwrap();
             lat.push(t.elapsed());
         }
-        lat.sort();
-        let p = |q: f64| lat[((lat.len() - 1) as f64 * q) as usize].as_secs_f64() * 1e6;
-        println!(
-            "driver event -> action: p50 {:.1} us, p99 {:.1} us, max {:.1} us ({} samples)",
-            p(0.5),
-            p(0.99),
-            p(1.0),
-            lat.len()
-        );
+        summary("driver event -> action", lat);
         shutdown.cancel();
     });
 }

@@ -52,11 +52,7 @@ fn main() {
     }
     summary("decision -> committed outbox row", commits);
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = support::runtime();
     rt.block_on(async {
         let (tx, mut arrivals) = mpsc::unbounded_channel::<Instant>();
         let app = axum::Router::new().route(

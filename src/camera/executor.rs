@@ -206,42 +206,34 @@ struct Exec {
     sweep: Sweep,
 }
 
-/// What an executor is made of, kept so that one can be made again: the
-/// daemon restarts it in place after a panic (see `supervise::restarting`).
+/// What an executor is made of: the camera, what it moves by, where it
+/// reports, its clock (pauses, backoff and the capture times of the
+/// bearings are on its monotonic time), and the bearings it follows.
+#[derive(Debug, Clone)]
+pub struct Parts {
+    pub ptz: Ptz,
+    pub recipes: Recipes,
+    pub health: Arc<CameraHealth>,
+    pub metrics: Arc<CameraCounters>,
+    pub clock: SharedClock,
+    pub bearings: Option<BearingRx>,
+}
+
+/// An executor's parts and its end of the behaviour slot, kept so that one
+/// can be made again: the daemon restarts it in place after a panic (see
+/// `supervise::restarting`).
 #[derive(Debug, Clone)]
 pub struct Executor {
-    ptz: Ptz,
-    recipes: Recipes,
-    health: Arc<CameraHealth>,
-    metrics: Arc<CameraCounters>,
-    clock: SharedClock,
-    bearings: Option<BearingRx>,
+    parts: Parts,
     rx: watch::Receiver<Option<Behaviour>>,
 }
 
 /// The sending side, and the executor to run (and run again) behind it:
 /// `tokio::spawn(exec.run())`. A run ends when every [`BehaviourTx`] is
-/// dropped; its pauses and backoff are on `clock`'s monotonic time, and so
-/// are the capture times of the `bearings` it follows.
-pub fn channel(
-    ptz: Ptz,
-    recipes: Recipes,
-    health: Arc<CameraHealth>,
-    metrics: Arc<CameraCounters>,
-    clock: SharedClock,
-    bearings: Option<BearingRx>,
-) -> (BehaviourTx, Executor) {
+/// dropped.
+pub fn channel(parts: Parts) -> (BehaviourTx, Executor) {
     let (tx, rx) = watch::channel(None);
-    let exec = Executor {
-        ptz,
-        recipes,
-        health,
-        metrics,
-        clock,
-        bearings,
-        rx,
-    };
-    (BehaviourTx(Arc::new(tx)), exec)
+    (BehaviourTx(Arc::new(tx)), Executor { parts, rx })
 }
 
 impl Executor {
@@ -253,15 +245,15 @@ impl Executor {
         if rx.borrow().is_some() {
             rx.mark_changed();
         }
-        let r = self.recipes.clone();
+        let r = self.parts.recipes.clone();
         Exec {
             follow: Follow::new(r.follow.clone()),
             sweep: Sweep::new(&r.sweep),
-            bearings: self.bearings.clone(),
-            ptz: self.ptz.clone(),
+            bearings: self.parts.bearings.clone(),
+            ptz: self.parts.ptz.clone(),
             r,
-            health: self.health.clone(),
-            metrics: self.metrics.clone(),
+            health: self.parts.health.clone(),
+            metrics: self.parts.metrics.clone(),
             rx,
             offset: (0.0, 0.0),
             mask: None,
@@ -269,7 +261,7 @@ impl Executor {
             said_no_mask: false,
             presets: HashMap::new(),
             outage: None,
-            clock: self.clock.clone(),
+            clock: self.parts.clock.clone(),
         }
         .run()
     }

@@ -98,12 +98,25 @@ impl Https {
         body: Vec<u8>,
     ) -> Result<Reply, TransportError> {
         let addr = self.addr();
-        match tokio::time::timeout(
-            self.timeout,
-            self.exchange(path, content_type, headers, body),
-        )
-        .await
-        {
+        let origin = format!("https://{addr}");
+        let mut req = Request::post(path)
+            .header("Host", addr.as_str())
+            .header("Referer", origin.as_str())
+            .header("Accept", content_type)
+            .header("User-Agent", "Tapo CameraClient Android")
+            .header("requestByApp", "true")
+            .header("Connection", "close")
+            .header("Content-Type", content_type);
+        for (k, v) in headers {
+            req = req.header(*k, v.as_str());
+        }
+        let req = req
+            .body(Full::new(Bytes::from(body)))
+            .map_err(|e| TransportError::Http {
+                addr: addr.clone(),
+                detail: e.to_string(),
+            })?;
+        match tokio::time::timeout(self.timeout, self.exchange(req)).await {
             Ok(r) => r,
             Err(_) => Err(TransportError::Timeout {
                 addr,
@@ -112,13 +125,8 @@ impl Https {
         }
     }
 
-    async fn exchange(
-        &self,
-        path: &str,
-        content_type: &str,
-        headers: &[(&'static str, String)],
-        body: Vec<u8>,
-    ) -> Result<Reply, TransportError> {
+    /// One connection: TLS to the camera, the request, the whole reply.
+    async fn exchange(&self, req: Request<Full<Bytes>>) -> Result<Reply, TransportError> {
         let addr = self.addr();
         let tls = |detail: String| TransportError::Tls {
             addr: addr.clone(),
@@ -156,21 +164,6 @@ impl Https {
             .await
             .map_err(|e| http(e.to_string()))?;
         let driver = tokio::spawn(conn);
-        let origin = format!("https://{addr}");
-        let mut req = Request::post(path)
-            .header("Host", addr.as_str())
-            .header("Referer", origin.as_str())
-            .header("Accept", content_type)
-            .header("User-Agent", "Tapo CameraClient Android")
-            .header("requestByApp", "true")
-            .header("Connection", "close")
-            .header("Content-Type", content_type);
-        for (k, v) in headers {
-            req = req.header(*k, v.as_str());
-        }
-        let req = req
-            .body(Full::new(Bytes::from(body)))
-            .map_err(|e| http(e.to_string()))?;
         let result = async {
             let resp = sender
                 .send_request(req)

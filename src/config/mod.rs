@@ -292,6 +292,18 @@ impl Config {
     }
 }
 
+/// What a number in the file must be.
+#[derive(Debug, Clone, Copy)]
+enum Rule {
+    /// Within the range, in this unit (the message says the range).
+    Between(f64, f64, &'static str),
+    /// Within the range, with a message of its own (a bound that is
+    /// another key's value).
+    Within(f64, f64, &'static str),
+    /// A time in seconds, above 0 and at most this.
+    Seconds(f64),
+}
+
 struct Validator<'a> {
     index: &'a SpanIndex,
     text: &'a str,
@@ -311,6 +323,17 @@ impl Validator<'_> {
     fn range(&mut self, key: &str, x: f64, lo: f64, hi: f64, message: &str) {
         if !(x.is_finite() && x >= lo && x <= hi) {
             self.problem(key, message);
+        }
+    }
+
+    /// Each key's value against its rule, in order.
+    fn rules(&mut self, rules: &[(&str, f64, Rule)]) {
+        for &(key, x, rule) in rules {
+            match rule {
+                Rule::Between(lo, hi, unit) => self.between(key, x, lo, hi, unit),
+                Rule::Within(lo, hi, message) => self.range(key, x, lo, hi, message),
+                Rule::Seconds(max) => self.seconds(key, x, max),
+            }
         }
     }
 

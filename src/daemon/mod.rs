@@ -210,34 +210,25 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
 /// (Over 120 lines: the daemon's wiring, read in the order it starts; each
 /// phase with a name of its own is a function.)
 pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
-    let Prepared {
-        _lock,
-        mut opts,
-        store,
-        first_episode,
-        targets,
-        policy,
-        client,
-        ptz,
-        listener,
-        bound,
-    } = p;
+    // Held to the end: the state directory is this run's.
+    let _lock = p._lock;
+    let mut opts = p.opts;
     let Deps {
         shutdown,
         clock,
         notifier,
     } = deps;
-    let outbox = Outbox::new(store.clone());
+    let outbox = Outbox::new(p.store.clone());
     let wake = Arc::new(Notify::new());
     let counters = Arc::new(Counters::default());
     // Every worker, registered as it is spawned with what its end means
     // (ARCHITECTURE.md, "Tasks and ownership").
     let mut workers = Supervisor::default();
     let sender = Sender {
-        client: client.clone(),
+        client: p.client.clone(),
         outbox: outbox.clone(),
-        targets: targets.clone(),
-        policy,
+        targets: p.targets.clone(),
+        policy: p.policy,
         clock: clock.clone(),
         wake: wake.clone(),
         counters: counters.clone(),
@@ -251,7 +242,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     } = driver::spawn(
         opts.config.controller_config(),
         clock.clone(),
-        first_episode,
+        p.first_episode,
         shutdown.clone(),
     );
     let task = supervise::adopt(task);
@@ -271,7 +262,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         perception: &perception_counters,
         camera: &camera_counters,
     };
-    let watching = start_watching(&opts, input, ptz, wiring, &mut workers)?;
+    let watching = start_watching(&opts, input, p.ptz, wiring, &mut workers)?;
     let Watching {
         threads,
         camera,
@@ -303,12 +294,12 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     // The API outlives the drain: /healthz says why the daemon is
     // stopping (a dead worker) until the very end.
     let api_stop = CancellationToken::new();
-    let api_task = supervise::adopt(crate::api::serve_on(listener, api_ctx, api_stop.clone()));
+    let api_task = supervise::adopt(crate::api::serve_on(p.listener, api_ctx, api_stop.clone()));
     workers.watch("local API", api_task.ended(), OnEnd::Fatal);
-    info!(address = %bound, "local API listening");
+    info!(address = %p.bound, "local API listening");
 
     let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-    let records_task = supervise::task(write_records(store.clone(), records_rx, clock.clone()));
+    let records_task = supervise::task(write_records(p.store.clone(), records_rx, clock.clone()));
     workers.watch("records writer", records_task.ended(), OnEnd::Fatal);
     let edges = Edges {
         speech: opts
@@ -319,14 +310,14 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         metrics: daemon_counters.clone(),
         outbox,
         wake,
-        targets,
-        policy,
+        targets: p.targets,
+        policy: p.policy,
         device: opts.config.daemon.device_name.clone(),
         room: opts.config.daemon.room.clone(),
         camera,
         records: records_tx,
         records_stalled: std::sync::atomic::AtomicBool::new(false),
-        client,
+        client: p.client,
     };
     let dispatcher = supervise::task(dispatch(outputs, edges));
     workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);
@@ -435,14 +426,14 @@ fn start_watching(
             camera_health: None,
         });
     };
-    let (tx, exec) = crate::camera::executor::channel(
+    let (tx, exec) = crate::camera::executor::channel(crate::camera::executor::Parts {
         ptz,
-        crate::camera::recipe::Recipes::from_config(&opts.config.camera),
-        health.clone(),
-        wiring.camera.clone(),
-        clock.clone(),
-        follows.then_some(bearing_rx),
-    );
+        recipes: crate::camera::recipe::Recipes::from_config(&opts.config.camera),
+        health: health.clone(),
+        metrics: wiring.camera.clone(),
+        clock: clock.clone(),
+        bearings: follows.then_some(bearing_rx),
+    });
     // Restarted in place after a panic: asking and alerting work without
     // the camera, and restarting the daemon for it would end the episode
     // it is in.

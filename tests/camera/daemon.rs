@@ -67,14 +67,7 @@ async fn the_daemon_drives_the_camera_and_reports_it() {
     })
     .await;
     assert_eq!(health["camera"]["behaviour"], "privacy", "{health}");
-    let metrics = http
-        .get(format!("{base}/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = scrape(&http, &base).await;
     assert!(
         metrics.lines().any(|l| l == "nuni_camera_commands_total 3"),
         "{metrics}"
@@ -135,14 +128,7 @@ async fn a_camera_executor_panic_restarts_it_in_place() {
     let http = reqwest::Client::new();
     let health = health_until(&http, &base, "a healthy daemon", |h| h["ok"] == true).await;
     assert_eq!(health["camera"]["behaviour"], "ambient", "{health}");
-    let metrics = http
-        .get(format!("{base}/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = scrape(&http, &base).await;
     assert!(
         metrics.lines().any(|l| l == "nuni_worker_restarts_total 1"),
         "{metrics}"
@@ -225,4 +211,10 @@ fn start(
     let v: serde_json::Value = serde_json::from_str(&l).unwrap();
     let base = format!("http://{}", v["address"].as_str().unwrap());
     (daemon, lines, seen, base)
+}
+
+/// `GET /metrics`, as text.
+async fn scrape(http: &reqwest::Client, base: &str) -> String {
+    let resp = http.get(format!("{base}/metrics")).send().await.unwrap();
+    resp.text().await.unwrap()
 }

@@ -108,6 +108,25 @@ pub(crate) async fn camera() -> Emulator {
     emu
 }
 
+/// An executor on `ptz`, on the system clock, running: its slot and task.
+fn start(
+    ptz: Ptz,
+    recipes: Recipes,
+    health: Arc<CameraHealth>,
+    metrics: Arc<Metrics>,
+) -> (BehaviourTx, tokio::task::JoinHandle<()>) {
+    let clock = Arc::new(nuni::clock::SystemClock::new());
+    let (tx, exec) = executor::channel(executor::Parts {
+        ptz,
+        recipes,
+        health,
+        metrics,
+        clock,
+        bearings: None,
+    });
+    (tx, tokio::spawn(exec.run()))
+}
+
 /// The control calls that change something, as "method args".
 pub(crate) fn commands(emu: &Emulator) -> Vec<String> {
     emu.dev()
@@ -179,15 +198,12 @@ async fn an_answered_episode_on_the_camera() {
     let emu = camera().await;
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         health.clone(),
         metrics.clone(),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx, stop.clone());
 
@@ -256,15 +272,12 @@ async fn an_answered_episode_on_the_camera() {
 async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
     let emu = camera().await;
     let health = Arc::new(CameraHealth::default());
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         health.clone(),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, _seen) = controller(quick(), tx.clone(), stop.clone());
 
@@ -309,15 +322,12 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
 async fn a_mask_found_on_at_start_is_lifted_before_any_motion() {
     let emu = camera().await;
     emu.dev().lens_mask = true;
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Attending);
     until("attending done", || commands(&emu).len() >= 5).await;
     assert_eq!(
@@ -331,15 +341,12 @@ async fn a_newer_behaviour_supersedes_a_pending_one() {
     let emu = camera().await;
     let mut r = recipes();
     r.pause = Duration::from_millis(400);
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(emu.port(), Duration::from_secs(5)),
         r,
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Attending);
     until("nod", || commands(&emu).len() >= 2).await;
     // Mid-recipe (in the pause before the lean), two newer ones arrive;
@@ -368,15 +375,12 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
     });
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(port, Duration::from_secs(5)),
         recipes(),
         health.clone(),
         metrics.clone(),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     let stop = CancellationToken::new();
     let (h, seen) = controller(ControllerConfig::default(), tx, stop.clone());
 
@@ -427,15 +431,12 @@ async fn a_dead_camera_does_not_delay_the_controller_by_a_tick() {
 #[tokio::test]
 async fn a_mask_set_in_the_app_is_noticed_from_the_refusal() {
     let emu = camera().await;
-    let (tx, exec) = executor::channel(
+    let (tx, _exec) = start(
         tapo(emu.port(), Duration::from_secs(5)),
         recipes(),
         Arc::new(CameraHealth::default()),
         Arc::new(Metrics::default()),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
     );
-    let _exec = tokio::spawn(exec.run());
     tx.send(nuni::controller::Behaviour::Ambient);
     until("home", || !commands(&emu).is_empty()).await;
     emu.dev().lens_mask = true;
@@ -472,15 +473,7 @@ async fn onvif_privacy_faces_the_wall_without_failing() {
     let (emu, ptz) = onvif().await;
     let health = Arc::new(CameraHealth::default());
     let metrics = Arc::new(Metrics::default());
-    let (tx, exec) = executor::channel(
-        ptz,
-        recipes(),
-        health.clone(),
-        metrics.clone(),
-        Arc::new(nuni::clock::SystemClock::new()),
-        None,
-    );
-    let _exec = tokio::spawn(exec.run());
+    let (tx, _exec) = start(ptz, recipes(), health.clone(), metrics.clone());
     tx.send(nuni::controller::Behaviour::Privacy);
     until("healthy", || health.ok.load(Ordering::Relaxed)).await;
     assert_eq!(emu.ptz().pan, 0.9, "the emulator's wall preset");

@@ -65,14 +65,14 @@ async fn rig(tune: impl FnOnce(&mut nuni::camera::recipe::Recipes)) -> Rig {
     let mut r = recipes();
     tune(&mut r);
     let health = Arc::new(CameraHealth::default());
-    let (tx, exec) = executor::channel(
-        tapo(emu.port(), Duration::from_secs(5)),
-        r,
-        health.clone(),
-        Arc::new(Metrics::default()),
-        clock.clone(),
-        Some(rx),
-    );
+    let (tx, exec) = executor::channel(executor::Parts {
+        ptz: tapo(emu.port(), Duration::from_secs(5)),
+        recipes: r,
+        health: health.clone(),
+        metrics: Arc::new(Metrics::default()),
+        clock: clock.clone(),
+        bearings: Some(rx),
+    });
     let _exec = tokio::spawn(exec.run());
     Rig {
         emu,
@@ -247,14 +247,14 @@ async fn onvif_follows_with_relative_moves() {
     let (emu, ptz) = crate::executor::onvif().await;
     let clock = Arc::new(SystemClock::new());
     let (bearings, rx) = watch::channel(None);
-    let (tx, exec) = executor::channel(
+    let (tx, exec) = executor::channel(executor::Parts {
         ptz,
-        recipes(),
-        Arc::new(CameraHealth::default()),
-        Arc::new(Metrics::default()),
-        clock.clone(),
-        Some(rx),
-    );
+        recipes: recipes(),
+        health: Arc::new(CameraHealth::default()),
+        metrics: Arc::new(Metrics::default()),
+        clock: clock.clone(),
+        bearings: Some(rx),
+    });
     let _exec = tokio::spawn(exec.run());
     tx.send(Behaviour::Waiting);
     // Far right and a little high: 20° right (the cap), and 0.2 of the

@@ -49,6 +49,27 @@ pub fn exit_and_stderr(cmd: &mut Command) -> (Option<i32>, String) {
     )
 }
 
+/// Runs `cmd`, which must succeed (its stderr shown if not); its output.
+pub fn succeeds(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().expect("the command starts");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs `cmd`, which must exit with `code` and say `needle` on stderr;
+/// its stderr, for more checks.
+pub fn fails_with(cmd: &mut Command, code: i32, needle: &str) -> String {
+    let (got, err) = exit_and_stderr(cmd);
+    assert_eq!(got, Some(code), "{err}");
+    assert!(err.contains(needle), "{err}");
+    err
+}
+
 /// The venv `scripts/setup` makes for third-party test clients.
 pub fn python() -> PathBuf {
     let venv = std::env::var_os("NUNI_VENV")

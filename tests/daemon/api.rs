@@ -343,14 +343,7 @@ async fn a_dead_thread_fails_healthz_with_what_died() {
     let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
         .unwrap();
-    let get = || async {
-        let r = reqwest::get(format!("http://{addr}/healthz"))
-            .await
-            .unwrap();
-        let status = r.status().as_u16();
-        let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
-        (status, v)
-    };
+    let get = || healthz(addr);
     assert_eq!(get().await.0, 200);
     fatal
         .set("the perception thread died (panicked: x)".to_owned())
@@ -444,14 +437,7 @@ async fn a_held_store_gets_metrics_and_healthz_503s_with_the_reason_within_a_sec
 #[tokio::test]
 async fn healthz_names_a_database_that_cannot_be_written_until_it_can() {
     let (addr, store, _dir, stop) = with_store().await;
-    let get = || async {
-        let r = reqwest::get(format!("http://{addr}/healthz"))
-            .await
-            .unwrap();
-        let status = r.status().as_u16();
-        let v: serde_json::Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
-        (status, v)
-    };
+    let get = || healthz(addr);
     assert_eq!(get().await.0, 200);
     // Writes refused (as on a full disk; reads still work), and one fails.
     store
@@ -497,4 +483,16 @@ async fn with_store() -> (
         .await
         .unwrap();
     (addr, store, dir, stop)
+}
+
+/// `GET /healthz`: its status and body.
+async fn healthz(addr: std::net::SocketAddr) -> (u16, serde_json::Value) {
+    let r = reqwest::get(format!("http://{addr}/healthz"))
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (
+        status,
+        serde_json::from_str(&r.text().await.unwrap()).unwrap(),
+    )
 }

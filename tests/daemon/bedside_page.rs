@@ -185,6 +185,14 @@ async fn open_page(wait: Duration) -> Page {
 }
 
 impl Page {
+    /// Ends the browser session.
+    async fn close(&self) {
+        let session = format!("/session/{}", self.s);
+        self.wd
+            .cmd(reqwest::Method::DELETE, &session, Value::Null)
+            .await;
+    }
+
     async fn screenshot(&self, name: &str) {
         use base64::Engine as _;
         let png = self
@@ -266,12 +274,7 @@ async fn the_page_shows_the_question_and_the_button_answers_it() {
         0,
         "an answered episode sends no alert"
     );
-    wd.cmd(
-        reqwest::Method::DELETE,
-        &format!("/session/{s}"),
-        Value::Null,
-    )
-    .await;
+    p.close().await;
 }
 
 #[tokio::test]
@@ -289,12 +292,7 @@ async fn silence_ends_in_the_alert_state_on_the_page() {
         .await;
     p.screenshot("bedside-alert-sent.png").await;
     assert_eq!(p.alerts.load(std::sync::atomic::Ordering::SeqCst), 1);
-    wd.cmd(
-        reqwest::Method::DELETE,
-        &format!("/session/{s}"),
-        Value::Null,
-    )
-    .await;
+    p.close().await;
 }
 
 #[tokio::test]
@@ -326,10 +324,5 @@ async fn company_in_the_room_shows_on_the_page_and_holds_the_question() {
     wd.until_text(s, &status, "Watching").await;
     p.cue().await;
     wd.until_text(s, &prompt, "Are you okay?").await;
-    wd.cmd(
-        reqwest::Method::DELETE,
-        &format!("/session/{s}"),
-        Value::Null,
-    )
-    .await;
+    p.close().await;
 }

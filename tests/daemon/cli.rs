@@ -1,7 +1,7 @@
 //! The `nuni` binary as an installer and systemd see it: exit codes,
 //! messages, readiness and watchdog notifications, clean shutdown.
 
-use crate::common::{exit_and_stderr, json_daemon, nuni, stderr_lines};
+use crate::common::{fails_with, json_daemon, nuni, stderr_lines, succeeds};
 
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;
@@ -16,19 +16,10 @@ fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
 
 #[test]
 fn check_config_accepts_the_shipped_default() {
-    let out = nuni()
-        .args([
-            "check-config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml"),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = succeeds(nuni().args([
+        "check-config",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml"),
+    ]));
     assert!(String::from_utf8_lossy(&out.stdout).ends_with("config.toml: valid\n"));
 }
 
@@ -76,8 +67,11 @@ fn an_open_api_address_without_a_token_is_refused_by_check_config() {
         ),
     );
     // The same rule for --listen, before anything starts.
-    let (code, err) = exit_and_stderr(nuni().args(["run", "--listen", "0.0.0.0:9"]));
-    assert_eq!(code, Some(78));
+    let err = fails_with(
+        nuni().args(["run", "--listen", "0.0.0.0:9"]),
+        78,
+        "listening beyond",
+    );
     assert!(
         err.starts_with("command line: --listen = 0.0.0.0:9: listening beyond this machine"),
         "{err}"
@@ -154,17 +148,16 @@ fn a_bad_events_script_is_refused_with_its_line() {
         "ev.jsonl",
         "{\"t\": 1, \"event\": \"person_present\"}\n{\"t\": 2, \"event\": \"explode\"}\n",
     );
-    let (code, err) = exit_and_stderr(nuni().args([
-        "run",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--events",
-        ev.to_str().unwrap(),
-    ]));
-    assert_eq!(code, Some(1));
-    assert!(
-        err.contains("ev.jsonl:2: unknown variant `explode`"),
-        "{err}"
+    fails_with(
+        nuni().args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--events",
+            ev.to_str().unwrap(),
+        ]),
+        1,
+        "ev.jsonl:2: unknown variant `explode`",
     );
 }
 

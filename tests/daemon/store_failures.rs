@@ -2,7 +2,7 @@
 //! a damaged, unwritable or uncreatable database stops the start with a
 //! message that says what is wrong, and exit code 74.
 
-use crate::common::{exit_and_stderr, nuni};
+use crate::common::{fails_with, nuni};
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 
@@ -28,15 +28,12 @@ fn a_damaged_database_stops_the_start_and_is_left_untouched() {
     let db = state.join("nuni.db");
     let junk: Vec<u8> = (0..16_384u32).map(|i| (i * 7 % 251) as u8).collect();
     std::fs::write(&db, &junk).unwrap();
-    let (code, err) = exit_and_stderr(nuni().args([
-        "run",
-        "--config",
-        config(dir.path(), &state).to_str().unwrap(),
-    ]));
-    assert_eq!(code, Some(74));
-    assert!(
-        err.contains(&format!("{}: the database is damaged", db.display())),
-        "{err}"
+    let cfg = config(dir.path(), &state);
+    let damaged = format!("{}: the database is damaged", db.display());
+    let err = fails_with(
+        nuni().args(["run", "--config", cfg.to_str().unwrap()]),
+        74,
+        &damaged,
     );
     assert!(err.contains("move it aside"), "{err}");
     assert_eq!(std::fs::read(&db).unwrap(), junk);
@@ -45,19 +42,12 @@ fn a_damaged_database_stops_the_start_and_is_left_untouched() {
 #[test]
 fn an_uncreatable_state_directory_stops_the_start() {
     let dir = tempfile::tempdir().unwrap();
-    let (code, err) = exit_and_stderr(
-        nuni().args([
-            "run",
-            "--config",
-            config(dir.path(), Path::new("/proc/nuni-no-such-dir"))
-                .to_str()
-                .unwrap(),
-        ]),
-    );
-    assert_eq!(code, Some(74));
-    assert!(
-        err.contains("/proc/nuni-no-such-dir: cannot create the state directory"),
-        "{err}"
+    let cfg = config(dir.path(), Path::new("/proc/nuni-no-such-dir"));
+    let args = ["run", "--config", cfg.to_str().unwrap()];
+    fails_with(
+        nuni().args(args),
+        74,
+        "/proc/nuni-no-such-dir: cannot create the state directory",
     );
 }
 

@@ -33,22 +33,25 @@ fn amber(p: [u8; 3]) -> bool {
     p[0] > 190 && (130..=235).contains(&p[1]) && p[2] < 110
 }
 
+/// `nuni annotate VIDEO --out OUT`, the pose model run on the video itself.
+fn annotate(video: &Path, out: &Path) -> Command {
+    let mut cmd = nuni();
+    cmd.arg("annotate")
+        .arg(video)
+        .arg("--out")
+        .arg(out)
+        .arg("--no-cache");
+    cmd
+}
+
 #[test]
 fn annotate_draws_the_main_persons_skeleton_and_box_into_an_h264_file() {
     let dir = tempfile::tempdir().unwrap();
     let video = person_video(dir.path(), 2);
     let out = dir.path().join("annotated.mp4");
     let before_run: usize = std::fs::read_dir(dir.path()).unwrap().count();
-    let run = nuni()
-        .args(["annotate"])
-        .arg(&video)
-        .arg("--out")
-        .arg(&out)
-        .arg("--no-cache")
-        .output()
-        .unwrap();
+    let run = succeeds(&mut annotate(&video, &out));
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(0), "{stderr}");
     // --no-cache: the pose model ran on the video itself.
     assert!(
         stderr.contains("30 frames (512x512, poses extracted)"),
@@ -136,17 +139,7 @@ fn a_file_that_is_not_a_video_is_refused_with_its_name() {
     let bad = dir.path().join("notes.mp4");
     std::fs::write(&bad, "not a video").unwrap();
     let out = dir.path().join("out.mp4");
-    let run = nuni()
-        .arg("annotate")
-        .arg(&bad)
-        .arg("--out")
-        .arg(&out)
-        .arg("--no-cache")
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("notes.mp4"), "{stderr}");
+    fails_with(&mut annotate(&bad, &out), 1, "notes.mp4");
     let left: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name())

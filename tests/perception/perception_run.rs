@@ -16,16 +16,7 @@ fn a_fall_in_keypoints_reaches_the_controller_and_ends_in_one_alert() {
     let kp = dir.path().join("fall.jsonl");
     std::fs::write(&kp, fall_jsonl(8.0)).unwrap();
     // replay: the same pipeline, cues on stdout.
-    let out = nuni()
-        .args(["replay", kp.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = succeeds(nuni().args(["replay", kp.to_str().unwrap()]));
     let cues: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -124,11 +115,10 @@ fn a_missing_pose_model_stops_the_start_with_a_clear_message() {
         dir.path(),
         "[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\npose_model = \"/nonexistent/pose.onnx\"\n",
     );
-    let (code, err) = exit_and_stderr(nuni().args(["run", "--config", cfg.to_str().unwrap()]));
-    assert_eq!(code, Some(1));
-    assert!(
-        err.contains("/nonexistent/pose.onnx: cannot load the model: no such file"),
-        "{err}"
+    fails_with(
+        nuni().args(["run", "--config", cfg.to_str().unwrap()]),
+        1,
+        "/nonexistent/pose.onnx: cannot load the model: no such file",
     );
 }
 

@@ -319,26 +319,16 @@ fn probe_describes_the_stream() {
 
 #[test]
 fn probe_source_command_tells_an_installer_what_the_stream_is() {
-    let out = nuni()
-        .args(["probe-source", video().to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = succeeds(nuni().args(["probe-source", video().to_str().unwrap()]));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("video        h264 640x360"), "{text}");
     assert!(text.contains("frame rate   15.00 fps"), "{text}");
 
     let url = format!("rtsp://127.0.0.1:{}/stream2", free_port());
-    let (code, err) = exit_and_stderr(nuni().args(["probe-source", &url]));
-    assert_eq!(code, Some(1));
-    assert!(
-        err.contains("connection refused (is the camera on and the address right?)"),
-        "{err}"
+    fails_with(
+        nuni().args(["probe-source", &url]),
+        1,
+        "connection refused (is the camera on and the address right?)",
     );
 }
 

@@ -34,15 +34,9 @@ import os
 import sys
 import traceback
 
-# Keep stdout for our JSON lines only (libraries log to stderr, but be safe).
-_OUT = sys.stdout
-sys.stdout = sys.stderr
-
-
-def emit(step, ok, result=None, error=None):
-    line = {"step": step, "ok": ok, "result": result, "error": error}
-    _OUT.write(json.dumps(line, default=str) + "\n")
-    _OUT.flush()
+# Before the client library is imported: it may print to stdout, which
+# carries our JSON lines only.
+from step_output import emit  # noqa: E402
 
 
 def _floats(text, count):
