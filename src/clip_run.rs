@@ -3,7 +3,7 @@
 //! controller's own deadlines at their times, all on the clip's clock (no
 //! threads, no real time). `nuni eval` scores it, `nuni annotate` draws it.
 //! (Not to be confused with the daemon's live sources: a keypoints file
-//! paced like a camera, `perception::watch::keypoints_file`, or the events
+//! paced like a camera, `perception::frames::KeypointsFile`, or the events
 //! script of `nuni run --events`, `daemon::play_events`.)
 
 use crate::config::Config;
