@@ -26,11 +26,10 @@ macro_rules! internal {
 pub mod cli;
 
 internal!(
-    alert, annotate, api, backoff, camera, clock, config, controller, cue, demo, metrics,
+    alert, annotate, api, backoff, camera, clip_run, clock, config, controller, cue, demo, metrics,
     perception, records, script, source, store, trials,
 );
 
-pub(crate) mod clip_run;
 pub(crate) mod daemon;
 pub(crate) mod eval;
 pub(crate) mod fault;

@@ -136,6 +136,7 @@ fn perception_input(
             password.map(|s| s.expose().to_owned()),
         ),
         model,
+        budget: crate::perception::budget::BudgetSettings::from_config(cfg),
         pipeline: build::pipeline(cfg, Some(&rt))?,
         rgb,
     }))

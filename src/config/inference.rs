@@ -23,6 +23,9 @@ pub struct Inference {
     pub pose_model: String,
     pub box_threshold: f64,
     pub nms_iou: f64,
+    pub budget: bool,
+    pub floor_fps: f64,
+    pub motion_share: f64,
 }
 
 impl Default for Inference {
@@ -36,6 +39,9 @@ impl Default for Inference {
             pose_model: "models/yolo11n-pose.onnx".into(),
             box_threshold: 0.25,
             nms_iou: 0.7,
+            budget: true,
+            floor_fps: 2.0,
+            motion_share: 0.01,
         }
     }
 }
@@ -53,6 +59,8 @@ impl Inference {
         v.int_range("inference.intra_threads", inf.intra_threads, 1, 64);
         v.between("inference.box_threshold", inf.box_threshold, 0.0, 1.0, "");
         v.between("inference.nms_iou", inf.nms_iou, 0.0, 1.0, "");
+        v.between("inference.floor_fps", inf.floor_fps, 0.2, 30.0, "frames a second");
+        v.between("inference.motion_share", inf.motion_share, 0.001, 1.0, "(a share of the frame)");
         if inf.pose_model.trim().is_empty() {
             v.problem("inference.pose_model", "must name the pose model file");
         }

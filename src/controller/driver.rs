@@ -86,7 +86,7 @@ impl DriverHandle {
 #[cfg(test)]
 pub(crate) struct Detached {
     rx: mpsc::Receiver<Input>,
-    _view: watch::Sender<View>,
+    view: watch::Sender<View>,
 }
 
 #[cfg(test)]
@@ -99,7 +99,12 @@ impl Detached {
         };
         let view = Controller::new(ControllerConfig::default(), now, 1).view();
         let (view_tx, view) = watch::channel(view);
-        (DriverHandle { tx, view }, Detached { rx, _view: view_tx })
+        (DriverHandle { tx, view }, Detached { rx, view: view_tx })
+    }
+
+    /// The controller's state as the edges see it (`DriverHandle::view`).
+    pub(crate) fn set_state(&self, state: super::State) {
+        self.view.send_modify(|v| v.state = state);
     }
 
     /// The events sent so far.

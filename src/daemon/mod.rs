@@ -61,6 +61,8 @@ pub enum Input {
     Camera {
         source: crate::source::Settings,
         model: Box<dyn crate::perception::pose::PoseModel>,
+        /// When the pose model runs (`[inference]`'s budget).
+        budget: crate::perception::budget::BudgetSettings,
         pipeline: crate::perception::pipeline::Pipeline,
         /// The RGB path beside the pose path (`rgb.model` set).
         rgb: Option<Box<crate::perception::rgb::RgbPath>>,

@@ -3,6 +3,7 @@
 //! stopped in order at shutdown.
 
 use super::Input;
+use crate::perception::budget::BudgetSettings;
 use crate::perception::counters::PerceptionCounters;
 use crate::perception::frames::{Images, KeypointsFile, KeypointsPipe};
 use crate::perception::watch::{FloorFile, Outputs, perceive};
@@ -37,6 +38,7 @@ pub(super) fn spawn(
         Some(Input::Camera {
             source,
             model,
+            budget,
             pipeline,
             rgb,
         }) => {
@@ -72,7 +74,7 @@ pub(super) fn spawn(
             let pipeline = pipeline.with_floor(floor_file.load());
             let t = supervise::spawn("nuni-perception", move || {
                 let mut images = Images(slot);
-                perceive(&mut images, Some(model), pipeline, out, m, feed)
+                perceive(&mut images, Some(model), budget, pipeline, out, m, feed)
             })
             .context("cannot start the perception thread")?;
             (Some(src), Some(t))
@@ -82,7 +84,15 @@ pub(super) fn spawn(
             let (out, m) = (posed(perception_out()), perception_counters.clone());
             let t = supervise::spawn("nuni-perception", move || {
                 let mut file = KeypointsFile::new(frames);
-                perceive(&mut file, None, pipeline, out, m, None)
+                perceive(
+                    &mut file,
+                    None,
+                    BudgetSettings::off(),
+                    pipeline,
+                    out,
+                    m,
+                    None,
+                )
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))
@@ -93,7 +103,15 @@ pub(super) fn spawn(
             join_perception = false;
             let t = supervise::spawn("nuni-perception", move || {
                 let mut pipe = KeypointsPipe::new(path);
-                perceive(&mut pipe, None, pipeline, out, m, None)
+                perceive(
+                    &mut pipe,
+                    None,
+                    BudgetSettings::off(),
+                    pipeline,
+                    out,
+                    m,
+                    None,
+                )
             })
             .context("cannot start the perception thread")?;
             (None, Some(t))

@@ -5,6 +5,8 @@
 use crate::metrics::{Counted, Labels, Registry, Unit, label, register_counters, time_histogram};
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use std::sync::atomic::AtomicU64;
 use prometheus_client::metrics::histogram::Histogram;
 
 #[derive(Debug)]
@@ -12,6 +14,11 @@ pub struct PerceptionCounters {
     pub frames_dropped: Counter,
     /// Frames the pose model failed on (counted apart from drops).
     pub inference_failures: Counter,
+    /// Camera frames the budget let through without the pose model (the
+    /// last poses reused).
+    pub inference_skipped: Counter,
+    /// Pose model runs a second, over the last five seconds.
+    pub inference_rate: Gauge<f64, AtomicU64>,
     /// RGB clips classified, skipped (the model was still busy with an
     /// earlier one), and not made (nobody in the span).
     pub rgb_clips: Counter,
@@ -25,6 +32,8 @@ impl Default for PerceptionCounters {
         PerceptionCounters {
             frames_dropped: Counter::default(),
             inference_failures: Counter::default(),
+            inference_skipped: Counter::default(),
+            inference_rate: Gauge::default(),
             rgb_clips: Counter::default(),
             rgb_clips_skipped: Counter::default(),
             rgb_clips_without_person: Counter::default(),
@@ -67,6 +76,11 @@ impl Counted for PerceptionCounters {
                     &self.inference_failures,
                 ),
                 (
+                    "nuni_inference_skipped",
+                    "Camera frames the inference budget passed on with the last poses, without the pose model",
+                    &self.inference_skipped,
+                ),
+                (
                     "nuni_rgb_clips",
                     "RGB clips classified by the video model",
                     &self.rgb_clips,
@@ -82,6 +96,11 @@ impl Counted for PerceptionCounters {
                     &self.rgb_clips_without_person,
                 ),
             ],
+        );
+        r.register(
+            "nuni_inference_rate",
+            "Pose model runs a second over the last five seconds (the camera's rate while anything moves, inference.floor_fps in a still scene)",
+            self.inference_rate.clone(),
         );
         r.register_with_unit(
             "nuni_inference",

@@ -3,6 +3,7 @@
 //! classifier, collapse geometry and debounce, turning frames into
 //! confirmed cues for the controller.
 
+pub mod budget;
 pub mod build;
 pub mod classifier;
 pub mod clip;

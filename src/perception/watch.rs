@@ -14,6 +14,7 @@
 //! which costs the pose path an `Arc` clone; clips are handed over
 //! newest-only, so the video model never holds up a pose frame.
 
+use super::budget::{BudgetSettings, Poses, Posing};
 use super::frames::{FrameSource, Sample};
 use super::pipeline::{Observed, Pipeline};
 use super::pose::{PoseFrame, PoseModel};
@@ -210,6 +211,7 @@ impl SeqGaps {
 pub fn perceive(
     source: &mut dyn FrameSource,
     mut model: Option<Box<dyn PoseModel>>,
+    budget: BudgetSettings,
     mut pl: Pipeline,
     out: Outputs,
     metrics: Arc<crate::perception::counters::PerceptionCounters>,
@@ -226,22 +228,31 @@ pub fn perceive(
     let start = Instant::now();
     let mut gaps = SeqGaps::default();
     let (mut inference, mut classifier) = (Outage::default(), Outage::default());
+    let mut posing = Posing::new(budget);
+    let view = handle.view();
     let tally = worker::run(source, &stop, "perception-frame", |sample, tally| {
         let t0 = Instant::now();
-        let (pf, image) = match sample {
-            Sample::Posed(pf) => (pf, None),
+        let (pf, image, inferred) = match sample {
+            Sample::Posed(pf) => (pf, None, false),
             Sample::Image(frame) => {
                 // Counted as it is taken, so a frame whose inference fails
                 // is a failure, not a drop.
                 metrics.frames_dropped.inc_by(gaps.replaced(frame.seq));
+                let t = frame.captured.saturating_duration_since(start).as_secs_f64();
                 let Some(model) = model.as_mut() else {
                     inference.failed("pose inference failed", &"images but no pose model");
                     return Step::Passed;
                 };
-                let persons = match model.detect(&frame.rgb, frame.width as usize, frame.height as usize) {
-                    Ok(p) => {
+                let episode = view.borrow().state.in_episode();
+                let size = (frame.width as usize, frame.height as usize);
+                let (persons, inferred) = match posing.poses(model.as_mut(), &frame.rgb, size, t, episode) {
+                    Ok(Poses::Inferred(p)) => {
                         inference.ok("pose inference");
-                        p
+                        (p, true)
+                    }
+                    Ok(Poses::Reused(p)) => {
+                        metrics.inference_skipped.inc();
+                        (p, false)
                     }
                     Err(e) => {
                         metrics.inference_failures.inc();
@@ -249,14 +260,15 @@ pub fn perceive(
                         return Step::Passed;
                     }
                 };
+                metrics.inference_rate.set(posing.rate());
                 let pf = PoseFrame {
-                    t: frame.captured.saturating_duration_since(start).as_secs_f64(),
+                    t,
                     width: frame.width,
                     height: frame.height,
                     persons,
                     camera: aim.as_ref().and_then(|a| a.aim()).map(|(p, t)| [p, t]),
                 };
-                (pf, Some(frame))
+                (pf, Some(frame), inferred)
             }
         };
         let observed = match pl.push(&pf) {
@@ -277,17 +289,20 @@ pub fn perceive(
             if let Some(feed) = rgb.as_mut() {
                 feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), pf.t);
             }
-            metrics.pose_inference(took.as_secs_f64() * 1000.0);
-            if tally.done == 0 {
-                info!(ms = took.as_secs_f64() * 1000.0, "first frame through the pose path");
+            if inferred {
+                metrics.pose_inference(took.as_secs_f64() * 1000.0);
+                if tally.done == 0 {
+                    info!(ms = took.as_secs_f64() * 1000.0, "first frame through the pose path");
+                }
             }
         }
         floor_saver.tick(floor.as_ref(), &pl, false);
         if !deliver(&handle, bearings.as_ref(), observed, ago) {
             return Step::End;
         }
-        // Only images are the pose path's work; posed frames cost nothing.
-        if image.is_some() { Step::Done(took) } else { Step::Passed }
+        // Only the model's frames are the pose path's work; posed frames
+        // and those the budget passed on cost next to nothing.
+        if inferred { Step::Done(took) } else { Step::Passed }
     });
     floor_saver.tick(floor.as_ref(), &pl, true);
     if tally.done > 0 {
@@ -342,7 +357,8 @@ mod tests {
 #[cfg(test)]
 mod perceive_tests {
     use super::{Bearings, Outputs, perceive};
-    use crate::controller::Event;
+    use crate::perception::budget::BudgetSettings;
+    use crate::controller::{Event, State};
     use crate::controller::driver::{Detached, DriverHandle};
     use crate::perception::classifier::RuleClassifier;
     use crate::perception::counters::PerceptionCounters;
@@ -440,7 +456,7 @@ mod perceive_tests {
             }
         });
         let mut source = images(10);
-        perceive(&mut source, model, pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
+        perceive(&mut source, model, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
         assert_eq!(calls.try_iter().collect::<Vec<_>>(), (1..=10).collect::<Vec<_>>());
         assert_eq!(metrics.inference_failures.get(), 4);
         // Failed frames are failures, not drops.
@@ -469,7 +485,7 @@ mod perceive_tests {
             let (slot, metrics, stop) = (slot.clone(), metrics.clone(), stop.clone());
             move || {
                 let out = outputs(handle, &stop, None);
-                perceive(&mut Images(slot), model, pipeline(), out, metrics, None)
+                perceive(&mut Images(slot), model, BudgetSettings::off(), pipeline(), out, metrics, None)
             }
         });
         let now = Instant::now();
@@ -501,7 +517,7 @@ mod perceive_tests {
         let feed = crate::perception::rgb::Feed::new(3, 3, spans.clone(), metrics.clone());
         let (model, _calls) = fake(|seq| Ok(if seq == 2 { vec![] } else { vec![standing()] }));
         let mut source = images(3);
-        perceive(&mut source, model, pipeline(), outputs(handle, &stop, None), metrics, Some(feed));
+        perceive(&mut source, model, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics, Some(feed));
         let span = spans.recv_blocking(Duration::ZERO).expect("a span of three frames");
         let b = Some(standing().bbox);
         // Frame 2 had nobody in it: it is in the ring without a box.
@@ -526,7 +542,7 @@ mod perceive_tests {
         let taken = Instant::now().checked_sub(Duration::from_secs(2)).unwrap();
         let mut source = VecDeque::from([image(1, taken)]);
         let out = outputs(handle, &stop, Some(bearings));
-        perceive(&mut source, model, pipeline(), out, Default::default(), None);
+        perceive(&mut source, model, BudgetSettings::off(), pipeline(), out, Default::default(), None);
         let b = rx.borrow().expect("a bearing");
         assert_eq!((b.x, b.y), (140.0 / 320.0, 140.0 / 240.0));
         // 100 s now, less the 2 s since decoding, less the stream's delay
@@ -550,7 +566,7 @@ mod perceive_tests {
             })
             .collect();
         let mut file = KeypointsFile::new(frames);
-        perceive(&mut file, None, pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
+        perceive(&mut file, None, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
         assert_eq!(controller.events(), [Event::PersonPresent]);
         assert_eq!(metrics.inference_failures.get(), 0);
     }
@@ -572,8 +588,146 @@ mod perceive_tests {
         let stop = CancellationToken::new();
         let (model, calls) = fake(|_| Ok(vec![standing()]));
         let out = outputs(handle, &stop, None);
-        perceive(&mut Endless(0), model, pipeline(), out, Default::default(), None);
+        perceive(&mut Endless(0), model, BudgetSettings::off(), pipeline(), out, Default::default(), None);
         // The third frame made the first event, which nobody could take.
         assert_eq!(calls.try_iter().count(), 3);
+    }
+
+    /// The budget as the daemon runs it by default, with a 2 s fall window.
+    fn budget() -> BudgetSettings {
+        BudgetSettings {
+            on: true,
+            floor_fps: 2.0,
+            motion_share: 0.01,
+            hold_s: 2.0,
+        }
+    }
+
+    /// Frames 1..=n of a still scene (a camera's 15 a second, taken after
+    /// perception starts), `moving` painting a bright block that moves on
+    /// the frames it says.
+    fn scene(n: u64, moving: impl Fn(u64) -> bool) -> VecDeque<Sample> {
+        let base = Instant::now() + Duration::from_secs(1);
+        (1..=n)
+            .map(|seq| {
+                let mut f = Frame::ramp(seq, W, H);
+                f.captured = base + Duration::from_millis(66 * seq);
+                if moving(seq) {
+                    let x0 = (seq as usize * 7) % (W as usize - 40);
+                    for y in 100..140 {
+                        for x in x0..x0 + 40 {
+                            let i = (y * W as usize + x) * 3;
+                            f.rgb[i..i + 3].copy_from_slice(&[255, 255, 255]);
+                        }
+                    }
+                }
+                Sample::Image(Arc::new(f))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_still_room_runs_the_model_at_the_floor_rate() {
+        let (handle, _controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let metrics = Arc::new(PerceptionCounters::default());
+        let (model, calls) = fake(|_| Ok(vec![]));
+        // 6 s of an empty, still room.
+        let mut source = scene(90, |_| false);
+        let out = outputs(handle, &stop, None);
+        perceive(&mut source, model, budget(), pipeline(), out, metrics.clone(), None);
+        let ran: Vec<u64> = calls.try_iter().collect();
+        // The first frame, then one every half second or so.
+        assert!((11..=13).contains(&ran.len()), "{ran:?}");
+        assert!(ran.windows(2).all(|w| (7..=9).contains(&(w[1] - w[0]))), "{ran:?}");
+        assert_eq!(metrics.inference_skipped.get(), 90 - ran.len() as u64);
+        assert!((metrics.inference_rate.get() - 2.0).abs() <= 0.4, "{}", metrics.inference_rate.get());
+    }
+
+    #[test]
+    fn motion_restores_the_full_rate_on_the_frame_it_starts() {
+        let (handle, _controller) = Detached::new();
+        let stop = CancellationToken::new();
+        let (model, calls) = fake(|_| Ok(vec![]));
+        // Still for 3 s, then something moves from frame 46 to 60.
+        let mut source = scene(120, |seq| (46..=60).contains(&seq));
+        let out = outputs(handle, &stop, None);
+        perceive(&mut source, model, budget(), pipeline(), out, Default::default(), None);
+        let ran: Vec<u64> = calls.try_iter().collect();
+        // Every moving frame, the first of them included; then the fall
+        // window (2 s: 30 frames) after the last, then the floor rate.
+        for seq in 46..=90 {
+            assert!(ran.contains(&seq), "frame {seq} was skipped: {ran:?}");
+        }
+        assert!(!ran.contains(&45), "{ran:?}");
+        assert!(ran.iter().filter(|&&s| s > 92).count() <= 4, "{ran:?}");
+    }
+
+    /// Sliding slowly to the floor from 3 s to 9 s (the fall motion rule
+    /// sees no fall), then lying still: the frames `n` of it, as the fake
+    /// model sees it, and the cues perception confirmed.
+    fn slide(n: u64, settings: BudgetSettings, episode: bool) -> (Vec<u64>, Vec<Event>) {
+        let (handle, mut controller) = Detached::new();
+        if episode {
+            controller.set_state(State::Wait1);
+        }
+        let stop = CancellationToken::new();
+        let (model, calls) = fake(|seq| {
+            let t = seq as f64 / 15.0;
+            let deg = (15.0 * (t - 3.0)).clamp(0.0, 90.0);
+            Ok(vec![crate::demo::pose(320.0, deg, 0.0)])
+        });
+        let mut source = scene(n, |_| false);
+        let out = outputs(handle, &stop, None);
+        perceive(&mut source, model, settings, pipeline(), out, Default::default(), None);
+        let cues = controller
+            .events()
+            .into_iter()
+            .filter(|e| matches!(e, Event::Cue { .. }))
+            .collect();
+        (calls.try_iter().collect(), cues)
+    }
+
+    /// The frame on which the slide is first asked about (a longer run is
+    /// asked about if a shorter one is: found by halving).
+    fn asked_at(settings: BudgetSettings) -> Option<u64> {
+        let asked = |n| !slide(n, settings, false).1.is_empty();
+        let (mut lo, mut hi) = (100, 200);
+        if asked(lo) || !asked(hi) {
+            return None;
+        }
+        while hi - lo > 1 {
+            let mid = (lo + hi) / 2;
+            if asked(mid) { hi = mid } else { lo = mid }
+        }
+        Some(hi)
+    }
+
+    #[test]
+    fn a_still_lying_person_is_seen_at_the_floor_rate_and_still_asked_about() {
+        let collapse = Event::from_cue(crate::cue::Cue::PossibleCollapse, crate::cue::CuePath::Pose);
+        let (ran, cues) = slide(200, budget(), false);
+        assert_eq!(cues, [collapse.unwrap()], "asked about, once");
+        // Upright (taller than wide until 45°, at 6 s) and the fall window
+        // after it at full rate: every frame to 8 s.
+        for seq in 1..=118 {
+            assert!(ran.contains(&seq), "frame {seq} skipped: {ran:?}");
+        }
+        // Then lying, the pixels still: the floor rate, about one frame in
+        // eight.
+        let lying = ran.iter().filter(|&&s| s > 122).count();
+        assert!((9..=12).contains(&lying), "{lying} runs in the last 5.1 s: {ran:?}");
+        // The person-down rule fires in that stretch, on the same frame as
+        // with every frame through the model (the frames between carry the
+        // last poses, so it counts its time as before).
+        let at = asked_at(budget()).expect("asked");
+        assert!(at > 122, "asked at frame {at}, before the floor rate");
+        assert_eq!(Some(at), asked_at(BudgetSettings::off()));
+    }
+
+    #[test]
+    fn no_frame_is_passed_on_while_an_episode_runs() {
+        let (ran, _) = slide(190, budget(), true);
+        assert_eq!(ran, (1..=190).collect::<Vec<_>>());
     }
 }

@@ -72,6 +72,8 @@ fn silence_ends_in_one_verified_alert_at_the_demo_caregiver() {
         0.0,
         "{m}"
     );
+    assert_eq!(sample("nuni_inference_skipped_total{}"), 0.0, "{m}");
+    assert_eq!(m["types"]["nuni_inference_rate"], "gauge", "{m}");
     assert_eq!(m["types"]["nuni_inference_seconds"], "histogram", "{m}");
     assert_eq!(m["units"]["nuni_inference_seconds"], "seconds", "{m}");
     assert_eq!(m["types"]["nuni_outbox_backlog"], "gauge", "{m}");
