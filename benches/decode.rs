@@ -3,27 +3,13 @@
 //! frame. `cargo bench --bench decode`. Goal (ingest issue): under 5 ms of
 //! one core per frame.
 
+mod support;
+use support::cpu_time;
+
 use nuni::source::{Settings, Source};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-/// This process's CPU time, all threads, from /proc/self/stat (utime and
-/// stime, in USER_HZ ticks: 100 a second on every Linux nuni runs on).
-fn cpu_time() -> Duration {
-    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat");
-    // The command name may hold spaces; the fields after it may not.
-    let after = &stat[stat.rfind(')').expect("a stat line") + 2..];
-    let field = |i: usize| -> u64 {
-        after
-            .split(' ')
-            .nth(i)
-            .and_then(|v| v.parse().ok())
-            .expect("a tick count")
-    };
-    // Fields 14 and 15 of the line; 3 is the first after the name.
-    Duration::from_millis((field(11) + field(12)) * 10)
-}
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");

@@ -1,4 +1,5 @@
-//! What the bench binaries share.
+//! What the bench binaries share (each uses some of it).
+#![allow(dead_code)]
 
 use std::time::Duration;
 
@@ -23,4 +24,21 @@ pub fn runtime() -> tokio::runtime::Runtime {
         .enable_all()
         .build()
         .expect("a tokio runtime")
+}
+
+/// The CPU time this process has used (user and system, all threads), at
+/// the kernel's 10 ms tick.
+pub fn cpu_time() -> Duration {
+    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat");
+    // The command name may hold spaces; the fields after it may not.
+    let after = &stat[stat.rfind(')').expect("a stat line") + 2..];
+    let field = |i: usize| -> u64 {
+        after
+            .split(' ')
+            .nth(i)
+            .and_then(|v| v.parse().ok())
+            .expect("a tick count")
+    };
+    // Fields 14 and 15 of the line; 3 is the first after the name.
+    Duration::from_millis((field(11) + field(12)) * 10)
 }
