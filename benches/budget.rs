@@ -17,7 +17,7 @@
 //! live pose thread.
 
 mod support;
-use support::cpu_time;
+use support::{cpu_time, decode};
 
 use nuni::clip_run::{ClipRun, Step};
 use nuni::config::Config;
@@ -104,54 +104,16 @@ fn recording(n: &Night) -> PathBuf {
         walk = n.walk,
     );
     let color = format!("color=c=0x5a6270:s=640x360:r=15:d={}", n.length());
-    ff(&[
-        "-f",
-        "lavfi",
-        "-i",
-        &color,
-        "-loop",
-        "1",
-        "-framerate",
-        "15",
-        "-i",
-        &s(&sprite),
-        "-loop",
-        "1",
-        "-framerate",
-        "15",
-        "-i",
-        &s(&lying),
-        "-filter_complex",
-        &graph,
-        "-map",
-        "[v]",
-        "-t",
-        &n.length().to_string(),
-        "-r",
-        "15",
-        "-c:v",
-        "libx264",
-        "-preset",
-        "veryfast",
-        "-pix_fmt",
-        "yuv420p",
-        &s(&out),
-    ]);
-    out
-}
-
-/// Every frame of `video`, decoded once (decoding is the same either way,
-/// and `benches/decode.rs` measures it).
-fn decode(video: &Path) -> Vec<Arc<Frame>> {
-    let mut s = nuni::source::Settings::for_url(video.to_str().unwrap());
-    s.pace = false;
-    s.lossless = true;
-    let src = nuni::source::Source::spawn(s).unwrap();
-    let slot = src.frames();
-    let mut out = Vec::new();
-    while let Ok(f) = slot.recv_blocking(Duration::from_secs(30)) {
-        out.push(f);
-    }
+    let (sprite, lying) = (s(&sprite), s(&lying));
+    let mut args = vec!["-f", "lavfi", "-i", &color];
+    args.extend(["-loop", "1", "-framerate", "15", "-i", &sprite]);
+    args.extend(["-loop", "1", "-framerate", "15", "-i", &lying]);
+    let length = n.length().to_string();
+    args.extend(["-filter_complex", &graph, "-map", "[v]", "-t", &length]);
+    args.extend("-r 15 -c:v libx264 -preset veryfast -pix_fmt yuv420p".split(' '));
+    let out_s = s(&out);
+    args.push(&out_s);
+    ff(&args);
     out
 }
 

@@ -14,6 +14,9 @@
 //! nthwc in [-1, 1], 16x224, 400 labels; $NUNI_RGB_NICE overrides
 //! `rgb.nice`, $NUNI_BENCH_S the seconds of each pose pass (20).
 
+mod support;
+use support::decode;
+
 use nuni::perception::classifier::RuleClassifier;
 use nuni::perception::pipeline::{Pipeline, Settings};
 use nuni::perception::pose::PoseFrame;
@@ -23,7 +26,7 @@ use nuni::perception::yolo::YoloPose;
 use nuni::source::{Frame, Slot};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -52,20 +55,6 @@ fn video() -> PathBuf {
         assert!(ok.success());
     }
     p
-}
-
-/// Every frame of `video`, decoded once.
-fn decode(video: &Path) -> Vec<Arc<Frame>> {
-    let mut s = nuni::source::Settings::for_url(video.to_str().unwrap());
-    s.pace = false;
-    s.lossless = true;
-    let src = nuni::source::Source::spawn(s).unwrap();
-    let slot = src.frames();
-    let mut out = Vec::new();
-    while let Ok(f) = slot.recv_blocking(Duration::from_secs(30)) {
-        out.push(f);
-    }
-    out
 }
 
 /// The pose path over `frames`, round and round for `secs`: frames per

@@ -42,3 +42,17 @@ pub fn cpu_time() -> Duration {
     // Fields 14 and 15 of the line; 3 is the first after the name.
     Duration::from_millis((field(11) + field(12)) * 10)
 }
+
+/// Every frame of `video`, decoded once by nuni's own source, in order.
+pub fn decode(video: &std::path::Path) -> Vec<std::sync::Arc<nuni::source::Frame>> {
+    let mut s = nuni::source::Settings::for_url(video.to_str().expect("a UTF-8 path"));
+    s.pace = false;
+    s.lossless = true;
+    let src = nuni::source::Source::spawn(s).expect("the video opens");
+    let slot = src.frames();
+    let mut out = Vec::new();
+    while let Ok(f) = slot.recv_blocking(Duration::from_secs(30)) {
+        out.push(f);
+    }
+    out
+}
