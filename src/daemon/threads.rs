@@ -5,7 +5,7 @@
 use super::Input;
 use crate::perception::budget::BudgetSettings;
 use crate::perception::counters::PerceptionCounters;
-use crate::perception::frames::{Images, KeypointsFile, KeypointsPipe};
+use crate::perception::frames::{FrameSource, Images, KeypointsFile, KeypointsPipe};
 use crate::perception::watch::{FloorFile, Outputs, perceive};
 use crate::supervise::{self, OnEnd, Supervisor};
 use anyhow::Context as _;
@@ -81,40 +81,22 @@ pub(super) fn spawn(
         }
         Some(Input::Keypoints { frames, pipeline }) => {
             info!(frames = frames.len(), "keypoints source started");
-            let (out, m) = (posed(perception_out()), perception_counters.clone());
-            let t = supervise::spawn("nuni-perception", move || {
-                let mut file = KeypointsFile::new(frames);
-                perceive(
-                    &mut file,
-                    None,
-                    BudgetSettings::off(),
-                    pipeline,
-                    out,
-                    m,
-                    None,
-                )
-            })
-            .context("cannot start the perception thread")?;
-            (None, Some(t))
+            let file = Box::new(KeypointsFile::new(frames));
+            let out = posed(perception_out());
+            (
+                None,
+                Some(spawn_posed(file, pipeline, out, perception_counters)?),
+            )
         }
         Some(Input::KeypointsStream { path, pipeline }) => {
             info!(path = %path.display(), "keypoints stream source started");
-            let (out, m) = (posed(perception_out()), perception_counters.clone());
             join_perception = false;
-            let t = supervise::spawn("nuni-perception", move || {
-                let mut pipe = KeypointsPipe::new(path);
-                perceive(
-                    &mut pipe,
-                    None,
-                    BudgetSettings::off(),
-                    pipeline,
-                    out,
-                    m,
-                    None,
-                )
-            })
-            .context("cannot start the perception thread")?;
-            (None, Some(t))
+            let pipe = Box::new(KeypointsPipe::new(path));
+            let out = posed(perception_out());
+            (
+                None,
+                Some(spawn_posed(pipe, pipeline, out, perception_counters)?),
+            )
         }
         None => {
             info!("no camera source configured (source.url is empty)");
@@ -158,6 +140,29 @@ pub(super) fn spawn(
         rgb: rgb_thread,
         join_perception,
     })
+}
+
+/// The perception thread on a source of poses (no model, no budget, no
+/// RGB path).
+fn spawn_posed(
+    mut source: Box<dyn FrameSource + Send>,
+    pipeline: crate::perception::pipeline::Pipeline,
+    out: Outputs,
+    counters: &Arc<PerceptionCounters>,
+) -> anyhow::Result<supervise::Watched<()>> {
+    let m = counters.clone();
+    supervise::spawn("nuni-perception", move || {
+        perceive(
+            source.as_mut(),
+            None,
+            BudgetSettings::off(),
+            pipeline,
+            out,
+            m,
+            None,
+        )
+    })
+    .context("cannot start the perception thread")
 }
 
 /// Outputs for poses that are not the camera's: the floor they stand on is

@@ -1,0 +1,241 @@
+//! The daemon served on paused time with its own clock and notifier.
+
+use super::*;
+use crate::alert::sender::Policy;
+use crate::controller::driver::Output;
+use crate::controller::{Action, RecordKind};
+use crate::controller::{EpisodeId, Record, State};
+use crate::cue::{CuePath, DistressCue};
+use dispatch::Edges;
+use tokio::time::Instant;
+
+fn output(action: Action) -> Output {
+    Output {
+        instant: Instant::now(),
+        wall: chrono::Utc::now(),
+        action,
+    }
+}
+
+fn record(kind: RecordKind) -> Action {
+    Action::Record {
+        record: Record {
+            episode: Some(EpisodeId(7)),
+            at: chrono::Utc::now(),
+            kind,
+        },
+    }
+}
+
+/// A database that another writer holds until `release` is sent.
+struct Stalled {
+    store: Store,
+    release: std::sync::mpsc::Sender<()>,
+    holder: std::thread::JoinHandle<Result<(), crate::store::StoreError>>,
+    _dir: tempfile::TempDir,
+}
+
+fn stalled_store() -> Stalled {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open_in(dir.path()).unwrap();
+    let (held_tx, held_rx) = std::sync::mpsc::channel::<()>();
+    let (release, release_rx) = std::sync::mpsc::channel::<()>();
+    let stall = store.clone();
+    let holder = std::thread::spawn(move || {
+        stall.with(|_| {
+            held_tx.send(()).unwrap();
+            let _ = release_rx.recv_timeout(Duration::from_secs(60));
+            Ok(())
+        })
+    });
+    held_rx.recv().unwrap();
+    Stalled {
+        store,
+        release,
+        holder,
+        _dir: dir,
+    }
+}
+
+fn edges(
+    store: &Store,
+    speech: Option<Vec<String>>,
+    records: mpsc::Sender<crate::controller::Record>,
+) -> Edges {
+    Edges {
+        speech,
+        metrics: Arc::new(counters::DaemonCounters::default()),
+        outbox: Outbox::new(store.clone()),
+        wake: Arc::new(Notify::new()),
+        targets: Vec::new(),
+        policy: Policy::from_config(&crate::config::Alerts::default()),
+        device: "test".into(),
+        room: "test".into(),
+        camera: None,
+        records,
+        records_stalled: std::sync::atomic::AtomicBool::new(false),
+        client: reqwest::Client::new(),
+    }
+}
+
+/// The disk stalls while an episode starts: the question is still
+/// spoken at once, and the records are written when the disk is back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_disk_never_delays_the_question() {
+    let disk = stalled_store();
+    let spoken = disk._dir.path().join("spoken.txt");
+    let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
+    let writer = tokio::spawn(write_records(
+        disk.store.clone(),
+        records_rx,
+        Arc::new(SystemClock::new()),
+    ));
+    let speech = vec![
+        "sh".into(),
+        "-c".into(),
+        format!("printf '%s' \"$0\" > {}", spoken.display()),
+    ];
+    let (tx, rx) = mpsc::unbounded_channel();
+    for action in [
+        record(RecordKind::EpisodeStarted {
+            cue: DistressCue::Headache,
+            path: CuePath::Injected,
+        }),
+        record(RecordKind::StateEntered { state: State::Ask1 }),
+        Action::Speak {
+            text: "Are you okay?".into(),
+        },
+    ] {
+        tx.send(output(action)).unwrap();
+    }
+    let dispatcher = tokio::spawn(dispatch(rx, edges(&disk.store, Some(speech), records_tx)));
+
+    // Spoken while the database is still held.
+    let mut said = None;
+    for _ in 0..500 {
+        said = std::fs::read_to_string(&spoken)
+            .ok()
+            .filter(|s| !s.is_empty());
+        if said.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(
+        said.as_deref(),
+        Some("Are you okay?"),
+        "the question waited for the disk"
+    );
+    assert!(!disk.holder.is_finished(), "the stall must still be on");
+
+    disk.release.send(()).unwrap();
+    disk.holder.join().unwrap().unwrap();
+    drop(tx);
+    dispatcher.await.unwrap();
+    writer.await.unwrap();
+    let n: i64 = disk
+        .store
+        .with(|c| c.query_row("SELECT COUNT(*) FROM episode_events", [], |r| r.get(0)))
+        .unwrap();
+    assert_eq!(n, 2, "the records are written once the disk is back");
+}
+
+/// A queue that the stalled disk has filled drops records, counted,
+/// instead of holding up the dispatcher.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn records_beyond_the_queue_are_dropped_and_counted() {
+    let disk = stalled_store();
+    // No writer: nothing drains the queue of two while the disk is held.
+    let (records_tx, _records_rx) = mpsc::channel(2);
+    let e = edges(&disk.store, None, records_tx);
+    let metrics = e.metrics.clone();
+    let (tx, rx) = mpsc::unbounded_channel();
+    for _ in 0..5 {
+        tx.send(output(record(RecordKind::StateEntered {
+            state: State::Wait1,
+        })))
+        .unwrap();
+    }
+    drop(tx);
+    dispatch(rx, e).await;
+    assert_eq!(metrics.records_dropped.get(), 3);
+    disk.release.send(()).unwrap();
+}
+
+/// Remembers what the daemon told its service manager.
+#[derive(Debug, Default)]
+struct Told(std::sync::Mutex<Vec<String>>);
+
+impl Notifier for Told {
+    fn notify(&self, states: &[NotifyState<'_>]) {
+        if let Ok(mut t) = self.0.lock() {
+            t.extend(states.iter().map(|s| s.to_string()));
+        }
+    }
+
+    fn watchdog(&self) -> Option<Duration> {
+        Some(Duration::from_secs(10))
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = Config::default();
+    config.api.listen = "127.0.0.1:0".into();
+    let cue = Event::Cue {
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Injected,
+    };
+    let prepared = prepare(RunOptions {
+        config,
+        input: None,
+        secrets: Secrets::default(),
+        state_dir: dir.path().to_owned(),
+        script: vec![(Duration::from_secs(1), cue)],
+        mode: "test".into(),
+    })
+    .await
+    .unwrap();
+    let told = Arc::new(Told::default());
+    let shutdown = CancellationToken::new();
+    let start = chrono::DateTime::parse_from_rfc3339("2026-12-16T03:00:00Z")
+        .unwrap()
+        .with_timezone(&chrono::Utc);
+    let daemon = tokio::spawn(serve(
+        prepared,
+        Deps {
+            shutdown: shutdown.clone(),
+            clock: Arc::new(crate::clock::TokioClock::new(start)),
+            notifier: told.clone(),
+        },
+    ));
+    // Silence after the cue: two questions, then the alert at 21 s.
+    tokio::time::sleep(Duration::from_secs(40)).await;
+    shutdown.cancel();
+    daemon.await.unwrap().unwrap();
+
+    let store = Store::open_in(dir.path()).unwrap();
+    let alerts = Outbox::new(store).recent(10).unwrap();
+    assert_eq!(alerts.len(), 1, "{alerts:?}");
+    // Stored with the daemon's clock, not the machine's.
+    assert_eq!(alerts[0].created, start + chrono::Duration::seconds(22));
+    let a = &alerts[0].body;
+    let at = |k: &str| {
+        chrono::DateTime::parse_from_rfc3339(a["data"][k].as_str().unwrap_or_default())
+            .map(|t| t.with_timezone(&chrono::Utc))
+    };
+    let (Ok(cue_at), Ok(alert_at)) = (at("cue_at"), at("alert_at")) else {
+        panic!("no cue_at/alert_at in {a}");
+    };
+    assert_eq!(cue_at, start + chrono::Duration::seconds(1), "{a}");
+    assert_eq!(alert_at - cue_at, chrono::Duration::seconds(21), "{a}");
+    let told = told.0.lock().unwrap().clone();
+    assert!(told.contains(&"READY=1".to_string()), "{told:?}");
+    assert!(told.contains(&"WATCHDOG=1".to_string()), "{told:?}");
+    assert_eq!(
+        told.last().map(String::as_str),
+        Some("STATUS=shutting down"),
+        "{told:?}"
+    );
+}
