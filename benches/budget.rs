@@ -8,7 +8,8 @@
 //! questions must come at the same times (±1 frame).
 //!
 //! `cargo bench --bench budget` (about four minutes on two cores); under
-//! `cargo test` a 10 s recording checks that it runs.
+//! `cargo test` a 10 s recording checks that it runs. With clips named
+//! (`cargo bench --bench budget -- CLIP...`), each clip instead.
 //!
 //! The recording is made here with FFmpeg from the pose fixture's
 //! pedestrian (`tests/fixtures/pose/vtest-510.png`, cut out and scaled):
@@ -133,7 +134,8 @@ fn night(frames: &[Arc<Frame>], budget: BudgetSettings, model: &mut YoloPose) ->
     let (mut inferred, mut states) = (0, Vec::new());
     let cpu0 = cpu_time();
     for (i, f) in frames.iter().enumerate() {
-        let t = i as f64 / FPS;
+        // A recording's own times (a real clip at its rate), else 15 fps.
+        let t = f.pts.map_or(i as f64 / FPS, |p| p.as_secs_f64());
         let episode = run.view().state.in_episode();
         let size = (f.width as usize, f.height as usize);
         let persons = match posing.poses(model, &f.rgb, size, t, episode).unwrap() {
@@ -170,8 +172,66 @@ fn night(frames: &[Arc<Frame>], budget: BudgetSettings, model: &mut YoloPose) ->
     }
 }
 
+/// Each clip named on the command line, as the camera would send it (fit
+/// into 640×360), through both modes: the model's runs and whether the
+/// cues and states came at the same times. For the real footage, which
+/// stays outside the repository: `cargo bench --bench budget -- CLIP...`.
+fn clips(paths: &[String], model: &mut YoloPose) {
+    let cfg = Config::default();
+    println!(
+        "| clip | frames | pose runs, every frame / budget | same cues and states (±1 frame) |"
+    );
+    println!("|---|---|---|---|");
+    for path in paths {
+        let mut s = nuni::source::Settings::for_url(path);
+        (s.pace, s.lossless, s.max_width, s.max_height) = (false, true, 640, 360);
+        let src = nuni::source::Source::spawn(s).unwrap();
+        let slot = src.frames();
+        let mut frames = Vec::new();
+        while let Ok(f) = slot.recv_blocking(Duration::from_secs(30)) {
+            frames.push(f);
+        }
+        let all = night(&frames, BudgetSettings::off(), model);
+        let budget = night(&frames, BudgetSettings::from_config(&cfg), model);
+        let name = Path::new(path).file_name().unwrap().to_string_lossy();
+        let same = same_times(&all.states, &budget.states);
+        println!(
+            "| {name} | {} | {} / {} | {} |",
+            frames.len(),
+            all.inferred,
+            budget.inferred,
+            if same { "yes" } else { "NO" }
+        );
+        if !same {
+            println!(
+                "  every frame: {:?}\n  budget:      {:?}",
+                all.states, budget.states
+            );
+        }
+    }
+}
+
+/// The same cues and states at the same times, within a frame.
+fn same_times(a: &[(f64, String)], b: &[(f64, String)]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|((ta, sa), (tb, sb))| sa == sb && (ta - tb).abs() <= 1.0 / FPS + 1e-9)
+}
+
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
+    let named: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    if !named.is_empty() {
+        let rt = Runtime::cpu(2).unwrap();
+        let mut model =
+            YoloPose::load(&rt, &root().join("models/yolo11n-pose.onnx"), 0.25, 0.7).unwrap();
+        clips(&named, &mut model);
+        return;
+    }
     let n = if full {
         Night {
             still: 60.0,
@@ -229,12 +289,7 @@ fn main() {
             .collect();
         println!("{name}: {}", states.join(", "));
     }
-    // The same questions at the same times, within a frame.
-    let (a, b) = (&outcomes[0].states, &outcomes[1].states);
-    let same = a.len() == b.len()
-        && a.iter()
-            .zip(b)
-            .all(|((ta, sa), (tb, sb))| sa == sb && (ta - tb).abs() <= 1.0 / FPS + 1e-9);
+    let same = same_times(&outcomes[0].states, &outcomes[1].states);
     println!(
         "same states at the same times (±1 frame): {}",
         if same { "yes" } else { "NO" }
