@@ -271,7 +271,8 @@ impl Posing {
         t: f64,
         episode: bool,
     ) -> Result<Poses, RuntimeError> {
-        let thumb = Thumb::of(rgb, w, h);
+        // With the budget off nothing reads the thumbnail: not made.
+        let thumb = self.budget.s.on.then(|| Thumb::of(rgb, w, h)).flatten();
         let scene = Scene {
             episode,
             upright: Scene::upright(&self.last),
