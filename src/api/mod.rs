@@ -188,10 +188,10 @@ async fn response(
         Err(r) => return r,
     };
     let source = b.source.unwrap_or(ResponseSource::Button);
-    if source == ResponseSource::Waving {
+    if matches!(source, ResponseSource::Waving | ResponseSource::Mqtt) {
         return error(
             StatusCode::BAD_REQUEST,
-            "source must be \"button\" or \"api\"; waving comes from perception",
+            "source must be \"button\" or \"api\"; waving comes from perception, mqtt from the broker",
         );
     }
     send(&ctx, Event::Response { source }).await

@@ -113,6 +113,8 @@ pub enum ResponseSource {
     Waving,
     /// The local API (`POST /api/v1/response` or injection).
     Api,
+    /// "I'm okay" pressed on the broker's side (Home Assistant's button).
+    Mqtt,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -137,6 +139,16 @@ pub enum Event {
     /// while they are there, distress cues start no question.
     Company {
         present: bool,
+    },
+    /// Privacy switched on or off from outside (Home Assistant's switch,
+    /// the API): on is the palm gesture's privacy, off lifts it early.
+    Privacy {
+        on: bool,
+    },
+    /// New distress cues start no question for this many minutes (a
+    /// carer's visit, a physiotherapy session); 0 ends a snooze early.
+    Snooze {
+        minutes: u32,
     },
     /// The driver's timer for [`Controller::next_deadline`] fired.
     DeadlineReached,
@@ -258,9 +270,15 @@ pub struct View {
     pub prompt: Option<PromptKind>,
     pub prompt_text: Option<String>,
     pub accepts_response: bool,
+    /// The person is in view (as far as anything can be seen: never
+    /// under privacy).
+    pub present: bool,
     /// A second, moving person is in view: new distress cues start no
     /// question until they leave.
     pub company: bool,
+    /// Until when new distress cues start no question (`Event::Snooze`);
+    /// a time in the past once it is over.
+    pub snoozed_until: Option<DateTime<Utc>>,
 }
 
 #[derive(Debug, Clone)]
@@ -295,6 +313,14 @@ pub struct Controller {
     present: bool,
     absent_since: Option<Mono>,
     company: bool,
+    snooze: Option<Snooze>,
+}
+
+/// A snooze's end, on both clocks: monotonic to decide, wall to show.
+#[derive(Debug, Clone, Copy)]
+struct Snooze {
+    until: Mono,
+    until_wall: DateTime<Utc>,
 }
 
 impl Controller {
@@ -313,6 +339,7 @@ impl Controller {
             present: false,
             absent_since: None,
             company: false,
+            snooze: None,
         }
     }
 
@@ -344,7 +371,9 @@ impl Controller {
             prompt,
             prompt_text: prompt.map(|p| self.cfg.prompts.text(p).to_owned()),
             accepts_response: self.state.accepts_response(),
+            present: self.present,
             company: self.company,
+            snoozed_until: self.snooze.map(|s| s.until_wall),
         }
     }
 
@@ -359,6 +388,9 @@ impl Controller {
             Event::PrivacyGesture => self.on_privacy(now, &mut out),
             Event::CaregiverAck => self.on_ack(now, &mut out),
             Event::Company { present } => self.on_company(now, present, &mut out),
+            Event::Privacy { on: true } => self.on_privacy(now, &mut out),
+            Event::Privacy { on: false } => self.end_privacy(now, &mut out),
+            Event::Snooze { minutes } => self.on_snooze(now, minutes, &mut out),
         }
         out
     }
@@ -393,25 +425,45 @@ impl Controller {
             State::Wait2 => self.escalate(now, out),
             State::Standdown => self.end_episode(now, EndedBy::StanddownElapsed, out),
             State::Stay => self.end_episode(now, EndedBy::StayTimeout, out),
-            State::Privacy => {
-                // The lens was shut, so nothing is known about presence.
-                self.present = false;
-                if self.company {
-                    self.company = false;
-                    self.record(now, RecordKind::Company { present: false }, out);
-                }
-                self.absent_since = None;
-                self.enter(now, State::Idle, None, out);
-                out.push(behave(Behaviour::Ambient));
-            }
+            State::Privacy => self.end_privacy(now, out),
         }
+    }
+
+    /// Privacy is over (its time, or switched off): back to the room.
+    fn end_privacy(&mut self, now: Now, out: &mut Vec<Action>) {
+        if self.state != State::Privacy {
+            return;
+        }
+        // The lens was shut, so nothing is known about presence.
+        self.present = false;
+        if self.company {
+            self.company = false;
+            self.record(now, RecordKind::Company { present: false }, out);
+        }
+        self.absent_since = None;
+        self.enter(now, State::Idle, None, out);
+        out.push(behave(Behaviour::Ambient));
+    }
+
+    fn snoozed(&self, now: Now) -> bool {
+        self.snooze.is_some_and(|s| now.mono < s.until)
+    }
+
+    fn on_snooze(&mut self, now: Now, minutes: u32, out: &mut Vec<Action>) {
+        let length = Duration::from_secs(u64::from(minutes) * 60);
+        self.snooze = (minutes > 0).then(|| Snooze {
+            until: now.mono + length,
+            until_wall: now.wall + chrono::Duration::seconds(i64::from(minutes) * 60),
+        });
+        let until = self.snooze.map(|s| s.until_wall);
+        self.record(now, RecordKind::Snoozed { until }, out);
     }
 
     fn on_cue(&mut self, now: Now, cue: DistressCue, path: CuePath, out: &mut Vec<Action>) {
         match self.state {
             // Someone is with them: help is in the room. An episode already
             // running goes on (the alert is the safe side).
-            State::Idle | State::Attend if self.company => {
+            State::Idle | State::Attend if self.company || self.snoozed(now) => {
                 self.record(now, RecordKind::CueSnoozed { cue, path }, out);
             }
             State::Idle | State::Attend => {
@@ -521,7 +573,8 @@ impl Controller {
                 out.push(Action::ClearPrompt);
                 out.push(behave(Behaviour::Privacy));
             }
-            // Never let a gesture blind the monitor during an episode.
+            // Never let a gesture (or a switch) blind the monitor during an
+            // episode.
             state => self.record(now, RecordKind::GestureIgnored { state }, out),
         }
     }

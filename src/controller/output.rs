@@ -92,7 +92,8 @@ pub enum RecordKind {
         state: State,
     },
     /// A distress cue that started no question because a second, moving
-    /// person was with the resident (company snooze).
+    /// person was with the resident (company snooze), or a snooze asked
+    /// for (`Event::Snooze`) was running.
     CueSnoozed {
         cue: DistressCue,
         path: CuePath,
@@ -101,9 +102,14 @@ pub enum RecordKind {
     Company {
         present: bool,
     },
-    /// A gesture (palm) that has no meaning in the current state.
+    /// A privacy request (the palm gesture, or privacy switched on from
+    /// outside) that has no meaning in the current state.
     GestureIgnored {
         state: State,
+    },
+    /// Questions snoozed until then (`None`: the snooze was ended).
+    Snoozed {
+        until: Option<DateTime<Utc>>,
     },
     ResponseAccepted {
         source: ResponseSource,

@@ -402,3 +402,63 @@ fn company_is_forgotten_behind_the_closed_lens() {
     // ...and the log says so.
     assert!(records(&out).contains(&&RecordKind::Company { present: false }));
 }
+
+#[test]
+fn privacy_switched_from_outside_shuts_the_lens_and_lifts_it_early_but_never_mid_episode() {
+    let mut c = ctl();
+    let on = Event::Privacy { on: true };
+    let off = Event::Privacy { on: false };
+    let out = run(
+        &mut c,
+        &[(0, Event::PersonPresent), (1_000, on), (5_000, off)],
+    );
+    assert_eq!(
+        transitions(&out),
+        [State::Attend, State::Privacy, State::Idle],
+        "off lifts it long before the 600 s timeout"
+    );
+    assert!(!c.view().present, "nothing was seen behind the lens");
+    // Off outside privacy changes nothing; on during an episode is refused.
+    let out = run(&mut c, &[(6_000, off), (7_000, CUE), (8_000, on)]);
+    assert_eq!(transitions(&out), [State::Ask1]);
+    assert!(
+        records(&out).contains(&&RecordKind::GestureIgnored { state: State::Ask1 }),
+        "{out:?}"
+    );
+    assert_eq!(c.state(), State::Ask1);
+}
+
+#[test]
+fn a_snooze_holds_new_questions_for_its_minutes_and_ends_early_at_zero() {
+    let mut c = ctl();
+    let out = run(&mut c, &[(0, Event::Snooze { minutes: 2 }), (60_000, CUE)]);
+    assert!(transitions(&out).is_empty(), "{out:?}");
+    assert!(records(&out).contains(&&RecordKind::CueSnoozed {
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Pose
+    }));
+    assert_eq!(
+        c.view().snoozed_until,
+        Some(at(120_000).wall),
+        "shown as the wall time it ends"
+    );
+    // Over after its two minutes: the next cue asks.
+    let out = run(&mut c, &[(120_000, CUE)]);
+    assert_eq!(transitions(&out), [State::Ask1]);
+    // A snooze never cancels an episode that runs; 0 ends one early.
+    let mut c = ctl();
+    let out = run(
+        &mut c,
+        &[
+            (0, Event::Snooze { minutes: 30 }),
+            (1_000, Event::Snooze { minutes: 0 }),
+            (2_000, CUE),
+            (3_000, Event::Snooze { minutes: 30 }),
+        ],
+    );
+    assert_eq!(transitions(&out), [State::Ask1]);
+    assert!(records(&out).contains(&&RecordKind::Snoozed { until: None }));
+    assert_eq!(c.state(), State::Ask1);
+    let out = run(&mut c, &[(30_000, CUE)]);
+    assert!(alerts(&out).len() == 1, "the episode went on to its alert");
+}

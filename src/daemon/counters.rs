@@ -33,6 +33,7 @@ impl DaemonCounters {
             ResponseSource::Button => "button",
             ResponseSource::Waving => "waving",
             ResponseSource::Api => "api",
+            ResponseSource::Mqtt => "mqtt",
         };
         self.responses.get_or_create(&label("source", source)).inc();
     }
@@ -45,7 +46,7 @@ impl Counted for DaemonCounters {
         for s in State::ALL {
             let _ = self.transitions.get_or_create(&label("to", s.as_str()));
         }
-        for s in ["button", "waving", "api"] {
+        for s in ["button", "waving", "api", "mqtt"] {
             let _ = self.responses.get_or_create(&label("source", s));
         }
         r.register(
