@@ -14,7 +14,11 @@ pub(crate) struct Args {
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
     let Args { path } = args;
     let cfg = Config::load(&path)?;
-    cfg.resolve_secrets(&path, credentials_dir().as_deref())?;
+    let secrets = cfg.resolve_secrets(&path, credentials_dir().as_deref())?;
+    // The files `[mqtt]` names (CA, certificate, key) are read and parsed
+    // as the daemon would.
+    crate::mqtt::Settings::from_config(&cfg, &secrets, &cfg.daemon.state_dir(), Default::default())
+        .map_err(|e| e.in_file(&path))?;
     println!("{}: valid", path.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -72,6 +72,16 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             pipeline: crate::perception::build::pipeline(&cfg, None)?,
         }),
     };
+    let mqtt = crate::mqtt::Settings::from_config(
+        &cfg,
+        &secrets,
+        &state_dir,
+        crate::mqtt::Has {
+            camera: cfg.camera.backend != crate::config::CameraBackend::None,
+            stream: matches!(input, Some(daemon::Input::Camera { .. })),
+        },
+    )
+    .map_err(|e| e.in_file(config.as_deref().unwrap_or(Path::new("command line"))))?;
     let demo = config.is_none();
     let result = runtime()?.block_on(async move {
         if demo {
@@ -85,6 +95,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             state_dir,
             script: events_script,
             mode,
+            mqtt,
         })
         .await
     });

@@ -13,6 +13,7 @@ mod daemon;
 mod display;
 mod inference;
 mod locate;
+mod mqtt;
 mod perception;
 mod rgb;
 pub mod secret;
@@ -25,6 +26,7 @@ pub use controller::*;
 pub use daemon::*;
 pub use display::*;
 pub use inference::*;
+pub use mqtt::*;
 pub use perception::*;
 pub use rgb::*;
 pub use source::*;
@@ -54,6 +56,7 @@ pub struct Config {
     pub api: Api,
     pub display: Display,
     pub alerts: Alerts,
+    pub mqtt: Mqtt,
 }
 
 /// One thing wrong with the file.
@@ -95,6 +98,25 @@ impl fmt::Display for ConfigError {
     }
 }
 
+impl ConfigError {
+    /// One problem with `key` found after the file was read (a file it
+    /// names that cannot be used), located in the file when it can be.
+    pub fn one(file: &Path, key: &str, message: String) -> ConfigError {
+        let line = std::fs::read_to_string(file)
+            .ok()
+            .and_then(|t| SpanIndex::new(&t).line_of_key(key));
+        ConfigError {
+            file: file.to_owned(),
+            problems: vec![Problem {
+                line,
+                key: Some(key.to_owned()),
+                value: None,
+                message,
+            }],
+        }
+    }
+}
+
 /// Secrets resolved from their sources; held only by the running daemon.
 #[derive(Debug, Clone, Default)]
 pub struct Secrets {
@@ -103,6 +125,9 @@ pub struct Secrets {
     pub api_token: Option<Secret>,
     /// In the order of `alerts.webhook`; `None` where none is configured.
     pub webhooks: Vec<Option<Secret>>,
+    pub mqtt_password: Option<Secret>,
+    /// The PEM key of `mqtt.client_cert`.
+    pub mqtt_client_key: Option<Secret>,
 }
 
 /// Why an address beyond this machine needs a token.
@@ -206,6 +231,7 @@ impl Config {
         self.source.check(&mut v);
         self.daemon.check(&mut v);
         self.alerts.check(&mut v);
+        self.mqtt.check(&mut v);
         v.problems
     }
 
@@ -276,12 +302,26 @@ impl Config {
                     .and_then(|s| get(format!("alerts.webhook[{i}].secret"), s, check))
             })
             .collect();
+        let mqtt_password = self
+            .mqtt
+            .password
+            .as_ref()
+            .filter(|_| self.mqtt.enabled)
+            .and_then(|s| get("mqtt.password".into(), s, any));
+        let mqtt_client_key = self
+            .mqtt
+            .client_key
+            .as_ref()
+            .filter(|_| self.mqtt.enabled)
+            .and_then(|s| get("mqtt.client_key".into(), s, any));
         if problems.is_empty() {
             Ok(Secrets {
                 camera_password,
                 source_password,
                 api_token,
                 webhooks,
+                mqtt_password,
+                mqtt_client_key,
             })
         } else {
             Err(ConfigError {

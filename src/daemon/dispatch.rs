@@ -33,6 +33,8 @@ pub(super) struct Edges {
     pub(super) records_stalled: std::sync::atomic::AtomicBool,
     /// For alerts delivered from memory when the outbox cannot take them.
     pub(super) client: reqwest::Client,
+    /// The broker's feed, when `[mqtt]` is on (never waits).
+    pub(super) mqtt: Option<crate::mqtt::Feed>,
 }
 
 impl Edges {
@@ -209,6 +211,9 @@ pub(super) async fn write_records(
 pub(super) async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges: Edges) {
     while let Some(out) = outputs.recv().await {
         edges.count(&out.action);
+        if let Some(m) = &edges.mqtt {
+            m.send(&out.action);
+        }
         match &out.action {
             Action::Transition {
                 from, to, episode, ..

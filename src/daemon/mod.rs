@@ -52,6 +52,8 @@ pub struct RunOptions {
     pub script: Vec<(Duration, Event)>,
     /// Printed once at start so nobody mistakes a demo for monitoring.
     pub mode: String,
+    /// The broker connection, when `[mqtt]` is on.
+    pub mqtt: Option<crate::mqtt::Settings>,
 }
 
 /// Where perception's poses come from.
@@ -273,12 +275,24 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
 
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
     let source_stats = threads.source_stats();
+    let mqtt_counters = Arc::new(crate::mqtt::MqttCounters::default());
+    let health = crate::mqtt::Health {
+        camera: camera_health.clone(),
+        source: source_stats.clone(),
+        perception: perception_counters.clone(),
+    };
+    let (mqtt_feed, mqtt) = start_mqtt(
+        opts.mqtt.take(),
+        (&handle, &clock, health, &mqtt_counters, &daemon_counters),
+        &mut workers,
+    );
     // One registry, every edge this run has registered into it.
     let mut parts: Vec<&dyn crate::metrics::Counted> = vec![
         &*counters,
         &*daemon_counters,
         &*perception_counters,
         &*camera_counters,
+        &*mqtt_counters,
     ];
     if let Some(s) = &source_stats {
         parts.push(&s.counters);
@@ -320,6 +334,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         records: records_tx,
         records_stalled: std::sync::atomic::AtomicBool::new(false),
         client: p.client,
+        mqtt: mqtt_feed,
     };
     let dispatcher = supervise::task(dispatch(outputs, edges));
     workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);
@@ -344,6 +359,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         dispatcher,
         records: records_task,
         sender,
+        mqtt,
         api: (api_stop, api_task),
     }
     .drain()
@@ -462,6 +478,51 @@ fn start_watching(
     })
 }
 
+/// What the MQTT task is wired to: the controller, the clock, what it
+/// reports, its counters and the restarts counter.
+type MqttWiring<'a> = (
+    &'a DriverHandle,
+    &'a crate::clock::SharedClock,
+    crate::mqtt::Health,
+    &'a Arc<crate::mqtt::MqttCounters>,
+    &'a Arc<counters::DaemonCounters>,
+);
+
+/// The broker connection's task, when `[mqtt]` is on: restarted in place
+/// after a panic (the broker is an edge: nothing else waits on it, and
+/// restarting the daemon would end the episode it is in), stopped by the
+/// drain after the dispatcher, so an episode's last events still go out.
+fn start_mqtt(
+    settings: Option<crate::mqtt::Settings>,
+    wiring: MqttWiring<'_>,
+    workers: &mut Supervisor,
+) -> (
+    Option<crate::mqtt::Feed>,
+    Option<(CancellationToken, supervise::Task<()>)>,
+) {
+    let Some(settings) = settings else {
+        return (None, None);
+    };
+    let (handle, clock, health, counters, daemon) = wiring;
+    let (feed, parts) =
+        crate::mqtt::channel(handle.clone(), health, clock.clone(), counters.clone());
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    let m = daemon.clone();
+    info!(topics = %settings.topics.base, "MQTT on");
+    let t = supervise::task(supervise::restarting(
+        "mqtt",
+        clock.clone(),
+        stop.clone(),
+        move || crate::mqtt::run(settings.clone(), parts.clone(), s.clone()),
+        move || {
+            m.worker_restarts.inc();
+        },
+    ));
+    workers.watch("mqtt", t.ended(), OnEnd::Fatal);
+    (Some(feed), Some((stop, t)))
+}
+
 /// Until a signal, or until a worker the daemon cannot do without dies:
 /// then it stops (alerts already decided are committed by the drain) and
 /// exits non-zero, so systemd starts it afresh. Why it died, if it did.
@@ -537,6 +598,7 @@ struct Running {
     dispatcher: supervise::Task<()>,
     records: supervise::Task<()>,
     sender: (CancellationToken, supervise::Task<()>),
+    mqtt: Option<(CancellationToken, supervise::Task<()>)>,
     api: (CancellationToken, supervise::Task<()>),
 }
 
@@ -582,6 +644,12 @@ impl Running {
         let (sender_stop, sender) = self.sender;
         sender_stop.cancel();
         let _ = sender.join().await;
+        // The dispatcher's last actions are queued for the broker: it says
+        // them, then `offline`, within two seconds.
+        if let Some((stop, mqtt)) = self.mqtt {
+            stop.cancel();
+            let _ = tokio::time::timeout(Duration::from_secs(2), mqtt.join()).await;
+        }
         // Event streams end when the controller does; do not wait forever
         // on a client that never reads.
         let (api_stop, api) = self.api;

@@ -75,6 +75,7 @@ fn edges(
         records,
         records_stalled: std::sync::atomic::AtomicBool::new(false),
         client: reqwest::Client::new(),
+        mqtt: None,
     }
 }
 
@@ -194,6 +195,7 @@ async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
         state_dir: dir.path().to_owned(),
         script: vec![(Duration::from_secs(1), cue)],
         mode: "test".into(),
+        mqtt: None,
     })
     .await
     .unwrap();

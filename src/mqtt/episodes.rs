@@ -1,0 +1,315 @@
+//! Episodes as `new` / `update` / `end` messages, in the spirit of
+//! Frigate's `frigate/events`: each message carries the episode as it was
+//! (`before`) and as it is now (`after`), so a subscriber that sees only
+//! one message still knows everything. Built from the controller's
+//! actions in their order; pure.
+
+use crate::controller::{Action, EndedBy, EpisodeId, Outcome, PromptKind, RecordKind, ResponseSource, State};
+use crate::cue::{CuePath, DistressCue};
+use chrono::{DateTime, Utc};
+use serde::Serialize;
+use serde_json::{Value, json};
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Question {
+    pub prompt: PromptKind,
+    pub at: DateTime<Utc>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Answer {
+    pub source: ResponseSource,
+    pub at: DateTime<Utc>,
+    /// Only answers in a wait window count; the others are kept too.
+    pub accepted: bool,
+    /// From the question it answered (accepted answers).
+    pub latency_ms: Option<u64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AlertRef {
+    pub alert_id: String,
+    pub at: DateTime<Utc>,
+    /// Set when no alert went out because one had just gone out.
+    pub duplicate: bool,
+}
+
+/// One episode as the messages show it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Episode {
+    pub id: EpisodeId,
+    pub cue: DistressCue,
+    pub path: CuePath,
+    pub started_at: DateTime<Utc>,
+    pub state: Option<State>,
+    pub questions: Vec<Question>,
+    pub answers: Vec<Answer>,
+    pub alert: Option<AlertRef>,
+    pub outcome: Option<Outcome>,
+    pub ended_by: Option<EndedBy>,
+    pub ended_at: Option<DateTime<Utc>>,
+}
+
+/// The last alert and whether anyone acknowledged it (the `alert` topic).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LastAlert {
+    pub alert_id: String,
+    pub episode: EpisodeId,
+    pub cue: DistressCue,
+    pub path: CuePath,
+    pub alert_at: DateTime<Utc>,
+    pub acknowledged: bool,
+    pub acknowledged_at: Option<DateTime<Utc>>,
+    /// Who, where the acknowledgement says (`mqtt`: from the broker's
+    /// side, `local`: the API); `None` until acknowledged.
+    pub acknowledged_by: Option<String>,
+}
+
+/// What an action means on the broker.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Out {
+    /// An `events` message.
+    Event(Value),
+    /// The `alert` topic's new value.
+    Alert(LastAlert),
+}
+
+#[derive(Debug, Default)]
+pub struct Episodes {
+    /// The episode running, and the copy last sent (`before`).
+    current: Option<Episode>,
+    sent: Option<Episode>,
+    last_alert: Option<LastAlert>,
+    /// Who the next acknowledgement comes from, when the MQTT side sent it.
+    ack_by: Option<String>,
+}
+
+impl Episodes {
+    /// The last alert, for a (re)connect.
+    pub fn last_alert(&self) -> Option<&LastAlert> {
+        self.last_alert.as_ref()
+    }
+
+    /// An acknowledgement is on its way from `by`: named on the alert when
+    /// the episode ends by it.
+    pub fn acknowledging(&mut self, by: &str) {
+        self.ack_by = Some(by.to_owned());
+    }
+
+    pub fn on(&mut self, action: &Action) -> Vec<Out> {
+        let mut out = Vec::new();
+        match action {
+            Action::PublishAlert { alert } => {
+                self.last_alert = Some(LastAlert {
+                    alert_id: alert.alert_id.clone(),
+                    episode: alert.episode_id,
+                    cue: alert.cue,
+                    path: alert.path,
+                    alert_at: alert.alert_at,
+                    acknowledged: false,
+                    acknowledged_at: None,
+                    acknowledged_by: None,
+                });
+                out.extend(self.last_alert.clone().map(Out::Alert));
+            }
+            Action::Record { record } => self.record(record, &mut out),
+            _ => {}
+        }
+        out
+    }
+
+    fn record(&mut self, r: &crate::controller::Record, out: &mut Vec<Out>) {
+        if let RecordKind::EpisodeStarted { cue, path } = &r.kind {
+            let Some(id) = r.episode else { return };
+            self.current = Some(Episode {
+                id,
+                cue: *cue,
+                path: *path,
+                started_at: r.at,
+                state: None,
+                questions: Vec::new(),
+                answers: Vec::new(),
+                alert: None,
+                outcome: None,
+                ended_by: None,
+                ended_at: None,
+            });
+            self.sent = None;
+            // Sent as `new` with its first state, a moment later.
+            return;
+        }
+        let Some(ep) = self.current.as_mut().filter(|e| Some(e.id) == r.episode) else {
+            return;
+        };
+        match &r.kind {
+            RecordKind::StateEntered { state } => {
+                ep.state = Some(*state);
+                let prompt = match state {
+                    State::Ask1 => Some(PromptKind::Ask1),
+                    State::Ask2 => Some(PromptKind::Ask2),
+                    _ => None,
+                };
+                ep.questions
+                    .extend(prompt.map(|prompt| Question { prompt, at: r.at }));
+            }
+            RecordKind::ResponseAccepted {
+                source, latency_ms, ..
+            } => ep.answers.push(Answer {
+                source: *source,
+                at: r.at,
+                accepted: true,
+                latency_ms: Some(*latency_ms),
+            }),
+            RecordKind::ResponseIgnored { source, .. } => ep.answers.push(Answer {
+                source: *source,
+                at: r.at,
+                accepted: false,
+                latency_ms: None,
+            }),
+            RecordKind::AlertPublished { alert_id } => {
+                ep.alert = Some(AlertRef {
+                    alert_id: alert_id.clone(),
+                    at: r.at,
+                    duplicate: false,
+                });
+            }
+            RecordKind::DuplicateSuppressed { duplicate_of } if ep.alert.is_none() => {
+                ep.alert = Some(AlertRef {
+                    alert_id: duplicate_of.clone(),
+                    at: r.at,
+                    duplicate: true,
+                });
+            }
+            RecordKind::EpisodeEnded { outcome, ended_by } => {
+                ep.outcome = Some(*outcome);
+                ep.ended_by = Some(*ended_by);
+                ep.ended_at = Some(r.at);
+                if *ended_by == EndedBy::CaregiverAck {
+                    let by = self.ack_by.take().unwrap_or_else(|| "local".into());
+                    if let Some(a) = self.last_alert.as_mut().filter(|a| a.episode == ep.id) {
+                        a.acknowledged = true;
+                        a.acknowledged_at = Some(r.at);
+                        a.acknowledged_by = Some(by);
+                        out.push(Out::Alert(a.clone()));
+                    }
+                }
+                let ended = self.current.take();
+                out.push(Out::Event(message("end", self.sent.take(), ended)));
+                return;
+            }
+            // Nothing a subscriber of episodes needs.
+            _ => return,
+        }
+        let kind = if self.sent.is_none() { "new" } else { "update" };
+        let now = self.current.clone();
+        let before = std::mem::replace(&mut self.sent, now.clone());
+        out.push(Out::Event(message(kind, before, now)));
+    }
+}
+
+fn message(kind: &str, before: Option<Episode>, after: Option<Episode>) -> Value {
+    json!({ "type": kind, "before": before, "after": after })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{Controller, ControllerConfig, Event, Now};
+    use chrono::TimeZone;
+    use std::time::Duration;
+
+    fn at(ms: u64) -> Now {
+        Now {
+            mono: Duration::from_millis(ms),
+            wall: Utc.with_ymd_and_hms(2026, 12, 22, 3, 0, 0).unwrap()
+                + chrono::Duration::milliseconds(ms as i64),
+        }
+    }
+
+    /// Every message an escalation to the alert and an acknowledgement make.
+    #[test]
+    fn an_unanswered_episode_is_new_updates_and_end_with_its_alert_acknowledged() {
+        let mut c = Controller::new(ControllerConfig::default(), at(0), 7);
+        let mut eps = Episodes::default();
+        let mut outs = Vec::new();
+        let cue = Event::Cue {
+            cue: DistressCue::PossibleCollapse,
+            path: CuePath::Pose,
+        };
+        let mut feed = |c: &mut Controller, ms: u64, e: Event, eps: &mut Episodes| {
+            for a in c.handle(at(ms), e) {
+                outs.extend(eps.on(&a));
+            }
+        };
+        feed(&mut c, 0, cue, &mut eps);
+        for ms in [2_500, 10_500, 13_000, 21_000] {
+            feed(&mut c, ms, Event::DeadlineReached, &mut eps);
+        }
+        eps.acknowledging("mqtt");
+        feed(&mut c, 30_000, Event::CaregiverAck, &mut eps);
+        let events: Vec<&Value> = outs
+            .iter()
+            .filter_map(|o| match o {
+                Out::Event(v) => Some(v),
+                Out::Alert(_) => None,
+            })
+            .collect();
+        let kinds: Vec<&str> = events.iter().map(|v| v["type"].as_str().unwrap()).collect();
+        assert_eq!(
+            kinds,
+            ["new", "update", "update", "update", "update", "update", "end"],
+            "ask1, wait1, ask2, wait2, the alert, stay, the end"
+        );
+        assert!(events[0]["before"].is_null());
+        assert_eq!(events[0]["after"]["state"], "ask1");
+        assert_eq!(events[1]["before"]["state"], "ask1");
+        let end = &events[6];
+        assert_eq!(end["before"]["state"], "stay");
+        assert_eq!(end["after"]["ended_by"], "caregiver_ack");
+        assert_eq!(end["after"]["questions"].as_array().unwrap().len(), 2);
+        assert_eq!(end["after"]["alert"]["alert_id"], "nuni-ep7");
+        let alerts: Vec<&LastAlert> = outs
+            .iter()
+            .filter_map(|o| match o {
+                Out::Alert(a) => Some(a),
+                Out::Event(_) => None,
+            })
+            .collect();
+        assert_eq!(alerts.len(), 2, "published, then acknowledged");
+        assert!(!alerts[0].acknowledged);
+        assert_eq!(alerts[1].acknowledged_by.as_deref(), Some("mqtt"));
+        assert_eq!(alerts[1].acknowledged_at, Some(at(30_000).wall));
+    }
+
+    #[test]
+    fn an_answer_is_in_the_episode_and_it_ends_stood_down() {
+        let mut c = Controller::new(ControllerConfig::default(), at(0), 1);
+        let mut eps = Episodes::default();
+        let mut last = None;
+        let script = [
+            (0, Event::Cue { cue: DistressCue::Staggering, path: CuePath::Pose }),
+            (1_000, Event::Response { source: ResponseSource::Mqtt }),
+            (2_500, Event::DeadlineReached),
+            (4_000, Event::Response { source: ResponseSource::Mqtt }),
+            (6_000, Event::DeadlineReached),
+        ];
+        for (ms, e) in script {
+            for a in c.handle(at(ms), e) {
+                for o in eps.on(&a) {
+                    if let Out::Event(v) = o {
+                        last = Some(v);
+                    }
+                }
+            }
+        }
+        let end = last.unwrap();
+        assert_eq!(end["type"], "end");
+        let answers = end["after"]["answers"].as_array().unwrap();
+        assert_eq!(answers.len(), 2, "{end}");
+        assert_eq!(answers[0]["accepted"], false, "during ask1");
+        assert_eq!(answers[1]["accepted"], true);
+        assert_eq!(answers[1]["latency_ms"], 4_000);
+        assert_eq!(answers[1]["source"], "mqtt");
+        assert_eq!(end["after"]["outcome"], "stood_down");
+    }
+}

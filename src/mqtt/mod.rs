@@ -1,0 +1,704 @@
+//! MQTT: nuni as a device of the Home Assistant home it lives in, and as
+//! one room of a care home's fleet on the home's (or the care home's)
+//! broker. One task owns the connection (`rumqttc`'s event loop): it
+//! publishes the controller's view, the health of the camera, stream and
+//! perception, the last alert, Home Assistant discovery and each episode's
+//! events, and turns commands from the broker into controller events.
+//!
+//! The controller never waits on it: the dispatcher hands actions over on
+//! a bounded queue with `try_send` (a full queue drops and counts), the
+//! view is a watch channel, and a broker that is down only means the task
+//! retries with backoff while everything else goes on. What a dashboard
+//! needs to see at once (availability, state, health, the last alert,
+//! discovery) is retained and published again on every connect, so
+//! messages lost in an outage never leave a stale picture.
+//!
+//! Who may command: the broker's ACL. Nuni cannot tell publishers apart
+//! (MQTT 3.1.1 does not say who sent a message), so the ACL must give the
+//! command topics to Home Assistant's user alone; nuni logs each command
+//! it takes. A retained command is refused: replayed at every connect, a
+//! stale "privacy ON" would blind the monitor.
+
+mod discovery;
+mod episodes;
+pub(crate) mod topics;
+
+pub use discovery::Has;
+use episodes::{Episodes, LastAlert, Out};
+use topics::Topics;
+
+use crate::clock::SharedClock;
+use crate::config::secret::Secret;
+use crate::controller::driver::DriverHandle;
+use crate::controller::{Action, Event, ResponseSource, State, View};
+use crate::metrics::{Counted, Registry, register_counters};
+use chrono::{DateTime, Utc};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::gauge::Gauge;
+use rumqttc::{AsyncClient, EventLoop, LastWill, MqttOptions, Packet, QoS, Transport};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, error, info, warn};
+
+/// A `[mqtt]` setting that names something unusable (the key is
+/// `mqtt.<key>`): reported like any other configuration problem.
+#[derive(Debug, thiserror::Error)]
+pub enum MqttError {
+    #[error("{0}")]
+    Broker(String),
+    #[error("cannot read {path}: {reason}")]
+    Read {
+        key: &'static str,
+        path: String,
+        reason: String,
+    },
+    #[error("{reason}")]
+    Pem { key: &'static str, reason: String },
+    #[error("cannot set up TLS: {0}")]
+    Tls(String),
+}
+
+impl MqttError {
+    /// The configuration key it is about.
+    pub fn key(&self) -> String {
+        let k = match self {
+            MqttError::Broker(_) | MqttError::Tls(_) => "broker",
+            MqttError::Read { key, .. } | MqttError::Pem { key, .. } => key,
+        };
+        format!("mqtt.{k}")
+    }
+
+    /// As `FILE:LINE: KEY: PROBLEM`, exit 78.
+    pub fn in_file(&self, file: &std::path::Path) -> crate::config::ConfigError {
+        crate::config::ConfigError::one(file, &self.key(), self.to_string())
+    }
+}
+
+/// How many requests (publishes, subscriptions) may wait for the
+/// connection: a night of state changes while the broker is down, after
+/// which the oldest news is dropped (the reconnect publishes it all anew).
+const QUEUE: usize = 1_000;
+
+/// How many actions may wait for the MQTT task before the dispatcher
+/// drops (and counts) the next.
+pub const ACTION_QUEUE: usize = 256;
+
+/// The longest snooze a command may ask for, in minutes.
+pub const MAX_SNOOZE_MIN: u32 = 240;
+
+/// Everything the task needs, made (and checked) before anything runs.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    options: MqttOptions,
+    pub topics: Topics,
+    room: String,
+    device: String,
+    has: Has,
+    health_every: Duration,
+    /// The discovery topics published last (removed again when an entity
+    /// goes away), kept across restarts.
+    entities_file: PathBuf,
+}
+
+impl Settings {
+    /// `None` with `[mqtt]` off; an error names the key.
+    pub fn from_config(
+        cfg: &crate::config::Config,
+        secrets: &crate::config::Secrets,
+        state_dir: &std::path::Path,
+        has: Has,
+    ) -> Result<Option<Settings>, MqttError> {
+        let m = &cfg.mqtt;
+        if !m.enabled {
+            return Ok(None);
+        }
+        let broker = m.broker().map_err(MqttError::Broker)?;
+        let topics = Topics::new(
+            &m.topic_prefix,
+            &cfg.daemon.room,
+            &cfg.daemon.device_name,
+            &m.discovery_prefix,
+        );
+        let id = if m.client_id.is_empty() {
+            topics.client_id()
+        } else {
+            m.client_id.clone()
+        };
+        let mut options = MqttOptions::new(id, broker.host, broker.port);
+        options
+            .set_keep_alive(Duration::from_secs_f64(m.keep_alive_s))
+            .set_clean_session(true)
+            .set_max_packet_size(64 * 1024, 64 * 1024)
+            .set_last_will(LastWill::new(
+                topics.availability(),
+                "offline",
+                QoS::AtLeastOnce,
+                true,
+            ));
+        if !m.username.is_empty() {
+            let password = secrets.mqtt_password.as_ref().map(Secret::expose);
+            options.set_credentials(m.username.clone(), password.unwrap_or_default());
+        }
+        if broker.tls {
+            let tls = tls_config(m, secrets.mqtt_client_key.as_ref())?;
+            options.set_transport(Transport::tls_with_config(
+                rumqttc::TlsConfiguration::Rustls(tls),
+            ));
+        }
+        Ok(Some(Settings {
+            options,
+            topics,
+            room: cfg.daemon.room.clone(),
+            device: cfg.daemon.device_name.clone(),
+            has,
+            health_every: Duration::from_secs_f64(m.health_interval_s),
+            entities_file: state_dir.join("mqtt-discovery.json"),
+        }))
+    }
+}
+
+/// rustls on ring: the system's CA store or the installer's CA file, and
+/// this device's certificate where the broker asks for one.
+fn tls_config(
+    m: &crate::config::Mqtt,
+    key: Option<&Secret>,
+) -> Result<Arc<rustls::ClientConfig>, MqttError> {
+    use rustls::pki_types::pem::PemObject;
+    use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+    let read = |key: &'static str, path: &str| {
+        std::fs::read(path).map_err(|e| MqttError::Read {
+            key,
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })
+    };
+    let pem = |key: &'static str, e: rustls::pki_types::pem::Error| MqttError::Pem {
+        key,
+        reason: format!("not a PEM certificate or key ({e})"),
+    };
+    let mut roots = rustls::RootCertStore::empty();
+    if m.ca_file.is_empty() {
+        let found = rustls_native_certs::load_native_certs();
+        for c in found.certs {
+            // One unusable system certificate must not cost the others.
+            let _ = roots.add(c);
+        }
+    } else {
+        for c in CertificateDer::pem_slice_iter(&read("ca_file", &m.ca_file)?) {
+            roots
+                .add(c.map_err(|e| pem("ca_file", e))?)
+                .map_err(|e| MqttError::Pem {
+                    key: "ca_file",
+                    reason: e.to_string(),
+                })?;
+        }
+    }
+    if roots.is_empty() {
+        return Err(MqttError::Pem {
+            key: "ca_file",
+            reason: "no CA certificate to trust (none in the file, or none in the system's store)"
+                .into(),
+        });
+    }
+    // ring's provider is deprecated for its lack of post-quantum key
+    // exchange; X25519 and the P-curves are what brokers offer today, and
+    // aws-lc-rs (which has it) is a large C build for every arm64 package.
+    #[allow(deprecated)]
+    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let builder = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .map_err(|e| MqttError::Tls(e.to_string()))?
+        .with_root_certificates(roots);
+    let config = match key {
+        Some(key) if !m.client_cert.is_empty() => {
+            let certs = CertificateDer::pem_slice_iter(&read("client_cert", &m.client_cert)?)
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| pem("client_cert", e))?;
+            let key = PrivateKeyDer::from_pem_slice(key.expose().as_bytes())
+                .map_err(|e| pem("client_key", e))?;
+            builder
+                .with_client_auth_cert(certs, key)
+                .map_err(|e| MqttError::Pem {
+                    key: "client_cert",
+                    reason: e.to_string(),
+                })?
+        }
+        _ => builder.with_no_client_auth(),
+    };
+    Ok(Arc::new(config))
+}
+
+/// What the broker is told about the device's health.
+#[derive(Debug, Clone)]
+pub struct Health {
+    pub camera: Option<Arc<crate::camera::executor::CameraHealth>>,
+    pub source: Option<Arc<crate::source::Stats>>,
+    pub perception: Arc<crate::perception::counters::PerceptionCounters>,
+}
+
+/// A stream whose last frame is older than this is not working.
+const STALE_FRAME: Duration = Duration::from_secs(5);
+
+impl Health {
+    fn to_json(&self) -> Value {
+        let camera = self.camera.as_ref().map(|c| c.to_json());
+        let field = |k: &str| camera.as_ref().map_or(Value::Null, |c| c[k].clone());
+        let stream = self.source.as_ref().map(|s| {
+            let connected = s.connected.load(std::sync::atomic::Ordering::Relaxed);
+            let fresh = s.last_frame_age().is_some_and(|a| a < STALE_FRAME);
+            (connected && fresh, s.last_cause().map(|c| c.to_string()))
+        });
+        let fps = self.perception.inference_rate.get();
+        json!({
+            "camera_ok": field("ok"),
+            "camera_problem": field("problem"),
+            "stream_ok": stream.as_ref().map(|s| s.0),
+            "stream_problem": stream.and_then(|s| s.1),
+            "perception_fps": (fps * 10.0).round() / 10.0,
+        })
+    }
+}
+
+/// The `state` topic: the controller's view, and what a dashboard needs
+/// from it without knowing the state machine.
+pub fn state_json(v: &View, now: DateTime<Utc>) -> Value {
+    let distress = matches!(
+        v.state,
+        State::Ask1 | State::Wait1 | State::Ask2 | State::Wait2 | State::Stay
+    );
+    let snoozed_until = v.snoozed_until.filter(|u| *u > now);
+    let snooze_min = snoozed_until.map_or(0, |u| {
+        let s = (u - now).num_seconds().max(0);
+        (s + 59) / 60
+    });
+    json!({
+        "state": v.state,
+        "since": v.since,
+        "episode": v.episode,
+        "distress": distress,
+        "present": v.present,
+        "company": v.company,
+        "privacy": v.state == State::Privacy,
+        "prompt": v.prompt_text,
+        "accepts_response": v.accepts_response,
+        "snoozed_until": snoozed_until,
+        "snooze_min": snooze_min,
+    })
+}
+
+/// A command from the broker, as the controller event it means, or why
+/// it is refused.
+pub fn command(name: &str, payload: &[u8]) -> Result<Event, String> {
+    let text = std::str::from_utf8(payload)
+        .map_err(|_| "the payload is not UTF-8".to_owned())?
+        .trim();
+    let press = |e: Event| match text {
+        "" | "PRESS" => Ok(e),
+        other => Err(format!("expected PRESS, got {other:?}")),
+    };
+    match name {
+        "privacy" => match text.to_ascii_uppercase().as_str() {
+            "ON" => Ok(Event::Privacy { on: true }),
+            "OFF" => Ok(Event::Privacy { on: false }),
+            _ => Err(format!("expected ON or OFF, got {text:?}")),
+        },
+        "answer" => press(Event::Response {
+            source: ResponseSource::Mqtt,
+        }),
+        "ack" => press(Event::CaregiverAck),
+        "snooze" => match text.parse::<f64>() {
+            Ok(m) if m.is_finite() && (0.0..=f64::from(MAX_SNOOZE_MIN)).contains(&m) => {
+                Ok(Event::Snooze {
+                    minutes: m.round() as u32,
+                })
+            }
+            _ => Err(format!(
+                "expected minutes from 0 to {MAX_SNOOZE_MIN}, got {text:?}"
+            )),
+        },
+        other => Err(format!("no command {other:?}")),
+    }
+}
+
+/// What the MQTT part counts.
+#[derive(Debug, Default)]
+pub struct MqttCounters {
+    pub connected: Gauge,
+    pub published: Counter,
+    /// Publishes the full queue refused, and actions the dispatcher could
+    /// not hand over.
+    pub dropped: Counter,
+    pub commands: Counter,
+    pub connect_failures: Counter,
+}
+
+impl Counted for MqttCounters {
+    fn register(&self, r: &mut Registry) {
+        r.register(
+            "nuni_mqtt_connected",
+            "1 while the MQTT broker connection is up",
+            self.connected.clone(),
+        );
+        register_counters(
+            r,
+            &[
+                ("nuni_mqtt_published", "Messages handed to the MQTT connection", &self.published),
+                ("nuni_mqtt_dropped", "MQTT messages and actions dropped because a queue was full", &self.dropped),
+                ("nuni_mqtt_commands", "Commands taken from the MQTT broker", &self.commands),
+                ("nuni_mqtt_connect_failures", "MQTT connections that failed or dropped", &self.connect_failures),
+            ],
+        );
+    }
+}
+
+/// The dispatcher's side: never waits.
+#[derive(Debug, Clone)]
+pub struct Feed {
+    tx: mpsc::Sender<Action>,
+    counters: Arc<MqttCounters>,
+}
+
+impl Feed {
+    /// Hands over what the broker hears of (alerts and records).
+    pub fn send(&self, action: &Action) {
+        if matches!(action, Action::PublishAlert { .. } | Action::Record { .. })
+            && self.tx.try_send(action.clone()).is_err()
+        {
+            self.counters.dropped.inc();
+        }
+    }
+}
+
+/// The task's inputs, kept across restarts in place.
+#[derive(Debug)]
+pub struct Parts {
+    pub handle: DriverHandle,
+    pub health: Health,
+    pub clock: SharedClock,
+    pub counters: Arc<MqttCounters>,
+    actions: tokio::sync::Mutex<mpsc::Receiver<Action>>,
+}
+
+/// The feed for the dispatcher and the task's parts.
+pub fn channel(
+    handle: DriverHandle,
+    health: Health,
+    clock: SharedClock,
+    counters: Arc<MqttCounters>,
+) -> (Feed, Arc<Parts>) {
+    let (tx, rx) = mpsc::channel(ACTION_QUEUE);
+    let feed = Feed {
+        tx,
+        counters: counters.clone(),
+    };
+    let parts = Parts {
+        handle,
+        health,
+        clock,
+        counters,
+        actions: tokio::sync::Mutex::new(rx),
+    };
+    (feed, Arc::new(parts))
+}
+
+/// Reconnects back off from 0.5 s to a minute (with jitter: a care home's
+/// devices must not all knock on a restarted broker at once).
+const BACKOFF: crate::backoff::Backoff = crate::backoff::Backoff {
+    initial: Duration::from_millis(500),
+    max: Duration::from_secs(60),
+};
+
+/// One run of the MQTT task: until `stop` (or the dispatcher ends), then
+/// `offline` and a clean disconnect.
+pub async fn run(settings: Settings, parts: Arc<Parts>, stop: CancellationToken) {
+    let (client, events) = AsyncClient::new(settings.options.clone(), QUEUE);
+    let mut actions = parts.actions.lock().await;
+    let mut link = Link {
+        s: settings,
+        client,
+        parts: parts.clone(),
+        episodes: Episodes::default(),
+        up: false,
+        failures: 0,
+        health: None,
+    };
+    link.serve(events, &mut actions, &stop).await;
+}
+
+struct Link {
+    s: Settings,
+    client: AsyncClient,
+    parts: Arc<Parts>,
+    episodes: Episodes,
+    up: bool,
+    failures: u32,
+    /// The health last published (it is sent again only when it changed).
+    health: Option<Value>,
+}
+
+impl Link {
+    async fn serve(
+        &mut self,
+        mut events: EventLoop,
+        actions: &mut mpsc::Receiver<Action>,
+        stop: &CancellationToken,
+    ) {
+        let clock = self.parts.clock.clone();
+        let mut view = self.parts.handle.view();
+        let mut next_health = clock.mono() + self.s.health_every;
+        let mut retry_at: Option<Duration> = None;
+        let mut snooze_end: Option<Duration> = None;
+        loop {
+            let snooze_at = snooze_end.unwrap_or(Duration::MAX);
+            let waiting = retry_at.unwrap_or(Duration::ZERO);
+            tokio::select! {
+                biased;
+                () = stop.cancelled() => break,
+                a = actions.recv() => match a {
+                    Some(a) => self.action(&a),
+                    // The dispatcher is done: so is the broker's news.
+                    None => break,
+                },
+                changed = view.changed() => {
+                    if changed.is_err() {
+                        break;
+                    }
+                    snooze_end = self.publish_state();
+                }
+                () = clock.sleep_until(waiting), if retry_at.is_some() => retry_at = None,
+                polled = events.poll(), if retry_at.is_none() => match polled {
+                    Ok(rumqttc::Event::Incoming(p)) => {
+                        if let Some(at) = self.incoming(p).await {
+                            snooze_end = at;
+                        }
+                    }
+                    Ok(rumqttc::Event::Outgoing(_)) => {}
+                    Err(e) => {
+                        self.down(&e);
+                        let wait = BACKOFF.delay(self.failures, fastrand::f64());
+                        retry_at = Some(clock.mono().saturating_add(wait));
+                    }
+                },
+                () = clock.sleep_until(next_health) => {
+                    next_health = clock.mono() + self.s.health_every;
+                    self.publish_health(false);
+                }
+                () = clock.sleep_until(snooze_at), if snooze_end.is_some() => {
+                    snooze_end = self.publish_state();
+                }
+            }
+        }
+        self.goodbye(events).await;
+    }
+
+    fn action(&mut self, a: &Action) {
+        for out in self.episodes.on(a) {
+            match out {
+                Out::Event(v) => self.publish(self.s.topics.events(), false, v.to_string()),
+                Out::Alert(a) => self.publish_alert(&a),
+            }
+        }
+    }
+
+    /// A packet from the broker; a new snooze end when the state was
+    /// published again.
+    async fn incoming(&mut self, p: Packet) -> Option<Option<Duration>> {
+        match p {
+            Packet::ConnAck(_) => Some(self.connected()),
+            Packet::Publish(p) => {
+                let topic = p.topic.as_str();
+                if Some(topic) == self.s.topics.ha_status().as_deref() {
+                    if p.payload.as_ref() == b"online" {
+                        // Home Assistant (re)started: it asks everyone to
+                        // announce themselves again.
+                        info!("Home Assistant is online; publishing discovery again");
+                        return Some(self.announce());
+                    }
+                    return None;
+                }
+                if let Some(name) = self.s.topics.command_of(topic) {
+                    self.command(name, &p.payload, p.retain).await;
+                }
+                None
+            }
+            _ => None,
+        }
+    }
+
+    fn connected(&mut self) -> Option<Duration> {
+        self.parts.counters.connected.set(1);
+        self.up = true;
+        if self.failures > 0 {
+            info!(failures = self.failures, "connected to the MQTT broker again");
+        } else {
+            info!(topic = %self.s.topics.base, "connected to the MQTT broker");
+        }
+        self.failures = 0;
+        let mut subs = vec![rumqttc::SubscribeFilter::new(
+            format!("{}/+/set", self.s.topics.base),
+            QoS::AtLeastOnce,
+        )];
+        if let Some(status) = self.s.topics.ha_status() {
+            subs.push(rumqttc::SubscribeFilter::new(status, QoS::AtLeastOnce));
+        }
+        if let Err(e) = self.client.try_subscribe_many(subs) {
+            warn!(error = %e, "cannot subscribe to the command topics");
+        }
+        self.announce()
+    }
+
+    /// Everything retained, published anew: availability, discovery, state,
+    /// health and the last alert.
+    fn announce(&mut self) -> Option<Duration> {
+        self.publish(self.s.topics.availability(), true, "online".into());
+        self.discovery();
+        let end = self.publish_state();
+        self.publish_health(true);
+        if let Some(a) = self.episodes.last_alert().cloned() {
+            self.publish_alert(&a);
+        }
+        end
+    }
+
+    fn discovery(&self) {
+        let t = &self.s.topics;
+        if t.discovery.is_none() {
+            return;
+        }
+        let entities = discovery::entities(t, &self.s.room, &self.s.device, self.s.has);
+        let now: Vec<String> = entities
+            .iter()
+            .filter_map(|e| t.config(e.component, e.object))
+            .collect();
+        // Entities announced before and gone now (a camera removed, an
+        // older version's): an empty retained payload removes each.
+        let before: Vec<String> = std::fs::read(&self.s.entities_file)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or_default();
+        for gone in before.iter().filter(|t| !now.contains(t)) {
+            info!(topic = %gone, "removing an entity from Home Assistant");
+            self.publish(gone.clone(), true, String::new());
+        }
+        for e in &entities {
+            if let Some(topic) = t.config(e.component, e.object) {
+                self.publish(topic, true, e.config.to_string());
+            }
+        }
+        if before != now {
+            let written = serde_json::to_vec(&now)
+                .map_err(std::io::Error::other)
+                .and_then(|b| std::fs::write(&self.s.entities_file, b));
+            if let Err(e) = written {
+                warn!(error = %e, file = %self.s.entities_file.display(), "cannot keep the list of Home Assistant entities");
+            }
+        }
+    }
+
+    /// The view, retained; when a snooze shown in it ends, on the
+    /// monotonic clock (to publish its end).
+    fn publish_state(&self) -> Option<Duration> {
+        let now = self.parts.clock.now();
+        let view = self.parts.handle.view().borrow().clone();
+        self.publish(
+            self.s.topics.state(),
+            true,
+            state_json(&view, now).to_string(),
+        );
+        let left = (view.snoozed_until? - now).to_std().ok()?;
+        Some(self.parts.clock.mono() + left + Duration::from_millis(10))
+    }
+
+    fn publish_health(&mut self, always: bool) {
+        let h = self.parts.health.to_json();
+        if always || self.health.as_ref() != Some(&h) {
+            self.publish(self.s.topics.health(), true, h.to_string());
+            self.health = Some(h);
+        }
+    }
+
+    fn publish_alert(&self, a: &LastAlert) {
+        let body = serde_json::to_string(a).unwrap_or_default();
+        self.publish(self.s.topics.alert(), true, body);
+    }
+
+    fn publish(&self, topic: String, retain: bool, payload: String) {
+        match self
+            .client
+            .try_publish(topic, QoS::AtLeastOnce, retain, payload)
+        {
+            Ok(()) => {
+                self.parts.counters.published.inc();
+            }
+            // The connection is down and its queue full: the reconnect
+            // publishes the whole picture again.
+            Err(_) => {
+                self.parts.counters.dropped.inc();
+            }
+        }
+    }
+
+    async fn command(&mut self, name: &str, payload: &[u8], retained: bool) {
+        let shown = String::from_utf8_lossy(payload);
+        if retained {
+            warn!(command = name, payload = %shown, "a retained MQTT command is not taken (it would repeat at every connect); publish commands without retain");
+            return;
+        }
+        let event = match command(name, payload) {
+            Ok(e) => e,
+            Err(why) => {
+                warn!(command = name, payload = %shown, problem = %why, "MQTT command refused");
+                return;
+            }
+        };
+        info!(command = name, payload = %shown, "command from the MQTT broker");
+        self.parts.counters.commands.inc();
+        if event == Event::CaregiverAck {
+            self.episodes.acknowledging("mqtt");
+        }
+        let sent = tokio::time::timeout(crate::api::CONTROLLER_WAIT, self.parts.handle.send(event));
+        if !matches!(sent.await, Ok(Ok(()))) {
+            error!(command = name, "the controller is not answering; MQTT command lost");
+        }
+    }
+
+    fn down(&mut self, e: &rumqttc::ConnectionError) {
+        self.parts.counters.connected.set(0);
+        self.parts.counters.connect_failures.inc();
+        self.failures = self.failures.saturating_add(1);
+        if self.up || self.failures == 1 {
+            warn!(error = %e, "MQTT broker unreachable; retrying with backoff (nothing else waits for it)");
+        } else {
+            debug!(error = %e, failures = self.failures, "MQTT broker still unreachable");
+        }
+        self.up = false;
+    }
+
+    /// `offline`, retained, and a clean disconnect (after which the broker
+    /// does not send the will), within a second.
+    async fn goodbye(&mut self, mut events: EventLoop) {
+        if !self.up {
+            return;
+        }
+        self.publish(self.s.topics.availability(), true, "offline".into());
+        let _ = self.client.try_disconnect();
+        let drained = async {
+            loop {
+                match events.poll().await {
+                    Ok(rumqttc::Event::Outgoing(rumqttc::Outgoing::Disconnect)) | Err(_) => break,
+                    Ok(_) => {}
+                }
+            }
+        };
+        let _ = tokio::time::timeout(Duration::from_secs(1), drained).await;
+        self.parts.counters.connected.set(0);
+        info!("disconnected from the MQTT broker");
+    }
+}
+
+#[cfg(test)]
+mod tests;
