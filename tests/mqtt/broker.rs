@@ -48,6 +48,11 @@ impl Broker {
     }
 
     pub fn start_on(dir: &Path, port: u16) -> Broker {
+        Broker::start_with(dir, port, "")
+    }
+
+    /// With more listeners (`listeners`: their lines of mosquitto.conf).
+    pub fn start_with(dir: &Path, port: u16, listeners: &str) -> Broker {
         let passwd = dir.join("passwd");
         if !passwd.exists() {
             for (i, (user, pw)) in USERS.iter().enumerate() {
@@ -70,7 +75,7 @@ impl Broker {
         std::fs::write(
             &conf,
             format!(
-                "listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nuser root\nlog_dest stderr\nlog_type error\nlog_type warning\n",
+                "allow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nuser root\nlog_dest stderr\nlog_type error\nlog_type warning\nlistener {port} 127.0.0.1\n{listeners}",
                 passwd.display(),
                 dir.join("acl").display()
             ),

@@ -11,6 +11,7 @@ mod common;
 #[allow(dead_code)]
 #[path = "../camera/tapo_emu.rs"]
 mod tapo_emu;
+mod tls;
 
 use broker::{Broker, Paho};
 use common::{Daemon, fails_with, stderr_lines, wait_for};
