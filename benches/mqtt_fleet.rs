@@ -8,6 +8,12 @@
 //!
 //!     cargo bench --bench mqtt_fleet [-- DEVICES SECONDS]
 //!
+//! (without --bench, as `cargo test --all-targets` runs it: 20 devices
+//! for 3 s).
+//!
+//! (without --bench, as `cargo test --all-targets` runs it: 20 devices
+//! for 3 s).
+//!
 //! Needs `mosquitto` (scripts/setup installs it).
 
 mod support;
@@ -96,8 +102,12 @@ fn main() {
         .skip(1)
         .filter(|a| !a.starts_with('-'))
         .collect();
-    let devices: usize = args.first().and_then(|a| a.parse().ok()).unwrap_or(200);
-    let seconds: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(60);
+    // `cargo bench` passes --bench; `cargo test --all-targets` runs this
+    // as a smoke run (20 devices, 3 s).
+    let full = std::env::args().any(|a| a == "--bench");
+    let (dd, ds) = if full { (200, 60) } else { (20, 3) };
+    let devices: usize = args.first().and_then(|a| a.parse().ok()).unwrap_or(dd);
+    let seconds: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(ds);
     let dir = tempfile::tempdir().expect("a temporary directory");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -207,6 +217,8 @@ fn main() {
         }
         let dashboard = t2.elapsed();
         stop.cancel();
+        assert_eq!(rooms.len(), devices, "the late dashboard misses rooms");
+        assert_eq!(rooms.len(), devices, "the late dashboard misses rooms");
         println!("mqtt fleet: {devices} devices on one Mosquitto, {seconds} s of a ward");
         println!(
             "  connect: all {devices} online in {:.3} s (nuni {:.2} cores, broker {:.2} cores while connecting)",

@@ -26,6 +26,9 @@ use std::time::Duration;
 /// and adds these; it never asks what time it is.
 pub type Mono = Duration;
 
+/// The longest snooze (`Event::Snooze`), in minutes: a day.
+pub const MAX_SNOOZE_MIN: u32 = 24 * 60;
+
 /// How late a timer may fire and still count as on time (see `on_deadline`).
 pub const TIMER_SLACK: Duration = Duration::from_millis(20);
 
@@ -450,6 +453,9 @@ impl Controller {
     }
 
     fn on_snooze(&mut self, now: Now, minutes: u32, out: &mut Vec<Action>) {
+        // A day at most: a snooze is a visit, never a way to switch the
+        // monitor off.
+        let minutes = minutes.min(MAX_SNOOZE_MIN);
         let length = Duration::from_secs(u64::from(minutes) * 60);
         self.snooze = (minutes > 0).then(|| Snooze {
             until: now.mono + length,

@@ -461,4 +461,8 @@ fn a_snooze_holds_new_questions_for_its_minutes_and_ends_early_at_zero() {
     assert_eq!(c.state(), State::Ask1);
     let out = run(&mut c, &[(30_000, CUE)]);
     assert!(alerts(&out).len() == 1, "the episode went on to its alert");
+    // However long it is asked for, a day at most.
+    let mut c = ctl();
+    c.handle(at(0), Event::Snooze { minutes: u32::MAX });
+    assert_eq!(c.view().snoozed_until, Some(at(24 * 3_600_000).wall));
 }

@@ -87,7 +87,8 @@ const QUEUE: usize = 1_000;
 /// drops (and counts) the next.
 pub const ACTION_QUEUE: usize = 256;
 
-/// The longest snooze a command may ask for, in minutes.
+/// The longest snooze a command from the broker may ask for, in minutes
+/// (the Home Assistant number's range; the controller allows a day).
 pub const MAX_SNOOZE_MIN: u32 = 240;
 
 /// Everything the task needs, made (and checked) before anything runs.
