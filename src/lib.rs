@@ -35,4 +35,5 @@ pub(crate) mod eval;
 pub(crate) mod fault;
 pub(crate) mod lock;
 pub(crate) mod logging;
+pub(crate) mod speech;
 pub(crate) mod supervise;

@@ -72,6 +72,31 @@ const MIGRATIONS: &[&str] = &[
     r#"
     ALTER TABLE deliveries ADD COLUMN age_at_ms INTEGER;
     "#,
+    // 4: the escalation ladder: where each alert is on it (the messages it
+    // sends are outbox rows of their own), and the acknowledgements taken
+    // (a signed callback's id once only: a replay is refused).
+    r#"
+    CREATE TABLE ladders (
+        alert_id      TEXT PRIMARY KEY REFERENCES alerts(id),
+        episode_id    INTEGER NOT NULL,
+        sent          INTEGER NOT NULL,
+        waited_ms     INTEGER NOT NULL DEFAULT 0,
+        waited_at_ms  INTEGER NOT NULL,
+        state         TEXT NOT NULL CHECK (state IN ('climbing', 'acknowledged', 'resolved')),
+        acked_by      TEXT,
+        acked_via     TEXT,
+        acked_at_ms   INTEGER,
+        closed_ms     INTEGER,
+        closed_why    TEXT
+    );
+    CREATE TABLE acks (
+        id        TEXT PRIMARY KEY,
+        alert_id  TEXT NOT NULL,
+        by        TEXT NOT NULL,
+        via       TEXT NOT NULL,
+        at_ms     INTEGER NOT NULL
+    );
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

@@ -7,6 +7,8 @@
 //! attempt is written back, so a restart resumes exactly where the last
 //! process stopped, and every retry carries the same `webhook-id`.
 
+pub mod climb;
+pub mod ladder;
 pub mod post;
 pub mod sender;
 pub mod sign;
@@ -118,6 +120,9 @@ pub struct AlertStatus {
     pub created: DateTime<Utc>,
     pub body: serde_json::Value,
     pub deliveries: Vec<Delivery>,
+    /// Its escalation ladder (the alert that started one): how far it
+    /// went and who acknowledged.
+    pub ladder: Option<ladder::LadderStatus>,
 }
 
 /// A pending delivery, with what is needed to attempt it.
@@ -243,6 +248,19 @@ impl Outbox {
         targets: &[String],
         now: DateTime<Utc>,
     ) -> Result<bool, StoreError> {
+        self.commit_on(alert, body, targets, now, false)
+    }
+
+    /// `commit`, and with `climbs` the alert starts up its escalation
+    /// ladder in the same transaction (its first step is this alert).
+    pub fn commit_on(
+        &self,
+        alert: &Alert,
+        body: &str,
+        targets: &[String],
+        now: DateTime<Utc>,
+        climbs: bool,
+    ) -> Result<bool, StoreError> {
         let (id, episode, decided) = (
             alert.alert_id.clone(),
             alert.episode_id.0 as i64,
@@ -263,6 +281,9 @@ impl Outbox {
                         "INSERT INTO deliveries (alert_id, target, state, next_ms) VALUES (?1, ?2, 'pending', ?3)",
                         params![id, t, ms(now)],
                     )?;
+                }
+                if climbs {
+                    Outbox::start_climb(&tx, &id, episode, ms(now))?;
                 }
             }
             tx.commit()?;
@@ -403,7 +424,7 @@ impl Outbox {
 
     /// The most recent alerts with their per-target delivery state.
     pub fn recent(&self, limit: usize) -> Result<Vec<AlertStatus>, StoreError> {
-        self.store.with(move |c| {
+        let mut alerts = self.store.with(move |c| {
             let mut alerts: Vec<AlertStatus> = c
                 .prepare("SELECT id, episode_id, created_ms, body FROM alerts ORDER BY created_ms DESC, id DESC LIMIT ?1")?
                 .query_map([limit as i64], |r| {
@@ -414,6 +435,7 @@ impl Outbox {
                         created: from_ms(r.get(2)?),
                         body: serde_json::from_str(&body).unwrap_or(serde_json::Value::String(body)),
                         deliveries: Vec::new(),
+                        ladder: None,
                     })
                 })?
                 .collect::<Result<_, _>>()?;
@@ -439,7 +461,11 @@ impl Outbox {
                     .collect::<Result<_, _>>()?;
             }
             Ok(alerts)
-        })
+        })?;
+        for a in &mut alerts {
+            a.ladder = self.ladder_of(&a.alert_id)?;
+        }
+        Ok(alerts)
     }
 }
 
@@ -451,14 +477,35 @@ pub fn render(alerts: &[AlertStatus]) -> String {
         s.push_str("no alerts recorded\n");
     }
     for a in alerts {
-        let cue = a.body["data"]["cue"].as_str().unwrap_or("?");
-        let path = a.body["data"]["path"].as_str().unwrap_or("?");
+        let d = &a.body["data"];
+        let what = match (d["cue"].as_str(), d["message"].as_str()) {
+            (Some(cue), _) => {
+                let path = d["path"].as_str().unwrap_or("?");
+                match d["step"].as_u64() {
+                    Some(step) => format!("{cue} ({path}), step {step}"),
+                    None => format!("{cue} ({path})"),
+                }
+            }
+            (None, Some(m)) => m.to_owned(),
+            _ => "?".to_owned(),
+        };
         let _ = writeln!(
             s,
-            "{}  {}  {cue} ({path})",
+            "{}  {}  {what}",
             a.created.to_rfc3339_opts(chrono::SecondsFormat::Secs, true),
             a.alert_id
         );
+        if let Some(l) = &a.ladder {
+            let _ = write!(s, "    ladder: {} message(s) sent, {}", l.sent, l.state);
+            if let Some(k) = &l.acknowledged {
+                let at = k.at.to_rfc3339_opts(chrono::SecondsFormat::Secs, true);
+                let _ = write!(s, " by {} (via {}) at {at}", k.by, k.via);
+            }
+            if let Some(why) = &l.closed_why {
+                let _ = write!(s, " ({why})");
+            }
+            s.push('\n');
+        }
         if a.deliveries.is_empty() {
             let _ = writeln!(s, "    (no targets were configured)");
         }
@@ -472,6 +519,10 @@ pub fn render(alerts: &[AlertStatus]) -> String {
             );
             if let Some(code) = d.last_status {
                 let _ = write!(s, ", last HTTP {code}");
+            }
+            if let (DeliveryState::Delivered, Some(done)) = (d.state, d.done) {
+                let at = done.to_rfc3339_opts(chrono::SecondsFormat::Secs, true);
+                let _ = write!(s, ", reached at {at}");
             }
             if let Some(e) = &d.last_error {
                 let _ = write!(s, ", {e}");

@@ -137,6 +137,10 @@ fn ntfy_text(body: &str) -> (String, String) {
     let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
     let d = &v["data"];
     let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
+    // The ladder's notices ("Anna is on the way.", a resolution).
+    if let Some(m) = d["message"].as_str() {
+        return (format!("Nuni ({}): update", s("room")), m.to_owned());
+    }
     let title = format!("Nuni ({}): no answer", s("room"));
     let message = format!(
         "{} asked twice after seeing {} ({} path) and got no answer. Cue at {}, alert at {}. Alert {}.",

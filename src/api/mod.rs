@@ -59,6 +59,36 @@ pub struct Context {
     /// source or perception thread): `/healthz` fails with it as the reason
     /// while the daemon shuts down to be restarted.
     pub fatal: Option<Arc<std::sync::OnceLock<String>>>,
+    /// The escalation ladder's acknowledgements, when one is configured.
+    pub acks: Option<Acks>,
+}
+
+/// Where acknowledgements go when an escalation ladder is configured, and
+/// who is coming once one is taken.
+#[derive(Debug, Clone)]
+pub struct Acks {
+    pub signals: tokio::sync::mpsc::Sender<crate::alert::climb::Signal>,
+    /// The Standard Webhooks targets' keys, by name: a callback is signed
+    /// with its receiver's.
+    pub keys: Vec<(String, Arc<crate::alert::sign::WebhookKey>)>,
+    pub help: tokio::sync::watch::Receiver<Option<crate::alert::climb::Help>>,
+}
+
+/// How far a callback's `webhook-timestamp` may be from now (Standard
+/// Webhooks' recommended tolerance): an older one is a replay.
+pub const CALLBACK_TOLERANCE_S: i64 = 300;
+
+/// The view, and who is coming (for half an hour after they said so).
+fn shown(ctx: &Context, view: &crate::controller::View) -> serde_json::Value {
+    let mut v = serde_json::to_value(view).unwrap_or_default();
+    let help = ctx.acks.as_ref().and_then(|a| a.help.borrow().clone()).filter(|h| {
+        let age = chrono::Utc::now() - h.at;
+        age.to_std().map_or(true, |a| a < crate::alert::climb::HELP_SHOWN)
+    });
+    if let serde_json::Value::Object(m) = &mut v {
+        m.insert("help".into(), serde_json::to_value(help).unwrap_or_default());
+    }
+    v
 }
 
 /// How long a handler waits for the controller. A wedged controller must
@@ -136,29 +166,43 @@ async fn send(ctx: &Context, event: Event) -> Response {
         ctx.handle.ping().await
     };
     match tokio::time::timeout(CONTROLLER_WAIT, done).await {
-        Ok(Ok(())) => json(&ctx.handle.view().borrow().clone()),
+        Ok(Ok(())) => json(&shown(ctx, &ctx.handle.view().borrow().clone())),
         Ok(Err(e)) => error(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
         Err(_) => error(StatusCode::SERVICE_UNAVAILABLE, NOT_ANSWERING),
     }
 }
 
 async fn state(AxState(ctx): AxState<Context>) -> Response {
-    json(&ctx.handle.view().borrow().clone())
+    json(&shown(&ctx, &ctx.handle.view().borrow().clone()))
 }
 
 async fn events(AxState(ctx): AxState<Context>) -> Response {
     let rx = ctx.handle.view();
-    // The current view first, then every change.
-    let stream = futures_util::stream::unfold((rx, true), |(mut rx, first)| async move {
-        if !first && rx.changed().await.is_err() {
-            return None;
-        }
-        let view = rx.borrow_and_update().clone();
-        let ev = SseEvent::default()
-            .event("state")
-            .data(serde_json::to_string(&view).unwrap_or_default());
-        Some((Ok::<_, std::convert::Infallible>(ev), (rx, false)))
-    });
+    let help = ctx.acks.as_ref().map(|a| a.help.clone());
+    // The current view first, then every change (of it, or of who is
+    // coming).
+    let stream = futures_util::stream::unfold(
+        (rx, help, ctx, true),
+        |(mut rx, mut help, ctx, first)| async move {
+            if !first {
+                let helped = async {
+                    match help.as_mut() {
+                        Some(h) => h.changed().await.is_ok(),
+                        None => std::future::pending().await,
+                    }
+                };
+                tokio::select! {
+                    r = rx.changed() => r.ok()?,
+                    ok = helped => if !ok { return None },
+                }
+            }
+            let view = rx.borrow_and_update().clone();
+            let ev = SseEvent::default()
+                .event("state")
+                .data(shown(&ctx, &view).to_string());
+            Some((Ok::<_, std::convert::Infallible>(ev), (rx, help, ctx, false)))
+        },
+    );
     Sse::new(stream)
         .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
         .into_response()
@@ -218,11 +262,168 @@ async fn inject(
     send(&ctx, event).await
 }
 
-async fn ack(AxState(ctx): AxState<Context>, headers: HeaderMap) -> Response {
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AckBody {
+    /// Who is coming ("Anna"), said to the person and to the others.
+    #[serde(default)]
+    by: Option<String>,
+}
+
+/// A name as the person will hear it: plain, short.
+fn name_problem(by: &str) -> Option<&'static str> {
+    if by.trim().is_empty() || by.chars().count() > 64 {
+        Some("by must be a name of 1 to 64 characters")
+    } else if by.chars().any(char::is_control) {
+        Some("by must be plain text")
+    } else {
+        None
+    }
+}
+
+async fn ack(
+    AxState(ctx): AxState<Context>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
     if let Some(r) = need_token(&ctx, &headers) {
         return r;
     }
-    send(&ctx, Event::CaregiverAck).await
+    let b: AckBody = match body_json(body) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    if let Some(why) = b.by.as_deref().and_then(name_problem) {
+        return error(StatusCode::BAD_REQUEST, why);
+    }
+    let Some(acks) = &ctx.acks else {
+        return send(&ctx, Event::CaregiverAck).await;
+    };
+    let by = b.by.unwrap_or_else(|| "A caregiver".into());
+    match climb_ack(acks, None, by, "api".into(), None).await {
+        Ok(crate::alert::ladder::AckOutcome::NotClimbing) => send(&ctx, Event::CaregiverAck).await,
+        Ok(o) => ack_answer(&ctx, o),
+        Err(r) => r,
+    }
+}
+
+/// Hands an acknowledgement to the climber and waits for what came of it.
+async fn climb_ack(
+    acks: &Acks,
+    alert_id: Option<String>,
+    by: String,
+    via: String,
+    callback_id: Option<String>,
+) -> Result<crate::alert::ladder::AckOutcome, Response> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let signal = crate::alert::climb::Signal::Ack {
+        alert_id,
+        by,
+        via,
+        callback_id,
+        reply: Some(tx),
+    };
+    let done = async {
+        acks.signals.send(signal).await.ok()?;
+        rx.await.ok()
+    };
+    match tokio::time::timeout(CONTROLLER_WAIT, done).await {
+        Ok(Some(Ok(o))) => Ok(o),
+        Ok(Some(Err(e))) => Err(error(StatusCode::SERVICE_UNAVAILABLE, e)),
+        _ => Err(error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the escalation ladder is not answering",
+        )),
+    }
+}
+
+fn ack_answer(ctx: &Context, o: crate::alert::ladder::AckOutcome) -> Response {
+    use crate::alert::ladder::AckOutcome;
+    match o {
+        AckOutcome::Taken { reached } => json(&serde_json::json!({
+            "acknowledged": true, "told": reached,
+            "view": shown(ctx, &ctx.handle.view().borrow().clone()),
+        })),
+        AckOutcome::Already(a) => json(&serde_json::json!({
+            "acknowledged": true, "already": a,
+        })),
+        AckOutcome::NotClimbing => error(
+            StatusCode::CONFLICT,
+            "no alert is waiting for an acknowledgement",
+        ),
+        AckOutcome::Replayed => error(
+            StatusCode::CONFLICT,
+            "this callback was taken before (webhook-id seen): a replay is refused",
+        ),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CallbackBody {
+    /// The id of the message being acknowledged (its `webhook-id`).
+    alert_id: String,
+    by: String,
+}
+
+/// A Standard Webhooks callback from a receiver that can call back: signed
+/// with that receiver's secret, within five minutes, each id once.
+async fn ack_callback(
+    AxState(ctx): AxState<Context>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let Some(acks) = &ctx.acks else {
+        return error(
+            StatusCode::NOT_FOUND,
+            "no escalation ladder is configured ([[alerts.ladder]])",
+        );
+    };
+    let Ok(bytes) = body else {
+        return error(StatusCode::BAD_REQUEST, "unreadable body");
+    };
+    let h = |k: &str| headers.get(k).and_then(|v| v.to_str().ok());
+    let (Some(id), Some(ts), Some(sig)) = (
+        h("webhook-id"),
+        h("webhook-timestamp"),
+        h("webhook-signature"),
+    ) else {
+        return error(
+            StatusCode::UNAUTHORIZED,
+            "webhook-id, webhook-timestamp and webhook-signature are required",
+        );
+    };
+    let Ok(ts) = ts.parse::<i64>() else {
+        return error(StatusCode::UNAUTHORIZED, "webhook-timestamp must be seconds");
+    };
+    let Some(via) = acks
+        .keys
+        .iter()
+        .find(|(_, k)| k.verify(id, ts, &bytes, sig))
+        .map(|(name, _)| name.clone())
+    else {
+        tracing::warn!(webhook_id = %id, "acknowledgement callback refused: no target's secret signed it");
+        return error(StatusCode::UNAUTHORIZED, "the signature matches no target's secret");
+    };
+    if (chrono::Utc::now().timestamp() - ts).abs() > CALLBACK_TOLERANCE_S {
+        tracing::warn!(webhook_id = %id, via = %via, "acknowledgement callback refused: too old or from the future");
+        return error(
+            StatusCode::UNAUTHORIZED,
+            "webhook-timestamp is more than five minutes away: a replay is refused",
+        );
+    }
+    let b: CallbackBody = match body_json(Ok(bytes)) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    if let Some(why) = name_problem(&b.by) {
+        return error(StatusCode::BAD_REQUEST, why);
+    }
+    let alert = crate::alert::ladder::alert_of(&b.alert_id).to_owned();
+    match climb_ack(acks, Some(alert), b.by, via, Some(id.to_owned())).await {
+        Ok(o) => ack_answer(&ctx, o),
+        Err(r) => r,
+    }
 }
 
 async fn metrics(AxState(ctx): AxState<Context>) -> Response {
@@ -341,6 +542,7 @@ pub fn router(ctx: Context) -> Router {
         .route("/api/v1/response", post(response))
         .route("/api/v1/inject", post(inject))
         .route("/api/v1/ack", post(ack))
+        .route("/api/v1/ack/callback", post(ack_callback))
         .route("/metrics", get(metrics))
         .route("/healthz", get(healthz))
         .method_not_allowed_fallback(wrong_method)

@@ -11,7 +11,14 @@ pub struct Alerts {
     pub retry_initial_s: f64,
     pub retry_max_s: f64,
     pub max_age_s: f64,
+    /// How often the ladder's last step is sent again until someone
+    /// acknowledges or the episode ends.
+    pub ladder_repeat_s: f64,
     pub webhook: Vec<Webhook>,
+    /// Who is told, in order: each step's targets, then a wait for an
+    /// acknowledgement before the next. Empty: every target at once, as
+    /// one alert.
+    pub ladder: Vec<LadderStep>,
 }
 
 impl Default for Alerts {
@@ -21,10 +28,27 @@ impl Default for Alerts {
             retry_initial_s: 1.0,
             retry_max_s: 300.0,
             max_age_s: 86_400.0,
+            ladder_repeat_s: 300.0,
             webhook: Vec::new(),
+            ladder: Vec::new(),
         }
     }
 }
+
+/// One step of the escalation ladder.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LadderStep {
+    /// Names of `[[alerts.webhook]]` targets.
+    pub targets: Vec<String>,
+    /// How long to wait for an acknowledgement before the next step.
+    pub ack_within_s: f64,
+}
+
+/// The shortest repeat: Pushover's emergency priority retries no more
+/// often than every 30 s, and ntfy's public server throttles faster
+/// senders; a phone that rings more often is not heard better.
+pub const MIN_LADDER_REPEAT_S: f64 = 30.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -78,6 +102,49 @@ impl Alerts {
                 v.problem(
                     &format!("alerts.webhook[{i}].name"),
                     "is used by another webhook",
+                );
+            }
+        }
+        self.check_ladder(v);
+    }
+
+    fn check_ladder(&self, v: &mut Validator<'_>) {
+        if self.ladder.is_empty() {
+            return;
+        }
+        if !(self.ladder_repeat_s.is_finite() && self.ladder_repeat_s >= MIN_LADDER_REPEAT_S)
+            || self.ladder_repeat_s > 86_400.0
+        {
+            v.problem(
+                "alerts.ladder_repeat_s",
+                &format!(
+                    "must be between {MIN_LADDER_REPEAT_S} and 86400 seconds (receivers refuse or throttle faster repeats)"
+                ),
+            );
+        }
+        let known: Vec<&str> = self.webhook.iter().map(|w| w.name.as_str()).collect();
+        for (i, step) in self.ladder.iter().enumerate() {
+            v.seconds(&format!("alerts.ladder[{i}].ack_within_s"), step.ack_within_s, 86_400.0);
+            let key = format!("alerts.ladder[{i}].targets");
+            if step.targets.is_empty() {
+                v.problem(&key, "must name at least one [[alerts.webhook]]");
+            }
+            for t in &step.targets {
+                if !known.contains(&t.as_str()) {
+                    let names = if known.is_empty() {
+                        "none is configured".to_owned()
+                    } else {
+                        format!("known: {}", known.join(", "))
+                    };
+                    v.problem(&key, &format!("{t:?} is no [[alerts.webhook]] name ({names})"));
+                }
+            }
+        }
+        for (i, w) in self.webhook.iter().enumerate() {
+            if !self.ladder.iter().any(|s| s.targets.contains(&w.name)) {
+                v.problem(
+                    &format!("alerts.webhook[{i}].name"),
+                    "is in no step of alerts.ladder (with a ladder, each target is told at its step)",
                 );
             }
         }

@@ -299,3 +299,29 @@ fn rgb_labels_can_come_from_a_file_and_a_missing_one_is_named() {
         "{e}"
     );
 }
+
+#[test]
+fn a_ladder_names_known_targets_has_steps_and_repeats_no_faster_than_receivers_take() {
+    let hook = |n: &str| format!("[[alerts.webhook]]\nname = \"{n}\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/{n}\"\n");
+    let text = format!(
+        "[alerts]\nladder_repeat_s = 10\n{}{}[[alerts.ladder]]\ntargets = [\"anna\", \"bob\"]\nack_within_s = 120\n[[alerts.ladder]]\ntargets = []\nack_within_s = 0\n",
+        hook("anna"),
+        hook("ben")
+    );
+    let e = err(&text);
+    assert!(e.contains("alerts.ladder_repeat_s = 10: must be between 30 and 86400 seconds"), "{e}");
+    assert!(e.contains("alerts.ladder[0].targets"), "{e}");
+    assert!(e.contains("\"bob\" is no [[alerts.webhook]] name (known: anna, ben)"), "{e}");
+    assert!(e.contains("alerts.ladder[1].targets"), "{e}");
+    assert!(e.contains("must name at least one [[alerts.webhook]]"), "{e}");
+    assert!(e.contains("alerts.ladder[1].ack_within_s = 0: must be > 0"), "{e}");
+    assert!(e.contains("alerts.webhook[1].name = \"ben\": is in no step of alerts.ladder"), "{e}");
+    // Every target in a step, a repeat a receiver takes: valid.
+    let ok = format!(
+        "{}{}[[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 120\n[[alerts.ladder]]\ntargets = [\"ben\", \"anna\"]\nack_within_s = 300\n",
+        hook("anna"),
+        hook("ben")
+    );
+    let c = parse(&ok).unwrap();
+    assert_eq!(c.alerts.ladder.len(), 2);
+}

@@ -3,6 +3,7 @@
 //! the episode log (off the dispatch path, by the records writer).
 
 use super::counters::DaemonCounters;
+use crate::alert::climb::{Signal, Why};
 use crate::alert::sender::{self, Policy, Target};
 use crate::alert::{self, Outbox};
 use crate::controller::driver::Output;
@@ -35,6 +36,9 @@ pub(super) struct Edges {
     pub(super) client: reqwest::Client,
     /// The broker's feed, when `[mqtt]` is on (never waits).
     pub(super) mqtt: Option<crate::mqtt::Feed>,
+    /// The escalation ladder and its climber's queue, when one is
+    /// configured.
+    pub(super) ladder: Option<(crate::alert::ladder::Ladder, mpsc::Sender<Signal>)>,
 }
 
 impl Edges {
@@ -66,16 +70,22 @@ impl Edges {
     async fn alert(&self, out: &Output, alert: &crate::controller::Alert) {
         let payload = alert::body(alert, &self.device, &self.room);
         warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
-        let names: Vec<String> = self.targets.iter().map(|t| t.name.clone()).collect();
+        // With a ladder, the alert is its first step.
+        let names: Vec<String> = match &self.ladder {
+            Some((l, _)) => l.steps[0].targets.clone(),
+            None => self.targets.iter().map(|t| t.name.clone()).collect(),
+        };
         let (ob, a, body) = (self.outbox.clone(), alert.clone(), payload.clone());
         // Created when the controller decided, on the daemon's one clock.
         let created = out.wall;
-        let committed = offload(move || ob.commit(&a, &body, &names, created)).await;
+        let climbs = self.ladder.is_some();
+        let committed = offload(move || ob.commit_on(&a, &body, &names, created, climbs)).await;
         let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
         match committed {
             Ok(true) => {
                 info!(alert_id = %alert.alert_id, decision_to_commit_ms = elapsed_ms, "alert committed to the outbox");
                 self.wake.notify_one();
+                self.climb(Signal::Alerted);
             }
             Ok(false) => {
                 // An id already in the outbox: ids are allocated past every
@@ -104,26 +114,43 @@ impl Edges {
     /// Speaks in a child process that nobody waits for: a slow or missing
     /// speech engine never holds up the next action.
     fn speak(&self, text: &str) {
-        let Some(cmd) = &self.speech else { return };
-        let Some((prog, args)) = cmd.split_first() else {
-            return;
-        };
-        match tokio::process::Command::new(prog)
-            .args(args)
-            .arg(text)
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .kill_on_drop(false)
-            .spawn()
-        {
-            Ok(mut child) => {
-                tokio::spawn(async move {
-                    let _ = child.wait().await;
-                });
-            }
-            Err(e) => warn!(program = %prog, error = %e, "cannot speak the prompt"),
+        if let Some(cmd) = &self.speech {
+            crate::speech::say(cmd, text);
         }
+    }
+
+    /// Tells the climber, without waiting (its queue is long; a full one
+    /// means it is stuck, and the outbox still holds the ladder).
+    fn climb(&self, s: Signal) {
+        if let Some((_, tx)) = &self.ladder
+            && tx.try_send(s).is_err()
+        {
+            error!(
+                "the escalation ladder is not keeping up; its next step waits for the next signal"
+            );
+        }
+    }
+
+    /// What an episode's record means for its ladder: the person answered
+    /// after the alert, or the episode ended.
+    fn resolve(&self, record: &crate::controller::Record) {
+        use crate::controller::{EndedBy, State};
+        let Some(ep) = record.episode else { return };
+        let why = match &record.kind {
+            RecordKind::ResponseIgnored {
+                state: State::Stay, ..
+            } => Why::Answered,
+            RecordKind::EpisodeEnded {
+                ended_by: EndedBy::CaregiverAck,
+                ..
+            } => Why::AckedElsewhere,
+            RecordKind::EpisodeEnded {
+                ended_by: EndedBy::StayTimeout,
+                ..
+            } => Why::Ended,
+            _ => return,
+        };
+        self.climb(Signal::Resolved { episode: ep.0, why });
     }
 
     /// Hands the record to the records writer without waiting: the nightly
@@ -242,6 +269,7 @@ pub(super) async fn dispatch(mut outputs: mpsc::UnboundedReceiver<Output>, edges
             Action::PublishAlert { alert } => edges.alert(&out, alert).await,
             Action::Record { record } => {
                 edges.record(record);
+                edges.resolve(record);
                 log_record(record);
             }
         }

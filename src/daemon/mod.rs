@@ -298,6 +298,11 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         parts.push(&s.counters);
     }
     let exposition = Arc::new(crate::metrics::Exposition::new(&parts, true));
+    let ladder = start_ladder(
+        &opts,
+        (&p.targets, &outbox, &wake, &clock, &handle),
+        &mut workers,
+    );
     let api_ctx = crate::api::Context {
         handle: handle.clone(),
         token: opts.secrets.api_token.clone(),
@@ -306,6 +311,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         metrics: Some(exposition),
         camera: camera_health,
         fatal: Some(fatal.clone()),
+        acks: ladder.as_ref().map(|l| l.acks.clone()),
     };
     // The API outlives the drain: /healthz says why the daemon is
     // stopping (a dead worker) until the very end.
@@ -335,6 +341,9 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         records_stalled: std::sync::atomic::AtomicBool::new(false),
         client: p.client,
         mqtt: mqtt_feed,
+        ladder: ladder
+            .as_ref()
+            .map(|l| (l.ladder.clone(), l.acks.signals.clone())),
     };
     let dispatcher = supervise::task(dispatch(outputs, edges));
     workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);
@@ -360,6 +369,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         records: records_task,
         sender,
         mqtt,
+        ladder: ladder.map(|l| l.task),
         api: (api_stop, api_task),
     }
     .drain()
@@ -475,6 +485,66 @@ fn start_watching(
         threads,
         camera: Some(tx),
         camera_health: Some(health),
+    })
+}
+
+/// The escalation ladder's climber, when `[[alerts.ladder]]` is set.
+struct Climbing {
+    ladder: crate::alert::ladder::Ladder,
+    acks: crate::api::Acks,
+    task: (CancellationToken, supervise::Task<()>),
+}
+
+/// What the climber is wired to: the targets (for the callbacks' keys),
+/// the outbox and the sender's wake-up, the clock and the controller.
+type LadderWiring<'a> = (
+    &'a [Target],
+    &'a Outbox,
+    &'a Arc<Notify>,
+    &'a crate::clock::SharedClock,
+    &'a DriverHandle,
+);
+
+/// Starts the climber: fatal if it dies (an escalation that stops
+/// climbing would leave a person with nobody coming while the health
+/// check said all was well); stopped with the sender, its waits stored.
+fn start_ladder(
+    opts: &RunOptions,
+    wiring: LadderWiring<'_>,
+    workers: &mut Supervisor,
+) -> Option<Climbing> {
+    let ladder = crate::alert::ladder::Ladder::from_config(&opts.config.alerts)?;
+    let (targets, outbox, wake, clock, handle) = wiring;
+    let (signals, rx) = mpsc::channel(256);
+    let (help_tx, help) = tokio::sync::watch::channel(None);
+    let keys = targets
+        .iter()
+        .filter_map(|t| t.key.clone().map(|k| (t.name.clone(), Arc::new(k))))
+        .collect();
+    let climber = crate::alert::climb::Climber {
+        outbox: outbox.clone(),
+        ladder: ladder.clone(),
+        clock: clock.clone(),
+        wake: wake.clone(),
+        rx,
+        help: help_tx,
+        handle: handle.clone(),
+        speech: opts
+            .config
+            .display
+            .speech
+            .then(|| opts.config.display.speech_command.clone()),
+    };
+    info!(steps = ladder.steps.len(), "escalation ladder on");
+    let task = stoppable("escalation ladder", |stop| climber.run(stop), workers);
+    Some(Climbing {
+        ladder,
+        acks: crate::api::Acks {
+            signals,
+            keys,
+            help,
+        },
+        task,
     })
 }
 
@@ -599,6 +669,7 @@ struct Running {
     records: supervise::Task<()>,
     sender: (CancellationToken, supervise::Task<()>),
     mqtt: Option<(CancellationToken, supervise::Task<()>)>,
+    ladder: Option<(CancellationToken, supervise::Task<()>)>,
     api: (CancellationToken, supervise::Task<()>),
 }
 
@@ -640,6 +711,12 @@ impl Running {
             .is_err()
         {
             warn!("episode records still queued at exit were not written (the disk is stalled)");
+        }
+        // The climber stores how long each ladder has waited, so the next
+        // start resumes its step on time.
+        if let Some((stop, ladder)) = self.ladder {
+            stop.cancel();
+            let _ = tokio::time::timeout(Duration::from_secs(3), ladder.join()).await;
         }
         let (sender_stop, sender) = self.sender;
         sender_stop.cancel();

@@ -76,6 +76,7 @@ fn edges(
         records_stalled: std::sync::atomic::AtomicBool::new(false),
         client: reqwest::Client::new(),
         mqtt: None,
+        ladder: None,
     }
 }
 
@@ -240,4 +241,111 @@ async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
         Some("STATUS=shutting down"),
         "{told:?}"
     );
+}
+
+/// Nobody acknowledges: each step of the ladder at its time, then the last
+/// step again at the repeat; an acknowledgement then stops it and tells
+/// everyone reached. On paused time, with the real outbox.
+#[tokio::test(start_paused = true)]
+async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement() {
+    use crate::config::{LadderStep, Webhook, WebhookKind};
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = Config::default();
+    config.api.listen = "127.0.0.1:0".into();
+    // Nothing listens on port 9: every delivery fails and is retried; the
+    // ladder does not wait for deliveries, only for acknowledgements.
+    for name in ["anna", "ben", "carl"] {
+        config.alerts.webhook.push(Webhook {
+            name: name.into(),
+            kind: WebhookKind::Standard,
+            url: "http://127.0.0.1:9/hook".into(),
+            secret: Some(crate::config::secret::SecretSource::Value(
+                "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw".into(),
+            )),
+        });
+    }
+    let step = |t: &[&str], s: f64| LadderStep {
+        targets: t.iter().map(|x| x.to_string()).collect(),
+        ack_within_s: s,
+    };
+    config.alerts.ladder = vec![
+        step(&["anna"], 60.0),
+        step(&["ben"], 120.0),
+        step(&["anna", "carl"], 300.0),
+    ];
+    config.alerts.ladder_repeat_s = 30.0;
+    let secrets = config
+        .resolve_secrets(std::path::Path::new("test.toml"), None)
+        .unwrap();
+    let cue = Event::Cue {
+        cue: DistressCue::PossibleCollapse,
+        path: CuePath::Injected,
+    };
+    let prepared = prepare(RunOptions {
+        config,
+        input: None,
+        secrets,
+        state_dir: dir.path().to_owned(),
+        // The cue at 1 s (alert at 22 s); the acknowledgement at 545 s.
+        script: vec![
+            (Duration::from_secs(1), cue),
+            (Duration::from_secs(545), Event::CaregiverAck),
+        ],
+        mode: "test".into(),
+        mqtt: None,
+    })
+    .await
+    .unwrap();
+    let shutdown = CancellationToken::new();
+    let start = chrono::DateTime::parse_from_rfc3339("2026-12-22T03:00:00Z")
+        .unwrap()
+        .with_timezone(&chrono::Utc);
+    let daemon = tokio::spawn(serve(
+        prepared,
+        Deps {
+            shutdown: shutdown.clone(),
+            clock: Arc::new(crate::clock::TokioClock::new(start)),
+            notifier: Arc::new(Told::default()),
+        },
+    ));
+    tokio::time::sleep(Duration::from_secs(700)).await;
+    shutdown.cancel();
+    daemon.await.unwrap().unwrap();
+
+    let mut alerts = Outbox::new(Store::open_in(dir.path()).unwrap())
+        .recent(50)
+        .unwrap();
+    alerts.reverse();
+    let id = alerts[0].alert_id.clone();
+    let sent: Vec<(String, i64, Vec<String>)> = alerts
+        .iter()
+        .map(|a| {
+            let mut to: Vec<String> = a.deliveries.iter().map(|d| d.target.clone()).collect();
+            to.sort();
+            (
+                a.alert_id.trim_start_matches(&id).to_owned(),
+                (a.created - start).num_seconds(),
+                to,
+            )
+        })
+        .collect();
+    let v = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    assert_eq!(
+        sent,
+        [
+            ("".to_owned(), 22, v(&["anna"])),
+            ("-s2".to_owned(), 82, v(&["ben"])),
+            ("-s3".to_owned(), 202, v(&["anna", "carl"])),
+            ("-r1".to_owned(), 502, v(&["anna", "carl"])),
+            ("-r2".to_owned(), 532, v(&["anna", "carl"])),
+            ("-ack".to_owned(), 545, v(&["anna", "ben", "carl"])),
+        ],
+        "every step at its time, the repeat, then only the notice"
+    );
+    let ladder = alerts[0].ladder.clone().unwrap();
+    assert_eq!(ladder.state, "acknowledged");
+    assert_eq!(ladder.sent, 5);
+    let notice = &alerts[5].body;
+    assert_eq!(notice["type"], "nuni.alert.acknowledged");
+    assert_eq!(notice["data"]["message"], "A caregiver is on the way.");
 }

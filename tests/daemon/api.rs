@@ -40,6 +40,7 @@ async fn rig(token: Option<&str>) -> Rig {
         metrics: None,
         camera: None,
         fatal: None,
+        acks: None,
     };
     let (addr, _task) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await
@@ -285,6 +286,7 @@ fn bare_context(handle: driver::DriverHandle) -> Context {
         metrics: None,
         camera: None,
         fatal: None,
+        acks: None,
     }
 }
 

@@ -164,6 +164,7 @@ async fn open_page(wait: Duration) -> Page {
         metrics: None,
         camera: None,
         fatal: None,
+        acks: None,
     };
     let (addr, _t) = api::serve("127.0.0.1:0".parse().unwrap(), ctx, stop.clone())
         .await

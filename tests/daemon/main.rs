@@ -10,6 +10,7 @@ mod cli;
 #[path = "../common/mod.rs"]
 mod common;
 mod demo;
+mod ladder;
 mod lifecycle;
 mod store_failures;
 mod systemd;

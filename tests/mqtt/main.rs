@@ -134,7 +134,13 @@ async fn home_assistant_sees_the_device_and_answers_acknowledges_and_snoozes_thr
     let configs = check_discovery(&mut ha, 11);
     let distress = configs.iter().find(|c| c["name"] == "Distress").unwrap();
     assert_eq!(distress["device_class"], "safety");
-    ha.wait_json(&format!("{BASE}/state"), state_is("idle"));
+    // Home Assistant restarts: its birth message asks for discovery again.
+    let mark = ha.mark();
+    ha.publish("homeassistant/status", "online", false);
+    ha.wait("discovery again", |v| {
+        v["topic"] == format!("homeassistant/binary_sensor/{NODE}/distress/config")
+    });
+    ha.wait_json_since(mark, &format!("{BASE}/state"), state_is("idle"));
 
     // A cue: distress ON from the first question, and the episode's events.
     let mark = ha.mark();

@@ -1,0 +1,289 @@
+//! The escalation ladder with real processes: three contacts, each a
+//! receiver that verifies signatures with the `standardwebhooks` package;
+//! an acknowledgement called back signed by that package; a daemon killed
+//! with SIGKILL between steps; a contact whose receiver is down for a
+//! whole step.
+
+use crate::common::*;
+use serde_json::Value;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const SECRETS: [&str; 3] = [
+    "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
+    "whsec_AfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
+    "whsec_BfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
+];
+const NAMES: [&str; 3] = ["anna", "ben", "carl"];
+
+/// A daemon whose ladder is anna, then ben, then carl, `step_s` apart, on
+/// receivers at `ports`; quick questions (the alert 2.6 s after a cue).
+fn config(dir: &std::path::Path, ports: [u16; 3], step_s: f64) -> std::path::PathBuf {
+    let mut rest = String::from(
+        "[api]\nlisten = \"127.0.0.1:0\"\ntoken = { value = \"tok\" }\n[controller]\nask_s = 0.3\nwait_s = 1.0\n[alerts]\nretry_initial_s = 0.2\nretry_max_s = 0.5\nladder_repeat_s = 30.0\n",
+    );
+    for i in 0..3 {
+        rest.push_str(&format!(
+            "[[alerts.webhook]]\nname = \"{}\"\nurl = \"http://127.0.0.1:{}/hook\"\nsecret = {{ value = \"{}\" }}\n",
+            NAMES[i], ports[i], SECRETS[i]
+        ));
+    }
+    for name in NAMES {
+        rest.push_str(&format!(
+            "[[alerts.ladder]]\ntargets = [\"{name}\"]\nack_within_s = {step_s}\n"
+        ));
+    }
+    let cfg = dir.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n{}",
+            dir.join("state").display(),
+            rest
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+/// The daemon, its API's base URL, and its log (kept open so the daemon
+/// can write it).
+fn start(cfg: &std::path::Path) -> (Daemon, String, std::sync::mpsc::Receiver<String>) {
+    let mut child = json_daemon(cfg).spawn().unwrap();
+    let lines = stderr_lines(&mut child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: Value = serde_json::from_str(&l).unwrap();
+    (
+        Daemon(child),
+        format!("http://{}", v["address"].as_str().unwrap()),
+        lines,
+    )
+}
+
+/// When each outbox message was committed, by id (`nuni alerts --json`).
+fn committed(state: &std::path::Path) -> Vec<(String, chrono::DateTime<chrono::Utc>)> {
+    let out = succeeds(nuni().args(["alerts", "--json", "--state-dir"]).arg(state));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            let at = chrono::DateTime::parse_from_rfc3339(a["created"].as_str().unwrap()).unwrap();
+            (
+                a["alert_id"].as_str().unwrap().to_owned(),
+                at.with_timezone(&chrono::Utc),
+            )
+        })
+        .collect()
+}
+
+fn post(base: &str, path: &str, body: &str) -> (u16, Value) {
+    let out = Command::new("curl")
+        .args([
+            "-s",
+            "-w",
+            "\n%{http_code}",
+            "-X",
+            "POST",
+            "-H",
+            "Authorization: Bearer tok",
+        ])
+        .args(["-H", "content-type: application/json", "-d", body])
+        .arg(format!("{base}{path}"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let (body, code) = text.rsplit_once('\n').unwrap();
+    (
+        code.parse().unwrap(),
+        serde_json::from_str(body).unwrap_or(Value::Null),
+    )
+}
+
+fn get(base: &str, path: &str) -> Value {
+    let out = Command::new("curl")
+        .arg("-s")
+        .arg(format!("{base}{path}"))
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+}
+
+/// The next verified message at `rx`, and when it came.
+fn next(rx: &PyReceiver, what: &str) -> (Value, Instant) {
+    let line = rx
+        .lines
+        .recv_timeout(Duration::from_secs(30))
+        .unwrap_or_else(|_| panic!("{what}: nothing came"));
+    assert_eq!(line["ok"], true, "{what}: {line}");
+    let body: Value = serde_json::from_str(line["body"].as_str().unwrap()).unwrap();
+    (
+        serde_json::json!({ "id": line["id"], "body": body }),
+        Instant::now(),
+    )
+}
+
+/// The receiver's callback, signed by the `standardwebhooks` package.
+fn callback(base: &str, secret: &str, id: &str, body: &str, age_s: f64) -> (u16, Value) {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ack_callback.py");
+    let out = Command::new(python())
+        .arg(script)
+        .arg(format!("{base}/api/v1/ack/callback"))
+        .args([secret, id, body, &age_s.to_string()])
+        .output()
+        .unwrap();
+    let v: Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
+    (
+        v["status"].as_u64().unwrap() as u16,
+        serde_json::from_str(v["body"].as_str().unwrap()).unwrap_or(Value::Null),
+    )
+}
+
+#[test]
+fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let rx: Vec<PyReceiver> = SECRETS.iter().map(|s| PyReceiver::start(0, s)).collect();
+    let cfg = config(dir.path(), [rx[0].port, rx[1].port, rx[2].port], 3.0);
+    succeeds(nuni().arg("check-config").arg(&cfg));
+    let (_daemon, base, _log) = start(&cfg);
+    post(
+        base.as_str(),
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+
+    let (step1, t1) = next(&rx[0], "step 1 to anna");
+    let id = step1["id"].as_str().unwrap().to_owned();
+    assert_eq!(
+        step1["body"]["data"]["step"],
+        Value::Null,
+        "step 1 is the alert as always"
+    );
+    let (step2, t2) = next(&rx[1], "step 2 to ben");
+    assert_eq!(step2["id"], format!("{id}-s2"));
+    assert_eq!(step2["body"]["data"]["step"], 2);
+    let gap = t2 - t1;
+    assert!(
+        gap >= Duration::from_millis(2_500) && gap < Duration::from_secs(6),
+        "step 2 {gap:?} after step 1"
+    );
+
+    // Forged (signed with a key no target has), then stale: refused.
+    let body = format!(r#"{{"alert_id":"{id}-s2","by":"Ben"}}"#);
+    let forged = "whsec_CfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
+    assert_eq!(callback(&base, forged, "cb-1", &body, 0.0).0, 401);
+    assert_eq!(
+        callback(&base, SECRETS[1], "cb-1", &body, 600.0).0,
+        401,
+        "ten minutes old"
+    );
+    assert_eq!(
+        get(&base, "/api/v1/state")["state"],
+        "stay",
+        "still waiting for someone"
+    );
+    // Ben's own receiver calls back: taken.
+    let (status, taken) = callback(&base, SECRETS[1], "cb-1", &body, 0.0);
+    assert_eq!(status, 200, "{taken}");
+    assert_eq!(taken["told"], serde_json::json!(["anna", "ben"]));
+    // The same callback again: a replay.
+    assert_eq!(callback(&base, SECRETS[1], "cb-1", &body, 0.0).0, 409);
+
+    // Both contacts reached are told who is coming; the person sees it.
+    for (i, who) in [(0, "anna"), (1, "ben")] {
+        let (notice, _) = next(&rx[i], who);
+        assert_eq!(notice["id"], format!("{id}-ack"), "{who}");
+        assert_eq!(notice["body"]["type"], "nuni.alert.acknowledged");
+        assert_eq!(notice["body"]["data"]["message"], "Ben is on the way.");
+    }
+    let state = get(&base, "/api/v1/state");
+    assert_eq!(state["help"]["text"], "Ben is on the way.", "{state}");
+    assert_ne!(state["state"], "stay", "the acknowledgement ended the stay");
+
+    // Step 3 is never sent: the ladder is acknowledged in the outbox, and
+    // `nuni alerts` says by whom.
+    let out = succeeds(
+        nuni()
+            .args(["alerts", "--json", "--state-dir"])
+            .arg(dir.path().join("state")),
+    );
+    let alerts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ids: Vec<&str> = alerts
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["alert_id"].as_str().unwrap())
+        .collect();
+    assert!(!ids.iter().any(|i| i.ends_with("-s3")), "{ids:?}");
+    let first = alerts
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["alert_id"] == id.as_str())
+        .unwrap();
+    assert_eq!(first["ladder"]["acknowledged"]["by"], "Ben");
+    assert_eq!(first["ladder"]["acknowledged"]["via"], "ben");
+    let text = succeeds(
+        nuni()
+            .args(["alerts", "--state-dir"])
+            .arg(dir.path().join("state")),
+    );
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("acknowledged by Ben (via ben)"), "{text}");
+    assert!(rx[2].lines.try_recv().is_err(), "carl was never called");
+}
+
+#[test]
+fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_step_gets_it_later() {
+    let dir = tempfile::tempdir().unwrap();
+    let anna = PyReceiver::start(0, SECRETS[0]);
+    // Ben's receiver is down until after his step is due.
+    let ben_port = free_port();
+    let carl = PyReceiver::start(0, SECRETS[2]);
+    let cfg = config(dir.path(), [anna.port, ben_port, carl.port], 4.0);
+    let (daemon, base, _log) = start(&cfg);
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+    let (step1, t1) = next(&anna, "step 1");
+    let id = step1["id"].as_str().unwrap().to_owned();
+    // Killed a second into the wait for step 2, started again at once.
+    std::thread::sleep(Duration::from_secs(1));
+    let mut daemon = daemon;
+    daemon.0.kill().unwrap();
+    let _ = daemon.0.wait();
+    let (_daemon, _base, _log2) = start(&cfg);
+    // Step 3 comes on time (4 s after step 2, 8 s after step 1), although
+    // step 2's receiver never answered.
+    let (step3, t3) = next(&carl, "step 3");
+    assert_eq!(step3["id"], format!("{id}-s3"));
+    let gap = t3 - t1;
+    assert!(
+        gap >= Duration::from_millis(7_500) && gap < Duration::from_secs(11),
+        "step 3 {gap:?} after step 1"
+    );
+    // Step 2 was committed 4 s after step 1 as the ladder says, not 4 s
+    // after the restart (the wait went on across the SIGKILL).
+    let at = committed(&dir.path().join("state"));
+    let when = |suffix: &str| {
+        at.iter()
+            .find(|(i, _)| *i == format!("{id}{suffix}"))
+            .unwrap()
+            .1
+    };
+    let step2_after = (when("-s2") - when("")).num_milliseconds();
+    assert!(
+        (3_900..4_600).contains(&step2_after),
+        "step 2 committed {step2_after} ms after step 1"
+    );
+    // Ben comes back: his step arrives, once, with its id.
+    let ben = PyReceiver::start(ben_port, SECRETS[1]);
+    let (step2, _) = next(&ben, "step 2, late");
+    assert_eq!(step2["id"], format!("{id}-s2"));
+    // Anna had step 1 once: the restart sent nothing again.
+    assert!(anna.lines.try_recv().is_err(), "anna got step 1 twice");
+}
