@@ -88,6 +88,7 @@ fn main() {
                     kind: WebhookKind::Standard,
                     url: url.parse().unwrap(),
                     key: Some(WebhookKey::parse("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw").unwrap()),
+                    reply: None,
                     token: None,
                 }],
                 policy,

@@ -127,6 +127,8 @@ pub async fn add_caregiver(
         kind: crate::config::WebhookKind::Standard,
         url,
         secret: None,
+        person: String::new(),
+        reply_url: String::new(),
     });
     secrets.webhooks.push(Some(
         crate::config::secret::SecretSource::Value(secret).resolve(None)?,

@@ -131,6 +131,10 @@ pub enum StoreError {
     },
     #[error("database error: {0}")]
     Sql(#[from] rusqlite::Error),
+    /// A value the database keeps for the device (the acknowledgement
+    /// key) cannot be made or read.
+    #[error("{0}")]
+    Key(String),
 }
 
 impl StoreError {

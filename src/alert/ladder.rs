@@ -416,6 +416,30 @@ impl Outbox {
         r
     }
 
+    /// This device's key for acknowledgement tokens (ntfy's button): made
+    /// once, at random, and kept in the database.
+    pub fn ack_key(&self) -> Result<Vec<u8>, StoreError> {
+        use base64::Engine as _;
+        let b64 = base64::engine::general_purpose::STANDARD;
+        let mut fresh = vec![0u8; 32];
+        // Without the system's randomness no key is made: a predictable
+        // one would let anyone acknowledge.
+        getrandom::fill(&mut fresh)
+            .map_err(|e| StoreError::Key(format!("no randomness for the acknowledgement key: {e}")))?;
+        let fresh = b64.encode(fresh);
+        let r = self.store.with(move |c| {
+            c.execute(
+                "INSERT INTO meta (key, value) VALUES ('ack_key', ?1) ON CONFLICT (key) DO NOTHING",
+                [&fresh],
+            )?;
+            c.query_row("SELECT value FROM meta WHERE key = 'ack_key'", [], |r| r.get::<_, String>(0))
+        });
+        self.store.wrote(&r);
+        let stored = r?;
+        b64.decode(stored.as_bytes())
+            .map_err(|e| StoreError::Key(format!("the stored acknowledgement key is damaged: {e}")))
+    }
+
     /// The ladder's record of an alert, for `nuni alerts`.
     pub fn ladder_of(&self, alert_id: &str) -> Result<Option<LadderStatus>, StoreError> {
         let id = alert_id.to_owned();

@@ -9,6 +9,7 @@
 
 pub mod climb;
 pub mod ladder;
+pub mod ntfy;
 pub mod post;
 pub mod sender;
 pub mod sign;
@@ -241,6 +242,7 @@ impl Outbox {
     /// Commits the alert and a pending delivery per target in one durable
     /// transaction. Committing the same alert twice is a no-op (so a
     /// replayed action can never send twice).
+    #[cfg(any(test, feature = "internals"))]
     pub fn commit(
         &self,
         alert: &Alert,

@@ -52,14 +52,18 @@ pub async fn send(
             r
         }
         WebhookKind::Ntfy => {
-            let (title, message) = ntfy_text(&due.body);
+            let (title, message, notice) = ntfy_text(&due.body);
             let mut r = client
                 .post(target.url.clone())
                 .header("Title", title)
-                .header("Priority", "urgent")
-                .header("Tags", "rotating_light")
+                .header("Priority", if notice { "high" } else { "urgent" })
+                .header("Tags", if notice { "information_source" } else { "rotating_light" })
                 .header("X-Nuni-Alert-Id", &due.alert_id)
                 .body(message);
+            // Only a call for help has the button; a notice needs none.
+            if let (Some(reply), false) = (&target.reply, notice) {
+                r = r.header("Actions", super::ntfy::action(reply, &due.alert_id, &target.name));
+            }
             if let Some(token) = &target.token {
                 r = r.bearer_auth(token.expose());
             }
@@ -132,14 +136,15 @@ fn describe(e: &reqwest::Error) -> String {
     format!("{kind}: {root}")
 }
 
-/// An ntfy notification's title and text, from the stored JSON body.
-fn ntfy_text(body: &str) -> (String, String) {
+/// An ntfy notification's title and text, from the stored JSON body, and
+/// whether it is a notice (not a call for help).
+fn ntfy_text(body: &str) -> (String, String, bool) {
     let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
     let d = &v["data"];
     let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
     // The ladder's notices ("Anna is on the way.", a resolution).
     if let Some(m) = d["message"].as_str() {
-        return (format!("Nuni ({}): update", s("room")), m.to_owned());
+        return (format!("Nuni ({}): update", s("room")), m.to_owned(), true);
     }
     let title = format!("Nuni ({}): no answer", s("room"));
     let message = format!(
@@ -151,7 +156,7 @@ fn ntfy_text(body: &str) -> (String, String) {
         s("alert_at"),
         s("alert_id")
     );
-    (title, message)
+    (title, message, false)
 }
 
 
@@ -194,7 +199,8 @@ mod tests {
     #[test]
     fn ntfy_text_names_room_cue_and_path() {
         let body = r#"{"data":{"room":"bedroom","device":"nuni","cue":"possible_collapse","path":"pose","cue_at":"a","alert_at":"b","alert_id":"nuni-ep1"}}"#;
-        let (title, msg) = ntfy_text(body);
+        let (title, msg, notice) = ntfy_text(body);
+        assert!(!notice);
         assert_eq!(title, "Nuni (bedroom): no answer");
         assert!(msg.contains("possible collapse (pose path)"), "{msg}");
     }

@@ -75,6 +75,8 @@ pub struct Target {
     pub url: reqwest::Url,
     pub key: Option<WebhookKey>,
     pub token: Option<Secret>,
+    /// ntfy with a reply topic: the "I'm on my way" button's.
+    pub reply: Option<super::ntfy::Reply>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -121,6 +123,8 @@ impl Target {
                     url,
                     key,
                     token,
+                    // Set by the daemon with its key (`with_replies`).
+                    reply: None,
                 })
             })
             .collect()

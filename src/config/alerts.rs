@@ -69,6 +69,21 @@ pub struct Webhook {
     pub url: String,
     /// `whsec_...` signing secret (standard), or access token (ntfy).
     pub secret: Option<SecretSource>,
+    /// Who this contact is, as the others and the person hear it when
+    /// they acknowledge ("Anna is on the way."); empty: the name.
+    #[serde(default)]
+    pub person: String,
+    /// ntfy: the topic URL the "I'm on my way" button publishes to, which
+    /// nuni subscribes to (outbound only); empty: no button.
+    #[serde(default)]
+    pub reply_url: String,
+}
+
+impl Webhook {
+    /// The name said when this contact acknowledges.
+    pub fn person(&self) -> &str {
+        if self.person.trim().is_empty() { &self.name } else { &self.person }
+    }
 }
 
 impl Alerts {
@@ -96,6 +111,30 @@ impl Alerts {
                 v.problem(
                     &format!("alerts.webhook[{i}].url"),
                     "must start with http:// or https://",
+                );
+            }
+            if !w.reply_url.is_empty() {
+                if w.kind != WebhookKind::Ntfy {
+                    v.problem(
+                        &format!("alerts.webhook[{i}].reply_url"),
+                        "is for kind = \"ntfy\" (a standard receiver calls back to /api/v1/ack/callback)",
+                    );
+                } else if !(w.reply_url.starts_with("http://") || w.reply_url.starts_with("https://")) {
+                    v.problem(
+                        &format!("alerts.webhook[{i}].reply_url"),
+                        "must start with http:// or https://",
+                    );
+                } else if w.reply_url == w.url {
+                    v.problem(
+                        &format!("alerts.webhook[{i}].reply_url"),
+                        "must be a topic of its own, not the alert topic",
+                    );
+                }
+            }
+            if w.person.chars().count() > 64 || w.person.chars().any(char::is_control) {
+                v.problem(
+                    &format!("alerts.webhook[{i}].person"),
+                    "must be a plain name of at most 64 characters",
                 );
             }
             if self.webhook[..i].iter().any(|o| o.name == w.name) {

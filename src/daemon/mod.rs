@@ -155,6 +155,31 @@ pub struct Prepared {
     bound: std::net::SocketAddr,
 }
 
+/// With a ladder, each ntfy contact with a reply topic gets the "I'm on my
+/// way" button, its token under this device's key (made once, kept in
+/// the database).
+fn with_replies(
+    alerts: &crate::config::Alerts,
+    targets: &mut [Target],
+    store: &Store,
+) -> anyhow::Result<()> {
+    if alerts.ladder.is_empty() || alerts.webhook.iter().all(|w| w.reply_url.is_empty()) {
+        return Ok(());
+    }
+    let key = Outbox::new(store.clone()).ack_key()?;
+    let key = Arc::new(crate::alert::ntfy::AckKey::new(key));
+    for (t, w) in targets.iter_mut().zip(&alerts.webhook) {
+        if !w.reply_url.is_empty() {
+            let url = w.reply_url.parse().context("alerts.webhook.reply_url")?;
+            t.reply = Some(crate::alert::ntfy::Reply {
+                url,
+                key: key.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Does everything that can fail on the configuration or the machine,
 /// before any thread or task exists: a refusal leaves nothing running to
 /// undo, and systemd sees it as a failed start.
@@ -178,7 +203,8 @@ pub async fn prepare(opts: RunOptions) -> anyhow::Result<Prepared> {
     let first_episode = store
         .call(|c| records::first_episode_id(c, wall_ms()))
         .await?;
-    let targets = Target::from_config(&opts.config.alerts, &opts.secrets.webhooks)?;
+    let mut targets = Target::from_config(&opts.config.alerts, &opts.secrets.webhooks)?;
+    with_replies(&opts.config.alerts, &mut targets, &store)?;
     if targets.is_empty() {
         warn!(
             "no alert targets configured ([[alerts.webhook]]): alerts are recorded but reach nobody"
@@ -537,6 +563,52 @@ fn start_ladder(
     };
     info!(steps = ladder.steps.len(), "escalation ladder on");
     let task = stoppable("escalation ladder", |stop| climber.run(stop), workers);
+    // One follower per ntfy reply topic, stopped with the climber.
+    let mut topics: Vec<&reqwest::Url> = Vec::new();
+    for t in targets {
+        if let Some(r) = &t.reply
+            && !topics.contains(&&r.url)
+        {
+            topics.push(&r.url);
+        }
+    }
+    for url in topics {
+        let on_it: Vec<&Target> = targets
+            .iter()
+            .filter(|t| t.reply.as_ref().is_some_and(|r| r.url == *url))
+            .collect();
+        let persons = on_it
+            .iter()
+            .filter_map(|t| {
+                let w = opts
+                    .config
+                    .alerts
+                    .webhook
+                    .iter()
+                    .find(|w| w.name == t.name)?;
+                Some((t.name.clone(), w.person().to_owned()))
+            })
+            .collect();
+        let Some(key) = on_it
+            .first()
+            .and_then(|t| t.reply.as_ref())
+            .map(|r| r.key.clone())
+        else {
+            continue;
+        };
+        let sub = crate::alert::ntfy::Subscriber {
+            url: url.clone(),
+            token: on_it.first().and_then(|t| t.token.clone()),
+            key,
+            persons,
+            signals: signals.clone(),
+            clock: clock.clone(),
+        };
+        let stop = task.0.clone();
+        let t = supervise::task(sub.run(stop));
+        workers.watch("ntfy reply topic", t.ended(), OnEnd::Fatal);
+        info!(topic = %url, "following the ntfy reply topic for acknowledgements");
+    }
     Some(Climbing {
         ladder,
         acks: crate::api::Acks {

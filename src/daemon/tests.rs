@@ -262,6 +262,8 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
             secret: Some(crate::config::secret::SecretSource::Value(
                 "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw".into(),
             )),
+            person: String::new(),
+            reply_url: String::new(),
         });
     }
     let step = |t: &[&str], s: f64| LadderStep {

@@ -154,6 +154,7 @@ impl Rig {
                 kind: WebhookKind::Standard,
                 url: url.parse().unwrap(),
                 key: Some(WebhookKey::parse(SECRET).unwrap()),
+                reply: None,
                 token: None,
             })
             .collect();
@@ -507,6 +508,7 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         kind: WebhookKind::Ntfy,
         url: rx.url().parse().unwrap(),
         key: None,
+        reply: None,
         token: Some(
             nuni::config::secret::SecretSource::Value("tk_abc".into())
                 .resolve(None)

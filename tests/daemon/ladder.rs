@@ -287,3 +287,144 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     // Anna had step 1 once: the restart sent nothing again.
     assert!(anna.lines.try_recv().is_err(), "anna got step 1 twice");
 }
+
+/// The ntfy server in tests/support, as a child process.
+struct Ntfy {
+    child: std::process::Child,
+    base: String,
+}
+
+impl Ntfy {
+    fn start() -> Ntfy {
+        use std::io::BufRead as _;
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_server.py");
+        let mut child = Command::new(python())
+            .args([script, "0"])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
+        Ntfy {
+            child,
+            base: format!("http://127.0.0.1:{port}"),
+        }
+    }
+
+    /// What a phone subscribed to `topic` has (python-ntfy), and with
+    /// `tap`, the newest button pressed.
+    fn phone(&self, topic: &str, tap: bool) -> Vec<Value> {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_phone.py");
+        let mut c = Command::new(python());
+        c.args([script, &self.base, topic]);
+        if tap {
+            c.arg("--tap");
+        }
+        let out = c.output().unwrap();
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    }
+
+    fn messages(&self, topic: &str) -> Vec<Value> {
+        self.phone(topic, false)
+            .into_iter()
+            .filter(|m| m["event"] == "message")
+            .collect()
+    }
+}
+
+impl Drop for Ntfy {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let ntfy = Ntfy::start();
+    let n = &ntfy.base;
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\
+             [controller]\nask_s = 0.3\nwait_s = 1.0\n\
+             [[alerts.webhook]]\nname = \"anna\"\nkind = \"ntfy\"\nurl = \"{n}/anna-alerts\"\nreply_url = \"{n}/nuni-acks\"\nperson = \"Anna\"\n\
+             [[alerts.webhook]]\nname = \"ben\"\nkind = \"ntfy\"\nurl = \"{n}/ben-alerts\"\nreply_url = \"{n}/nuni-acks\"\nperson = \"Ben\"\n\
+             [[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 3\n\
+             [[alerts.ladder]]\ntargets = [\"ben\"]\nack_within_s = 60\n",
+            dir.path().join("state").display()
+        ),
+    )
+    .unwrap();
+    succeeds(nuni().arg("check-config").arg(&cfg));
+    let (_daemon, base, log) = start(&cfg);
+    let mut seen = Vec::new();
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+
+    // Step 1 to Anna, with the button; step 2 to Ben, three seconds on.
+    let alert = eventually("Anna's alert", || ntfy.messages("anna-alerts").pop());
+    assert_eq!(alert["priority"], 5, "{alert}");
+    let button = &alert["actions"][0];
+    assert_eq!(button["action"], "http", "{alert}");
+    assert_eq!(button["label"], "I'm on my way");
+    assert_eq!(button["url"], format!("{n}/nuni-acks"));
+    let ben = eventually("Ben's step", || ntfy.messages("ben-alerts").pop());
+    let body = ben["actions"][0]["body"].as_str().unwrap().to_owned();
+    let id = body.split(' ').nth(1).unwrap().to_owned();
+    assert!(id.ends_with("-s2"), "{body}");
+
+    // Anyone can publish to a topic: a press without this device's token
+    // is refused and changes nothing.
+    let forged = format!("ack {id} ben AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA");
+    let out = Command::new("curl")
+        .args(["-s", "-d", &forged, &format!("{n}/nuni-acks")])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    wait_for(&log, "its token is not this device's", &mut seen);
+    assert_eq!(get(&base, "/api/v1/state")["state"], "stay");
+
+    // Ben presses the button on his phone.
+    let pressed = ntfy.phone("ben-alerts", true);
+    assert!(pressed.iter().any(|m| m["status"] == 200), "{pressed:?}");
+    let state = eventually("the person told", || {
+        let s = get(&base, "/api/v1/state");
+        (s["help"]["text"] == "Ben is on the way.").then_some(s)
+    });
+    assert_ne!(state["state"], "stay");
+    // Both are told, without a button this time.
+    for topic in ["anna-alerts", "ben-alerts"] {
+        let notice = eventually("the notice", || {
+            ntfy.messages(topic)
+                .into_iter()
+                .find(|m| m["message"] == "Ben is on the way.")
+        });
+        assert!(notice.get("actions").is_none(), "{notice}");
+    }
+    let out = succeeds(
+        nuni()
+            .args(["alerts", "--json", "--state-dir"])
+            .arg(dir.path().join("state")),
+    );
+    let alerts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let first = alerts
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["ladder"].is_object())
+        .unwrap();
+    assert_eq!(first["ladder"]["acknowledged"]["by"], "Ben");
+    assert_eq!(first["ladder"]["acknowledged"]["via"], "ben (ntfy)");
+}

@@ -16,6 +16,7 @@ fn target(url: &str, secret: &str) -> Target {
         kind: WebhookKind::Standard,
         url: url.parse().unwrap(),
         key: Some(WebhookKey::parse(secret).unwrap()),
+        reply: None,
         token: None,
     }
 }
