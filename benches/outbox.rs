@@ -89,6 +89,7 @@ fn main() {
                     url: url.parse().unwrap(),
                     key: Some(WebhookKey::parse("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw").unwrap()),
                     reply: None,
+                    pushover: None,
                     token: None,
                 }],
                 policy,

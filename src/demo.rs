@@ -129,6 +129,7 @@ pub async fn add_caregiver(
         secret: None,
         person: String::new(),
         reply_url: String::new(),
+        user: String::new(),
     });
     secrets.webhooks.push(Some(
         crate::config::secret::SecretSource::Value(secret).resolve(None)?,

@@ -97,6 +97,11 @@ const MIGRATIONS: &[&str] = &[
         at_ms     INTEGER NOT NULL
     );
     "#,
+    // 5: a Pushover emergency message's receipt, polled for who
+    // acknowledged it.
+    r#"
+    ALTER TABLE deliveries ADD COLUMN receipt TEXT;
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

@@ -80,7 +80,15 @@ pub struct Climber {
     pub handle: DriverHandle,
     /// The speech program and its arguments, when speech is on.
     pub speech: Option<Vec<String>>,
+    /// Pushover targets, whose receipts are polled, with each contact's
+    /// name.
+    pub pushover: Vec<(super::sender::Target, String)>,
+    pub client: reqwest::Client,
 }
+
+/// How often Pushover receipts are asked about (Pushover asks for no
+/// more than once every 5 seconds).
+pub const RECEIPT_POLL: Duration = Duration::from_secs(5);
 
 /// Each climbing alert's next message, on the monotonic clock.
 #[derive(Debug)]
@@ -93,8 +101,10 @@ impl Climber {
     pub async fn run(mut self, stop: CancellationToken) {
         let mut climbing = HashMap::new();
         self.load(&mut climbing).await;
+        let mut poll_at = self.clock.mono() + RECEIPT_POLL;
         loop {
             let next = climbing.values().map(|d: &Due| d.at).min();
+            let polls = !self.pushover.is_empty() && !climbing.is_empty();
             tokio::select! {
                 biased;
                 () = stop.cancelled() => break,
@@ -104,6 +114,10 @@ impl Climber {
                 },
                 () = self.clock.sleep_until(next.unwrap_or(Duration::MAX)), if next.is_some() => {
                     self.climb_due(&mut climbing).await;
+                }
+                () = self.clock.sleep_until(poll_at), if polls => {
+                    poll_at = self.clock.mono() + RECEIPT_POLL;
+                    self.poll_receipts(&mut climbing).await;
                 }
             }
         }
@@ -189,6 +203,7 @@ impl Climber {
                     Ok(Some((id, reached))) => {
                         info!(alert_id = %id, reached = ?reached, why = why_s, "escalation stopped: the contacts reached are told");
                         climbing.remove(&id);
+                        self.cancel_receipts(&id).await;
                         self.wake.notify_one();
                     }
                     Ok(None) => {}
@@ -220,11 +235,17 @@ impl Climber {
             AckOutcome::Taken { reached } => {
                 info!(by = %by, via = %via, reached = ?reached, "alert acknowledged: the ladder stops and everyone reached is told");
                 // The one climbing (or the one named): no more steps.
-                match alert_id {
+                match &alert_id {
                     Some(id) => {
-                        climbing.remove(&id);
+                        climbing.remove(id);
+                        self.cancel_receipts(id).await;
                     }
-                    None => climbing.clear(),
+                    None => {
+                        for id in climbing.keys() {
+                            self.cancel_receipts(id).await;
+                        }
+                        climbing.clear();
+                    }
                 }
                 self.wake.notify_one();
                 self.help.send_replace(Some(Help { by, at, text: text.clone() }));
@@ -244,6 +265,80 @@ impl Climber {
             AckOutcome::NotClimbing | AckOutcome::Replayed => {}
         }
         Ok(outcome)
+    }
+
+    /// Asks Pushover whether anyone acknowledged an emergency message.
+    async fn poll_receipts(&self, climbing: &mut HashMap<String, Due>) {
+        let ob = self.outbox.clone();
+        let receipts = match offload(move || ob.receipts()).await {
+            Ok(r) => r,
+            Err(e) => {
+                warn!(error = %e, "cannot read the Pushover receipts");
+                return;
+            }
+        };
+        for (alert, target, receipt) in receipts {
+            let Some((t, person)) = self.pushover.iter().find(|(t, _)| t.name == target) else {
+                continue;
+            };
+            let Ok(mut url) = t.url.join(&format!("receipts/{receipt}.json")) else {
+                continue;
+            };
+            let token = t.token.as_ref().map(|s| s.expose().to_owned()).unwrap_or_default();
+            url.query_pairs_mut().append_pair("token", &token);
+            let asked = self.client.get(url).send().await;
+            let v: serde_json::Value = match asked {
+                Ok(r) if r.status().is_success() => {
+                    serde_json::from_str(&r.text().await.unwrap_or_default()).unwrap_or_default()
+                }
+                Ok(r) => {
+                    warn!(target = %target, status = r.status().as_u16(), "Pushover refused a receipt query");
+                    continue;
+                }
+                Err(e) => {
+                    warn!(target = %target, error = %e.without_url(), "cannot ask Pushover about a receipt");
+                    continue;
+                }
+            };
+            if v["acknowledged"].as_i64() == Some(1) {
+                let by = person.clone();
+                let via = format!("{target} (pushover)");
+                let id = Some(format!("pushover:{receipt}"));
+                let _ = self.ack(Some(alert), by, via, id, climbing).await;
+            }
+        }
+    }
+
+    /// Stops the phones ringing: every Pushover receipt of the alert's
+    /// episode is cancelled.
+    async fn cancel_receipts(&self, alert_id: &str) {
+        if self.pushover.is_empty() {
+            return;
+        }
+        let (ob, id) = (self.outbox.clone(), alert_id.to_owned());
+        let Ok(receipts) = offload(move || ob.receipts_of(&id)).await else {
+            return;
+        };
+        for (target, receipt) in receipts {
+            let Some((t, _)) = self.pushover.iter().find(|(t, _)| t.name == target) else {
+                continue;
+            };
+            let Ok(url) = t.url.join(&format!("receipts/{receipt}/cancel.json")) else {
+                continue;
+            };
+            let token = t.token.as_ref().map(|s| s.expose().to_owned()).unwrap_or_default();
+            let body = serde_json::json!({ "token": token }).to_string();
+            let sent = self
+                .client
+                .post(url)
+                .header("content-type", "application/json")
+                .body(body)
+                .send()
+                .await;
+            if let Err(e) = sent {
+                warn!(target = %target, error = %e, "cannot cancel a Pushover emergency message; it stops at its expiry");
+            }
+        }
     }
 
     async fn store_waits(&self, climbing: &HashMap<String, Due>) {

@@ -440,6 +440,36 @@ impl Outbox {
             .map_err(|e| StoreError::Key(format!("the stored acknowledgement key is damaged: {e}")))
     }
 
+    /// The Pushover receipts of every message of the alerts climbing:
+    /// (the alert, the target, the receipt).
+    pub fn receipts(&self) -> Result<Vec<(String, String, String)>, StoreError> {
+        self.store.with(|c| {
+            let mut st = c.prepare(
+                "SELECT l.alert_id, d.target, d.receipt
+                 FROM ladders l JOIN alerts a ON a.episode_id = l.episode_id
+                 JOIN deliveries d ON d.alert_id = a.id
+                 WHERE l.state = 'climbing' AND d.receipt IS NOT NULL",
+            )?;
+            let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?;
+            rows.collect()
+        })
+    }
+
+    /// The Pushover receipts of every message of `alert_id`'s episode
+    /// (to cancel their repeats): (the target, the receipt).
+    pub fn receipts_of(&self, alert_id: &str) -> Result<Vec<(String, String)>, StoreError> {
+        let id = alert_id.to_owned();
+        self.store.with(move |c| {
+            let mut st = c.prepare(
+                "SELECT d.target, d.receipt FROM alerts a JOIN deliveries d ON d.alert_id = a.id
+                 WHERE a.episode_id = (SELECT episode_id FROM ladders WHERE alert_id = ?1)
+                   AND d.receipt IS NOT NULL",
+            )?;
+            let rows = st.query_map([id], |r| Ok((r.get(0)?, r.get(1)?)))?;
+            rows.collect()
+        })
+    }
+
     /// The ladder's record of an alert, for `nuni alerts`.
     pub fn ladder_of(&self, alert_id: &str) -> Result<Option<LadderStatus>, StoreError> {
         let id = alert_id.to_owned();

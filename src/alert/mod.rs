@@ -154,6 +154,9 @@ pub struct AttemptRecord {
     pub error: Option<String>,
     /// The delivery's monotonic age at this attempt.
     pub age: std::time::Duration,
+    /// A Pushover emergency message's receipt, polled for who
+    /// acknowledged it.
+    pub receipt: Option<String>,
 }
 
 fn ms(t: DateTime<Utc>) -> i64 {
@@ -338,7 +341,7 @@ impl Outbox {
             c.execute(
                 "UPDATE deliveries SET attempts = attempts + 1, state = ?3, next_ms = ?4, last_ms = ?5,
                         last_status = ?6, last_error = ?7, done_ms = ?8, age_ms = MAX(age_ms, ?9),
-                        age_at_ms = ?5
+                        age_at_ms = ?5, receipt = COALESCE(?10, receipt)
                  WHERE alert_id = ?1 AND target = ?2",
                 params![
                     a,
@@ -349,7 +352,8 @@ impl Outbox {
                     rec.status,
                     rec.error,
                     done,
-                    i64::try_from(rec.age.as_millis()).unwrap_or(i64::MAX)
+                    i64::try_from(rec.age.as_millis()).unwrap_or(i64::MAX),
+                    rec.receipt
                 ],
             )?;
             Ok(())

@@ -15,7 +15,8 @@ pub(super) const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
 /// What one attempt came to.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Verdict {
-    Delivered(u16),
+    /// Delivered, with the receipt of a Pushover emergency message.
+    Delivered(u16, Option<String>),
     Retry {
         status: Option<u16>,
         error: String,
@@ -69,6 +70,58 @@ pub async fn send(
             }
             r
         }
+        WebhookKind::Pushover => {
+            let (title, message, notice) = ntfy_text(&due.body);
+            let p = target.pushover.clone().unwrap_or(super::sender::Pushover {
+                user: String::new(),
+                retry_s: 300,
+                expire_s: 10_800,
+            });
+            let mut form = serde_json::json!({
+                "token": target.token.as_ref().map(|t| t.expose()).unwrap_or_default(),
+                "user": p.user,
+                "title": title,
+                "message": message,
+                // Emergency for a call for help: the phone repeats it
+                // until someone acknowledges; a notice is high priority.
+                "priority": if notice { 1 } else { 2 },
+                "timestamp": now.timestamp(),
+            });
+            if !notice {
+                form["retry"] = p.retry_s.into();
+                form["expire"] = p.expire_s.into();
+                form["tags"] = due.alert_id.clone().into();
+            }
+            let sent = client
+                .post(target.url.clone())
+                .header("content-type", "application/json")
+                .body(form.to_string())
+                .send()
+                .await;
+            return match sent {
+                Ok(resp) => {
+                    let status = resp.status().as_u16();
+                    let retry_after = resp
+                        .headers()
+                        .get("retry-after")
+                        .and_then(|v| v.to_str().ok())
+                        .map(str::to_owned);
+                    match classify(status, retry_after.as_deref(), now) {
+                        Verdict::Delivered(status, _) => {
+                            let v: serde_json::Value = resp.json_text().await;
+                            let receipt = v["receipt"].as_str().map(str::to_owned);
+                            Verdict::Delivered(status, receipt)
+                        }
+                        other => other,
+                    }
+                }
+                Err(e) => Verdict::Retry {
+                    status: None,
+                    error: describe(&e),
+                    retry_after: None,
+                },
+            };
+        }
     };
     match req.send().await {
         Ok(resp) => classify(
@@ -86,10 +139,22 @@ pub async fn send(
     }
 }
 
+/// A response's body as JSON (null when it is not).
+trait JsonText {
+    async fn json_text(self) -> serde_json::Value;
+}
+
+impl JsonText for reqwest::Response {
+    async fn json_text(self) -> serde_json::Value {
+        let text = self.text().await.unwrap_or_default();
+        serde_json::from_str(&text).unwrap_or_default()
+    }
+}
+
 /// Sorts an HTTP status into delivered, retry later, or refused for good.
 pub fn classify(status: u16, retry_after: Option<&str>, now: DateTime<Utc>) -> Verdict {
     match status {
-        200..=299 => Verdict::Delivered(status),
+        200..=299 => Verdict::Delivered(status, None),
         408 | 425 | 429 | 500..=599 => Verdict::Retry {
             status: Some(status),
             error: format!("HTTP {status}"),
@@ -168,7 +233,7 @@ mod tests {
     #[test]
     fn statuses_are_sorted_as_the_issue_says() {
         let now = Utc.with_ymd_and_hms(2026, 12, 13, 3, 0, 0).unwrap();
-        assert_eq!(classify(204, None, now), Verdict::Delivered(204));
+        assert_eq!(classify(204, None, now), Verdict::Delivered(204, None));
         for s in [429, 500, 502, 503, 408] {
             assert!(
                 matches!(classify(s, None, now), Verdict::Retry { .. }),

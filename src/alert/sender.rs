@@ -77,6 +77,19 @@ pub struct Target {
     pub token: Option<Secret>,
     /// ntfy with a reply topic: the "I'm on my way" button's.
     pub reply: Option<super::ntfy::Reply>,
+    /// Pushover: who the messages go to and how the phone repeats them.
+    pub pushover: Option<Pushover>,
+}
+
+/// A Pushover target's recipient and its emergency priority's repeats.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Pushover {
+    /// The user or group key.
+    pub user: String,
+    /// Seconds between the phone's repeats (Pushover takes 30 or more).
+    pub retry_s: u32,
+    /// How long the phone repeats (Pushover takes at most 3 hours).
+    pub expire_s: u32,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -115,8 +128,16 @@ impl Target {
                             })?;
                         (Some(key), None)
                     }
-                    WebhookKind::Ntfy => (None, secret),
+                    WebhookKind::Ntfy | WebhookKind::Pushover => (None, secret),
                 };
+                // The phone rings again as often as the ladder repeats,
+                // for as long as Pushover allows; nuni cancels it once
+                // someone acknowledges or the episode ends.
+                let pushover = (w.kind == WebhookKind::Pushover).then(|| Pushover {
+                    user: w.user.clone(),
+                    retry_s: cfg.ladder_repeat_s.clamp(30.0, 10_800.0) as u32,
+                    expire_s: 10_800,
+                });
                 Ok(Target {
                     name: w.name.clone(),
                     kind: w.kind,
@@ -125,6 +146,7 @@ impl Target {
                     token,
                     // Set by the daemon with its key (`with_replies`).
                     reply: None,
+                    pushover,
                 })
             })
             .collect()
@@ -515,7 +537,7 @@ pub async fn deliver_unpersisted(
     let started = tokio::time::Instant::now();
     for attempts in 1u32.. {
         match send(&client, &target, &due, Utc::now()).await {
-            Verdict::Delivered(status) => {
+            Verdict::Delivered(status, _) => {
                 info!(alert_id = %due.alert_id, target = %target.name, status, attempts, "unpersisted alert delivered");
                 return;
             }
@@ -564,7 +586,7 @@ impl Attempt {
         let (alert, target) = (&self.due.alert_id, &self.target.name);
         let mut retry_in = None;
         let rec = match &verdict {
-            Verdict::Delivered(status) => {
+            Verdict::Delivered(status, receipt) => {
                 self.counters.delivered.inc();
                 info!(alert_id = %alert, target = %target, status, attempts, "alert delivered");
                 AttemptRecord {
@@ -574,6 +596,7 @@ impl Attempt {
                     status: Some(*status),
                     error: None,
                     age,
+                    receipt: receipt.clone(),
                 }
             }
             Verdict::Retry {
@@ -604,6 +627,7 @@ impl Attempt {
                     status: *status,
                     error: Some(error.clone()),
                     age,
+                    receipt: None,
                 }
             }
             Verdict::Refused { status, error } => {
@@ -616,6 +640,7 @@ impl Attempt {
                     status: *status,
                     error: Some(error.clone()),
                     age,
+                    receipt: None,
                 }
             }
         };

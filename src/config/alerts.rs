@@ -58,6 +58,10 @@ pub enum WebhookKind {
     Standard,
     /// An ntfy topic URL: a plain-text push notification, optional token.
     Ntfy,
+    /// Pushover's messages API: emergency priority (repeated on the phone
+    /// until acknowledged), its receipt polled for who acknowledged; the
+    /// secret is the application's API token, `user` the user or group key.
+    Pushover,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -77,6 +81,9 @@ pub struct Webhook {
     /// nuni subscribes to (outbound only); empty: no button.
     #[serde(default)]
     pub reply_url: String,
+    /// Pushover: the user (or group) key the messages go to.
+    #[serde(default)]
+    pub user: String,
 }
 
 impl Webhook {
@@ -111,6 +118,25 @@ impl Alerts {
                 v.problem(
                     &format!("alerts.webhook[{i}].url"),
                     "must start with http:// or https://",
+                );
+            }
+            if w.kind == WebhookKind::Pushover {
+                if w.secret.is_none() {
+                    v.problem(
+                        &format!("alerts.webhook[{i}].secret"),
+                        "needs the Pushover application's API token",
+                    );
+                }
+                if w.user.trim().is_empty() {
+                    v.problem(
+                        &format!("alerts.webhook[{i}].user"),
+                        "needs the Pushover user or group key",
+                    );
+                }
+            } else if !w.user.is_empty() {
+                v.problem(
+                    &format!("alerts.webhook[{i}].user"),
+                    "is for kind = \"pushover\"",
                 );
             }
             if !w.reply_url.is_empty() {

@@ -295,7 +295,7 @@ impl Config {
             .map(|(i, w)| {
                 let check: fn(&str) -> Result<(), String> = match w.kind {
                     WebhookKind::Standard => signing_key,
-                    WebhookKind::Ntfy => any,
+                    WebhookKind::Ntfy | WebhookKind::Pushover => any,
                 };
                 w.secret
                     .as_ref()

@@ -326,7 +326,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let exposition = Arc::new(crate::metrics::Exposition::new(&parts, true));
     let ladder = start_ladder(
         &opts,
-        (&p.targets, &outbox, &wake, &clock, &handle),
+        (&p.targets, &outbox, &wake, &clock, &handle, &p.client),
         &mut workers,
     );
     let api_ctx = crate::api::Context {
@@ -529,6 +529,7 @@ type LadderWiring<'a> = (
     &'a Arc<Notify>,
     &'a crate::clock::SharedClock,
     &'a DriverHandle,
+    &'a reqwest::Client,
 );
 
 /// Starts the climber: fatal if it dies (an escalation that stops
@@ -540,7 +541,7 @@ fn start_ladder(
     workers: &mut Supervisor,
 ) -> Option<Climbing> {
     let ladder = crate::alert::ladder::Ladder::from_config(&opts.config.alerts)?;
-    let (targets, outbox, wake, clock, handle) = wiring;
+    let (targets, outbox, wake, clock, handle, client) = wiring;
     let (signals, rx) = mpsc::channel(256);
     let (help_tx, help) = tokio::sync::watch::channel(None);
     let keys = targets
@@ -560,6 +561,20 @@ fn start_ladder(
             .display
             .speech
             .then(|| opts.config.display.speech_command.clone()),
+        pushover: targets
+            .iter()
+            .filter(|t| t.pushover.is_some())
+            .filter_map(|t| {
+                let w = opts
+                    .config
+                    .alerts
+                    .webhook
+                    .iter()
+                    .find(|w| w.name == t.name)?;
+                Some((t.clone(), w.person().to_owned()))
+            })
+            .collect(),
+        client: client.clone(),
     };
     info!(steps = ladder.steps.len(), "escalation ladder on");
     let task = stoppable("escalation ladder", |stop| climber.run(stop), workers);

@@ -264,6 +264,7 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
             )),
             person: String::new(),
             reply_url: String::new(),
+            user: String::new(),
         });
     }
     let step = |t: &[&str], s: f64| LadderStep {

@@ -155,6 +155,7 @@ impl Rig {
                 url: url.parse().unwrap(),
                 key: Some(WebhookKey::parse(SECRET).unwrap()),
                 reply: None,
+                pushover: None,
                 token: None,
             })
             .collect();
@@ -509,6 +510,7 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         url: rx.url().parse().unwrap(),
         key: None,
         reply: None,
+        pushover: None,
         token: Some(
             nuni::config::secret::SecretSource::Value("tk_abc".into())
                 .resolve(None)
@@ -525,7 +527,7 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
         age: Duration::ZERO,
     };
     let v = nuni::alert::post::send(&Sender::client(&policy()).unwrap(), &target, &due, t0()).await;
-    assert_eq!(v, nuni::alert::post::Verdict::Delivered(200));
+    assert_eq!(v, nuni::alert::post::Verdict::Delivered(200, None));
     let hit = &rx.hits()[0];
     assert_eq!(hit.headers["title"], "Nuni (bedroom): no answer");
     assert_eq!(hit.headers["priority"], "urgent");

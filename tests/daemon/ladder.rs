@@ -428,3 +428,152 @@ fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
     assert_eq!(first["ladder"]["acknowledged"]["by"], "Ben");
     assert_eq!(first["ladder"]["acknowledged"]["via"], "ben (ntfy)");
 }
+
+/// The Pushover server in tests/support, as a child process.
+struct PushoverServer {
+    child: std::process::Child,
+    base: String,
+}
+
+impl PushoverServer {
+    fn start(token: &str) -> PushoverServer {
+        use std::io::BufRead as _;
+        let script = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/support/pushover_server.py"
+        );
+        let mut child = Command::new(python())
+            .args([script, "0", token])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
+        PushoverServer {
+            child,
+            base: format!("http://127.0.0.1:{port}"),
+        }
+    }
+
+    fn messages(&self) -> Vec<Value> {
+        get(&self.base, "/test/messages")
+            .as_array()
+            .cloned()
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for PushoverServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn the_test_servers_speak_the_services_protocols_as_their_clients_know_them() {
+    let po = PushoverServer::start("apptok");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/support/pushover_check.py"
+    );
+    let out = Command::new(python())
+        .args([script, &po.base, "apptok", "uUser"])
+        .output()
+        .unwrap();
+    let v: Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(v["sent"]["status"], 1, "{v}");
+    assert_eq!(v["before"]["acknowledged"], 0, "{v}");
+    assert_eq!(v["after"]["acknowledged"], 1, "{v}");
+    assert_eq!(v["after"]["acknowledged_by"], "uUser", "{v}");
+    assert_eq!(v["cancelled"]["status"], 1, "{v}");
+    let ntfy = Ntfy::start();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_phone.py");
+    let out = Command::new(python())
+        .args([
+            script,
+            &ntfy.base,
+            "t",
+            "--send",
+            "hello",
+            "https://example.org/acks",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let m: Value = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .find(|v: &Value| v["event"] == "message")
+        .unwrap();
+    assert_eq!(m["message"], "hello");
+    assert_eq!(m["actions"][0]["action"], "http", "{m}");
+    assert_eq!(m["actions"][0]["url"], "https://example.org/acks");
+    assert_eq!(m["actions"][0]["body"], "hello");
+}
+
+#[test]
+fn a_pushover_emergency_rings_until_acknowledged_then_it_is_cancelled_and_the_family_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let po = PushoverServer::start("app-token-1");
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\
+             [controller]\nask_s = 0.3\nwait_s = 1.0\n[alerts]\nladder_repeat_s = 45\n\
+             [[alerts.webhook]]\nname = \"family\"\nkind = \"pushover\"\nurl = \"{}/1/messages.json\"\n\
+             secret = {{ value = \"app-token-1\" }}\nuser = \"uFamilyGroup\"\nperson = \"Dana\"\n\
+             [[alerts.ladder]]\ntargets = [\"family\"]\nack_within_s = 600\n",
+            dir.path().join("state").display(),
+            po.base
+        ),
+    )
+    .unwrap();
+    succeeds(nuni().arg("check-config").arg(&cfg));
+    let (_daemon, base, _log) = start(&cfg);
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+    let alert = eventually("the emergency message", || po.messages().pop());
+    assert_eq!(alert["priority"], 2, "{alert}");
+    assert_eq!(alert["retry"], 45, "the ladder's repeat");
+    assert_eq!(alert["expire"], 10800);
+    assert_eq!(alert["user"], "uFamilyGroup");
+    let receipt = alert["receipt"].as_str().unwrap().to_owned();
+    // Someone in the family group acknowledges on their phone.
+    post(&po.base, &format!("/test/ack/{receipt}?user=uDana"), "");
+    let state = eventually("the acknowledgement polled", || {
+        let s = get(&base, "/api/v1/state");
+        (s["help"]["text"] == "Dana is on the way.").then_some(s)
+    });
+    assert_ne!(state["state"], "stay");
+    let all = eventually("the notice and the cancel", || {
+        let m = po.messages();
+        (m.len() == 2 && m[0]["cancelled"] == true).then_some(m)
+    });
+    assert_eq!(all[1]["message"], "Dana is on the way.");
+    assert_eq!(
+        all[1]["priority"], 1,
+        "a notice does not ring until acknowledged"
+    );
+    let out = succeeds(
+        nuni()
+            .args(["alerts", "--json", "--state-dir"])
+            .arg(dir.path().join("state")),
+    );
+    let alerts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let first = alerts
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["ladder"].is_object())
+        .unwrap();
+    assert_eq!(first["ladder"]["acknowledged"]["via"], "family (pushover)");
+}

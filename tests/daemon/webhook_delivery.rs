@@ -17,6 +17,7 @@ fn target(url: &str, secret: &str) -> Target {
         url: url.parse().unwrap(),
         key: Some(WebhookKey::parse(secret).unwrap()),
         reply: None,
+        pushover: None,
         token: None,
     }
 }
@@ -41,7 +42,7 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
         age: Duration::ZERO,
     };
     let v = post::send(&client, &target(&rx.url(), SECRET), &due, now).await;
-    assert_eq!(v, Verdict::Delivered(204));
+    assert_eq!(v, Verdict::Delivered(204, None));
     let line = rx.lines.recv_timeout(Duration::from_secs(10)).unwrap();
     assert_eq!(line["ok"], true, "{line}");
     assert_eq!(line["id"], "nuni-ep42");
