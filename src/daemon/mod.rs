@@ -16,10 +16,12 @@
 
 pub(crate) mod counters;
 mod dispatch;
+mod edges;
 mod signals;
 mod threads;
 
 use dispatch::{Edges, RECORD_QUEUE, dispatch, write_records};
+use edges::{start_ladder, start_mqtt, with_replies};
 use signals::{Signals, feed_watchdog, watchdog_interval};
 
 use crate::alert::Outbox;
@@ -155,31 +157,6 @@ pub struct Prepared {
     bound: std::net::SocketAddr,
 }
 
-/// With a ladder, each ntfy contact with a reply topic gets the "I'm on my
-/// way" button, its token under this device's key (made once, kept in
-/// the database).
-fn with_replies(
-    alerts: &crate::config::Alerts,
-    targets: &mut [Target],
-    store: &Store,
-) -> anyhow::Result<()> {
-    if alerts.ladder.is_empty() || alerts.webhook.iter().all(|w| w.reply_url.is_empty()) {
-        return Ok(());
-    }
-    let key = Outbox::new(store.clone()).ack_key()?;
-    let key = Arc::new(crate::alert::ntfy::AckKey::new(key));
-    for (t, w) in targets.iter_mut().zip(&alerts.webhook) {
-        if !w.reply_url.is_empty() {
-            let url = w.reply_url.parse().context("alerts.webhook.reply_url")?;
-            t.reply = Some(crate::alert::ntfy::Reply {
-                url,
-                key: key.clone(),
-            });
-        }
-    }
-    Ok(())
-}
-
 /// Does everything that can fail on the configuration or the machine,
 /// before any thread or task exists: a refusal leaves nothing running to
 /// undo, and systemd sees it as a failed start.
@@ -313,17 +290,16 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         &mut workers,
     );
     // One registry, every edge this run has registered into it.
-    let mut parts: Vec<&dyn crate::metrics::Counted> = vec![
-        &*counters,
-        &*daemon_counters,
-        &*perception_counters,
-        &*camera_counters,
-        &*mqtt_counters,
-    ];
-    if let Some(s) = &source_stats {
-        parts.push(&s.counters);
-    }
-    let exposition = Arc::new(crate::metrics::Exposition::new(&parts, true));
+    let exposition = registry(
+        &[
+            &*counters,
+            &*daemon_counters,
+            &*perception_counters,
+            &*camera_counters,
+            &*mqtt_counters,
+        ],
+        source_stats.as_deref(),
+    );
     let ladder = start_ladder(
         &opts,
         (&p.targets, &outbox, &wake, &clock, &handle, &p.client),
@@ -339,12 +315,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         fatal: Some(fatal.clone()),
         acks: ladder.as_ref().map(|l| l.acks.clone()),
     };
-    // The API outlives the drain: /healthz says why the daemon is
-    // stopping (a dead worker) until the very end.
-    let api_stop = CancellationToken::new();
-    let api_task = supervise::adopt(crate::api::serve_on(p.listener, api_ctx, api_stop.clone()));
-    workers.watch("local API", api_task.ended(), OnEnd::Fatal);
-    info!(address = %p.bound, "local API listening");
+    let api = start_api(p.listener, p.bound, api_ctx, &mut workers);
 
     let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
     let records_task = supervise::task(write_records(p.store.clone(), records_rx, clock.clone()));
@@ -396,7 +367,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         sender,
         mqtt,
         ladder: ladder.map(|l| l.task),
-        api: (api_stop, api_task),
+        api,
     }
     .drain()
     .await?;
@@ -404,6 +375,35 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         Some(why) => Err(anyhow::anyhow!("{why}")),
         None => Ok(()),
     }
+}
+
+/// The one registry behind `/metrics`: every part's counters, and the
+/// stream's where there is one.
+fn registry(
+    parts: &[&dyn crate::metrics::Counted],
+    source: Option<&crate::source::Stats>,
+) -> Arc<crate::metrics::Exposition> {
+    let mut all = parts.to_vec();
+    if let Some(s) = source {
+        all.push(&s.counters);
+    }
+    Arc::new(crate::metrics::Exposition::new(&all, true))
+}
+
+/// Serves the API on its bound listener. It outlives the drain (its own
+/// token): /healthz says why the daemon is stopping (a dead worker) until
+/// the very end.
+fn start_api(
+    listener: tokio::net::TcpListener,
+    bound: std::net::SocketAddr,
+    ctx: crate::api::Context,
+    workers: &mut Supervisor,
+) -> (CancellationToken, supervise::Task<()>) {
+    let stop = CancellationToken::new();
+    let task = supervise::adopt(crate::api::serve_on(listener, ctx, stop.clone()));
+    workers.watch("local API", task.ended(), OnEnd::Fatal);
+    info!(address = %bound, "local API listening");
+    (stop, task)
 }
 
 /// What the parts `start_watching` starts are wired to: the controller,
@@ -512,172 +512,6 @@ fn start_watching(
         camera: Some(tx),
         camera_health: Some(health),
     })
-}
-
-/// The escalation ladder's climber, when `[[alerts.ladder]]` is set.
-struct Climbing {
-    ladder: crate::alert::ladder::Ladder,
-    acks: crate::api::Acks,
-    task: (CancellationToken, supervise::Task<()>),
-}
-
-/// What the climber is wired to: the targets (for the callbacks' keys),
-/// the outbox and the sender's wake-up, the clock and the controller.
-type LadderWiring<'a> = (
-    &'a [Target],
-    &'a Outbox,
-    &'a Arc<Notify>,
-    &'a crate::clock::SharedClock,
-    &'a DriverHandle,
-    &'a reqwest::Client,
-);
-
-/// Starts the climber: fatal if it dies (an escalation that stops
-/// climbing would leave a person with nobody coming while the health
-/// check said all was well); stopped with the sender, its waits stored.
-fn start_ladder(
-    opts: &RunOptions,
-    wiring: LadderWiring<'_>,
-    workers: &mut Supervisor,
-) -> Option<Climbing> {
-    let ladder = crate::alert::ladder::Ladder::from_config(&opts.config.alerts)?;
-    let (targets, outbox, wake, clock, handle, client) = wiring;
-    let (signals, rx) = mpsc::channel(256);
-    let (help_tx, help) = tokio::sync::watch::channel(None);
-    let keys = targets
-        .iter()
-        .filter_map(|t| t.key.clone().map(|k| (t.name.clone(), Arc::new(k))))
-        .collect();
-    let climber = crate::alert::climb::Climber {
-        outbox: outbox.clone(),
-        ladder: ladder.clone(),
-        clock: clock.clone(),
-        wake: wake.clone(),
-        rx,
-        help: help_tx,
-        handle: handle.clone(),
-        speech: opts
-            .config
-            .display
-            .speech
-            .then(|| opts.config.display.speech_command.clone()),
-        pushover: targets
-            .iter()
-            .filter(|t| t.pushover.is_some())
-            .filter_map(|t| {
-                let w = opts
-                    .config
-                    .alerts
-                    .webhook
-                    .iter()
-                    .find(|w| w.name == t.name)?;
-                Some((t.clone(), w.person().to_owned()))
-            })
-            .collect(),
-        client: client.clone(),
-    };
-    info!(steps = ladder.steps.len(), "escalation ladder on");
-    let task = stoppable("escalation ladder", |stop| climber.run(stop), workers);
-    // One follower per ntfy reply topic, stopped with the climber.
-    let mut topics: Vec<&reqwest::Url> = Vec::new();
-    for t in targets {
-        if let Some(r) = &t.reply
-            && !topics.contains(&&r.url)
-        {
-            topics.push(&r.url);
-        }
-    }
-    for url in topics {
-        let on_it: Vec<&Target> = targets
-            .iter()
-            .filter(|t| t.reply.as_ref().is_some_and(|r| r.url == *url))
-            .collect();
-        let persons = on_it
-            .iter()
-            .filter_map(|t| {
-                let w = opts
-                    .config
-                    .alerts
-                    .webhook
-                    .iter()
-                    .find(|w| w.name == t.name)?;
-                Some((t.name.clone(), w.person().to_owned()))
-            })
-            .collect();
-        let Some(key) = on_it
-            .first()
-            .and_then(|t| t.reply.as_ref())
-            .map(|r| r.key.clone())
-        else {
-            continue;
-        };
-        let sub = crate::alert::ntfy::Subscriber {
-            url: url.clone(),
-            token: on_it.first().and_then(|t| t.token.clone()),
-            key,
-            persons,
-            signals: signals.clone(),
-            clock: clock.clone(),
-        };
-        let stop = task.0.clone();
-        let t = supervise::task(sub.run(stop));
-        workers.watch("ntfy reply topic", t.ended(), OnEnd::Fatal);
-        info!(topic = %url, "following the ntfy reply topic for acknowledgements");
-    }
-    Some(Climbing {
-        ladder,
-        acks: crate::api::Acks {
-            signals,
-            keys,
-            help,
-        },
-        task,
-    })
-}
-
-/// What the MQTT task is wired to: the controller, the clock, what it
-/// reports, its counters and the restarts counter.
-type MqttWiring<'a> = (
-    &'a DriverHandle,
-    &'a crate::clock::SharedClock,
-    crate::mqtt::Health,
-    &'a Arc<crate::mqtt::MqttCounters>,
-    &'a Arc<counters::DaemonCounters>,
-);
-
-/// The broker connection's task, when `[mqtt]` is on: restarted in place
-/// after a panic (the broker is an edge: nothing else waits on it, and
-/// restarting the daemon would end the episode it is in), stopped by the
-/// drain after the dispatcher, so an episode's last events still go out.
-fn start_mqtt(
-    settings: Option<crate::mqtt::Settings>,
-    wiring: MqttWiring<'_>,
-    workers: &mut Supervisor,
-) -> (
-    Option<crate::mqtt::Feed>,
-    Option<(CancellationToken, supervise::Task<()>)>,
-) {
-    let Some(settings) = settings else {
-        return (None, None);
-    };
-    let (handle, clock, health, counters, daemon) = wiring;
-    let (feed, parts) =
-        crate::mqtt::channel(handle.clone(), health, clock.clone(), counters.clone());
-    let stop = CancellationToken::new();
-    let s = stop.clone();
-    let m = daemon.clone();
-    info!(topics = %settings.topics.base, "MQTT on");
-    let t = supervise::task(supervise::restarting(
-        "mqtt",
-        clock.clone(),
-        stop.clone(),
-        move || crate::mqtt::run(settings.clone(), parts.clone(), s.clone()),
-        move || {
-            m.worker_restarts.inc();
-        },
-    ));
-    workers.watch("mqtt", t.ended(), OnEnd::Fatal);
-    (Some(feed), Some((stop, t)))
 }
 
 /// Until a signal, or until a worker the daemon cannot do without dies:

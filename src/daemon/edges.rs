@@ -1,0 +1,209 @@
+//! The edges a run may have beside the always-there ones: the escalation
+//! ladder's climber (with its ntfy followers) and the MQTT broker's task,
+//! each started from its configuration, each registered with the
+//! supervisor as it starts.
+
+use super::{counters, stoppable};
+use crate::alert::Outbox;
+use crate::alert::sender::Target;
+use crate::controller::driver::DriverHandle;
+use crate::store::Store;
+use crate::supervise::{self, OnEnd, Supervisor};
+use anyhow::Context as _;
+use std::sync::Arc;
+use tokio::sync::{Notify, mpsc};
+use tokio_util::sync::CancellationToken;
+use tracing::info;
+
+use super::RunOptions;
+
+/// With a ladder, each ntfy contact with a reply topic gets the "I'm on my
+/// way" button, its token under this device's key (made once, kept in
+/// the database).
+pub(super) fn with_replies(
+    alerts: &crate::config::Alerts,
+    targets: &mut [Target],
+    store: &Store,
+) -> anyhow::Result<()> {
+    if alerts.ladder.is_empty() || alerts.webhook.iter().all(|w| w.reply_url.is_empty()) {
+        return Ok(());
+    }
+    let key = Outbox::new(store.clone()).ack_key()?;
+    let key = Arc::new(crate::alert::ntfy::AckKey::new(key));
+    for (t, w) in targets.iter_mut().zip(&alerts.webhook) {
+        if !w.reply_url.is_empty() {
+            let url = w.reply_url.parse().context("alerts.webhook.reply_url")?;
+            t.reply = Some(crate::alert::ntfy::Reply {
+                url,
+                key: key.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The escalation ladder's climber, when `[[alerts.ladder]]` is set.
+pub(super) struct Climbing {
+    pub(super) ladder: crate::alert::ladder::Ladder,
+    pub(super) acks: crate::api::Acks,
+    pub(super) task: (CancellationToken, supervise::Task<()>),
+}
+
+/// What the climber is wired to: the targets (for the callbacks' keys),
+/// the outbox and the sender's wake-up, the clock and the controller.
+pub(super) type LadderWiring<'a> = (
+    &'a [Target],
+    &'a Outbox,
+    &'a Arc<Notify>,
+    &'a crate::clock::SharedClock,
+    &'a DriverHandle,
+    &'a reqwest::Client,
+);
+
+/// Starts the climber: fatal if it dies (an escalation that stops
+/// climbing would leave a person with nobody coming while the health
+/// check said all was well); stopped with the sender, its waits stored.
+pub(super) fn start_ladder(
+    opts: &RunOptions,
+    wiring: LadderWiring<'_>,
+    workers: &mut Supervisor,
+) -> Option<Climbing> {
+    let ladder = crate::alert::ladder::Ladder::from_config(&opts.config.alerts)?;
+    let (targets, outbox, wake, clock, handle, client) = wiring;
+    let (signals, rx) = mpsc::channel(256);
+    let (help_tx, help) = tokio::sync::watch::channel(None);
+    let keys = targets
+        .iter()
+        .filter_map(|t| t.key.clone().map(|k| (t.name.clone(), Arc::new(k))))
+        .collect();
+    let climber = crate::alert::climb::Climber {
+        outbox: outbox.clone(),
+        ladder: ladder.clone(),
+        clock: clock.clone(),
+        wake: wake.clone(),
+        rx,
+        help: help_tx,
+        handle: handle.clone(),
+        speech: opts
+            .config
+            .display
+            .speech
+            .then(|| opts.config.display.speech_command.clone()),
+        pushover: targets
+            .iter()
+            .filter(|t| t.pushover.is_some())
+            .filter_map(|t| {
+                let w = opts
+                    .config
+                    .alerts
+                    .webhook
+                    .iter()
+                    .find(|w| w.name == t.name)?;
+                Some((t.clone(), w.person().to_owned()))
+            })
+            .collect(),
+        client: client.clone(),
+    };
+    info!(steps = ladder.steps.len(), "escalation ladder on");
+    let task = stoppable("escalation ladder", |stop| climber.run(stop), workers);
+    // One follower per ntfy reply topic, stopped with the climber.
+    let mut topics: Vec<&reqwest::Url> = Vec::new();
+    for t in targets {
+        if let Some(r) = &t.reply
+            && !topics.contains(&&r.url)
+        {
+            topics.push(&r.url);
+        }
+    }
+    for url in topics {
+        let on_it: Vec<&Target> = targets
+            .iter()
+            .filter(|t| t.reply.as_ref().is_some_and(|r| r.url == *url))
+            .collect();
+        let persons = on_it
+            .iter()
+            .filter_map(|t| {
+                let w = opts
+                    .config
+                    .alerts
+                    .webhook
+                    .iter()
+                    .find(|w| w.name == t.name)?;
+                Some((t.name.clone(), w.person().to_owned()))
+            })
+            .collect();
+        let Some(key) = on_it
+            .first()
+            .and_then(|t| t.reply.as_ref())
+            .map(|r| r.key.clone())
+        else {
+            continue;
+        };
+        let sub = crate::alert::ntfy::Subscriber {
+            url: url.clone(),
+            token: on_it.first().and_then(|t| t.token.clone()),
+            key,
+            persons,
+            signals: signals.clone(),
+            clock: clock.clone(),
+        };
+        let stop = task.0.clone();
+        let t = supervise::task(sub.run(stop));
+        workers.watch("ntfy reply topic", t.ended(), OnEnd::Fatal);
+        info!(topic = %url, "following the ntfy reply topic for acknowledgements");
+    }
+    Some(Climbing {
+        ladder,
+        acks: crate::api::Acks {
+            signals,
+            keys,
+            help,
+        },
+        task,
+    })
+}
+
+/// What the MQTT task is wired to: the controller, the clock, what it
+/// reports, its counters and the restarts counter.
+pub(super) type MqttWiring<'a> = (
+    &'a DriverHandle,
+    &'a crate::clock::SharedClock,
+    crate::mqtt::Health,
+    &'a Arc<crate::mqtt::MqttCounters>,
+    &'a Arc<counters::DaemonCounters>,
+);
+
+/// The broker connection's task, when `[mqtt]` is on: restarted in place
+/// after a panic (the broker is an edge: nothing else waits on it, and
+/// restarting the daemon would end the episode it is in), stopped by the
+/// drain after the dispatcher, so an episode's last events still go out.
+pub(super) fn start_mqtt(
+    settings: Option<crate::mqtt::Settings>,
+    wiring: MqttWiring<'_>,
+    workers: &mut Supervisor,
+) -> (
+    Option<crate::mqtt::Feed>,
+    Option<(CancellationToken, supervise::Task<()>)>,
+) {
+    let Some(settings) = settings else {
+        return (None, None);
+    };
+    let (handle, clock, health, counters, daemon) = wiring;
+    let (feed, parts) =
+        crate::mqtt::channel(handle.clone(), health, clock.clone(), counters.clone());
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    let m = daemon.clone();
+    info!(topics = %settings.topics.base, "MQTT on");
+    let t = supervise::task(supervise::restarting(
+        "mqtt",
+        clock.clone(),
+        stop.clone(),
+        move || crate::mqtt::run(settings.clone(), parts.clone(), s.clone()),
+        move || {
+            m.worker_restarts.inc();
+        },
+    ));
+    workers.watch("mqtt", t.ended(), OnEnd::Fatal);
+    (Some(feed), Some((stop, t)))
+}
