@@ -42,6 +42,17 @@ pub(super) fn with_replies(
     Ok(())
 }
 
+/// The name said when this target's contact acknowledges.
+fn person_of(opts: &RunOptions, t: &Target) -> Option<String> {
+    let w = opts
+        .config
+        .alerts
+        .webhook
+        .iter()
+        .find(|w| w.name == t.name)?;
+    Some(w.person().to_owned())
+}
+
 /// The escalation ladder's climber, when `[[alerts.ladder]]` is set.
 pub(super) struct Climbing {
     pub(super) ladder: crate::alert::ladder::Ladder,
@@ -92,15 +103,7 @@ pub(super) fn start_ladder(
         pushover: targets
             .iter()
             .filter(|t| t.pushover.is_some())
-            .filter_map(|t| {
-                let w = opts
-                    .config
-                    .alerts
-                    .webhook
-                    .iter()
-                    .find(|w| w.name == t.name)?;
-                Some((t.clone(), w.person().to_owned()))
-            })
+            .filter_map(|t| Some((t.clone(), person_of(opts, t)?)))
             .collect(),
         client: client.clone(),
     };
@@ -122,15 +125,7 @@ pub(super) fn start_ladder(
             .collect();
         let persons = on_it
             .iter()
-            .filter_map(|t| {
-                let w = opts
-                    .config
-                    .alerts
-                    .webhook
-                    .iter()
-                    .find(|w| w.name == t.name)?;
-                Some((t.name.clone(), w.person().to_owned()))
-            })
+            .filter_map(|t| Some((t.name.clone(), person_of(opts, t)?)))
             .collect();
         let Some(key) = on_it
             .first()

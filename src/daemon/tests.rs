@@ -180,6 +180,28 @@ impl Notifier for Told {
     }
 }
 
+/// Serves a prepared daemon on tokio's (paused) time from `start`: the
+/// token that stops it and its task.
+fn serve_paused(
+    prepared: Prepared,
+    start: chrono::DateTime<chrono::Utc>,
+    told: Arc<Told>,
+) -> (
+    CancellationToken,
+    tokio::task::JoinHandle<anyhow::Result<()>>,
+) {
+    let shutdown = CancellationToken::new();
+    let daemon = tokio::spawn(serve(
+        prepared,
+        Deps {
+            shutdown: shutdown.clone(),
+            clock: Arc::new(crate::clock::TokioClock::new(start)),
+            notifier: told,
+        },
+    ));
+    (shutdown, daemon)
+}
+
 #[tokio::test(start_paused = true)]
 async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
     let dir = tempfile::tempdir().unwrap();
@@ -201,18 +223,10 @@ async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
     .await
     .unwrap();
     let told = Arc::new(Told::default());
-    let shutdown = CancellationToken::new();
     let start = chrono::DateTime::parse_from_rfc3339("2026-12-16T03:00:00Z")
         .unwrap()
         .with_timezone(&chrono::Utc);
-    let daemon = tokio::spawn(serve(
-        prepared,
-        Deps {
-            shutdown: shutdown.clone(),
-            clock: Arc::new(crate::clock::TokioClock::new(start)),
-            notifier: told.clone(),
-        },
-    ));
+    let (shutdown, daemon) = serve_paused(prepared, start, told.clone());
     // Silence after the cue: two questions, then the alert at 21 s.
     tokio::time::sleep(Duration::from_secs(40)).await;
     shutdown.cancel();
@@ -299,18 +313,10 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
     })
     .await
     .unwrap();
-    let shutdown = CancellationToken::new();
     let start = chrono::DateTime::parse_from_rfc3339("2026-12-22T03:00:00Z")
         .unwrap()
         .with_timezone(&chrono::Utc);
-    let daemon = tokio::spawn(serve(
-        prepared,
-        Deps {
-            shutdown: shutdown.clone(),
-            clock: Arc::new(crate::clock::TokioClock::new(start)),
-            notifier: Arc::new(Told::default()),
-        },
-    ));
+    let (shutdown, daemon) = serve_paused(prepared, start, Arc::new(Told::default()));
     tokio::time::sleep(Duration::from_secs(700)).await;
     shutdown.cancel();
     daemon.await.unwrap().unwrap();

@@ -288,6 +288,26 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     assert!(anna.lines.try_recv().is_err(), "anna got step 1 twice");
 }
 
+/// A server in tests/support on a free port (it prints "listening PORT"):
+/// the child and its base URL.
+fn py_server(script: &str, args: &[&str]) -> (std::process::Child, String) {
+    use std::io::BufRead as _;
+    let path = format!("{}/tests/support/{script}", env!("CARGO_MANIFEST_DIR"));
+    let mut child = Command::new(python())
+        .arg(path)
+        .arg("0")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
+    (child, format!("http://127.0.0.1:{port}"))
+}
+
 /// The ntfy server in tests/support, as a child process.
 struct Ntfy {
     child: std::process::Child,
@@ -296,22 +316,8 @@ struct Ntfy {
 
 impl Ntfy {
     fn start() -> Ntfy {
-        use std::io::BufRead as _;
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_server.py");
-        let mut child = Command::new(python())
-            .args([script, "0"])
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut first = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut first)
-            .unwrap();
-        let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
-        Ntfy {
-            child,
-            base: format!("http://127.0.0.1:{port}"),
-        }
+        let (child, base) = py_server("ntfy_server.py", &[]);
+        Ntfy { child, base }
     }
 
     /// What a phone subscribed to `topic` has (python-ntfy), and with
@@ -437,25 +443,8 @@ struct PushoverServer {
 
 impl PushoverServer {
     fn start(token: &str) -> PushoverServer {
-        use std::io::BufRead as _;
-        let script = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/support/pushover_server.py"
-        );
-        let mut child = Command::new(python())
-            .args([script, "0", token])
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut first = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut first)
-            .unwrap();
-        let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
-        PushoverServer {
-            child,
-            base: format!("http://127.0.0.1:{port}"),
-        }
+        let (child, base) = py_server("pushover_server.py", &[token]);
+        PushoverServer { child, base }
     }
 
     fn messages(&self) -> Vec<Value> {
