@@ -36,6 +36,23 @@ topic read nuni/#
 topic read homeassistant/#
 ";
 
+/// A port no other test of this process was given: the tests run side by
+/// side, and a port free a moment ago may be handed out again before the
+/// first broker binds it (two tests would then share one broker, and
+/// their devices, with the same client id, would take over each other's
+/// sessions).
+pub fn port() -> u16 {
+    static GIVEN: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+    let mut given = GIVEN.lock().unwrap();
+    loop {
+        let p = common::free_port();
+        if !given.contains(&p) {
+            given.push(p);
+            return p;
+        }
+    }
+}
+
 pub struct Broker {
     child: Option<Child>,
     pub port: u16,
@@ -44,7 +61,7 @@ pub struct Broker {
 
 impl Broker {
     pub fn start(dir: &Path) -> Broker {
-        Broker::start_on(dir, common::free_port())
+        Broker::start_on(dir, port())
     }
 
     pub fn start_on(dir: &Path, port: u16) -> Broker {
@@ -101,6 +118,18 @@ impl Broker {
         common::eventually("the broker listening", || {
             std::net::TcpStream::connect(("127.0.0.1", self.port)).ok()
         });
+        // Listening, and it is this broker: one that could not bind has
+        // exited.
+        std::thread::sleep(Duration::from_millis(50));
+        let exited = self
+            .child
+            .as_mut()
+            .and_then(|c| c.try_wait().ok().flatten());
+        assert!(
+            exited.is_none(),
+            "mosquitto exited ({exited:?}): port {} taken?",
+            self.port
+        );
     }
 
     /// SIGKILL: the broker is gone, with everything it held (no

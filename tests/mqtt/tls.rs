@@ -80,12 +80,12 @@ async fn nuni_talks_tls_with_a_client_certificate_and_refuses_a_broker_it_does_n
     write(d, "server", &server, &server_key);
     write(d, "client", &client, &client_key);
     write(d, "other-ca", &other_ca, &other_key);
-    let tls_port = common::free_port();
+    let tls_port = crate::broker::port();
     let tls = format!(
         "listener {tls_port} 127.0.0.1\ncafile {0}/ca.pem\ncertfile {0}/server.pem\nkeyfile {0}/server.key\nrequire_certificate true\nuse_identity_as_username true\n",
         d.display()
     );
-    let broker = Broker::start_with(d, common::free_port(), &tls);
+    let broker = Broker::start_with(d, crate::broker::port(), &tls);
     let mut ha = Paho::start(broker.port, "ha", &["nuni/#"]);
 
     let run = |ca_file: &str, state: &str| {
