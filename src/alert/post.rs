@@ -92,62 +92,31 @@ pub async fn send(
                 form["expire"] = p.expire_s.into();
                 form["tags"] = due.alert_id.clone().into();
             }
-            let sent = client
+            client
                 .post(target.url.clone())
                 .header("content-type", "application/json")
                 .body(form.to_string())
-                .send()
-                .await;
-            return match sent {
-                Ok(resp) => {
-                    let status = resp.status().as_u16();
-                    let retry_after = resp
-                        .headers()
-                        .get("retry-after")
-                        .and_then(|v| v.to_str().ok())
-                        .map(str::to_owned);
-                    match classify(status, retry_after.as_deref(), now) {
-                        Verdict::Delivered(status, _) => {
-                            let v: serde_json::Value = resp.json_text().await;
-                            let receipt = v["receipt"].as_str().map(str::to_owned);
-                            Verdict::Delivered(status, receipt)
-                        }
-                        other => other,
-                    }
-                }
-                Err(e) => Verdict::Retry {
-                    status: None,
-                    error: describe(&e),
-                    retry_after: None,
-                },
+        }
+    };
+    let resp = match req.send().await {
+        Ok(resp) => resp,
+        Err(e) => {
+            return Verdict::Retry {
+                status: None,
+                error: describe(&e),
+                retry_after: None,
             };
         }
     };
-    match req.send().await {
-        Ok(resp) => classify(
-            resp.status().as_u16(),
-            resp.headers()
-                .get("retry-after")
-                .and_then(|v| v.to_str().ok()),
-            now,
-        ),
-        Err(e) => Verdict::Retry {
-            status: None,
-            error: describe(&e),
-            retry_after: None,
-        },
-    }
-}
-
-/// A response's body as JSON (null when it is not).
-trait JsonText {
-    async fn json_text(self) -> serde_json::Value;
-}
-
-impl JsonText for reqwest::Response {
-    async fn json_text(self) -> serde_json::Value {
-        let text = self.text().await.unwrap_or_default();
-        serde_json::from_str(&text).unwrap_or_default()
+    let retry_after = resp.headers().get("retry-after").and_then(|v| v.to_str().ok());
+    match classify(resp.status().as_u16(), retry_after, now) {
+        // Pushover answers an emergency message with its receipt.
+        Verdict::Delivered(status, _) if target.kind == WebhookKind::Pushover => {
+            let text = resp.text().await.unwrap_or_default();
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+            Verdict::Delivered(status, v["receipt"].as_str().map(str::to_owned))
+        }
+        other => other,
     }
 }
 

@@ -290,7 +290,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
 
 /// A server in tests/support on a free port (it prints "listening PORT"):
 /// the child and its base URL.
-fn py_server(script: &str, args: &[&str]) -> (std::process::Child, String) {
+fn py_server(script: &str, args: &[&str]) -> (Daemon, String) {
     use std::io::BufRead as _;
     let path = format!("{}/tests/support/{script}", env!("CARGO_MANIFEST_DIR"));
     let mut child = Command::new(python())
@@ -305,19 +305,20 @@ fn py_server(script: &str, args: &[&str]) -> (std::process::Child, String) {
         .read_line(&mut first)
         .unwrap();
     let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
-    (child, format!("http://127.0.0.1:{port}"))
+    (Daemon(child), format!("http://127.0.0.1:{port}"))
 }
 
 /// The ntfy server in tests/support, as a child process.
 struct Ntfy {
-    child: std::process::Child,
+    /// Killed when dropped.
+    _child: Daemon,
     base: String,
 }
 
 impl Ntfy {
     fn start() -> Ntfy {
-        let (child, base) = py_server("ntfy_server.py", &[]);
-        Ntfy { child, base }
+        let (_child, base) = py_server("ntfy_server.py", &[]);
+        Ntfy { _child, base }
     }
 
     /// What a phone subscribed to `topic` has (python-ntfy), and with
@@ -341,13 +342,6 @@ impl Ntfy {
             .into_iter()
             .filter(|m| m["event"] == "message")
             .collect()
-    }
-}
-
-impl Drop for Ntfy {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -437,14 +431,15 @@ fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
 
 /// The Pushover server in tests/support, as a child process.
 struct PushoverServer {
-    child: std::process::Child,
+    /// Killed when dropped.
+    _child: Daemon,
     base: String,
 }
 
 impl PushoverServer {
     fn start(token: &str) -> PushoverServer {
-        let (child, base) = py_server("pushover_server.py", &[token]);
-        PushoverServer { child, base }
+        let (_child, base) = py_server("pushover_server.py", &[token]);
+        PushoverServer { _child, base }
     }
 
     fn messages(&self) -> Vec<Value> {
@@ -452,13 +447,6 @@ impl PushoverServer {
             .as_array()
             .cloned()
             .unwrap_or_default()
-    }
-}
-
-impl Drop for PushoverServer {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
