@@ -32,7 +32,7 @@ fn episode_pair(c: &mut Controller, t0: Duration) -> usize {
         n += black_box(c.handle(at(ms), e)).len();
     };
     feed(c, 0, Event::PersonPresent);
-    feed(c, 0, cue);
+    feed(c, 0, cue.clone());
     feed(c, 2_500, Event::DeadlineReached);
     feed(
         c,
@@ -96,7 +96,7 @@ fn main() {
         };
         for _ in 0..samples {
             let t = Instant::now();
-            s.handle.send(answer).await.unwrap();
+            s.handle.send(answer.clone()).await.unwrap();
             s.outputs.recv().await.unwrap();
             lat.push(t.elapsed());
         }

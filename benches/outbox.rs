@@ -29,6 +29,8 @@ fn alert(i: u64) -> Alert {
         cue_at: Utc::now(),
         alert_at: Utc::now(),
         prompts: vec![],
+        reason: Default::default(),
+        voice: None,
     }
 }
 

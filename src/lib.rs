@@ -27,7 +27,7 @@ pub mod cli;
 
 internal!(
     alert, annotate, api, backoff, camera, clip_run, clock, config, controller, cue, demo, metrics,
-    mqtt, perception, records, script, source, store, trials,
+    mqtt, perception, records, script, source, store, trials, voice,
 );
 
 pub(crate) mod daemon;

@@ -113,6 +113,9 @@ pub struct Night {
     pub by_cue: BTreeMap<String, u32>,
     pub by_path: BTreeMap<String, u32>,
     pub responses_by_source: BTreeMap<String, u32>,
+    /// Voice answers heard in the windows, by what they were (`help`,
+    /// `okay`, `speech`).
+    pub voice_answers: BTreeMap<String, u32>,
 }
 
 /// Summarises episodes started at or after `since`, per night in `tz`.
@@ -147,12 +150,23 @@ pub fn report<Tz: TimeZone>(
         })?
         .collect()
     })?;
-    let mut nights: BTreeMap<NaiveDate, (Night, Vec<u64>)> = BTreeMap::new();
-    for (cue, path, started, outcome, source, latency) in rows {
+    let voices: Vec<(i64, String)> = store.with(|c| {
+        c.prepare(
+            "SELECT e.started_ms, v.detail FROM episode_events v JOIN episodes e ON e.id = v.episode_id
+             WHERE v.kind = 'voice_answer' AND e.started_ms >= ?1",
+        )?
+        .query_map([since], |r| Ok((r.get(0)?, r.get(1)?)))?
+        .collect()
+    })?;
+    let night_of = |started: i64| {
         let local = DateTime::from_timestamp_millis(started)
             .unwrap_or_default()
             .with_timezone(tz);
-        let night = (local - chrono::Duration::hours(12)).date_naive();
+        (local - chrono::Duration::hours(12)).date_naive()
+    };
+    let mut nights: BTreeMap<NaiveDate, (Night, Vec<u64>)> = BTreeMap::new();
+    for (cue, path, started, outcome, source, latency) in rows {
+        let night = night_of(started);
         let (n, latencies) = nights.entry(night).or_insert_with(|| {
             (
                 Night {
@@ -182,6 +196,15 @@ pub fn report<Tz: TimeZone>(
             latencies.push(l as u64);
         }
     }
+    for (started, detail) in voices {
+        let heard = serde_json::from_str::<serde_json::Value>(&detail)
+            .ok()
+            .and_then(|d| d["heard"].as_str().map(str::to_owned))
+            .unwrap_or_else(|| "unknown".into());
+        if let Some((n, _)) = nights.get_mut(&night_of(started)) {
+            *n.voice_answers.entry(heard).or_default() += 1;
+        }
+    }
     Ok(nights
         .into_values()
         .map(|(mut n, mut l)| {
@@ -205,7 +228,7 @@ pub fn render(nights: &[Night]) -> String {
     }
     let _ = writeln!(
         s,
-        "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  cues (path)",
+        "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  cues (path)  voice answers",
         "night of", "episodes", "stood down", "alerts", "duplicates", "median answer"
     );
     for n in nights {
@@ -214,9 +237,11 @@ pub fn render(nights: &[Night]) -> String {
             .map_or("-".to_owned(), |m| format!("{:.1} s", m as f64 / 1000.0));
         let cues: Vec<String> = n.by_cue.iter().map(|(c, k)| format!("{c} {k}")).collect();
         let paths: Vec<String> = n.by_path.iter().map(|(p, k)| format!("{p} {k}")).collect();
+        let voices: Vec<String> = n.voice_answers.iter().map(|(h, k)| format!("{h} {k}")).collect();
+        let voices = if voices.is_empty() { "-".to_owned() } else { voices.join(", ") };
         let _ = writeln!(
             s,
-            "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  {} ({})",
+            "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  {} ({})  {voices}",
             n.night.to_string(),
             n.episodes,
             n.stood_down,
@@ -284,6 +309,10 @@ mod tests {
         };
         let mut c = Controller::new(ControllerConfig::default(), at(0.0), 10);
         let cue = |cue, path| Event::Cue { cue, path };
+        let voice = |heard| Event::Voice {
+            heard,
+            began_ms_ago: 500,
+        };
         let script = [
             (0.0, cue(DistressCue::Staggering, CuePath::Pose)),
             (
@@ -302,6 +331,8 @@ mod tests {
             (200.0, cue(DistressCue::PossibleCollapse, CuePath::Pose)),
             (230.0, Event::CaregiverAck),
             (300.0, cue(DistressCue::Staggering, CuePath::Pose)),
+            (304.0, voice(crate::controller::Heard::Speech { words: String::new() })),
+            (306.0, voice(crate::controller::Heard::Help { words: "help me".into() })),
         ];
         let mut actions = Vec::new();
         for (t, ev) in script {
@@ -332,6 +363,9 @@ mod tests {
         // 02:00 on the 13th belongs to the night of the 12th.
         assert_eq!(n.night, NaiveDate::from_ymd_opt(2026, 12, 12).unwrap());
         assert_eq!((n.episodes, n.stood_down, n.alerted, n.open), (4, 2, 1, 1));
+        let voices: Vec<(&str, u32)> = n.voice_answers.iter().map(|(h, k)| (h.as_str(), *k)).collect();
+        assert_eq!(voices, [("help", 1), ("speech", 1)]);
+        assert!(render(&nights).contains("help 1, speech 1"), "{}", render(&nights));
         // Answers 4 s after the first question, and 115 - 110.5 = 4.5 s
         // after the second: median of the two.
         assert_eq!(n.median_response_ms, Some(4_250));
@@ -342,10 +376,11 @@ mod tests {
         assert!(text.contains("2026-12-12"), "{text}");
         assert!(text.contains("4.2 s"), "{text}");
 
-        // The open episode is closed as interrupted by the next start.
+        // The open episode (its spoken "help" alerted at once) is closed
+        // by the next start as the alert it was.
         assert_eq!(store.with(|c| close_dangling(c, start)).unwrap(), 1);
         let n = &report(&store, None, &Utc).unwrap()[0];
-        assert_eq!((n.open, n.interrupted), (0, 1));
+        assert_eq!((n.open, n.interrupted, n.alerted), (0, 0, 2));
 
         // Every state change was kept, in order, for the episode timeline.
         let kinds: Vec<String> = store

@@ -4,7 +4,9 @@
 use tracing::warn;
 
 /// Says `text` with `cmd` (a program and its arguments; the text last).
-pub fn say(cmd: &[String], text: &str) {
+/// `tap`: the voice path, told while the loudspeaker talks (what the
+/// microphone hears then is nuni's own voice).
+pub fn say(cmd: &[String], text: &str, tap: Option<std::sync::Arc<crate::voice::tap::Tap>>) {
     let Some((prog, args)) = cmd.split_first() else {
         return;
     };
@@ -18,8 +20,14 @@ pub fn say(cmd: &[String], text: &str) {
         .spawn()
     {
         Ok(mut child) => {
+            if let Some(t) = &tap {
+                t.talking();
+            }
             tokio::spawn(async move {
                 let _ = child.wait().await;
+                if let Some(t) = tap {
+                    t.quiet(std::time::Instant::now());
+                }
             });
         }
         Err(e) => warn!(program = %prog, error = %e, "cannot speak the prompt"),

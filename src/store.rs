@@ -102,6 +102,17 @@ const MIGRATIONS: &[&str] = &[
     r#"
     ALTER TABLE deliveries ADD COLUMN receipt TEXT;
     "#,
+    // 6: voice answers: an episode's recording of what was said in its
+    // answer windows, deleted with the episode (or after voice.keep_days).
+    r#"
+    CREATE TABLE voice_answers (
+        episode_id  INTEGER PRIMARY KEY REFERENCES episodes(id) ON DELETE CASCADE,
+        at_ms       INTEGER NOT NULL,
+        seconds     REAL NOT NULL,
+        utterances  INTEGER NOT NULL,
+        wav         BLOB NOT NULL
+    );
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

@@ -236,7 +236,7 @@ async fn play(trial: &Trial, cfg: ControllerConfig) -> Played {
     for (offset, event) in &trial.steps {
         tokio::time::sleep_until(start + *offset).await;
         injected.push(Instant::now());
-        if handle.send(*event).await.is_err() {
+        if handle.send(event.clone()).await.is_err() {
             break;
         }
     }

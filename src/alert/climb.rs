@@ -250,7 +250,7 @@ impl Climber {
                 self.wake.notify_one();
                 self.help.send_replace(Some(Help { by, at, text: text.clone() }));
                 if let Some(cmd) = &self.speech {
-                    crate::speech::say(cmd, &text);
+                    crate::speech::say(cmd, &text, None);
                 }
                 let sent = tokio::time::timeout(
                     Duration::from_millis(800),

@@ -578,6 +578,8 @@ mod tests {
             cue_at: at,
             alert_at: at,
             prompts: Vec::new(),
+            reason: Default::default(),
+            voice: None,
         };
         let body = super::super::body(&alert, "nuni", "bedroom");
         assert!(ob.commit_on(&alert, &body, &["anna".into()], at, true).unwrap());

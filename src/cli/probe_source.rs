@@ -1,5 +1,5 @@
 //! Open a camera stream (or file) once and say what it is: codec, size,
-//! frame rate, time to the first frame.
+//! frame rate, the audio track, time to the first frame.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,6 +45,15 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         match p.fps {
             Some(f) => println!("  frame rate   {f:.2} fps"),
             None => println!("  frame rate   unknown"),
+        }
+        match &p.audio {
+            Some(a) => println!(
+                "  audio        {} {} Hz, {} channel(s)",
+                a.codec, a.rate, a.channels
+            ),
+            None => {
+                println!("  audio        none (voice answers cannot be heard from this stream)")
+            }
         }
         println!("  opened in    {:.0} ms", p.open_ms);
         println!("  first frame  {:.0} ms after connecting", p.first_frame_ms);

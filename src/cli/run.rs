@@ -65,13 +65,14 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
         events_script = script::load(&path)?;
     }
     let demo_dir = config.is_none().then(|| state_dir.clone());
-    let input = match config {
+    let mut input = match config {
         Some(_) => perception_input(&cfg, secrets.source_password.take())?,
         None => Some(daemon::Input::Keypoints {
             frames: crate::demo::frames(),
             pipeline: crate::perception::build::pipeline(&cfg, None)?,
         }),
     };
+    let voice = voice_path(&cfg, &state_dir, input.as_mut())?;
     let mqtt = crate::mqtt::Settings::from_config(
         &cfg,
         &secrets,
@@ -96,6 +97,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
             script: events_script,
             mode,
             mqtt,
+            voice,
         })
         .await
     });
@@ -151,6 +153,38 @@ fn perception_input(
         pipeline: build::pipeline(cfg, Some(&rt))?,
         rgb,
     }))
+}
+
+/// The voice path, loaded before READY like the pose model; its tap goes
+/// to the camera stream when the stream's audio is what it hears.
+fn voice_path(
+    cfg: &Config,
+    state_dir: &Path,
+    input: Option<&mut daemon::Input>,
+) -> anyhow::Result<Option<crate::voice::Prepared>> {
+    if !cfg.voice.enabled {
+        return Ok(None);
+    }
+    let source = match input {
+        Some(daemon::Input::Camera { source, .. }) => Some(source),
+        _ => None,
+    };
+    if cfg.voice.alsa_device().is_none() && source.is_none() {
+        tracing::warn!(
+            "voice.input = \"stream\" but source.url is no camera stream (there is no audio to hear): voice answers are off"
+        );
+        return Ok(None);
+    }
+    let rt = crate::perception::runtime::Runtime::from_config(&cfg.inference, state_dir)?;
+    let Some(voice) = crate::voice::Prepared::from_config(&cfg.voice, &rt, state_dir)? else {
+        return Ok(None);
+    };
+    if cfg.voice.alsa_device().is_none()
+        && let Some(s) = source
+    {
+        s.audio = Some(voice.tap.clone());
+    }
+    Ok(Some(voice))
 }
 
 /// A named pipe is read as a stream, line by line; reading it whole would

@@ -58,6 +58,10 @@ pub struct Prompts {
     pub ask2: String,
     pub standdown: String,
     pub stay: String,
+    /// After a spoken "I'm okay": it stands down only once confirmed.
+    pub confirm: String,
+    /// After speech nuni could not make out: the escalation goes on.
+    pub heard: String,
 }
 
 impl Default for Prompts {
@@ -67,6 +71,8 @@ impl Default for Prompts {
             ask2: "Can you hear me?".into(),
             standdown: "Okay. Rest well.".into(),
             stay: "I've told them. I'll stay with you.".into(),
+            confirm: "Did you say you're okay? Say yes again, press the button or wave.".into(),
+            heard: "I heard you. If you need help, say help.".into(),
         }
     }
 }
@@ -78,6 +84,8 @@ pub(super) fn check_prompts(p: &Prompts, v: &mut Validator<'_>) {
             ("prompts.ask2", &p.ask2),
             ("prompts.standdown", &p.standdown),
             ("prompts.stay", &p.stay),
+            ("prompts.confirm", &p.confirm),
+            ("prompts.heard", &p.heard),
         ] {
             if text.trim().is_empty() {
                 v.problem(key, "must not be empty");

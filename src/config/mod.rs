@@ -18,6 +18,7 @@ mod perception;
 mod rgb;
 pub mod secret;
 mod source;
+mod voice;
 
 pub use alerts::*;
 pub use api::*;
@@ -30,6 +31,7 @@ pub use mqtt::*;
 pub use perception::*;
 pub use rgb::*;
 pub use source::*;
+pub use voice::*;
 
 use locate::SpanIndex;
 use secret::{Secret, SecretSource};
@@ -57,6 +59,7 @@ pub struct Config {
     pub display: Display,
     pub alerts: Alerts,
     pub mqtt: Mqtt,
+    pub voice: Voice,
 }
 
 /// One thing wrong with the file.
@@ -232,6 +235,7 @@ impl Config {
         self.daemon.check(&mut v);
         self.alerts.check(&mut v);
         self.mqtt.check(&mut v);
+        self.voice.check(&mut v);
         v.problems
     }
 

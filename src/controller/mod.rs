@@ -14,7 +14,10 @@
 pub mod driver;
 mod output;
 
-pub use output::{Action, Alert, Behaviour, EndedBy, Outcome, PromptShown, Record, RecordKind};
+pub use output::{
+    Action, Alert, AlertReason, Behaviour, EndedBy, Heard, Outcome, PromptShown, Record, RecordKind,
+    VoiceSummary, VoiceTaken,
+};
 
 use crate::cue::{CuePath, DistressCue};
 use chrono::{DateTime, Utc};
@@ -118,9 +121,12 @@ pub enum ResponseSource {
     Api,
     /// "I'm okay" pressed on the broker's side (Home Assistant's button).
     Mqtt,
+    /// A spoken "I'm okay", confirmed by a second one after the
+    /// confirmation question.
+    Voice,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
     /// A confirmed distress cue from one perception path.
@@ -155,6 +161,12 @@ pub enum Event {
     },
     /// The driver's timer for [`Controller::next_deadline`] fired.
     DeadlineReached,
+    /// An utterance heard in an answer window (the voice path), which
+    /// began this long before the event.
+    Voice {
+        heard: Heard,
+        began_ms_ago: u32,
+    },
 }
 
 impl Event {
@@ -192,6 +204,10 @@ pub enum PromptKind {
     Ask2,
     Standdown,
     Stay,
+    /// After a spoken "I'm okay": say it again, or answer another way.
+    Confirm,
+    /// After speech that was not made out: the escalation goes on.
+    Heard,
 }
 
 /// What is said: defined with the configuration's `[prompts]`.
@@ -204,6 +220,8 @@ impl Prompts {
             PromptKind::Ask2 => &self.ask2,
             PromptKind::Standdown => &self.standdown,
             PromptKind::Stay => &self.stay,
+            PromptKind::Confirm => &self.confirm,
+            PromptKind::Heard => &self.heard,
         }
     }
 }
@@ -254,6 +272,8 @@ impl crate::config::Config {
         ControllerConfig {
             timings: Timings::from_config(&self.controller),
             prompts: self.prompts.clone(),
+            voice: self.voice.enabled,
+            confirm_by_voice: self.voice.confirm_by_voice,
         }
     }
 }
@@ -262,6 +282,10 @@ impl crate::config::Config {
 pub struct ControllerConfig {
     pub timings: Timings,
     pub prompts: Prompts,
+    /// The voice path listens: alerts say what it heard.
+    pub voice: bool,
+    /// A second spoken "I'm okay" confirms the first.
+    pub confirm_by_voice: bool,
 }
 
 /// What the bedside page and `GET /api/v1/state` show.
@@ -295,6 +319,14 @@ struct Episode {
     question_mono: Mono,
     /// Set once the escalation ended in `Stay`.
     outcome: Option<Outcome>,
+    /// What the voice path heard, in order.
+    heard: Vec<Heard>,
+    /// Asked to confirm a spoken "I'm okay": from when (the confirmation
+    /// said) a second one counts.
+    confirm_from: Option<Mono>,
+    /// Said "I heard you" already (once an episode: never over the person).
+    said_heard: bool,
+    reason: AlertReason,
 }
 
 #[derive(Debug, Clone)]
@@ -394,6 +426,10 @@ impl Controller {
             Event::Privacy { on: true } => self.on_privacy(now, &mut out),
             Event::Privacy { on: false } => self.end_privacy(now, &mut out),
             Event::Snooze { minutes } => self.on_snooze(now, minutes, &mut out),
+            Event::Voice {
+                heard,
+                began_ms_ago,
+            } => self.on_voice(now, heard, began_ms_ago, &mut out),
         }
         out
     }
@@ -483,6 +519,10 @@ impl Controller {
                     prompts: Vec::new(),
                     question_mono: now.mono,
                     outcome: None,
+                    heard: Vec::new(),
+                    confirm_from: None,
+                    said_heard: false,
+                    reason: AlertReason::NoAnswer,
                 });
                 self.record(now, RecordKind::EpisodeStarted { cue, path }, out);
                 self.ask(now, State::Ask1, PromptKind::Ask1, out);
@@ -538,6 +578,55 @@ impl Controller {
         self.show(PromptKind::Standdown, false, out);
         self.speak(PromptKind::Standdown, out);
         out.push(behave(Behaviour::StandDown));
+    }
+
+    /// The asymmetric voice policy (README "Hearing the answer"): a false
+    /// "I'm okay" is the dangerous error, so "help" escalates at once, an
+    /// "I'm okay" stands down only once confirmed, and speech that was not
+    /// made out never stands down.
+    fn on_voice(&mut self, now: Now, heard: Heard, began_ms_ago: u32, out: &mut Vec<Action>) {
+        let state = self.state;
+        let Some(ep) = self.episode.as_mut().filter(|_| state.accepts_response()) else {
+            self.record(now, RecordKind::VoiceIgnored { heard, state }, out);
+            return;
+        };
+        let began = now
+            .mono
+            .saturating_sub(Duration::from_millis(u64::from(began_ms_ago)));
+        ep.heard.push(heard.clone());
+        let taken = match &heard {
+            Heard::Help { .. } => VoiceTaken::Escalated,
+            Heard::Okay { .. } => match ep.confirm_from {
+                // The same words twice, the second after the question that
+                // asked for them: only then is it an answer.
+                Some(from) if began >= from && self.cfg.confirm_by_voice => VoiceTaken::Confirmed,
+                Some(_) => VoiceTaken::Noted,
+                None => VoiceTaken::AskedToConfirm,
+            },
+            Heard::Speech { .. } if ep.said_heard => VoiceTaken::Noted,
+            Heard::Speech { .. } => VoiceTaken::ToldHeard,
+        };
+        match taken {
+            VoiceTaken::Escalated => ep.reason = AlertReason::VoiceHelp,
+            VoiceTaken::AskedToConfirm => ep.confirm_from = Some(now.mono + self.cfg.timings.ask),
+            VoiceTaken::ToldHeard => ep.said_heard = true,
+            VoiceTaken::Confirmed | VoiceTaken::Noted => {}
+        }
+        self.record(now, RecordKind::VoiceAnswer { heard, taken }, out);
+        match taken {
+            VoiceTaken::Escalated => self.escalate(now, out),
+            VoiceTaken::Confirmed => self.on_response(now, ResponseSource::Voice, out),
+            VoiceTaken::AskedToConfirm => {
+                // Time to say the question and to answer it, never less
+                // than the window had left.
+                let until = now.mono + self.cfg.timings.ask + self.cfg.timings.wait;
+                self.deadline = Some(self.deadline.map_or(until, |d| d.max(until)));
+                self.show(PromptKind::Confirm, true, out);
+                self.speak(PromptKind::Confirm, out);
+            }
+            VoiceTaken::ToldHeard => self.speak(PromptKind::Heard, out),
+            VoiceTaken::Noted => {}
+        }
     }
 
     fn on_presence(&mut self, now: Now, present: bool, out: &mut Vec<Action>) {
@@ -641,7 +730,10 @@ impl Controller {
             }
             None => {
                 ep.outcome = Some(Outcome::Alerted);
+                let voice = self.cfg.voice.then(|| VoiceSummary::of(&ep.heard));
                 let alert = Alert {
+                    reason: ep.reason,
+                    voice,
                     alert_id: format!("nuni-ep{}", ep.id),
                     episode_id: ep.id,
                     label: Alert::LABEL.to_owned(),

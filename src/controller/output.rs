@@ -47,6 +47,86 @@ pub struct Alert {
     pub cue_at: DateTime<Utc>,
     pub alert_at: DateTime<Utc>,
     pub prompts: Vec<PromptShown>,
+    /// Why now: silence through both windows, or a spoken "help".
+    #[serde(default)]
+    pub reason: AlertReason,
+    /// What the voice path heard (absent when it is off); the recording
+    /// itself is added where the payload is made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voice: Option<VoiceSummary>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertReason {
+    #[default]
+    NoAnswer,
+    VoiceHelp,
+}
+
+/// What the voice path made of one utterance.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "heard", rename_all = "snake_case")]
+pub enum Heard {
+    /// One of `voice.help`: escalates at once.
+    Help { words: String },
+    /// One of `voice.okay`: stands down only once confirmed.
+    Okay { words: String },
+    /// Speech that was none of them (`words`: what the recogniser made of
+    /// it, maybe nothing): never a stand-down.
+    Speech { words: String },
+}
+
+impl Heard {
+    pub fn words(&self) -> &str {
+        match self {
+            Heard::Help { words } | Heard::Okay { words } | Heard::Speech { words } => words,
+        }
+    }
+}
+
+/// What the voice answer did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoiceTaken {
+    Escalated,
+    AskedToConfirm,
+    Confirmed,
+    /// Told the person they were heard (once an episode).
+    ToldHeard,
+    /// Kept with the episode; nothing else.
+    Noted,
+}
+
+/// The alert's `voice_answer`, less the recording.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct VoiceSummary {
+    /// `help`, `okay_unconfirmed`, `speech` or `silence`: the strongest
+    /// thing heard, in that order.
+    pub heard: String,
+    pub utterances: usize,
+    /// What the recogniser made of each utterance.
+    pub words: Vec<String>,
+}
+
+impl VoiceSummary {
+    pub fn of(heard: &[Heard]) -> VoiceSummary {
+        let any = |f: fn(&Heard) -> bool| heard.iter().any(f);
+        let kind = if any(|h| matches!(h, Heard::Help { .. })) {
+            "help"
+        } else if any(|h| matches!(h, Heard::Okay { .. })) {
+            "okay_unconfirmed"
+        } else if heard.is_empty() {
+            "silence"
+        } else {
+            "speech"
+        };
+        VoiceSummary {
+            heard: kind.to_owned(),
+            utterances: heard.len(),
+            words: heard.iter().map(|h| h.words().to_owned()).collect(),
+        }
+    }
 }
 
 impl Alert {
@@ -136,6 +216,18 @@ pub enum RecordKind {
     EpisodeEnded {
         outcome: Outcome,
         ended_by: EndedBy,
+    },
+    /// An utterance in an answer window, and what it did.
+    VoiceAnswer {
+        #[serde(flatten)]
+        heard: Heard,
+        taken: VoiceTaken,
+    },
+    /// An utterance outside an answer window (it came late).
+    VoiceIgnored {
+        #[serde(flatten)]
+        heard: Heard,
+        state: State,
     },
 }
 

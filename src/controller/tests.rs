@@ -38,9 +38,9 @@ fn advance(c: &mut Controller, t: u64, out: &mut Vec<Action>) {
 
 fn run(c: &mut Controller, script: &[(u64, Event)]) -> Vec<Action> {
     let mut out = Vec::new();
-    for &(t, ev) in script {
-        advance(c, t, &mut out);
-        out.extend(c.handle(at(t), ev));
+    for (t, ev) in script {
+        advance(c, *t, &mut out);
+        out.extend(c.handle(at(*t), ev.clone()));
     }
     out
 }
@@ -217,7 +217,7 @@ fn repeat_cue_in_stay_is_a_suppressed_duplicate_then_just_ignored() {
     };
     let out = run(
         &mut c,
-        &[(0, CUE), (25_000, staggering), (40_000, staggering)],
+        &[(0, CUE), (25_000, staggering.clone()), (40_000, staggering)],
     );
     assert_eq!(alerts(&out).len(), 1);
     let recs = records(&out);
@@ -410,7 +410,7 @@ fn privacy_switched_from_outside_shuts_the_lens_and_lifts_it_early_but_never_mid
     let off = Event::Privacy { on: false };
     let out = run(
         &mut c,
-        &[(0, Event::PersonPresent), (1_000, on), (5_000, off)],
+        &[(0, Event::PersonPresent), (1_000, on.clone()), (5_000, off.clone())],
     );
     assert_eq!(
         transitions(&out),
@@ -465,4 +465,146 @@ fn a_snooze_holds_new_questions_for_its_minutes_and_ends_early_at_zero() {
     let mut c = ctl();
     c.handle(at(0), Event::Snooze { minutes: u32::MAX });
     assert_eq!(c.view().snoozed_until, Some(at(24 * 3_600_000).wall));
+}
+
+fn voiced() -> Controller {
+    let cfg = ControllerConfig {
+        voice: true,
+        confirm_by_voice: true,
+        ..ControllerConfig::default()
+    };
+    Controller::new(cfg, at(0), 100)
+}
+
+fn said(heard: Heard, began_ms_ago: u32) -> Event {
+    Event::Voice {
+        heard,
+        began_ms_ago,
+    }
+}
+
+fn help() -> Heard {
+    Heard::Help {
+        words: "help me".into(),
+    }
+}
+
+fn okay() -> Heard {
+    Heard::Okay {
+        words: "i'm okay".into(),
+    }
+}
+
+fn spoken(actions: &[Action]) -> Vec<&str> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Speak { text } => Some(text.as_str()),
+            _ => None,
+        })
+        .collect()
+}
+
+// The cue at 1 s: ask1 until 3.5 s, wait1 until 11.5 s, ask2 until 14 s,
+// wait2 until 22 s.
+
+#[test]
+fn a_spoken_help_escalates_at_once_and_the_alert_says_why() {
+    let mut c = voiced();
+    let out = run(&mut c, &[(1_000, CUE), (5_000, said(help(), 600))]);
+    let a = alerts(&out);
+    assert_eq!(a.len(), 1);
+    assert_eq!(a[0].alert_at, at(5_000).wall, "not at the end of the windows");
+    assert_eq!(a[0].reason, AlertReason::VoiceHelp);
+    let v = a[0].voice.as_ref().unwrap();
+    assert_eq!((v.heard.as_str(), v.utterances), ("help", 1));
+    assert_eq!(v.words, ["help me"]);
+    assert_eq!(c.state(), State::Stay);
+}
+
+#[test]
+fn one_spoken_okay_never_stands_down_and_silence_after_it_still_alerts() {
+    let mut c = voiced();
+    let out = run(&mut c, &[(1_000, CUE), (5_000, said(okay(), 800))]);
+    assert!(spoken(&out).contains(&"Did you say you're okay? Say yes again, press the button or wave."));
+    assert_eq!(c.state(), State::Wait1);
+    // The confirmation gets its time (2.5 s said + 8 s) past the window's end.
+    assert_eq!(c.next_deadline(), Some(Duration::from_millis(15_500)));
+    let mut out = Vec::new();
+    advance(&mut c, 60_000, &mut out);
+    let a = alerts(&out);
+    assert_eq!(a.len(), 1, "an unconfirmed okay is no answer");
+    assert_eq!(a[0].reason, AlertReason::NoAnswer);
+    assert_eq!(a[0].voice.as_ref().unwrap().heard, "okay_unconfirmed");
+}
+
+#[test]
+fn the_same_okay_heard_twice_is_not_a_confirmation_but_a_second_after_the_question_is() {
+    let mut c = voiced();
+    // Asked to confirm at 5 s: the confirmation is said until 7.5 s. An
+    // okay that began before then is the first one's tail (or the
+    // television), not an answer to it.
+    let out = run(
+        &mut c,
+        &[(1_000, CUE), (5_000, said(okay(), 800)), (7_600, said(okay(), 300))],
+    );
+    assert!(!transitions(&out).contains(&State::Standdown));
+    let out = run(&mut c, &[(9_000, said(okay(), 1_000))]);
+    assert_eq!(transitions(&out), [State::Standdown]);
+    assert!(records(&out).iter().any(|r| matches!(
+        r,
+        RecordKind::ResponseAccepted {
+            source: ResponseSource::Voice,
+            ..
+        }
+    )));
+}
+
+#[test]
+fn without_voice_confirmation_only_the_button_confirms() {
+    let cfg = ControllerConfig {
+        voice: true,
+        confirm_by_voice: false,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(cfg, at(0), 100);
+    let out = run(
+        &mut c,
+        &[(1_000, CUE), (5_000, said(okay(), 800)), (9_000, said(okay(), 500))],
+    );
+    assert!(!transitions(&out).contains(&State::Standdown));
+    let out = run(&mut c, &[(10_000, BUTTON)]);
+    assert_eq!(transitions(&out), [State::Standdown]);
+}
+
+#[test]
+fn speech_not_made_out_is_told_once_and_changes_no_deadline() {
+    let mut c = voiced();
+    let mumble = || Heard::Speech { words: String::new() };
+    let out = run(
+        &mut c,
+        &[(1_000, CUE), (5_000, said(mumble(), 900)), (7_000, said(mumble(), 900))],
+    );
+    assert_eq!(spoken(&out).iter().filter(|t| t.starts_with("I heard you")).count(), 1);
+    assert_eq!(c.next_deadline(), Some(Duration::from_millis(11_500)));
+    let mut out = Vec::new();
+    advance(&mut c, 60_000, &mut out);
+    let a = alerts(&out);
+    assert_eq!(a[0].alert_at, at(22_000).wall, "on time, as if nothing was said");
+    let v = a[0].voice.as_ref().unwrap();
+    assert_eq!((v.heard.as_str(), v.utterances), ("speech", 2));
+}
+
+#[test]
+fn voice_outside_a_window_is_recorded_and_ignored() {
+    let mut c = voiced();
+    let out = run(&mut c, &[(1_000, CUE), (2_000, said(help(), 100))]);
+    assert!(alerts(&out).is_empty());
+    assert!(records(&out).iter().any(|r| matches!(
+        r,
+        RecordKind::VoiceIgnored {
+            state: State::Ask1,
+            ..
+        }
+    )));
 }

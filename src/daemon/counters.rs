@@ -34,6 +34,7 @@ impl DaemonCounters {
             ResponseSource::Waving => "waving",
             ResponseSource::Api => "api",
             ResponseSource::Mqtt => "mqtt",
+            ResponseSource::Voice => "voice",
         };
         self.responses.get_or_create(&label("source", source)).inc();
     }
@@ -46,7 +47,7 @@ impl Counted for DaemonCounters {
         for s in State::ALL {
             let _ = self.transitions.get_or_create(&label("to", s.as_str()));
         }
-        for s in ["button", "waving", "api", "mqtt"] {
+        for s in ["button", "waving", "api", "mqtt", "voice"] {
             let _ = self.responses.get_or_create(&label("source", s));
         }
         r.register(

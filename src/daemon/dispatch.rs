@@ -29,7 +29,7 @@ pub(super) struct Edges {
     /// The behaviour executor's slot; `None` for a fixed camera.
     pub(super) camera: Option<crate::camera::executor::BehaviourTx>,
     /// The records writer's queue.
-    pub(super) records: mpsc::Sender<crate::controller::Record>,
+    pub(super) records: mpsc::Sender<Write>,
     /// Set while records are being dropped, so a stall warns once.
     pub(super) records_stalled: std::sync::atomic::AtomicBool,
     /// For alerts delivered from memory when the outbox cannot take them.
@@ -39,6 +39,22 @@ pub(super) struct Edges {
     /// The escalation ladder and its climber's queue, when one is
     /// configured.
     pub(super) ladder: Option<(crate::alert::ladder::Ladder, mpsc::Sender<Signal>)>,
+    /// The voice path's side of the edges, when `[voice]` is on.
+    pub(super) voice: Option<crate::voice::Edge>,
+}
+
+/// What the records writer writes, in order: an episode's records, and
+/// the recording of its voice answers once it has ended (after its row).
+#[derive(Debug)]
+pub(super) enum Write {
+    Record(crate::controller::Record),
+    Voice {
+        episode: crate::controller::EpisodeId,
+        at: chrono::DateTime<chrono::Utc>,
+        clip: crate::voice::clip::Clip,
+        /// Older recordings than this go as this one is kept.
+        keep_days: u32,
+    },
 }
 
 impl Edges {
@@ -68,7 +84,11 @@ impl Edges {
 
     /// Commits the alert before the dispatcher looks at the next action.
     async fn alert(&self, out: &Output, alert: &crate::controller::Alert) {
-        let payload = alert::body(alert, &self.device, &self.room);
+        let clip = self
+            .voice
+            .as_ref()
+            .and_then(|v| v.recordings.clip(alert.episode_id, v.clip_max_s));
+        let payload = alert::body_with_voice(alert, &self.device, &self.room, clip.as_ref());
         warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
         // With a ladder, the alert is its first step.
         let names: Vec<String> = match &self.ladder {
@@ -114,8 +134,37 @@ impl Edges {
     /// Speaks in a child process that nobody waits for: a slow or missing
     /// speech engine never holds up the next action.
     fn speak(&self, text: &str) {
+        let tap = self.voice.as_ref().map(|v| v.tap.clone());
         if let Some(cmd) = &self.speech {
-            crate::speech::say(cmd, text);
+            crate::speech::say(cmd, text, tap);
+        } else if let Some(t) = tap {
+            // No loudspeaker: nothing of nuni's to hear, but what began
+            // before the prompt is still no answer to it.
+            t.talking();
+            t.quiet(std::time::Instant::now());
+        }
+    }
+
+    /// An ended episode's recording goes to the records writer (kept with
+    /// the episode, `voice.keep_days`) and out of memory.
+    fn keep_voice(&self, record: &crate::controller::Record) {
+        let (Some(v), Some(ep), RecordKind::EpisodeEnded { .. }) =
+            (&self.voice, record.episode, &record.kind)
+        else {
+            return;
+        };
+        let clip = v
+            .recordings
+            .clip(ep, v.clip_max_s)
+            .filter(|c| c.utterances > 0);
+        v.recordings.forget(ep);
+        if let Some(clip) = clip.filter(|_| v.keep_days > 0) {
+            self.write(Write::Voice {
+                episode: ep,
+                at: record.at,
+                clip,
+                keep_days: v.keep_days,
+            });
         }
     }
 
@@ -157,8 +206,13 @@ impl Edges {
     /// log must never delay a question. A full queue (the disk stalled)
     /// drops the record, counted, with one warning per stall.
     fn record(&self, record: &crate::controller::Record) {
+        self.write(Write::Record(record.clone()));
+        self.keep_voice(record);
+    }
+
+    fn write(&self, w: Write) {
         use std::sync::atomic::Ordering::Relaxed;
-        match self.records.try_send(record.clone()) {
+        match self.records.try_send(w) {
             Ok(()) => {
                 self.records_stalled
                     .store(false, std::sync::atomic::Ordering::Relaxed);
@@ -191,7 +245,7 @@ pub(super) const RECORD_QUEUE: usize = 512;
 /// the disk was full for a minute. Others are logged and skipped.
 pub(super) async fn write_records(
     store: Store,
-    mut rx: mpsc::Receiver<crate::controller::Record>,
+    mut rx: mpsc::Receiver<Write>,
     clock: crate::clock::SharedClock,
 ) {
     let backoff = crate::backoff::Backoff {
@@ -203,7 +257,18 @@ pub(super) async fn write_records(
         let mut failures = 0u32;
         loop {
             let rec = r.clone();
-            let written = store.call(move |c| records::apply(c, &rec)).await;
+            let written = store
+                .call(move |c| match &*rec {
+                    Write::Record(r) => records::apply(c, r),
+                    Write::Voice {
+                        episode,
+                        at,
+                        clip,
+                        keep_days,
+                    } => crate::voice::store::save(c, *episode, *at, clip)
+                        .and_then(|()| crate::voice::store::sweep(c, *keep_days, *at).map(drop)),
+                })
+                .await;
             store.wrote(&written);
             match written {
                 Ok(()) => {

@@ -1,6 +1,6 @@
 //! The edges a run may have beside the always-there ones: the escalation
 //! ladder's climber (with its ntfy followers) and the MQTT broker's task,
-//! each started from its configuration, each registered with the
+//! and the voice listener, each started from its configuration, each registered with the
 //! supervisor as it starts.
 
 use super::{counters, stoppable};
@@ -201,4 +201,23 @@ pub(super) fn start_mqtt(
     ));
     workers.watch("mqtt", t.ended(), OnEnd::Fatal);
     (Some(feed), Some((stop, t)))
+}
+
+/// The voice path's listener (and microphone), when `[voice]` is on. A
+/// listener that dies takes hearing with it, so it is fatal like the
+/// controller: systemd restarts the daemon with its ears.
+pub(super) fn start_voice(
+    voice: Option<crate::voice::Prepared>,
+    handle: &crate::controller::driver::DriverHandle,
+    shutdown: &tokio_util::sync::CancellationToken,
+    workers: &mut Supervisor,
+) -> anyhow::Result<Option<crate::voice::Started>> {
+    let Some(v) = voice else { return Ok(None) };
+    let started = v.start(handle.clone(), shutdown.clone())?;
+    workers.watch("voice listener", started.listener.ended(), OnEnd::Fatal);
+    if let Some(m) = &started.microphone {
+        workers.watch("microphone", m.ended(), OnEnd::Fatal);
+    }
+    info!("voice answers on: listening in the answer windows");
+    Ok(Some(started))
 }

@@ -21,7 +21,7 @@ mod signals;
 mod threads;
 
 use dispatch::{Edges, RECORD_QUEUE, dispatch, write_records};
-use edges::{start_ladder, start_mqtt, with_replies};
+use edges::{start_ladder, start_mqtt, start_voice, with_replies};
 use signals::{Signals, feed_watchdog, watchdog_interval};
 
 use crate::alert::Outbox;
@@ -56,6 +56,9 @@ pub struct RunOptions {
     pub mode: String,
     /// The broker connection, when `[mqtt]` is on.
     pub mqtt: Option<crate::mqtt::Settings>,
+    /// The voice path, when `[voice]` is on (its tap already handed to
+    /// the camera stream).
+    pub voice: Option<crate::voice::Prepared>,
 }
 
 /// Where perception's poses come from.
@@ -276,6 +279,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         camera_health,
     } = watching;
 
+    let voice = start_voice(opts.voice.take(), &handle, &shutdown, &mut workers)?;
     let fatal = Arc::new(std::sync::OnceLock::<String>::new());
     let source_stats = threads.source_stats();
     let mqtt_counters = Arc::new(crate::mqtt::MqttCounters::default());
@@ -297,6 +301,9 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             &*perception_counters,
             &*camera_counters,
             &*mqtt_counters,
+            &*voice
+                .as_ref()
+                .map_or_else(Default::default, |v| v.counters.clone()),
         ],
         source_stats.as_deref(),
     );
@@ -341,6 +348,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         ladder: ladder
             .as_ref()
             .map(|l| (l.ladder.clone(), l.acks.signals.clone())),
+        voice: voice.map(|v| v.edge),
     };
     let dispatcher = supervise::task(dispatch(outputs, edges));
     workers.watch("dispatcher", dispatcher.ended(), OnEnd::Fatal);

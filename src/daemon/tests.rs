@@ -60,7 +60,7 @@ fn stalled_store() -> Stalled {
 fn edges(
     store: &Store,
     speech: Option<Vec<String>>,
-    records: mpsc::Sender<crate::controller::Record>,
+    records: mpsc::Sender<super::dispatch::Write>,
 ) -> Edges {
     Edges {
         speech,
@@ -77,6 +77,7 @@ fn edges(
         client: reqwest::Client::new(),
         mqtt: None,
         ladder: None,
+        voice: None,
     }
 }
 
@@ -219,6 +220,7 @@ async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
         script: vec![(Duration::from_secs(1), cue)],
         mode: "test".into(),
         mqtt: None,
+        voice: None,
     })
     .await
     .unwrap();
@@ -310,6 +312,7 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
         ],
         mode: "test".into(),
         mqtt: None,
+        voice: None,
     })
     .await
     .unwrap();

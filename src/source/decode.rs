@@ -173,6 +173,7 @@ impl Worker {
             Ok(d) => d,
             Err(e) => return conn.ff_failed(&e),
         };
+        let mut audio = self.settings.audio.as_ref().and_then(|t| super::audio::open(&input, t));
         let mut scaler = Scaler::new(self.settings.max_width, self.settings.max_height);
         let mut decoded = ff::frame::Video::empty();
         let file = url::is_file(&self.settings.url);
@@ -186,6 +187,9 @@ impl Worker {
                 Err(e) => return conn.ff_failed(&e),
             };
             if !flush && packet.stream() != index {
+                if let Some(a) = audio.as_mut().filter(|a| a.index == packet.stream()) {
+                    a.packet(&packet);
+                }
                 continue;
             }
             let sent = if flush {

@@ -9,6 +9,7 @@
 //! interrupt callback abandons a blocked read). One log line per outage
 //! and one per recovery; the cause is classified.
 
+mod audio;
 mod decode;
 use decode::Worker;
 mod probe;
@@ -92,6 +93,9 @@ pub struct Settings {
     pub reconnect: Backoff,
     /// A connection that stayed up this long resets the backoff.
     pub healthy_after: Duration,
+    /// Where the stream's audio track goes (`[voice]` on, `input =
+    /// "stream"`); `None`: its packets are dropped undecoded.
+    pub audio: Option<std::sync::Arc<crate::voice::tap::Tap>>,
 }
 
 impl std::fmt::Debug for Settings {
@@ -128,6 +132,7 @@ impl Settings {
                 max: s(c.reconnect_max_s),
             },
             healthy_after: s(c.healthy_after_s),
+            audio: None,
         }
     }
 

@@ -20,6 +20,27 @@ pub struct Probe {
     pub fps: Option<f64>,
     pub open_ms: f64,
     pub first_frame_ms: f64,
+    /// The audio track (the camera's microphone), if the stream has one.
+    pub audio: Option<AudioTrack>,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AudioTrack {
+    pub codec: String,
+    pub rate: u32,
+    pub channels: u16,
+}
+
+fn audio_track(input: &ff::format::context::Input) -> Option<AudioTrack> {
+    let stream = input.streams().best(ff::media::Type::Audio)?;
+    let ctx = ff::codec::context::Context::from_parameters(stream.parameters()).ok()?;
+    let codec = ctx.id().name().to_owned();
+    let a = ctx.decoder().audio().ok();
+    Some(AudioTrack {
+        codec,
+        rate: a.as_ref().map_or(0, |a| a.rate()),
+        channels: a.as_ref().map_or(0, |a| a.channels()),
+    })
 }
 
 /// Opens the stream once, decodes one frame, and says what it is.
@@ -59,6 +80,7 @@ pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
         .best(ff::media::Type::Video)
         .ok_or_else(|| failed(Cause::NoVideoStream))?;
     let index = stream.index();
+    let audio = audio_track(&input);
     let rate = stream.avg_frame_rate();
     let fps = (rate.denominator() != 0 && rate.numerator() != 0).then(|| f64::from(rate));
     let mut decoder = open_decoder(&stream, 1).map_err(|e| failed(Cause::of(&e, false)))?;
@@ -85,6 +107,7 @@ pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
                 fps,
                 open_ms,
                 first_frame_ms: t0.elapsed().as_secs_f64() * 1000.0,
+                audio,
             });
         }
     }

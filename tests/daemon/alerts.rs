@@ -116,6 +116,8 @@ fn alert(id: u64) -> Alert {
                 at: t0() - chrono::Duration::milliseconds(10_500),
             },
         ],
+        reason: Default::default(),
+        voice: None,
     }
 }
 

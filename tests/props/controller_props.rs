@@ -160,7 +160,7 @@ proptest! {
             run_deadlines(&mut c, &mut log, t)?;
             let state = c.state();
             let deadline = c.next_deadline();
-            let out = step(&mut c, &mut log, t, event)?;
+            let out = step(&mut c, &mut log, t, event.clone())?;
             if let Event::Response { .. } = event {
                 // Spelled out here rather than State::accepts_response, so
                 // the test does not trust the code it checks.

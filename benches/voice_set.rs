@@ -1,0 +1,109 @@
+//! The voice path's figures (README "Hearing the answer"): the labelled
+//! test set that tests/support/voice_set.py builds (espeak-ng and Piper
+//! voices, answers and a television's distractors, through the camera's
+//! A-law 8 kHz round trip, room noise at 20, 10 and 5 dB SNR), heard by
+//! the real Silero model and each recogniser, its answers given to the
+//! real controller. Also the listening path's cost per second of audio.
+//!
+//!   cargo bench --bench voice_set [-- DIR]   # DIR: an already built set
+//!
+//! None of these voices is a real elderly voice.
+
+use nuni::config::Voice;
+use nuni::perception::runtime::Runtime;
+use nuni::voice::recognise::{self, Recognise};
+use nuni::voice::segment::Settings;
+use nuni::voice::templates::Templates;
+use nuni::voice::trial;
+use nuni::voice::vad::{CHUNK, Vad};
+use nuni::voice::{Phrases, RATE};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = match std::env::args().skip(1).find(|a| !a.starts_with('-')) {
+        Some(d) => PathBuf::from(d),
+        None => {
+            let d = std::env::temp_dir().join("nuni-voice-set");
+            if !d.join("set.json").exists() {
+                let venv = std::env::var_os("NUNI_VENV")
+                    .map(PathBuf::from)
+                    .unwrap_or_else(|| {
+                        PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/nuni/venv")
+                    });
+                let ok = std::process::Command::new(venv.join("bin/python"))
+                    .arg(root.join("tests/support/voice_set.py"))
+                    .arg(&d)
+                    .status()
+                    .unwrap()
+                    .success();
+                assert!(ok, "voice_set.py failed");
+            }
+            d
+        }
+    };
+    let clips = trial::load(&dir).unwrap();
+    let rt = Runtime::cpu(1).unwrap();
+    let mut vad = Vad::load(&rt, &root.join("models/silero_vad.onnx")).unwrap();
+    let cfg = Voice::default();
+    let segment = Settings::from_config(&cfg, CHUNK as f64 / f64::from(RATE));
+    let phrases = Phrases::new(&cfg.help, &cfg.okay);
+    let voices: std::collections::BTreeSet<&str> = clips.iter().map(|c| c.voice.as_str()).collect();
+    println!("{} clips, voices: {voices:?}\n", clips.len());
+
+    let work = tempfile::tempdir().unwrap();
+    println!("## PocketSphinx (Debian's en-us model, the configured grammar)\n");
+    let mut sphinx = |_: &str| -> Box<dyn Recognise> {
+        recognise::from_config(&cfg, &phrases, work.path())
+            .unwrap()
+            .unwrap()
+    };
+    let t0 = Instant::now();
+    let rows = trial::run(&clips, &mut vad, segment, &phrases, &mut sphinx, true);
+    println!(
+        "{}\n({:.1} s)\n",
+        trial::table(&rows),
+        t0.elapsed().as_secs_f64()
+    );
+
+    println!("## Templates (each voice's own answers, enrolled once, slower)\n");
+    let mut templates = |voice: &str| -> Box<dyn Recognise> {
+        // Noise clips have no voice: any enrolled voice hears them.
+        let v = if voice == "none" { "espeak-us" } else { voice };
+        Box::new(
+            Templates::load(
+                &dir.join("templates").join(v),
+                &phrases,
+                cfg.template_threshold,
+            )
+            .unwrap(),
+        )
+    };
+    let rows = trial::run(&clips, &mut vad, segment, &phrases, &mut templates, true);
+    println!("{}", trial::table(&rows));
+    let rows = trial::run(&clips, &mut vad, segment, &phrases, &mut templates, false);
+    println!(
+        "confirm_by_voice = false (only the button, a wave or the API confirms):\n\n{}",
+        trial::table(&rows)
+    );
+
+    // What listening costs: the model over a window's audio, per second.
+    let audio: Vec<i16> = clips
+        .iter()
+        .take(40)
+        .flat_map(|c| c.samples.iter().copied())
+        .collect();
+    let t0 = Instant::now();
+    vad.reset();
+    for c in audio.chunks_exact(CHUNK) {
+        vad.score(c).unwrap();
+    }
+    let secs = audio.len() as f64 / f64::from(RATE);
+    println!(
+        "voice activity: {:.1} s of audio in {:.3} s: {:.3} of a core while a window is open",
+        secs,
+        t0.elapsed().as_secs_f64(),
+        t0.elapsed().as_secs_f64() / secs
+    );
+}

@@ -1,0 +1,276 @@
+//! What was said: a recogniser behind one small interface, given one
+//! utterance as a WAV file and returning the words it heard.
+//!
+//! Built in: PocketSphinx (Debian's `pocketsphinx` with
+//! `pocketsphinx-en-us`), with a grammar of the configured answers beside
+//! a loop of common words, so that speech which is no answer has somewhere
+//! else to go. It is weak on 8 kHz telephone-band audio (README: measured);
+//! the controller's policy is what keeps that safe. `command` runs any
+//! program the installer provides (a keyword spotter with its model and
+//! tokens: README "A better recogniser") the same way. Each run is a child
+//! process with a time limit: a recogniser that hangs or crashes costs one
+//! utterance its words, never the daemon.
+
+use super::Phrases;
+use crate::config::{self, Recogniser as Kind};
+use std::collections::BTreeSet;
+use std::io::Read;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecogniseError {
+    #[error("cannot run {program}: {source}")]
+    Spawn {
+        program: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{program} took longer than {limit:?}; stopped")]
+    Timeout { program: String, limit: Duration },
+    #[error("{program} failed ({status})")]
+    Failed { program: String, status: String },
+    #[error("{0}")]
+    Setup(String),
+}
+
+/// One utterance (8 kHz mono) in, the words heard out.
+pub trait Recognise: Send {
+    fn recognise(&mut self, samples: &[i16]) -> Result<String, RecogniseError>;
+    /// For the log: which recogniser.
+    fn name(&self) -> &str;
+}
+
+/// The configured recogniser; `None` for `recogniser = "none"`.
+/// `work` is where its grammar goes.
+pub fn from_config(
+    c: &config::Voice,
+    phrases: &Phrases,
+    work: &Path,
+) -> Result<Option<Box<dyn Recognise>>, RecogniseError> {
+    let limit = Duration::from_secs_f64(c.recognise_timeout_s);
+    Ok(match c.recogniser {
+        Kind::None => None,
+        Kind::Command => Some(Box::new(Program {
+            argv: c.command.clone(),
+            limit,
+            name: "command".into(),
+            rate: c.rate,
+            work: work.to_owned(),
+        })),
+        Kind::Templates => Some(Box::new(super::templates::Templates::load(
+            Path::new(&c.templates_dir),
+            phrases,
+            c.template_threshold,
+        )?)),
+        Kind::Pocketsphinx => {
+            let grammar = work.join("voice-answers.jsgf");
+            let dict = std::fs::read_to_string(&c.pocketsphinx_dict).map_err(|e| {
+                RecogniseError::Setup(format!(
+                    "voice.pocketsphinx_dict {}: {e} (Debian: apt install pocketsphinx pocketsphinx-en-us)",
+                    c.pocketsphinx_dict
+                ))
+            })?;
+            let known: BTreeSet<&str> = dict.lines().filter_map(|l| l.split_whitespace().next()).collect();
+            let text = jsgf(phrases, &known)?;
+            std::fs::create_dir_all(work)
+                .and_then(|()| std::fs::write(&grammar, text))
+                .map_err(|e| RecogniseError::Setup(format!("{}: {e}", grammar.display())))?;
+            Some(Box::new(Program {
+                argv: pocketsphinx_argv(c, &grammar),
+                limit,
+                name: "pocketsphinx".into(),
+                rate: c.rate,
+                work: work.to_owned(),
+            }))
+        }
+    })
+}
+
+fn pocketsphinx_argv(c: &config::Voice, grammar: &Path) -> Vec<String> {
+    let g = grammar.display().to_string();
+    [
+        "pocketsphinx_continuous",
+        "-hmm",
+        &c.pocketsphinx_hmm,
+        "-dict",
+        &c.pocketsphinx_dict,
+        "-jsgf",
+        &g,
+        "-samprate",
+        &c.rate.to_string(),
+        "-logfn",
+        "/dev/null",
+        "-infile",
+    ]
+    .map(str::to_owned)
+    .to_vec()
+}
+
+/// Words that are no answer, for the grammar's other branch: the commonest
+/// of spoken English and of a television's talk, so that most speech finds
+/// a home that is not an answer.
+const FILLERS: &[&str] = &[
+    "a", "about", "after", "all", "am", "an", "and", "answer", "are", "as", "at", "back", "be",
+    "because", "been", "but", "by", "can", "can't", "come", "could", "day", "did", "do", "don't",
+    "down", "for", "from", "get", "go", "going", "good", "got", "had", "has", "have", "he", "her",
+    "here", "him", "his", "how", "i", "if", "in", "is", "it", "just", "know", "like", "look",
+    "make", "me", "more", "my", "new", "news", "night", "not", "now", "of", "on", "one", "or",
+    "our", "out", "people", "right", "say", "see", "she", "show", "so", "some", "that", "the",
+    "their", "them", "then", "there", "they", "think", "this", "time", "to", "today", "tonight",
+    "up", "us", "want", "was", "we", "weather", "well", "were", "what", "when", "where", "which",
+    "who", "will", "with", "would", "you", "your",
+];
+
+/// The JSGF grammar: an answer, or any run of other words. Every word must
+/// be in the dictionary (PocketSphinx refuses the grammar otherwise).
+fn jsgf(phrases: &Phrases, known: &BTreeSet<&str>) -> Result<String, RecogniseError> {
+    let mut answers = Vec::new();
+    let mut answer_words = BTreeSet::new();
+    for p in phrases.vocabulary() {
+        if let Some(w) = p.iter().find(|w| !known.contains(w.as_str())) {
+            return Err(RecogniseError::Setup(format!(
+                "voice: the word {w:?} (in {:?}) is not in the recogniser's dictionary",
+                p.join(" ")
+            )));
+        }
+        answer_words.extend(p.iter().map(String::as_str));
+        answers.push(p.join(" "));
+    }
+    let others: Vec<&str> = FILLERS
+        .iter()
+        .copied()
+        .filter(|w| known.contains(w) && !answer_words.contains(w))
+        .collect();
+    Ok(format!(
+        "#JSGF V1.0;\ngrammar answers;\npublic <utterance> = <answer> | <other>+;\n<answer> = {};\n<other> = {};\n",
+        answers.join(" | "),
+        others.join(" | ")
+    ))
+}
+
+/// A child process per utterance: the path of a WAV of it (at `rate`,
+/// written in `work` and deleted straight after) appended to `argv`, the
+/// words read from its standard output.
+struct Program {
+    argv: Vec<String>,
+    limit: Duration,
+    name: String,
+    rate: u32,
+    work: std::path::PathBuf,
+}
+
+impl Recognise for Program {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn recognise(&mut self, samples: &[i16]) -> Result<String, RecogniseError> {
+        let pcm = if self.rate == 16000 { super::clip::upsample2(samples) } else { samples.to_vec() };
+        let file = self.work.join("voice-utterance.wav");
+        std::fs::write(&file, super::clip::wav(&pcm, self.rate))
+            .map_err(|e| RecogniseError::Setup(format!("{}: {e}", file.display())))?;
+        let words = self.run(&file);
+        let _ = std::fs::remove_file(&file);
+        words
+    }
+}
+
+impl Program {
+    fn run(&mut self, wav: &Path) -> Result<String, RecogniseError> {
+        let program = self.argv.first().cloned().unwrap_or_default();
+        let mut child = Command::new(&program)
+            .args(&self.argv[1..])
+            .arg(wav)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .map_err(|source| RecogniseError::Spawn {
+                program: program.clone(),
+                source,
+            })?;
+        let mut stdout = child.stdout.take();
+        let reader = std::thread::spawn(move || {
+            let mut s = String::new();
+            if let Some(o) = stdout.as_mut() {
+                // Bounded: a few lines of words, never a flood.
+                let _ = o.take(64 * 1024).read_to_string(&mut s);
+            }
+            s
+        });
+        let t0 = Instant::now();
+        let status = loop {
+            match child.try_wait() {
+                Ok(Some(s)) => break s,
+                Ok(None) if t0.elapsed() < self.limit => std::thread::sleep(Duration::from_millis(5)),
+                _ => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(RecogniseError::Timeout {
+                        program,
+                        limit: self.limit,
+                    });
+                }
+            }
+        };
+        let out = reader.join().unwrap_or_default();
+        if !status.success() {
+            return Err(RecogniseError::Failed {
+                program,
+                status: status.to_string(),
+            });
+        }
+        // Every line, joined: PocketSphinx prints one hypothesis per stretch
+        // of speech it found in the file.
+        Ok(out
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect::<Vec<_>>()
+            .join(" "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_grammar_has_every_answer_and_no_answer_word_among_the_others() {
+        let c = config::Voice::default();
+        let p = Phrases::new(&c.help, &c.okay);
+        let dict = ["help", "me", "no", "call", "someone", "i'm", "okay", "fine", "yes", "the", "a", "news"];
+        let known: BTreeSet<&str> = dict.into_iter().collect();
+        let g = jsgf(&p, &known).unwrap();
+        assert!(g.contains("<answer> = help | help me | no | call someone | i'm okay | i'm fine | yes;"), "{g}");
+        assert!(g.contains("<other> = a | news | the;"), "{g}");
+        let missing: BTreeSet<&str> = dict[1..].iter().copied().collect();
+        let e = jsgf(&p, &missing).unwrap_err().to_string();
+        assert!(e.contains("\"help\""), "{e}");
+    }
+
+    #[test]
+    fn a_program_that_hangs_is_stopped_and_its_words_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let program = |script: &str, limit_ms| Program {
+            argv: vec!["sh".into(), "-c".into(), script.into(), "sh".into()],
+            limit: Duration::from_millis(limit_ms),
+            name: "t".into(),
+            rate: 16000,
+            work: dir.path().to_owned(),
+        };
+        // The WAV it is given is the utterance, at the configured rate.
+        let mut echo = program("echo progress; test $(stat -c %s \"$1\") = 3244 && echo 'help me'", 5000);
+        assert_eq!(echo.recognise(&[7; 800]).unwrap(), "progress help me");
+        assert!(!dir.path().join("voice-utterance.wav").exists(), "deleted after");
+        let mut hang = program("sleep 30", 200);
+        assert!(matches!(hang.recognise(&[0; 80]), Err(RecogniseError::Timeout { .. })));
+        let mut failing = program("exit 3", 5000);
+        assert!(matches!(failing.recognise(&[0; 80]), Err(RecogniseError::Failed { .. })));
+        let mut missing = program("", 1000);
+        missing.argv = vec!["/nonexistent/recogniser".into()];
+        assert!(matches!(missing.recognise(&[0; 80]), Err(RecogniseError::Spawn { .. })));
+    }
+}

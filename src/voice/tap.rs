@@ -1,0 +1,153 @@
+//! Where audio enters: shared by the audio's producer (the source's
+//! thread, decoding the stream's audio track, or the ALSA reader), the
+//! listener, and the speech edge (which says when nuni itself is talking).
+//!
+//! The producer decodes and hands over audio only while the tap is open
+//! (an answer window); outside one it keeps at most `preroll` of
+//! compressed packets in memory and drops the rest undecoded.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::time::{Duration, Instant};
+
+/// A run of 8 kHz mono samples, and when its last one arrived.
+#[derive(Debug, Clone)]
+pub struct Block {
+    pub samples: Vec<i16>,
+    pub at: Instant,
+}
+
+/// What the producer said about its input, for the log and the health.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    Unknown,
+    /// The stream has an audio track, decoded with this codec at this rate.
+    Track { rate: u32 },
+    /// The stream has none: the windows are silent to nuni.
+    NoTrack,
+}
+
+#[derive(Debug)]
+pub struct Tap {
+    open: AtomicBool,
+    tx: SyncSender<Block>,
+    pub preroll: Duration,
+    speech: Mutex<Speech>,
+    input: Mutex<Input>,
+    /// Blocks lost because the listener fell behind.
+    pub dropped: AtomicU64,
+}
+
+#[derive(Debug, Default)]
+struct Speech {
+    /// Prompts being said now (they may overlap).
+    talking: u32,
+    /// When the last one ended.
+    ended: Option<Instant>,
+}
+
+impl Tap {
+    /// The tap and the listener's end of it: 64 blocks (seconds of audio)
+    /// before a stalled listener loses any.
+    pub fn new(preroll: Duration) -> (Tap, Receiver<Block>) {
+        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+        let tap = Tap {
+            open: AtomicBool::new(false),
+            tx,
+            preroll,
+            speech: Mutex::new(Speech::default()),
+            input: Mutex::new(Input::Unknown),
+            dropped: AtomicU64::new(0),
+        };
+        (tap, rx)
+    }
+
+    pub fn is_open(&self) -> bool {
+        self.open.load(Ordering::Relaxed)
+    }
+
+    pub fn set_open(&self, open: bool) {
+        self.open.store(open, Ordering::Relaxed);
+    }
+
+    /// Decoded audio in (the producer); dropped when the tap is shut.
+    pub fn push(&self, samples: Vec<i16>, at: Instant) {
+        if !self.is_open() || samples.is_empty() {
+            return;
+        }
+        match self.tx.try_send(Block { samples, at }) {
+            Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+            Err(TrySendError::Full(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    pub fn set_input(&self, input: Input) {
+        if let Ok(mut i) = self.input.lock() {
+            *i = input;
+        }
+    }
+
+    pub fn input(&self) -> Input {
+        self.input.lock().map_or(Input::Unknown, |i| *i)
+    }
+
+    /// nuni started saying a prompt on the loudspeaker.
+    pub fn talking(&self) {
+        if let Ok(mut s) = self.speech.lock() {
+            s.talking += 1;
+        }
+    }
+
+    /// ...and finished it.
+    pub fn quiet(&self, at: Instant) {
+        if let Ok(mut s) = self.speech.lock() {
+            s.talking = s.talking.saturating_sub(1);
+            s.ended = Some(at);
+        }
+    }
+
+    /// Whether something heard from `at` on can be the person rather than
+    /// nuni's own voice: nothing is being said, and the last prompt ended
+    /// at least `echo` before.
+    pub fn heard_after_speech(&self, at: Instant, echo: Duration) -> bool {
+        self.speech
+            .lock()
+            .map(|s| s.talking == 0 && s.ended.is_none_or(|e| at >= e + echo))
+            .unwrap_or(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn audio_passes_only_while_open_and_a_stalled_listener_loses_blocks_not_the_producer() {
+        let (tap, rx) = Tap::new(Duration::ZERO);
+        let t = Instant::now();
+        tap.push(vec![1; 10], t);
+        assert!(rx.try_recv().is_err());
+        tap.set_open(true);
+        for _ in 0..70 {
+            tap.push(vec![2; 10], t);
+        }
+        assert_eq!(tap.dropped.load(Ordering::Relaxed), 6);
+        assert_eq!(rx.try_iter().count(), 64);
+    }
+
+    #[test]
+    fn nothing_is_an_answer_while_nuni_talks_or_within_the_echo_after() {
+        let (tap, _rx) = Tap::new(Duration::ZERO);
+        let t0 = Instant::now();
+        let echo = Duration::from_millis(800);
+        assert!(tap.heard_after_speech(t0, echo));
+        tap.talking();
+        assert!(!tap.heard_after_speech(t0 + Duration::from_secs(5), echo));
+        tap.quiet(t0 + Duration::from_secs(2));
+        assert!(!tap.heard_after_speech(t0 + Duration::from_millis(2700), echo));
+        assert!(tap.heard_after_speech(t0 + Duration::from_millis(2800), echo));
+    }
+}

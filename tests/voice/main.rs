@@ -1,0 +1,407 @@
+//! The voice path end to end: an RTSP server with a camera's two tracks
+//! (H.264 video and G.711 A-law audio at 8 kHz, as the Tapo sends), a cue,
+//! "Are you okay?", and a voice in the answer window: a spoken "help"
+//! alerts within a second of its end, with the reason; words that are no
+//! answer leave the alert on time, with the recording attached, and the
+//! caregiver's receiver gets back the very samples that were said. Then
+//! the labelled test set (tests/support/voice_set.py, small) through the
+//! real model, recognisers and controller: no false "I'm okay".
+
+#[path = "../common/mod.rs"]
+mod common;
+
+use base64::Engine as _;
+use common::{Daemon, PyReceiver, SECRET, stderr_lines, wait_for};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// espeak-ng saying `text` at `speed` words a minute, as 8 kHz samples.
+fn say(dir: &Path, text: &str, speed: u32) -> Vec<i16> {
+    let wav = dir.join("say.wav");
+    let ok = Command::new("espeak-ng")
+        .args(["-v", "en-us", "-s", &speed.to_string(), "-w"])
+        .arg(&wav)
+        .arg(text)
+        .status()
+        .expect("espeak-ng (scripts/setup installs it)");
+    assert!(ok.success());
+    let out = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-i"])
+        .arg(&wav)
+        .args(["-ar", "8000", "-ac", "1", "-f", "s16le", "-"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    out.stdout
+        .chunks_exact(2)
+        .map(|b| i16::from_le_bytes([b[0], b[1]]))
+        .collect()
+}
+
+/// G.711 A-law, both ways (ITU-T G.711), to know what the camera's
+/// encoding makes of a sample.
+fn alaw(x: i16) -> i16 {
+    let mut pcm = i32::from(x) >> 3;
+    let mask = if pcm >= 0 { 0xD5 } else { 0x55 };
+    if pcm < 0 {
+        pcm = -pcm - 1;
+    }
+    let seg = [0x1F, 0x3F, 0x7F, 0xFF, 0x1FF, 0x3FF, 0x7FF, 0xFFF]
+        .iter()
+        .position(|&e| pcm <= e)
+        .unwrap_or(8);
+    let a = if seg >= 8 {
+        0x7F
+    } else {
+        let shift = if seg < 2 { 1 } else { seg };
+        ((seg as i32) << 4) | ((pcm >> shift) & 0x0F)
+    };
+    let a = (a ^ mask) as u8;
+    // Decode.
+    let a = a ^ 0x55;
+    let mut t = i32::from(a & 0x0F) << 4;
+    let seg = (a & 0x70) >> 4;
+    t = match seg {
+        0 => t + 8,
+        1 => t + 0x108,
+        s => (t + 0x108) << (s - 1),
+    };
+    (if a & 0x80 != 0 { t } else { -t }) as i16
+}
+
+fn write_wav(path: &Path, samples: &[i16]) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 8000,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for s in samples {
+        w.write_sample(*s).unwrap();
+    }
+    w.finalize().unwrap();
+}
+
+/// tests/support/rtsp_av_server.py: video looped from a file, the audio
+/// track silence until told to play samples.
+struct AvServer {
+    child: Child,
+    stdin: ChildStdin,
+    played: mpsc::Receiver<f64>,
+    port: u16,
+}
+
+impl AvServer {
+    fn start(video: &Path) -> AvServer {
+        let mut child = Command::new("/usr/bin/python3")
+            .arg(Path::new(ROOT).join("tests/support/rtsp_av_server.py"))
+            .arg(video)
+            .arg("0")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
+        let first = out.next().unwrap().unwrap();
+        let port = first
+            .strip_prefix("listening ")
+            .expect(&first)
+            .parse()
+            .unwrap();
+        let (tx, played) = mpsc::channel();
+        std::thread::spawn(move || {
+            for l in out.map_while(Result::ok) {
+                if let Some(t) = l.rsplit(' ').next().and_then(|t| t.parse().ok()) {
+                    let _ = tx.send(t);
+                }
+            }
+        });
+        AvServer {
+            child,
+            stdin,
+            played,
+            port,
+        }
+    }
+
+    /// Plays `samples` now; the wall time (Unix s) its last one went out.
+    fn play(&mut self, dir: &Path, samples: &[i16]) -> f64 {
+        let raw = dir.join("play.raw");
+        let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
+        std::fs::write(&raw, bytes).unwrap();
+        writeln!(self.stdin, "play {}", raw.display()).unwrap();
+        self.stdin.flush().unwrap();
+        self.played
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the server played it")
+    }
+}
+
+impl Drop for AvServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Api(String);
+
+impl Api {
+    fn post(&self, path: &str, body: &str) -> Value {
+        let out = Command::new("curl")
+            .args([
+                "-sf",
+                "-X",
+                "POST",
+                "-H",
+                "authorization: Bearer tok",
+                "-H",
+                "content-type: application/json",
+                "-d",
+                body,
+            ])
+            .arg(format!("{}{path}", self.0))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "POST {path}");
+        serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+    }
+
+    fn state(&self) -> Value {
+        let out = Command::new("curl")
+            .args(["-sf"])
+            .arg(format!("{}/api/v1/state", self.0))
+            .output()
+            .unwrap();
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
+    fn until_window(&self) {
+        common::eventually("the answer window", || {
+            (self.state()["accepts_response"] == true).then_some(())
+        });
+    }
+}
+
+fn alert(rx: &PyReceiver) -> Value {
+    loop {
+        let v = rx
+            .lines
+            .recv_timeout(Duration::from_secs(60))
+            .expect("an alert");
+        if v["ok"] == true {
+            return serde_json::from_str(v["body"].as_str().unwrap()).unwrap();
+        }
+    }
+}
+
+fn rfc3339(v: &Value) -> f64 {
+    let t = chrono::DateTime::parse_from_rfc3339(v.as_str().unwrap()).unwrap();
+    t.timestamp_millis() as f64 / 1000.0
+}
+
+#[test]
+fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The person's own answers, enrolled once (slower, through the
+    // camera's A-law), and what they say tonight.
+    let enrol = |phrase: &str| {
+        let s: Vec<i16> = say(d, phrase, 130).into_iter().map(alaw).collect();
+        write_wav(&d.join("templates").join(phrase).join("1.wav"), &s);
+    };
+    enrol("help me");
+    enrol("i'm okay");
+    // Without espeak's trailing silence: the file's end is the word's.
+    let mut help = say(d, "help me", 165);
+    let last = help.iter().rposition(|s| s.abs() > 200).unwrap();
+    help.truncate(last + 1);
+    let mumble = say(d, "the kettle is on the stove, dinner is nearly ready", 165);
+
+    let video = d.join("av.mp4");
+    let ok = Command::new("ffmpeg")
+        .args([
+            "-loglevel",
+            "error",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=320x240:rate=10",
+            "-t",
+            "300",
+            "-c:v",
+            "libx264",
+            "-preset",
+            "ultrafast",
+            "-pix_fmt",
+            "yuv420p",
+            "-g",
+            "20",
+        ])
+        .arg(&video)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let mut server = AvServer::start(&video);
+    let receiver = PyReceiver::start(0, SECRET);
+    let cfg = d.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{state}\"\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\
+             [source]\nurl = \"rtsp://127.0.0.1:{port}/stream2\"\n\
+             [inference]\npose_model = \"{ROOT}/models/yolo11n-pose.onnx\"\nproviders = [\"cpu\"]\n\
+             [controller]\nask_s = 1.5\nwait_s = 6.0\nalert_cooldown_s = 1.0\n\
+             [voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\nrecogniser = \"templates\"\ntemplates_dir = \"{templates}\"\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"{url}\"\nsecret = {{ value = \"{SECRET}\" }}\n",
+            state = d.join("state").display(),
+            port = server.port,
+            templates = d.join("templates").display(),
+            url = receiver.url(),
+        ),
+    )
+    .unwrap();
+    let mut child = common::json_daemon(&cfg).spawn().unwrap();
+    let lines = stderr_lines(&mut child);
+    let _daemon = Daemon(child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: Value = serde_json::from_str(&l).unwrap();
+    let api = Api(format!("http://{}", v["address"].as_str().unwrap()));
+    wait_for(&lines, "audio track is there", &mut seen);
+
+    // "Help me" in the first window: the alert at once, saying why.
+    let cue = r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#;
+    api.post("/api/v1/inject", cue);
+    api.until_window();
+    std::thread::sleep(Duration::from_millis(1200));
+    let said_at = server.play(d, &help);
+    let a = alert(&receiver);
+    let data = &a["data"];
+    assert_eq!(data["reason"], "voice_help", "{a}");
+    assert_eq!(data["voice_answer"]["heard"], "help", "{a}");
+    let late = rfc3339(&data["alert_at"]) - said_at;
+    assert!(late < 1.0, "the alert {late:.2} s after the word's end");
+    assert!(late > 0.0, "before the word ended? {late}");
+    println!("spoken help: alert decided {late:.3} s after the end of the word");
+    api.post("/api/v1/ack", "{}");
+    common::eventually("idle", || (api.state()["episode"].is_null()).then_some(()));
+
+    // Words that are no answer: nuni goes on and the alert is on time.
+    let cue_at = Instant::now();
+    api.post("/api/v1/inject", cue);
+    api.until_window();
+    std::thread::sleep(Duration::from_millis(1200));
+    server.play(d, &mumble);
+    let a = alert(&receiver);
+    let took = cue_at.elapsed().as_secs_f64();
+    let data = &a["data"];
+    assert_eq!(data["reason"], "no_answer", "{a}");
+    assert_eq!(data["voice_answer"]["heard"], "speech", "{a}");
+    // ask 1.5 + wait 6 + ask 1.5 + wait 6 = 15 s from the cue.
+    assert!((14.5..17.0).contains(&took), "{took}");
+    let audio = &data["voice_answer"]["audio"];
+    assert_eq!(audio["content_type"], "audio/wav");
+    let wav = base64::engine::general_purpose::STANDARD
+        .decode(audio["base64"].as_str().unwrap())
+        .unwrap();
+    let mut r = hound::WavReader::new(std::io::Cursor::new(wav)).unwrap();
+    assert_eq!(r.spec().sample_rate, 8000);
+    let got: Vec<i16> = r.samples::<i16>().map(Result::unwrap).collect();
+    // The very samples that were said (as A-law carried them), in one
+    // piece: a second from the middle of the sentence.
+    let said: Vec<i16> = mumble.iter().map(|s| alaw(*s)).collect();
+    let mid = &said[said.len() / 2 - 4000..said.len() / 2 + 4000];
+    assert!(
+        got.windows(mid.len()).any(|w| w == mid),
+        "the recording does not hold the samples that were said ({} samples)",
+        got.len()
+    );
+
+    // Kept with the episode once it ends.
+    api.post("/api/v1/ack", "{}");
+    common::eventually("idle", || (api.state()["episode"].is_null()).then_some(()));
+    let db = rusqlite::Connection::open(d.join("state/nuni.db")).unwrap();
+    let kept: i64 = common::eventually("the recordings stored", || {
+        db.query_row("SELECT COUNT(*) FROM voice_answers", [], |r| {
+            r.get::<_, i64>(0)
+        })
+        .ok()
+        .filter(|n| *n == 2)
+    });
+    assert_eq!(kept, 2);
+}
+
+/// The small labelled set: no false "I'm okay" with either recogniser, and
+/// the voice activity and "help" figures the README reports hold here.
+#[test]
+fn the_labelled_set_has_no_false_okay_and_hears_help_with_templates() {
+    use nuni::voice::trial;
+    let dir = tempfile::tempdir().unwrap();
+    let ok = Command::new(common::python())
+        .arg(Path::new(ROOT).join("tests/support/voice_set.py"))
+        .arg(dir.path())
+        .arg("--small")
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let clips = trial::load(dir.path()).unwrap();
+    let rt = nuni::perception::runtime::Runtime::cpu(1).unwrap();
+    let mut vad =
+        nuni::voice::vad::Vad::load(&rt, &PathBuf::from(ROOT).join("models/silero_vad.onnx"))
+            .unwrap();
+    let cfg = nuni::config::Voice::default();
+    let seg = nuni::voice::segment::Settings::from_config(&cfg, 0.032);
+    let phrases = nuni::voice::Phrases::new(&cfg.help, &cfg.okay);
+    let templates = dir.path().join("templates");
+    let mut own = |voice: &str| -> Box<dyn nuni::voice::recognise::Recognise> {
+        let v = if voice == "none" { "espeak-us" } else { voice };
+        Box::new(
+            nuni::voice::templates::Templates::load(
+                &templates.join(v),
+                &phrases,
+                cfg.template_threshold,
+            )
+            .unwrap(),
+        )
+    };
+    let rows = trial::run(&clips, &mut vad, seg, &phrases, &mut own, true);
+    println!("templates:\n{}", trial::table(&rows));
+    for (snr, r) in &rows {
+        assert_eq!(r.false_stand_down, 0, "{snr} dB");
+    }
+    let quiet = &rows[&20];
+    assert!(
+        quiet.detected * 10 >= quiet.speech * 9,
+        "voice activity {}/{}",
+        quiet.detected,
+        quiet.speech
+    );
+    assert!(
+        quiet.help_heard * 2 >= quiet.help,
+        "help {}/{}",
+        quiet.help_heard,
+        quiet.help
+    );
+    let work = tempfile::tempdir().unwrap();
+    let mut sphinx = |_: &str| {
+        nuni::voice::recognise::from_config(&cfg, &phrases, work.path())
+            .unwrap()
+            .unwrap()
+    };
+    let rows = trial::run(&clips, &mut vad, seg, &phrases, &mut sphinx, true);
+    println!("pocketsphinx:\n{}", trial::table(&rows));
+    for (snr, r) in &rows {
+        assert_eq!(r.false_stand_down, 0, "{snr} dB");
+    }
+}
