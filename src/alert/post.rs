@@ -180,12 +180,30 @@ fn ntfy_text(body: &str) -> (String, String, bool) {
     if let Some(m) = d["message"].as_str() {
         return (format!("Nuni ({}): update", s("room")), m.to_owned(), true);
     }
+    let cue = format!("{} ({} path)", s("cue").replace('_', " "), s("path"));
+    // What the voice path heard, in words: a phone's notification carries
+    // no recording (the signed webhook does).
+    let heard = match d["voice_answer"]["heard"].as_str() {
+        Some("okay_unconfirmed") => " It heard what may have been \"I'm okay\", never confirmed.",
+        Some("speech") => " It heard speech it could not make out: listen to the recording.",
+        Some("silence") => " It heard nothing in the answer windows.",
+        _ => "",
+    };
+    if d["reason"] == "voice_help" {
+        let title = format!("Nuni ({}): they asked for help", s("room"));
+        let message = format!(
+            "{} asked after seeing {cue} and heard a call for help. Cue at {}, alert at {}. Alert {}.",
+            s("device"),
+            s("cue_at"),
+            s("alert_at"),
+            s("alert_id")
+        );
+        return (title, message, false);
+    }
     let title = format!("Nuni ({}): no answer", s("room"));
     let message = format!(
-        "{} asked twice after seeing {} ({} path) and got no answer. Cue at {}, alert at {}. Alert {}.",
+        "{} asked twice after seeing {cue} and got no answer.{heard} Cue at {}, alert at {}. Alert {}.",
         s("device"),
-        s("cue").replace('_', " "),
-        s("path"),
         s("cue_at"),
         s("alert_at"),
         s("alert_id")
@@ -237,5 +255,10 @@ mod tests {
         assert!(!notice);
         assert_eq!(title, "Nuni (bedroom): no answer");
         assert!(msg.contains("possible collapse (pose path)"), "{msg}");
+        let help = r#"{"data":{"room":"bedroom","reason":"voice_help","voice_answer":{"heard":"help"}}}"#;
+        let (title, _, _) = ntfy_text(help);
+        assert_eq!(title, "Nuni (bedroom): they asked for help");
+        let mumble = r#"{"data":{"room":"bedroom","reason":"no_answer","voice_answer":{"heard":"speech"}}}"#;
+        assert!(ntfy_text(mumble).1.contains("could not make out"));
     }
 }

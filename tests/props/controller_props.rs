@@ -4,8 +4,8 @@
 
 use chrono::{TimeZone, Utc};
 use nuni::controller::{
-    Action, Controller, ControllerConfig, EpisodeId, Event, Now, RecordKind, ResponseSource, State,
-    Timings,
+    Action, Controller, ControllerConfig, EpisodeId, Event, Heard, Now, RecordKind, ResponseSource,
+    State, Timings, VoiceTaken,
 };
 use nuni::cue::{CuePath, DistressCue};
 use proptest::prelude::*;
@@ -32,16 +32,25 @@ fn event() -> impl Strategy<Value = Event> {
         2 => Just(Event::CaregiverAck),
         // Spurious timer wake-ups must be harmless too.
         1 => Just(Event::DeadlineReached),
+        3 => (0usize..3, 0u32..12_000).prop_map(|(k, began_ms_ago)| {
+            let words = String::from("words");
+            let heard = match k {
+                0 => Heard::Help { words },
+                1 => Heard::Okay { words },
+                _ => Heard::Speech { words },
+            };
+            Event::Voice { heard, began_ms_ago }
+        }),
     ]
 }
 
 fn config() -> impl Strategy<Value = ControllerConfig> {
     (
         (1u64..3_000, 1u64..10_000, 1u64..3_000, 0u64..40_000),
-        (1u64..20_000, 1u64..60_000, 1u64..60_000),
+        (1u64..20_000, 1u64..60_000, 1u64..60_000, any::<bool>()),
     )
         .prop_map(
-            |((ask, wait, standdown, cooldown), (absent, stay, privacy))| {
+            |((ask, wait, standdown, cooldown), (absent, stay, privacy, confirm_by_voice))| {
                 let ms = Duration::from_millis;
                 ControllerConfig {
                     timings: Timings {
@@ -53,6 +62,8 @@ fn config() -> impl Strategy<Value = ControllerConfig> {
                         stay_timeout: ms(stay),
                         privacy: ms(privacy),
                     },
+                    voice: true,
+                    confirm_by_voice,
                     ..ControllerConfig::default()
                 }
             },
@@ -67,6 +78,8 @@ struct Log {
     answered: HashSet<EpisodeId>,
     started: Vec<EpisodeId>,
     ended: HashMap<EpisodeId, usize>,
+    /// Episodes asked to confirm a spoken okay.
+    asked_to_confirm: HashSet<EpisodeId>,
 }
 
 impl Log {
@@ -102,9 +115,20 @@ impl Log {
                             .entry(record.episode.expect("ended record names its episode"))
                             .or_default() += 1;
                     }
-                    RecordKind::ResponseAccepted { .. } => {
-                        self.answered
-                            .insert(record.episode.expect("accepted answer has an episode"));
+                    RecordKind::VoiceAnswer {
+                        taken: VoiceTaken::AskedToConfirm,
+                        ..
+                    } => {
+                        self.asked_to_confirm.insert(record.episode.expect("a voice answer has an episode"));
+                    }
+                    RecordKind::ResponseAccepted { source, .. } => {
+                        let ep = record.episode.expect("accepted answer has an episode");
+                        // The dangerous error: one spoken okay standing down.
+                        prop_assert!(
+                            *source != ResponseSource::Voice || self.asked_to_confirm.contains(&ep),
+                            "a spoken okay stood down without being confirmed"
+                        );
+                        self.answered.insert(ep);
                     }
                     _ => {}
                 },
@@ -122,8 +146,14 @@ fn step(
     event: Event,
 ) -> Result<Vec<Action>, TestCaseError> {
     let before = c.episode();
+    let window = c.state().accepts_response();
+    let help = matches!(event, Event::Voice { heard: Heard::Help { .. }, .. });
     let out = c.handle(now(t), event);
     log.take(Duration::from_millis(t), before, &out)?;
+    if help && window {
+        // A spoken "help" in a window escalates at once, whatever else.
+        prop_assert_eq!(c.state(), State::Stay);
+    }
     Ok(out)
 }
 

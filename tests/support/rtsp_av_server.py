@@ -104,7 +104,7 @@ def main() -> None:
     server.set_service(port)
     factory = GstRtspServer.RTSPMediaFactory()
     factory.set_launch(
-        f"( multifilesrc location={path} loop=true ! qtdemux ! h264parse config-interval=-1 "
+        f"( filesrc location={path} ! qtdemux ! h264parse config-interval=-1 "
         "! rtph264pay name=pay0 pt=96 "
         "appsrc name=mic is-live=true do-timestamp=true format=time "
         f"caps=audio/x-alaw,rate={RATE},channels=1 "

@@ -247,12 +247,20 @@ fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording
             "yuv420p",
             "-g",
             "20",
+            "-movflags",
+            "+faststart",
         ])
         .arg(&video)
         .status()
         .unwrap();
     assert!(ok.success());
     let mut server = AvServer::start(&video);
+    // What the installer's first check says about the track.
+    let url = format!("rtsp://127.0.0.1:{}/stream2", server.port);
+    let probe = common::succeeds(common::nuni().args(["probe-source", "--json", &url]));
+    let probe: Value = serde_json::from_slice(&probe.stdout).unwrap();
+    assert_eq!(probe["audio"]["codec"], "pcm_alaw", "{probe}");
+    assert_eq!(probe["audio"]["rate"], 8000, "{probe}");
     let receiver = PyReceiver::start(0, SECRET);
     let cfg = d.join("nuni.toml");
     std::fs::write(
@@ -404,4 +412,30 @@ fn the_labelled_set_has_no_false_okay_and_hears_help_with_templates() {
     for (snr, r) in &rows {
         assert_eq!(r.false_stand_down, 0, "{snr} dB");
     }
+}
+
+#[test]
+fn a_bad_voice_section_names_its_key_and_exits_78() {
+    let dir = tempfile::tempdir().unwrap();
+    for (rest, key) in [
+        ("input = \"mic\"", "voice.input"),
+        ("recogniser = \"command\"", "voice.command"),
+        ("okay = [\"help\"]", "voice.okay"),
+        ("threshold = 2.0", "voice.threshold"),
+        ("rate = 44100", "voice.rate"),
+    ] {
+        let cfg = common::daemon_config(dir.path(), &format!("[voice]\nenabled = true\n{rest}\n"));
+        let err = common::fails_with(common::nuni().args(["check-config"]).arg(&cfg), 78, key);
+        assert!(err.contains("nuni.toml:"), "{err}");
+    }
+    // A model that is not there stops the start, named.
+    let cfg = common::daemon_config(
+        dir.path(),
+        "[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\nproviders = [\"cpu\"]\n[voice]\nenabled = true\nmodel = \"/nonexistent/vad.onnx\"\nrecogniser = \"none\"\n",
+    );
+    let mut run = common::nuni();
+    run.args(["run", "--config"]).arg(&cfg);
+    let (code, err) = common::exit_and_stderr(&mut run);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("voice.model") && err.contains("/nonexistent/vad.onnx"), "{err}");
 }
