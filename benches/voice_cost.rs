@@ -22,13 +22,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-const SECS: u64 = 30;
-
 /// CPU time of this process's threads whose name starts with `prefix`.
 fn thread_cpu(prefix: &str) -> Duration {
     let tick = 100.0; // USER_HZ
     let mut total = 0.0;
-    for t in std::fs::read_dir("/proc/self/task").unwrap().filter_map(Result::ok) {
+    for t in std::fs::read_dir("/proc/self/task")
+        .unwrap()
+        .filter_map(Result::ok)
+    {
         let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
         if !comm.starts_with(prefix) {
             continue;
@@ -42,13 +43,36 @@ fn thread_cpu(prefix: &str) -> Duration {
 }
 
 fn main() {
+    // `cargo test` runs benches once, quickly: the measuring is for
+    // `cargo bench`.
+    let full = std::env::args().any(|a| a == "--bench");
+    let secs = if full { 30 } else { 3 };
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
     let video = dir.join("voice-cost-640x360.mp4");
     if !video.exists() {
         let ok = Command::new("ffmpeg")
-            .args(["-v", "error", "-y", "-f", "lavfi", "-i", "testsrc2=size=640x360:rate=15:duration=200"])
-            .args(["-c:v", "libx264", "-preset", "veryfast", "-g", "15", "-pix_fmt", "yuv420p", "-movflags", "+faststart"])
+            .args([
+                "-v",
+                "error",
+                "-y",
+                "-f",
+                "lavfi",
+                "-i",
+                "testsrc2=size=640x360:rate=15:duration=200",
+            ])
+            .args([
+                "-c:v",
+                "libx264",
+                "-preset",
+                "veryfast",
+                "-g",
+                "15",
+                "-pix_fmt",
+                "yuv420p",
+                "-movflags",
+                "+faststart",
+            ])
             .arg(&video)
             .status()
             .unwrap();
@@ -75,7 +99,14 @@ fn main() {
         .unwrap();
     let mut stdin = server.stdin.take().unwrap();
     let mut out = BufReader::new(server.stdout.take().unwrap()).lines();
-    let port: u16 = out.next().unwrap().unwrap().strip_prefix("listening ").unwrap().parse().unwrap();
+    let port: u16 = out
+        .next()
+        .unwrap()
+        .unwrap()
+        .strip_prefix("listening ")
+        .unwrap()
+        .parse()
+        .unwrap();
     for _ in 0..200 {
         writeln!(stdin, "play {}", speech.display()).unwrap();
     }
@@ -85,8 +116,10 @@ fn main() {
     let rt = Runtime::cpu(2).unwrap();
     let mut pose = YoloPose::load(&rt, &root.join("models/yolo11n-pose.onnx"), 0.25, 0.45).unwrap();
     let vad_rt = Runtime::cpu(1).unwrap();
-    println!("pose path on every frame it can take, {SECS} s each, 640x360 at 15 fps from RTSP\n");
-    println!("| audio | pose fps | process CPU (cores) | source thread | voice listener |\n|---|---|---|---|---|");
+    println!("pose path on every frame it can take, {secs} s each, 640x360 at 15 fps from RTSP\n");
+    println!(
+        "| audio | pose fps | process CPU (cores) | source thread | voice listener |\n|---|---|---|---|---|"
+    );
     for audio in [false, true] {
         let url = format!("rtsp://127.0.0.1:{port}/stream2");
         let mut s = Settings::for_url(&url);
@@ -106,7 +139,9 @@ fn main() {
                     let mut seg = Segmenter::new(SegSettings::from_config(&cfg, 0.032));
                     let mut pending = Vec::new();
                     while !stop.load(Ordering::Relaxed) {
-                        let Ok(b) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
+                        let Ok(b) = rx.recv_timeout(Duration::from_millis(50)) else {
+                            continue;
+                        };
                         pending.extend(b.samples);
                         while pending.len() >= CHUNK {
                             let c: Vec<i16> = pending.drain(..CHUNK).collect();
@@ -122,12 +157,18 @@ fn main() {
         let slot = src.frames();
         // Settle: connected and the first frames through.
         let _ = slot.recv_blocking(Duration::from_secs(10)).unwrap();
-        let (t0, cpu0, s0, v0) = (Instant::now(), cpu_time(), thread_cpu("nuni-source"), thread_cpu("nuni-voice"));
+        let (t0, cpu0, s0, v0) = (
+            Instant::now(),
+            cpu_time(),
+            thread_cpu("nuni-source"),
+            thread_cpu("nuni-voice"),
+        );
         let c0 = chunks.load(Ordering::Relaxed);
         let mut frames = 0u64;
-        while t0.elapsed() < Duration::from_secs(SECS) {
+        while t0.elapsed() < Duration::from_secs(secs) {
             let f = slot.recv_blocking(Duration::from_secs(5)).unwrap();
-            pose.detect(&f.rgb, f.width as usize, f.height as usize).unwrap();
+            pose.detect(&f.rgb, f.width as usize, f.height as usize)
+                .unwrap();
             frames += 1;
         }
         let wall = t0.elapsed().as_secs_f64();
@@ -140,9 +181,20 @@ fn main() {
         let scored = chunks.load(Ordering::Relaxed) - c0;
         println!(
             "| {} | {:.1} | {cpu:.2} | {src_cpu:.3} | {} |",
-            if audio { "on (tap open throughout)" } else { "off" },
+            if audio {
+                "on (tap open throughout)"
+            } else {
+                "off"
+            },
             frames as f64 / wall,
-            if audio { format!("{voice_cpu:.3} ({:.1} s of audio scored)", scored as f64 * 0.032) } else { "-".into() },
+            if audio {
+                format!(
+                    "{voice_cpu:.3} ({:.1} s of audio scored)",
+                    scored as f64 * 0.032
+                )
+            } else {
+                "-".into()
+            },
         );
         stop.store(true, Ordering::Relaxed);
         src.stop().unwrap();
@@ -151,4 +203,5 @@ fn main() {
         }
     }
     let _ = server.kill();
+    let _ = server.wait();
 }

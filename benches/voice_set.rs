@@ -21,11 +21,18 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 fn main() {
+    // `cargo test` runs benches once, quickly (the small set, the
+    // templates only); the figures are `cargo bench`'s.
+    let full = std::env::args().any(|a| a == "--bench");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = match std::env::args().skip(1).find(|a| !a.starts_with('-')) {
         Some(d) => PathBuf::from(d),
         None => {
-            let d = std::env::temp_dir().join("nuni-voice-set");
+            let d = std::env::temp_dir().join(if full {
+                "nuni-voice-set"
+            } else {
+                "nuni-voice-set-small"
+            });
             if !d.join("set.json").exists() {
                 let venv = std::env::var_os("NUNI_VENV")
                     .map(PathBuf::from)
@@ -35,6 +42,7 @@ fn main() {
                 let ok = std::process::Command::new(venv.join("bin/python"))
                     .arg(root.join("tests/support/voice_set.py"))
                     .arg(&d)
+                    .args((!full).then_some("--small"))
                     .status()
                     .unwrap()
                     .success();

@@ -92,6 +92,7 @@ impl Features {
     }
 
     /// Mel-cepstra with no noise floor (a quiet recording).
+    #[cfg(test)]
     pub fn of(&self, samples: &[i16]) -> Vec<[f64; CEPS]> {
         let mel = self.mel(samples);
         self.cepstra(&mel.frames, &[0.0; MELS])

@@ -119,7 +119,8 @@ impl Log {
                         taken: VoiceTaken::AskedToConfirm,
                         ..
                     } => {
-                        self.asked_to_confirm.insert(record.episode.expect("a voice answer has an episode"));
+                        self.asked_to_confirm
+                            .insert(record.episode.expect("a voice answer has an episode"));
                     }
                     RecordKind::ResponseAccepted { source, .. } => {
                         let ep = record.episode.expect("accepted answer has an episode");
@@ -147,7 +148,13 @@ fn step(
 ) -> Result<Vec<Action>, TestCaseError> {
     let before = c.episode();
     let window = c.state().accepts_response();
-    let help = matches!(event, Event::Voice { heard: Heard::Help { .. }, .. });
+    let help = matches!(
+        event,
+        Event::Voice {
+            heard: Heard::Help { .. },
+            ..
+        }
+    );
     let out = c.handle(now(t), event);
     log.take(Duration::from_millis(t), before, &out)?;
     if help && window {

@@ -437,5 +437,8 @@ fn a_bad_voice_section_names_its_key_and_exits_78() {
     run.args(["run", "--config"]).arg(&cfg);
     let (code, err) = common::exit_and_stderr(&mut run);
     assert_ne!(code, Some(0));
-    assert!(err.contains("voice.model") && err.contains("/nonexistent/vad.onnx"), "{err}");
+    assert!(
+        err.contains("voice.model") && err.contains("/nonexistent/vad.onnx"),
+        "{err}"
+    );
 }
