@@ -394,7 +394,10 @@ mod perceive_tests {
     /// Images 1..=n, a camera's 15 a second, all taken after perception
     /// starts (so each has its own `t`).
     fn images(n: u64) -> VecDeque<Sample> {
-        let base = Instant::now() + Duration::from_secs(1);
+        // Far enough ahead that building the frames (slow on a loaded
+        // machine, in debug) never makes them older than perception's start,
+        // which would pin their times at 0.
+        let base = Instant::now() + Duration::from_secs(60);
         (1..=n)
             .map(|s| image(s, base + Duration::from_millis(66 * s)))
             .collect()
@@ -607,7 +610,10 @@ mod perceive_tests {
     /// perception starts), `moving` painting a bright block that moves on
     /// the frames it says.
     fn scene(n: u64, moving: impl Fn(u64) -> bool) -> VecDeque<Sample> {
-        let base = Instant::now() + Duration::from_secs(1);
+        // Far enough ahead that building the frames (slow on a loaded
+        // machine, in debug) never makes them older than perception's start,
+        // which would pin their times at 0.
+        let base = Instant::now() + Duration::from_secs(60);
         (1..=n)
             .map(|seq| {
                 let mut f = Frame::ramp(seq, W, H);
