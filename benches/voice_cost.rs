@@ -1,5 +1,5 @@
 //! What listening costs beside the pose path: the camera's stream (H.264
-//! 640x360 and G.711 A-law, from tests/support/rtsp_av_server.py) through
+//! 640x360 and G.711 A-law, from tests/support/rtsp_server.py --audio) through
 //! the real source, the pose model on every frame it can take, and, with
 //! audio on, the tap open the whole time (a window that never closes),
 //! the audio track decoded and the listener's Silero model scoring it,
@@ -90,7 +90,8 @@ fn main() {
         .unwrap();
     assert!(ok.success());
     let mut server = Command::new("/usr/bin/python3")
-        .arg(root.join("tests/support/rtsp_av_server.py"))
+        .arg(root.join("tests/support/rtsp_server.py"))
+        .arg("--audio")
         .arg(&video)
         .arg("0")
         .stdin(Stdio::piped())

@@ -90,7 +90,7 @@ fn write_wav(path: &Path, samples: &[i16]) {
     w.finalize().unwrap();
 }
 
-/// tests/support/rtsp_av_server.py: video looped from a file, the audio
+/// tests/support/rtsp_server.py --audio: video looped from a file, the audio
 /// track silence until told to play samples.
 struct AvServer {
     child: Child,
@@ -102,7 +102,8 @@ struct AvServer {
 impl AvServer {
     fn start(video: &Path) -> AvServer {
         let mut child = Command::new("/usr/bin/python3")
-            .arg(Path::new(ROOT).join("tests/support/rtsp_av_server.py"))
+            .arg(Path::new(ROOT).join("tests/support/rtsp_server.py"))
+            .arg("--audio")
             .arg(video)
             .arg("0")
             .stdin(Stdio::piped())
