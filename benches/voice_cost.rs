@@ -127,7 +127,7 @@ fn main() {
         let stop = Arc::new(AtomicBool::new(false));
         let chunks = Arc::new(AtomicU64::new(0));
         let listener = audio.then(|| {
-            let (tap, rx) = Tap::new(Duration::from_secs(2));
+            let (tap, rx) = Tap::new(Duration::from_secs(2), Duration::ZERO);
             let tap = Arc::new(tap);
             tap.set_open(true);
             s.audio = Some(tap);

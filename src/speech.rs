@@ -1,7 +1,12 @@
 //! The prompts spoken aloud (`display.speech`): a child process that nobody
 //! waits for, so a slow or missing speech engine never holds anything up.
 
+use std::time::Duration;
 use tracing::warn;
+
+/// Longer than any prompt takes to say (the longest, the confirmation
+/// question, is about 4 s in espeak-ng).
+const LONGEST_PROMPT: Duration = Duration::from_secs(30);
 
 /// Says `text` with `cmd` (a program and its arguments; the text last).
 /// `tap`: the voice path, told while the loudspeaker talks (what the
@@ -23,8 +28,17 @@ pub fn say(cmd: &[String], text: &str, tap: Option<std::sync::Arc<crate::voice::
             if let Some(t) = &tap {
                 t.talking();
             }
+            let prog = prog.clone();
             tokio::spawn(async move {
-                let _ = child.wait().await;
+                // A speech engine that never ends would leave nuni forever
+                // "talking", and every answer heard as its own echo.
+                if tokio::time::timeout(LONGEST_PROMPT, child.wait())
+                    .await
+                    .is_err()
+                {
+                    warn!(program = %prog, "the prompt's speech took over {LONGEST_PROMPT:?}: stopped");
+                    let _ = child.kill().await;
+                }
                 if let Some(t) = tap {
                     t.quiet(std::time::Instant::now());
                 }

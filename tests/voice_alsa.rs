@@ -52,7 +52,7 @@ fn the_microphone_is_recorded_only_while_the_tap_is_open_and_its_samples_arrive_
     )
     .unwrap();
 
-    let (tap, rx) = Tap::new(Duration::ZERO);
+    let (tap, rx) = Tap::new(Duration::ZERO, Duration::ZERO);
     let tap = Arc::new(tap);
     let stop = tokio_util::sync::CancellationToken::new();
     let reader = {

@@ -176,7 +176,13 @@ fn voice_path(
         return Ok(None);
     }
     let rt = crate::perception::runtime::Runtime::from_config(&cfg.inference, state_dir)?;
-    let Some(voice) = crate::voice::Prepared::from_config(&cfg.voice, &rt, state_dir)? else {
+    // The stream's audio lags the room as its video does.
+    let delay = match cfg.voice.alsa_device() {
+        Some(_) => std::time::Duration::ZERO,
+        None => std::time::Duration::from_secs_f64(cfg.camera.stream_delay_s),
+    };
+    let Some(voice) = crate::voice::Prepared::from_config(&cfg.voice, &rt, state_dir, delay)?
+    else {
         return Ok(None);
     };
     if cfg.voice.alsa_device().is_none()

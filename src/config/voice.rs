@@ -24,12 +24,14 @@ pub struct Voice {
     pub min_speech_s: f64,
     /// A longer run is cut and heard in pieces (a television).
     pub max_utterance_s: f64,
-    /// Audio held (compressed, in memory only) before a window opens, so an
-    /// answer that starts as the question ends is heard whole.
+    /// The camera stream's audio held (compressed, in memory only) before a
+    /// window opens, so an answer that starts as the question ends is heard
+    /// whole. A microphone (`alsa:`) is opened with the window and has none.
     pub preroll_s: f64,
     /// Audio from the loudspeaker's own question that reaches the
-    /// microphone (and the stream's delay): nothing heard until this long
-    /// after the question was said is an answer.
+    /// microphone: nothing heard until this long after the question was
+    /// said is an answer (the stream's audio is dated back by
+    /// `camera.stream_delay_s` first).
     pub echo_s: f64,
     /// `pocketsphinx` (built in, any voice, weak), `templates` (the
     /// person's own recordings), `command` (a program the installer

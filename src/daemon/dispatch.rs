@@ -52,10 +52,15 @@ pub(super) enum Write {
         episode: crate::controller::EpisodeId,
         at: chrono::DateTime<chrono::Utc>,
         clip: crate::voice::clip::Clip,
-        /// Older recordings than this go as this one is kept.
-        keep_days: u32,
     },
+    /// Recordings past `voice.keep_days` go (at the start, then every
+    /// `VOICE_SWEEP_EVERY`, and whenever one is kept).
+    SweepVoice,
 }
+
+/// How often recordings past `voice.keep_days` are looked for, beyond
+/// each start and each recording kept.
+const VOICE_SWEEP_EVERY: Duration = Duration::from_secs(3600);
 
 impl Edges {
     fn count(&self, action: &Action) {
@@ -163,7 +168,6 @@ impl Edges {
                 episode: ep,
                 at: record.at,
                 clip,
-                keep_days: v.keep_days,
             });
         }
     }
@@ -243,30 +247,54 @@ pub(super) const RECORD_QUEUE: usize = 512;
 /// while later records wait in the queue (beyond it they are dropped and
 /// counted): a night's episodes must not vanish from `nuni report` because
 /// the disk was full for a minute. Others are logged and skipped.
+/// The writer also keeps `voice.keep_days`: recordings older than that go
+/// even when no episode comes to replace them (a night without speech).
 pub(super) async fn write_records(
     store: Store,
     mut rx: mpsc::Receiver<Write>,
     clock: crate::clock::SharedClock,
+    voice_keep_days: u32,
 ) {
     let backoff = crate::backoff::Backoff {
         initial: Duration::from_millis(500),
         max: Duration::from_secs(10),
     };
-    while let Some(r) = rx.recv().await {
+    let mut next_sweep = clock.mono();
+    loop {
+        let r = tokio::select! {
+            r = rx.recv() => match r {
+                Some(r) => r,
+                None => break,
+            },
+            () = clock.sleep_until(next_sweep) => {
+                next_sweep = clock.mono() + VOICE_SWEEP_EVERY;
+                Write::SweepVoice
+            }
+        };
         let r = Arc::new(r);
         let mut failures = 0u32;
         loop {
             let rec = r.clone();
+            let now = clock.now();
             let written = store
                 .call(move |c| match &*rec {
                     Write::Record(r) => records::apply(c, r),
-                    Write::Voice {
-                        episode,
-                        at,
-                        clip,
-                        keep_days,
-                    } => crate::voice::store::save(c, *episode, *at, clip)
-                        .and_then(|()| crate::voice::store::sweep(c, *keep_days, *at).map(drop)),
+                    Write::Voice { episode, at, clip } => {
+                        crate::voice::store::save(c, *episode, *at, clip).and_then(|()| {
+                            crate::voice::store::sweep(c, voice_keep_days, now).map(drop)
+                        })
+                    }
+                    Write::SweepVoice => {
+                        crate::voice::store::sweep(c, voice_keep_days, now).map(|n| {
+                            if n > 0 {
+                                info!(
+                                    recordings = n,
+                                    keep_days = voice_keep_days,
+                                    "voice answers past keep_days deleted"
+                                );
+                            }
+                        })
+                    }
                 })
                 .await;
             store.wrote(&written);

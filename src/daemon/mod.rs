@@ -325,7 +325,12 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     let api = start_api(p.listener, p.bound, api_ctx, &mut workers);
 
     let (records_tx, records_rx) = mpsc::channel(RECORD_QUEUE);
-    let records_task = supervise::task(write_records(p.store.clone(), records_rx, clock.clone()));
+    let records_task = supervise::task(write_records(
+        p.store.clone(),
+        records_rx,
+        clock.clone(),
+        opts.config.voice.keep_days,
+    ));
     workers.watch("records writer", records_task.ended(), OnEnd::Fatal);
     let edges = Edges {
         speech: opts

@@ -92,6 +92,7 @@ async fn a_stalled_disk_never_delays_the_question() {
         disk.store.clone(),
         records_rx,
         Arc::new(SystemClock::new()),
+        30,
     ));
     let speech = vec![
         "sh".into(),
@@ -360,4 +361,67 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
     let notice = &alerts[5].body;
     assert_eq!(notice["type"], "nuni.alert.acknowledged");
     assert_eq!(notice["data"]["message"], "A caregiver is on the way.");
+}
+
+/// `voice.keep_days` holds on a night without speech: the records writer
+/// deletes old recordings when it starts and again each hour, not only
+/// when a new one is kept.
+#[tokio::test]
+async fn recordings_past_keep_days_go_at_the_start_and_every_hour_after() {
+    use crate::voice::clip::Clip;
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open_in(&dir.path().join("state")).unwrap();
+    let start = chrono::DateTime::parse_from_rfc3339("2026-12-22T03:00:00Z")
+        .unwrap()
+        .to_utc();
+    let clip = Clip {
+        samples: vec![9; 800],
+        utterances: 1,
+    };
+    store
+        .with(|c| {
+            for (id, age_days) in [(1, 31), (2, 29)] {
+                let at = start - chrono::Duration::days(age_days);
+                c.execute(
+                    "INSERT INTO episodes (id, cue, path, started_ms) VALUES (?1, 'headache', 'pose', ?2)",
+                    rusqlite::params![id, at.timestamp_millis()],
+                )?;
+                crate::voice::store::save(c, EpisodeId(id as u64), at, &clip)?;
+            }
+            Ok(())
+        })
+        .unwrap();
+    let kept = |id: u64| {
+        store
+            .with(|c| crate::voice::store::load(c, EpisodeId(id)))
+            .unwrap()
+            .is_some()
+    };
+    // Waits (a bounded number of times) for the writer's blocking store call.
+    async fn until(what: impl Fn() -> bool) -> bool {
+        for _ in 0..500 {
+            if what() {
+                return true;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        false
+    }
+    let clock = Arc::new(crate::clock::ManualClock::new(start));
+    let (tx, rx) = mpsc::channel(RECORD_QUEUE);
+    let writer = tokio::spawn(write_records(store.clone(), rx, clock.clone(), 30));
+    assert!(
+        until(|| !kept(1)).await,
+        "the 31-day-old recording outlived the start"
+    );
+    assert!(kept(2));
+    // Two days on, with nothing said: the other one is past keep_days at
+    // the next hourly look.
+    clock.advance(Duration::from_secs(2 * 86_400 - 1800));
+    tokio::task::yield_now().await;
+    assert!(kept(2), "the hourly look is not due before the hour");
+    clock.advance(Duration::from_secs(1800));
+    assert!(until(|| !kept(2)).await, "no hourly sweep");
+    drop(tx);
+    writer.await.unwrap();
 }

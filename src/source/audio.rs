@@ -67,16 +67,20 @@ impl AudioIn {
             self.hold(packet.clone());
             return;
         }
+        let mut samples = Vec::new();
         if !self.was_open {
-            // A window opened: what was held first, from a clean decoder.
+            // A window opened: what was held first, from a clean decoder,
+            // handed over as one block (a burst of a hundred packets would
+            // crowd the listener's queue).
             self.was_open = true;
             self.decoder.flush();
             let held: Vec<ff::Packet> = self.held.drain(..).collect();
             for p in &held {
-                self.decode(p);
+                self.decode(p, &mut samples);
             }
         }
-        self.decode(packet);
+        self.decode(packet, &mut samples);
+        self.tap.push(samples, Instant::now());
     }
 
     fn hold(&mut self, packet: ff::Packet) {
@@ -98,15 +102,14 @@ impl AudioIn {
         }
     }
 
-    fn decode(&mut self, packet: &ff::Packet) {
+    fn decode(&mut self, packet: &ff::Packet, out: &mut Vec<i16>) {
         if let Err(e) = self.decoder.send_packet(packet) {
             debug!(error = %e, "audio packet rejected by the decoder");
             return;
         }
         let mut frame = ff::frame::Audio::empty();
         while self.decoder.receive_frame(&mut frame).is_ok() {
-            let samples = self.mono_8k(&frame);
-            self.tap.push(samples, Instant::now());
+            out.extend(self.mono_8k(&frame));
         }
     }
 
@@ -133,7 +136,14 @@ impl AudioIn {
             return Vec::new();
         };
         let mut out = ff::frame::Audio::empty();
-        if r.run(frame, &mut out).is_err() {
+        if let Err(e) = r.run(frame, &mut out) {
+            // The track changed format mid-stream: the next frame builds a
+            // resampler for what it is.
+            debug!(error = %e, "audio resampling failed; rebuilding the resampler");
+            self.resampler = None;
+            return Vec::new();
+        }
+        if out.planes() == 0 {
             return Vec::new();
         }
         let n = out.samples();

@@ -13,6 +13,9 @@ use super::RATE;
 const WINDOW_MAX_S: usize = 30;
 /// Silence between utterances in a clip, and around each.
 const GAP_S: f64 = 0.3;
+/// The utterances an episode keeps in memory, newest first (the longest
+/// clip, `voice.clip_max_s`, is 30 s).
+const UTTERANCES_MAX_S: usize = 30;
 pub const PAD_S: f64 = 0.25;
 
 /// A piece of 8 kHz mono audio.
@@ -108,13 +111,21 @@ impl Recordings {
     /// One utterance (padded with the sound around it).
     pub fn utterance(&self, ep: EpisodeId, samples: Vec<i16>) {
         if let Ok(mut all) = self.episodes.lock() {
-            all.entry(ep).or_default().utterances.push(samples);
+            let u = &mut all.entry(ep).or_default().utterances;
+            u.push(samples);
+            // A television talking through a long episode: only the newest
+            // can be in a clip (`voice.clip_max_s`, 30 s at most).
+            let keep = UTTERANCES_MAX_S * RATE as usize;
+            while u.len() > 1 && u.iter().skip(1).map(Vec::len).sum::<usize>() >= keep {
+                u.remove(0);
+            }
         }
     }
 
     /// What the alert carries: the utterances (a little silence between
     /// them), or the last of the windows' sound when nothing was said; at
-    /// most `max_s` seconds.
+    /// most `max_s` seconds, the newest (what was said last is what the
+    /// person says now).
     pub fn clip(&self, ep: EpisodeId, max_s: f64) -> Option<Clip> {
         let all = self.episodes.lock().ok()?;
         let a = all.get(&ep)?;
@@ -131,13 +142,21 @@ impl Recordings {
                 }
                 s.extend_from_slice(u);
             }
-            s.truncate(max);
+            let skip = s.len().saturating_sub(max);
+            s.drain(..skip);
             s
         };
-        (!samples.is_empty()).then_some(Clip {
-            samples,
-            utterances: a.utterances.len(),
-        })
+        // The utterances the clip holds, whole or their end.
+        let mut utterances = 0;
+        let mut from_end = 0;
+        for u in a.utterances.iter().rev() {
+            if from_end >= samples.len() {
+                break;
+            }
+            utterances += 1;
+            from_end += u.len() + gap.len();
+        }
+        (!samples.is_empty()).then_some(Clip { samples, utterances })
     }
 
     /// The episode is over: its audio goes (what is kept was stored).
@@ -166,6 +185,19 @@ mod tests {
         assert_eq!(c.utterances, 2);
         assert_eq!(c.samples.len(), 100 + 2400 + 100);
         assert_eq!((c.samples[0], c.samples[150], c.samples[2599]), (1, 0, 2));
+        // Past max_s: the newest; what went before cut at its start (here
+        // the first utterance and the gap after it but 50 samples).
+        r.utterance(ep, vec![3; 77_450]);
+        let c = r.clip(ep, 10.0).unwrap();
+        assert_eq!((c.samples.len(), c.utterances), (80_000, 2));
+        assert_eq!((c.samples[49], c.samples[50], c.samples[149], c.samples[79_999]), (0, 2, 2, 3));
+        assert!(!c.samples.contains(&1));
+        // A long episode keeps what a clip can hold, not everything said.
+        for _ in 0..100 {
+            r.utterance(ep, vec![4; 8000]);
+        }
+        let kept: usize = r.episodes.lock().unwrap()[&ep].utterances.len();
+        assert_eq!(kept, UTTERANCES_MAX_S);
         r.forget(ep);
         assert!(r.clip(ep, 10.0).is_none());
     }

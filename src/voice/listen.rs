@@ -32,6 +32,7 @@ pub struct VoiceCounters {
     /// Speech that began while nuni was talking (or just after): its own.
     pub echo: Counter,
     pub recogniser_errors: Counter,
+    pub vad_errors: Counter,
     pub chunks_scored: Counter,
 }
 
@@ -46,6 +47,7 @@ impl Counted for VoiceCounters {
                 ("nuni_voice_unrecognised", "Utterances that were no answer", &self.speech),
                 ("nuni_voice_echo", "Speech heard while nuni itself spoke (ignored)", &self.echo),
                 ("nuni_voice_recogniser_errors", "Recogniser runs that failed or timed out", &self.recogniser_errors),
+                ("nuni_voice_vad_errors", "Audio chunks the voice activity model failed on (heard as silence)", &self.vad_errors),
                 ("nuni_voice_chunks", "32 ms audio chunks scored for speech", &self.chunks_scored),
             ],
         );
@@ -86,7 +88,9 @@ struct Window {
 
 impl Window {
     fn at(&self, index: usize) -> Instant {
-        let total = self.base + self.samples.len();
+        // `last_at` is the newest block's last sample, some of which may
+        // still wait in `pending` for a whole chunk.
+        let total = self.base + self.samples.len() + self.pending.len();
         let behind = total.saturating_sub(index + 1);
         self.last_at
             .checked_sub(Duration::from_secs_f64(behind as f64 / f64::from(RATE)))
@@ -114,6 +118,7 @@ impl Listener {
         while !self.stop.is_cancelled() {
             let now_listening = listening(&self.view.borrow());
             if now_listening != window.as_ref().map(|w| w.episode) {
+                errors_told = false;
                 window = now_listening.map(|episode| {
                     self.vad.reset();
                     Window {
@@ -141,6 +146,9 @@ impl Listener {
                 let p = match self.vad.score(&chunk) {
                     Ok(p) => p,
                     Err(e) => {
+                        self.counters.vad_errors.inc();
+                        // Once a window: a model that keeps failing is
+                        // said again at every question.
                         if !errors_told {
                             warn!(error = %e, "voice activity model failed; this window is silent to nuni");
                             errors_told = true;
@@ -203,5 +211,26 @@ impl Listener {
                 Heard::Speech { words: String::new() }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sample_is_dated_from_the_newest_block_counting_what_waits_for_a_chunk() {
+        let t = Instant::now() + Duration::from_secs(10);
+        let w = Window {
+            episode: EpisodeId(1),
+            // 8000 samples scored (one dropped off the front), 800 waiting.
+            samples: vec![0; 7999],
+            base: 1,
+            last_at: t,
+            pending: vec![0; 800],
+        };
+        assert_eq!(w.at(8799), t, "the newest sample is the block's last");
+        assert_eq!(w.at(7999), t - Duration::from_millis(100));
+        assert_eq!(w.at(0), t - Duration::from_secs_f64(8799.0 / 8000.0));
     }
 }

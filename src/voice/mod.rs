@@ -62,15 +62,21 @@ impl std::fmt::Debug for Prepared {
 }
 
 impl Prepared {
-    /// `None` when `[voice]` is off.
-    pub fn from_config(cfg: &Config, rt: &Runtime, state_dir: &Path) -> Result<Option<Prepared>, VoiceError> {
+    /// `None` when `[voice]` is off. `delay`: how far the input runs behind
+    /// the room (the camera stream's delay; none for a microphone).
+    pub fn from_config(
+        cfg: &Config,
+        rt: &Runtime,
+        state_dir: &Path,
+        delay: Duration,
+    ) -> Result<Option<Prepared>, VoiceError> {
         if !cfg.enabled {
             return Ok(None);
         }
         let vad = vad::Vad::load(rt, Path::new(&cfg.model))?;
         let phrases = Phrases::new(&cfg.help, &cfg.okay);
         let recogniser = recognise::from_config(cfg, &phrases, state_dir)?;
-        let (tap, rx) = tap::Tap::new(Duration::from_secs_f64(cfg.preroll_s));
+        let (tap, rx) = tap::Tap::new(Duration::from_secs_f64(cfg.preroll_s), delay);
         Ok(Some(Prepared {
             tap: Arc::new(tap),
             rx,
@@ -207,11 +213,12 @@ impl Phrases {
     }
 }
 
-/// "not okay", "I'm not fine": a negation anywhere makes an "okay" speech.
+/// "not okay", "I'm not fine", "yes I couldn't get up": a negation
+/// anywhere makes an "okay" speech.
 fn negated(words: &[String]) -> bool {
     words
         .iter()
-        .any(|w| matches!(w.as_str(), "not" | "don't" | "can't" | "isn't" | "ain't" | "never"))
+        .any(|w| w.ends_with("n't") || matches!(w.as_str(), "not" | "cannot" | "never" | "nothing" | "nobody"))
 }
 
 #[cfg(test)]
@@ -241,6 +248,9 @@ mod tests {
         assert!(matches!(p.classify("okay"), Heard::Speech { .. }));
         assert!(matches!(p.classify("i'm not okay"), Heard::Speech { .. }));
         assert!(matches!(p.classify("yes i can't get up"), Heard::Speech { .. }));
+        for said in ["yes I couldn't get up", "yes I cannot move", "I’m fine I didn’t", "yes it won't stop"] {
+            assert!(matches!(p.classify(said), Heard::Speech { .. }), "{said}");
+        }
         assert!(matches!(p.classify(""), Heard::Speech { .. }));
     }
 }

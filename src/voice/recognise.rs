@@ -7,14 +7,14 @@
 //! else to go. It is weak on 8 kHz telephone-band audio (README: measured);
 //! the controller's policy is what keeps that safe. `command` runs any
 //! program the installer provides (a keyword spotter with its model and
-//! tokens: README "A better recogniser") the same way. Each run is a child
+//! tokens: README "Hearing the answer") the same way. Each run is a child
 //! process with a time limit: a recogniser that hangs or crashes costs one
 //! utterance its words, never the daemon.
 
 use super::Phrases;
 use crate::config::{self, Recogniser as Kind};
 use std::collections::BTreeSet;
-use std::io::Read;
+use std::io::Read as _;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -50,6 +50,8 @@ pub fn from_config(
     work: &Path,
 ) -> Result<Option<Box<dyn Recognise>>, RecogniseError> {
     let limit = Duration::from_secs_f64(c.recognise_timeout_s);
+    // What a daemon killed mid-run left behind: the person's words.
+    let _ = std::fs::remove_file(work.join(UTTERANCE_FILE));
     Ok(match c.recogniser {
         Kind::None => None,
         Kind::Command => Some(Box::new(Program {
@@ -150,6 +152,9 @@ fn jsgf(phrases: &Phrases, known: &BTreeSet<&str>) -> Result<String, RecogniseEr
     ))
 }
 
+/// The one utterance being recognised, in the state directory.
+const UTTERANCE_FILE: &str = "voice-utterance.wav";
+
 /// A child process per utterance: the path of a WAV of it (at `rate`,
 /// written in `work` and deleted straight after) appended to `argv`, the
 /// words read from its standard output.
@@ -168,7 +173,7 @@ impl Recognise for Program {
 
     fn recognise(&mut self, samples: &[i16]) -> Result<String, RecogniseError> {
         let pcm = if self.rate == 16000 { super::clip::upsample2(samples) } else { samples.to_vec() };
-        let file = self.work.join("voice-utterance.wav");
+        let file = self.work.join(UTTERANCE_FILE);
         std::fs::write(&file, super::clip::wav(&pcm, self.rate))
             .map_err(|e| RecogniseError::Setup(format!("{}: {e}", file.display())))?;
         let words = self.run(&file);
@@ -179,35 +184,48 @@ impl Recognise for Program {
 
 impl Program {
     fn run(&mut self, wav: &Path) -> Result<String, RecogniseError> {
+        use std::os::unix::process::CommandExt as _;
         let program = self.argv.first().cloned().unwrap_or_default();
         let mut child = Command::new(&program)
-            .args(&self.argv[1..])
+            .args(self.argv.get(1..).unwrap_or_default())
             .arg(wav)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
+            // A group of its own: a wrapper script's children are stopped
+            // with it.
+            .process_group(0)
             .spawn()
             .map_err(|source| RecogniseError::Spawn {
                 program: program.clone(),
                 source,
             })?;
         let mut stdout = child.stdout.take();
-        let reader = std::thread::spawn(move || {
-            let mut s = String::new();
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
             if let Some(o) = stdout.as_mut() {
                 // Bounded: a few lines of words, never a flood.
-                let _ = o.take(64 * 1024).read_to_string(&mut s);
+                let _ = o.take(64 * 1024).read_to_end(&mut bytes);
             }
-            s
+            let _ = tx.send(String::from_utf8_lossy(&bytes).into_owned());
         });
+        let stop = |child: &mut std::process::Child| {
+            // The group the child leads (process_group(0) above).
+            let _ = rustix::process::kill_process_group(
+                rustix::process::Pid::from_child(child),
+                rustix::process::Signal::KILL,
+            );
+            let _ = child.kill();
+            let _ = child.wait();
+        };
         let t0 = Instant::now();
         let status = loop {
             match child.try_wait() {
                 Ok(Some(s)) => break s,
                 Ok(None) if t0.elapsed() < self.limit => std::thread::sleep(Duration::from_millis(5)),
                 _ => {
-                    let _ = child.kill();
-                    let _ = child.wait();
+                    stop(&mut child);
                     return Err(RecogniseError::Timeout {
                         program,
                         limit: self.limit,
@@ -215,7 +233,16 @@ impl Program {
                 }
             }
         };
-        let out = reader.join().unwrap_or_default();
+        // Its output ends when the last holder of the pipe exits: something
+        // it left running must not hold the listener.
+        let left = self.limit.saturating_sub(t0.elapsed()).max(Duration::from_millis(100));
+        let Ok(out) = rx.recv_timeout(left) else {
+            stop(&mut child);
+            return Err(RecogniseError::Timeout {
+                program,
+                limit: self.limit,
+            });
+        };
         if !status.success() {
             return Err(RecogniseError::Failed {
                 program,
@@ -272,5 +299,31 @@ mod tests {
         let mut missing = program("", 1000);
         missing.argv = vec!["/nonexistent/recogniser".into()];
         assert!(matches!(missing.recognise(&[0; 80]), Err(RecogniseError::Spawn { .. })));
+        missing.argv = vec![];
+        assert!(matches!(missing.recognise(&[0; 80]), Err(RecogniseError::Spawn { .. })));
+
+        // One byte that is no UTF-8 costs that byte, not the words.
+        let mut latin1 = program("printf 'help me \\351t\\351\\n'", 5000);
+        assert_eq!(latin1.recognise(&[0; 80]).unwrap(), "help me \u{fffd}t\u{fffd}");
+
+        // A wrapper that exits and leaves a child of its own holding the
+        // output: the listener is back within the limit, the child stopped.
+        let pid = dir.path().join("grandchild.pid");
+        let script = format!("sleep 30 & echo $! > {}; exit 0", pid.display());
+        let mut wrapper = program(&script, 300);
+        let t0 = Instant::now();
+        assert!(matches!(wrapper.recognise(&[0; 80]), Err(RecogniseError::Timeout { .. })));
+        assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+        let grandchild: i32 = std::fs::read_to_string(&pid).unwrap().trim().parse().unwrap();
+        let gone = (0..100).any(|_| {
+            // Reaped by init or a zombie for a moment: either way not sleeping.
+            let state = std::fs::read_to_string(format!("/proc/{grandchild}/stat")).unwrap_or_default();
+            let dead = state.is_empty() || state.contains(") Z ");
+            if !dead {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            dead
+        });
+        assert!(gone, "the wrapper's child still runs");
     }
 }

@@ -28,11 +28,21 @@ pub enum Input {
     NoTrack,
 }
 
+/// Blocks the listener may fall behind by: a camera's 20-40 ms packets,
+/// so 20-40 s of audio (at most 1.3 MB), more than the recogniser's longest
+/// run (`voice.recognise_timeout_s`, 10 s at most) while the window goes on.
+pub const QUEUE: usize = 1024;
+
 #[derive(Debug)]
 pub struct Tap {
     open: AtomicBool,
     tx: SyncSender<Block>,
     pub preroll: Duration,
+    /// How far behind the room the input runs (the camera stream's
+    /// `camera.stream_delay_s`; none for a microphone on the device): a
+    /// block is dated when it was said, so that it compares with when nuni
+    /// spoke and asked.
+    delay: Duration,
     speech: Mutex<Speech>,
     input: Mutex<Input>,
     /// Blocks lost because the listener fell behind.
@@ -48,14 +58,15 @@ struct Speech {
 }
 
 impl Tap {
-    /// The tap and the listener's end of it: 64 blocks (seconds of audio)
-    /// before a stalled listener loses any.
-    pub fn new(preroll: Duration) -> (Tap, Receiver<Block>) {
-        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+    /// The tap and the listener's end of it: `QUEUE` blocks before a
+    /// stalled listener loses any.
+    pub fn new(preroll: Duration, delay: Duration) -> (Tap, Receiver<Block>) {
+        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
         let tap = Tap {
             open: AtomicBool::new(false),
             tx,
             preroll,
+            delay,
             speech: Mutex::new(Speech::default()),
             input: Mutex::new(Input::Unknown),
             dropped: AtomicU64::new(0),
@@ -71,11 +82,13 @@ impl Tap {
         self.open.store(open, Ordering::Relaxed);
     }
 
-    /// Decoded audio in (the producer); dropped when the tap is shut.
+    /// Decoded audio in (the producer), `at` when its last sample arrived;
+    /// dropped when the tap is shut.
     pub fn push(&self, samples: Vec<i16>, at: Instant) {
         if !self.is_open() || samples.is_empty() {
             return;
         }
+        let at = at.checked_sub(self.delay).unwrap_or(at);
         match self.tx.try_send(Block { samples, at }) {
             Ok(()) | Err(TrySendError::Disconnected(_)) => {}
             Err(TrySendError::Full(_)) => {
@@ -126,21 +139,24 @@ mod tests {
 
     #[test]
     fn audio_passes_only_while_open_and_a_stalled_listener_loses_blocks_not_the_producer() {
-        let (tap, rx) = Tap::new(Duration::ZERO);
-        let t = Instant::now();
+        let (tap, rx) = Tap::new(Duration::ZERO, Duration::from_millis(800));
+        let t = Instant::now() + Duration::from_secs(5);
         tap.push(vec![1; 10], t);
         assert!(rx.try_recv().is_err());
         tap.set_open(true);
-        for _ in 0..70 {
+        for _ in 0..QUEUE + 6 {
             tap.push(vec![2; 10], t);
         }
         assert_eq!(tap.dropped.load(Ordering::Relaxed), 6);
-        assert_eq!(rx.try_iter().count(), 64);
+        let blocks: Vec<Block> = rx.try_iter().collect();
+        assert_eq!(blocks.len(), QUEUE);
+        // Dated when it was said in the room, the stream's delay before.
+        assert_eq!(blocks[0].at, t - Duration::from_millis(800));
     }
 
     #[test]
     fn nothing_is_an_answer_while_nuni_talks_or_within_the_echo_after() {
-        let (tap, _rx) = Tap::new(Duration::ZERO);
+        let (tap, _rx) = Tap::new(Duration::ZERO, Duration::ZERO);
         let t0 = Instant::now();
         let echo = Duration::from_millis(800);
         assert!(tap.heard_after_speech(t0, echo));
