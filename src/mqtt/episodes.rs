@@ -43,12 +43,19 @@ pub struct Episode {
     pub started_at: DateTime<Utc>,
     pub state: Option<State>,
     pub questions: Vec<Question>,
+    /// The newest `MAX_ANSWERS` answers.
     pub answers: Vec<Answer>,
+    /// Answers not taken (outside a window, in a stay), all of them.
+    pub answers_ignored: u32,
     pub alert: Option<AlertRef>,
     pub outcome: Option<Outcome>,
     pub ended_by: Option<EndedBy>,
     pub ended_at: Option<DateTime<Utc>>,
 }
+
+/// The answers an episode's events carry: a press a minute through a
+/// night's stay must not grow them past a broker's packet size.
+const MAX_ANSWERS: usize = 20;
 
 /// The last alert and whether anyone acknowledged it (the `alert` topic).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -129,6 +136,7 @@ impl Episodes {
                 state: None,
                 questions: Vec::new(),
                 answers: Vec::new(),
+                answers_ignored: 0,
                 alert: None,
                 outcome: None,
                 ended_by: None,
@@ -160,12 +168,20 @@ impl Episodes {
                 accepted: true,
                 latency_ms: Some(*latency_ms),
             }),
-            RecordKind::ResponseIgnored { source, .. } => ep.answers.push(Answer {
-                source: *source,
-                at: r.at,
-                accepted: false,
-                latency_ms: None,
-            }),
+            RecordKind::ResponseIgnored { source, .. } => {
+                // Presses and voices during a long stay: the newest, and
+                // how many, so an event stays well inside a packet.
+                ep.answers_ignored += 1;
+                if ep.answers.len() >= MAX_ANSWERS {
+                    ep.answers.remove(0);
+                }
+                ep.answers.push(Answer {
+                    source: *source,
+                    at: r.at,
+                    accepted: false,
+                    latency_ms: None,
+                });
+            }
             RecordKind::AlertPublished { alert_id } => {
                 ep.alert = Some(AlertRef {
                     alert_id: alert_id.clone(),
@@ -279,6 +295,32 @@ mod tests {
         assert!(!alerts[0].acknowledged);
         assert_eq!(alerts[1].acknowledged_by.as_deref(), Some("mqtt"));
         assert_eq!(alerts[1].acknowledged_at, Some(at(30_000).wall));
+    }
+
+    #[test]
+    fn a_flood_of_presses_keeps_the_newest_answers_and_counts_them_all() {
+        let mut c = Controller::new(ControllerConfig::default(), at(0), 1);
+        let mut eps = Episodes::default();
+        let mut last = None;
+        let mut feed = |ms, e| {
+            for a in c.handle(at(ms), e) {
+                for o in eps.on(&a) {
+                    if let Out::Event(v) = o {
+                        last = Some(v);
+                    }
+                }
+            }
+        };
+        feed(0, Event::Cue { cue: DistressCue::Staggering, path: CuePath::Pose });
+        // While the question is still being asked: none is taken.
+        for i in 0..30 {
+            feed(10 + i * 40, Event::Response { source: ResponseSource::Mqtt });
+        }
+        let v = last.unwrap();
+        let answers = v["after"]["answers"].as_array().unwrap();
+        assert_eq!(answers.len(), MAX_ANSWERS, "{v}");
+        assert_eq!(v["after"]["answers_ignored"], 30);
+        assert_eq!(answers[MAX_ANSWERS - 1]["at"], serde_json::to_value(at(10 + 29 * 40).wall).unwrap());
     }
 
     #[test]

@@ -78,9 +78,11 @@ impl MqttError {
     }
 }
 
-/// How many requests (publishes, subscriptions) may wait for the
-/// connection: a night of state changes while the broker is down, after
-/// which the oldest news is dropped (the reconnect publishes it all anew).
+/// How many requests (publishes, subscriptions) may wait for a connection
+/// that is up but slow; beyond it the newest is dropped and counted. While
+/// the broker is unreachable nothing is queued (`Link::publish`): the
+/// reconnect publishes the whole picture anew, and the news of the outage
+/// (episode events) is lost, counted in `nuni_mqtt_dropped_total`.
 const QUEUE: usize = 1_000;
 
 /// How many actions may wait for the MQTT task before the dispatcher
@@ -90,6 +92,9 @@ pub const ACTION_QUEUE: usize = 256;
 /// The longest snooze a command from the broker may ask for, in minutes
 /// (the Home Assistant number's range; the controller allows a day).
 pub const MAX_SNOOZE_MIN: u32 = 240;
+
+/// How long a link must stay up before its backoff starts over.
+const STABLE: Duration = Duration::from_secs(60);
 
 /// Everything the task needs, made (and checked) before anything runs.
 #[derive(Debug, Clone)]
@@ -297,8 +302,12 @@ pub fn command(name: &str, payload: &[u8]) -> Result<Event, String> {
     let text = std::str::from_utf8(payload)
         .map_err(|_| "the payload is not UTF-8".to_owned())?
         .trim();
+    // Only the word: an empty message is how a stale retained command is
+    // cleared (`mosquitto_pub -r -n`), and the broker hands it to every
+    // subscriber; taken as a press it would stand a person down or
+    // acknowledge an alert nobody answered.
     let press = |e: Event| match text {
-        "" | "PRESS" => Ok(e),
+        "PRESS" => Ok(e),
         other => Err(format!("expected PRESS, got {other:?}")),
     };
     match name {
@@ -348,7 +357,7 @@ impl Counted for MqttCounters {
             r,
             &[
                 ("nuni_mqtt_published", "Messages handed to the MQTT connection", &self.published),
-                ("nuni_mqtt_dropped", "MQTT messages and actions dropped because a queue was full", &self.dropped),
+                ("nuni_mqtt_dropped", "MQTT messages and actions dropped: a queue was full, or the broker unreachable", &self.dropped),
                 ("nuni_mqtt_commands", "Commands taken from the MQTT broker", &self.commands),
                 ("nuni_mqtt_connect_failures", "MQTT connections that failed or dropped", &self.connect_failures),
             ],
@@ -424,6 +433,7 @@ pub async fn run(settings: Settings, parts: Arc<Parts>, stop: CancellationToken)
         parts: parts.clone(),
         episodes: Episodes::default(),
         up: false,
+        up_since: None,
         failures: 0,
         health: None,
     };
@@ -436,6 +446,9 @@ struct Link {
     parts: Arc<Parts>,
     episodes: Episodes,
     up: bool,
+    /// When the link last came up (monotonic): the backoff starts over only
+    /// once it has stayed up `STABLE`.
+    up_since: Option<Duration>,
     failures: u32,
     /// The health last published (it is sent again only when it changed).
     health: Option<Value>,
@@ -499,7 +512,9 @@ impl Link {
     fn action(&mut self, a: &Action) {
         for out in self.episodes.on(a) {
             match out {
-                Out::Event(v) => self.publish(self.s.topics.events(), false, v.to_string()),
+                Out::Event(v) => {
+                    self.publish(self.s.topics.events(), false, v.to_string());
+                }
                 Out::Alert(a) => self.publish_alert(&a),
             }
         }
@@ -533,12 +548,12 @@ impl Link {
     fn connected(&mut self) -> Option<Duration> {
         self.parts.counters.connected.set(1);
         self.up = true;
+        self.up_since = Some(self.parts.clock.mono());
         if self.failures > 0 {
             info!(failures = self.failures, "connected to the MQTT broker again");
         } else {
             info!(topic = %self.s.topics.base, "connected to the MQTT broker");
         }
-        self.failures = 0;
         let mut subs = vec![rumqttc::SubscribeFilter::new(
             format!("{}/+/set", self.s.topics.base),
             QoS::AtLeastOnce,
@@ -581,16 +596,19 @@ impl Link {
             .ok()
             .and_then(|b| serde_json::from_slice(&b).ok())
             .unwrap_or_default();
+        let mut sent = true;
         for gone in before.iter().filter(|t| !now.contains(t)) {
             info!(topic = %gone, "removing an entity from Home Assistant");
-            self.publish(gone.clone(), true, String::new());
+            sent &= self.publish(gone.clone(), true, String::new());
         }
         for e in &entities {
             if let Some(topic) = t.config(e.component, e.object) {
-                self.publish(topic, true, e.config.to_string());
+                sent &= self.publish(topic, true, e.config.to_string());
             }
         }
-        if before != now {
+        // Kept only once all went out: a removal lost with the link is
+        // tried again at the next connect.
+        if before != now && sent {
             let written = serde_json::to_vec(&now)
                 .map_err(std::io::Error::other)
                 .and_then(|b| std::fs::write(&self.s.entities_file, b));
@@ -627,18 +645,26 @@ impl Link {
         self.publish(self.s.topics.alert(), true, body);
     }
 
-    fn publish(&self, topic: String, retain: bool, payload: String) {
+    /// Whether it was handed to the connection. Nothing is queued while
+    /// the link is down: the reconnect publishes the whole picture again,
+    /// and a queue filled through a long outage would leave no room for
+    /// that picture and the command subscription when the broker is back.
+    fn publish(&self, topic: String, retain: bool, payload: String) -> bool {
+        if !self.up {
+            self.parts.counters.dropped.inc();
+            return false;
+        }
         match self
             .client
             .try_publish(topic, QoS::AtLeastOnce, retain, payload)
         {
             Ok(()) => {
                 self.parts.counters.published.inc();
+                true
             }
-            // The connection is down and its queue full: the reconnect
-            // publishes the whole picture again.
             Err(_) => {
                 self.parts.counters.dropped.inc();
+                false
             }
         }
     }
@@ -670,6 +696,16 @@ impl Link {
     fn down(&mut self, e: &rumqttc::ConnectionError) {
         self.parts.counters.connected.set(0);
         self.parts.counters.connect_failures.inc();
+        // A link that drops straight after each connect (another device
+        // with this client id, an ACL, a packet the broker refuses) keeps
+        // backing off; one that held is a new outage.
+        let held = self
+            .up_since
+            .take()
+            .is_some_and(|t| self.parts.clock.mono().saturating_sub(t) >= STABLE);
+        if held {
+            self.failures = 0;
+        }
         self.failures = self.failures.saturating_add(1);
         if self.up || self.failures == 1 {
             warn!(error = %e, "MQTT broker unreachable; retrying with backoff (nothing else waits for it)");

@@ -11,12 +11,17 @@ fn commands_mean_controller_events_and_anything_else_is_refused_with_why() {
             source: ResponseSource::Mqtt
         })
     );
-    assert_eq!(command("ack", b""), Ok(Event::CaregiverAck));
+    assert_eq!(command("ack", b"PRESS\n"), Ok(Event::CaregiverAck));
     assert_eq!(command("snooze", b"30.0"), Ok(Event::Snooze { minutes: 30 }));
     assert_eq!(command("snooze", b"0"), Ok(Event::Snooze { minutes: 0 }));
     for (name, payload, why) in [
         ("privacy", &b"maybe"[..], "expected ON or OFF"),
         ("answer", b"yes", "expected PRESS"),
+        // A retained command being cleared: no press, for anyone.
+        ("answer", b"", "expected PRESS"),
+        ("ack", b"", "expected PRESS"),
+        ("privacy", b"", "expected ON or OFF"),
+        ("snooze", b"", "from 0 to 240"),
         ("snooze", b"241", "from 0 to 240"),
         ("snooze", b"NaN", "from 0 to 240"),
         ("snooze", b"-5", "from 0 to 240"),
