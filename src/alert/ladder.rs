@@ -265,7 +265,7 @@ impl Outbox {
             let Some((sent, episode, body)) = row else {
                 return Ok(None);
             };
-            let n = sent + 1;
+            let n = sent.saturating_add(1);
             let (id, targets) = ladder.message(&alert_id, n);
             let body = step_body(&body, n, ladder.steps.len());
             insert_message(&tx, &id, episode, &body, &targets, now)?;

@@ -85,6 +85,13 @@ pub fn parse(message: &str) -> Option<(&str, &str, &str)> {
 /// connection is dead, whatever TCP says.
 const SILENCE: Duration = Duration::from_secs(120);
 
+/// The longest line of the JSON stream taken (an ntfy message is at most
+/// 4 kB of text, its JSON a little more).
+const MAX_LINE: usize = 64 * 1024;
+
+/// How long the stream must hold before its backoff starts over.
+const STABLE: Duration = Duration::from_secs(60);
+
 /// Follows one reply topic.
 #[derive(Debug)]
 pub struct Subscriber {
@@ -155,7 +162,10 @@ impl Subscriber {
         if *failures > 0 {
             info!(topic = %self.url, "following the ntfy reply topic again");
         }
-        *failures = 0;
+        // The backoff starts over only once the stream has held: a server
+        // that accepts and closes at once would otherwise be asked for an
+        // hour of history twice a second.
+        let connected = self.clock.mono();
         let mut buf = Vec::new();
         loop {
             let chunk = match tokio::time::timeout(SILENCE, resp.chunk()).await {
@@ -164,10 +174,18 @@ impl Subscriber {
                 Ok(Err(e)) => return e.to_string(),
                 Err(_) => return "no keepalive for two minutes".into(),
             };
+            if self.clock.mono().saturating_sub(connected) >= STABLE {
+                *failures = 0;
+            }
             buf.extend_from_slice(&chunk);
             while let Some(i) = buf.iter().position(|b| *b == b'\n') {
                 let line: Vec<u8> = buf.drain(..=i).collect();
                 self.line(&line).await;
+            }
+            // An ntfy message is at most 4 kB of text: a line that never
+            // ends is no ntfy server's.
+            if buf.len() > MAX_LINE {
+                return format!("a line of over {MAX_LINE} bytes with no end");
             }
         }
     }

@@ -582,7 +582,7 @@ impl Attempt {
         let age = self.age.saturating_add(started.saturating_sub(self.planned));
         self.counters.attempts.inc();
         let verdict = send(&self.client, &self.target, &self.due, at).await;
-        let attempts = self.due.attempts + 1;
+        let attempts = self.due.attempts.saturating_add(1);
         let (alert, target) = (&self.due.alert_id, &self.target.name);
         let mut retry_in = None;
         let rec = match &verdict {

@@ -405,7 +405,7 @@ async fn ack_callback(
         tracing::warn!(webhook_id = %id, "acknowledgement callback refused: no target's secret signed it");
         return error(StatusCode::UNAUTHORIZED, "the signature matches no target's secret");
     };
-    if (chrono::Utc::now().timestamp() - ts).abs() > CALLBACK_TOLERANCE_S {
+    if chrono::Utc::now().timestamp().abs_diff(ts) > CALLBACK_TOLERANCE_S.unsigned_abs() {
         tracing::warn!(webhook_id = %id, via = %via, "acknowledgement callback refused: too old or from the future");
         return error(
             StatusCode::UNAUTHORIZED,
