@@ -87,9 +87,14 @@ pub struct Episodes {
     current: Option<Episode>,
     sent: Option<Episode>,
     last_alert: Option<LastAlert>,
-    /// Who the next acknowledgement comes from, when the MQTT side sent it.
-    ack_by: Option<String>,
+    /// Who the next acknowledgement comes from, when the MQTT side sent it,
+    /// and when it did.
+    ack_by: Option<(String, DateTime<Utc>)>,
 }
+
+/// An acknowledgement that ends the episode this long after the MQTT side
+/// sent one is its; a later one (the API's, an hour on) is not.
+const ACK_MATCH_MS: i64 = 2_000;
 
 impl Episodes {
     /// The last alert, for a (re)connect.
@@ -97,10 +102,10 @@ impl Episodes {
         self.last_alert.as_ref()
     }
 
-    /// An acknowledgement is on its way from `by`: named on the alert when
-    /// the episode ends by it.
-    pub fn acknowledging(&mut self, by: &str) {
-        self.ack_by = Some(by.to_owned());
+    /// An acknowledgement is on its way from `by`, sent `at`: named on the
+    /// alert when the episode ends by it straight after.
+    pub fn acknowledging(&mut self, by: &str, at: DateTime<Utc>) {
+        self.ack_by = Some((by.to_owned(), at));
     }
 
     pub fn on(&mut self, action: &Action) -> Vec<Out> {
@@ -201,7 +206,11 @@ impl Episodes {
                 ep.ended_by = Some(*ended_by);
                 ep.ended_at = Some(r.at);
                 if *ended_by == EndedBy::CaregiverAck {
-                    let by = self.ack_by.take().unwrap_or_else(|| "local".into());
+                    let by = self
+                        .ack_by
+                        .take()
+                        .filter(|(_, sent)| (r.at - *sent).num_milliseconds().abs() <= ACK_MATCH_MS)
+                        .map_or_else(|| "local".into(), |(by, _)| by);
                     if let Some(a) = self.last_alert.as_mut().filter(|a| a.episode == ep.id) {
                         a.acknowledged = true;
                         a.acknowledged_at = Some(r.at);
@@ -261,7 +270,7 @@ mod tests {
         for ms in [2_500, 10_500, 13_000, 21_000] {
             feed(&mut c, ms, Event::DeadlineReached, &mut eps);
         }
-        eps.acknowledging("mqtt");
+        eps.acknowledging("mqtt", at(29_900).wall);
         feed(&mut c, 30_000, Event::CaregiverAck, &mut eps);
         let events: Vec<&Value> = outs
             .iter()
@@ -295,6 +304,32 @@ mod tests {
         assert!(!alerts[0].acknowledged);
         assert_eq!(alerts[1].acknowledged_by.as_deref(), Some("mqtt"));
         assert_eq!(alerts[1].acknowledged_at, Some(at(30_000).wall));
+    }
+
+    /// The broker's acknowledgement that ended nothing (it came before any
+    /// alert) does not name the API's, half a minute later.
+    #[test]
+    fn an_acknowledgement_is_the_brokers_only_when_it_follows_the_brokers_at_once() {
+        let mut c = Controller::new(ControllerConfig::default(), at(0), 7);
+        let mut eps = Episodes::default();
+        let mut alerts = Vec::new();
+        let mut feed = |c: &mut Controller, ms: u64, e: Event, eps: &mut Episodes| {
+            for a in c.handle(at(ms), e) {
+                alerts.extend(eps.on(&a).into_iter().filter_map(|o| match o {
+                    Out::Alert(a) => Some(a),
+                    Out::Event(_) => None,
+                }));
+            }
+        };
+        feed(&mut c, 0, Event::Cue { cue: DistressCue::PossibleCollapse, path: CuePath::Pose }, &mut eps);
+        eps.acknowledging("mqtt", at(1_000).wall);
+        feed(&mut c, 1_000, Event::CaregiverAck, &mut eps);
+        for ms in [2_500, 10_500, 13_000, 21_000] {
+            feed(&mut c, ms, Event::DeadlineReached, &mut eps);
+        }
+        feed(&mut c, 30_000, Event::CaregiverAck, &mut eps);
+        assert_eq!(alerts.len(), 2, "published, then acknowledged");
+        assert_eq!(alerts[1].acknowledged_by.as_deref(), Some("local"));
     }
 
     #[test]

@@ -685,7 +685,7 @@ impl Link {
         info!(command = name, payload = %shown, "command from the MQTT broker");
         self.parts.counters.commands.inc();
         if event == Event::CaregiverAck {
-            self.episodes.acknowledging("mqtt");
+            self.episodes.acknowledging("mqtt", self.parts.clock.now());
         }
         let sent = tokio::time::timeout(crate::api::CONTROLLER_WAIT, self.parts.handle.send(event));
         if !matches!(sent.await, Ok(Ok(()))) {
