@@ -27,6 +27,9 @@ use tracing::{debug, error, info, warn};
 
 const RESCAN: Duration = Duration::from_secs(30);
 
+/// How long a delivery whose attempt panicked waits before the next.
+const AFTER_PANIC: Duration = Duration::from_secs(5);
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Policy {
     pub timeout: Duration,
@@ -249,6 +252,8 @@ struct Book {
     plan: HashMap<Key, Plan>,
     /// Each attempt's task returns its own `Done`.
     in_flight: JoinSet<Done>,
+    /// Whose attempt each task is: a task that panics returns no `Done`.
+    tasks: HashMap<tokio::task::Id, Key>,
     /// Results still to be stored (see [`Done::unrecorded`]).
     unrecorded: HashMap<Key, AttemptRecord>,
     /// Deliveries whose first failure was logged loudly already.
@@ -257,14 +262,22 @@ struct Book {
 
 impl Book {
     /// An attempt has finished: plan its retry, or forget a closed one.
-    fn settle(&mut self, joined: Result<Done, tokio::task::JoinError>) {
+    fn settle(&mut self, joined: Result<(tokio::task::Id, Done), tokio::task::JoinError>, mono: Duration) {
         let done = match joined {
-            Ok(done) => done,
+            Ok((id, done)) => {
+                self.tasks.remove(&id);
+                done
+            }
             Err(e) => {
-                // Aborted only at shutdown; a panic is a bug, and that
-                // delivery waits for the next start.
+                // Aborted only at shutdown. A panic is a bug: that delivery
+                // is tried again later (never lost, never hot-looped).
+                let key = self.tasks.remove(&e.id());
                 if e.is_panic() {
-                    error!(error = %e, "an alert delivery attempt panicked");
+                    error!(error = %e, "an alert delivery attempt panicked; trying it again in {AFTER_PANIC:?}");
+                    if let Some(p) = key.and_then(|k| self.plan.get_mut(&k)) {
+                        p.in_flight = false;
+                        p.due = mono.saturating_add(AFTER_PANIC);
+                    }
                 }
                 return;
             }
@@ -353,8 +366,8 @@ impl Sender {
         let mut ages_stored = self.clock.mono();
         loop {
             crate::fault::panic_at("sender");
-            while let Some(joined) = book.in_flight.try_join_next() {
-                book.settle(joined);
+            while let Some(joined) = book.in_flight.try_join_next_with_id() {
+                book.settle(joined, self.clock.mono());
             }
             self.record_again(&mut book.unrecorded).await;
             let (now, mono) = (self.clock.now(), self.clock.mono());
@@ -374,7 +387,7 @@ impl Sender {
             tokio::select! {
                 () = sleep => {}
                 () = self.wake.notified() => {}
-                Some(joined) = book.in_flight.join_next() => book.settle(joined),
+                Some(joined) = book.in_flight.join_next_with_id() => book.settle(joined, self.clock.mono()),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
                 () = tokio::time::sleep(RESCAN) => {}
@@ -403,6 +416,7 @@ impl Sender {
             .map(|d| (d.alert_id.clone(), d.target.clone()))
             .collect();
         book.plan.retain(|k, _| owed.contains(k));
+        book.reported.retain(|k| owed.contains(k));
         for d in pending {
             let key = (d.alert_id.clone(), d.target.clone());
             // Sent already; only its result is still to be stored.
@@ -456,7 +470,8 @@ impl Sender {
                 age,
                 planned: mono,
             };
-            book.in_flight.spawn(async move {
+            let task_key = key.clone();
+            let task = book.in_flight.spawn(async move {
                 let (next, unrecorded) = job.run().await;
                 Done {
                     key,
@@ -464,6 +479,7 @@ impl Sender {
                     unrecorded,
                 }
             });
+            book.tasks.insert(task.id(), task_key);
         }
     }
 
@@ -577,6 +593,7 @@ impl Attempt {
     /// of the next attempt, if there is one. Backoff counts from the
     /// attempt's start, as the stored wall time for display does.
     async fn run(self) -> (Option<Duration>, Option<AttemptRecord>) {
+        crate::fault::panic_once_at("attempt");
         let (at, started) = (self.clock.now(), self.clock.mono());
         // Stored with `at`: the age at that same moment.
         let age = self.age.saturating_add(started.saturating_sub(self.planned));

@@ -65,6 +65,59 @@ async fn standardwebhooks_verifies_our_signatures_and_rejects_a_wrong_key() {
     assert_eq!(line["ok"], false, "{line}");
 }
 
+/// A delivery attempt that panics (a bug) costs that attempt, not the
+/// alert: the same alert arrives once, a few seconds later, and the daemon
+/// goes on.
+#[test]
+fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    let rx = PyReceiver::start(0, SECRET);
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
+            state.display(),
+            rx.port
+        ),
+    )
+    .unwrap();
+    let events = dir.path().join("ev.jsonl");
+    std::fs::write(
+        &events,
+        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"possible_collapse\", \"path\": \"pose\"}\n",
+    )
+    .unwrap();
+    let mut child = json_daemon(&cfg)
+        .args(["--events", events.to_str().unwrap()])
+        .env("NUNI_TEST_WHSEC", SECRET)
+        .env("NUNI_FAULT", "attempt")
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let daemon = Daemon(child);
+    let mut seen = Vec::new();
+    wait_for(&lines, "an alert delivery attempt panicked", &mut seen);
+    let panicked = std::time::Instant::now();
+    let got = rx
+        .lines
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the alert never arrived after the panic");
+    let after = panicked.elapsed();
+    assert!(
+        after >= Duration::from_secs(4),
+        "tried again at once: {after:?}"
+    );
+    assert_eq!(got["ok"], true, "{got}");
+    eventually("delivered state", || {
+        delivery(&state).filter(|d| d.state == DeliveryState::Delivered && d.attempts == 1)
+    });
+    assert_eq!(rx.lines.try_iter().count(), 0, "delivered more than once");
+    sigterm(&daemon.0);
+}
+
 fn delivery(state_dir: &std::path::Path) -> Option<nuni::alert::Delivery> {
     let path = state_dir.join(nuni::store::DB_FILE);
     let store = Store::open_read_only(&path).ok()?;
