@@ -30,7 +30,8 @@ pub trait SkeletonClassifier: Send + std::fmt::Debug {
 }
 
 /// Geometry rules standing in for ST-GCN++ until weights exist:
-/// - `clutching_chest`: a hand held on the chest for most of the window;
+/// - `clutching_chest`: a hand held on the chest, in one place on it, for
+///   most of the window;
 /// - `headache`: a hand held at the forehead or temple (above the nose or
 ///   by an ear: a hand at the mouth is drinking, not a headache);
 /// - `staggering`: upright, with the torso swaying side to side.
@@ -50,10 +51,20 @@ impl Default for RuleClassifier {
 /// for a hand flat on the sternum of an upright person).
 const CHEST_HEAD_CLEARANCE: f32 = 0.8;
 
-fn hand_on_chest(b: &Body) -> bool {
+/// How far a hand held on the chest may wander from where it mostly is, in
+/// shoulder widths. A hand pressed on the chest moves with it: a resting
+/// wrist in real footage keeps 60% of a window within 0.01-0.1 of its
+/// place (keypoint jitter). A hand carrying a jar in front of the chest
+/// (on the chest disc for most of the window, as a clutch is) drifts over
+/// the whole disc: 0.39-0.48 for the same share.
+const HELD_RADIUS: f32 = 0.3;
+
+/// Where each wrist is on the chest (relative to the chest point, in
+/// shoulder widths), for a wrist that is on it.
+fn hands_on_chest(b: &Body) -> [Option<(f32, f32)>; 2] {
     // Lying down, hands rest on the chest: only an upright torso clutches.
     if !b.upright() {
-        return false;
+        return [None, None];
     }
     let chest = match b.hip_mid {
         Some(h) => (
@@ -68,10 +79,38 @@ fn hand_on_chest(b: &Body) -> bool {
         b.head()
             .is_none_or(|h| dist(w, h) >= CHEST_HEAD_CLEARANCE * b.shoulder_width)
     };
-    b.wrists.iter().flatten().any(|&w| {
-        dist(w, chest) <= 0.5 * b.shoulder_width
-            && w.1 >= b.shoulder_mid.1 - 0.1 * b.shoulder_width
-            && head_clear(w)
+    b.wrists.map(|w| {
+        w.filter(|&w| {
+            dist(w, chest) <= 0.5 * b.shoulder_width
+                && w.1 >= b.shoulder_mid.1 - 0.1 * b.shoulder_width
+                && head_clear(w)
+        })
+        .map(|w| {
+            (
+                (w.0 - chest.0) / b.shoulder_width,
+                (w.1 - chest.1) / b.shoulder_width,
+            )
+        })
+    })
+}
+
+/// Whether one hand is held on the chest in `need` of the frames: on it,
+/// and within [`HELD_RADIUS`] of where it mostly is (the median place).
+fn chest_held(on_chest: &[[Option<(f32, f32)>; 2]], need: usize) -> bool {
+    (0..2).any(|hand| {
+        let at: Vec<(f32, f32)> = on_chest.iter().filter_map(|f| f[hand]).collect();
+        if at.len() < need {
+            return false;
+        }
+        let median = |mut v: Vec<f32>| {
+            v.sort_by(f32::total_cmp);
+            v[v.len() / 2]
+        };
+        let place = (
+            median(at.iter().map(|p| p.0).collect()),
+            median(at.iter().map(|p| p.1).collect()),
+        );
+        at.iter().filter(|&&p| dist(p, place) <= HELD_RADIUS).count() >= need
     })
 }
 
@@ -128,7 +167,8 @@ impl SkeletonClassifier for RuleClassifier {
         let need = (self.hold_fraction * n as f32).ceil() as usize;
         let count =
             |f: &dyn Fn(&Body) -> bool| bodies.iter().flatten().filter(|(b, _)| f(b)).count();
-        if count(&hand_on_chest) >= need {
+        let on_chest: Vec<_> = bodies.iter().flatten().map(|(b, _)| hands_on_chest(b)).collect();
+        if chest_held(&on_chest, need) {
             return Ok(Some(DistressCue::ClutchingChest));
         }
         if count(&hand_on_head) >= need {

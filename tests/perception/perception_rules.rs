@@ -264,6 +264,42 @@ fn a_hand_held_to_the_chest_is_clutching_chest() {
 }
 
 #[test]
+fn a_hand_pressed_to_the_chest_through_keypoint_jitter_is_clutching_chest() {
+    // Every joint a few pixels off each frame (0.08 shoulder widths), as a
+    // detector's keypoints are, and the hand pressing a little.
+    let obs = run(8.0, |t| {
+        let mut k = standing();
+        if t >= 1.0 {
+            let press = 0.05 * S * (t * 3.1).sin() as f32;
+            k[10] = (CX + 0.1 * S + press, TOP + 1.7 * S);
+        }
+        jitter(&mut k, t, 0.08 * S);
+        Some(k)
+    });
+    let c = cues(&obs);
+    assert_eq!(only(&obs), [Cue::ClutchingChest], "{c:?}");
+}
+
+#[test]
+fn a_jar_carried_in_front_of_the_chest_is_not_clutching() {
+    // The hand stays over the chest (within half a shoulder width of it,
+    // where a clutching hand is) but never rests: lifted, turned, moved
+    // from side to side, as a person holding a cup or a jar does.
+    let obs = run(10.0, |t| {
+        let mut k = standing();
+        if t >= 1.0 {
+            let (x, y) = (
+                0.4 * (std::f64::consts::TAU * t / 1.9).sin() as f32,
+                0.3 * (std::f64::consts::TAU * t / 1.1).sin() as f32,
+            );
+            k[10] = (CX + x * S, TOP + 1.74 * S + y * S);
+        }
+        Some(k)
+    });
+    assert_eq!(only(&obs), [], "{:?}", cues(&obs));
+}
+
+#[test]
 fn a_hand_held_to_the_forehead_is_a_headache() {
     let obs = run(8.0, |t| {
         let mut k = standing();
