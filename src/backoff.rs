@@ -5,6 +5,11 @@
 
 use std::time::Duration;
 
+/// How long a connection must hold before its backoff starts over: one
+/// that a server accepts and drops at once must not reset it, or the retry
+/// loop asks twice a second for ever (the ntfy stream, the MQTT link).
+pub const STABLE: Duration = Duration::from_secs(60);
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Backoff {
     pub initial: Duration,

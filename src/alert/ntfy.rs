@@ -12,6 +12,7 @@
 
 use super::climb::Signal;
 use super::ladder::alert_of;
+use crate::backoff::STABLE;
 use crate::config::secret::Secret;
 use base64::Engine as _;
 use base64::engine::general_purpose::URL_SAFE_NO_PAD as B64;
@@ -88,9 +89,6 @@ const SILENCE: Duration = Duration::from_secs(120);
 /// The longest line of the JSON stream taken (an ntfy message is at most
 /// 4 kB of text, its JSON a little more).
 const MAX_LINE: usize = 64 * 1024;
-
-/// How long the stream must hold before its backoff starts over.
-const STABLE: Duration = Duration::from_secs(60);
 
 /// Follows one reply topic.
 #[derive(Debug)]

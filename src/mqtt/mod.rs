@@ -27,6 +27,7 @@ pub use discovery::Has;
 use episodes::{Episodes, LastAlert, Out};
 use topics::Topics;
 
+use crate::backoff::STABLE;
 use crate::clock::SharedClock;
 use crate::config::secret::Secret;
 use crate::controller::driver::DriverHandle;
@@ -92,9 +93,6 @@ pub const ACTION_QUEUE: usize = 256;
 /// The longest snooze a command from the broker may ask for, in minutes
 /// (the Home Assistant number's range; the controller allows a day).
 pub const MAX_SNOOZE_MIN: u32 = 240;
-
-/// How long a link must stay up before its backoff starts over.
-const STABLE: Duration = Duration::from_secs(60);
 
 /// Everything the task needs, made (and checked) before anything runs.
 #[derive(Debug, Clone)]

@@ -84,12 +84,7 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
         ),
     )
     .unwrap();
-    let events = dir.path().join("ev.jsonl");
-    std::fs::write(
-        &events,
-        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"possible_collapse\", \"path\": \"pose\"}\n",
-    )
-    .unwrap();
+    let events = a_collapse_at_the_start(dir.path());
     let mut child = json_daemon(&cfg)
         .args(["--events", events.to_str().unwrap()])
         .env("NUNI_TEST_WHSEC", SECRET)
@@ -118,6 +113,17 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
     sigterm(&daemon.0);
 }
 
+/// An events file with one `possible_collapse` cue at its start.
+fn a_collapse_at_the_start(dir: &std::path::Path) -> std::path::PathBuf {
+    let events = dir.join("ev.jsonl");
+    std::fs::write(
+        &events,
+        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"possible_collapse\", \"path\": \"pose\"}\n",
+    )
+    .unwrap();
+    events
+}
+
 fn delivery(state_dir: &std::path::Path) -> Option<nuni::alert::Delivery> {
     let path = state_dir.join(nuni::store::DB_FILE);
     let store = Store::open_read_only(&path).ok()?;
@@ -144,12 +150,7 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
         ),
     )
     .unwrap();
-    let events = dir.path().join("ev.jsonl");
-    std::fs::write(
-        &events,
-        "{\"t\": 0, \"event\": \"cue\", \"cue\": \"possible_collapse\", \"path\": \"pose\"}\n",
-    )
-    .unwrap();
+    let events = a_collapse_at_the_start(dir.path());
 
     let mut first = nuni()
         .args([
