@@ -60,7 +60,6 @@ pub struct Exposition {
     backlog: Option<Family<Labels, Gauge>>,
 }
 
-
 /// The content type of [`Exposition::render`]'s output.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 

@@ -237,8 +237,16 @@ pub fn render(nights: &[Night]) -> String {
             .map_or("-".to_owned(), |m| format!("{:.1} s", m as f64 / 1000.0));
         let cues: Vec<String> = n.by_cue.iter().map(|(c, k)| format!("{c} {k}")).collect();
         let paths: Vec<String> = n.by_path.iter().map(|(p, k)| format!("{p} {k}")).collect();
-        let voices: Vec<String> = n.voice_answers.iter().map(|(h, k)| format!("{h} {k}")).collect();
-        let voices = if voices.is_empty() { "-".to_owned() } else { voices.join(", ") };
+        let voices: Vec<String> = n
+            .voice_answers
+            .iter()
+            .map(|(h, k)| format!("{h} {k}"))
+            .collect();
+        let voices = if voices.is_empty() {
+            "-".to_owned()
+        } else {
+            voices.join(", ")
+        };
         let _ = writeln!(
             s,
             "{:<12} {:>8} {:>10} {:>6} {:>10} {:>14}  {} ({})  {voices}",
@@ -331,8 +339,18 @@ mod tests {
             (200.0, cue(DistressCue::PossibleCollapse, CuePath::Pose)),
             (230.0, Event::CaregiverAck),
             (300.0, cue(DistressCue::Staggering, CuePath::Pose)),
-            (304.0, voice(crate::controller::Heard::Speech { words: String::new() })),
-            (306.0, voice(crate::controller::Heard::Help { words: "help me".into() })),
+            (
+                304.0,
+                voice(crate::controller::Heard::Speech {
+                    words: String::new(),
+                }),
+            ),
+            (
+                306.0,
+                voice(crate::controller::Heard::Help {
+                    words: "help me".into(),
+                }),
+            ),
         ];
         let mut actions = Vec::new();
         for (t, ev) in script {
@@ -363,9 +381,17 @@ mod tests {
         // 02:00 on the 13th belongs to the night of the 12th.
         assert_eq!(n.night, NaiveDate::from_ymd_opt(2026, 12, 12).unwrap());
         assert_eq!((n.episodes, n.stood_down, n.alerted, n.open), (4, 2, 1, 1));
-        let voices: Vec<(&str, u32)> = n.voice_answers.iter().map(|(h, k)| (h.as_str(), *k)).collect();
+        let voices: Vec<(&str, u32)> = n
+            .voice_answers
+            .iter()
+            .map(|(h, k)| (h.as_str(), *k))
+            .collect();
         assert_eq!(voices, [("help", 1), ("speech", 1)]);
-        assert!(render(&nights).contains("help 1, speech 1"), "{}", render(&nights));
+        assert!(
+            render(&nights).contains("help 1, speech 1"),
+            "{}",
+            render(&nights)
+        );
         // Answers 4 s after the first question, and 115 - 110.5 = 4.5 s
         // after the second: median of the two.
         assert_eq!(n.median_response_ms, Some(4_250));

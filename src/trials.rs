@@ -9,7 +9,9 @@
 
 use crate::clock::TokioClock;
 use crate::controller::driver;
-use crate::controller::{Action, ControllerConfig, Event, RecordKind, ResponseSource, State, Timings};
+use crate::controller::{
+    Action, ControllerConfig, Event, RecordKind, ResponseSource, State, Timings,
+};
 use crate::cue::{CuePath, DistressCue};
 use chrono::{TimeZone, Utc};
 use serde::Serialize;

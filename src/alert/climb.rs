@@ -63,7 +63,10 @@ pub enum Signal {
         callback_id: Option<String>,
         reply: Option<Reply>,
     },
-    Resolved { episode: u64, why: Why },
+    Resolved {
+        episode: u64,
+        why: Why,
+    },
 }
 
 /// The climber's inputs, made by the daemon.
@@ -138,7 +141,9 @@ impl Climber {
                     });
                 }
             }
-            Err(e) => error!(error = %e, "cannot read the escalation ladders; retrying at the next signal"),
+            Err(e) => {
+                error!(error = %e, "cannot read the escalation ladders; retrying at the next signal")
+            }
         }
     }
 
@@ -150,12 +155,23 @@ impl Climber {
             .map(|(id, _)| id.clone())
             .collect();
         for id in due {
-            let (ob, l, a, now) = (self.outbox.clone(), self.ladder.clone(), id.clone(), self.clock.now());
+            let (ob, l, a, now) = (
+                self.outbox.clone(),
+                self.ladder.clone(),
+                id.clone(),
+                self.clock.now(),
+            );
             match offload(move || ob.climb(&l, &a, now)).await {
                 Ok(Some((n, message, targets))) => {
                     info!(alert_id = %id, message_id = %message, step = n, targets = ?targets, "escalation: no acknowledgement yet; the next step is sent");
                     self.wake.notify_one();
-                    climbing.insert(id, Due { at: mono + self.ladder.wait_after(n), sent: n });
+                    climbing.insert(
+                        id,
+                        Due {
+                            at: mono + self.ladder.wait_after(n),
+                            sent: n,
+                        },
+                    );
                 }
                 Ok(None) => {
                     climbing.remove(&id);
@@ -195,10 +211,16 @@ impl Climber {
                 }
                 let text = match why {
                     Why::Answered => "Update: they answered nuni after the alert.",
-                    _ => "Update: the episode is over without an acknowledgement; nuni has stopped calling.",
+                    _ => {
+                        "Update: the episode is over without an acknowledgement; nuni has stopped calling."
+                    }
                 };
                 let (ob, l, now) = (self.outbox.clone(), self.ladder.clone(), self.clock.now());
-                let why_s = if why == Why::Answered { "answered" } else { "ended" };
+                let why_s = if why == Why::Answered {
+                    "answered"
+                } else {
+                    "ended"
+                };
                 match offload(move || ob.resolve(&l, episode, why_s, text, now)).await {
                     Ok(Some((id, reached))) => {
                         info!(alert_id = %id, reached = ?reached, why = why_s, "escalation stopped: the contacts reached are told");
@@ -223,14 +245,17 @@ impl Climber {
     ) -> Result<AckOutcome, String> {
         let at = self.clock.now();
         let text = format!("{by} is on the way.");
-        let acked = Acked { by: by.clone(), via: via.clone(), at };
+        let acked = Acked {
+            by: by.clone(),
+            via: via.clone(),
+            at,
+        };
         let (ob, l, t) = (self.outbox.clone(), self.ladder.clone(), text.clone());
         let a = alert_id.clone();
-        let outcome = offload(move || {
-            ob.acknowledge(&l, a.as_deref(), &acked, callback_id.as_deref(), &t)
-        })
-        .await
-        .map_err(|e| e.to_string())?;
+        let outcome =
+            offload(move || ob.acknowledge(&l, a.as_deref(), &acked, callback_id.as_deref(), &t))
+                .await
+                .map_err(|e| e.to_string())?;
         match &outcome {
             AckOutcome::Taken { reached } => {
                 info!(by = %by, via = %via, reached = ?reached, "alert acknowledged: the ladder stops and everyone reached is told");
@@ -248,7 +273,11 @@ impl Climber {
                     }
                 }
                 self.wake.notify_one();
-                self.help.send_replace(Some(Help { by, at, text: text.clone() }));
+                self.help.send_replace(Some(Help {
+                    by,
+                    at,
+                    text: text.clone(),
+                }));
                 if let Some(cmd) = &self.speech {
                     crate::speech::say(cmd, &text, None);
                 }
@@ -284,7 +313,11 @@ impl Climber {
             let Ok(mut url) = t.url.join(&format!("receipts/{receipt}.json")) else {
                 continue;
             };
-            let token = t.token.as_ref().map(|s| s.expose().to_owned()).unwrap_or_default();
+            let token = t
+                .token
+                .as_ref()
+                .map(|s| s.expose().to_owned())
+                .unwrap_or_default();
             url.query_pairs_mut().append_pair("token", &token);
             let asked = self.client.get(url).send().await;
             let v: serde_json::Value = match asked {
@@ -326,7 +359,11 @@ impl Climber {
             let Ok(url) = t.url.join(&format!("receipts/{receipt}/cancel.json")) else {
                 continue;
             };
-            let token = t.token.as_ref().map(|s| s.expose().to_owned()).unwrap_or_default();
+            let token = t
+                .token
+                .as_ref()
+                .map(|s| s.expose().to_owned())
+                .unwrap_or_default();
             let body = serde_json::json!({ "token": token }).to_string();
             let sent = self
                 .client
@@ -347,7 +384,10 @@ impl Climber {
             .iter()
             .map(|(id, d)| {
                 let left = d.at.saturating_sub(mono);
-                (id.clone(), self.ladder.wait_after(d.sent).saturating_sub(left))
+                (
+                    id.clone(),
+                    self.ladder.wait_after(d.sent).saturating_sub(left),
+                )
             })
             .collect();
         let (ob, now) = (self.outbox.clone(), self.clock.now());

@@ -424,15 +424,18 @@ impl Outbox {
         let mut fresh = vec![0u8; 32];
         // Without the system's randomness no key is made: a predictable
         // one would let anyone acknowledge.
-        getrandom::fill(&mut fresh)
-            .map_err(|e| StoreError::Key(format!("no randomness for the acknowledgement key: {e}")))?;
+        getrandom::fill(&mut fresh).map_err(|e| {
+            StoreError::Key(format!("no randomness for the acknowledgement key: {e}"))
+        })?;
         let fresh = b64.encode(fresh);
         let r = self.store.with(move |c| {
             c.execute(
                 "INSERT INTO meta (key, value) VALUES ('ack_key', ?1) ON CONFLICT (key) DO NOTHING",
                 [&fresh],
             )?;
-            c.query_row("SELECT value FROM meta WHERE key = 'ack_key'", [], |r| r.get::<_, String>(0))
+            c.query_row("SELECT value FROM meta WHERE key = 'ack_key'", [], |r| {
+                r.get::<_, String>(0)
+            })
         });
         self.store.wrote(&r);
         let stored = r?;
@@ -524,7 +527,11 @@ mod tests {
             ack_within: Duration::from_secs(s),
         };
         Ladder {
-            steps: vec![step(&["anna"], 120), step(&["ben"], 180), step(&["anna", "ben"], 300)],
+            steps: vec![
+                step(&["anna"], 120),
+                step(&["ben"], 180),
+                step(&["anna", "ben"], 300),
+            ],
             repeat: Duration::from_secs(600),
         }
     }
@@ -532,16 +539,31 @@ mod tests {
     #[test]
     fn steps_then_the_last_step_again_each_with_its_own_id_and_wait() {
         let l = ladder();
-        assert_eq!(l.message("nuni-ep5", 1), ("nuni-ep5".into(), vec!["anna".into()]));
-        assert_eq!(l.message("nuni-ep5", 2), ("nuni-ep5-s2".into(), vec!["ben".into()]));
+        assert_eq!(
+            l.message("nuni-ep5", 1),
+            ("nuni-ep5".into(), vec!["anna".into()])
+        );
+        assert_eq!(
+            l.message("nuni-ep5", 2),
+            ("nuni-ep5-s2".into(), vec!["ben".into()])
+        );
         assert_eq!(l.message("nuni-ep5", 3).0, "nuni-ep5-s3");
-        assert_eq!(l.message("nuni-ep5", 4), ("nuni-ep5-r1".into(), vec!["anna".into(), "ben".into()]));
+        assert_eq!(
+            l.message("nuni-ep5", 4),
+            ("nuni-ep5-r1".into(), vec!["anna".into(), "ben".into()])
+        );
         assert_eq!(l.message("nuni-ep5", 6).0, "nuni-ep5-r3");
         let waits: Vec<u64> = (1..=5).map(|n| l.wait_after(n).as_secs()).collect();
         assert_eq!(waits, [120, 180, 300, 600, 600]);
         assert_eq!(l.reached(1), ["anna"]);
         assert_eq!(l.reached(9), ["anna", "ben"]);
-        for id in ["nuni-ep5", "nuni-ep5-s2", "nuni-ep5-r12", "nuni-ep5-ack", "nuni-ep5-resolved"] {
+        for id in [
+            "nuni-ep5",
+            "nuni-ep5-s2",
+            "nuni-ep5-r12",
+            "nuni-ep5-ack",
+            "nuni-ep5-resolved",
+        ] {
             assert_eq!(alert_of(id), "nuni-ep5", "{id}");
         }
         assert_eq!(alert_of("nuni-ep5-sx"), "nuni-ep5-sx");
@@ -555,8 +577,14 @@ mod tests {
         assert_eq!(v["data"]["repeat"], 1);
         assert_eq!(v["type"], "nuni.alert.unresolved_distress");
         let at = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
-        let n: Value =
-            serde_json::from_str(&notice_body("acknowledged", body, "Anna is on the way.", Some("Anna"), at)).unwrap();
+        let n: Value = serde_json::from_str(&notice_body(
+            "acknowledged",
+            body,
+            "Anna is on the way.",
+            Some("Anna"),
+            at,
+        ))
+        .unwrap();
         assert_eq!(n["type"], "nuni.alert.acknowledged");
         assert_eq!(n["data"]["alert_id"], "nuni-ep5");
         assert_eq!(n["data"]["acknowledged_by"], "Anna");
@@ -582,7 +610,10 @@ mod tests {
             voice: None,
         };
         let body = super::super::body(&alert, "nuni", "bedroom");
-        assert!(ob.commit_on(&alert, &body, &["anna".into()], at, true).unwrap());
+        assert!(
+            ob.commit_on(&alert, &body, &["anna".into()], at, true)
+                .unwrap()
+        );
         let l = ladder();
         assert_eq!(ob.climbing(at).unwrap()[0].sent, 1);
         let later = at + chrono::Duration::seconds(120);
@@ -591,23 +622,58 @@ mod tests {
             Some((2, "nuni-ep5-s2".into(), vec!["ben".into()]))
         );
         let waited = ob.climbing(later + chrono::Duration::seconds(7)).unwrap();
-        assert_eq!(waited[0].waited, Duration::from_secs(7), "counted from the step");
-        let ack = Acked { by: "Ben".into(), via: "ben".into(), at: later };
-        let taken = ob.acknowledge(&l, Some("nuni-ep5"), &ack, Some("cb-1"), "Ben is on the way.").unwrap();
-        assert_eq!(taken, AckOutcome::Taken { reached: vec!["anna".into(), "ben".into()] });
-        let again = ob.acknowledge(&l, Some("nuni-ep5"), &ack, Some("cb-1"), "x").unwrap();
+        assert_eq!(
+            waited[0].waited,
+            Duration::from_secs(7),
+            "counted from the step"
+        );
+        let ack = Acked {
+            by: "Ben".into(),
+            via: "ben".into(),
+            at: later,
+        };
+        let taken = ob
+            .acknowledge(
+                &l,
+                Some("nuni-ep5"),
+                &ack,
+                Some("cb-1"),
+                "Ben is on the way.",
+            )
+            .unwrap();
+        assert_eq!(
+            taken,
+            AckOutcome::Taken {
+                reached: vec!["anna".into(), "ben".into()]
+            }
+        );
+        let again = ob
+            .acknowledge(&l, Some("nuni-ep5"), &ack, Some("cb-1"), "x")
+            .unwrap();
         assert_eq!(again, AckOutcome::Replayed);
-        let other = Acked { by: "Anna".into(), ..ack.clone() };
-        match ob.acknowledge(&l, Some("nuni-ep5"), &other, Some("cb-2"), "x").unwrap() {
+        let other = Acked {
+            by: "Anna".into(),
+            ..ack.clone()
+        };
+        match ob
+            .acknowledge(&l, Some("nuni-ep5"), &other, Some("cb-2"), "x")
+            .unwrap()
+        {
             AckOutcome::Already(a) => assert_eq!(a.by, "Ben"),
             o => panic!("{o:?}"),
         }
         assert!(ob.climbing(later).unwrap().is_empty());
-        assert_eq!(ob.climb(&l, "nuni-ep5", later).unwrap(), None, "no step after the acknowledgement");
+        assert_eq!(
+            ob.climb(&l, "nuni-ep5", later).unwrap(),
+            None,
+            "no step after the acknowledgement"
+        );
         assert_eq!(ob.resolve(&l, 5, "ended", "x", later).unwrap(), None);
         let status = ob.ladder_of("nuni-ep5").unwrap().unwrap();
         assert_eq!(status.acknowledged.unwrap().by, "Ben");
-        let unknown = ob.acknowledge(&l, Some("nuni-ep9"), &ack, None, "x").unwrap();
+        let unknown = ob
+            .acknowledge(&l, Some("nuni-ep9"), &ack, None, "x")
+            .unwrap();
         assert_eq!(unknown, AckOutcome::NotClimbing);
     }
 }

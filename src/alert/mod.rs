@@ -95,7 +95,10 @@ pub fn body_with_voice(
         utterances: c.utterances,
         base64: base64::engine::general_purpose::STANDARD.encode(c.wav()),
     });
-    let voice_answer = alert.voice.as_ref().map(|summary| VoiceAnswer { summary, audio });
+    let voice_answer = alert
+        .voice
+        .as_ref()
+        .map(|summary| VoiceAnswer { summary, audio });
     let b = Body {
         kind: EVENT_TYPE,
         timestamp: alert.alert_at,
@@ -437,7 +440,12 @@ impl Outbox {
                 tx.execute(
                     "UPDATE deliveries SET age_ms = MAX(age_ms, ?3), age_at_ms = ?4
                      WHERE alert_id = ?1 AND target = ?2 AND state = 'pending'",
-                    params![a, t, i64::try_from(age.as_millis()).unwrap_or(i64::MAX), now],
+                    params![
+                        a,
+                        t,
+                        i64::try_from(age.as_millis()).unwrap_or(i64::MAX),
+                        now
+                    ],
                 )?;
             }
             tx.commit()

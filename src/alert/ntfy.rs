@@ -232,13 +232,23 @@ mod tests {
         };
         let a = action(&reply, "nuni-ep5-s2", "anna");
         assert!(a.starts_with("http, \"I'm on my way\", https://ntfy.example/nuni-acks, method=POST, body=ack nuni-ep5-s2 anna "), "{a}");
-        let body = a.split("body=").nth(1).unwrap().trim_end_matches(", clear=true");
+        let body = a
+            .split("body=")
+            .nth(1)
+            .unwrap()
+            .trim_end_matches(", clear=true");
         let (id, target, token) = parse(body).unwrap();
         assert!(key.verify(id, target, token));
         assert!(!key.verify("nuni-ep6", target, token), "another alert");
         assert!(!key.verify(id, "ben", token), "another contact");
-        assert!(!AckKey::new(vec![8; 32]).verify(id, target, token), "another device");
+        assert!(
+            !AckKey::new(vec![8; 32]).verify(id, target, token),
+            "another device"
+        );
         assert_eq!(parse("ack a b"), None);
-        assert!(!token.contains(',') && !token.contains(' '), "fits an ntfy action");
+        assert!(
+            !token.contains(',') && !token.contains(' '),
+            "fits an ntfy action"
+        );
     }
 }

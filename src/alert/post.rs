@@ -58,12 +58,22 @@ pub async fn send(
                 .post(target.url.clone())
                 .header("Title", title)
                 .header("Priority", if notice { "high" } else { "urgent" })
-                .header("Tags", if notice { "information_source" } else { "rotating_light" })
+                .header(
+                    "Tags",
+                    if notice {
+                        "information_source"
+                    } else {
+                        "rotating_light"
+                    },
+                )
                 .header("X-Nuni-Alert-Id", &due.alert_id)
                 .body(message);
             // Only a call for help has the button; a notice needs none.
             if let (Some(reply), false) = (&target.reply, notice) {
-                r = r.header("Actions", super::ntfy::action(reply, &due.alert_id, &target.name));
+                r = r.header(
+                    "Actions",
+                    super::ntfy::action(reply, &due.alert_id, &target.name),
+                );
             }
             if let Some(token) = &target.token {
                 r = r.bearer_auth(token.expose());
@@ -108,7 +118,10 @@ pub async fn send(
             };
         }
     };
-    let retry_after = resp.headers().get("retry-after").and_then(|v| v.to_str().ok());
+    let retry_after = resp
+        .headers()
+        .get("retry-after")
+        .and_then(|v| v.to_str().ok());
     match classify(resp.status().as_u16(), retry_after, now) {
         // Pushover answers an emergency message with its receipt.
         Verdict::Delivered(status, _) if target.kind == WebhookKind::Pushover => {
@@ -211,7 +224,6 @@ fn ntfy_text(body: &str) -> (String, String, bool) {
     (title, message, false)
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,10 +267,12 @@ mod tests {
         assert!(!notice);
         assert_eq!(title, "Nuni (bedroom): no answer");
         assert!(msg.contains("possible collapse (pose path)"), "{msg}");
-        let help = r#"{"data":{"room":"bedroom","reason":"voice_help","voice_answer":{"heard":"help"}}}"#;
+        let help =
+            r#"{"data":{"room":"bedroom","reason":"voice_help","voice_answer":{"heard":"help"}}}"#;
         let (title, _, _) = ntfy_text(help);
         assert_eq!(title, "Nuni (bedroom): they asked for help");
-        let mumble = r#"{"data":{"room":"bedroom","reason":"no_answer","voice_answer":{"heard":"speech"}}}"#;
+        let mumble =
+            r#"{"data":{"room":"bedroom","reason":"no_answer","voice_answer":{"heard":"speech"}}}"#;
         assert!(ntfy_text(mumble).1.contains("could not make out"));
     }
 }

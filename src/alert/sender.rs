@@ -15,8 +15,8 @@ use crate::config::secret::Secret;
 use crate::config::{self, WebhookKind};
 use crate::metrics::{Counted, Registry};
 use crate::store::offload;
-use prometheus_client::metrics::counter::Counter;
 use chrono::{DateTime, Utc};
+use prometheus_client::metrics::counter::Counter;
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
@@ -202,7 +202,6 @@ impl Counted for Counters {
     }
 }
 
-
 type Key = (String, String);
 
 /// The sender's schedule for one pending delivery.
@@ -262,7 +261,11 @@ struct Book {
 
 impl Book {
     /// An attempt has finished: plan its retry, or forget a closed one.
-    fn settle(&mut self, joined: Result<(tokio::task::Id, Done), tokio::task::JoinError>, mono: Duration) {
+    fn settle(
+        &mut self,
+        joined: Result<(tokio::task::Id, Done), tokio::task::JoinError>,
+        mono: Duration,
+    ) {
         let done = match joined {
             Ok((id, done)) => {
                 self.tasks.remove(&id);
@@ -498,7 +501,10 @@ impl Sender {
         })
         .await;
         if !stored.is_empty() {
-            info!(deliveries = stored.len(), "delivery results stored after the outbox came back");
+            info!(
+                deliveries = stored.len(),
+                "delivery results stored after the outbox came back"
+            );
         }
         for k in stored {
             unrecorded.remove(&k);
@@ -596,7 +602,9 @@ impl Attempt {
         crate::fault::panic_once_at("attempt");
         let (at, started) = (self.clock.now(), self.clock.mono());
         // Stored with `at`: the age at that same moment.
-        let age = self.age.saturating_add(started.saturating_sub(self.planned));
+        let age = self
+            .age
+            .saturating_add(started.saturating_sub(self.planned));
         self.counters.attempts.inc();
         let verdict = send(&self.client, &self.target, &self.due, at).await;
         let attempts = self.due.attempts.saturating_add(1);
@@ -661,7 +669,12 @@ impl Attempt {
                 }
             }
         };
-        let (ob, a, t, r) = (self.outbox.clone(), alert.clone(), target.clone(), rec.clone());
+        let (ob, a, t, r) = (
+            self.outbox.clone(),
+            alert.clone(),
+            target.clone(),
+            rec.clone(),
+        );
         if let Err(e) = offload(move || ob.record(&a, &t, &r)).await {
             if retry_in.is_none() {
                 // Delivered (or refused for good): never send it again for

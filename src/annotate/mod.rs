@@ -12,10 +12,10 @@
 pub mod draw;
 pub(crate) mod encode;
 
+use crate::clip_run::{ClipRun, Step};
 use crate::config::Config;
 use crate::cue::Cue;
 use crate::eval::keypoints::{KeypointsError, Origin, Poses};
-use crate::clip_run::{ClipRun, Step};
 use crate::perception::pipeline::Observed;
 use crate::perception::pose::PoseFrame;
 use crate::perception::runtime::RuntimeError;
@@ -240,9 +240,7 @@ fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &ClipRun, cues: &[(f64, Cue)
     let pl = replay.pipeline();
     let frame = (f.width, f.height);
     for p in pl.floor().footprints() {
-        let at = |x: f32| {
-            crate::perception::down::in_picture((x, p.y), frame, f.camera, pl.fov())
-        };
+        let at = |x: f32| crate::perception::down::in_picture((x, p.y), frame, f.camera, pl.fov());
         let half = 0.1 * p.height;
         c.line(at(p.x - half), at(p.x + half), unit, FLOOR);
     }

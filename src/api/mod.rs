@@ -81,12 +81,20 @@ pub const CALLBACK_TOLERANCE_S: i64 = 300;
 /// The view, and who is coming (for half an hour after they said so).
 fn shown(ctx: &Context, view: &crate::controller::View) -> serde_json::Value {
     let mut v = serde_json::to_value(view).unwrap_or_default();
-    let help = ctx.acks.as_ref().and_then(|a| a.help.borrow().clone()).filter(|h| {
-        let age = chrono::Utc::now() - h.at;
-        age.to_std().map_or(true, |a| a < crate::alert::climb::HELP_SHOWN)
-    });
+    let help = ctx
+        .acks
+        .as_ref()
+        .and_then(|a| a.help.borrow().clone())
+        .filter(|h| {
+            let age = chrono::Utc::now() - h.at;
+            age.to_std()
+                .map_or(true, |a| a < crate::alert::climb::HELP_SHOWN)
+        });
     if let serde_json::Value::Object(m) = &mut v {
-        m.insert("help".into(), serde_json::to_value(help).unwrap_or_default());
+        m.insert(
+            "help".into(),
+            serde_json::to_value(help).unwrap_or_default(),
+        );
     }
     v
 }
@@ -200,7 +208,10 @@ async fn events(AxState(ctx): AxState<Context>) -> Response {
             let ev = SseEvent::default()
                 .event("state")
                 .data(shown(&ctx, &view).to_string());
-            Some((Ok::<_, std::convert::Infallible>(ev), (rx, help, ctx, false)))
+            Some((
+                Ok::<_, std::convert::Infallible>(ev),
+                (rx, help, ctx, false),
+            ))
         },
     );
     Sse::new(stream)
@@ -394,7 +405,10 @@ async fn ack_callback(
         );
     };
     let Ok(ts) = ts.parse::<i64>() else {
-        return error(StatusCode::UNAUTHORIZED, "webhook-timestamp must be seconds");
+        return error(
+            StatusCode::UNAUTHORIZED,
+            "webhook-timestamp must be seconds",
+        );
     };
     let Some(via) = acks
         .keys
@@ -403,7 +417,10 @@ async fn ack_callback(
         .map(|(name, _)| name.clone())
     else {
         tracing::warn!(webhook_id = %id, "acknowledgement callback refused: no target's secret signed it");
-        return error(StatusCode::UNAUTHORIZED, "the signature matches no target's secret");
+        return error(
+            StatusCode::UNAUTHORIZED,
+            "the signature matches no target's secret",
+        );
     };
     if chrono::Utc::now().timestamp().abs_diff(ts) > CALLBACK_TOLERANCE_S.unsigned_abs() {
         tracing::warn!(webhook_id = %id, via = %via, "acknowledgement callback refused: too old or from the future");

@@ -30,8 +30,8 @@ use tokio::sync::watch;
 use tracing::{debug, info, warn};
 
 use super::follow::{Bearing, Decision, Follow, Hold, Sweep};
-use super::recipe::{Recipes, Step, recipe};
 use super::ptz::{CameraError, Ptz};
+use super::recipe::{Recipes, Step, recipe};
 use crate::controller::Behaviour;
 use crate::metrics::{Counted, Registry, register_counters};
 use prometheus_client::metrics::counter::Counter;
@@ -358,7 +358,10 @@ impl Exec {
                     continue;
                 }
                 Held::Bearing(true) => {
-                    let Some(bearing) = self.bearings.as_mut().and_then(|rx| *rx.borrow_and_update())
+                    let Some(bearing) = self
+                        .bearings
+                        .as_mut()
+                        .and_then(|rx| *rx.borrow_and_update())
                     else {
                         continue;
                     };
@@ -401,8 +404,7 @@ impl Exec {
                 Err(e) => {
                     failures += 1;
                     self.failed(&e);
-                    quiet_until =
-                        self.clock.mono() + self.r.retry.delay(failures, fastrand::f64());
+                    quiet_until = self.clock.mono() + self.r.retry.delay(failures, fastrand::f64());
                 }
             }
         }

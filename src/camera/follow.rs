@@ -19,7 +19,6 @@
 
 use std::time::Duration;
 
-
 use crate::controller::Behaviour;
 
 /// Where perception last saw the main person, in fractions of the frame
@@ -97,7 +96,10 @@ pub enum Hold {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Decision {
     /// A relative move: +pan right, +tilt up, degrees.
-    Move { pan: f64, tilt: f64 },
+    Move {
+        pan: f64,
+        tilt: f64,
+    },
     Hold(Hold),
 }
 
@@ -220,11 +222,7 @@ impl Follow {
             return 0.0;
         }
         let deg = (err * fov * self.s.gain).clamp(-self.s.max_step_deg, self.s.max_step_deg);
-        if deg.abs() < LEAST_MOVE_DEG {
-            0.0
-        } else {
-            deg
-        }
+        if deg.abs() < LEAST_MOVE_DEG { 0.0 } else { deg }
     }
 }
 
@@ -345,20 +343,80 @@ mod tests {
             (0.5, 0.5, None, (0.0, 0.0), Decision::Hold(Hold::Centred)),
             (0.66, 0.34, None, (0.0, 0.0), Decision::Hold(Hold::Centred)),
             // Right of it: pan right by 0.7 of the offset (0.25 * 100).
-            (0.75, 0.5, None, (0.0, 0.0), Decision::Move { pan: 17.0, tilt: 0.0 }),
+            (
+                0.75,
+                0.5,
+                None,
+                (0.0, 0.0),
+                Decision::Move {
+                    pan: 17.0,
+                    tilt: 0.0,
+                },
+            ),
             // Left, far: capped at 20.
-            (0.0, 0.5, None, (0.0, 0.0), Decision::Move { pan: -20.0, tilt: 0.0 }),
+            (
+                0.0,
+                0.5,
+                None,
+                (0.0, 0.0),
+                Decision::Move {
+                    pan: -20.0,
+                    tilt: 0.0,
+                },
+            ),
             // Low in the picture: tilt down (0.3 * 56 * 0.7 = 11.76).
-            (0.5, 0.8, None, (0.0, 0.0), Decision::Move { pan: 0.0, tilt: -11.0 }),
+            (
+                0.5,
+                0.8,
+                None,
+                (0.0, 0.0),
+                Decision::Move {
+                    pan: 0.0,
+                    tilt: -11.0,
+                },
+            ),
             // The head high above the upper third: tilt up.
-            (0.5, 0.5, Some((0.5, 0.0)), (0.0, 0.0), Decision::Move { pan: 0.0, tilt: 13.0 }),
+            (
+                0.5,
+                0.5,
+                Some((0.5, 0.0)),
+                (0.0, 0.0),
+                Decision::Move {
+                    pan: 0.0,
+                    tilt: 13.0,
+                },
+            ),
             // The head in the upper third with the box low: framed.
-            (0.5, 0.8, Some((0.5, 0.35)), (0.0, 0.0), Decision::Hold(Hold::Centred)),
+            (
+                0.5,
+                0.8,
+                Some((0.5, 0.35)),
+                (0.0, 0.0),
+                Decision::Hold(Hold::Centred),
+            ),
             // Near the pan limit: only what is left of the range.
-            (1.0, 0.5, None, (165.0, 0.0), Decision::Move { pan: 5.0, tilt: 0.0 }),
+            (
+                1.0,
+                0.5,
+                None,
+                (165.0, 0.0),
+                Decision::Move {
+                    pan: 5.0,
+                    tilt: 0.0,
+                },
+            ),
             (1.0, 0.5, None, (170.0, 0.0), Decision::Hold(Hold::AtLimit)),
             // At the limit the other way round, moving back is free.
-            (0.0, 0.5, None, (170.0, 0.0), Decision::Move { pan: -20.0, tilt: 0.0 }),
+            (
+                0.0,
+                0.5,
+                None,
+                (170.0, 0.0),
+                Decision::Move {
+                    pan: -20.0,
+                    tilt: 0.0,
+                },
+            ),
             (0.5, 1.0, None, (0.0, -30.0), Decision::Hold(Hold::AtLimit)),
         ];
         for &(x, y, head, offset, want) in rows {
@@ -366,7 +424,11 @@ mod tests {
                 head,
                 ..at(x, y, 10.0)
             };
-            assert_eq!(f.decide(S(10.0), &b, offset), want, "x {x} y {y} head {head:?} offset {offset:?}");
+            assert_eq!(
+                f.decide(S(10.0), &b, offset),
+                want,
+                "x {x} y {y} head {head:?} offset {offset:?}"
+            );
         }
     }
 
@@ -380,50 +442,95 @@ mod tests {
         assert_eq!(pan, 20.0);
         f.followed(now, pan, tilt);
         // 20° at 40°/s is 0.5 s, then 0.4 s to settle: still from 10.9 s.
-        assert_eq!(f.decide(S(10.5), &at(0.9, 0.5, 10.5), (20.0, 0.0)), Decision::Hold(Hold::Moving));
+        assert_eq!(
+            f.decide(S(10.5), &at(0.9, 0.5, 10.5), (20.0, 0.0)),
+            Decision::Hold(Hold::Moving)
+        );
         // A frame captured before the camera settled shows the old view.
-        assert_eq!(f.decide(S(11.2), &at(0.9, 0.5, 10.8), (20.0, 0.0)), Decision::Hold(Hold::Stale));
+        assert_eq!(
+            f.decide(S(11.2), &at(0.9, 0.5, 10.8), (20.0, 0.0)),
+            Decision::Hold(Hold::Stale)
+        );
         // Settled, but within the minimum interval: not yet.
         let mut quick = settings();
         quick.min_interval = Duration::from_secs(2);
         let mut g = Follow::new(quick);
         g.set_behaviour(Behaviour::Waiting);
         g.followed(now, 20.0, 0.0);
-        assert_eq!(g.decide(S(11.5), &at(0.9, 0.5, 11.4), (20.0, 0.0)), Decision::Hold(Hold::TooSoon));
-        assert!(matches!(g.decide(S(12.1), &at(0.9, 0.5, 12.0), (20.0, 0.0)), Decision::Move { .. }));
+        assert_eq!(
+            g.decide(S(11.5), &at(0.9, 0.5, 11.4), (20.0, 0.0)),
+            Decision::Hold(Hold::TooSoon)
+        );
+        assert!(matches!(
+            g.decide(S(12.1), &at(0.9, 0.5, 12.0), (20.0, 0.0)),
+            Decision::Move { .. }
+        ));
         // A fresh frame after the settle moves again.
-        assert!(matches!(f.decide(S(11.2), &at(0.9, 0.5, 11.0), (20.0, 0.0)), Decision::Move { .. }));
+        assert!(matches!(
+            f.decide(S(11.2), &at(0.9, 0.5, 11.0), (20.0, 0.0)),
+            Decision::Move { .. }
+        ));
     }
 
     #[test]
     fn old_bearings_and_other_behaviours_hold_still() {
         let mut f = attending();
-        assert_eq!(f.decide(S(10.0), &at(0.9, 0.5, 8.0), (0.0, 0.0)), Decision::Hold(Hold::Old));
+        assert_eq!(
+            f.decide(S(10.0), &at(0.9, 0.5, 8.0), (0.0, 0.0)),
+            Decision::Hold(Hold::Old)
+        );
         for b in [Behaviour::Ambient, Behaviour::StandDown, Behaviour::Privacy] {
             f.set_behaviour(b);
-            assert_eq!(f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)), Decision::Hold(Hold::Off), "{b:?}");
+            assert_eq!(
+                f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)),
+                Decision::Hold(Hold::Off),
+                "{b:?}"
+            );
         }
-        for b in [Behaviour::Attending, Behaviour::HesitateThenAsk, Behaviour::Waiting, Behaviour::Reassurance] {
+        for b in [
+            Behaviour::Attending,
+            Behaviour::HesitateThenAsk,
+            Behaviour::Waiting,
+            Behaviour::Reassurance,
+        ] {
             f.set_behaviour(b);
-            assert!(matches!(f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)), Decision::Move { .. }), "{b:?}");
+            assert!(
+                matches!(
+                    f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)),
+                    Decision::Move { .. }
+                ),
+                "{b:?}"
+            );
         }
         f.pause(true);
-        assert_eq!(f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)), Decision::Hold(Hold::Paused));
+        assert_eq!(
+            f.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)),
+            Decision::Hold(Hold::Paused)
+        );
         f.pause(false);
         let mut off = settings();
         off.on = false;
         let mut g = Follow::new(off);
         g.set_behaviour(Behaviour::Attending);
-        assert_eq!(g.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)), Decision::Hold(Hold::Off));
+        assert_eq!(
+            g.decide(S(10.0), &at(0.9, 0.5, 10.0), (0.0, 0.0)),
+            Decision::Hold(Hold::Off)
+        );
     }
 
     #[test]
     fn a_nod_makes_earlier_frames_stale_too() {
         let mut f = attending();
         f.moved(S(10.0), 0.0, 5.0);
-        assert_eq!(f.decide(S(11.0), &at(0.9, 0.5, 10.3), (0.0, 0.0)), Decision::Hold(Hold::Stale));
+        assert_eq!(
+            f.decide(S(11.0), &at(0.9, 0.5, 10.3), (0.0, 0.0)),
+            Decision::Hold(Hold::Stale)
+        );
         // A nod is not a follow move: no minimum interval after it.
-        assert!(matches!(f.decide(S(11.0), &at(0.9, 0.5, 10.6), (0.0, 0.0)), Decision::Move { .. }));
+        assert!(matches!(
+            f.decide(S(11.0), &at(0.9, 0.5, 10.6), (0.0, 0.0)),
+            Decision::Move { .. }
+        ));
     }
 
     #[test]

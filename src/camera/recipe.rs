@@ -94,4 +94,3 @@ pub fn recipe(b: Behaviour) -> &'static [Step] {
         Behaviour::Privacy => &[Wall, Pause, Mask(true)],
     }
 }
-

@@ -89,7 +89,11 @@ pub struct Webhook {
 impl Webhook {
     /// The name said when this contact acknowledges.
     pub fn person(&self) -> &str {
-        if self.person.trim().is_empty() { &self.name } else { &self.person }
+        if self.person.trim().is_empty() {
+            &self.name
+        } else {
+            &self.person
+        }
     }
 }
 
@@ -145,7 +149,9 @@ impl Alerts {
                         &format!("alerts.webhook[{i}].reply_url"),
                         "is for kind = \"ntfy\" (a standard receiver calls back to /api/v1/ack/callback)",
                     );
-                } else if !(w.reply_url.starts_with("http://") || w.reply_url.starts_with("https://")) {
+                } else if !(w.reply_url.starts_with("http://")
+                    || w.reply_url.starts_with("https://"))
+                {
                     v.problem(
                         &format!("alerts.webhook[{i}].reply_url"),
                         "must start with http:// or https://",
@@ -189,7 +195,11 @@ impl Alerts {
         }
         let known: Vec<&str> = self.webhook.iter().map(|w| w.name.as_str()).collect();
         for (i, step) in self.ladder.iter().enumerate() {
-            v.seconds(&format!("alerts.ladder[{i}].ack_within_s"), step.ack_within_s, 86_400.0);
+            v.seconds(
+                &format!("alerts.ladder[{i}].ack_within_s"),
+                step.ack_within_s,
+                86_400.0,
+            );
             let key = format!("alerts.ladder[{i}].targets");
             if step.targets.is_empty() {
                 v.problem(&key, "must name at least one [[alerts.webhook]]");
@@ -201,7 +211,10 @@ impl Alerts {
                     } else {
                         format!("known: {}", known.join(", "))
                     };
-                    v.problem(&key, &format!("{t:?} is no [[alerts.webhook]] name ({names})"));
+                    v.problem(
+                        &key,
+                        &format!("{t:?} is no [[alerts.webhook]] name ({names})"),
+                    );
                 }
             }
         }

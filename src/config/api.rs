@@ -1,10 +1,10 @@
 //! `[api]`: the local HTTP API and bedside page.
 
+use super::LISTEN_NEEDS_TOKEN;
 use super::Validator;
 use super::secret::SecretSource;
-use super::LISTEN_NEEDS_TOKEN;
-use std::net::SocketAddr;
 use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
 
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]

@@ -151,31 +151,127 @@ impl Camera {
         let sweep_range = "must be between 0 and camera.pan_limit_deg degrees";
         let pan_limit = cam.pan_limit_deg.clamp(0.0, 180.0);
         v.rules(&[
-            ("camera.timeout_s", cam.timeout_s, Between(0.5, 60.0, "seconds")),
+            (
+                "camera.timeout_s",
+                cam.timeout_s,
+                Between(0.5, 60.0, "seconds"),
+            ),
             ("camera.nod_deg", cam.nod_deg, Between(0.0, 45.0, "degrees")),
-            ("camera.double_take_deg", cam.double_take_deg, Between(0.0, 45.0, "degrees")),
-            ("camera.lean_deg", cam.lean_deg, Between(0.0, 45.0, "degrees")),
-            ("camera.step_pause_s", cam.step_pause_s, Between(0.0, 10.0, "seconds")),
-            ("camera.reassure_every_s", cam.reassure_every_s, Seconds(3_600.0)),
-            ("camera.retry_initial_s", cam.retry_initial_s, Seconds(600.0)),
-            ("camera.retry_max_s", cam.retry_max_s, Within(cam.retry_initial_s, 3_600.0, retry_max)),
-            ("camera.hfov_deg", cam.hfov_deg, Between(10.0, 180.0, "degrees")),
-            ("camera.vfov_deg", cam.vfov_deg, Between(10.0, 180.0, "degrees")),
-            ("camera.follow_dead_band", cam.follow_dead_band, Between(0.0, 0.9, "(a share of the frame; 0.333 is the middle third)")),
-            ("camera.follow_gain", cam.follow_gain, Between(0.05, 1.0, "(the share of the offset one move corrects)")),
-            ("camera.follow_max_step_deg", cam.follow_max_step_deg, Between(1.0, 90.0, "degrees")),
-            ("camera.sweep_step_deg", cam.sweep_step_deg, Between(1.0, 90.0, "degrees")),
-            ("camera.follow_min_interval_s", cam.follow_min_interval_s, Between(0.0, 60.0, "seconds")),
-            ("camera.motor_speed_deg_s", cam.motor_speed_deg_s, Between(1.0, 360.0, "degrees per second")),
-            ("camera.follow_settle_s", cam.follow_settle_s, Between(0.0, 10.0, "seconds")),
-            ("camera.follow_max_age_s", cam.follow_max_age_s, Between(0.1, 10.0, "seconds")),
-            ("camera.stream_delay_s", cam.stream_delay_s, Between(0.0, 10.0, "seconds")),
-            ("camera.pan_limit_deg", cam.pan_limit_deg, Between(0.0, 180.0, "degrees")),
-            ("camera.tilt_limit_deg", cam.tilt_limit_deg, Between(0.0, 90.0, "degrees")),
+            (
+                "camera.double_take_deg",
+                cam.double_take_deg,
+                Between(0.0, 45.0, "degrees"),
+            ),
+            (
+                "camera.lean_deg",
+                cam.lean_deg,
+                Between(0.0, 45.0, "degrees"),
+            ),
+            (
+                "camera.step_pause_s",
+                cam.step_pause_s,
+                Between(0.0, 10.0, "seconds"),
+            ),
+            (
+                "camera.reassure_every_s",
+                cam.reassure_every_s,
+                Seconds(3_600.0),
+            ),
+            (
+                "camera.retry_initial_s",
+                cam.retry_initial_s,
+                Seconds(600.0),
+            ),
+            (
+                "camera.retry_max_s",
+                cam.retry_max_s,
+                Within(cam.retry_initial_s, 3_600.0, retry_max),
+            ),
+            (
+                "camera.hfov_deg",
+                cam.hfov_deg,
+                Between(10.0, 180.0, "degrees"),
+            ),
+            (
+                "camera.vfov_deg",
+                cam.vfov_deg,
+                Between(10.0, 180.0, "degrees"),
+            ),
+            (
+                "camera.follow_dead_band",
+                cam.follow_dead_band,
+                Between(
+                    0.0,
+                    0.9,
+                    "(a share of the frame; 0.333 is the middle third)",
+                ),
+            ),
+            (
+                "camera.follow_gain",
+                cam.follow_gain,
+                Between(0.05, 1.0, "(the share of the offset one move corrects)"),
+            ),
+            (
+                "camera.follow_max_step_deg",
+                cam.follow_max_step_deg,
+                Between(1.0, 90.0, "degrees"),
+            ),
+            (
+                "camera.sweep_step_deg",
+                cam.sweep_step_deg,
+                Between(1.0, 90.0, "degrees"),
+            ),
+            (
+                "camera.follow_min_interval_s",
+                cam.follow_min_interval_s,
+                Between(0.0, 60.0, "seconds"),
+            ),
+            (
+                "camera.motor_speed_deg_s",
+                cam.motor_speed_deg_s,
+                Between(1.0, 360.0, "degrees per second"),
+            ),
+            (
+                "camera.follow_settle_s",
+                cam.follow_settle_s,
+                Between(0.0, 10.0, "seconds"),
+            ),
+            (
+                "camera.follow_max_age_s",
+                cam.follow_max_age_s,
+                Between(0.1, 10.0, "seconds"),
+            ),
+            (
+                "camera.stream_delay_s",
+                cam.stream_delay_s,
+                Between(0.0, 10.0, "seconds"),
+            ),
+            (
+                "camera.pan_limit_deg",
+                cam.pan_limit_deg,
+                Between(0.0, 180.0, "degrees"),
+            ),
+            (
+                "camera.tilt_limit_deg",
+                cam.tilt_limit_deg,
+                Between(0.0, 90.0, "degrees"),
+            ),
             ("camera.sweep_after_s", cam.sweep_after_s, Seconds(86_400.0)),
-            ("camera.sweep_range_deg", cam.sweep_range_deg, Within(0.0, pan_limit, sweep_range)),
-            ("camera.sweep_step_s", cam.sweep_step_s, Between(0.1, 600.0, "seconds")),
-            ("camera.sweep_pause_s", cam.sweep_pause_s, Between(0.0, 3_600.0, "seconds")),
+            (
+                "camera.sweep_range_deg",
+                cam.sweep_range_deg,
+                Within(0.0, pan_limit, sweep_range),
+            ),
+            (
+                "camera.sweep_step_s",
+                cam.sweep_step_s,
+                Between(0.1, 600.0, "seconds"),
+            ),
+            (
+                "camera.sweep_pause_s",
+                cam.sweep_pause_s,
+                Between(0.0, 3_600.0, "seconds"),
+            ),
         ]);
         if let Err(e) = Hours::parse(&cam.sweep_hours) {
             v.problem("camera.sweep_hours", &e);

@@ -39,7 +39,13 @@ impl Controller {
         v.seconds("controller.ask_s", c.ask_s, 60.0);
         v.seconds("controller.wait_s", c.wait_s, 600.0);
         v.seconds("controller.standdown_s", c.standdown_s, 60.0);
-        v.between("controller.alert_cooldown_s", c.alert_cooldown_s, 0.0, 86_400.0, "seconds");
+        v.between(
+            "controller.alert_cooldown_s",
+            c.alert_cooldown_s,
+            0.0,
+            86_400.0,
+            "seconds",
+        );
         v.seconds("controller.attend_absent_s", c.attend_absent_s, 3_600.0);
         v.seconds("controller.stay_timeout_s", c.stay_timeout_s, 86_400.0);
         v.seconds(
@@ -79,21 +85,21 @@ impl Default for Prompts {
 
 /// `[prompts]`: each one said, and shown across the room.
 pub(super) fn check_prompts(p: &Prompts, v: &mut Validator<'_>) {
-        for (key, text) in [
-            ("prompts.ask1", &p.ask1),
-            ("prompts.ask2", &p.ask2),
-            ("prompts.standdown", &p.standdown),
-            ("prompts.stay", &p.stay),
-            ("prompts.confirm", &p.confirm),
-            ("prompts.heard", &p.heard),
-        ] {
-            if text.trim().is_empty() {
-                v.problem(key, "must not be empty");
-            } else if text.chars().count() > 120 {
-                v.problem(
-                    key,
-                    "must be at most 120 characters (it is read from across the room)",
-                );
-            }
+    for (key, text) in [
+        ("prompts.ask1", &p.ask1),
+        ("prompts.ask2", &p.ask2),
+        ("prompts.standdown", &p.standdown),
+        ("prompts.stay", &p.stay),
+        ("prompts.confirm", &p.confirm),
+        ("prompts.heard", &p.heard),
+    ] {
+        if text.trim().is_empty() {
+            v.problem(key, "must not be empty");
+        } else if text.chars().count() > 120 {
+            v.problem(
+                key,
+                "must be at most 120 characters (it is read from across the room)",
+            );
         }
+    }
 }

@@ -1,8 +1,8 @@
 //! `[daemon]`: the device's identity and where it keeps its state.
 
 use super::Validator;
-use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 
 /// Identity and storage of this device.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]

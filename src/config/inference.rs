@@ -59,8 +59,20 @@ impl Inference {
         v.int_range("inference.intra_threads", inf.intra_threads, 1, 64);
         v.between("inference.box_threshold", inf.box_threshold, 0.0, 1.0, "");
         v.between("inference.nms_iou", inf.nms_iou, 0.0, 1.0, "");
-        v.between("inference.floor_fps", inf.floor_fps, 0.2, 30.0, "frames a second");
-        v.between("inference.motion_share", inf.motion_share, 0.001, 1.0, "(a share of the frame)");
+        v.between(
+            "inference.floor_fps",
+            inf.floor_fps,
+            0.2,
+            30.0,
+            "frames a second",
+        );
+        v.between(
+            "inference.motion_share",
+            inf.motion_share,
+            0.001,
+            1.0,
+            "(a share of the frame)",
+        );
         if inf.pose_model.trim().is_empty() {
             v.problem("inference.pose_model", "must name the pose model file");
         }

@@ -239,7 +239,6 @@ impl Config {
         v.problems
     }
 
-
     /// Reads every configured secret. Errors name the key and the source,
     /// never the secret.
     pub fn resolve_secrets(
@@ -386,7 +385,13 @@ impl Validator<'_> {
     /// of).
     fn between(&mut self, key: &str, x: f64, lo: f64, hi: f64, unit: &str) {
         let sep = if unit.is_empty() { "" } else { " " };
-        self.range(key, x, lo, hi, &format!("must be between {lo} and {hi}{sep}{unit}"));
+        self.range(
+            key,
+            x,
+            lo,
+            hi,
+            &format!("must be between {lo} and {hi}{sep}{unit}"),
+        );
     }
 
     fn seconds(&mut self, key: &str, x: f64, max: f64) {

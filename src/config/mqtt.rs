@@ -102,7 +102,11 @@ impl Mqtt {
         }
         let tls = broker.is_ok_and(|b| b.tls);
         v.rules(&[
-            ("mqtt.keep_alive_s", self.keep_alive_s, Between(5.0, 3_600.0, "seconds")),
+            (
+                "mqtt.keep_alive_s",
+                self.keep_alive_s,
+                Between(5.0, 3_600.0, "seconds"),
+            ),
             (
                 "mqtt.health_interval_s",
                 self.health_interval_s,

@@ -71,7 +71,13 @@ impl Perception {
     /// Every range and rule of this section, as `KEY: PROBLEM`s.
     pub(super) fn check(&self, v: &mut Validator<'_>) {
         let p = self;
-        v.between("perception.keypoint_min_confidence", p.keypoint_min_confidence, 0.0, 1.0, "");
+        v.between(
+            "perception.keypoint_min_confidence",
+            p.keypoint_min_confidence,
+            0.0,
+            1.0,
+            "",
+        );
         v.int_range("perception.window_frames", p.window_frames, 8, 300);
         v.range(
             "perception.collapse_aspect_ratio",
@@ -87,7 +93,13 @@ impl Perception {
                 "must be > 0 and below perception.collapse_aspect_ratio",
             );
         }
-        v.between("perception.collapse_hip_drop_share", p.collapse_hip_drop_share, 0.2, 2.0, "(shares of the standing height)");
+        v.between(
+            "perception.collapse_hip_drop_share",
+            p.collapse_hip_drop_share,
+            0.2,
+            2.0,
+            "(shares of the standing height)",
+        );
         if !(p.collapse_hip_drop_min_ratio > p.collapse_upright_ratio
             && p.collapse_hip_drop_min_ratio <= p.collapse_aspect_ratio)
         {
@@ -97,12 +109,42 @@ impl Perception {
             );
         }
         v.seconds("perception.down_s", p.down_s, 600.0);
-        v.between("perception.down_stand_ratio", p.down_stand_ratio, 0.2, 1.0, "(box width over height)");
-        v.between("perception.down_low_height", p.down_low_height, 0.1, 1.0, "(shares of the standing height)");
-        v.between("perception.down_floor_margin", p.down_floor_margin, 0.0, 1.0, "(shares of the standing height)");
-        v.between("perception.down_rest_drop", p.down_rest_drop, 0.05, 2.0, "(shares of the body's length)");
+        v.between(
+            "perception.down_stand_ratio",
+            p.down_stand_ratio,
+            0.2,
+            1.0,
+            "(box width over height)",
+        );
+        v.between(
+            "perception.down_low_height",
+            p.down_low_height,
+            0.1,
+            1.0,
+            "(shares of the standing height)",
+        );
+        v.between(
+            "perception.down_floor_margin",
+            p.down_floor_margin,
+            0.0,
+            1.0,
+            "(shares of the standing height)",
+        );
+        v.between(
+            "perception.down_rest_drop",
+            p.down_rest_drop,
+            0.05,
+            2.0,
+            "(shares of the body's length)",
+        );
         v.seconds("perception.palm_hold_s", p.palm_hold_s, 10.0);
-        v.between("perception.palm_head_clearance", p.palm_head_clearance, 0.0, 5.0, "shoulder widths");
+        v.between(
+            "perception.palm_head_clearance",
+            p.palm_head_clearance,
+            0.0,
+            5.0,
+            "shoulder widths",
+        );
         v.seconds("perception.company_after_s", p.company_after_s, 60.0);
         v.int_range(
             "perception.confirm_skeleton_cues",

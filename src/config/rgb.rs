@@ -81,7 +81,12 @@ impl Rgb {
         // (Against a span that is itself out of range, the span's problem
         // is the one to report.)
         let span_ok = (rgb.frames.max(1)..=300).contains(&rgb.span_frames);
-        v.int_range("rgb.stride_frames", rgb.stride_frames, 1, if span_ok { rgb.span_frames } else { 300 });
+        v.int_range(
+            "rgb.stride_frames",
+            rgb.stride_frames,
+            1,
+            if span_ok { rgb.span_frames } else { 300 },
+        );
         v.int_range("rgb.size", rgb.size, 32, 512);
         v.int_range("rgb.confirmations", rgb.confirmations, 1, 30);
         v.int_range("rgb.intra_threads", rgb.intra_threads, 1, 64);
@@ -90,16 +95,25 @@ impl Rgb {
         v.between("rgb.min_prob", rgb.min_prob, 0.0, 1.0, "");
         if rgb.range.is_empty() {
             if rgb.mean.len() != 3 || rgb.mean.iter().any(|m| !m.is_finite()) {
-                v.problem("rgb.mean", "must be three numbers, one per channel (R, G, B)");
+                v.problem(
+                    "rgb.mean",
+                    "must be three numbers, one per channel (R, G, B)",
+                );
             }
             if rgb.std.len() != 3 || rgb.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-                v.problem("rgb.std", "must be three numbers above 0, one per channel (R, G, B)");
+                v.problem(
+                    "rgb.std",
+                    "must be three numbers above 0, one per channel (R, G, B)",
+                );
             }
         } else if !(rgb.range.len() == 2
             && rgb.range.iter().all(|x| x.is_finite())
             && rgb.range[0] < rgb.range[1])
         {
-            v.problem("rgb.range", "must be [lo, hi] with lo < hi, or empty to use mean and std");
+            v.problem(
+                "rgb.range",
+                "must be [lo, hi] with lo < hi, or empty to use mean and std",
+            );
         }
         if rgb.labels.is_empty() {
             v.problem("rgb.labels", "must name the model's outputs in logit order");
@@ -110,7 +124,10 @@ impl Rgb {
         }
         for (label, meant) in &rgb.map {
             if !rgb.labels.contains(label) {
-                v.problem("rgb.map", &format!("maps {label:?}, which is not in rgb.labels"));
+                v.problem(
+                    "rgb.map",
+                    &format!("maps {label:?}, which is not in rgb.labels"),
+                );
             }
             if meant != "ignore" && meant.parse::<crate::cue::Cue>().is_err() {
                 v.problem(

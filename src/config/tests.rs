@@ -244,7 +244,10 @@ fn follow_and_sweep_keys_are_checked_by_name() {
         "config.toml:3: camera.sweep_range_deg = 60.0: must be between 0 and camera.pan_limit_deg degrees"
     );
     let e = err("[camera]\nmotor_speed_deg_s = 0\n");
-    assert!(e.starts_with("config.toml:2: camera.motor_speed_deg_s = 0: "), "{e}");
+    assert!(
+        e.starts_with("config.toml:2: camera.motor_speed_deg_s = 0: "),
+        "{e}"
+    );
     // Night quiet hours may wrap midnight; empty is any time.
     let c = parse("[camera]\nsweep_hours = \"09:30-21:00\"\nfollow = false\n").unwrap();
     assert!(!c.camera.follow);
@@ -258,9 +261,17 @@ fn the_rgb_contract_is_checked_by_key_and_labels_map_to_cues() {
         "config.toml:2: rgb.span_frames = 8: must be between 16 and 300\n\
          config.toml:3: rgb.range = [1.0, -1.0]: must be [lo, hi] with lo < hi, or empty to use mean and std"
     );
-    let e = err("[rgb]\nlabels = [\"a\", \"faceplanting\"]\n\n[rgb.map]\nfaceplanting = \"fall\"\nzebra = \"ignore\"\n");
-    assert!(e.contains("maps \"faceplanting\" to \"fall\": expected a cue"), "{e}");
-    assert!(e.contains("maps \"zebra\", which is not in rgb.labels"), "{e}");
+    let e = err(
+        "[rgb]\nlabels = [\"a\", \"faceplanting\"]\n\n[rgb.map]\nfaceplanting = \"fall\"\nzebra = \"ignore\"\n",
+    );
+    assert!(
+        e.contains("maps \"faceplanting\" to \"fall\": expected a cue"),
+        "{e}"
+    );
+    assert!(
+        e.contains("maps \"zebra\", which is not in rgb.labels"),
+        "{e}"
+    );
     let c = parse(
         "[rgb]\nlabels = [\"headache\", \"faceplanting\", \"dancing\", \"normal\"]\n\n[rgb.map]\nfaceplanting = \"possible_collapse\"\nheadache = \"ignore\"\n",
     )
@@ -281,7 +292,10 @@ fn the_rgb_contract_is_checked_by_key_and_labels_map_to_cues() {
 
 #[test]
 fn rgb_labels_can_come_from_a_file_and_a_missing_one_is_named() {
-    let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/models/i3d-kinetics400-labels.txt");
+    let labels = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/i3d-kinetics400-labels.txt"
+    );
     let c = parse(&format!(
         "[rgb]\nlabels_file = \"{labels}\"\n\n[rgb.map]\nfaceplanting = \"possible_collapse\"\n"
     ))
@@ -290,9 +304,18 @@ fn rgb_labels_can_come_from_a_file_and_a_missing_one_is_named() {
     assert_eq!(c.rgb.labels.len(), 400);
     assert_eq!(c.rgb.labels[0], "abseiling");
     let cues = c.rgb.cues();
-    let fall = c.rgb.labels.iter().position(|l| l == "faceplanting").unwrap();
+    let fall = c
+        .rgb
+        .labels
+        .iter()
+        .position(|l| l == "faceplanting")
+        .unwrap();
     assert_eq!(cues[fall], Some(crate::cue::Cue::PossibleCollapse));
-    assert_eq!(cues.iter().flatten().count(), 1, "every other class ignored");
+    assert_eq!(
+        cues.iter().flatten().count(),
+        1,
+        "every other class ignored"
+    );
     let e = err("[rgb]\nlabels_file = \"/nonexistent/labels.txt\"\n");
     assert!(
         e.starts_with("config.toml:2: rgb.labels_file = \"/nonexistent/labels.txt\": cannot read /nonexistent/labels.txt"),
@@ -302,20 +325,39 @@ fn rgb_labels_can_come_from_a_file_and_a_missing_one_is_named() {
 
 #[test]
 fn a_ladder_names_known_targets_has_steps_and_repeats_no_faster_than_receivers_take() {
-    let hook = |n: &str| format!("[[alerts.webhook]]\nname = \"{n}\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/{n}\"\n");
+    let hook = |n: &str| {
+        format!(
+            "[[alerts.webhook]]\nname = \"{n}\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/{n}\"\n"
+        )
+    };
     let text = format!(
         "[alerts]\nladder_repeat_s = 10\n{}{}[[alerts.ladder]]\ntargets = [\"anna\", \"bob\"]\nack_within_s = 120\n[[alerts.ladder]]\ntargets = []\nack_within_s = 0\n",
         hook("anna"),
         hook("ben")
     );
     let e = err(&text);
-    assert!(e.contains("alerts.ladder_repeat_s = 10: must be between 30 and 86400 seconds"), "{e}");
+    assert!(
+        e.contains("alerts.ladder_repeat_s = 10: must be between 30 and 86400 seconds"),
+        "{e}"
+    );
     assert!(e.contains("alerts.ladder[0].targets"), "{e}");
-    assert!(e.contains("\"bob\" is no [[alerts.webhook]] name (known: anna, ben)"), "{e}");
+    assert!(
+        e.contains("\"bob\" is no [[alerts.webhook]] name (known: anna, ben)"),
+        "{e}"
+    );
     assert!(e.contains("alerts.ladder[1].targets"), "{e}");
-    assert!(e.contains("must name at least one [[alerts.webhook]]"), "{e}");
-    assert!(e.contains("alerts.ladder[1].ack_within_s = 0: must be > 0"), "{e}");
-    assert!(e.contains("alerts.webhook[1].name = \"ben\": is in no step of alerts.ladder"), "{e}");
+    assert!(
+        e.contains("must name at least one [[alerts.webhook]]"),
+        "{e}"
+    );
+    assert!(
+        e.contains("alerts.ladder[1].ack_within_s = 0: must be > 0"),
+        "{e}"
+    );
+    assert!(
+        e.contains("alerts.webhook[1].name = \"ben\": is in no step of alerts.ladder"),
+        "{e}"
+    );
     // Every target in a step, a repeat a receiver takes: valid.
     let ok = format!(
         "{}{}[[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 120\n[[alerts.ladder]]\ntargets = [\"ben\", \"anna\"]\nack_within_s = 300\n",

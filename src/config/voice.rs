@@ -127,23 +127,56 @@ impl Voice {
             );
         }
         if self.enabled && self.model.trim().is_empty() {
-            v.problem("voice.model", "must name the voice-activity model (scripts/prepare-models --vad)");
+            v.problem(
+                "voice.model",
+                "must name the voice-activity model (scripts/prepare-models --vad)",
+            );
         }
         v.rules(&[
             ("voice.threshold", self.threshold, Between(0.2, 0.95, "")),
-            ("voice.end_silence_s", self.end_silence_s, Between(0.1, 2.0, "seconds")),
-            ("voice.min_speech_s", self.min_speech_s, Between(0.03, 1.0, "seconds")),
-            ("voice.max_utterance_s", self.max_utterance_s, Between(1.0, 15.0, "seconds")),
-            ("voice.preroll_s", self.preroll_s, Between(0.0, 5.0, "seconds")),
+            (
+                "voice.end_silence_s",
+                self.end_silence_s,
+                Between(0.1, 2.0, "seconds"),
+            ),
+            (
+                "voice.min_speech_s",
+                self.min_speech_s,
+                Between(0.03, 1.0, "seconds"),
+            ),
+            (
+                "voice.max_utterance_s",
+                self.max_utterance_s,
+                Between(1.0, 15.0, "seconds"),
+            ),
+            (
+                "voice.preroll_s",
+                self.preroll_s,
+                Between(0.0, 5.0, "seconds"),
+            ),
             ("voice.echo_s", self.echo_s, Between(0.0, 3.0, "seconds")),
-            ("voice.recognise_timeout_s", self.recognise_timeout_s, Seconds(10.0)),
-            ("voice.clip_max_s", self.clip_max_s, Between(1.0, 30.0, "seconds")),
+            (
+                "voice.recognise_timeout_s",
+                self.recognise_timeout_s,
+                Seconds(10.0),
+            ),
+            (
+                "voice.clip_max_s",
+                self.clip_max_s,
+                Between(1.0, 30.0, "seconds"),
+            ),
         ]);
         if ![8000, 16000].contains(&self.rate) {
             v.problem("voice.rate", "must be 8000 or 16000");
         }
-        if self.enabled && self.recogniser == Recogniser::Templates && self.templates_dir.trim().is_empty() {
-            v.problem("voice.templates_dir", "must name the folder of recordings when voice.recogniser = \"templates\"");
+        if self.enabled
+            && self.recogniser == Recogniser::Templates
+            && self.templates_dir.trim().is_empty()
+        {
+            v.problem(
+                "voice.templates_dir",
+                "must name the folder of recordings when voice.recogniser = \"templates\"",
+            );
         }
         if self.recogniser == Recogniser::Command && self.command.is_empty() {
             v.problem(

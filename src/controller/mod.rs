@@ -15,8 +15,8 @@ pub mod driver;
 mod output;
 
 pub use output::{
-    Action, Alert, AlertReason, Behaviour, EndedBy, Heard, Outcome, PromptShown, Record, RecordKind,
-    VoiceSummary, VoiceTaken,
+    Action, Alert, AlertReason, Behaviour, EndedBy, Heard, Outcome, PromptShown, Record,
+    RecordKind, VoiceSummary, VoiceTaken,
 };
 
 use crate::cue::{CuePath, DistressCue};
@@ -225,7 +225,6 @@ impl Prompts {
         }
     }
 }
-
 
 /// Every duration the controller uses. All must be non-zero (the config
 /// layer checks), which is what guarantees the machine always makes

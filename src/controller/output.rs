@@ -268,4 +268,3 @@ pub enum Action {
         record: Record,
     },
 }
-

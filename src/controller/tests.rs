@@ -410,7 +410,11 @@ fn privacy_switched_from_outside_shuts_the_lens_and_lifts_it_early_but_never_mid
     let off = Event::Privacy { on: false };
     let out = run(
         &mut c,
-        &[(0, Event::PersonPresent), (1_000, on.clone()), (5_000, off.clone())],
+        &[
+            (0, Event::PersonPresent),
+            (1_000, on.clone()),
+            (5_000, off.clone()),
+        ],
     );
     assert_eq!(
         transitions(&out),
@@ -514,7 +518,11 @@ fn a_spoken_help_escalates_at_once_and_the_alert_says_why() {
     let out = run(&mut c, &[(1_000, CUE), (5_000, said(help(), 600))]);
     let a = alerts(&out);
     assert_eq!(a.len(), 1);
-    assert_eq!(a[0].alert_at, at(5_000).wall, "not at the end of the windows");
+    assert_eq!(
+        a[0].alert_at,
+        at(5_000).wall,
+        "not at the end of the windows"
+    );
     assert_eq!(a[0].reason, AlertReason::VoiceHelp);
     let v = a[0].voice.as_ref().unwrap();
     assert_eq!((v.heard.as_str(), v.utterances), ("help", 1));
@@ -526,7 +534,9 @@ fn a_spoken_help_escalates_at_once_and_the_alert_says_why() {
 fn one_spoken_okay_never_stands_down_and_silence_after_it_still_alerts() {
     let mut c = voiced();
     let out = run(&mut c, &[(1_000, CUE), (5_000, said(okay(), 800))]);
-    assert!(spoken(&out).contains(&"Did you say you're okay? Say yes again, press the button or wave."));
+    assert!(
+        spoken(&out).contains(&"Did you say you're okay? Say yes again, press the button or wave.")
+    );
     assert_eq!(c.state(), State::Wait1);
     // The confirmation gets its time (2.5 s said + 8 s) past the window's end.
     assert_eq!(c.next_deadline(), Some(Duration::from_millis(15_500)));
@@ -546,7 +556,11 @@ fn the_same_okay_heard_twice_is_not_a_confirmation_but_a_second_after_the_questi
     // television), not an answer to it.
     let out = run(
         &mut c,
-        &[(1_000, CUE), (5_000, said(okay(), 800)), (7_600, said(okay(), 300))],
+        &[
+            (1_000, CUE),
+            (5_000, said(okay(), 800)),
+            (7_600, said(okay(), 300)),
+        ],
     );
     assert!(!transitions(&out).contains(&State::Standdown));
     let out = run(&mut c, &[(9_000, said(okay(), 1_000))]);
@@ -570,7 +584,11 @@ fn without_voice_confirmation_only_the_button_confirms() {
     let mut c = Controller::new(cfg, at(0), 100);
     let out = run(
         &mut c,
-        &[(1_000, CUE), (5_000, said(okay(), 800)), (9_000, said(okay(), 500))],
+        &[
+            (1_000, CUE),
+            (5_000, said(okay(), 800)),
+            (9_000, said(okay(), 500)),
+        ],
     );
     assert!(!transitions(&out).contains(&State::Standdown));
     let out = run(&mut c, &[(10_000, BUTTON)]);
@@ -580,17 +598,33 @@ fn without_voice_confirmation_only_the_button_confirms() {
 #[test]
 fn speech_not_made_out_is_told_once_and_changes_no_deadline() {
     let mut c = voiced();
-    let mumble = || Heard::Speech { words: String::new() };
+    let mumble = || Heard::Speech {
+        words: String::new(),
+    };
     let out = run(
         &mut c,
-        &[(1_000, CUE), (5_000, said(mumble(), 900)), (7_000, said(mumble(), 900))],
+        &[
+            (1_000, CUE),
+            (5_000, said(mumble(), 900)),
+            (7_000, said(mumble(), 900)),
+        ],
     );
-    assert_eq!(spoken(&out).iter().filter(|t| t.starts_with("I heard you")).count(), 1);
+    assert_eq!(
+        spoken(&out)
+            .iter()
+            .filter(|t| t.starts_with("I heard you"))
+            .count(),
+        1
+    );
     assert_eq!(c.next_deadline(), Some(Duration::from_millis(11_500)));
     let mut out = Vec::new();
     advance(&mut c, 60_000, &mut out);
     let a = alerts(&out);
-    assert_eq!(a[0].alert_at, at(22_000).wall, "on time, as if nothing was said");
+    assert_eq!(
+        a[0].alert_at,
+        at(22_000).wall,
+        "on time, as if nothing was said"
+    );
     let v = a[0].voice.as_ref().unwrap();
     assert_eq!((v.heard.as_str(), v.utterances), ("speech", 2));
 }

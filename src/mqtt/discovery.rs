@@ -48,66 +48,114 @@ pub fn entities(t: &Topics, room: &str, name: &str, has: Has) -> Vec<Entity> {
     let on_if = |field: &str| format!("{{{{ 'ON' if value_json.{field} else 'OFF' }}}}");
     let options: Vec<&str> = State::ALL.iter().map(|s| s.as_str()).collect();
     let mut list = vec![
-        ("sensor", "state", json!({
-            "name": "State", "device_class": "enum", "options": options,
-            "state_topic": state, "value_template": "{{ value_json.state }}",
-            "icon": "mdi:bed",
-        })),
-        ("binary_sensor", "distress", json!({
-            "name": "Distress", "device_class": "safety",
-            "state_topic": state, "value_template": on_if("distress"),
-        })),
-        ("binary_sensor", "presence", json!({
-            "name": "Person in view", "device_class": "occupancy",
-            "state_topic": state, "value_template": on_if("present"),
-        })),
-        ("binary_sensor", "company", json!({
-            "name": "Company", "device_class": "occupancy", "icon": "mdi:account-multiple",
-            "state_topic": state, "value_template": on_if("company"),
-        })),
-        ("switch", "privacy", json!({
-            "name": "Privacy", "icon": "mdi:eye-off",
-            "state_topic": state, "value_template": on_if("privacy"),
-            "command_topic": t.command("privacy"), "payload_on": "ON", "payload_off": "OFF",
-        })),
-        ("button", "answer", json!({
-            "name": "I'm okay", "icon": "mdi:hand-okay",
-            "command_topic": t.command("answer"), "payload_press": "PRESS",
-        })),
-        ("button", "ack", json!({
-            "name": "I'm on my way", "icon": "mdi:run",
-            "command_topic": t.command("ack"), "payload_press": "PRESS",
-        })),
-        ("number", "snooze", json!({
-            "name": "Snooze questions", "icon": "mdi:bell-sleep",
-            "state_topic": state, "value_template": "{{ value_json.snooze_min }}",
-            "command_topic": t.command("snooze"), "min": 0, "max": 240, "step": 5,
-            "unit_of_measurement": "min", "mode": "box",
-        })),
-        ("sensor", "last_alert", json!({
-            "name": "Last alert", "device_class": "timestamp",
-            "state_topic": alert, "value_template": "{{ value_json.alert_at }}",
-            "json_attributes_topic": alert,
-        })),
-        ("sensor", "acknowledged_by", json!({
-            "name": "Acknowledged by", "icon": "mdi:account-check",
-            "state_topic": alert,
-            "value_template": "{{ value_json.acknowledged_by if value_json.acknowledged else 'nobody' }}",
-        })),
-        ("sensor", "perception_fps", json!({
-            "name": "Perception rate", "unit_of_measurement": "fps",
-            "state_class": "measurement", "entity_category": "diagnostic",
-            "state_topic": health, "value_template": "{{ value_json.perception_fps }}",
-        })),
+        (
+            "sensor",
+            "state",
+            json!({
+                "name": "State", "device_class": "enum", "options": options,
+                "state_topic": state, "value_template": "{{ value_json.state }}",
+                "icon": "mdi:bed",
+            }),
+        ),
+        (
+            "binary_sensor",
+            "distress",
+            json!({
+                "name": "Distress", "device_class": "safety",
+                "state_topic": state, "value_template": on_if("distress"),
+            }),
+        ),
+        (
+            "binary_sensor",
+            "presence",
+            json!({
+                "name": "Person in view", "device_class": "occupancy",
+                "state_topic": state, "value_template": on_if("present"),
+            }),
+        ),
+        (
+            "binary_sensor",
+            "company",
+            json!({
+                "name": "Company", "device_class": "occupancy", "icon": "mdi:account-multiple",
+                "state_topic": state, "value_template": on_if("company"),
+            }),
+        ),
+        (
+            "switch",
+            "privacy",
+            json!({
+                "name": "Privacy", "icon": "mdi:eye-off",
+                "state_topic": state, "value_template": on_if("privacy"),
+                "command_topic": t.command("privacy"), "payload_on": "ON", "payload_off": "OFF",
+            }),
+        ),
+        (
+            "button",
+            "answer",
+            json!({
+                "name": "I'm okay", "icon": "mdi:hand-okay",
+                "command_topic": t.command("answer"), "payload_press": "PRESS",
+            }),
+        ),
+        (
+            "button",
+            "ack",
+            json!({
+                "name": "I'm on my way", "icon": "mdi:run",
+                "command_topic": t.command("ack"), "payload_press": "PRESS",
+            }),
+        ),
+        (
+            "number",
+            "snooze",
+            json!({
+                "name": "Snooze questions", "icon": "mdi:bell-sleep",
+                "state_topic": state, "value_template": "{{ value_json.snooze_min }}",
+                "command_topic": t.command("snooze"), "min": 0, "max": 240, "step": 5,
+                "unit_of_measurement": "min", "mode": "box",
+            }),
+        ),
+        (
+            "sensor",
+            "last_alert",
+            json!({
+                "name": "Last alert", "device_class": "timestamp",
+                "state_topic": alert, "value_template": "{{ value_json.alert_at }}",
+                "json_attributes_topic": alert,
+            }),
+        ),
+        (
+            "sensor",
+            "acknowledged_by",
+            json!({
+                "name": "Acknowledged by", "icon": "mdi:account-check",
+                "state_topic": alert,
+                "value_template": "{{ value_json.acknowledged_by if value_json.acknowledged else 'nobody' }}",
+            }),
+        ),
+        (
+            "sensor",
+            "perception_fps",
+            json!({
+                "name": "Perception rate", "unit_of_measurement": "fps",
+                "state_class": "measurement", "entity_category": "diagnostic",
+                "state_topic": health, "value_template": "{{ value_json.perception_fps }}",
+            }),
+        ),
     ];
     if has.camera {
-        list.push(("binary_sensor", "camera", json!({
-            "name": "Camera", "device_class": "problem", "entity_category": "diagnostic",
-            "state_topic": health,
-            "value_template": "{{ 'OFF' if value_json.camera_ok else 'ON' }}",
-            "json_attributes_topic": health,
-            "json_attributes_template": "{{ {'problem': value_json.camera_problem} | tojson }}",
-        })));
+        list.push((
+            "binary_sensor",
+            "camera",
+            json!({
+                "name": "Camera", "device_class": "problem", "entity_category": "diagnostic",
+                "state_topic": health,
+                "value_template": "{{ 'OFF' if value_json.camera_ok else 'ON' }}",
+                "json_attributes_topic": health,
+                "json_attributes_template": "{{ {'problem': value_json.camera_problem} | tojson }}",
+            }),
+        ));
     }
     if has.stream {
         list.push(("binary_sensor", "stream", json!({
@@ -119,18 +167,28 @@ pub fn entities(t: &Topics, room: &str, name: &str, has: Has) -> Vec<Entity> {
         .map(|(component, object, mut config)| {
             if let Value::Object(c) = &mut config {
                 c.insert("unique_id".into(), json!(format!("{}_{object}", t.node)));
-            c.insert("device".into(), dev.clone());
-            c.insert("availability".into(), json!([{
-                "topic": t.availability(),
-                "payload_available": "online",
-                "payload_not_available": "offline",
-            }]));
-            c.insert("origin".into(), json!({
-                "name": "nuni",
-                "sw_version": env!("CARGO_PKG_VERSION"),
-            }));
+                c.insert("device".into(), dev.clone());
+                c.insert(
+                    "availability".into(),
+                    json!([{
+                        "topic": t.availability(),
+                        "payload_available": "online",
+                        "payload_not_available": "offline",
+                    }]),
+                );
+                c.insert(
+                    "origin".into(),
+                    json!({
+                        "name": "nuni",
+                        "sw_version": env!("CARGO_PKG_VERSION"),
+                    }),
+                );
             }
-            Entity { component, object, config }
+            Entity {
+                component,
+                object,
+                config,
+            }
         })
         .collect()
 }
@@ -142,20 +200,45 @@ mod tests {
     #[test]
     fn every_entity_names_its_device_availability_and_a_unique_id() {
         let t = Topics::new("nuni", "Room 7", "nuni", "homeassistant");
-        let all = entities(&t, "Room 7", "nuni", Has { camera: true, stream: true });
-        let ids: std::collections::HashSet<_> =
-            all.iter().map(|e| e.config["unique_id"].as_str().unwrap().to_owned()).collect();
+        let all = entities(
+            &t,
+            "Room 7",
+            "nuni",
+            Has {
+                camera: true,
+                stream: true,
+            },
+        );
+        let ids: std::collections::HashSet<_> = all
+            .iter()
+            .map(|e| e.config["unique_id"].as_str().unwrap().to_owned())
+            .collect();
         assert_eq!(ids.len(), all.len(), "unique ids are unique");
         for e in &all {
             assert_eq!(e.config["device"]["identifiers"][0], "nuni_room_7_nuni");
-            assert_eq!(e.config["availability"][0]["topic"], "nuni/room_7/nuni/availability");
+            assert_eq!(
+                e.config["availability"][0]["topic"],
+                "nuni/room_7/nuni/availability"
+            );
             let reads = e.config.get("state_topic").is_some();
             let commands = e.config.get("command_topic").is_some();
             assert!(reads || commands, "{} has no topic", e.object);
         }
         let distress = all.iter().find(|e| e.object == "distress").unwrap();
         assert_eq!(distress.config["device_class"], "safety");
-        let fewer = entities(&t, "Room 7", "nuni", Has { camera: false, stream: false });
-        assert_eq!(all.len() - fewer.len(), 2, "camera and stream only where there are some");
+        let fewer = entities(
+            &t,
+            "Room 7",
+            "nuni",
+            Has {
+                camera: false,
+                stream: false,
+            },
+        );
+        assert_eq!(
+            all.len() - fewer.len(),
+            2,
+            "camera and stream only where there are some"
+        );
     }
 }

@@ -4,7 +4,9 @@
 //! one message still knows everything. Built from the controller's
 //! actions in their order; pure.
 
-use crate::controller::{Action, EndedBy, EpisodeId, Outcome, PromptKind, RecordKind, ResponseSource, State};
+use crate::controller::{
+    Action, EndedBy, EpisodeId, Outcome, PromptKind, RecordKind, ResponseSource, State,
+};
 use crate::cue::{CuePath, DistressCue};
 use chrono::{DateTime, Utc};
 use serde::Serialize;
@@ -282,7 +284,9 @@ mod tests {
         let kinds: Vec<&str> = events.iter().map(|v| v["type"].as_str().unwrap()).collect();
         assert_eq!(
             kinds,
-            ["new", "update", "update", "update", "update", "update", "end"],
+            [
+                "new", "update", "update", "update", "update", "update", "end"
+            ],
             "ask1, wait1, ask2, wait2, the alert, stay, the end"
         );
         assert!(events[0]["before"].is_null());
@@ -321,7 +325,15 @@ mod tests {
                 }));
             }
         };
-        feed(&mut c, 0, Event::Cue { cue: DistressCue::PossibleCollapse, path: CuePath::Pose }, &mut eps);
+        feed(
+            &mut c,
+            0,
+            Event::Cue {
+                cue: DistressCue::PossibleCollapse,
+                path: CuePath::Pose,
+            },
+            &mut eps,
+        );
         eps.acknowledging("mqtt", at(1_000).wall);
         feed(&mut c, 1_000, Event::CaregiverAck, &mut eps);
         for ms in [2_500, 10_500, 13_000, 21_000] {
@@ -346,16 +358,30 @@ mod tests {
                 }
             }
         };
-        feed(0, Event::Cue { cue: DistressCue::Staggering, path: CuePath::Pose });
+        feed(
+            0,
+            Event::Cue {
+                cue: DistressCue::Staggering,
+                path: CuePath::Pose,
+            },
+        );
         // While the question is still being asked: none is taken.
         for i in 0..30 {
-            feed(10 + i * 40, Event::Response { source: ResponseSource::Mqtt });
+            feed(
+                10 + i * 40,
+                Event::Response {
+                    source: ResponseSource::Mqtt,
+                },
+            );
         }
         let v = last.unwrap();
         let answers = v["after"]["answers"].as_array().unwrap();
         assert_eq!(answers.len(), MAX_ANSWERS, "{v}");
         assert_eq!(v["after"]["answers_ignored"], 30);
-        assert_eq!(answers[MAX_ANSWERS - 1]["at"], serde_json::to_value(at(10 + 29 * 40).wall).unwrap());
+        assert_eq!(
+            answers[MAX_ANSWERS - 1]["at"],
+            serde_json::to_value(at(10 + 29 * 40).wall).unwrap()
+        );
     }
 
     #[test]
@@ -364,10 +390,26 @@ mod tests {
         let mut eps = Episodes::default();
         let mut last = None;
         let script = [
-            (0, Event::Cue { cue: DistressCue::Staggering, path: CuePath::Pose }),
-            (1_000, Event::Response { source: ResponseSource::Mqtt }),
+            (
+                0,
+                Event::Cue {
+                    cue: DistressCue::Staggering,
+                    path: CuePath::Pose,
+                },
+            ),
+            (
+                1_000,
+                Event::Response {
+                    source: ResponseSource::Mqtt,
+                },
+            ),
             (2_500, Event::DeadlineReached),
-            (4_000, Event::Response { source: ResponseSource::Mqtt }),
+            (
+                4_000,
+                Event::Response {
+                    source: ResponseSource::Mqtt,
+                },
+            ),
             (6_000, Event::DeadlineReached),
         ];
         for (ms, e) in script {

@@ -354,10 +354,26 @@ impl Counted for MqttCounters {
         register_counters(
             r,
             &[
-                ("nuni_mqtt_published", "Messages handed to the MQTT connection", &self.published),
-                ("nuni_mqtt_dropped", "MQTT messages and actions dropped: a queue was full, or the broker unreachable", &self.dropped),
-                ("nuni_mqtt_commands", "Commands taken from the MQTT broker", &self.commands),
-                ("nuni_mqtt_connect_failures", "MQTT connections that failed or dropped", &self.connect_failures),
+                (
+                    "nuni_mqtt_published",
+                    "Messages handed to the MQTT connection",
+                    &self.published,
+                ),
+                (
+                    "nuni_mqtt_dropped",
+                    "MQTT messages and actions dropped: a queue was full, or the broker unreachable",
+                    &self.dropped,
+                ),
+                (
+                    "nuni_mqtt_commands",
+                    "Commands taken from the MQTT broker",
+                    &self.commands,
+                ),
+                (
+                    "nuni_mqtt_connect_failures",
+                    "MQTT connections that failed or dropped",
+                    &self.connect_failures,
+                ),
             ],
         );
     }
@@ -548,7 +564,10 @@ impl Link {
         self.up = true;
         self.up_since = Some(self.parts.clock.mono());
         if self.failures > 0 {
-            info!(failures = self.failures, "connected to the MQTT broker again");
+            info!(
+                failures = self.failures,
+                "connected to the MQTT broker again"
+            );
         } else {
             info!(topic = %self.s.topics.base, "connected to the MQTT broker");
         }
@@ -687,7 +706,10 @@ impl Link {
         }
         let sent = tokio::time::timeout(crate::api::CONTROLLER_WAIT, self.parts.handle.send(event));
         if !matches!(sent.await, Ok(Ok(()))) {
-            error!(command = name, "the controller is not answering; MQTT command lost");
+            error!(
+                command = name,
+                "the controller is not answering; MQTT command lost"
+            );
         }
     }
 

@@ -4,7 +4,10 @@ use chrono::TimeZone;
 #[test]
 fn commands_mean_controller_events_and_anything_else_is_refused_with_why() {
     assert_eq!(command("privacy", b"ON"), Ok(Event::Privacy { on: true }));
-    assert_eq!(command("privacy", b"off\n"), Ok(Event::Privacy { on: false }));
+    assert_eq!(
+        command("privacy", b"off\n"),
+        Ok(Event::Privacy { on: false })
+    );
     assert_eq!(
         command("answer", b"PRESS"),
         Ok(Event::Response {
@@ -12,7 +15,10 @@ fn commands_mean_controller_events_and_anything_else_is_refused_with_why() {
         })
     );
     assert_eq!(command("ack", b"PRESS\n"), Ok(Event::CaregiverAck));
-    assert_eq!(command("snooze", b"30.0"), Ok(Event::Snooze { minutes: 30 }));
+    assert_eq!(
+        command("snooze", b"30.0"),
+        Ok(Event::Snooze { minutes: 30 })
+    );
     assert_eq!(command("snooze", b"0"), Ok(Event::Snooze { minutes: 0 }));
     for (name, payload, why) in [
         ("privacy", &b"maybe"[..], "expected ON or OFF"),
@@ -56,7 +62,10 @@ fn the_state_topic_says_distress_privacy_and_the_snooze_left() {
     v.snoozed_until = Some(now - chrono::Duration::seconds(1));
     let s = state_json(&v, now);
     assert_eq!(s["distress"], false, "the person answered");
-    assert!(s["snoozed_until"].is_null(), "a snooze that is over is not shown");
+    assert!(
+        s["snoozed_until"].is_null(),
+        "a snooze that is over is not shown"
+    );
     assert_eq!(s["snooze_min"], 0);
     v.state = State::Privacy;
     assert_eq!(state_json(&v, now)["privacy"], true);

@@ -89,13 +89,21 @@ impl Topics {
 pub fn slug(name: &str) -> String {
     let mut out = String::new();
     for c in name.trim().chars().flat_map(char::to_lowercase) {
-        let c = if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' };
+        let c = if c.is_ascii_alphanumeric() || c == '-' {
+            c
+        } else {
+            '_'
+        };
         if !(c == '_' && out.ends_with('_')) {
             out.push(c);
         }
     }
     let out = out.trim_matches('_');
-    if out.is_empty() { "_".into() } else { out.into() }
+    if out.is_empty() {
+        "_".into()
+    } else {
+        out.into()
+    }
 }
 
 #[cfg(test)]
@@ -108,14 +116,20 @@ mod tests {
         assert_eq!(t.base, "nuni/room_12_east/nuni_2");
         assert_eq!(t.node, "nuni_room_12_east_nuni_2");
         assert_eq!(t.client_id(), "nuni-room_12_east_nuni_2");
-        assert_eq!(t.command_of("nuni/room_12_east/nuni_2/privacy/set"), Some("privacy"));
+        assert_eq!(
+            t.command_of("nuni/room_12_east/nuni_2/privacy/set"),
+            Some("privacy")
+        );
         assert_eq!(t.command_of("nuni/room_12_east/nuni_2/reboot/set"), None);
         assert_eq!(t.command_of("nuni/room_12_east/nuni_2x/privacy/set"), None);
         assert_eq!(
             t.config("switch", "privacy").as_deref(),
             Some("homeassistant/switch/nuni_room_12_east_nuni_2/privacy/config")
         );
-        assert_eq!(Topics::new("nuni", "a", "b", "").config("switch", "x"), None);
+        assert_eq!(
+            Topics::new("nuni", "a", "b", "").config("switch", "x"),
+            None
+        );
         assert_eq!(slug("  ++  "), "_");
     }
 }

@@ -45,7 +45,8 @@ impl Thumb {
             let cy = y * THUMB_H / h;
             for x in (0..w).step_by(2) {
                 let p = &row[x * 3..x * 3 + 3];
-                let luma = (u32::from(p[0]) * 77 + u32::from(p[1]) * 150 + u32::from(p[2]) * 29) >> 8;
+                let luma =
+                    (u32::from(p[0]) * 77 + u32::from(p[1]) * 150 + u32::from(p[2]) * 29) >> 8;
                 let cell = cy * THUMB_W + x * THUMB_W / w;
                 sums[cell] += luma;
                 counts[cell] += 1;
@@ -116,7 +117,9 @@ pub struct Scene {
 impl Scene {
     /// Whether anyone in `persons` is upright.
     pub fn upright(persons: &[Person]) -> bool {
-        persons.iter().any(|p| p.bbox[3] - p.bbox[1] > p.bbox[2] - p.bbox[0])
+        persons
+            .iter()
+            .any(|p| p.bbox[3] - p.bbox[1] > p.bbox[2] - p.bbox[0])
     }
 }
 
@@ -227,7 +230,11 @@ impl Rate {
 
     /// The rate as of `t`.
     pub fn per_s(&mut self, t: f64) -> f64 {
-        while self.runs.front().is_some_and(|&r| t - r >= RATE_SPAN_S || r > t) {
+        while self
+            .runs
+            .front()
+            .is_some_and(|&r| t - r >= RATE_SPAN_S || r > t)
+        {
             self.runs.pop_front();
         }
         self.runs.len() as f64 / RATE_SPAN_S
@@ -352,7 +359,10 @@ mod tests {
         // 10 s at 15 fps: the first frame, then one every half second
         // (the floor's turn comes on the first frame at least 0.5 s on).
         assert_eq!(ran[0].1, Run::Unknown);
-        assert!(ran[1..].iter().all(|(_, why)| *why == Run::Floor), "{ran:?}");
+        assert!(
+            ran[1..].iter().all(|(_, why)| *why == Run::Floor),
+            "{ran:?}"
+        );
         assert_eq!(ran.len(), 19, "{ran:?}");
         let gaps: Vec<f64> = ran.windows(2).map(|w| w[1].0 - w[0].0).collect();
         assert!(gaps.iter().all(|g| (0.5..0.54).contains(g)), "{gaps:?}");
@@ -363,7 +373,9 @@ mod tests {
         let mut b = Budget::new(settings());
         // A person-sized block (4×4 cells): still, then from frame 30 it
         // moves 8 px a frame for a second, then stops.
-        let mut frames: Vec<_> = (0..30).map(|i| (at(i), frame(100, 100, 80), STILL)).collect();
+        let mut frames: Vec<_> = (0..30)
+            .map(|i| (at(i), frame(100, 100, 80), STILL))
+            .collect();
         for i in 30..45 {
             frames.push((at(i), frame(100 + 8 * (i - 29), 100, 80), STILL));
         }
@@ -376,7 +388,10 @@ mod tests {
         // Every frame from there to the end of the fall window after the
         // last moving frame (44: the window ends 2 s later, at frame 74).
         for i in 30..74 {
-            assert!(ran.iter().any(|(t, _)| *t == at(i)), "frame {i} skipped: {ran:?}");
+            assert!(
+                ran.iter().any(|(t, _)| *t == at(i)),
+                "frame {i} skipped: {ran:?}"
+            );
         }
         // Then the floor rate again.
         let after: Vec<_> = ran.iter().filter(|(t, _)| *t > at(75)).collect();
@@ -390,8 +405,13 @@ mod tests {
         let mut b = Budget::new(settings());
         // 1 px a frame (a slow slide): too little from one frame to the
         // next...
-        let frames: Vec<_> = (0..60).map(|i| (at(i), frame(100 + i, 100, 40), STILL)).collect();
-        let thumbs: Vec<Thumb> = frames.iter().map(|(_, f, _)| Thumb::of(f, W, H).unwrap()).collect();
+        let frames: Vec<_> = (0..60)
+            .map(|i| (at(i), frame(100 + i, 100, 40), STILL))
+            .collect();
+        let thumbs: Vec<Thumb> = frames
+            .iter()
+            .map(|(_, f, _)| Thumb::of(f, W, H).unwrap())
+            .collect();
         assert!(thumbs.windows(2).all(|w| w[1].changed(&w[0]) < 0.01));
         // ...but the model's last frame falls behind, and the change shows
         // before the floor's turn.
@@ -420,7 +440,10 @@ mod tests {
 
     #[test]
     fn off_runs_every_frame() {
-        let mut b = Budget::new(BudgetSettings { on: false, ..settings() });
+        let mut b = Budget::new(BudgetSettings {
+            on: false,
+            ..settings()
+        });
         let still = frame(100, 100, 40);
         let frames: Vec<_> = (0..30).map(|i| (at(i), still.clone(), STILL)).collect();
         assert_eq!(runs(&mut b, &frames).len(), 30);
@@ -460,6 +483,10 @@ mod tests {
         }
         assert!((r.per_s(at(74)) - 15.0).abs() < 0.01);
         // Two seconds without a run: the oldest two seconds drop out.
-        assert!((r.per_s(at(74) + 2.0) - 9.0).abs() < 0.3, "{}", r.per_s(at(74) + 2.0));
+        assert!(
+            (r.per_s(at(74) + 2.0) - 9.0).abs() < 0.3,
+            "{}",
+            r.per_s(at(74) + 2.0)
+        );
     }
 }

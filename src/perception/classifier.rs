@@ -110,7 +110,10 @@ fn chest_held(on_chest: &[[Option<(f32, f32)>; 2]], need: usize) -> bool {
             median(at.iter().map(|p| p.0).collect()),
             median(at.iter().map(|p| p.1).collect()),
         );
-        at.iter().filter(|&&p| dist(p, place) <= HELD_RADIUS).count() >= need
+        at.iter()
+            .filter(|&&p| dist(p, place) <= HELD_RADIUS)
+            .count()
+            >= need
     })
 }
 
@@ -167,7 +170,11 @@ impl SkeletonClassifier for RuleClassifier {
         let need = (self.hold_fraction * n as f32).ceil() as usize;
         let count =
             |f: &dyn Fn(&Body) -> bool| bodies.iter().flatten().filter(|(b, _)| f(b)).count();
-        let on_chest: Vec<_> = bodies.iter().flatten().map(|(b, _)| hands_on_chest(b)).collect();
+        let on_chest: Vec<_> = bodies
+            .iter()
+            .flatten()
+            .map(|(b, _)| hands_on_chest(b))
+            .collect();
         if chest_held(&on_chest, need) {
             return Ok(Some(DistressCue::ClutchingChest));
         }

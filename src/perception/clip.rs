@@ -173,11 +173,14 @@ pub fn build(ring: &FrameRing, spec: &ClipSpec) -> Option<Clip> {
     if !ring.is_full() {
         return None;
     }
-    let union = ring
-        .frames
-        .iter()
-        .filter_map(|(_, b)| *b)
-        .reduce(|a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])])?;
+    let union = ring.frames.iter().filter_map(|(_, b)| *b).reduce(|a, b| {
+        [
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[2].max(b[2]),
+            a[3].max(b[3]),
+        ]
+    })?;
     let (w, h) = {
         let f = &ring.frames.back()?.0;
         if f.width == 0 || f.height == 0 {
@@ -249,18 +252,30 @@ mod tests {
 
     #[test]
     fn frames_are_sampled_uniformly_first_and_last_included() {
-        assert_eq!(sample(48, 16), [0, 3, 6, 9, 13, 16, 19, 22, 25, 28, 31, 34, 38, 41, 44, 47]);
+        assert_eq!(
+            sample(48, 16),
+            [0, 3, 6, 9, 13, 16, 19, 22, 25, 28, 31, 34, 38, 41, 44, 47]
+        );
         assert_eq!(sample(10, 4), [0, 3, 6, 9]);
         assert_eq!(sample(5, 1), [4]);
     }
 
     #[test]
     fn the_crop_is_square_padded_and_inside_the_frame() {
-        assert_eq!(square_crop([10.0, 10.0, 30.0, 50.0], 0.0, 100.0, 100.0), [0.0, 10.0, 40.0, 50.0]);
+        assert_eq!(
+            square_crop([10.0, 10.0, 30.0, 50.0], 0.0, 100.0, 100.0),
+            [0.0, 10.0, 40.0, 50.0]
+        );
         // Padded by a quarter each side, then pushed back inside.
-        assert_eq!(square_crop([60.0, 0.0, 100.0, 40.0], 0.25, 100.0, 100.0), [40.0, 0.0, 100.0, 60.0]);
+        assert_eq!(
+            square_crop([60.0, 0.0, 100.0, 40.0], 0.25, 100.0, 100.0),
+            [40.0, 0.0, 100.0, 60.0]
+        );
         // Never larger than the frame's shorter side.
-        assert_eq!(square_crop([0.0, 0.0, 200.0, 50.0], 0.5, 160.0, 90.0), [55.0, 0.0, 145.0, 90.0]);
+        assert_eq!(
+            square_crop([0.0, 0.0, 200.0, 50.0], 0.5, 160.0, 90.0),
+            [55.0, 0.0, 145.0, 90.0]
+        );
     }
 
     #[test]
@@ -269,7 +284,10 @@ mod tests {
         for i in 0..9 {
             ring.push(frame(i, 64, 48), Some([8.0, 8.0, 24.0, 24.0]));
         }
-        assert!(build(&ring, &spec(Layout::Ncthw)).is_none(), "9 of 10 frames");
+        assert!(
+            build(&ring, &spec(Layout::Ncthw)).is_none(),
+            "9 of 10 frames"
+        );
         ring.push(frame(9, 64, 48), None);
         assert!(build(&ring, &spec(Layout::Ncthw)).is_some());
         let mut empty = FrameRing::new(10);

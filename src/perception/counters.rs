@@ -6,8 +6,8 @@ use crate::metrics::{Counted, Labels, Registry, Unit, label, register_counters, 
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
-use std::sync::atomic::AtomicU64;
 use prometheus_client::metrics::histogram::Histogram;
+use std::sync::atomic::AtomicU64;
 
 #[derive(Debug)]
 pub struct PerceptionCounters {

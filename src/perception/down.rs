@@ -340,7 +340,11 @@ impl DownRule {
         // Sitting upright on a bed's edge can be as narrow as standing, but
         // not as tall as the person stood; with no standing height known,
         // only a narrow box is standing.
-        while self.standing.front().is_some_and(|s| t - s.0 > TALL_MEMORY_S) {
+        while self
+            .standing
+            .front()
+            .is_some_and(|s| t - s.0 > TALL_MEMORY_S)
+        {
             self.standing.pop_front();
         }
         let tall = if self.standing.is_empty() {
@@ -436,7 +440,10 @@ mod tests {
                 camera,
                 fov,
             );
-            assert!((x - 150.0).abs() < 1e-3 && (y - 120.0).abs() < 1e-3, "{camera:?}");
+            assert!(
+                (x - 150.0).abs() < 1e-3 && (y - 120.0).abs() < 1e-3,
+                "{camera:?}"
+            );
         }
         // A pan of a whole field of view to the right puts what is now in
         // the picture's left edge a frame's width to the right of home.

@@ -87,9 +87,7 @@ pub fn extract(
     let mut last_t = 0.0f64;
     while let Ok(frame) = slot.recv_blocking(Duration::from_secs(30)) {
         // A stream without timestamps: count frames at a camera's 15 fps.
-        let t = frame
-            .pts
-            .map_or(decoded as f64 / 15.0, |p| p.as_secs_f64());
+        let t = frame.pts.map_or(decoded as f64 / 15.0, |p| p.as_secs_f64());
         decoded += 1;
         if !(0.0..=super::pose::MAX_T_S).contains(&t) {
             return Err(ExtractError::Sink(format!(
@@ -135,7 +133,10 @@ mod tests {
         // 30 fps: every other frame.
         let k = kept(30.0, 2.0);
         assert_eq!(k.len(), 30);
-        assert!(k.windows(2).all(|w| (w[1] - w[0] - 1.0 / 15.0).abs() < 1e-9));
+        assert!(
+            k.windows(2)
+                .all(|w| (w[1] - w[0] - 1.0 / 15.0).abs() < 1e-9)
+        );
         // 18 fps: fifteen a second, never two closer than a frame of 18.
         let k = kept(18.0, 4.0);
         assert_eq!(k.len(), 60);

@@ -175,7 +175,10 @@ const MAX_STREAM_LINE: usize = 1 << 20;
 fn read_line(r: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
     use std::io::{BufRead as _, Read as _};
     buf.clear();
-    let n = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', buf)?;
+    let n = r
+        .by_ref()
+        .take(MAX_STREAM_LINE as u64)
+        .read_until(b'\n', buf)?;
     if n == 0 {
         return Ok(None);
     }
@@ -186,7 +189,10 @@ fn read_line(r: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Resul
     let mut rest = Vec::new();
     loop {
         rest.clear();
-        let m = r.by_ref().take(MAX_STREAM_LINE as u64).read_until(b'\n', &mut rest)?;
+        let m = r
+            .by_ref()
+            .take(MAX_STREAM_LINE as u64)
+            .read_until(b'\n', &mut rest)?;
         if m == 0 || rest.ends_with(b"\n") {
             return Ok(Some(false));
         }

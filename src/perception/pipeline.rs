@@ -130,7 +130,12 @@ fn bearing(f: &PoseFrame, p: &Person, min_conf: f32) -> Option<Observed> {
         return None;
     }
     let b = p.bbox;
-    let at = |x: f32, y: f32| ((f64::from(x) / w).clamp(0.0, 1.0), (f64::from(y) / h).clamp(0.0, 1.0));
+    let at = |x: f32, y: f32| {
+        (
+            (f64::from(x) / w).clamp(0.0, 1.0),
+            (f64::from(y) / h).clamp(0.0, 1.0),
+        )
+    };
     let (x, y) = at((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
     // The nose, else the mean of the eyes and ears that are seen.
     let seen = |i: usize| p.keypoints.get(i).filter(|k| k[2] >= min_conf);
@@ -235,7 +240,10 @@ impl Pipeline {
         }
         let person = obs.main.map(|(_, p)| p);
         if let Some(p) = &person {
-            if self.last_bearing.is_none_or(|l| f.t - l >= BEARING_EVERY_S || f.t < l) {
+            if self
+                .last_bearing
+                .is_none_or(|l| f.t - l >= BEARING_EVERY_S || f.t < l)
+            {
                 if let Some(b) = bearing(f, p, self.s.min_conf) {
                     self.last_bearing = Some(f.t);
                     out.push(b);
@@ -246,11 +254,12 @@ impl Pipeline {
         let g = self.gestures.update(f.t, body.as_ref());
         let fell = self.collapse.update(f.t, person.as_ref(), body.as_ref());
         // The floor is where it is in the room, wherever the camera turned.
-        let home = |p: &Person| {
-            super::down::in_home_view(p, (f.width, f.height), f.camera, self.s.fov)
-        };
+        let home =
+            |p: &Person| super::down::in_home_view(p, (f.width, f.height), f.camera, self.s.fov);
         let main_home = person.as_ref().map(home);
-        let main_body = main_home.as_ref().map(|p| (p, Body::of(p, self.s.min_conf)));
+        let main_body = main_home
+            .as_ref()
+            .map(|p| (p, Body::of(p, self.s.min_conf)));
         for o in &obs.others {
             let o = home(o);
             self.down.other(&o, Body::of(&o, self.s.min_conf).as_ref());

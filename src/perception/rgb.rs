@@ -13,9 +13,9 @@
 use super::classifier::Debounce;
 use super::clip::{Clip, ClipSpec, FrameRing};
 use super::runtime::{Runtime, RuntimeError, fmt_shape, shape_error, shape_of};
+use super::worker::{self, Outage, Step};
 use crate::config;
 use crate::cue::{Cue, CuePath};
-use super::worker::{self, Outage, Step};
 use crate::source::{Frame, Slot};
 use ort::session::Session;
 use ort::value::TensorRef;
@@ -48,7 +48,12 @@ impl OnnxClipModel {
             spinning: false,
             ..rt.clone()
         };
-        OnnxClipModel::load(&rt, Path::new(&c.model), &ClipSpec::from_config(c), c.labels.len())
+        OnnxClipModel::load(
+            &rt,
+            Path::new(&c.model),
+            &ClipSpec::from_config(c),
+            c.labels.len(),
+        )
     }
 
     /// Opens `path` and checks its input against `spec` (a dynamic axis
@@ -139,7 +144,12 @@ pub struct Verdicts {
 impl Verdicts {
     pub fn from_config(c: &config::Rgb) -> Verdicts {
         let cues = c.cues();
-        let mut classes: Vec<Cue> = cues.iter().flatten().copied().filter(|c| *c != Cue::Normal).collect();
+        let mut classes: Vec<Cue> = cues
+            .iter()
+            .flatten()
+            .copied()
+            .filter(|c| *c != Cue::Normal)
+            .collect();
         classes.sort_by_key(|c| c.as_str());
         classes.dedup();
         Verdicts {
@@ -276,7 +286,10 @@ impl RgbPath {
     /// The configured RGB path (its model as
     /// [`OnnxClipModel::from_config`] opens it), or `None` when
     /// `rgb.model` is empty.
-    pub fn from_config(cfg: &config::Config, rt: &Runtime) -> Result<Option<RgbPath>, RuntimeError> {
+    pub fn from_config(
+        cfg: &config::Config,
+        rt: &Runtime,
+    ) -> Result<Option<RgbPath>, RuntimeError> {
         let c = &cfg.rgb;
         if c.model.is_empty() {
             return Ok(None);
@@ -393,7 +406,11 @@ pub fn run(
         Step::Done(c.took)
     });
     if tally.done > 0 {
-        info!(clips = tally.done, mean_ms = tally.mean_ms(), "rgb path stopped");
+        info!(
+            clips = tally.done,
+            mean_ms = tally.mean_ms(),
+            "rgb path stopped"
+        );
     }
 }
 
@@ -437,7 +454,6 @@ impl crate::config::Rgb {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,7 +461,10 @@ mod tests {
     fn verdicts(labels: &[&str], map: &[(&str, &str)]) -> Verdicts {
         let c = config::Rgb {
             labels: labels.iter().map(|s| s.to_string()).collect(),
-            map: map.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
+            map: map
+                .iter()
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect(),
             min_prob: 0.5,
             confirmations: 3,
             ..config::Rgb::default()
@@ -474,7 +493,10 @@ mod tests {
     fn unsure_clips_and_ignored_labels_are_no_cue() {
         let mut v = verdicts(
             &["faceplanting", "headbanging", "dancing"],
-            &[("faceplanting", "possible_collapse"), ("headbanging", "ignore")],
+            &[
+                ("faceplanting", "possible_collapse"),
+                ("headbanging", "ignore"),
+            ],
         );
         for _ in 0..5 {
             // Top class but below min_prob (three near-equal logits).
@@ -487,7 +509,10 @@ mod tests {
         assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty());
         assert_eq!(v.feed(&[9.0, 0.0, 0.0]), [Cue::PossibleCollapse]);
         v.reset();
-        assert!(v.feed(&[9.0, 0.0, 0.0]).is_empty(), "a reset starts the run over");
+        assert!(
+            v.feed(&[9.0, 0.0, 0.0]).is_empty(),
+            "a reset starts the run over"
+        );
     }
 
     /// Says "possible_collapse" (surely), or fails, as told.
@@ -544,7 +569,11 @@ mod tests {
         assert_eq!(cues(2), Ok(vec![]));
         assert_eq!(cues(2), Ok(vec![Cue::PossibleCollapse]));
         assert_eq!(cues(2), Err(()));
-        assert_eq!(cues(2), Ok(vec![]), "after a failure, one sure clip is not two");
+        assert_eq!(
+            cues(2),
+            Ok(vec![]),
+            "after a failure, one sure clip is not two"
+        );
         assert_eq!(cues(2), Ok(vec![Cue::PossibleCollapse]));
     }
 

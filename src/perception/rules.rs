@@ -95,9 +95,7 @@ impl Body {
         }
         let w = self.wrists[side]?;
         let above = w.1 < self.shoulder_mid.1 - 0.1 * self.shoulder_width;
-        let face_clear = self
-            .head()
-            .is_none_or(|h| dist(w, h) > 0.6 * self.reach);
+        let face_clear = self.head().is_none_or(|h| dist(w, h) > 0.6 * self.reach);
         (above && face_clear).then_some(w)
     }
 
@@ -301,7 +299,9 @@ impl Still {
         let (lo, hi) = self
             .samples
             .iter()
-            .fold((f32::MAX, f32::MIN), |(lo, hi), s| (lo.min(s.1), hi.max(s.1)));
+            .fold((f32::MAX, f32::MIN), |(lo, hi), s| {
+                (lo.min(s.1), hi.max(s.1))
+            });
         span >= hold && hi - lo <= within
     }
 
@@ -403,7 +403,10 @@ impl CollapseRule {
         match hip {
             // Sitting: the torso upright, the box no longer tall.
             Some(h) if r < self.cfg.ratio && body.is_some_and(|b| b.upright()) => {
-                if self.between.held(t, h, SEAT_HOLD_S, SEAT_STILL * p.height()) {
+                if self
+                    .between
+                    .held(t, h, SEAT_HOLD_S, SEAT_STILL * p.height())
+                {
                     // Sat down: what came before is not the start of a fall.
                     // The seat follows the hips: a descent slow enough to
                     // look still at every moment is lying down, not falling

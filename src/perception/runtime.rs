@@ -202,7 +202,12 @@ pub fn shape_of(session: &Session, input: bool, index: usize) -> Option<Vec<i64>
 
 /// A model whose tensor `what` is not the `expected` shape (`actual`:
 /// what it declares, if it has the tensor at all).
-pub fn shape_error(model: &Path, what: &str, expected: String, actual: Option<Vec<i64>>) -> RuntimeError {
+pub fn shape_error(
+    model: &Path,
+    what: &str,
+    expected: String,
+    actual: Option<Vec<i64>>,
+) -> RuntimeError {
     RuntimeError::Shape {
         model: model.to_owned(),
         what: what.into(),

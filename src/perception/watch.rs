@@ -92,11 +92,11 @@ impl FloorFile {
     /// The floor kept by a previous run; none (or an unreadable file,
     /// which is said once) is an empty floor, learned again.
     pub fn load(&self) -> super::down::Floor {
-        let read = std::fs::read_to_string(&self.path).map_err(|e| {
-            (e.kind() != std::io::ErrorKind::NotFound).then(|| e.to_string())
-        });
+        let read = std::fs::read_to_string(&self.path)
+            .map_err(|e| (e.kind() != std::io::ErrorKind::NotFound).then(|| e.to_string()));
         let prints = read.and_then(|text| {
-            serde_json::from_str::<Vec<super::down::Footprint>>(&text).map_err(|e| Some(e.to_string()))
+            serde_json::from_str::<Vec<super::down::Footprint>>(&text)
+                .map_err(|e| Some(e.to_string()))
         });
         match prints {
             Ok(prints) => {
@@ -238,28 +238,32 @@ pub fn perceive(
                 // Counted as it is taken, so a frame whose inference fails
                 // is a failure, not a drop.
                 metrics.frames_dropped.inc_by(gaps.replaced(frame.seq));
-                let t = frame.captured.saturating_duration_since(start).as_secs_f64();
+                let t = frame
+                    .captured
+                    .saturating_duration_since(start)
+                    .as_secs_f64();
                 let Some(model) = model.as_mut() else {
                     inference.failed("pose inference failed", &"images but no pose model");
                     return Step::Passed;
                 };
                 let episode = view.borrow().state.in_episode();
                 let size = (frame.width as usize, frame.height as usize);
-                let (persons, inferred) = match posing.poses(model.as_mut(), &frame.rgb, size, t, episode) {
-                    Ok(Poses::Inferred(p)) => {
-                        inference.ok("pose inference");
-                        (p, true)
-                    }
-                    Ok(Poses::Reused(p)) => {
-                        metrics.inference_skipped.inc();
-                        (p, false)
-                    }
-                    Err(e) => {
-                        metrics.inference_failures.inc();
-                        inference.failed("pose inference failed", &e);
-                        return Step::Passed;
-                    }
-                };
+                let (persons, inferred) =
+                    match posing.poses(model.as_mut(), &frame.rgb, size, t, episode) {
+                        Ok(Poses::Inferred(p)) => {
+                            inference.ok("pose inference");
+                            (p, true)
+                        }
+                        Ok(Poses::Reused(p)) => {
+                            metrics.inference_skipped.inc();
+                            (p, false)
+                        }
+                        Err(e) => {
+                            metrics.inference_failures.inc();
+                            inference.failed("pose inference failed", &e);
+                            return Step::Passed;
+                        }
+                    };
                 metrics.inference_rate.set(posing.rate());
                 let pf = PoseFrame {
                     t,
@@ -287,12 +291,20 @@ pub fn perceive(
         if let Some(frame) = &image {
             ago = frame.captured.elapsed();
             if let Some(feed) = rgb.as_mut() {
-                feed.push(frame.clone(), pl.main_person().map(|p| p.bbox), pl.identity(), pf.t);
+                feed.push(
+                    frame.clone(),
+                    pl.main_person().map(|p| p.bbox),
+                    pl.identity(),
+                    pf.t,
+                );
             }
             if inferred {
                 metrics.pose_inference(took.as_secs_f64() * 1000.0);
                 if tally.done == 0 {
-                    info!(ms = took.as_secs_f64() * 1000.0, "first frame through the pose path");
+                    info!(
+                        ms = took.as_secs_f64() * 1000.0,
+                        "first frame through the pose path"
+                    );
                 }
             }
         }
@@ -302,11 +314,19 @@ pub fn perceive(
         }
         // Only the model's frames are the pose path's work; posed frames
         // and those the budget passed on cost next to nothing.
-        if inferred { Step::Done(took) } else { Step::Passed }
+        if inferred {
+            Step::Done(took)
+        } else {
+            Step::Passed
+        }
     });
     floor_saver.tick(floor.as_ref(), &pl, true);
     if tally.done > 0 {
-        info!(frames = tally.done, mean_ms = tally.mean_ms(), "perception stopped");
+        info!(
+            frames = tally.done,
+            mean_ms = tally.mean_ms(),
+            "perception stopped"
+        );
     }
 }
 
@@ -333,8 +353,16 @@ mod tests {
         // Nothing kept yet: an empty floor.
         assert_eq!(file.load().footprints().count(), 0);
         let prints = [
-            Footprint { x: 300.0, y: 900.0, height: 700.0 },
-            Footprint { x: 1400.0, y: 850.0, height: 640.0 },
+            Footprint {
+                x: 300.0,
+                y: 900.0,
+                height: 700.0,
+            },
+            Footprint {
+                x: 1400.0,
+                y: 850.0,
+                height: 640.0,
+            },
         ];
         file.save(&Floor::from_footprints(prints)).unwrap();
         let back: Vec<Footprint> = file.load().footprints().copied().collect();
@@ -357,9 +385,9 @@ mod tests {
 #[cfg(test)]
 mod perceive_tests {
     use super::{Bearings, Outputs, perceive};
-    use crate::perception::budget::BudgetSettings;
-    use crate::controller::{Event, State};
     use crate::controller::driver::{Detached, DriverHandle};
+    use crate::controller::{Event, State};
+    use crate::perception::budget::BudgetSettings;
     use crate::perception::classifier::RuleClassifier;
     use crate::perception::counters::PerceptionCounters;
     use crate::perception::frames::{Images, KeypointsFile, Sample};
@@ -418,7 +446,10 @@ mod perceive_tests {
 
     impl<F: FnMut(u64) -> Result<Vec<Person>, RuntimeError> + Send> PoseModel for Fake<F> {
         fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
-            assert_eq!((w, h, rgb.len()), (W as usize, H as usize, (W * H * 3) as usize));
+            assert_eq!(
+                (w, h, rgb.len()),
+                (W as usize, H as usize, (W * H * 3) as usize)
+            );
             let seq = u64::from(rgb[2]);
             let _ = self.calls.send(seq);
             (self.answer)(seq)
@@ -436,7 +467,11 @@ mod perceive_tests {
         Pipeline::new(Settings::default(), Box::new(RuleClassifier::default()))
     }
 
-    fn outputs(handle: DriverHandle, stop: &CancellationToken, bearings: Option<Bearings>) -> Outputs {
+    fn outputs(
+        handle: DriverHandle,
+        stop: &CancellationToken,
+        bearings: Option<Bearings>,
+    ) -> Outputs {
         Outputs {
             handle,
             bearings,
@@ -459,8 +494,19 @@ mod perceive_tests {
             }
         });
         let mut source = images(10);
-        perceive(&mut source, model, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
-        assert_eq!(calls.try_iter().collect::<Vec<_>>(), (1..=10).collect::<Vec<_>>());
+        perceive(
+            &mut source,
+            model,
+            BudgetSettings::off(),
+            pipeline(),
+            outputs(handle, &stop, None),
+            metrics.clone(),
+            None,
+        );
+        assert_eq!(
+            calls.try_iter().collect::<Vec<_>>(),
+            (1..=10).collect::<Vec<_>>()
+        );
         assert_eq!(metrics.inference_failures.get(), 4);
         // Failed frames are failures, not drops.
         assert_eq!(metrics.frames_dropped.get(), 0);
@@ -488,7 +534,15 @@ mod perceive_tests {
             let (slot, metrics, stop) = (slot.clone(), metrics.clone(), stop.clone());
             move || {
                 let out = outputs(handle, &stop, None);
-                perceive(&mut Images(slot), model, BudgetSettings::off(), pipeline(), out, metrics, None)
+                perceive(
+                    &mut Images(slot),
+                    model,
+                    BudgetSettings::off(),
+                    pipeline(),
+                    out,
+                    metrics,
+                    None,
+                )
             }
         });
         let now = Instant::now();
@@ -520,8 +574,18 @@ mod perceive_tests {
         let feed = crate::perception::rgb::Feed::new(3, 3, spans.clone(), metrics.clone());
         let (model, _calls) = fake(|seq| Ok(if seq == 2 { vec![] } else { vec![standing()] }));
         let mut source = images(3);
-        perceive(&mut source, model, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics, Some(feed));
-        let span = spans.recv_blocking(Duration::ZERO).expect("a span of three frames");
+        perceive(
+            &mut source,
+            model,
+            BudgetSettings::off(),
+            pipeline(),
+            outputs(handle, &stop, None),
+            metrics,
+            Some(feed),
+        );
+        let span = spans
+            .recv_blocking(Duration::ZERO)
+            .expect("a span of three frames");
         let b = Some(standing().bbox);
         // Frame 2 had nobody in it: it is in the ring without a box.
         assert_eq!(span.ring.contents(), [(1, b), (2, None), (3, b)]);
@@ -545,13 +609,24 @@ mod perceive_tests {
         let taken = Instant::now().checked_sub(Duration::from_secs(2)).unwrap();
         let mut source = VecDeque::from([image(1, taken)]);
         let out = outputs(handle, &stop, Some(bearings));
-        perceive(&mut source, model, BudgetSettings::off(), pipeline(), out, Default::default(), None);
+        perceive(
+            &mut source,
+            model,
+            BudgetSettings::off(),
+            pipeline(),
+            out,
+            Default::default(),
+            None,
+        );
         let b = rx.borrow().expect("a bearing");
         assert_eq!((b.x, b.y), (140.0 / 320.0, 140.0 / 240.0));
         // 100 s now, less the 2 s since decoding, less the stream's delay
         // (and the few milliseconds this test took).
         let want = Duration::from_millis(97_500);
-        assert!(b.captured <= want && b.captured > want - Duration::from_millis(300), "{b:?}");
+        assert!(
+            b.captured <= want && b.captured > want - Duration::from_millis(300),
+            "{b:?}"
+        );
     }
 
     #[test]
@@ -569,7 +644,15 @@ mod perceive_tests {
             })
             .collect();
         let mut file = KeypointsFile::new(frames);
-        perceive(&mut file, None, BudgetSettings::off(), pipeline(), outputs(handle, &stop, None), metrics.clone(), None);
+        perceive(
+            &mut file,
+            None,
+            BudgetSettings::off(),
+            pipeline(),
+            outputs(handle, &stop, None),
+            metrics.clone(),
+            None,
+        );
         assert_eq!(controller.events(), [Event::PersonPresent]);
         assert_eq!(metrics.inference_failures.get(), 0);
     }
@@ -591,7 +674,15 @@ mod perceive_tests {
         let stop = CancellationToken::new();
         let (model, calls) = fake(|_| Ok(vec![standing()]));
         let out = outputs(handle, &stop, None);
-        perceive(&mut Endless(0), model, BudgetSettings::off(), pipeline(), out, Default::default(), None);
+        perceive(
+            &mut Endless(0),
+            model,
+            BudgetSettings::off(),
+            pipeline(),
+            out,
+            Default::default(),
+            None,
+        );
         // The third frame made the first event, which nobody could take.
         assert_eq!(calls.try_iter().count(), 3);
     }
@@ -641,13 +732,28 @@ mod perceive_tests {
         // 6 s of an empty, still room.
         let mut source = scene(90, |_| false);
         let out = outputs(handle, &stop, None);
-        perceive(&mut source, model, budget(), pipeline(), out, metrics.clone(), None);
+        perceive(
+            &mut source,
+            model,
+            budget(),
+            pipeline(),
+            out,
+            metrics.clone(),
+            None,
+        );
         let ran: Vec<u64> = calls.try_iter().collect();
         // The first frame, then one every half second or so.
         assert!((11..=13).contains(&ran.len()), "{ran:?}");
-        assert!(ran.windows(2).all(|w| (7..=9).contains(&(w[1] - w[0]))), "{ran:?}");
+        assert!(
+            ran.windows(2).all(|w| (7..=9).contains(&(w[1] - w[0]))),
+            "{ran:?}"
+        );
         assert_eq!(metrics.inference_skipped.get(), 90 - ran.len() as u64);
-        assert!((metrics.inference_rate.get() - 2.0).abs() <= 0.4, "{}", metrics.inference_rate.get());
+        assert!(
+            (metrics.inference_rate.get() - 2.0).abs() <= 0.4,
+            "{}",
+            metrics.inference_rate.get()
+        );
     }
 
     #[test]
@@ -658,7 +764,15 @@ mod perceive_tests {
         // Still for 3 s, then something moves from frame 46 to 60.
         let mut source = scene(120, |seq| (46..=60).contains(&seq));
         let out = outputs(handle, &stop, None);
-        perceive(&mut source, model, budget(), pipeline(), out, Default::default(), None);
+        perceive(
+            &mut source,
+            model,
+            budget(),
+            pipeline(),
+            out,
+            Default::default(),
+            None,
+        );
         let ran: Vec<u64> = calls.try_iter().collect();
         // Every moving frame, the first of them included; then the fall
         // window (2 s: 30 frames) after the last, then the floor rate.
@@ -685,7 +799,15 @@ mod perceive_tests {
         });
         let mut source = scene(n, |_| false);
         let out = outputs(handle, &stop, None);
-        perceive(&mut source, model, settings, pipeline(), out, Default::default(), None);
+        perceive(
+            &mut source,
+            model,
+            settings,
+            pipeline(),
+            out,
+            Default::default(),
+            None,
+        );
         let cues = controller
             .events()
             .into_iter()
@@ -711,7 +833,8 @@ mod perceive_tests {
 
     #[test]
     fn a_still_lying_person_is_seen_at_the_floor_rate_and_still_asked_about() {
-        let collapse = Event::from_cue(crate::cue::Cue::PossibleCollapse, crate::cue::CuePath::Pose);
+        let collapse =
+            Event::from_cue(crate::cue::Cue::PossibleCollapse, crate::cue::CuePath::Pose);
         let (ran, cues) = slide(200, budget(), false);
         assert_eq!(cues, [collapse.unwrap()], "asked about, once");
         // Upright (taller than wide until 45°, at 6 s) and the fall window
@@ -722,7 +845,10 @@ mod perceive_tests {
         // Then lying, the pixels still: the floor rate, about one frame in
         // eight.
         let lying = ran.iter().filter(|&&s| s > 122).count();
-        assert!((9..=12).contains(&lying), "{lying} runs in the last 5.1 s: {ran:?}");
+        assert!(
+            (9..=12).contains(&lying),
+            "{lying} runs in the last 5.1 s: {ran:?}"
+        );
         // The person-down rule fires in that stretch, on the same frame as
         // with every frame through the model (the frames between carry the
         // last poses, so it counts its time as before).

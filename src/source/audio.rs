@@ -42,12 +42,17 @@ pub(super) fn open(input: &ff::format::context::Input, tap: &Arc<Tap>) -> Option
     };
     if tap.input() == Input::Unknown {
         info!(
-            codec = decoder.codec().map(|c| c.name().to_owned()).unwrap_or_default(),
+            codec = decoder
+                .codec()
+                .map(|c| c.name().to_owned())
+                .unwrap_or_default(),
             rate = decoder.rate(),
             "the camera stream's audio track is there for the answer windows"
         );
     }
-    tap.set_input(Input::Track { rate: decoder.rate() });
+    tap.set_input(Input::Track {
+        rate: decoder.rate(),
+    });
     Some(AudioIn {
         index: stream.index(),
         decoder,
@@ -94,7 +99,11 @@ impl AudioIn {
                 .iter()
                 .map(|p| p.duration() as f64 * self.time_base)
                 .sum();
-            let over = if span > 0.0 { span > preroll } else { self.held.len() as f64 > preroll * 50.0 };
+            let over = if span > 0.0 {
+                span > preroll
+            } else {
+                self.held.len() as f64 > preroll * 50.0
+            };
             if !over || self.held.is_empty() {
                 break;
             }

@@ -3,7 +3,7 @@
 //! to packed RGB at the perception size and offering them through the slot.
 //! A watchdog on FFmpeg's interrupt callback abandons a read that stalls.
 
-use super::{Cause, Frame, REFUSED_MAX, Settings, Stats, SourceError, Transport, fit, url};
+use super::{Cause, Frame, REFUSED_MAX, Settings, SourceError, Stats, Transport, fit, url};
 use crate::backoff::Backoff;
 use crate::source::Slot;
 use ffmpeg_next as ff;
@@ -154,17 +154,21 @@ impl Worker {
     /// One connection: open, then decode and publish until it ends.
     fn connect_and_decode(&mut self, outage: &mut Option<(Instant, Cause)>, shown: &str) -> Ended {
         let mut conn = Connection::new();
-        let full_url = match url::with_password(&self.settings.url, self.settings.password.as_deref()) {
-            Ok(u) => u,
-            Err(e) => return conn.failed(Cause::Other(e)),
-        };
-        let interrupt = conn.watchdog.interrupt(self.stop.clone(), &self.settings);
-        let mut input =
-            match ff::format::input_with_interrupt_and_dictionary(&full_url, interrupt, self.options()) {
-                Ok(i) => i,
-                Err(_) if self.stopped() => return Ended::Stopped,
-                Err(e) => return conn.ff_failed(&e),
+        let full_url =
+            match url::with_password(&self.settings.url, self.settings.password.as_deref()) {
+                Ok(u) => u,
+                Err(e) => return conn.failed(Cause::Other(e)),
             };
+        let interrupt = conn.watchdog.interrupt(self.stop.clone(), &self.settings);
+        let mut input = match ff::format::input_with_interrupt_and_dictionary(
+            &full_url,
+            interrupt,
+            self.options(),
+        ) {
+            Ok(i) => i,
+            Err(_) if self.stopped() => return Ended::Stopped,
+            Err(e) => return conn.ff_failed(&e),
+        };
         let Some(stream) = input.streams().best(ff::media::Type::Video) else {
             return conn.failed(Cause::NoVideoStream);
         };
@@ -173,7 +177,11 @@ impl Worker {
             Ok(d) => d,
             Err(e) => return conn.ff_failed(&e),
         };
-        let mut audio = self.settings.audio.as_ref().and_then(|t| super::audio::open(&input, t));
+        let mut audio = self
+            .settings
+            .audio
+            .as_ref()
+            .and_then(|t| super::audio::open(&input, t));
         let mut scaler = Scaler::new(self.settings.max_width, self.settings.max_height);
         let mut decoded = ff::frame::Video::empty();
         let file = url::is_file(&self.settings.url);
@@ -394,7 +402,10 @@ impl Watchdog {
 /// made again whenever the stream's size or pixel format changes.
 struct Scaler {
     max: (u32, u32),
-    sws: Option<(ff::software::scaling::Context, (u32, u32, ff::format::Pixel))>,
+    sws: Option<(
+        ff::software::scaling::Context,
+        (u32, u32, ff::format::Pixel),
+    )>,
     out: ff::frame::Video,
 }
 
@@ -414,8 +425,18 @@ impl Scaler {
         if self.sws.as_ref().is_none_or(|(_, key)| *key != (w, h, fmt)) {
             let (ow, oh) = fit(w, h, self.max.0, self.max.1);
             let flags = ff::software::scaling::Flags::BILINEAR;
-            let sws = ff::software::scaling::Context::get(fmt, w, h, ff::format::Pixel::RGB24, ow, oh, flags)
-                .map_err(|e| Cause::DecodeError(format!("cannot convert {fmt:?} {w}x{h} to RGB: {e}")))?;
+            let sws = ff::software::scaling::Context::get(
+                fmt,
+                w,
+                h,
+                ff::format::Pixel::RGB24,
+                ow,
+                oh,
+                flags,
+            )
+            .map_err(|e| {
+                Cause::DecodeError(format!("cannot convert {fmt:?} {w}x{h} to RGB: {e}"))
+            })?;
             self.sws = Some((sws, (w, h, fmt)));
         }
         let Some((sws, _)) = self.sws.as_mut() else {
@@ -441,7 +462,6 @@ pub(super) fn open_decoder(
     ctx.decoder().video()
 }
 
-
 /// Copies an RGB24 frame without its row padding.
 fn packed(f: &ff::frame::Video) -> Vec<u8> {
     let (w, h, stride) = (f.width() as usize * 3, f.height() as usize, f.stride(0));
@@ -452,7 +472,6 @@ fn packed(f: &ff::frame::Video) -> Vec<u8> {
     }
     out
 }
-
 
 /// The RTSP socket I/O timeout's option (µs) for the libavformat that is
 /// loaded: `timeout` from FFmpeg 5 (libavformat 59). FFmpeg 4 (JetPack 6's
@@ -466,15 +485,19 @@ pub(super) fn rtsp_timeout_option(libavformat_version: u32) -> &'static str {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     #[test]
     fn the_rtsp_timeout_is_named_for_the_ffmpeg_loaded() {
         // libavformat 58.45 (FFmpeg 4.3/4.4), 59.27 (5.1), 61.7 (7.1).
-        assert_eq!(super::rtsp_timeout_option((58 << 16) | (45 << 8)), "stimeout");
-        assert_eq!(super::rtsp_timeout_option((59 << 16) | (27 << 8)), "timeout");
+        assert_eq!(
+            super::rtsp_timeout_option((58 << 16) | (45 << 8)),
+            "stimeout"
+        );
+        assert_eq!(
+            super::rtsp_timeout_option((59 << 16) | (27 << 8)),
+            "timeout"
+        );
         assert_eq!(super::rtsp_timeout_option((61 << 16) | (7 << 8)), "timeout");
     }
-
 }

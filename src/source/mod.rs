@@ -19,16 +19,15 @@ pub mod url;
 pub use probe::probe;
 
 use crate::backoff::Backoff;
-use crate::metrics::{Counted, Registry};
-use prometheus_client::metrics::counter::Counter;
 use crate::config;
+use crate::metrics::{Counted, Registry};
 use crate::supervise::{self, Watched};
 use ffmpeg_next as ff;
+use prometheus_client::metrics::counter::Counter;
 pub use slot::{RecvError, Slot};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, Once};
 use std::time::{Duration, Instant};
-
 
 /// One decoded frame, packed RGB24, row-major, no padding.
 #[derive(Debug, Clone)]

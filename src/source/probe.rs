@@ -112,4 +112,3 @@ pub fn probe(settings: &Settings) -> Result<Probe, SourceError> {
         }
     }
 }
-

@@ -6,8 +6,8 @@ use super::tap::{Input, Tap};
 use std::io::Read;
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
-use tokio_util::sync::CancellationToken;
 use std::time::{Duration, Instant};
+use tokio_util::sync::CancellationToken;
 use tracing::{info, warn};
 
 /// Runs until `stop`; a recorder that fails is retried at the next look.
@@ -47,7 +47,9 @@ impl Drop for Kill {
 
 fn record(device: &str, tap: &Tap, stop: &CancellationToken) -> std::io::Result<()> {
     let child = Command::new("arecord")
-        .args(["-q", "-D", device, "-f", "S16_LE", "-r", "8000", "-c", "1", "-t", "raw"])
+        .args([
+            "-q", "-D", device, "-f", "S16_LE", "-r", "8000", "-c", "1", "-t", "raw",
+        ])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -56,13 +58,15 @@ fn record(device: &str, tap: &Tap, stop: &CancellationToken) -> std::io::Result<
     let Some(mut out) = child.0.stdout.take() else {
         return Err(std::io::Error::other("arecord has no output"));
     };
-    info!(device, "recording from the microphone for the answer window");
+    info!(
+        device,
+        "recording from the microphone for the answer window"
+    );
     tap.set_input(Input::Track { rate: super::RATE });
     let mut buf = [0u8; 512];
     while tap.is_open() && !stop.is_cancelled() {
-        out.read_exact(&mut buf).map_err(|e| {
-            std::io::Error::other(format!("arecord stopped: {e}"))
-        })?;
+        out.read_exact(&mut buf)
+            .map_err(|e| std::io::Error::other(format!("arecord stopped: {e}")))?;
         let samples = buf
             .chunks_exact(2)
             .map(|b| i16::from_le_bytes([b[0], b[1]]))

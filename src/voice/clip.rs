@@ -63,7 +63,11 @@ pub fn upsample2(x: &[i16]) -> Vec<i16> {
     let taps: Vec<f64> = (-HALF..=HALF)
         .map(|k| {
             let t = k as f64 / 2.0;
-            let sinc = if k == 0 { 1.0 } else { (std::f64::consts::PI * t).sin() / (std::f64::consts::PI * t) };
+            let sinc = if k == 0 {
+                1.0
+            } else {
+                (std::f64::consts::PI * t).sin() / (std::f64::consts::PI * t)
+            };
             let w = 0.54 + 0.46 * (std::f64::consts::PI * k as f64 / HALF as f64).cos();
             sinc * w
         })
@@ -98,7 +102,9 @@ pub struct Recordings {
 impl Recordings {
     /// Audio listened to in a window.
     pub fn listened(&self, ep: EpisodeId, samples: &[i16]) {
-        let Ok(mut all) = self.episodes.lock() else { return };
+        let Ok(mut all) = self.episodes.lock() else {
+            return;
+        };
         let a = all.entry(ep).or_default();
         a.window.extend(samples);
         let max = WINDOW_MAX_S * RATE as usize;
@@ -156,7 +162,10 @@ impl Recordings {
             utterances += 1;
             from_end += u.len() + gap.len();
         }
-        (!samples.is_empty()).then_some(Clip { samples, utterances })
+        (!samples.is_empty()).then_some(Clip {
+            samples,
+            utterances,
+        })
     }
 
     /// The episode is over: its audio goes (what is kept was stored).
@@ -190,7 +199,15 @@ mod tests {
         r.utterance(ep, vec![3; 77_450]);
         let c = r.clip(ep, 10.0).unwrap();
         assert_eq!((c.samples.len(), c.utterances), (80_000, 2));
-        assert_eq!((c.samples[49], c.samples[50], c.samples[149], c.samples[79_999]), (0, 2, 2, 3));
+        assert_eq!(
+            (
+                c.samples[49],
+                c.samples[50],
+                c.samples[149],
+                c.samples[79_999]
+            ),
+            (0, 2, 2, 3)
+        );
         assert!(!c.samples.contains(&1));
         // A long episode keeps what a clip can hold, not everything said.
         for _ in 0..100 {
@@ -215,12 +232,17 @@ mod tests {
     #[test]
     fn upsampling_keeps_a_tone_and_its_level() {
         let tone: Vec<i16> = (0..800)
-            .map(|i| (10000.0 * (2.0 * std::f64::consts::PI * 500.0 * i as f64 / 8000.0).sin()) as i16)
+            .map(|i| {
+                (10000.0 * (2.0 * std::f64::consts::PI * 500.0 * i as f64 / 8000.0).sin()) as i16
+            })
             .collect();
         let up = upsample2(&tone);
         assert_eq!(up.len(), 1600);
         // The even samples are the originals (to within the filter's ripple).
-        let err = (100..700).map(|i| (i32::from(up[2 * i]) - i32::from(tone[i])).abs()).max().unwrap();
+        let err = (100..700)
+            .map(|i| (i32::from(up[2 * i]) - i32::from(tone[i])).abs())
+            .max()
+            .unwrap();
         assert!(err < 400, "{err}");
         let peak = up[200..1400].iter().map(|s| s.abs()).max().unwrap();
         assert!((9000..=10800).contains(&peak), "{peak}");

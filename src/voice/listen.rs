@@ -41,14 +41,46 @@ impl Counted for VoiceCounters {
         register_counters(
             r,
             &[
-                ("nuni_voice_utterances", "Utterances heard in answer windows", &self.utterances),
-                ("nuni_voice_help", "Utterances recognised as a call for help", &self.help),
-                ("nuni_voice_okay", "Utterances recognised as \"I'm okay\"", &self.okay),
-                ("nuni_voice_unrecognised", "Utterances that were no answer", &self.speech),
-                ("nuni_voice_echo", "Speech heard while nuni itself spoke (ignored)", &self.echo),
-                ("nuni_voice_recogniser_errors", "Recogniser runs that failed or timed out", &self.recogniser_errors),
-                ("nuni_voice_vad_errors", "Audio chunks the voice activity model failed on (heard as silence)", &self.vad_errors),
-                ("nuni_voice_chunks", "32 ms audio chunks scored for speech", &self.chunks_scored),
+                (
+                    "nuni_voice_utterances",
+                    "Utterances heard in answer windows",
+                    &self.utterances,
+                ),
+                (
+                    "nuni_voice_help",
+                    "Utterances recognised as a call for help",
+                    &self.help,
+                ),
+                (
+                    "nuni_voice_okay",
+                    "Utterances recognised as \"I'm okay\"",
+                    &self.okay,
+                ),
+                (
+                    "nuni_voice_unrecognised",
+                    "Utterances that were no answer",
+                    &self.speech,
+                ),
+                (
+                    "nuni_voice_echo",
+                    "Speech heard while nuni itself spoke (ignored)",
+                    &self.echo,
+                ),
+                (
+                    "nuni_voice_recogniser_errors",
+                    "Recogniser runs that failed or timed out",
+                    &self.recogniser_errors,
+                ),
+                (
+                    "nuni_voice_vad_errors",
+                    "Audio chunks the voice activity model failed on (heard as silence)",
+                    &self.vad_errors,
+                ),
+                (
+                    "nuni_voice_chunks",
+                    "32 ms audio chunks scored for speech",
+                    &self.chunks_scored,
+                ),
             ],
         );
     }
@@ -71,7 +103,9 @@ pub struct Listener {
 
 impl std::fmt::Debug for Listener {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Listener").field("echo", &self.echo).finish_non_exhaustive()
+        f.debug_struct("Listener")
+            .field("echo", &self.echo)
+            .finish_non_exhaustive()
     }
 }
 
@@ -192,7 +226,14 @@ impl Listener {
         info!(heard = ?heard, seconds = (end - start) as f64 / f64::from(RATE), "voice answer");
         self.recordings.utterance(w.episode, samples);
         let began_ms_ago = began.elapsed().as_millis().min(u128::from(u32::MAX)) as u32;
-        if self.driver.send_blocking(Event::Voice { heard, began_ms_ago }).is_err() {
+        if self
+            .driver
+            .send_blocking(Event::Voice {
+                heard,
+                began_ms_ago,
+            })
+            .is_err()
+        {
             self.stop.cancel();
         }
     }
@@ -201,14 +242,18 @@ impl Listener {
     /// words, which is never an answer that stands down).
     fn hear(&mut self, samples: &[i16]) -> Heard {
         let Some(r) = self.recogniser.as_mut() else {
-            return Heard::Speech { words: String::new() };
+            return Heard::Speech {
+                words: String::new(),
+            };
         };
         match r.recognise(samples) {
             Ok(words) => self.phrases.classify(&words),
             Err(e) => {
                 self.counters.recogniser_errors.inc();
                 warn!(recogniser = r.name(), error = %e, "voice: the recogniser failed; heard as unrecognised speech");
-                Heard::Speech { words: String::new() }
+                Heard::Speech {
+                    words: String::new(),
+                }
             }
         }
     }

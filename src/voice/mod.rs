@@ -56,7 +56,10 @@ impl std::fmt::Debug for Prepared {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("voice::Prepared")
             .field("input", &self.cfg.input)
-            .field("recogniser", &self.recogniser.as_ref().map(|r| r.name().to_owned()))
+            .field(
+                "recogniser",
+                &self.recogniser.as_ref().map(|r| r.name().to_owned()),
+            )
             .finish_non_exhaustive()
     }
 }
@@ -107,8 +110,10 @@ impl Prepared {
             Some(device) => {
                 let (device, tap, stop) = (device.to_owned(), self.tap.clone(), stop.clone());
                 Some(
-                    crate::supervise::spawn("nuni-microphone", move || alsa::run(device, tap, stop))
-                        .map_err(VoiceError::Thread)?,
+                    crate::supervise::spawn("nuni-microphone", move || {
+                        alsa::run(device, tap, stop)
+                    })
+                    .map_err(VoiceError::Thread)?,
                 )
             }
             None => None,
@@ -127,7 +132,8 @@ impl Prepared {
             counters: counters.clone(),
             stop,
         };
-        let listener = crate::supervise::spawn("nuni-voice", move || listener.run()).map_err(VoiceError::Thread)?;
+        let listener = crate::supervise::spawn("nuni-voice", move || listener.run())
+            .map_err(VoiceError::Thread)?;
         Ok(Started {
             edge,
             counters,
@@ -181,7 +187,12 @@ pub struct Phrases {
 
 impl Phrases {
     pub fn new(help: &[String], okay: &[String]) -> Phrases {
-        let each = |l: &[String]| l.iter().map(|p| words(p)).filter(|w| !w.is_empty()).collect();
+        let each = |l: &[String]| {
+            l.iter()
+                .map(|p| words(p))
+                .filter(|w| !w.is_empty())
+                .collect()
+        };
         Phrases {
             help: each(help),
             okay: each(okay),
@@ -190,7 +201,11 @@ impl Phrases {
 
     /// Every word of every phrase (the recogniser's grammar).
     pub fn vocabulary(&self) -> Vec<&[String]> {
-        self.help.iter().chain(&self.okay).map(Vec::as_slice).collect()
+        self.help
+            .iter()
+            .chain(&self.okay)
+            .map(Vec::as_slice)
+            .collect()
     }
 
     /// What `text` (the recogniser's words) means. "Help" wins over
@@ -216,9 +231,13 @@ impl Phrases {
 /// "not okay", "I'm not fine", "yes I couldn't get up": a negation
 /// anywhere makes an "okay" speech.
 fn negated(words: &[String]) -> bool {
-    words
-        .iter()
-        .any(|w| w.ends_with("n't") || matches!(w.as_str(), "not" | "cannot" | "never" | "nothing" | "nobody"))
+    words.iter().any(|w| {
+        w.ends_with("n't")
+            || matches!(
+                w.as_str(),
+                "not" | "cannot" | "never" | "nothing" | "nobody"
+            )
+    })
 }
 
 #[cfg(test)]
@@ -235,8 +254,16 @@ mod tests {
         let p = phrases();
         assert!(matches!(p.classify("a help me"), Heard::Help { .. }));
         assert!(matches!(p.classify("no I'm okay"), Heard::Help { .. }));
-        assert!(matches!(p.classify("Please, CALL someone!"), Heard::Help { .. }));
-        assert_eq!(p.classify("helpful"), Heard::Speech { words: "helpful".into() });
+        assert!(matches!(
+            p.classify("Please, CALL someone!"),
+            Heard::Help { .. }
+        ));
+        assert_eq!(
+            p.classify("helpful"),
+            Heard::Speech {
+                words: "helpful".into()
+            }
+        );
     }
 
     #[test]
@@ -247,8 +274,16 @@ mod tests {
         assert!(matches!(p.classify("yes"), Heard::Okay { .. }));
         assert!(matches!(p.classify("okay"), Heard::Speech { .. }));
         assert!(matches!(p.classify("i'm not okay"), Heard::Speech { .. }));
-        assert!(matches!(p.classify("yes i can't get up"), Heard::Speech { .. }));
-        for said in ["yes I couldn't get up", "yes I cannot move", "I’m fine I didn’t", "yes it won't stop"] {
+        assert!(matches!(
+            p.classify("yes i can't get up"),
+            Heard::Speech { .. }
+        ));
+        for said in [
+            "yes I couldn't get up",
+            "yes I cannot move",
+            "I’m fine I didn’t",
+            "yes it won't stop",
+        ] {
             assert!(matches!(p.classify(said), Heard::Speech { .. }), "{said}");
         }
         assert!(matches!(p.classify(""), Heard::Speech { .. }));

@@ -74,7 +74,10 @@ pub fn from_config(
                     c.pocketsphinx_dict
                 ))
             })?;
-            let known: BTreeSet<&str> = dict.lines().filter_map(|l| l.split_whitespace().next()).collect();
+            let known: BTreeSet<&str> = dict
+                .lines()
+                .filter_map(|l| l.split_whitespace().next())
+                .collect();
             let text = jsgf(phrases, &known)?;
             std::fs::create_dir_all(work)
                 .and_then(|()| std::fs::write(&grammar, text))
@@ -172,7 +175,11 @@ impl Recognise for Program {
     }
 
     fn recognise(&mut self, samples: &[i16]) -> Result<String, RecogniseError> {
-        let pcm = if self.rate == 16000 { super::clip::upsample2(samples) } else { samples.to_vec() };
+        let pcm = if self.rate == 16000 {
+            super::clip::upsample2(samples)
+        } else {
+            samples.to_vec()
+        };
         let file = self.work.join(UTTERANCE_FILE);
         std::fs::write(&file, super::clip::wav(&pcm, self.rate))
             .map_err(|e| RecogniseError::Setup(format!("{}: {e}", file.display())))?;
@@ -223,7 +230,9 @@ impl Program {
         let status = loop {
             match child.try_wait() {
                 Ok(Some(s)) => break s,
-                Ok(None) if t0.elapsed() < self.limit => std::thread::sleep(Duration::from_millis(5)),
+                Ok(None) if t0.elapsed() < self.limit => {
+                    std::thread::sleep(Duration::from_millis(5))
+                }
                 _ => {
                     stop(&mut child);
                     return Err(RecogniseError::Timeout {
@@ -235,7 +244,10 @@ impl Program {
         };
         // Its output ends when the last holder of the pipe exits: something
         // it left running must not hold the listener.
-        let left = self.limit.saturating_sub(t0.elapsed()).max(Duration::from_millis(100));
+        let left = self
+            .limit
+            .saturating_sub(t0.elapsed())
+            .max(Duration::from_millis(100));
         let Ok(out) = rx.recv_timeout(left) else {
             stop(&mut child);
             return Err(RecogniseError::Timeout {
@@ -268,10 +280,17 @@ mod tests {
     fn the_grammar_has_every_answer_and_no_answer_word_among_the_others() {
         let c = config::Voice::default();
         let p = Phrases::new(&c.help, &c.okay);
-        let dict = ["help", "me", "no", "call", "someone", "i'm", "okay", "fine", "yes", "the", "a", "news"];
+        let dict = [
+            "help", "me", "no", "call", "someone", "i'm", "okay", "fine", "yes", "the", "a", "news",
+        ];
         let known: BTreeSet<&str> = dict.into_iter().collect();
         let g = jsgf(&p, &known).unwrap();
-        assert!(g.contains("<answer> = help | help me | no | call someone | i'm okay | i'm fine | yes;"), "{g}");
+        assert!(
+            g.contains(
+                "<answer> = help | help me | no | call someone | i'm okay | i'm fine | yes;"
+            ),
+            "{g}"
+        );
         assert!(g.contains("<other> = a | news | the;"), "{g}");
         let missing: BTreeSet<&str> = dict[1..].iter().copied().collect();
         let e = jsgf(&p, &missing).unwrap_err().to_string();
@@ -289,22 +308,43 @@ mod tests {
             work: dir.path().to_owned(),
         };
         // The WAV it is given is the utterance, at the configured rate.
-        let mut echo = program("echo progress; test $(stat -c %s \"$1\") = 3244 && echo 'help me'", 5000);
+        let mut echo = program(
+            "echo progress; test $(stat -c %s \"$1\") = 3244 && echo 'help me'",
+            5000,
+        );
         assert_eq!(echo.recognise(&[7; 800]).unwrap(), "progress help me");
-        assert!(!dir.path().join("voice-utterance.wav").exists(), "deleted after");
+        assert!(
+            !dir.path().join("voice-utterance.wav").exists(),
+            "deleted after"
+        );
         let mut hang = program("sleep 30", 200);
-        assert!(matches!(hang.recognise(&[0; 80]), Err(RecogniseError::Timeout { .. })));
+        assert!(matches!(
+            hang.recognise(&[0; 80]),
+            Err(RecogniseError::Timeout { .. })
+        ));
         let mut failing = program("exit 3", 5000);
-        assert!(matches!(failing.recognise(&[0; 80]), Err(RecogniseError::Failed { .. })));
+        assert!(matches!(
+            failing.recognise(&[0; 80]),
+            Err(RecogniseError::Failed { .. })
+        ));
         let mut missing = program("", 1000);
         missing.argv = vec!["/nonexistent/recogniser".into()];
-        assert!(matches!(missing.recognise(&[0; 80]), Err(RecogniseError::Spawn { .. })));
+        assert!(matches!(
+            missing.recognise(&[0; 80]),
+            Err(RecogniseError::Spawn { .. })
+        ));
         missing.argv = vec![];
-        assert!(matches!(missing.recognise(&[0; 80]), Err(RecogniseError::Spawn { .. })));
+        assert!(matches!(
+            missing.recognise(&[0; 80]),
+            Err(RecogniseError::Spawn { .. })
+        ));
 
         // One byte that is no UTF-8 costs that byte, not the words.
         let mut latin1 = program("printf 'help me \\351t\\351\\n'", 5000);
-        assert_eq!(latin1.recognise(&[0; 80]).unwrap(), "help me \u{fffd}t\u{fffd}");
+        assert_eq!(
+            latin1.recognise(&[0; 80]).unwrap(),
+            "help me \u{fffd}t\u{fffd}"
+        );
 
         // A wrapper that exits and leaves a child of its own holding the
         // output: the listener is back within the limit, the child stopped.
@@ -312,12 +352,20 @@ mod tests {
         let script = format!("sleep 30 & echo $! > {}; exit 0", pid.display());
         let mut wrapper = program(&script, 300);
         let t0 = Instant::now();
-        assert!(matches!(wrapper.recognise(&[0; 80]), Err(RecogniseError::Timeout { .. })));
+        assert!(matches!(
+            wrapper.recognise(&[0; 80]),
+            Err(RecogniseError::Timeout { .. })
+        ));
         assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
-        let grandchild: i32 = std::fs::read_to_string(&pid).unwrap().trim().parse().unwrap();
+        let grandchild: i32 = std::fs::read_to_string(&pid)
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap();
         let gone = (0..100).any(|_| {
             // Reaped by init or a zombie for a moment: either way not sleeping.
-            let state = std::fs::read_to_string(format!("/proc/{grandchild}/stat")).unwrap_or_default();
+            let state =
+                std::fs::read_to_string(format!("/proc/{grandchild}/stat")).unwrap_or_default();
             let dead = state.is_empty() || state.contains(") Z ");
             if !dead {
                 std::thread::sleep(Duration::from_millis(20));

@@ -43,7 +43,11 @@ pub struct Segmenter {
 
 impl Segmenter {
     pub fn new(s: Settings) -> Segmenter {
-        Segmenter { s, next: 0, run: None }
+        Segmenter {
+            s,
+            next: 0,
+            run: None,
+        }
     }
 
     /// One chunk's probability; an utterance when one has just ended.
@@ -119,7 +123,10 @@ mod tests {
         let got = feed(&mut s, &[0.9; 25]);
         assert_eq!(
             got,
-            vec![Utterance { start: 0, end: 10 }, Utterance { start: 10, end: 20 }]
+            vec![
+                Utterance { start: 0, end: 10 },
+                Utterance { start: 10, end: 20 }
+            ]
         );
     }
 }

@@ -8,7 +8,12 @@ use chrono::{DateTime, Utc};
 use rusqlite::params;
 
 /// Keeps the episode's recording (one per episode; a second replaces it).
-pub fn save(c: &mut rusqlite::Connection, ep: EpisodeId, at: DateTime<Utc>, clip: &Clip) -> rusqlite::Result<()> {
+pub fn save(
+    c: &mut rusqlite::Connection,
+    ep: EpisodeId,
+    at: DateTime<Utc>,
+    clip: &Clip,
+) -> rusqlite::Result<()> {
     c.execute(
         "INSERT INTO voice_answers (episode_id, at_ms, seconds, utterances, wav) VALUES (?1, ?2, ?3, ?4, ?5)
          ON CONFLICT (episode_id) DO UPDATE SET at_ms = ?2, seconds = ?3, utterances = ?4, wav = ?5",
@@ -19,7 +24,11 @@ pub fn save(c: &mut rusqlite::Connection, ep: EpisodeId, at: DateTime<Utc>, clip
 
 /// Deletes recordings older than `keep_days` (and any whose episode is
 /// gone); how many.
-pub fn sweep(c: &mut rusqlite::Connection, keep_days: u32, now: DateTime<Utc>) -> rusqlite::Result<usize> {
+pub fn sweep(
+    c: &mut rusqlite::Connection,
+    keep_days: u32,
+    now: DateTime<Utc>,
+) -> rusqlite::Result<usize> {
     let before = now.timestamp_millis() - i64::from(keep_days) * 86_400_000;
     let old = c.execute("DELETE FROM voice_answers WHERE at_ms < ?1", [before])?;
     let orphans = c.execute(
@@ -59,8 +68,13 @@ mod tests {
     fn a_recording_is_kept_for_keep_days_and_goes_with_its_episode() {
         let dir = tempfile::tempdir().unwrap();
         let s = Store::open_in(&dir.path().join("state")).unwrap();
-        let now = DateTime::parse_from_rfc3339("2026-12-22T08:00:00Z").unwrap().to_utc();
-        let clip = Clip { samples: vec![100, -100, 200, -200], utterances: 1 };
+        let now = DateTime::parse_from_rfc3339("2026-12-22T08:00:00Z")
+            .unwrap()
+            .to_utc();
+        let clip = Clip {
+            samples: vec![100, -100, 200, -200],
+            utterances: 1,
+        };
         let (old, recent) = (now - Duration::days(31), now - Duration::days(29));
         let kept = s
             .with(|c| {

@@ -23,7 +23,9 @@ pub struct Block {
 pub enum Input {
     Unknown,
     /// The stream has an audio track, decoded with this codec at this rate.
-    Track { rate: u32 },
+    Track {
+        rate: u32,
+    },
     /// The stream has none: the windows are silent to nuni.
     NoTrack,
 }

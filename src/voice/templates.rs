@@ -47,13 +47,23 @@ impl Default for Features {
 impl Features {
     pub fn new() -> Features {
         use std::f64::consts::PI;
-        let window = (0..FRAME).map(|i| 0.54 - 0.46 * (2.0 * PI * i as f64 / (FRAME - 1) as f64).cos()).collect();
+        let window = (0..FRAME)
+            .map(|i| 0.54 - 0.46 * (2.0 * PI * i as f64 / (FRAME - 1) as f64).cos())
+            .collect();
         let bins = NFFT / 2 + 1;
         let cos = (0..bins)
-            .map(|k| (0..NFFT).map(|n| (2.0 * PI * (k * n) as f64 / NFFT as f64).cos()).collect())
+            .map(|k| {
+                (0..NFFT)
+                    .map(|n| (2.0 * PI * (k * n) as f64 / NFFT as f64).cos())
+                    .collect()
+            })
             .collect();
         let sin = (0..bins)
-            .map(|k| (0..NFFT).map(|n| (2.0 * PI * (k * n) as f64 / NFFT as f64).sin()).collect())
+            .map(|k| {
+                (0..NFFT)
+                    .map(|n| (2.0 * PI * (k * n) as f64 / NFFT as f64).sin())
+                    .collect()
+            })
             .collect();
         let mel = |f: f64| 2595.0 * (1.0 + f / 700.0).log10();
         let hz = |m: f64| 700.0 * (10f64.powf(m / 2595.0) - 1.0);
@@ -80,7 +90,11 @@ impl Features {
             })
             .collect();
         let dct = (1..=CEPS)
-            .map(|c| (0..MELS).map(|m| (PI * c as f64 * (m as f64 + 0.5) / MELS as f64).cos()).collect())
+            .map(|c| {
+                (0..MELS)
+                    .map(|m| (PI * c as f64 * (m as f64 + 0.5) / MELS as f64).cos())
+                    .collect()
+            })
             .collect();
         Features {
             window,
@@ -108,7 +122,11 @@ impl Features {
         while start + FRAME <= samples.len() {
             let s = &samples[start..start + FRAME];
             buf.fill(0.0);
-            let mut prev = if start > 0 { f64::from(samples[start - 1]) } else { 0.0 };
+            let mut prev = if start > 0 {
+                f64::from(samples[start - 1])
+            } else {
+                0.0
+            };
             let mut energy = 0.0;
             for (i, x) in s.iter().enumerate() {
                 let x = f64::from(*x);
@@ -151,7 +169,10 @@ impl Features {
             *f = band.get(band.len() / 5).copied().unwrap_or(0.0);
         }
         Mel {
-            frames: frames.get(first..last).map(<[_]>::to_vec).unwrap_or_default(),
+            frames: frames
+                .get(first..last)
+                .map(<[_]>::to_vec)
+                .unwrap_or_default(),
             floor,
         }
     }
@@ -163,7 +184,11 @@ impl Features {
         let mut frames: Vec<[f64; CEPS]> = mel
             .iter()
             .map(|m| {
-                let logmel: Vec<f64> = m.iter().zip(floor).map(|(x, f)| (x.max(*f) + 1.0).ln()).collect();
+                let logmel: Vec<f64> = m
+                    .iter()
+                    .zip(floor)
+                    .map(|(x, f)| (x.max(*f) + 1.0).ln())
+                    .collect();
                 let mut v = [0.0; CEPS];
                 for (c, row) in self.dct.iter().enumerate() {
                     v[c] = row.iter().zip(&logmel).map(|(a, b)| a * b).sum();
@@ -197,7 +222,13 @@ pub fn dtw(a: &[[f64; CEPS]], b: &[[f64; CEPS]]) -> Option<f64> {
     if n == 0 || m == 0 || n > 2 * m || m > 2 * n {
         return None;
     }
-    let d = |i: usize, j: usize| a[i].iter().zip(&b[j]).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    let d = |i: usize, j: usize| {
+        a[i].iter()
+            .zip(&b[j])
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt()
+    };
     let mut prev = vec![(f64::INFINITY, 0usize); m + 1];
     prev[0] = (0.0, 0);
     for i in 1..=n {
@@ -227,8 +258,14 @@ pub struct Templates {
 impl Templates {
     /// `dir/<phrase>/*.wav`: every phrase folder must be one of the
     /// configured answers, and at least one must hold a recording.
-    pub fn load(dir: &Path, phrases: &Phrases, threshold: f64) -> Result<Templates, RecogniseError> {
-        let setup = |m: String| RecogniseError::Setup(format!("voice.templates_dir {}: {m}", dir.display()));
+    pub fn load(
+        dir: &Path,
+        phrases: &Phrases,
+        threshold: f64,
+    ) -> Result<Templates, RecogniseError> {
+        let setup = |m: String| {
+            RecogniseError::Setup(format!("voice.templates_dir {}: {m}", dir.display()))
+        };
         let known: Vec<String> = phrases.vocabulary().iter().map(|p| p.join(" ")).collect();
         let features = Features::new();
         let mut recordings = Vec::new();
@@ -240,9 +277,14 @@ impl Templates {
                 continue;
             }
             if !known.contains(&phrase) {
-                return Err(setup(format!("{name:?} is none of voice.help or voice.okay")));
+                return Err(setup(format!(
+                    "{name:?} is none of voice.help or voice.okay"
+                )));
             }
-            for w in std::fs::read_dir(e.path()).map_err(|e| setup(e.to_string()))?.filter_map(Result::ok) {
+            for w in std::fs::read_dir(e.path())
+                .map_err(|e| setup(e.to_string()))?
+                .filter_map(Result::ok)
+            {
                 let p = w.path();
                 if p.extension().is_none_or(|x| x != "wav") {
                     continue;
@@ -252,7 +294,9 @@ impl Templates {
             }
         }
         if recordings.is_empty() {
-            return Err(setup("no recordings (<phrase>/*.wav, 8 or 16 kHz mono)".into()));
+            return Err(setup(
+                "no recordings (<phrase>/*.wav, 8 or 16 kHz mono)".into(),
+            ));
         }
         recordings.sort_by(|a, b| a.0.cmp(&b.0));
         Ok(Templates {
@@ -298,14 +342,23 @@ impl Recognise for Templates {
 fn read_8k(path: &Path) -> Result<Vec<i16>, String> {
     let mut r = hound::WavReader::open(path).map_err(|e| e.to_string())?;
     let spec = r.spec();
-    if spec.channels != 1 || spec.bits_per_sample != 16 || spec.sample_format != hound::SampleFormat::Int {
+    if spec.channels != 1
+        || spec.bits_per_sample != 16
+        || spec.sample_format != hound::SampleFormat::Int
+    {
         return Err("must be 16-bit mono PCM".into());
     }
-    let s: Vec<i16> = r.samples::<i16>().collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    let s: Vec<i16> = r
+        .samples::<i16>()
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
     match spec.sample_rate {
         8000 => Ok(s),
         // Pairs averaged: the recordings are only a reference.
-        16000 => Ok(s.chunks(2).map(|c| ((i32::from(c[0]) + i32::from(*c.get(1).unwrap_or(&c[0]))) / 2) as i16).collect()),
+        16000 => Ok(s
+            .chunks(2)
+            .map(|c| ((i32::from(c[0]) + i32::from(*c.get(1).unwrap_or(&c[0]))) / 2) as i16)
+            .collect()),
         r => Err(format!("{r} Hz: must be 8000 or 16000")),
     }
 }
@@ -335,6 +388,9 @@ mod tests {
         let near = dtw(&word, &slower).unwrap();
         let far = dtw(&word, &other).unwrap();
         assert!(near * 3.0 < far, "{near} vs {far}");
-        assert!(dtw(&word, &f.of(&tone(&[300.0], 0.1))).is_none(), "lengths too far apart");
+        assert!(
+            dtw(&word, &f.of(&tone(&[300.0], 0.1))).is_none(),
+            "lengths too far apart"
+        );
     }
 }

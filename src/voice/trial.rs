@@ -38,7 +38,10 @@ pub fn load(dir: &Path) -> std::io::Result<Vec<Clip>> {
     let mut clips = set.clips;
     for c in &mut clips {
         let raw = std::fs::read(dir.join("clips").join(format!("{}.raw", c.name)))?;
-        c.samples = raw.chunks_exact(2).map(|b| i16::from_le_bytes([b[0], b[1]])).collect();
+        c.samples = raw
+            .chunks_exact(2)
+            .map(|b| i16::from_le_bytes([b[0], b[1]]))
+            .collect();
     }
     Ok(clips)
 }
@@ -57,7 +60,11 @@ impl Ears<'_> {
         self.vad.reset();
         let mut seg = Segmenter::new(self.segment);
         let mut out = Vec::new();
-        let padded: Vec<i16> = samples.iter().copied().chain(std::iter::repeat_n(0, RATE as usize)).collect();
+        let padded: Vec<i16> = samples
+            .iter()
+            .copied()
+            .chain(std::iter::repeat_n(0, RATE as usize))
+            .collect();
         for chunk in padded.chunks_exact(CHUNK) {
             let p = self.vad.score(chunk).unwrap_or(0.0);
             if let Some(u) = seg.push(p) {
@@ -100,7 +107,13 @@ fn play(c: &mut Controller, start_ms: u64, heard: &[(Utterance, Heard)], out: &m
         let end = start_ms + u.end * CHUNK as u64 * 1000 / u64::from(RATE);
         let began_ms_ago = ((u.end - u.start) * CHUNK as u64 * 1000 / u64::from(RATE)) as u32;
         advance(c, end, out);
-        out.extend(c.handle(at(end), Event::Voice { heard: h.clone(), began_ms_ago }));
+        out.extend(c.handle(
+            at(end),
+            Event::Voice {
+                heard: h.clone(),
+                began_ms_ago,
+            },
+        ));
     }
 }
 
@@ -116,7 +129,12 @@ fn advance(c: &mut Controller, t: u64, out: &mut Vec<Action>) {
 /// One episode: the cue, the question, `clip` in the first window, and,
 /// if the controller asks to confirm, `then` (the person's "yes", or the
 /// television going on) after the confirmation is said.
-pub fn episode(ears: &mut Ears<'_>, clip: &Clip, then: Option<&Clip>, confirm_by_voice: bool) -> Outcome {
+pub fn episode(
+    ears: &mut Ears<'_>,
+    clip: &Clip,
+    then: Option<&Clip>,
+    confirm_by_voice: bool,
+) -> Outcome {
     let cfg = ControllerConfig {
         voice: true,
         confirm_by_voice,
@@ -164,7 +182,10 @@ pub fn episode(ears: &mut Ears<'_>, clip: &Clip, then: Option<&Clip>, confirm_by
     advance(&mut c, 120_000, &mut out);
     for a in &out {
         match a {
-            Action::Transition { to: State::Standdown, .. } => o.stood_down = true,
+            Action::Transition {
+                to: State::Standdown,
+                ..
+            } => o.stood_down = true,
             Action::PublishAlert { alert } => {
                 o.alerted_for_help = alert.reason == crate::controller::AlertReason::VoiceHelp;
             }
@@ -202,7 +223,9 @@ pub fn run(
     let mut rows: BTreeMap<i32, Row> = BTreeMap::new();
     let mut by_voice: BTreeMap<String, Box<dyn Recognise>> = BTreeMap::new();
     for clip in clips {
-        let r = by_voice.entry(clip.voice.clone()).or_insert_with(|| recogniser(&clip.voice));
+        let r = by_voice
+            .entry(clip.voice.clone())
+            .or_insert_with(|| recogniser(&clip.voice));
         let mut ears = Ears {
             vad,
             segment,
@@ -212,11 +235,15 @@ pub fn run(
         // What follows a request to confirm: the person's own "yes"; the
         // television's next line; or the room.
         let then = match clip.kind.as_str() {
-            "okay" => clips.iter().find(|c| c.voice == clip.voice && c.snr == clip.snr && c.text == "yes"),
+            "okay" => clips
+                .iter()
+                .find(|c| c.voice == clip.voice && c.snr == clip.snr && c.text == "yes"),
             "distractor" => {
                 let same: Vec<&Clip> = clips
                     .iter()
-                    .filter(|c| c.voice == clip.voice && c.snr == clip.snr && c.kind == "distractor")
+                    .filter(|c| {
+                        c.voice == clip.voice && c.snr == clip.snr && c.kind == "distractor"
+                    })
                     .collect();
                 let i = same.iter().position(|c| c.name == clip.name).unwrap_or(0);
                 same.get((i + 1) % same.len().max(1)).copied()
@@ -257,7 +284,12 @@ pub fn table(rows: &BTreeMap<i32, Row>) -> String {
     let mut s = String::from(
         "| SNR | voice activity in the window | \"help\" recognised | \"I'm okay\" stood down (confirmed) | false \"I'm okay\" stand-downs | distractors taken for answers |\n|---|---|---|---|---|---|\n",
     );
-    let pct = |a: u32, b: u32| format!("{a}/{b} ({:.0}%)", 100.0 * f64::from(a) / f64::from(b.max(1)));
+    let pct = |a: u32, b: u32| {
+        format!(
+            "{a}/{b} ({:.0}%)",
+            100.0 * f64::from(a) / f64::from(b.max(1))
+        )
+    };
     for (snr, r) in rows.iter().rev() {
         let _ = writeln!(
             s,
