@@ -25,6 +25,80 @@ pub trait Clock: Send + Sync + std::fmt::Debug + 'static {
     fn mono(&self) -> Duration;
     /// Resolves once `mono() >= at`.
     fn sleep_until(&self, at: Duration) -> Sleep;
+    /// The kernel's boot clock and the boot it counts from: what a stored
+    /// age is measured on across a restart ([`Stamp::since`]).
+    fn boot(&self) -> Boot;
+    /// Both readings, as a moment is stored.
+    fn stamp(&self) -> Stamp {
+        Stamp {
+            wall: self.now(),
+            boot: self.boot(),
+        }
+    }
+}
+
+/// A reading of the boot clock (`CLOCK_BOOTTIME`: it never steps, and it
+/// counts a suspend) with the id of the boot it belongs to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Boot {
+    /// `/proc/sys/kernel/random/boot_id`; empty where it cannot be read.
+    pub id: String,
+    pub since: Duration,
+}
+
+/// A moment as the outbox stores it: the wall clock for people, the boot
+/// clock for measuring the time since.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stamp {
+    pub wall: DateTime<Utc>,
+    pub boot: Boot,
+}
+
+impl Stamp {
+    /// The boot clock's reading in milliseconds, as stored.
+    pub fn boot_ms(&self) -> i64 {
+        i64::try_from(self.boot.since.as_millis()).unwrap_or(i64::MAX)
+    }
+
+    /// Time from a stored moment (`wall_ms`, and the boot id and boot
+    /// clock then, where stored) to this one. Within one boot it is the
+    /// boot clock's difference: exact, whatever the wall clock was stepped
+    /// by meanwhile (NTP setting a board without an RTC battery by days
+    /// or years). Across a reboot, only this boot's own time counts: the
+    /// rest of the last boot and the time the power was off can only be
+    /// read off the wall clock, which is the clock a board without a
+    /// battery gets wrong, and an alert delivered late is better than one
+    /// expired by a clock error. A row stored before boot stamps existed
+    /// falls back to the wall clock, never negative.
+    pub fn since(&self, wall_ms: i64, boot: Option<(&str, i64)>) -> Duration {
+        let ms = match boot {
+            Some((id, at)) if !id.is_empty() && id == self.boot.id => {
+                self.boot_ms().saturating_sub(at)
+            }
+            Some((id, _)) if !id.is_empty() && !self.boot.id.is_empty() => self.boot_ms(),
+            _ => self.wall.timestamp_millis().saturating_sub(wall_ms),
+        };
+        Duration::from_millis(ms.max(0) as u64)
+    }
+}
+
+/// The running kernel's boot id, read once.
+fn boot_id() -> &'static str {
+    static ID: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    ID.get_or_init(|| {
+        std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
+            .map(|s| s.trim().to_owned())
+            .unwrap_or_default()
+    })
+}
+
+/// `CLOCK_BOOTTIME` now.
+fn boot_time() -> Duration {
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::Boottime);
+    Duration::new(
+        ts.tv_sec.max(0) as u64,
+        ts.tv_nsec.clamp(0, 999_999_999) as u32,
+    )
 }
 
 /// The system's clocks: `Utc::now()`, and tokio's monotonic `Instant` from
@@ -56,6 +130,13 @@ impl Clock for SystemClock {
 
     fn mono(&self) -> Duration {
         self.origin.elapsed()
+    }
+
+    fn boot(&self) -> Boot {
+        Boot {
+            id: boot_id().to_owned(),
+            since: boot_time(),
+        }
     }
 
     fn sleep_until(&self, at: Duration) -> Sleep {
@@ -101,6 +182,14 @@ impl Clock for TokioClock {
     fn sleep_until(&self, at: Duration) -> Sleep {
         self.mono.sleep_until(at)
     }
+
+    /// Tokio's time is this clock's boot: paused, it stands still too.
+    fn boot(&self) -> Boot {
+        Boot {
+            id: "tokio".into(),
+            since: self.mono(),
+        }
+    }
 }
 
 #[cfg(any(test, feature = "internals"))]
@@ -108,6 +197,8 @@ impl Clock for TokioClock {
 struct Reading {
     wall: DateTime<Utc>,
     mono: Duration,
+    /// The boot clock: `mono` plus where it stood when this clock began.
+    boot: Duration,
 }
 
 /// A clock that moves only when told to (tests).
@@ -120,11 +211,19 @@ pub struct ManualClock {
 #[cfg(any(test, feature = "internals"))]
 impl ManualClock {
     pub fn new(start: DateTime<Utc>) -> ManualClock {
+        ManualClock::in_boot(start, Duration::ZERO)
+    }
+
+    /// A clock of a process started later in the same boot: the boot
+    /// clock reads `boot` at its start (a restart `boot` after the last
+    /// process began, say), the wall clock `start`.
+    pub fn in_boot(start: DateTime<Utc>, boot: Duration) -> ManualClock {
         ManualClock {
             now: Arc::new(
                 watch::channel(Reading {
                     wall: start,
                     mono: Duration::ZERO,
+                    boot,
                 })
                 .0,
             ),
@@ -137,6 +236,7 @@ impl ManualClock {
         self.now.send_modify(|r| {
             r.wall = r.wall.checked_add_signed(wall_by).unwrap_or(r.wall);
             r.mono = r.mono.saturating_add(by);
+            r.boot = r.boot.saturating_add(by);
         });
     }
 
@@ -161,6 +261,15 @@ impl Clock for ManualClock {
 
     fn mono(&self) -> Duration {
         self.now.borrow().mono
+    }
+
+    /// One boot, as long as the clock: `advance` moves it, `step_wall`
+    /// does not.
+    fn boot(&self) -> Boot {
+        Boot {
+            id: "manual".into(),
+            since: self.now.borrow().boot,
+        }
     }
 
     fn sleep_until(&self, at: Duration) -> Sleep {
@@ -201,6 +310,46 @@ mod tests {
         assert!(poll(&mut sleep));
         assert_eq!(clock.now(), t0 + chrono::Duration::seconds(10));
         assert_eq!(clock.mono(), Duration::from_secs(10));
+    }
+
+    #[test]
+    fn time_since_a_stored_moment_is_the_boot_clocks_whatever_the_wall_clock_did() {
+        let wall = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
+        let at = |wall: DateTime<Utc>, id: &str, s: u64| Stamp {
+            wall,
+            boot: Boot {
+                id: id.into(),
+                since: Duration::from_secs(s),
+            },
+        };
+        let stored = at(wall, "a", 100);
+        let from = |now: &Stamp| {
+            now.since(
+                stored.wall.timestamp_millis(),
+                Some((&stored.boot.id, stored.boot_ms())),
+            )
+        };
+        let three_days = chrono::Duration::days(3);
+        // The same boot: 30 s, stepped three days ahead or a day back.
+        for w in [
+            wall + chrono::Duration::seconds(30),
+            wall + three_days,
+            wall - chrono::Duration::days(1),
+        ] {
+            assert_eq!(from(&at(w, "a", 130)), Duration::from_secs(30), "{w}");
+        }
+        // Another boot: only its own 20 s, whatever the wall says.
+        assert_eq!(
+            from(&at(wall + three_days, "b", 20)),
+            Duration::from_secs(20)
+        );
+        // Stored before boot stamps: the wall clock's, never negative.
+        let old = |now: &Stamp| now.since(wall.timestamp_millis(), None);
+        assert_eq!(
+            old(&at(wall + chrono::Duration::seconds(9), "a", 1)),
+            Duration::from_secs(9)
+        );
+        assert_eq!(old(&at(wall - three_days, "a", 1)), Duration::ZERO);
     }
 
     #[tokio::test]

@@ -113,6 +113,40 @@ const MIGRATIONS: &[&str] = &[
         wav         BLOB NOT NULL
     );
     "#,
+    // 7: a delivery can be withdrawn (a ladder step not yet out when
+    // someone acknowledged: it must not ring for an episode already
+    // handled); ages and waits stamped with the boot clock and the boot's
+    // id, so a wall-clock step while nuni is down counts for nothing; a
+    // ladder's round (it climbs again from step 1 when nobody came).
+    r#"
+    CREATE TABLE deliveries_7 (
+        alert_id      TEXT NOT NULL REFERENCES alerts(id),
+        target        TEXT NOT NULL,
+        state         TEXT NOT NULL CHECK (state IN ('pending', 'delivered', 'failed', 'expired', 'withdrawn')),
+        attempts      INTEGER NOT NULL DEFAULT 0,
+        next_ms       INTEGER NOT NULL,
+        last_ms       INTEGER,
+        last_status   INTEGER,
+        last_error    TEXT,
+        done_ms       INTEGER,
+        age_ms        INTEGER NOT NULL DEFAULT 0,
+        age_at_ms     INTEGER,
+        receipt       TEXT,
+        age_boot      TEXT,
+        age_boot_ms   INTEGER,
+        PRIMARY KEY (alert_id, target)
+    );
+    INSERT INTO deliveries_7 (alert_id, target, state, attempts, next_ms, last_ms, last_status,
+                              last_error, done_ms, age_ms, age_at_ms, receipt)
+        SELECT alert_id, target, state, attempts, next_ms, last_ms, last_status,
+               last_error, done_ms, age_ms, age_at_ms, receipt FROM deliveries;
+    DROP TABLE deliveries;
+    ALTER TABLE deliveries_7 RENAME TO deliveries;
+    CREATE INDEX deliveries_pending ON deliveries (next_ms) WHERE state = 'pending';
+    ALTER TABLE ladders ADD COLUMN waited_boot TEXT;
+    ALTER TABLE ladders ADD COLUMN waited_boot_ms INTEGER;
+    ALTER TABLE ladders ADD COLUMN round INTEGER NOT NULL DEFAULT 1;
+    "#,
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
