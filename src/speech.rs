@@ -8,6 +8,19 @@ use tracing::warn;
 /// question, is about 4 s in espeak-ng).
 const LONGEST_PROMPT: Duration = Duration::from_secs(30);
 
+/// The text as a speech engine takes it: never as an option. A text that
+/// begins with `-` (a caregiver's name from outside, "-w/path") would be
+/// read as one by a program that parses its arguments with getopt, as
+/// espeak-ng does (`-w` writes a file); one leading space makes it an
+/// operand for any of them, and is not heard.
+fn as_text(text: &str) -> std::borrow::Cow<'_, str> {
+    if text.trim_start().starts_with('-') {
+        format!(" {}", text.trim_start()).into()
+    } else {
+        text.into()
+    }
+}
+
 /// Says `text` with `cmd` (a program and its arguments; the text last).
 /// `tap`: the voice path, told while the loudspeaker talks (what the
 /// microphone hears then is nuni's own voice).
@@ -17,7 +30,7 @@ pub fn say(cmd: &[String], text: &str, tap: Option<std::sync::Arc<crate::voice::
     };
     match tokio::process::Command::new(prog)
         .args(args)
-        .arg(text)
+        .arg(as_text(text).as_ref())
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -45,5 +58,45 @@ pub fn say(cmd: &[String], text: &str, tap: Option<std::sync::Arc<crate::voice::
             });
         }
         Err(e) => warn!(program = %prog, error = %e, "cannot speak the prompt"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What espeak-ng (the default engine) makes of a text: the bytes of
+    /// speech it writes to stdout.
+    async fn spoken(text: &str) -> usize {
+        let out = tokio::process::Command::new("espeak-ng")
+            .arg("--stdout")
+            .arg(text)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .await
+            .expect("espeak-ng (scripts/setup installs it)");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout.len()
+    }
+
+    /// A caregiver's name that looks like espeak-ng's `-w FILE` option: as
+    /// given, espeak-ng takes the whole text for the option and says
+    /// nothing; as nuni hands it over, it is said.
+    #[tokio::test]
+    async fn a_text_that_looks_like_an_option_is_spoken_not_obeyed() {
+        let text = "-w/tmp/nuni-speech-trap.wav is on the way.";
+        assert_eq!(
+            spoken(text).await,
+            0,
+            "the check can fail: taken as an option"
+        );
+        let said = as_text(text);
+        assert!(!said.starts_with('-'));
+        assert!(spoken(&said).await > 10_000, "spoken as text");
+        assert_eq!(as_text("Anna is on the way."), "Anna is on the way.");
     }
 }
