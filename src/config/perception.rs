@@ -19,6 +19,10 @@ pub struct Perception {
     pub down_low_height: f64,
     pub down_floor_margin: f64,
     pub down_rest_drop: f64,
+    /// While the person stays down, `possible_collapse` is confirmed again
+    /// this often: asked again once an episode has ended without anyone
+    /// coming (a stay is never interrupted by it).
+    pub down_repeat_s: f64,
     pub palm_hold_s: f64,
     pub palm_head_clearance: f64,
     pub company_snooze: bool,
@@ -45,6 +49,7 @@ impl Default for Perception {
             down_low_height: 0.6,
             down_floor_margin: 0.2,
             down_rest_drop: 0.25,
+            down_repeat_s: 300.0,
             palm_hold_s: 1.0,
             palm_head_clearance: 0.85,
             company_snooze: true,
@@ -77,6 +82,13 @@ impl Perception {
             0.0,
             1.0,
             "",
+        );
+        v.between(
+            "perception.down_repeat_s",
+            p.down_repeat_s,
+            30.0,
+            3600.0,
+            "seconds",
         );
         v.int_range("perception.window_frames", p.window_frames, 8, 300);
         v.range(

@@ -30,6 +30,9 @@ pub struct Settings {
     pub fov: (f64, f64),
     /// Watch for a second, moving person (`None`: company snooze is off).
     pub company: Option<CompanyConfig>,
+    /// While the person stays down, `possible_collapse` is confirmed again
+    /// after this many seconds of the stream.
+    pub down_repeat_s: f64,
 }
 
 impl Settings {
@@ -63,6 +66,7 @@ impl Settings {
             company: p.company_snooze.then_some(CompanyConfig {
                 after_s: p.company_after_s,
             }),
+            down_repeat_s: p.down_repeat_s,
         }
     }
 }
@@ -113,6 +117,9 @@ pub struct Pipeline {
     down: DownRule,
     /// The last frame's `possible_collapse` verdict.
     collapsed: bool,
+    /// When `possible_collapse` was last confirmed while the person has
+    /// stayed down.
+    down_asked: Option<f64>,
     others: Others,
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
@@ -169,6 +176,7 @@ impl Pipeline {
             collapse: CollapseRule::new(s.collapse),
             down: DownRule::new(s.down, Floor::default()),
             collapsed: false,
+            down_asked: None,
             others: Others::new(OthersConfig {
                 company: s.company,
                 collapse: s.collapse,
@@ -227,6 +235,7 @@ impl Pipeline {
             self.collapse.reset();
             self.down.reset();
             self.collapsed = false;
+            self.down_asked = None;
             self.window.clear();
             self.debounce.reset();
         }
@@ -328,12 +337,31 @@ impl Pipeline {
         ];
         for (cue, positive, needed) in verdicts {
             if self.debounce.feed(cue, positive, needed) {
+                if cue == Cue::PossibleCollapse {
+                    self.down_asked = Some(f.t);
+                }
                 out.push(Observed::Cue {
                     t: f.t,
                     cue,
                     path: crate::cue::CuePath::Pose,
                 });
             }
+        }
+        // The person who stays down is asked about again: once an episode
+        // ended without anyone coming (the calling gave up, they said they
+        // were fine), nothing else would ask about them lying there. The
+        // controller ignores it during a stay.
+        match self.down_asked {
+            Some(at) if collapse && f.t - at >= self.s.down_repeat_s => {
+                self.down_asked = Some(f.t);
+                out.push(Observed::Cue {
+                    t: f.t,
+                    cue: Cue::PossibleCollapse,
+                    path: crate::cue::CuePath::Pose,
+                });
+            }
+            Some(at) if !collapse || f.t < at => self.down_asked = None,
+            _ => {}
         }
         Ok(out)
     }

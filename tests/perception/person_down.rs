@@ -340,3 +340,63 @@ fn a_person_whose_feet_are_out_of_the_picture_leaves_no_footprint() {
     });
     assert_eq!(pl.floor().footprints().count(), 0);
 }
+
+#[test]
+fn a_person_who_stays_down_is_asked_about_again_every_down_repeat_s_and_not_once_they_are_up() {
+    // Found on the floor at 8 s and lying there twelve minutes; then up
+    // and standing for five more.
+    let scene = found_on_the_floor(300.0);
+    let repeat = Settings::default().down_repeat_s;
+    assert_eq!(repeat, 300.0, "the documented default");
+    let lying_until = 8.0 + 720.0;
+    let cues = run(&mut pipeline(), 0.0, lying_until + 300.0, |t| {
+        if t < lying_until {
+            (scene(t), None)
+        } else {
+            (
+                vec![wobble(person(&STANDING, 430.0, 330.0, 280.0, 0.0), t, 1.0)],
+                None,
+            )
+        }
+    });
+    assert_eq!(
+        cues.len(),
+        3,
+        "first, then at each repeat while down: {cues:?}"
+    );
+    for pair in cues.windows(2) {
+        let gap = pair[1] - pair[0];
+        assert!((gap - repeat).abs() <= 1.0 / FPS + 1e-9, "{cues:?}");
+    }
+    assert!(cues[2] < lying_until, "none once they are up: {cues:?}");
+}
+
+#[test]
+fn the_repeat_is_in_the_streams_seconds_at_any_frame_rate() {
+    // The same twelve minutes at 5 frames a second: the same times.
+    let scene = found_on_the_floor(300.0);
+    let mut pl = pipeline();
+    let mut cues = Vec::new();
+    for i in 0..(728.0 * 5.0) as usize {
+        let t = i as f64 / 5.0;
+        let f = PoseFrame {
+            t,
+            width: W,
+            height: H,
+            persons: scene(t),
+            camera: None,
+        };
+        for o in pl.push(&f).unwrap() {
+            if let Observed::Cue {
+                t,
+                cue: Cue::PossibleCollapse,
+                ..
+            } = o
+            {
+                cues.push(t);
+            }
+        }
+    }
+    assert_eq!(cues.len(), 3, "{cues:?}");
+    assert!((cues[1] - cues[0] - 300.0).abs() <= 0.2 + 1e-9, "{cues:?}");
+}
