@@ -7,8 +7,9 @@ mod support;
 use support::summary;
 
 use chrono::Utc;
-use nuni::alert::sender::{Counters, Policy, Sender, Target};
+use nuni::alert::sender::{Counters, Sender};
 use nuni::alert::sign::WebhookKey;
+use nuni::alert::target::{Policy, Target};
 use nuni::alert::{self, Outbox};
 use nuni::clock::SystemClock;
 use nuni::config::WebhookKind;
@@ -17,7 +18,7 @@ use nuni::cue::{CuePath, DistressCue};
 use nuni::store::Store;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::{Notify, mpsc};
+use tokio::sync::mpsc;
 
 fn alert(i: u64) -> Alert {
     Alert {
@@ -73,7 +74,6 @@ fn main() {
 
         let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
         let outbox = Outbox::new(Store::open_in(dir.path()).unwrap());
-        let wake = Arc::new(Notify::new());
         let stop = tokio_util::sync::CancellationToken::new();
         let policy = Policy {
             timeout: Duration::from_secs(5),
@@ -96,7 +96,6 @@ fn main() {
                 }],
                 policy,
                 clock: Arc::new(SystemClock::new()),
-                wake: wake.clone(),
                 counters: Arc::new(Counters::default()),
             }
             .run(stop.clone()),
@@ -105,7 +104,7 @@ fn main() {
         for i in 0..n.min(100) {
             let a = alert(10_000 + i);
             let t = Instant::now();
-            // What the dispatcher does: build, commit off the runtime, wake.
+            // What the dispatcher does: build, commit off the runtime (which wakes the sender).
             let ob = outbox.clone();
             tokio::task::spawn_blocking(move || {
                 let body = alert::body(&a, "bench", "bench");
@@ -113,7 +112,6 @@ fn main() {
             })
             .await
             .unwrap();
-            wake.notify_one();
             let arrived = arrivals.recv().await.unwrap();
             firsts.push(arrived - t);
         }

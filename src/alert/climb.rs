@@ -1,18 +1,37 @@
-//! The task that climbs the escalation ladder (`alert::ladder`): it sends
-//! each alert's next step when its wait for an acknowledgement is over,
-//! takes acknowledgements (the local API, a signed callback, the
-//! controller's own acknowledgement from Home Assistant), tells everyone
-//! reached who is coming, tells the person ("Anna is on the way."), and
-//! sends the resolution when the episode ends otherwise.
+//! The task that climbs the escalation ladder (`alert::ladder`) and keeps
+//! calling until somebody is there. After an alert it sends each step when
+//! the wait for an acknowledgement is over and repeats the last, until
+//! one of three things happens:
+//! - someone acknowledges (the local API, a signed callback, an ntfy
+//!   button, Pushover, the controller acknowledged from Home Assistant):
+//!   everyone reached is told who is coming, the person too, and the
+//!   ladder waits for them to arrive (a second person in view for
+//!   [`ARRIVED_HOLD`]). Nobody within `arrive_within`: it climbs again
+//!   from step 1, saying who had promised to come;
+//! - the person answers deliberately (the bedside button, the API): the
+//!   calling stops and everyone reached is told;
+//! - nobody acknowledged within `give_up` (a round of calling): it stops,
+//!   and says plainly that nobody did and the person may still need help.
+//!
+//! The controller's `stay` lasts as long as this calling does: the
+//! climber tells it when somebody came or when it gave up. A wave or a
+//! stay timeout never ends the calling.
 //!
 //! Waits are on the monotonic clock. The outbox holds each ladder's
 //! position and how long it had waited when last stored (at every step
 //! and at shutdown); a new process resumes each wait from there plus the
-//! wall time since, like a delivery's age, so a restart neither skips a
-//! step nor sends one early.
+//! time since on the boot clock, like a delivery's age, so a restart
+//! neither skips a step nor sends one early, and a wall-clock step moves
+//! nothing.
+//!
+//! Pushover receipts are polled and cancelled in tasks of their own, so an
+//! acknowledgement is answered as soon as it is committed.
 
-use super::Outbox;
-use super::ladder::{AckOutcome, Acked, Ladder};
+use super::ack::{AckOutcome, Acked, Reply, Signal, Which};
+use super::ladder::{Climb, Ladder, Phase};
+use super::outbox::Outbox;
+use super::pushover::{cancel, poll};
+use super::target::Target;
 use crate::clock::SharedClock;
 use crate::controller::driver::DriverHandle;
 use crate::store::offload;
@@ -20,53 +39,30 @@ use chrono::{DateTime, Utc};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::{Notify, mpsc, oneshot, watch};
+use tokio::sync::{Notify, mpsc, watch};
+use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use tracing::{error, info, warn};
 
 /// How long the bedside page says who is coming.
 pub const HELP_SHOWN: Duration = Duration::from_secs(30 * 60);
 
+/// How long a second person must stay in view after an acknowledgement
+/// before nuni takes it that help has come. The company rule already
+/// needs a person who moves; a minute more lets neither a passer-by in
+/// the doorway nor a figure on the television close an episode, and
+/// anyone who came to help stays far longer.
+pub const ARRIVED_HOLD: Duration = Duration::from_secs(60);
+
 /// Who is coming, for the bedside page.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Help {
     pub by: String,
+    /// When this was last said (the page shows it for [`HELP_SHOWN`]).
     pub at: DateTime<Utc>,
+    /// When they said they were coming.
+    pub since: DateTime<Utc>,
     pub text: String,
-}
-
-/// Why an episode's ladder stops without an acknowledgement.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Why {
-    /// The person answered after the alert (the button, a wave).
-    Answered,
-    /// The episode ended (the stay timed out).
-    Ended,
-    /// The controller was acknowledged by someone nuni cannot name (Home
-    /// Assistant's button, an ack with no name).
-    AckedElsewhere,
-}
-
-pub type Reply = oneshot::Sender<Result<AckOutcome, String>>;
-
-/// What the climber hears.
-#[derive(Debug)]
-pub enum Signal {
-    /// An alert was committed on its ladder.
-    Alerted,
-    /// An acknowledgement: of this alert (any of its messages' ids), or of
-    /// the one climbing; `callback_id` is taken once only.
-    Ack {
-        alert_id: Option<String>,
-        by: String,
-        via: String,
-        callback_id: Option<String>,
-        reply: Option<Reply>,
-    },
-    Resolved {
-        episode: u64,
-        why: Why,
-    },
 }
 
 /// The climber's inputs, made by the daemon.
@@ -75,17 +71,18 @@ pub struct Climber {
     pub outbox: Outbox,
     pub ladder: Ladder,
     pub clock: SharedClock,
-    /// The sender's wake-up: a message is committed.
-    pub wake: Arc<Notify>,
+    /// An alert was committed on its ladder. A notification, not a queued
+    /// message: it can never be dropped by a full queue.
+    pub alerted: Arc<Notify>,
     pub rx: mpsc::Receiver<Signal>,
     pub help: watch::Sender<Option<Help>>,
-    /// To end the controller's `stay` when someone acknowledges here.
+    /// To tell the controller: acknowledged, somebody came, gave up.
     pub handle: DriverHandle,
     /// The speech program and its arguments, when speech is on.
     pub speech: Option<Vec<String>>,
     /// Pushover targets, whose receipts are polled, with each contact's
     /// name.
-    pub pushover: Vec<(super::sender::Target, String)>,
+    pub pushover: Vec<(Target, String)>,
     pub client: reqwest::Client,
 }
 
@@ -93,52 +90,104 @@ pub struct Climber {
 /// more than once every 5 seconds).
 pub const RECEIPT_POLL: Duration = Duration::from_secs(5);
 
-/// Each climbing alert's next message, on the monotonic clock.
-#[derive(Debug)]
-struct Due {
-    at: Duration,
+/// One open ladder, on the monotonic clock.
+#[derive(Debug, Clone)]
+struct Open {
     sent: u32,
+    wait: Wait,
+}
+
+#[derive(Debug, Clone)]
+enum Wait {
+    /// Calling: the next message at `next`, and the round given up at
+    /// `give_up`.
+    Calling { next: Duration, give_up: Duration },
+    /// Acknowledged: somebody should be there by `overdue`.
+    Coming { overdue: Duration, promise: Acked },
+}
+
+/// What a task of the climber's comes back with.
+enum Done {
+    /// Receipts Pushover says were acknowledged: (the alert, by, via, id).
+    Polled(Vec<(String, String, String, String)>),
+    Cancelled,
+}
+
+/// The climber's memory between wake-ups.
+#[derive(Default)]
+struct Book {
+    open: HashMap<String, Open>,
+    /// Since when a second person has been in view.
+    company_since: Option<Duration>,
+    tasks: JoinSet<Done>,
+    polling: bool,
 }
 
 impl Climber {
     pub async fn run(mut self, stop: CancellationToken) {
-        let mut climbing = HashMap::new();
-        self.load(&mut climbing).await;
+        let mut book = Book::default();
+        self.load(&mut book).await;
         let mut poll_at = self.clock.mono() + RECEIPT_POLL;
         loop {
-            let next = climbing.values().map(|d: &Due| d.at).min();
-            let polls = !self.pushover.is_empty() && !climbing.is_empty();
+            let next = self.next_wake(&book);
+            let calling = book
+                .open
+                .values()
+                .any(|o| matches!(o.wait, Wait::Calling { .. }));
+            let polls = !self.pushover.is_empty() && calling && !book.polling;
             tokio::select! {
                 biased;
                 () = stop.cancelled() => break,
                 s = self.rx.recv() => match s {
-                    Some(s) => self.signal(s, &mut climbing).await,
+                    Some(s) => self.signal(s, &mut book).await,
                     None => break,
                 },
+                () = self.alerted.notified() => self.load(&mut book).await,
+                Some(done) = book.tasks.join_next(), if !book.tasks.is_empty() => {
+                    self.task_done(done, &mut book).await;
+                }
                 () = self.clock.sleep_until(next.unwrap_or(Duration::MAX)), if next.is_some() => {
-                    self.climb_due(&mut climbing).await;
+                    self.due(&mut book).await;
                 }
                 () = self.clock.sleep_until(poll_at), if polls => {
                     poll_at = self.clock.mono() + RECEIPT_POLL;
-                    self.poll_receipts(&mut climbing).await;
+                    book.polling = true;
+                    let (ob, pushover, client) = (self.outbox.clone(), self.pushover.clone(), self.client.clone());
+                    book.tasks.spawn(async move { Done::Polled(poll(ob, pushover, client).await) });
                 }
             }
         }
-        self.store_waits(&climbing).await;
+        self.store_waits(&book).await;
+        // What is still being cancelled ends with the process; the next
+        // start does not cancel it again, Pushover's expiry ends it.
+        book.tasks.abort_all();
     }
 
-    /// The alerts climbing in the outbox, with the waits they had left.
-    async fn load(&self, climbing: &mut HashMap<String, Due>) {
-        let (ob, now) = (self.outbox.clone(), self.clock.now());
-        match offload(move || ob.climbing(now)).await {
-            Ok(all) => {
+    fn next_wake(&self, book: &Book) -> Option<Duration> {
+        let arrival = book.company_since.map(|s| s + ARRIVED_HOLD);
+        book.open
+            .values()
+            .map(|o| match &o.wait {
+                Wait::Calling { next, give_up } => (*next).min(*give_up),
+                Wait::Coming { overdue, .. } => arrival.map_or(*overdue, |a| a.min(*overdue)),
+            })
+            .min()
+    }
+
+    /// The open ladders in the outbox, with the waits they had left.
+    async fn load(&self, book: &mut Book) {
+        let (ob, now) = (self.outbox.clone(), self.clock.stamp());
+        match offload(move || ob.climbing(&now)).await {
+            Ok((all, unreadable)) => {
+                for why in unreadable {
+                    error!(problem = %why, "an escalation ladder's row cannot be read; skipping it");
+                }
                 let mono = self.clock.mono();
                 for c in all {
-                    let left = self.ladder.wait_after(c.sent).saturating_sub(c.waited);
-                    climbing.entry(c.alert_id).or_insert(Due {
-                        at: mono + left,
-                        sent: c.sent,
-                    });
+                    let wait = self.wait_of(&c, mono);
+                    book.open
+                        .entry(c.alert_id)
+                        .or_insert(Open { sent: c.sent, wait });
                 }
             }
             Err(e) => {
@@ -147,252 +196,391 @@ impl Climber {
         }
     }
 
-    async fn climb_due(&self, climbing: &mut HashMap<String, Due>) {
+    fn wait_of(&self, c: &Climb, mono: Duration) -> Wait {
+        let l = &self.ladder;
+        match &c.phase {
+            Phase::Climbing => Wait::Calling {
+                next: mono + l.wait_after(c.sent).saturating_sub(c.waited),
+                give_up: mono + l.give_up.saturating_sub(l.calling_for(c.sent, c.waited)),
+            },
+            Phase::Awaiting(promise) => Wait::Coming {
+                overdue: mono + l.arrive_within.saturating_sub(c.waited),
+                promise: promise.clone(),
+            },
+        }
+    }
+
+    /// Whatever is due now: a step, a give-up, an arrival, an overdue
+    /// promise.
+    async fn due(&self, book: &mut Book) {
         let mono = self.clock.mono();
-        let due: Vec<String> = climbing
+        let arrived = book.company_since.is_some_and(|s| s + ARRIVED_HOLD <= mono);
+        let ids: Vec<(String, Open)> = book
+            .open
             .iter()
-            .filter(|(_, d)| d.at <= mono)
-            .map(|(id, _)| id.clone())
+            .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
-        for id in due {
-            let (ob, l, a, now) = (
-                self.outbox.clone(),
-                self.ladder.clone(),
-                id.clone(),
-                self.clock.now(),
-            );
-            match offload(move || ob.climb(&l, &a, now)).await {
-                Ok(Some((n, message, targets))) => {
-                    info!(alert_id = %id, message_id = %message, step = n, targets = ?targets, "escalation: no acknowledgement yet; the next step is sent");
-                    self.wake.notify_one();
-                    climbing.insert(
-                        id,
-                        Due {
-                            at: mono + self.ladder.wait_after(n),
-                            sent: n,
-                        },
-                    );
+        for (id, o) in ids {
+            match o.wait {
+                Wait::Calling { give_up, .. } if give_up <= mono => self.give_up(&id, book).await,
+                Wait::Calling { next, give_up } if next <= mono => {
+                    self.climb(&id, give_up, book).await
                 }
-                Ok(None) => {
-                    climbing.remove(&id);
+                Wait::Coming { promise, .. } if arrived => self.arrived(&id, &promise, book).await,
+                Wait::Coming { overdue, promise } if overdue <= mono => {
+                    self.climb_again(&id, &promise, book).await;
                 }
-                Err(e) => {
-                    // The disk failed: try again in a second rather than
-                    // skip the step.
-                    error!(alert_id = %id, error = %e, "cannot send the next escalation step; retrying");
-                    if let Some(d) = climbing.get_mut(&id) {
-                        d.at = mono + Duration::from_secs(1);
-                    }
+                _ => {}
+            }
+        }
+    }
+
+    async fn climb(&self, id: &str, give_up: Duration, book: &mut Book) {
+        let (ob, l, a, now) = (
+            self.outbox.clone(),
+            self.ladder.clone(),
+            id.to_owned(),
+            self.clock.stamp(),
+        );
+        let mono = self.clock.mono();
+        match offload(move || ob.climb(&l, &a, &now)).await {
+            Ok(Some((n, message, targets))) => {
+                info!(alert_id = %id, message_id = %message, step = n, targets = ?targets, "escalation: no acknowledgement yet; the next step is sent");
+                let next = mono + self.ladder.wait_after(n);
+                book.open.insert(
+                    id.to_owned(),
+                    Open {
+                        sent: n,
+                        wait: Wait::Calling { next, give_up },
+                    },
+                );
+            }
+            Ok(None) => {
+                book.open.remove(id);
+            }
+            Err(e) => {
+                // The disk failed: try again in a second rather than
+                // skip the step.
+                error!(alert_id = %id, error = %e, "cannot send the next escalation step; retrying");
+                if let Some(Open {
+                    wait: Wait::Calling { next, .. },
+                    ..
+                }) = book.open.get_mut(id)
+                {
+                    *next = mono + Duration::from_secs(1);
                 }
             }
         }
     }
 
-    async fn signal(&self, s: Signal, climbing: &mut HashMap<String, Due>) {
+    /// Nobody came after the acknowledgement: calling again from step 1.
+    async fn climb_again(&self, id: &str, promise: &Acked, book: &mut Book) {
+        let (ob, l, a, now) = (
+            self.outbox.clone(),
+            self.ladder.clone(),
+            id.to_owned(),
+            self.clock.stamp(),
+        );
+        let mono = self.clock.mono();
+        match offload(move || ob.climb_again(&l, &a, &now)).await {
+            Ok(Some((round, message, targets))) => {
+                warn!(alert_id = %id, message_id = %message, round, promised_by = %promise.by, promised_at = %promise.at, targets = ?targets,
+                    "nobody has come since the acknowledgement; the ladder climbs again from step 1");
+                let wait = Wait::Calling {
+                    next: mono + self.ladder.wait_after(1),
+                    give_up: mono + self.ladder.give_up,
+                };
+                book.open.insert(id.to_owned(), Open { sent: 1, wait });
+                let text = "Help is still on its way. I am calling again.";
+                self.help.send_replace(Some(Help {
+                    by: promise.by.clone(),
+                    at: self.clock.now(),
+                    since: promise.at,
+                    text: format!(
+                        "{} said they were coming. Nobody has come yet: nuni is calling again.",
+                        promise.by
+                    ),
+                }));
+                self.say(text);
+            }
+            Ok(None) => {
+                book.open.remove(id);
+            }
+            Err(e) => {
+                error!(alert_id = %id, error = %e, "cannot start the ladder again; retrying");
+                if let Some(Open {
+                    wait: Wait::Coming { overdue, .. },
+                    ..
+                }) = book.open.get_mut(id)
+                {
+                    *overdue = mono + Duration::from_secs(1);
+                }
+            }
+        }
+    }
+
+    async fn give_up(&self, id: &str, book: &mut Book) {
+        let hours = self.ladder.give_up.as_secs_f64() / 3600.0;
+        let text = format!(
+            "Update: nobody has acknowledged the alert in {}; nuni has stopped calling. They may still need help: please check on them, or ask someone who can.",
+            human(self.ladder.give_up)
+        );
+        if self
+            .resolve(Which::Alert(id.to_owned()), "gave_up", &text, book)
+            .await
+        {
+            error!(alert_id = %id, give_up_h = hours, "nobody acknowledged within alerts.give_up_s; the calling has stopped and everyone reached is told");
+            self.tell(crate::controller::Event::CallingOver {
+                over: crate::controller::CallingOver::GaveUp,
+            })
+            .await;
+        }
+    }
+
+    async fn arrived(&self, id: &str, promise: &Acked, book: &mut Book) {
+        let text = format!(
+            "Update: someone is with them now ({} had said they were coming).",
+            promise.by
+        );
+        if self
+            .resolve(Which::Alert(id.to_owned()), "arrived", &text, book)
+            .await
+        {
+            info!(alert_id = %id, promised_by = %promise.by, "somebody has come: the episode is over");
+            self.help.send_replace(None);
+            self.tell(crate::controller::Event::CallingOver {
+                over: crate::controller::CallingOver::HelpArrived,
+            })
+            .await;
+        }
+    }
+
+    /// Closes a ladder: true if one was open.
+    async fn resolve(&self, which: Which, why: &'static str, text: &str, book: &mut Book) -> bool {
+        let (ob, now, t) = (self.outbox.clone(), self.clock.stamp(), text.to_owned());
+        let w = which.clone();
+        match offload(move || ob.resolve(&w, why, &t, &now)).await {
+            Ok(Some((id, reached))) => {
+                info!(alert_id = %id, reached = ?reached, why, "escalation over: the contacts reached are told");
+                book.open.remove(&id);
+                self.cancel_receipts(&id, book);
+                true
+            }
+            Ok(None) => {
+                if let Which::Alert(id) = which {
+                    book.open.remove(&id);
+                }
+                false
+            }
+            Err(e) => {
+                error!(error = %e, "cannot store the end of an escalation; trying again at the next wake-up");
+                false
+            }
+        }
+    }
+
+    async fn signal(&self, s: Signal, book: &mut Book) {
         match s {
-            Signal::Alerted => self.load(climbing).await,
             Signal::Ack {
-                alert_id,
+                which,
                 by,
                 via,
                 callback_id,
                 reply,
-            } => {
-                let r = self.ack(alert_id, by, via, callback_id, climbing).await;
-                if let Some(reply) = reply {
-                    let _ = reply.send(r);
-                }
+            } => self.ack(which, by, via, callback_id, reply, book).await,
+            Signal::Answered { episode, how } => {
+                let text = format!("Update: they answered nuni after the alert ({how}).");
+                self.resolve(Which::Episode(episode), "answered", &text, book)
+                    .await;
             }
-            Signal::Resolved { episode, why } => {
-                if why == Why::AckedElsewhere {
-                    let by = "A caregiver".to_owned();
-                    let _ = self.ack(None, by, "local".into(), None, climbing).await;
-                    return;
-                }
-                let text = match why {
-                    Why::Answered => "Update: they answered nuni after the alert.",
-                    _ => {
-                        "Update: the episode is over without an acknowledgement; nuni has stopped calling."
-                    }
-                };
-                let (ob, l, now) = (self.outbox.clone(), self.ladder.clone(), self.clock.now());
-                let why_s = if why == Why::Answered {
-                    "answered"
+            Signal::Company { present } => {
+                book.company_since = if present {
+                    book.company_since.or(Some(self.clock.mono()))
                 } else {
-                    "ended"
+                    None
                 };
-                match offload(move || ob.resolve(&l, episode, why_s, text, now)).await {
-                    Ok(Some((id, reached))) => {
-                        info!(alert_id = %id, reached = ?reached, why = why_s, "escalation stopped: the contacts reached are told");
-                        climbing.remove(&id);
-                        self.cancel_receipts(&id).await;
-                        self.wake.notify_one();
-                    }
-                    Ok(None) => {}
-                    Err(e) => error!(error = %e, "cannot store the end of an escalation"),
-                }
             }
         }
     }
 
     async fn ack(
         &self,
-        alert_id: Option<String>,
+        which: Which,
         by: String,
         via: String,
         callback_id: Option<String>,
-        climbing: &mut HashMap<String, Due>,
-    ) -> Result<AckOutcome, String> {
-        let at = self.clock.now();
+        reply: Option<Reply>,
+        book: &mut Book,
+    ) {
+        let by = spoken_name(&by);
+        let (at, now) = (self.clock.now(), self.clock.stamp());
         let text = format!("{by} is on the way.");
         let acked = Acked {
             by: by.clone(),
             via: via.clone(),
             at,
         };
-        let (ob, l, t) = (self.outbox.clone(), self.ladder.clone(), text.clone());
-        let a = alert_id.clone();
-        let outcome =
-            offload(move || ob.acknowledge(&l, a.as_deref(), &acked, callback_id.as_deref(), &t))
-                .await
-                .map_err(|e| e.to_string())?;
-        match &outcome {
-            AckOutcome::Taken { reached } => {
-                info!(by = %by, via = %via, reached = ?reached, "alert acknowledged: the ladder stops and everyone reached is told");
-                // The one climbing (or the one named): no more steps.
-                match &alert_id {
-                    Some(id) => {
-                        climbing.remove(id);
-                        self.cancel_receipts(id).await;
-                    }
-                    None => {
-                        for id in climbing.keys() {
-                            self.cancel_receipts(id).await;
-                        }
-                        climbing.clear();
-                    }
-                }
-                self.wake.notify_one();
-                self.help.send_replace(Some(Help {
-                    by,
-                    at,
-                    text: text.clone(),
-                }));
-                if let Some(cmd) = &self.speech {
-                    crate::speech::say(cmd, &text, None);
-                }
-                let sent = tokio::time::timeout(
-                    Duration::from_millis(800),
-                    self.handle.send(crate::controller::Event::CaregiverAck),
-                )
-                .await;
-                if !matches!(sent, Ok(Ok(()))) {
-                    warn!("the controller did not take the acknowledgement");
-                }
-            }
-            AckOutcome::Already(a) => info!(by = %a.by, "acknowledged already"),
-            AckOutcome::NotClimbing | AckOutcome::Replayed => {}
-        }
-        Ok(outcome)
-    }
-
-    /// Asks Pushover whether anyone acknowledged an emergency message.
-    async fn poll_receipts(&self, climbing: &mut HashMap<String, Due>) {
-        let ob = self.outbox.clone();
-        let receipts = match offload(move || ob.receipts()).await {
-            Ok(r) => r,
-            Err(e) => {
-                warn!(error = %e, "cannot read the Pushover receipts");
-                return;
-            }
+        let (ob, t, a) = (self.outbox.clone(), text.clone(), acked.clone());
+        let outcome = offload(move || ob.acknowledge(&which, &a, callback_id.as_deref(), &t, &now))
+            .await
+            .map_err(|e| e.to_string());
+        // Answered as soon as it is committed: what follows (the phones
+        // cancelled, the person told) is nobody's wait.
+        let taken = match &outcome {
+            Ok(AckOutcome::Taken { alert_id, .. }) => Some(alert_id.clone()),
+            _ => None,
         };
-        for (alert, target, receipt) in receipts {
-            let Some((t, person)) = self.pushover.iter().find(|(t, _)| t.name == target) else {
-                continue;
-            };
-            let Ok(mut url) = t.url.join(&format!("receipts/{receipt}.json")) else {
-                continue;
-            };
-            let token = t
-                .token
-                .as_ref()
-                .map(|s| s.expose().to_owned())
-                .unwrap_or_default();
-            url.query_pairs_mut().append_pair("token", &token);
-            let asked = self.client.get(url).send().await;
-            let v: serde_json::Value = match asked {
-                Ok(r) if r.status().is_success() => {
-                    serde_json::from_str(&r.text().await.unwrap_or_default()).unwrap_or_default()
-                }
-                Ok(r) => {
-                    warn!(target = %target, status = r.status().as_u16(), "Pushover refused a receipt query");
-                    continue;
-                }
-                Err(e) => {
-                    warn!(target = %target, error = %e.without_url(), "cannot ask Pushover about a receipt");
-                    continue;
-                }
-            };
-            if v["acknowledged"].as_i64() == Some(1) {
-                let by = person.clone();
-                let via = format!("{target} (pushover)");
-                let id = Some(format!("pushover:{receipt}"));
-                let _ = self.ack(Some(alert), by, via, id, climbing).await;
+        match &outcome {
+            Ok(AckOutcome::Taken { reached, .. }) => {
+                info!(by = %by, via = %via, reached = ?reached, "alert acknowledged: the ladder stops calling, everyone reached is told, and nuni waits for them to come");
             }
+            Ok(AckOutcome::Already(a)) => info!(by = %a.by, "acknowledged already"),
+            _ => {}
+        }
+        if let Some(reply) = reply {
+            let _ = reply.send(outcome);
+        }
+        let Some(id) = taken else { return };
+        let overdue = self.clock.mono() + self.ladder.arrive_within;
+        let sent = book.open.get(&id).map_or(1, |o| o.sent);
+        book.open.insert(
+            id.clone(),
+            Open {
+                sent,
+                wait: Wait::Coming {
+                    overdue,
+                    promise: acked,
+                },
+            },
+        );
+        self.cancel_receipts(&id, book);
+        self.help.send_replace(Some(Help {
+            by,
+            at,
+            since: at,
+            text: text.clone(),
+        }));
+        self.say(&text);
+        self.tell(crate::controller::Event::CaregiverAck).await;
+    }
+
+    fn say(&self, text: &str) {
+        if let Some(cmd) = &self.speech {
+            crate::speech::say(cmd, text, None);
         }
     }
 
-    /// Stops the phones ringing: every Pushover receipt of the alert's
-    /// episode is cancelled.
-    async fn cancel_receipts(&self, alert_id: &str) {
+    async fn tell(&self, event: crate::controller::Event) {
+        let sent = tokio::time::timeout(Duration::from_millis(800), self.handle.send(event)).await;
+        if !matches!(sent, Ok(Ok(()))) {
+            warn!("the controller did not take the escalation's news");
+        }
+    }
+
+    async fn task_done(&self, done: Result<Done, tokio::task::JoinError>, book: &mut Book) {
+        match done {
+            Ok(Done::Polled(acked)) => {
+                book.polling = false;
+                for (alert, by, via, id) in acked {
+                    self.ack(Which::Alert(alert), by, via, Some(id), None, book)
+                        .await;
+                }
+            }
+            Ok(Done::Cancelled) => {}
+            Err(e) if e.is_panic() => {
+                book.polling = false;
+                error!(error = %e, "a Pushover task of the escalation panicked");
+            }
+            Err(_) => book.polling = false,
+        }
+    }
+
+    /// Stops the phones ringing: every Pushover message of the alert's
+    /// episode is cancelled, in a task of its own.
+    fn cancel_receipts(&self, alert_id: &str, book: &mut Book) {
         if self.pushover.is_empty() {
             return;
         }
         let (ob, id) = (self.outbox.clone(), alert_id.to_owned());
-        let Ok(receipts) = offload(move || ob.receipts_of(&id)).await else {
-            return;
-        };
-        for (target, receipt) in receipts {
-            let Some((t, _)) = self.pushover.iter().find(|(t, _)| t.name == target) else {
-                continue;
-            };
-            let Ok(url) = t.url.join(&format!("receipts/{receipt}/cancel.json")) else {
-                continue;
-            };
-            let token = t
-                .token
-                .as_ref()
-                .map(|s| s.expose().to_owned())
-                .unwrap_or_default();
-            let body = serde_json::json!({ "token": token }).to_string();
-            let sent = self
-                .client
-                .post(url)
-                .header("content-type", "application/json")
-                .body(body)
-                .send()
-                .await;
-            if let Err(e) = sent {
-                warn!(target = %target, error = %e, "cannot cancel a Pushover emergency message; it stops at its expiry");
-            }
-        }
+        let (pushover, client) = (self.pushover.clone(), self.client.clone());
+        book.tasks.spawn(async move {
+            cancel(ob, id, pushover, client).await;
+            Done::Cancelled
+        });
     }
 
-    async fn store_waits(&self, climbing: &HashMap<String, Due>) {
+    async fn store_waits(&self, book: &Book) {
         let mono = self.clock.mono();
-        let waits: Vec<(String, Duration)> = climbing
+        let waits: Vec<(String, Duration)> = book
+            .open
             .iter()
-            .map(|(id, d)| {
-                let left = d.at.saturating_sub(mono);
-                (
-                    id.clone(),
-                    self.ladder.wait_after(d.sent).saturating_sub(left),
-                )
+            .map(|(id, o)| {
+                let waited = match &o.wait {
+                    Wait::Calling { next, .. } => self
+                        .ladder
+                        .wait_after(o.sent)
+                        .saturating_sub(next.saturating_sub(mono)),
+                    Wait::Coming { overdue, .. } => self
+                        .ladder
+                        .arrive_within
+                        .saturating_sub(overdue.saturating_sub(mono)),
+                };
+                (id.clone(), waited)
             })
             .collect();
-        let (ob, now) = (self.outbox.clone(), self.clock.now());
-        if let Err(e) = offload(move || ob.store_waits(waits, now)).await {
+        let (ob, now) = (self.outbox.clone(), self.clock.stamp());
+        if let Err(e) = offload(move || ob.store_waits(waits, &now)).await {
             warn!(error = %e, "cannot store the escalation waits; the next start counts from the last step");
         }
+    }
+}
+
+/// "3 h", "1 h 30 min", "45 min", "20 s".
+fn human(d: Duration) -> String {
+    let s = d.as_secs();
+    match (s / 3600, (s % 3600) / 60) {
+        (0, 0) => format!("{s} s"),
+        (0, m) => format!("{m} min"),
+        (h, 0) => format!("{h} h"),
+        (h, m) => format!("{h} h {m} min"),
+    }
+}
+
+/// A name as it is said and shown: one line, no control characters, at
+/// most 64 characters, and never taken for an option by a program it is
+/// handed to.
+pub fn spoken_name(by: &str) -> String {
+    let clean: String = by
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .take(64)
+        .collect();
+    let clean = clean.trim().trim_start_matches('-').trim();
+    if clean.is_empty() {
+        "A caregiver".to_owned()
+    } else {
+        clean.to_owned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_name_is_never_an_option_and_never_two_lines() {
+        assert_eq!(spoken_name("-w/tmp/x"), "w/tmp/x");
+        assert_eq!(spoken_name("  --rate 500"), "rate 500");
+        assert_eq!(spoken_name("Zoë\nrm -rf"), "Zoë rm -rf");
+        assert_eq!(spoken_name("---"), "A caregiver");
+        assert_eq!(spoken_name(&"a".repeat(100)).chars().count(), 64);
+    }
+
+    #[test]
+    fn waits_read_as_people_say_them() {
+        assert_eq!(human(Duration::from_secs(10_800)), "3 h");
+        assert_eq!(human(Duration::from_secs(5_400)), "1 h 30 min");
+        assert_eq!(human(Duration::from_secs(2_700)), "45 min");
+        assert_eq!(human(Duration::from_secs(20)), "20 s");
     }
 }

@@ -14,7 +14,9 @@
 //! killed at any moment neither skips a step nor sends one twice (beyond
 //! the sender's at-least-once, with the same id).
 
-use super::{Outbox, from_ms, ms};
+use super::ack::{AckOutcome, Acked, Which};
+use super::outbox::{Outbox, from_ms, ms};
+use crate::clock::Stamp;
 use crate::store::StoreError;
 use chrono::{DateTime, Utc};
 use rusqlite::{OptionalExtension, params};
@@ -31,6 +33,12 @@ pub struct Step {
 pub struct Ladder {
     pub steps: Vec<Step>,
     pub repeat: Duration,
+    /// How long one round of calling goes on without an acknowledgement
+    /// before nuni stops and says so (`alerts.give_up_s`).
+    pub give_up: Duration,
+    /// How long after an acknowledgement somebody must have come before
+    /// the ladder climbs again from step 1 (`alerts.arrive_within_s`).
+    pub arrive_within: Duration,
 }
 
 impl Ladder {
@@ -46,6 +54,8 @@ impl Ladder {
                 })
                 .collect(),
             repeat: Duration::from_secs_f64(a.ladder_repeat_s),
+            give_up: Duration::from_secs_f64(a.give_up_s),
+            arrive_within: Duration::from_secs_f64(a.arrive_within_s),
         })
     }
 
@@ -63,18 +73,35 @@ impl Ladder {
         }
     }
 
-    /// The `n`-th message (1-based): its id and its targets.
-    pub fn message(&self, alert_id: &str, n: u32) -> (String, Vec<String>) {
+    /// How long a round has been calling: the waits of the messages before
+    /// the `sent`-th, and `waited` since it.
+    pub fn calling_for(&self, sent: u32, waited: Duration) -> Duration {
+        (1..sent.max(1))
+            .map(|k| self.wait_after(k))
+            .fold(waited, Duration::saturating_add)
+    }
+
+    /// The `n`-th message (1-based) of a round: its id and its targets.
+    /// Round 1 is `nuni-ep5`, `nuni-ep5-s2`, … `nuni-ep5-r1`; a later round
+    /// (nobody came after an acknowledgement) `nuni-ep5-c2`,
+    /// `nuni-ep5-c2-s2`, …
+    pub fn message(&self, alert_id: &str, round: u32, n: u32) -> (String, Vec<String>) {
         let len = self.steps.len() as u32;
+        let base = if round <= 1 {
+            alert_id.to_owned()
+        } else {
+            format!("{alert_id}-c{round}")
+        };
         let id = match n {
-            0 | 1 => alert_id.to_owned(),
-            n if n <= len => format!("{alert_id}-s{n}"),
-            n => format!("{alert_id}-r{}", n - len),
+            0 | 1 => base,
+            n if n <= len => format!("{base}-s{n}"),
+            n => format!("{base}-r{}", n - len),
         };
         (id, self.step(n).targets.clone())
     }
 
     /// Everyone the first `sent` messages went to, each once, in order.
+    #[cfg(test)]
     pub fn reached(&self, sent: u32) -> Vec<String> {
         let mut all: Vec<String> = Vec::new();
         for s in self.steps.iter().take(sent as usize) {
@@ -88,30 +115,48 @@ impl Ladder {
     }
 }
 
-/// The alert a message belongs to: `nuni-ep5-s2` → `nuni-ep5`.
+/// One part of a message id after the alert's own: a step, a repeat, a
+/// round, or a notice.
+fn is_tail(t: &str) -> bool {
+    t == "ack"
+        || t == "resolved"
+        || (t.len() > 1
+            && matches!(t.as_bytes()[0], b's' | b'r' | b'c')
+            && t[1..].bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The alert a message belongs to: `nuni-ep5-s2` → `nuni-ep5`,
+/// `nuni-ep5-c2-ack` → `nuni-ep5`.
 pub fn alert_of(message_id: &str) -> &str {
-    match message_id.rsplit_once('-') {
-        Some((base, tail))
-            if base.contains("-ep")
-                && (tail == "ack"
-                    || tail == "resolved"
-                    || (tail.len() > 1
-                        && (tail.starts_with('s') || tail.starts_with('r'))
-                        && tail[1..].bytes().all(|b| b.is_ascii_digit()))) =>
-        {
-            base
-        }
+    let Some(i) = message_id.find("-ep") else {
+        return message_id;
+    };
+    let digits = message_id[i + 3..]
+        .bytes()
+        .take_while(u8::is_ascii_digit)
+        .count();
+    let end = i + 3 + digits;
+    let rest = &message_id[end..];
+    match rest.strip_prefix('-') {
+        Some(tails) if digits > 0 && tails.split('-').all(is_tail) => &message_id[..end],
         _ => message_id,
     }
 }
 
-/// A step's body: the alert's, with the step (and the repeat) said.
-pub fn step_body(alert_body: &str, n: u32, steps: usize) -> String {
+/// A step's body: the alert's, with the step (and the repeat) said, and
+/// in a later round who had promised to come.
+pub fn step_body(alert_body: &str, n: u32, steps: usize, again: Option<&Acked>) -> String {
     let mut v: Value = serde_json::from_str(alert_body).unwrap_or_default();
     if let Some(d) = v.get_mut("data").and_then(Value::as_object_mut) {
         d.insert("step".into(), json!(n.min(steps as u32)));
         if n as usize > steps {
             d.insert("repeat".into(), json!(n as usize - steps));
+        }
+        if let Some(a) = again {
+            d.insert(
+                "nobody_came".into(),
+                json!({ "promised_by": a.by, "promised_at": a.at }),
+            );
         }
     }
     v.to_string()
@@ -144,39 +189,28 @@ pub fn notice_body(
     .to_string()
 }
 
+/// Where a ladder is: calling, or acknowledged and waiting for somebody
+/// to come.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Phase {
+    Climbing,
+    /// Acknowledged: who promised to come, and when.
+    Awaiting(Acked),
+}
+
 /// Where one alert is on its ladder, as stored.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Climb {
     pub alert_id: String,
     pub episode: u64,
-    /// Messages sent: 1 after the alert itself.
+    /// Messages sent in this round: 1 after its first.
     pub sent: u32,
-    /// How long it has waited since the last message: stored monotonic
-    /// time plus the wall time since it was stored.
+    pub round: u32,
+    pub phase: Phase,
+    /// How long it has waited since the last message (or since the
+    /// acknowledgement): stored monotonic time plus the time since it was
+    /// stored on the boot clock.
     pub waited: Duration,
-    /// The alert's own body (the steps repeat it).
-    pub body: String,
-}
-
-/// Who acknowledged, as stored.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct Acked {
-    pub by: String,
-    pub via: String,
-    pub at: DateTime<Utc>,
-}
-
-/// What an acknowledgement came to.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum AckOutcome {
-    /// Taken: the ladder stops; these were reached and are told.
-    Taken { reached: Vec<String> },
-    /// Someone acknowledged it before.
-    Already(Acked),
-    /// No such alert climbing (over, or never had a ladder).
-    NotClimbing,
-    /// This callback id was seen before.
-    Replayed,
 }
 
 fn insert_message(
@@ -185,62 +219,176 @@ fn insert_message(
     episode: i64,
     body: &str,
     targets: &[String],
-    now: i64,
+    now: &Stamp,
 ) -> rusqlite::Result<()> {
     let n = tx.execute(
         "INSERT INTO alerts (id, episode_id, created_ms, decided_ms, body) VALUES (?1, ?2, ?3, ?3, ?4)
          ON CONFLICT (id) DO NOTHING",
-        params![id, episode, now, body],
+        params![id, episode, ms(now.wall), body],
     )?;
     if n == 1 {
         for t in targets {
             tx.execute(
-                "INSERT INTO deliveries (alert_id, target, state, next_ms) VALUES (?1, ?2, 'pending', ?3)",
-                params![id, t, now],
+                "INSERT INTO deliveries (alert_id, target, state, next_ms, age_at_ms, age_boot, age_boot_ms)
+                 VALUES (?1, ?2, 'pending', ?3, ?3, ?4, ?5)",
+                params![id, t, ms(now.wall), now.boot.id, now.boot_ms()],
             )?;
         }
     }
     Ok(())
 }
 
-impl Outbox {
-    /// Puts a committed alert on its ladder (its first message, the alert
-    /// itself, is sent).
-    pub(super) fn start_climb(
-        tx: &rusqlite::Transaction<'_>,
-        alert_id: &str,
-        episode: i64,
-        now: i64,
-    ) -> rusqlite::Result<()> {
-        tx.execute(
-            "INSERT INTO ladders (alert_id, episode_id, sent, waited_ms, waited_at_ms, state)
-             VALUES (?1, ?2, 1, 0, ?3, 'climbing') ON CONFLICT (alert_id) DO NOTHING",
-            params![alert_id, episode, now],
-        )?;
-        Ok(())
-    }
+/// The ladder's calls (steps, repeats, later rounds) of `alert_id`: the
+/// messages that ring, not the notices.
+const CALLS: &str = "(d.alert_id = ?1 OR d.alert_id GLOB ?1 || '-[src][0-9]*')
+     AND d.alert_id NOT GLOB '*-ack' AND d.alert_id NOT GLOB '*-resolved'";
 
-    /// Every alert still climbing.
-    pub fn climbing(&self, now: DateTime<Utc>) -> Result<Vec<Climb>, StoreError> {
-        let now = ms(now);
+/// Everyone the ladder's messages went to (or are still going to), each
+/// once, in the order they were first called. A call withdrawn before it
+/// was ever tried reached nobody: its contact is not told about an alert
+/// they never had.
+fn reached(tx: &rusqlite::Transaction<'_>, alert_id: &str) -> rusqlite::Result<Vec<String>> {
+    let mut st = tx.prepare(
+        "SELECT d.target FROM deliveries d
+         WHERE (d.alert_id = ?1 OR d.alert_id GLOB ?1 || '-*')
+           AND NOT (d.state = 'withdrawn' AND d.attempts = 0)
+         GROUP BY d.target ORDER BY MIN(d.rowid)",
+    )?;
+    let rows = st.query_map([alert_id], |r| r.get(0))?;
+    rows.collect()
+}
+
+/// The calls still waiting to go out are not owed any more: an episode
+/// already handled must not ring (a Pushover step would ring for hours).
+fn withdraw(
+    tx: &rusqlite::Transaction<'_>,
+    alert_id: &str,
+    why: &str,
+    now: &Stamp,
+) -> rusqlite::Result<usize> {
+    tx.execute(
+        &format!(
+            "UPDATE deliveries AS d SET state = 'withdrawn', last_error = ?2, done_ms = ?3
+             WHERE d.state = 'pending' AND {CALLS}"
+        ),
+        params![alert_id, why, ms(now.wall)],
+    )
+}
+
+/// A ladder row as the queries read it.
+struct Row {
+    id: String,
+    episode: i64,
+    sent: u32,
+    round: u32,
+    state: String,
+    acked: Option<Acked>,
+    body: String,
+}
+
+const ROW: &str =
+    "SELECT l.alert_id, l.episode_id, l.sent, l.round, l.state, l.acked_by, l.acked_via,
+                          l.acked_at_ms, a.body
+                   FROM ladders l JOIN alerts a ON a.id = l.alert_id";
+
+fn row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
+    let acked = match (r.get(5)?, r.get(6)?, r.get::<_, Option<i64>>(7)?) {
+        (Some(by), Some(via), Some(at)) => Some(Acked {
+            by,
+            via,
+            at: from_ms(at),
+        }),
+        _ => None,
+    };
+    Ok(Row {
+        id: r.get(0)?,
+        episode: r.get(1)?,
+        sent: r.get(2)?,
+        round: r.get(3)?,
+        state: r.get(4)?,
+        acked,
+        body: r.get(8)?,
+    })
+}
+
+fn find(tx: &rusqlite::Transaction<'_>, which: &Which) -> rusqlite::Result<Option<Row>> {
+    match which {
+        Which::Alert(id) => tx
+            .query_row(&format!("{ROW} WHERE l.alert_id = ?1"), [alert_of(id)], row)
+            .optional(),
+        Which::Episode(ep) => tx
+            .query_row(
+                &format!("{ROW} WHERE l.episode_id = ?1 ORDER BY a.created_ms DESC LIMIT 1"),
+                [*ep as i64],
+                row,
+            )
+            .optional(),
+        Which::Newest => tx
+            .query_row(
+                &format!("{ROW} WHERE l.state = 'climbing' ORDER BY a.created_ms DESC LIMIT 1"),
+                [],
+                row,
+            )
+            .optional(),
+    }
+}
+
+fn waited_now(tx: &rusqlite::Transaction<'_>, id: &str, now: &Stamp) -> rusqlite::Result<usize> {
+    tx.execute(
+        "UPDATE ladders SET waited_ms = 0, waited_at_ms = ?2, waited_boot = ?3, waited_boot_ms = ?4
+         WHERE alert_id = ?1",
+        params![id, ms(now.wall), now.boot.id, now.boot_ms()],
+    )
+}
+
+impl Outbox {
+    /// Every ladder still open: calling, or acknowledged and waiting for
+    /// somebody to come. A row that cannot be read is skipped (and named
+    /// in the error list), never a stall of the others.
+    pub fn climbing(&self, now: &Stamp) -> Result<(Vec<Climb>, Vec<String>), StoreError> {
+        let now = now.clone();
         self.store.with(move |c| {
             let mut st = c.prepare(
-                "SELECT l.alert_id, l.episode_id, l.sent, l.waited_ms, l.waited_at_ms, a.body
+                "SELECT l.alert_id, l.episode_id, l.sent, l.round, l.state, l.acked_by, l.acked_via,
+                        l.acked_at_ms, l.waited_ms, l.waited_at_ms, l.waited_boot, l.waited_boot_ms
                  FROM ladders l JOIN alerts a ON a.id = l.alert_id
-                 WHERE l.state = 'climbing' ORDER BY a.created_ms",
+                 WHERE l.state IN ('climbing', 'acknowledged') ORDER BY a.created_ms",
             )?;
             let rows = st.query_map([], |r| {
-                let since = now.saturating_sub(r.get::<_, i64>(4)?).max(0);
-                let stored = r.get::<_, i64>(3)?.max(0);
+                let boot: Option<String> = r.get(10)?;
+                let boot_ms: Option<i64> = r.get(11)?;
+                let since = now.since(r.get(9)?, boot.as_deref().zip(boot_ms));
+                let stored = Duration::from_millis(r.get::<_, i64>(8)?.max(0) as u64);
+                let phase = match (
+                    r.get::<_, String>(4)?.as_str(),
+                    r.get(5)?,
+                    r.get(6)?,
+                    r.get::<_, Option<i64>>(7)?,
+                ) {
+                    ("acknowledged", Some(by), Some(via), Some(at)) => Phase::Awaiting(Acked {
+                        by,
+                        via,
+                        at: from_ms(at),
+                    }),
+                    _ => Phase::Climbing,
+                };
                 Ok(Climb {
                     alert_id: r.get(0)?,
-                    episode: r.get::<_, i64>(1)? as u64,
+                    episode: r.get::<_, i64>(1)?.max(0) as u64,
                     sent: r.get(2)?,
-                    waited: Duration::from_millis(stored.saturating_add(since) as u64),
-                    body: r.get(5)?,
+                    round: r.get(3)?,
+                    phase,
+                    waited: stored.saturating_add(since),
                 })
             })?;
-            rows.collect()
+            let (mut ok, mut bad) = (Vec::new(), Vec::new());
+            for r in rows {
+                match r {
+                    Ok(c) => ok.push(c),
+                    Err(e) => bad.push(e.to_string()),
+                }
+            }
+            Ok((ok, bad))
         })
     }
 
@@ -249,70 +397,107 @@ impl Outbox {
         &self,
         ladder: &Ladder,
         alert_id: &str,
-        now: DateTime<Utc>,
+        now: &Stamp,
     ) -> Result<Option<(u32, String, Vec<String>)>, StoreError> {
-        let (ladder, alert_id, now) = (ladder.clone(), alert_id.to_owned(), ms(now));
+        let (ladder, alert_id, now) = (ladder.clone(), alert_id.to_owned(), now.clone());
         let r = self.store.with(move |c| {
             let tx = c.transaction()?;
-            let row: Option<(u32, i64, String)> = tx
-                .query_row(
-                    "SELECT l.sent, l.episode_id, a.body FROM ladders l JOIN alerts a ON a.id = l.alert_id
-                     WHERE l.alert_id = ?1 AND l.state = 'climbing'",
-                    [&alert_id],
-                    |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
-                )
-                .optional()?;
-            let Some((sent, episode, body)) = row else {
+            let Some(row) =
+                find(&tx, &Which::Alert(alert_id.clone()))?.filter(|r| r.state == "climbing")
+            else {
                 return Ok(None);
             };
-            let n = sent.saturating_add(1);
-            let (id, targets) = ladder.message(&alert_id, n);
-            let body = step_body(&body, n, ladder.steps.len());
-            insert_message(&tx, &id, episode, &body, &targets, now)?;
+            let n = row.sent.saturating_add(1);
+            let (id, targets) = ladder.message(&alert_id, row.round, n);
+            let again = row.acked.as_ref().filter(|_| row.round > 1);
+            let body = step_body(&row.body, n, ladder.steps.len(), again);
+            insert_message(&tx, &id, row.episode, &body, &targets, &now)?;
             tx.execute(
-                "UPDATE ladders SET sent = ?2, waited_ms = 0, waited_at_ms = ?3 WHERE alert_id = ?1",
-                params![alert_id, n, now],
+                "UPDATE ladders SET sent = ?2 WHERE alert_id = ?1",
+                params![alert_id, n],
             )?;
+            waited_now(&tx, &alert_id, &now)?;
             tx.commit()?;
             Ok(Some((n, id, targets)))
         });
         self.store.wrote(&r);
+        self.woke(&r, |m| m.is_some());
         r
     }
 
-    /// Stores how long each climbing alert has waited (at shutdown), so the
+    /// Nobody came within `arrive_within` of the acknowledgement: the
+    /// ladder climbs again from step 1, in a round of its own, its calls
+    /// saying who had promised to come. The promise stays on record.
+    pub fn climb_again(
+        &self,
+        ladder: &Ladder,
+        alert_id: &str,
+        now: &Stamp,
+    ) -> Result<Option<(u32, String, Vec<String>)>, StoreError> {
+        let (ladder, alert_id, now) = (ladder.clone(), alert_id.to_owned(), now.clone());
+        let r = self.store.with(move |c| {
+            let tx = c.transaction()?;
+            let Some(row) = find(&tx, &Which::Alert(alert_id.clone()))?.filter(|r| r.state == "acknowledged") else {
+                return Ok(None);
+            };
+            let round = row.round.saturating_add(1);
+            let (id, targets) = ladder.message(&alert_id, round, 1);
+            let body = step_body(&row.body, 1, ladder.steps.len(), row.acked.as_ref());
+            insert_message(&tx, &id, row.episode, &body, &targets, &now)?;
+            tx.execute(
+                "UPDATE ladders SET state = 'climbing', sent = 1, round = ?2, closed_ms = NULL WHERE alert_id = ?1",
+                params![alert_id, round],
+            )?;
+            waited_now(&tx, &alert_id, &now)?;
+            tx.commit()?;
+            Ok(Some((round, id, targets)))
+        });
+        self.store.wrote(&r);
+        self.woke(&r, |m| m.is_some());
+        r
+    }
+
+    /// Stores how long each open ladder has waited (at shutdown), so the
     /// next run resumes the wait where it was.
     pub fn store_waits(
         &self,
         waits: Vec<(String, Duration)>,
-        now: DateTime<Utc>,
+        now: &Stamp,
     ) -> Result<(), StoreError> {
-        let now = ms(now);
+        let now = now.clone();
         self.store.with(move |c| {
             let tx = c.transaction()?;
             for (a, w) in &waits {
                 tx.execute(
-                    "UPDATE ladders SET waited_ms = ?2, waited_at_ms = ?3 WHERE alert_id = ?1 AND state = 'climbing'",
-                    params![a, i64::try_from(w.as_millis()).unwrap_or(i64::MAX), now],
+                    "UPDATE ladders SET waited_ms = ?2, waited_at_ms = ?3, waited_boot = ?4, waited_boot_ms = ?5
+                     WHERE alert_id = ?1 AND state IN ('climbing', 'acknowledged')",
+                    params![
+                        a,
+                        i64::try_from(w.as_millis()).unwrap_or(i64::MAX),
+                        ms(now.wall),
+                        now.boot.id,
+                        now.boot_ms()
+                    ],
                 )?;
             }
             tx.commit()
         })
     }
 
-    /// An acknowledgement of `alert_id` (or of the alert climbing now):
-    /// the ladder stops and everyone reached is sent `text`. A callback's
+    /// An acknowledgement: the ladder stops calling (the calls not yet out
+    /// are withdrawn in the same transaction), everyone reached is sent
+    /// `text`, and it waits for the one who promised to come. A callback's
     /// `id` is taken once only.
     pub fn acknowledge(
         &self,
-        ladder: &Ladder,
-        alert_id: Option<&str>,
+        which: &Which,
         ack: &Acked,
         callback_id: Option<&str>,
         text: &str,
+        now: &Stamp,
     ) -> Result<AckOutcome, StoreError> {
-        let (ladder, ack, text) = (ladder.clone(), ack.clone(), text.to_owned());
-        let (alert_id, callback_id) = (alert_id.map(str::to_owned), callback_id.map(str::to_owned));
+        let (which, ack, text, now) = (which.clone(), ack.clone(), text.to_owned(), now.clone());
+        let callback_id = callback_id.map(str::to_owned);
         let r = self.store.with(move |c| {
             let tx = c.transaction()?;
             if let Some(id) = &callback_id {
@@ -323,96 +508,79 @@ impl Outbox {
                     return Ok(AckOutcome::Replayed);
                 }
             }
-            let row: Option<AckRow> = tx
-                .query_row(
-                    "SELECT l.alert_id, l.episode_id, l.sent, l.state, l.acked_by, l.acked_via, l.acked_at_ms, a.body
-                     FROM ladders l JOIN alerts a ON a.id = l.alert_id
-                     WHERE (?1 IS NULL AND l.state = 'climbing') OR l.alert_id = ?1
-                     ORDER BY a.created_ms DESC LIMIT 1",
-                    [&alert_id],
-                    |r| {
-                        let acked = match (r.get(4)?, r.get(5)?, r.get::<_, Option<i64>>(6)?) {
-                            (Some(by), Some(via), Some(at)) => Some(Acked { by, via, at: from_ms(at) }),
-                            _ => None,
-                        };
-                        Ok(AckRow {
-                            id: r.get(0)?,
-                            episode: r.get(1)?,
-                            sent: r.get(2)?,
-                            climbing: r.get::<_, String>(3)? == "climbing",
-                            acked,
-                            body: r.get(7)?,
-                        })
-                    },
-                )
-                .optional()?;
-            let Some(AckRow { id, episode, sent, climbing, acked, body }) = row else {
+            let Some(row) = find(&tx, &which)? else {
                 return Ok(AckOutcome::NotClimbing);
             };
-            if let Some(a) = acked {
-                return Ok(AckOutcome::Already(a));
+            if row.state != "climbing" {
+                return Ok(match row.acked {
+                    Some(a) => AckOutcome::Already(a),
+                    None => AckOutcome::NotClimbing,
+                });
             }
-            if !climbing {
-                return Ok(AckOutcome::NotClimbing);
-            }
-            let now = ms(ack.at);
+            let at = ms(ack.at);
             if let Some(cid) = &callback_id {
                 tx.execute(
                     "INSERT INTO acks (id, alert_id, by, via, at_ms) VALUES (?1, ?2, ?3, ?4, ?5)",
-                    params![cid, id, ack.by, ack.via, now],
+                    params![cid, row.id, ack.by, ack.via, at],
                 )?;
             }
             tx.execute(
-                "UPDATE ladders SET state = 'acknowledged', acked_by = ?2, acked_via = ?3, acked_at_ms = ?4, closed_ms = ?4
+                "UPDATE ladders SET state = 'acknowledged', acked_by = ?2, acked_via = ?3, acked_at_ms = ?4
                  WHERE alert_id = ?1",
-                params![id, ack.by, ack.via, now],
+                params![row.id, ack.by, ack.via, at],
             )?;
-            let reached = ladder.reached(sent);
-            let notice = notice_body("acknowledged", &body, &text, Some(&ack.by), ack.at);
-            insert_message(&tx, &format!("{id}-ack"), episode, &notice, &reached, now)?;
+            waited_now(&tx, &row.id, &now)?;
+            withdraw(&tx, &row.id, &format!("withdrawn: {} acknowledged first", ack.by), &now)?;
+            let reached = reached(&tx, &row.id)?;
+            let notice = notice_body("acknowledged", &row.body, &text, Some(&ack.by), ack.at);
+            let notice_id = if row.round > 1 {
+                format!("{}-c{}-ack", row.id, row.round)
+            } else {
+                format!("{}-ack", row.id)
+            };
+            insert_message(&tx, &notice_id, row.episode, &notice, &reached, &now)?;
             tx.commit()?;
-            Ok(AckOutcome::Taken { reached })
+            Ok(AckOutcome::Taken {
+                alert_id: row.id,
+                episode: row.episode.max(0) as u64,
+                reached,
+            })
         });
         self.store.wrote(&r);
+        self.woke(&r, |o| matches!(o, AckOutcome::Taken { .. }));
         r
     }
 
-    /// The episode is over without an acknowledgement (the person
-    /// answered, or it ended): the ladder stops and everyone reached is
-    /// sent `text`. `None` when no ladder climbs for it.
+    /// The ladder is over (`why`: the person answered, somebody came,
+    /// nobody acknowledged in time): the calls not yet out are withdrawn and
+    /// everyone reached is sent `text`. `None` when no ladder is open for
+    /// it.
     pub fn resolve(
         &self,
-        ladder: &Ladder,
-        episode: u64,
+        which: &Which,
         why: &str,
         text: &str,
-        now: DateTime<Utc>,
+        now: &Stamp,
     ) -> Result<Option<(String, Vec<String>)>, StoreError> {
-        let (ladder, why, text) = (ladder.clone(), why.to_owned(), text.to_owned());
+        let (which, why, text, now) = (which.clone(), why.to_owned(), text.to_owned(), now.clone());
         let r = self.store.with(move |c| {
             let tx = c.transaction()?;
-            let row: Option<(String, u32, String)> = tx
-                .query_row(
-                    "SELECT l.alert_id, l.sent, a.body FROM ladders l JOIN alerts a ON a.id = l.alert_id
-                     WHERE l.episode_id = ?1 AND l.state = 'climbing'",
-                    [episode as i64],
-                    |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
-                )
-                .optional()?;
-            let Some((id, sent, body)) = row else {
+            let Some(row) = find(&tx, &which)?.filter(|r| r.state != "resolved") else {
                 return Ok(None);
             };
             tx.execute(
                 "UPDATE ladders SET state = 'resolved', closed_ms = ?2, closed_why = ?3 WHERE alert_id = ?1",
-                params![id, ms(now), why],
+                params![row.id, ms(now.wall), why],
             )?;
-            let reached = ladder.reached(sent);
-            let notice = notice_body("resolved", &body, &text, None, now);
-            insert_message(&tx, &format!("{id}-resolved"), episode as i64, &notice, &reached, ms(now))?;
+            withdraw(&tx, &row.id, &format!("withdrawn: {why}"), &now)?;
+            let reached = reached(&tx, &row.id)?;
+            let notice = notice_body("resolved", &row.body, &text, None, now.wall);
+            insert_message(&tx, &format!("{}-resolved", row.id), row.episode, &notice, &reached, &now)?;
             tx.commit()?;
-            Ok(Some((id, reached)))
+            Ok(Some((row.id, reached)))
         });
         self.store.wrote(&r);
+        self.woke(&r, |m| m.is_some());
         r
     }
 
@@ -443,7 +611,7 @@ impl Outbox {
             .map_err(|e| StoreError::Key(format!("the stored acknowledgement key is damaged: {e}")))
     }
 
-    /// The Pushover receipts of every message of the alerts climbing:
+    /// The Pushover receipts of every message of the alerts calling:
     /// (the alert, the target, the receipt).
     pub fn receipts(&self) -> Result<Vec<(String, String, String)>, StoreError> {
         self.store.with(|c| {
@@ -458,68 +626,33 @@ impl Outbox {
         })
     }
 
-    /// The Pushover receipts of every message of `alert_id`'s episode
-    /// (to cancel their repeats): (the target, the receipt).
-    pub fn receipts_of(&self, alert_id: &str) -> Result<Vec<(String, String)>, StoreError> {
+    /// What to cancel at Pushover once `alert_id`'s episode is handled:
+    /// every receipt of its messages, and every message id sent to a
+    /// target (Pushover cancels by tag, and each message is tagged with its
+    /// id: a message whose answer was lost has no receipt here, but its
+    /// tag). (the target, the receipt or `None`, the message id).
+    pub fn to_cancel(
+        &self,
+        alert_id: &str,
+    ) -> Result<Vec<(String, Option<String>, String)>, StoreError> {
         let id = alert_id.to_owned();
         self.store.with(move |c| {
             let mut st = c.prepare(
-                "SELECT d.target, d.receipt FROM alerts a JOIN deliveries d ON d.alert_id = a.id
+                "SELECT d.target, d.receipt, d.alert_id FROM alerts a JOIN deliveries d ON d.alert_id = a.id
                  WHERE a.episode_id = (SELECT episode_id FROM ladders WHERE alert_id = ?1)
-                   AND d.receipt IS NOT NULL",
+                   AND (d.receipt IS NOT NULL OR d.attempts > 0)",
             )?;
-            let rows = st.query_map([id], |r| Ok((r.get(0)?, r.get(1)?)))?;
+            let rows = st.query_map([id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?;
             rows.collect()
         })
     }
-
-    /// The ladder's record of an alert, for `nuni alerts`.
-    pub fn ladder_of(&self, alert_id: &str) -> Result<Option<LadderStatus>, StoreError> {
-        let id = alert_id.to_owned();
-        self.store.with(move |c| {
-            c.query_row(
-                "SELECT sent, state, acked_by, acked_via, acked_at_ms, closed_why FROM ladders WHERE alert_id = ?1",
-                [id],
-                |r| {
-                    let acked = match (r.get::<_, Option<String>>(2)?, r.get::<_, Option<String>>(3)?, r.get::<_, Option<i64>>(4)?) {
-                        (Some(by), Some(via), Some(at)) => Some(Acked { by, via, at: from_ms(at) }),
-                        _ => None,
-                    };
-                    Ok(LadderStatus {
-                        sent: r.get(0)?,
-                        state: r.get(1)?,
-                        acknowledged: acked,
-                        closed_why: r.get(5)?,
-                    })
-                },
-            )
-            .optional()
-        })
-    }
-}
-
-/// A ladder as an acknowledgement finds it.
-struct AckRow {
-    id: String,
-    episode: i64,
-    sent: u32,
-    climbing: bool,
-    acked: Option<Acked>,
-    body: String,
-}
-
-/// An alert's ladder as `nuni alerts` shows it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct LadderStatus {
-    pub sent: u32,
-    pub state: String,
-    pub acknowledged: Option<Acked>,
-    pub closed_why: Option<String>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::alert::DeliveryState;
+    use crate::clock::Boot;
 
     fn ladder() -> Ladder {
         let step = |t: &[&str], s: u64| Step {
@@ -533,6 +666,19 @@ mod tests {
                 step(&["anna", "ben"], 300),
             ],
             repeat: Duration::from_secs(600),
+            give_up: Duration::from_secs(10_800),
+            arrive_within: Duration::from_secs(1_800),
+        }
+    }
+
+    /// A moment `s` seconds into one boot, the wall clock reading `wall`.
+    fn stamp(wall: DateTime<Utc>, s: u64) -> Stamp {
+        Stamp {
+            wall,
+            boot: Boot {
+                id: "boot-a".into(),
+                since: Duration::from_secs(s),
+            },
         }
     }
 
@@ -540,21 +686,34 @@ mod tests {
     fn steps_then_the_last_step_again_each_with_its_own_id_and_wait() {
         let l = ladder();
         assert_eq!(
-            l.message("nuni-ep5", 1),
+            l.message("nuni-ep5", 1, 1),
             ("nuni-ep5".into(), vec!["anna".into()])
         );
         assert_eq!(
-            l.message("nuni-ep5", 2),
+            l.message("nuni-ep5", 1, 2),
             ("nuni-ep5-s2".into(), vec!["ben".into()])
         );
-        assert_eq!(l.message("nuni-ep5", 3).0, "nuni-ep5-s3");
+        assert_eq!(l.message("nuni-ep5", 1, 3).0, "nuni-ep5-s3");
         assert_eq!(
-            l.message("nuni-ep5", 4),
+            l.message("nuni-ep5", 1, 4),
             ("nuni-ep5-r1".into(), vec!["anna".into(), "ben".into()])
         );
-        assert_eq!(l.message("nuni-ep5", 6).0, "nuni-ep5-r3");
+        assert_eq!(l.message("nuni-ep5", 1, 6).0, "nuni-ep5-r3");
+        assert_eq!(
+            l.message("nuni-ep5", 2, 1),
+            ("nuni-ep5-c2".into(), vec!["anna".into()])
+        );
+        assert_eq!(l.message("nuni-ep5", 2, 2).0, "nuni-ep5-c2-s2");
         let waits: Vec<u64> = (1..=5).map(|n| l.wait_after(n).as_secs()).collect();
         assert_eq!(waits, [120, 180, 300, 600, 600]);
+        assert_eq!(
+            l.calling_for(1, Duration::from_secs(7)),
+            Duration::from_secs(7)
+        );
+        assert_eq!(
+            l.calling_for(4, Duration::from_secs(7)),
+            Duration::from_secs(120 + 180 + 300 + 7)
+        );
         assert_eq!(l.reached(1), ["anna"]);
         assert_eq!(l.reached(9), ["anna", "ben"]);
         for id in [
@@ -563,20 +722,33 @@ mod tests {
             "nuni-ep5-r12",
             "nuni-ep5-ack",
             "nuni-ep5-resolved",
+            "nuni-ep5-c2",
+            "nuni-ep5-c2-s3",
+            "nuni-ep5-c2-ack",
         ] {
             assert_eq!(alert_of(id), "nuni-ep5", "{id}");
         }
-        assert_eq!(alert_of("nuni-ep5-sx"), "nuni-ep5-sx");
+        for id in ["nuni-ep5-sx", "nuni-ep-s2", "other", "nuni-ep5-c2-x"] {
+            assert_eq!(alert_of(id), id);
+        }
     }
 
     #[test]
     fn a_step_and_a_notice_say_what_they_are() {
         let body = r#"{"type":"nuni.alert.unresolved_distress","data":{"alert_id":"nuni-ep5","episode_id":5,"room":"bedroom","device":"nuni"}}"#;
-        let v: Value = serde_json::from_str(&step_body(body, 4, 3)).unwrap();
+        let v: Value = serde_json::from_str(&step_body(body, 4, 3, None)).unwrap();
         assert_eq!(v["data"]["step"], 3);
         assert_eq!(v["data"]["repeat"], 1);
         assert_eq!(v["type"], "nuni.alert.unresolved_distress");
+        assert!(v["data"].get("nobody_came").is_none());
         let at = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
+        let ben = Acked {
+            by: "Ben".into(),
+            via: "ben".into(),
+            at,
+        };
+        let v: Value = serde_json::from_str(&step_body(body, 1, 3, Some(&ben))).unwrap();
+        assert_eq!(v["data"]["nobody_came"]["promised_by"], "Ben");
         let n: Value = serde_json::from_str(&notice_body(
             "acknowledged",
             body,
@@ -590,13 +762,11 @@ mod tests {
         assert_eq!(n["data"]["acknowledged_by"], "Anna");
         assert_eq!(n["data"]["room"], "bedroom");
     }
-    #[test]
-    fn an_acknowledgement_is_taken_once_a_replay_refused_and_the_ladder_stops() {
+
+    fn committed(dir: &std::path::Path, at: DateTime<Utc>) -> Outbox {
         use crate::controller::{Alert, EpisodeId};
         use crate::cue::{CuePath, DistressCue};
-        let dir = tempfile::tempdir().unwrap();
-        let ob = Outbox::new(crate::store::Store::open_in(dir.path()).unwrap());
-        let at = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
+        let ob = Outbox::new(crate::store::Store::open_in(dir).unwrap());
         let alert = Alert {
             alert_id: "nuni-ep5".into(),
             episode_id: EpisodeId(5),
@@ -611,44 +781,148 @@ mod tests {
         };
         let body = super::super::body(&alert, "nuni", "bedroom");
         assert!(
-            ob.commit_on(&alert, &body, &["anna".into()], at, true)
+            ob.commit_on(&alert, &body, &["anna".into()], &stamp(at, 100), true)
                 .unwrap()
         );
+        ob
+    }
+
+    fn pending_ids(ob: &Outbox, now: &Stamp) -> Vec<(String, String)> {
+        ob.pending(now)
+            .unwrap()
+            .due
+            .into_iter()
+            .map(|d| (d.alert_id, d.target))
+            .collect()
+    }
+
+    #[test]
+    fn an_acknowledgement_is_taken_once_a_replay_refused_and_the_calls_not_yet_out_withdrawn() {
+        let dir = tempfile::tempdir().unwrap();
+        let at = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
+        let ob = committed(dir.path(), at);
         let l = ladder();
-        assert_eq!(ob.climbing(at).unwrap()[0].sent, 1);
+        assert_eq!(ob.climbing(&stamp(at, 100)).unwrap().0[0].sent, 1);
         let later = at + chrono::Duration::seconds(120);
         assert_eq!(
-            ob.climb(&l, "nuni-ep5", later).unwrap(),
+            ob.climb(&l, "nuni-ep5", &stamp(later, 220)).unwrap(),
             Some((2, "nuni-ep5-s2".into(), vec!["ben".into()]))
         );
-        let waited = ob.climbing(later + chrono::Duration::seconds(7)).unwrap();
+        // Seven seconds on the boot clock, whatever the wall clock says.
+        for wall in [
+            later + chrono::Duration::days(3),
+            later - chrono::Duration::days(1),
+        ] {
+            let (open, _) = ob.climbing(&stamp(wall, 227)).unwrap();
+            assert_eq!(
+                open[0].waited,
+                Duration::from_secs(7),
+                "counted from the step, wall {wall}"
+            );
+            assert_eq!(open[0].phase, Phase::Climbing);
+        }
+        // Step 1 and 2 went out; step 3 is not out yet (a receiver down).
+        let delivered = |id: &str, target: &str| {
+            let rec = super::super::outbox::AttemptRecord {
+                at: later,
+                state: DeliveryState::Delivered,
+                next: later,
+                status: Some(200),
+                error: None,
+                age: Duration::ZERO,
+                receipt: None,
+                boot: stamp(later, 227).boot,
+            };
+            ob.record(id, target, &rec).unwrap();
+        };
+        delivered("nuni-ep5", "anna");
+        delivered("nuni-ep5-s2", "ben");
         assert_eq!(
-            waited[0].waited,
-            Duration::from_secs(7),
-            "counted from the step"
+            ob.climb(&l, "nuni-ep5", &stamp(later, 227))
+                .unwrap()
+                .unwrap()
+                .1,
+            "nuni-ep5-s3"
         );
+        assert_eq!(pending_ids(&ob, &stamp(later, 227)).len(), 2);
         let ack = Acked {
             by: "Ben".into(),
             via: "ben".into(),
             at: later,
         };
+        let now = stamp(later, 230);
         let taken = ob
             .acknowledge(
-                &l,
-                Some("nuni-ep5"),
+                &Which::Alert("nuni-ep5-s2".into()),
                 &ack,
                 Some("cb-1"),
                 "Ben is on the way.",
+                &now,
             )
             .unwrap();
         assert_eq!(
             taken,
             AckOutcome::Taken {
+                alert_id: "nuni-ep5".into(),
+                episode: 5,
                 reached: vec!["anna".into(), "ben".into()]
             }
         );
+        // The calls still pending are withdrawn; only the notice is owed.
+        let owed = pending_ids(&ob, &now);
+        assert_eq!(
+            owed,
+            [
+                ("nuni-ep5-ack".to_owned(), "anna".to_owned()),
+                ("nuni-ep5-ack".into(), "ben".into())
+            ]
+        );
+        let shown = ob.recent(10).unwrap();
+        let step3 = shown.iter().find(|a| a.alert_id == "nuni-ep5-s3").unwrap();
+        assert!(
+            step3
+                .deliveries
+                .iter()
+                .all(|d| d.state == DeliveryState::Withdrawn),
+            "{:?}",
+            step3.deliveries
+        );
+        // An attempt that was in flight and lands now changes nothing.
+        let rec = super::super::outbox::AttemptRecord {
+            at: later,
+            state: DeliveryState::Delivered,
+            next: later,
+            status: Some(200),
+            error: None,
+            age: Duration::ZERO,
+            receipt: Some("r1".into()),
+            boot: now.boot.clone(),
+        };
+        ob.record("nuni-ep5-s3", "ben", &rec).unwrap();
+        let shown = ob.recent(10).unwrap();
+        let step3 = shown.iter().find(|a| a.alert_id == "nuni-ep5-s3").unwrap();
+        assert!(
+            step3
+                .deliveries
+                .iter()
+                .all(|d| d.state == DeliveryState::Withdrawn)
+        );
+        assert!(
+            ob.to_cancel("nuni-ep5")
+                .unwrap()
+                .iter()
+                .any(|(_, r, _)| r.as_deref() == Some("r1")),
+            "its receipt is kept, to cancel"
+        );
+
         let again = ob
-            .acknowledge(&l, Some("nuni-ep5"), &ack, Some("cb-1"), "x")
+            .acknowledge(
+                &Which::Alert("nuni-ep5".into()),
+                &ack,
+                Some("cb-1"),
+                "x",
+                &now,
+            )
             .unwrap();
         assert_eq!(again, AckOutcome::Replayed);
         let other = Acked {
@@ -656,24 +930,109 @@ mod tests {
             ..ack.clone()
         };
         match ob
-            .acknowledge(&l, Some("nuni-ep5"), &other, Some("cb-2"), "x")
+            .acknowledge(&Which::Episode(5), &other, Some("cb-2"), "x", &now)
             .unwrap()
         {
             AckOutcome::Already(a) => assert_eq!(a.by, "Ben"),
             o => panic!("{o:?}"),
         }
-        assert!(ob.climbing(later).unwrap().is_empty());
+        let (open, _) = ob.climbing(&stamp(later, 240)).unwrap();
         assert_eq!(
-            ob.climb(&l, "nuni-ep5", later).unwrap(),
+            open[0].phase,
+            Phase::Awaiting(ack.clone()),
+            "waiting for Ben to come"
+        );
+        assert_eq!(
+            open[0].waited,
+            Duration::from_secs(10),
+            "since the acknowledgement"
+        );
+        assert_eq!(open[0].sent, 3);
+        assert_eq!(
+            ob.climb(&l, "nuni-ep5", &now).unwrap(),
             None,
             "no step after the acknowledgement"
         );
-        assert_eq!(ob.resolve(&l, 5, "ended", "x", later).unwrap(), None);
-        let status = ob.ladder_of("nuni-ep5").unwrap().unwrap();
-        assert_eq!(status.acknowledged.unwrap().by, "Ben");
         let unknown = ob
-            .acknowledge(&l, Some("nuni-ep9"), &ack, None, "x")
+            .acknowledge(&Which::Alert("nuni-ep9".into()), &ack, None, "x", &now)
             .unwrap();
         assert_eq!(unknown, AckOutcome::NotClimbing);
+
+        // Nobody came: round 2 from step 1, saying who had promised.
+        let round = ob
+            .climb_again(&l, "nuni-ep5", &stamp(later, 2_030))
+            .unwrap();
+        assert_eq!(round, Some((2, "nuni-ep5-c2".into(), vec!["anna".into()])));
+        let shown = ob.recent(20).unwrap();
+        let c2 = shown.iter().find(|a| a.alert_id == "nuni-ep5-c2").unwrap();
+        assert_eq!(c2.body["data"]["nobody_came"]["promised_by"], "Ben");
+        assert_eq!(c2.ladder, None, "a message of the ladder, not a ladder");
+        let first = shown.iter().find(|a| a.alert_id == "nuni-ep5").unwrap();
+        assert_eq!(first.ladder.as_ref().unwrap().round, 2);
+        // Anna takes it this time; then somebody comes.
+        let anna = Acked {
+            by: "Anna".into(),
+            via: "anna".into(),
+            at: later,
+        };
+        let taken = ob
+            .acknowledge(
+                &Which::Newest,
+                &anna,
+                None,
+                "Anna is on the way.",
+                &stamp(later, 2_040),
+            )
+            .unwrap();
+        assert!(matches!(taken, AckOutcome::Taken { .. }), "{taken:?}");
+        assert!(
+            pending_ids(&ob, &stamp(later, 2_040))
+                .iter()
+                .any(|(id, _)| id == "nuni-ep5-c2-ack")
+        );
+        let over = ob
+            .resolve(
+                &Which::Episode(5),
+                "arrived",
+                "Update: someone is with them now.",
+                &stamp(later, 2_100),
+            )
+            .unwrap();
+        assert_eq!(
+            over,
+            Some(("nuni-ep5".into(), vec!["anna".into(), "ben".into()]))
+        );
+        assert!(ob.climbing(&stamp(later, 2_100)).unwrap().0.is_empty());
+        assert_eq!(
+            ob.resolve(&Which::Episode(5), "arrived", "x", &stamp(later, 2_100))
+                .unwrap(),
+            None,
+            "once"
+        );
+        let status = ob.ladder_of("nuni-ep5").unwrap().unwrap();
+        assert_eq!(status.acknowledged.unwrap().by, "Anna");
+        assert_eq!(status.closed_why.as_deref(), Some("arrived"));
+    }
+
+    #[test]
+    fn an_unreadable_ladder_row_is_skipped_not_a_stall() {
+        let dir = tempfile::tempdir().unwrap();
+        let at = DateTime::from_timestamp(1_800_000_000, 0).unwrap();
+        let ob = committed(dir.path(), at);
+        ob.store
+            .with(|c| {
+                c.execute(
+                    "INSERT INTO alerts (id, episode_id, created_ms, decided_ms, body) VALUES ('nuni-ep6', 6, 0, 0, '{}')",
+                    [],
+                )?;
+                c.execute(
+                    "INSERT INTO ladders (alert_id, episode_id, sent, waited_ms, waited_at_ms, state) VALUES ('nuni-ep6', 6, 'x', 0, 0, 'climbing')",
+                    [],
+                )
+            })
+            .unwrap();
+        let (open, bad) = ob.climbing(&stamp(at, 100)).unwrap();
+        assert_eq!(open.len(), 1, "the readable one");
+        assert_eq!(bad.len(), 1, "{bad:?}");
     }
 }

@@ -10,7 +10,7 @@
 //! hour at every reconnect) is known by its ntfy message id and taken
 //! once.
 
-use super::climb::Signal;
+use super::ack::{Signal, Which};
 use super::ladder::alert_of;
 use crate::backoff::STABLE;
 use crate::config::secret::Secret;
@@ -64,20 +64,42 @@ pub struct Reply {
     pub key: Arc<AckKey>,
 }
 
-/// The `Actions` header of a message to `target`: one button.
-pub fn action(reply: &Reply, message_id: &str, target: &str) -> String {
+/// What is percent-encoded in a button's target name: everything but
+/// letters, digits and `-._~`, so a name with spaces, commas or letters of
+/// any language is one word of the button's body.
+const NAME: &percent_encoding::AsciiSet = &percent_encoding::NON_ALPHANUMERIC
+    .remove(b'-')
+    .remove(b'.')
+    .remove(b'_')
+    .remove(b'~');
+
+/// The button of a message to `target`, as ntfy's JSON publishing takes
+/// it: an `http` action publishing `ack MESSAGE_ID TARGET TOKEN` (the
+/// target percent-encoded) to the reply topic.
+pub fn action(reply: &Reply, message_id: &str, target: &str) -> serde_json::Value {
     let token = reply.key.token(message_id, target);
-    format!(
-        "http, \"I'm on my way\", {}, method=POST, body=ack {message_id} {target} {token}, clear=true",
-        reply.url
-    )
+    let name = percent_encoding::utf8_percent_encode(target, NAME);
+    serde_json::json!({
+        "action": "http",
+        "label": "I'm on my way",
+        "url": reply.url.as_str(),
+        "method": "POST",
+        "body": format!("ack {message_id} {name} {token}"),
+        "clear": true,
+    })
 }
 
-/// `ack MESSAGE_ID TARGET TOKEN`, as the button publishes it.
-pub fn parse(message: &str) -> Option<(&str, &str, &str)> {
+/// `ack MESSAGE_ID TARGET TOKEN`, as the button publishes it: the message
+/// id, the target (decoded) and the token.
+pub fn parse(message: &str) -> Option<(&str, String, &str)> {
     let mut w = message.split_whitespace();
     match (w.next(), w.next(), w.next(), w.next(), w.next()) {
-        (Some("ack"), Some(id), Some(target), Some(token), None) => Some((id, target, token)),
+        (Some("ack"), Some(id), Some(target), Some(token), None) => {
+            let target = percent_encoding::percent_decode_str(target)
+                .decode_utf8()
+                .ok()?;
+            Some((id, target.into_owned(), token))
+        }
         _ => None,
     }
 }
@@ -201,13 +223,13 @@ impl Subscriber {
         let Some((message_id, target, token)) = parse(text) else {
             return;
         };
-        let person = self.persons.get(target);
-        let Some(person) = person.filter(|_| self.key.verify(message_id, target, token)) else {
-            warn!(topic = %self.url, target, "an acknowledgement on the ntfy reply topic is refused: its token is not this device's");
+        let person = self.persons.get(&target);
+        let Some(person) = person.filter(|_| self.key.verify(message_id, &target, token)) else {
+            warn!(topic = %self.url, target = %target, "an acknowledgement on the ntfy reply topic is refused: its token is not this device's");
             return;
         };
         let signal = Signal::Ack {
-            alert_id: Some(alert_of(message_id).to_owned()),
+            which: Which::Alert(alert_of(message_id).to_owned()),
             by: person.clone(),
             via: format!("{target} (ntfy)"),
             callback_id: Some(format!("ntfy:{ntfy_id}")),
@@ -231,24 +253,28 @@ mod tests {
             key: key.clone(),
         };
         let a = action(&reply, "nuni-ep5-s2", "anna");
-        assert!(a.starts_with("http, \"I'm on my way\", https://ntfy.example/nuni-acks, method=POST, body=ack nuni-ep5-s2 anna "), "{a}");
-        let body = a
-            .split("body=")
-            .nth(1)
-            .unwrap()
-            .trim_end_matches(", clear=true");
+        assert_eq!(a["action"], "http");
+        assert_eq!(a["label"], "I'm on my way");
+        assert_eq!(a["url"], "https://ntfy.example/nuni-acks");
+        let body = a["body"].as_str().unwrap();
+        assert!(body.starts_with("ack nuni-ep5-s2 anna "), "{body}");
         let (id, target, token) = parse(body).unwrap();
-        assert!(key.verify(id, target, token));
-        assert!(!key.verify("nuni-ep6", target, token), "another alert");
+        assert!(key.verify(id, &target, token));
+        assert!(!key.verify("nuni-ep6", &target, token), "another alert");
         assert!(!key.verify(id, "ben", token), "another contact");
         assert!(
-            !AckKey::new(vec![8; 32]).verify(id, target, token),
+            !AckKey::new(vec![8; 32]).verify(id, &target, token),
             "another device"
         );
         assert_eq!(parse("ack a b"), None);
-        assert!(
-            !token.contains(',') && !token.contains(' '),
-            "fits an ntfy action"
-        );
+        assert!(!token.contains(',') && !token.contains(' '), "one word");
+        // A name with a space, a comma and letters of any language is one
+        // word of the body, and comes back as it was.
+        for name in ["Zoë Müller", "anna, ben", "Küche-1", "王芳"] {
+            let a = action(&reply, "nuni-ep5", name);
+            let (_, target, token) = parse(a["body"].as_str().unwrap()).unwrap();
+            assert_eq!(target, name);
+            assert!(key.verify("nuni-ep5", &target, token), "{name}");
+        }
     }
 }

@@ -2,15 +2,11 @@
 //! (Standard Webhooks, signed; ntfy), and what its answer means for the
 //! delivery (delivered, retry later, refused for good).
 
-use super::Due;
-use super::sender::Target;
+use super::outbox::Due;
+use super::target::Target;
 use crate::config::WebhookKind;
 use chrono::{DateTime, Utc};
 use std::time::Duration;
-
-/// A `Retry-After` longer than this is not believed: an alert must not be
-/// parked for a day because a receiver said so.
-pub(super) const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
 
 /// What one attempt came to.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -53,28 +49,28 @@ pub async fn send(
             r
         }
         WebhookKind::Ntfy => {
+            // ntfy's JSON publishing: a room, a person or a contact named in
+            // any language goes in the JSON as it is (headers would have to
+            // be visible ASCII: "Küche" in a Title header fails to build).
             let (title, message, notice) = ntfy_text(&due.body);
-            let mut r = client
-                .post(target.url.clone())
-                .header("Title", title)
-                .header("Priority", if notice { "high" } else { "urgent" })
-                .header(
-                    "Tags",
-                    if notice {
-                        "information_source"
-                    } else {
-                        "rotating_light"
-                    },
-                )
-                .header("X-Nuni-Alert-Id", &due.alert_id)
-                .body(message);
+            let (root, topic) = ntfy_root(&target.url);
+            let mut publish = serde_json::json!({
+                "topic": topic,
+                "title": title,
+                "message": message,
+                "priority": if notice { 4 } else { 5 },
+                "tags": [if notice { "information_source" } else { "rotating_light" }],
+            });
             // Only a call for help has the button; a notice needs none.
             if let (Some(reply), false) = (&target.reply, notice) {
-                r = r.header(
-                    "Actions",
-                    super::ntfy::action(reply, &due.alert_id, &target.name),
-                );
+                publish["actions"] =
+                    serde_json::json!([super::ntfy::action(reply, &due.alert_id, &target.name)]);
             }
+            let mut r = client
+                .post(root)
+                .header("content-type", "application/json")
+                .header("X-Nuni-Alert-Id", &due.alert_id)
+                .body(publish.to_string());
             if let Some(token) = &target.token {
                 r = r.bearer_auth(token.expose());
             }
@@ -82,7 +78,7 @@ pub async fn send(
         }
         WebhookKind::Pushover => {
             let (title, message, notice) = ntfy_text(&due.body);
-            let p = target.pushover.clone().unwrap_or(super::sender::Pushover {
+            let p = target.pushover.clone().unwrap_or(super::target::Pushover {
                 user: String::new(),
                 retry_s: 300,
                 expire_s: 10_800,
@@ -183,6 +179,23 @@ fn describe(e: &reqwest::Error) -> String {
     format!("{kind}: {root}")
 }
 
+/// The server's root, which ntfy's JSON publishing posts to, and the topic,
+/// from a topic's URL (`https://ntfy.sh/anna-alerts`, or a server under a
+/// path: `https://example.org/ntfy/anna-alerts`).
+fn ntfy_root(topic_url: &reqwest::Url) -> (reqwest::Url, String) {
+    let mut root = topic_url.clone();
+    let topic = topic_url
+        .path_segments()
+        .and_then(|mut s| s.rfind(|s| !s.is_empty()))
+        .unwrap_or_default()
+        .to_owned();
+    if let Ok(mut p) = root.path_segments_mut() {
+        p.pop_if_empty().pop().push("");
+    }
+    root.set_query(None);
+    (root, topic)
+}
+
 /// An ntfy notification's title and text, from the stored JSON body, and
 /// whether it is a notice (not a call for help).
 fn ntfy_text(body: &str) -> (String, String, bool) {
@@ -209,6 +222,17 @@ fn ntfy_text(body: &str) -> (String, String, bool) {
             s("device"),
             s("cue_at"),
             s("alert_at"),
+            s("alert_id")
+        );
+        return (title, message, false);
+    }
+    // A later round: somebody had said they were coming, nobody came.
+    if let Some(by) = d["nobody_came"]["promised_by"].as_str() {
+        let title = format!("Nuni ({}): nobody has come yet", s("room"));
+        let at = d["nobody_came"]["promised_at"].as_str().unwrap_or("?");
+        let message = format!(
+            "{by} said at {at} they were coming, and nobody has arrived. {} asked twice after seeing {cue} and got no answer. Alert {}.",
+            s("device"),
             s("alert_id")
         );
         return (title, message, false);
@@ -274,5 +298,33 @@ mod tests {
         let mumble =
             r#"{"data":{"room":"bedroom","reason":"no_answer","voice_answer":{"heard":"speech"}}}"#;
         assert!(ntfy_text(mumble).1.contains("could not make out"));
+        let again = r#"{"data":{"room":"Küche","nobody_came":{"promised_by":"Zoë","promised_at":"2026-12-23T03:00:00Z"}}}"#;
+        let (title, msg, notice) = ntfy_text(again);
+        assert!(!notice);
+        assert_eq!(title, "Nuni (Küche): nobody has come yet");
+        assert!(
+            msg.starts_with("Zoë said at 2026-12-23T03:00:00Z they were coming"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn json_publishing_posts_to_the_servers_root_naming_the_topic() {
+        let at = |u: &str| {
+            let (root, topic) = ntfy_root(&u.parse().unwrap());
+            (root.to_string(), topic)
+        };
+        assert_eq!(
+            at("https://ntfy.sh/anna-alerts"),
+            ("https://ntfy.sh/".into(), "anna-alerts".into())
+        );
+        assert_eq!(
+            at("https://example.org/ntfy/anna-alerts?x=1"),
+            ("https://example.org/ntfy/".into(), "anna-alerts".into())
+        );
+        assert_eq!(
+            at("http://127.0.0.1:8080/t/"),
+            ("http://127.0.0.1:8080/".into(), "t".into())
+        );
     }
 }

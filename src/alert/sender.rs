@@ -5,14 +5,10 @@
 //! database across restarts), so tests move time by hand; the HTTP itself
 //! is real.
 
-use super::post::MAX_RETRY_AFTER;
+use super::outbox::{AttemptRecord, DeliveryState, Due, Outbox};
 use super::post::{Verdict, send};
-use super::sign::WebhookKey;
-use super::{AttemptRecord, DeliveryState, Due, Outbox};
-use crate::backoff::Backoff;
+use super::target::{Policy, Target};
 use crate::clock::SharedClock;
-use crate::config::secret::Secret;
-use crate::config::{self, WebhookKind};
 use crate::metrics::{Counted, Registry};
 use crate::store::offload;
 use chrono::{DateTime, Utc};
@@ -20,7 +16,6 @@ use prometheus_client::metrics::counter::Counter;
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::Notify;
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, error, info, warn};
@@ -30,134 +25,7 @@ const RESCAN: Duration = Duration::from_secs(30);
 /// How long a delivery whose attempt panicked waits before the next.
 const AFTER_PANIC: Duration = Duration::from_secs(5);
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Policy {
-    pub timeout: Duration,
-    pub initial: Duration,
-    pub max: Duration,
-    pub max_age: Duration,
-}
-
-impl Policy {
-    pub fn from_config(a: &config::Alerts) -> Policy {
-        Policy {
-            timeout: Duration::from_secs_f64(a.timeout_s),
-            initial: Duration::from_secs_f64(a.retry_initial_s),
-            max: Duration::from_secs_f64(a.retry_max_s),
-            max_age: Duration::from_secs_f64(a.max_age_s),
-        }
-    }
-
-    /// The wait after the `attempts`-th failed attempt (see [`Backoff`]).
-    pub fn backoff(&self, attempts: u32, jitter: f64) -> Duration {
-        Backoff {
-            initial: self.initial,
-            max: self.max,
-        }
-        .delay(attempts, jitter)
-    }
-
-    /// The next attempt after a retryable failure: the backoff, or the
-    /// receiver's `Retry-After` if that is longer (within reason).
-    pub fn next_delay(
-        &self,
-        attempts: u32,
-        jitter: f64,
-        retry_after: Option<Duration>,
-    ) -> Duration {
-        let b = self.backoff(attempts, jitter);
-        retry_after.map_or(b, |r| r.min(MAX_RETRY_AFTER).max(b))
-    }
-}
-
-/// One place alerts go.
-#[derive(Debug, Clone)]
-pub struct Target {
-    pub name: String,
-    pub kind: WebhookKind,
-    pub url: reqwest::Url,
-    pub key: Option<WebhookKey>,
-    pub token: Option<Secret>,
-    /// ntfy with a reply topic: the "I'm on my way" button's.
-    pub reply: Option<super::ntfy::Reply>,
-    /// Pushover: who the messages go to and how the phone repeats them.
-    pub pushover: Option<Pushover>,
-}
-
-/// A Pushover target's recipient and its emergency priority's repeats.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Pushover {
-    /// The user or group key.
-    pub user: String,
-    /// Seconds between the phone's repeats (Pushover takes 30 or more).
-    pub retry_s: u32,
-    /// How long the phone repeats (Pushover takes at most 3 hours).
-    pub expire_s: u32,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum TargetError {
-    #[error("alerts.webhook[{index}].url: {reason}")]
-    Url { index: usize, reason: String },
-    #[error("alerts.webhook[{index}].secret: {reason}")]
-    Secret { index: usize, reason: String },
-}
-
-impl Target {
-    /// Builds targets from the validated config and its resolved secrets.
-    pub fn from_config(
-        cfg: &config::Alerts,
-        secrets: &[Option<Secret>],
-    ) -> Result<Vec<Target>, TargetError> {
-        cfg.webhook
-            .iter()
-            .enumerate()
-            .map(|(index, w)| {
-                let url = reqwest::Url::parse(&w.url).map_err(|e| TargetError::Url {
-                    index,
-                    reason: e.to_string(),
-                })?;
-                let secret = secrets.get(index).cloned().flatten();
-                let (key, token) = match w.kind {
-                    WebhookKind::Standard => {
-                        let s = secret.ok_or_else(|| TargetError::Secret {
-                            index,
-                            reason: "missing".into(),
-                        })?;
-                        let key =
-                            WebhookKey::parse(s.expose()).map_err(|e| TargetError::Secret {
-                                index,
-                                reason: e.to_string(),
-                            })?;
-                        (Some(key), None)
-                    }
-                    WebhookKind::Ntfy | WebhookKind::Pushover => (None, secret),
-                };
-                // The phone rings again as often as the ladder repeats,
-                // for as long as Pushover allows; nuni cancels it once
-                // someone acknowledges or the episode ends.
-                let pushover = (w.kind == WebhookKind::Pushover).then(|| Pushover {
-                    user: w.user.clone(),
-                    retry_s: cfg.ladder_repeat_s.clamp(30.0, 10_800.0) as u32,
-                    expire_s: 10_800,
-                });
-                Ok(Target {
-                    name: w.name.clone(),
-                    kind: w.kind,
-                    url,
-                    key,
-                    token,
-                    // Set by the daemon with its key (`with_replies`).
-                    reply: None,
-                    pushover,
-                })
-            })
-            .collect()
-    }
-}
-
-/// The sender's counters (registered with the other metrics).
-/// The alert sender's counters.
+/// The alert sender's counters (registered with the other metrics).
 #[derive(Debug, Default)]
 pub struct Counters {
     pub attempts: Counter,
@@ -165,6 +33,8 @@ pub struct Counters {
     pub retries: Counter,
     pub failed: Counter,
     pub expired: Counter,
+    /// Outbox rows skipped because they could not be read.
+    pub unreadable: Counter,
 }
 
 impl Counted for Counters {
@@ -194,6 +64,11 @@ impl Counted for Counters {
                 "nuni_webhook_expired",
                 "Alerts not delivered in time",
                 &self.expired,
+            ),
+            (
+                "nuni_outbox_unreadable_rows",
+                "Outbox rows skipped because a value in them could not be read",
+                &self.unreadable,
             ),
         ];
         for (name, help, c) in all {
@@ -257,6 +132,8 @@ struct Book {
     unrecorded: HashMap<Key, AttemptRecord>,
     /// Deliveries whose first failure was logged loudly already.
     reported: HashSet<Key>,
+    /// Unreadable rows told already.
+    unreadable: HashSet<String>,
 }
 
 impl Book {
@@ -327,8 +204,6 @@ pub struct Sender {
     pub targets: Vec<Target>,
     pub policy: Policy,
     pub clock: SharedClock,
-    /// Poked after each commit so a new alert goes out at once.
-    pub wake: Arc<Notify>,
     pub counters: Arc<Counters>,
 }
 
@@ -367,6 +242,8 @@ impl Sender {
         }
         let mut book = Book::default();
         let mut ages_stored = self.clock.mono();
+        // The outbox pokes it after each commit: a new alert goes out at once.
+        let wake = self.outbox.waker();
         loop {
             crate::fault::panic_at("sender");
             while let Some(joined) = book.in_flight.try_join_next_with_id() {
@@ -378,9 +255,13 @@ impl Sender {
                 ages_stored = mono;
                 self.store_ages(&book.plan).await;
             }
-            let ob = self.outbox.clone();
-            match offload(move || ob.pending(now)).await {
-                Ok(pending) => self.schedule(&mut book, pending, &targets, now, mono).await,
+            let (ob, stamp) = (self.outbox.clone(), self.clock.stamp());
+            match offload(move || ob.pending(&stamp)).await {
+                Ok(pending) => {
+                    self.unreadable(&mut book, &pending.skipped);
+                    self.schedule(&mut book, pending.due, &targets, now, mono)
+                        .await;
+                }
                 Err(e) => error!(error = %e, "cannot read the outbox; will retry"),
             }
             let sleep = match book.next_wake(mono, self.policy.max_age) {
@@ -389,7 +270,7 @@ impl Sender {
             };
             tokio::select! {
                 () = sleep => {}
-                () = self.wake.notified() => {}
+                () = wake.notified() => {}
                 Some(joined) = book.in_flight.join_next_with_id() => book.settle(joined, self.clock.mono()),
                 // A safety net: re-scan now and then even if nothing woke us
                 // (a failed outbox read, a lost notification).
@@ -486,6 +367,17 @@ impl Sender {
         }
     }
 
+    /// Rows the outbox could not read: counted and logged once each, and
+    /// the rest delivered as usual.
+    fn unreadable(&self, book: &mut Book, skipped: &[String]) {
+        for why in skipped {
+            if book.unreadable.insert(why.clone()) {
+                self.counters.unreadable.inc();
+                error!(problem = %why, "an outbox row cannot be read; skipping it (the other alerts go on)");
+            }
+        }
+    }
+
     /// Stores the results the outbox could not take earlier; what it takes
     /// now leaves the set.
     async fn record_again(&self, unrecorded: &mut HashMap<Key, AttemptRecord>) {
@@ -516,13 +408,13 @@ impl Sender {
         if plan.is_empty() {
             return;
         }
-        let (now, mono) = (self.clock.now(), self.clock.mono());
+        let (now, mono) = (self.clock.stamp(), self.clock.mono());
         let ages = plan
             .iter()
             .map(|((a, t), p)| (a.clone(), t.clone(), p.age(mono)))
             .collect();
         let ob = self.outbox.clone();
-        if let Err(e) = offload(move || ob.store_ages(ages, now)).await {
+        if let Err(e) = offload(move || ob.store_ages(ages, &now)).await {
             warn!(error = %e, "cannot store the ages of pending alerts");
         }
     }
@@ -600,7 +492,8 @@ impl Attempt {
     /// attempt's start, as the stored wall time for display does.
     async fn run(self) -> (Option<Duration>, Option<AttemptRecord>) {
         crate::fault::panic_once_at("attempt");
-        let (at, started) = (self.clock.now(), self.clock.mono());
+        let (stamp, started) = (self.clock.stamp(), self.clock.mono());
+        let at = stamp.wall;
         // Stored with `at`: the age at that same moment.
         let age = self
             .age
@@ -622,6 +515,7 @@ impl Attempt {
                     error: None,
                     age,
                     receipt: receipt.clone(),
+                    boot: stamp.boot.clone(),
                 }
             }
             Verdict::Retry {
@@ -653,6 +547,7 @@ impl Attempt {
                     error: Some(error.clone()),
                     age,
                     receipt: None,
+                    boot: stamp.boot.clone(),
                 }
             }
             Verdict::Refused { status, error } => {
@@ -666,6 +561,7 @@ impl Attempt {
                     error: Some(error.clone()),
                     age,
                     receipt: None,
+                    boot: stamp.boot.clone(),
                 }
             }
         };
@@ -726,7 +622,7 @@ mod tests {
         );
         assert_eq!(
             p.next_delay(1, 0.0, Some(Duration::from_secs(86_400))),
-            MAX_RETRY_AFTER
+            crate::alert::target::MAX_RETRY_AFTER
         );
     }
 }

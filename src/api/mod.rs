@@ -67,7 +67,7 @@ pub struct Context {
 /// who is coming once one is taken.
 #[derive(Debug, Clone)]
 pub struct Acks {
-    pub signals: tokio::sync::mpsc::Sender<crate::alert::climb::Signal>,
+    pub signals: tokio::sync::mpsc::Sender<crate::alert::ack::Signal>,
     /// The Standard Webhooks targets' keys, by name: a callback is signed
     /// with its receiver's.
     pub keys: Vec<(String, Arc<crate::alert::sign::WebhookKey>)>,
@@ -311,8 +311,9 @@ async fn ack(
         return send(&ctx, Event::CaregiverAck).await;
     };
     let by = b.by.unwrap_or_else(|| "A caregiver".into());
-    match climb_ack(acks, None, by, "api".into(), None).await {
-        Ok(crate::alert::ladder::AckOutcome::NotClimbing) => send(&ctx, Event::CaregiverAck).await,
+    use crate::alert::ack::Which;
+    match climb_ack(acks, Which::Newest, by, "api".into(), None).await {
+        Ok(crate::alert::ack::AckOutcome::NotClimbing) => send(&ctx, Event::CaregiverAck).await,
         Ok(o) => ack_answer(&ctx, o),
         Err(r) => r,
     }
@@ -321,14 +322,14 @@ async fn ack(
 /// Hands an acknowledgement to the climber and waits for what came of it.
 async fn climb_ack(
     acks: &Acks,
-    alert_id: Option<String>,
+    which: crate::alert::ack::Which,
     by: String,
     via: String,
     callback_id: Option<String>,
-) -> Result<crate::alert::ladder::AckOutcome, Response> {
+) -> Result<crate::alert::ack::AckOutcome, Response> {
     let (tx, rx) = tokio::sync::oneshot::channel();
-    let signal = crate::alert::climb::Signal::Ack {
-        alert_id,
+    let signal = crate::alert::ack::Signal::Ack {
+        which,
         by,
         via,
         callback_id,
@@ -348,10 +349,10 @@ async fn climb_ack(
     }
 }
 
-fn ack_answer(ctx: &Context, o: crate::alert::ladder::AckOutcome) -> Response {
-    use crate::alert::ladder::AckOutcome;
+fn ack_answer(ctx: &Context, o: crate::alert::ack::AckOutcome) -> Response {
+    use crate::alert::ack::AckOutcome;
     match o {
-        AckOutcome::Taken { reached } => json(&serde_json::json!({
+        AckOutcome::Taken { reached, .. } => json(&serde_json::json!({
             "acknowledged": true, "told": reached,
             "view": shown(ctx, &ctx.handle.view().borrow().clone()),
         })),
@@ -437,7 +438,8 @@ async fn ack_callback(
         return error(StatusCode::BAD_REQUEST, why);
     }
     let alert = crate::alert::ladder::alert_of(&b.alert_id).to_owned();
-    match climb_ack(acks, Some(alert), b.by, via, Some(id.to_owned())).await {
+    let which = crate::alert::ack::Which::Alert(alert);
+    match climb_ack(acks, which, b.by, via, Some(id.to_owned())).await {
         Ok(o) => ack_answer(&ctx, o),
         Err(r) => r,
     }
@@ -484,7 +486,14 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
             None => None,
         }
     };
-    let (controller, unwritable, backlog) = tokio::join!(ping, unwritable, backlog);
+    let refused = async {
+        match &ctx.outbox {
+            Some(o) => o.refused_within(CONTROLLER_WAIT).await.ok(),
+            None => None,
+        }
+    };
+    let (controller, unwritable, backlog, refused) =
+        tokio::join!(ping, unwritable, backlog, refused);
     let fatal = ctx.fatal.as_ref().and_then(|f| f.get().cloned());
     let mut problems: Vec<String> = fatal.into_iter().collect();
     if !controller {
@@ -502,8 +511,22 @@ async fn healthz(AxState(ctx): AxState<Context>) -> Response {
         // are not kept (alerts go out from memory).
         problems.push(format!("the database cannot be written: {why}"));
     }
+    let refused = refused.unwrap_or_default();
+    let mut told = std::collections::BTreeSet::new();
+    for d in &refused {
+        // Each contact once: their newest refusal says why.
+        if told.insert(d.target.clone()) {
+            problems.push(format!(
+                "alerts to {} are refused ({}): check its url, secret and user (nuni alerts)",
+                d.target,
+                d.last_error.as_deref().unwrap_or("refused")
+            ));
+        }
+    }
     let outbox = match backlog {
-        Some(Ok(n)) => serde_json::json!({ "ok": true, "backlog": n }),
+        Some(Ok(n)) => {
+            serde_json::json!({ "ok": refused.is_empty(), "backlog": n, "refused": refused })
+        }
         Some(Err(e)) => {
             problems.push(e.to_string());
             serde_json::json!({ "ok": false })

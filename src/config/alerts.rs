@@ -14,6 +14,12 @@ pub struct Alerts {
     /// How often the ladder's last step is sent again until someone
     /// acknowledges or the episode ends.
     pub ladder_repeat_s: f64,
+    /// How long a ladder calls without an acknowledgement before it stops
+    /// and says so (a round: it starts again when nobody came).
+    pub give_up_s: f64,
+    /// How long after an acknowledgement somebody must have come (a
+    /// second person in view) before the ladder calls again from step 1.
+    pub arrive_within_s: f64,
     pub webhook: Vec<Webhook>,
     /// Who is told, in order: each step's targets, then a wait for an
     /// acknowledgement before the next. Empty: every target at once, as
@@ -29,6 +35,11 @@ impl Default for Alerts {
             retry_max_s: 300.0,
             max_age_s: 86_400.0,
             ladder_repeat_s: 300.0,
+            // Pushover's emergency priority rings for at most 3 hours.
+            give_up_s: 10_800.0,
+            // A monitoring centre calls again when nobody has arrived
+            // within 30 minutes of saying they would.
+            arrive_within_s: 1_800.0,
             webhook: Vec::new(),
             ladder: Vec::new(),
         }
@@ -117,6 +128,26 @@ impl Alerts {
             }
             if w.name.trim().is_empty() {
                 v.problem(&format!("alerts.webhook[{i}].name"), "must not be empty");
+            } else if w.name.chars().count() > 64 || w.name.chars().any(char::is_control) {
+                v.problem(
+                    &format!("alerts.webhook[{i}].name"),
+                    "must be one line of at most 64 characters (no control characters)",
+                );
+            }
+            if w.kind == WebhookKind::Ntfy
+                && reqwest::Url::parse(&w.url)
+                    .ok()
+                    .and_then(|u| {
+                        u.path_segments()?
+                            .rfind(|s| !s.is_empty())
+                            .map(str::to_owned)
+                    })
+                    .is_none()
+            {
+                v.problem(
+                    &format!("alerts.webhook[{i}].url"),
+                    "must name the ntfy topic (https://ntfy.sh/TOPIC)",
+                );
             }
             if !(w.url.starts_with("http://") || w.url.starts_with("https://")) {
                 v.problem(
@@ -191,6 +222,16 @@ impl Alerts {
                 &format!(
                     "must be between {MIN_LADDER_REPEAT_S} and 86400 seconds (receivers refuse or throttle faster repeats)"
                 ),
+            );
+        }
+        v.seconds("alerts.give_up_s", self.give_up_s, 7.0 * 86_400.0);
+        v.seconds("alerts.arrive_within_s", self.arrive_within_s, 86_400.0);
+        let steps: f64 = self.ladder.iter().map(|s| s.ack_within_s).sum::<f64>()
+            - self.ladder.last().map_or(0.0, |s| s.ack_within_s);
+        if self.give_up_s.is_finite() && self.give_up_s <= steps {
+            v.problem(
+                "alerts.give_up_s",
+                &format!("must be longer than the ladder's steps take to reach the last one ({steps} s): nuni would stop calling before every contact was called"),
             );
         }
         let known: Vec<&str> = self.webhook.iter().map(|w| w.name.as_str()).collect();

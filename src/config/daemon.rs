@@ -49,6 +49,14 @@ impl Daemon {
                     key,
                     "must not be empty (it tells caregivers which device is calling)",
                 );
+            } else if text.chars().count() > 64 || text.chars().any(char::is_control) {
+                // Any language is carried (ntfy and Pushover take it as
+                // JSON); a line break or a tab in a notification's title
+                // is not.
+                v.problem(
+                    key,
+                    "must be one line of at most 64 characters (no control characters)",
+                );
             }
         }
     }

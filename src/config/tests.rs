@@ -367,3 +367,23 @@ fn a_ladder_names_known_targets_has_steps_and_repeats_no_faster_than_receivers_t
     let c = parse(&ok).unwrap();
     assert_eq!(c.alerts.ladder.len(), 2);
 }
+
+#[test]
+fn names_in_any_language_are_taken_and_what_no_notification_can_carry_is_refused() {
+    let ok = parse(
+        "[daemon]\nroom = \"Küche\"\n[[alerts.webhook]]\nname = \"zoë büro\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/zoe\"\nperson = \"Zoë\"\n",
+    );
+    assert!(ok.is_ok(), "{ok:?}");
+    assert_eq!(
+        err("[daemon]\nroom = \"Küche\\nbedroom\"\n"),
+        "config.toml:2: daemon.room = \"Küche\\nbedroom\": must be one line of at most 64 characters (no control characters)"
+    );
+    assert!(
+        err("[[alerts.webhook]]\nname = \"a\\tb\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/x\"\n")
+            .contains("alerts.webhook[0].name"),
+    );
+    assert!(
+        err("[[alerts.webhook]]\nname = \"a\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/\"\n")
+            .contains("alerts.webhook[0].url = \"https://ntfy.sh/\": must name the ntfy topic"),
+    );
+}

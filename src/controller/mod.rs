@@ -144,6 +144,11 @@ pub enum Event {
     PrivacyGesture,
     /// A caregiver acknowledged the alert.
     CaregiverAck,
+    /// The escalation ladder's calling is over: somebody came after an
+    /// acknowledgement, or nobody acknowledged in `alerts.give_up_s`.
+    CallingOver {
+        over: CallingOver,
+    },
     /// A second, moving person arrived in the room (`true`) or left:
     /// while they are there, distress cues start no question.
     Company {
@@ -184,6 +189,16 @@ impl Event {
             other => other.distress().map(|cue| Event::Cue { cue, path }),
         }
     }
+}
+
+/// How an escalation ladder's calling ended without the person answering.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CallingOver {
+    /// Somebody is with the person (after an acknowledgement).
+    HelpArrived,
+    /// Nobody acknowledged within `alerts.give_up_s`.
+    GaveUp,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -273,6 +288,7 @@ impl crate::config::Config {
             prompts: self.prompts.clone(),
             voice: self.voice.enabled,
             confirm_by_voice: self.voice.confirm_by_voice,
+            calls: !self.alerts.ladder.is_empty(),
         }
     }
 }
@@ -285,6 +301,10 @@ pub struct ControllerConfig {
     pub voice: bool,
     /// A second spoken "I'm okay" confirms the first.
     pub confirm_by_voice: bool,
+    /// An escalation ladder calls after an alert: `stay` lasts as long as
+    /// the calling (until somebody has come, the person answers, or the
+    /// ladder gives up: [`Event::CallingOver`]), not `stay_timeout`.
+    pub calls: bool,
 }
 
 /// What the bedside page and `GET /api/v1/state` show.
@@ -326,6 +346,8 @@ struct Episode {
     /// Said "I heard you" already (once an episode: never over the person).
     said_heard: bool,
     reason: AlertReason,
+    /// A caregiver acknowledged (with a ladder: the stay waits for them).
+    acked: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -421,6 +443,7 @@ impl Controller {
             Event::PersonAbsent => self.on_presence(now, false, &mut out),
             Event::PrivacyGesture => self.on_privacy(now, &mut out),
             Event::CaregiverAck => self.on_ack(now, &mut out),
+            Event::CallingOver { over } => self.on_calling_over(now, over, &mut out),
             Event::Company { present } => self.on_company(now, present, &mut out),
             Event::Privacy { on: true } => self.on_privacy(now, &mut out),
             Event::Privacy { on: false } => self.end_privacy(now, &mut out),
@@ -522,6 +545,7 @@ impl Controller {
                     confirm_from: None,
                     said_heard: false,
                     reason: AlertReason::NoAnswer,
+                    acked: false,
                 });
                 self.record(now, RecordKind::EpisodeStarted { cue, path }, out);
                 self.ask(now, State::Ask1, PromptKind::Ask1, out);
@@ -550,6 +574,20 @@ impl Controller {
     }
 
     fn on_response(&mut self, now: Now, source: ResponseSource, out: &mut Vec<Action>) {
+        // After an alert whose ladder is calling, the person's own,
+        // deliberate answer (the bedside button, the API) stops the
+        // calling. A wave does not (a person on the floor waves for
+        // attention, and a false `waving` must never stop the calling), nor
+        // an "I'm okay" from the broker's side: whoever pressed that is a
+        // caregiver, and it is taken as their acknowledgement.
+        if self.state == State::Stay
+            && self.calling()
+            && matches!(source, ResponseSource::Button | ResponseSource::Api)
+        {
+            self.record(now, RecordKind::AnsweredAfterAlert { source }, out);
+            self.end_episode(now, EndedBy::Answered, out);
+            return;
+        }
         if !self.state.accepts_response() {
             let state = self.state;
             self.record(now, RecordKind::ResponseIgnored { source, state }, out);
@@ -682,8 +720,36 @@ impl Controller {
         self.record(now, RecordKind::Company { present }, out);
     }
 
+    /// The stay of an alert that a ladder calls for: it lasts as long as
+    /// the calling.
+    fn calling(&self) -> bool {
+        self.cfg.calls
+            && self
+                .episode
+                .as_ref()
+                .is_some_and(|e| e.outcome == Some(Outcome::Alerted))
+    }
+
+    fn on_calling_over(&mut self, now: Now, over: CallingOver, out: &mut Vec<Action>) {
+        if self.state != State::Stay {
+            return;
+        }
+        let ended_by = match over {
+            CallingOver::HelpArrived => EndedBy::HelpArrived,
+            CallingOver::GaveUp => EndedBy::GaveUp,
+        };
+        self.end_episode(now, ended_by, out);
+    }
+
     fn on_ack(&mut self, now: Now, out: &mut Vec<Action>) {
-        if self.state == State::Stay {
+        if self.state == State::Stay && self.calling() {
+            // Acknowledged is not arrived: the stay goes on until somebody
+            // has come (the ladder says so), and is recorded once.
+            if let Some(ep) = self.episode.as_mut().filter(|e| !e.acked) {
+                ep.acked = true;
+                self.record(now, RecordKind::Acknowledged, out);
+            }
+        } else if self.state == State::Stay {
             self.end_episode(now, EndedBy::CaregiverAck, out);
         } else {
             // An ack must never cancel an escalation that is still asking.
@@ -752,7 +818,10 @@ impl Controller {
             }
         };
         self.record(now, kind, out);
-        self.enter(now, State::Stay, Some(self.cfg.timings.stay_timeout), out);
+        // With a ladder calling, the stay is the calling's: it ends when
+        // somebody has come, the person answers or the ladder gives up.
+        let timeout = (!self.calling()).then_some(self.cfg.timings.stay_timeout);
+        self.enter(now, State::Stay, timeout, out);
         self.show(PromptKind::Stay, false, out);
         self.speak(PromptKind::Stay, out);
         out.push(behave(Behaviour::Reassurance));

@@ -150,6 +150,12 @@ pub enum EndedBy {
     StanddownElapsed,
     CaregiverAck,
     StayTimeout,
+    /// The person answered after the alert (the bedside button, the API).
+    Answered,
+    /// Somebody came after an acknowledgement.
+    HelpArrived,
+    /// Nobody acknowledged within `alerts.give_up_s`.
+    GaveUp,
 }
 
 /// One line of an episode's history, for the records database and the
@@ -203,6 +209,12 @@ pub enum RecordKind {
     },
     AckIgnored {
         state: State,
+    },
+    /// A caregiver acknowledged; the stay goes on until somebody comes.
+    Acknowledged,
+    /// The person answered after the alert: the calling stops.
+    AnsweredAfterAlert {
+        source: ResponseSource,
     },
     AlertPublished {
         alert_id: String,

@@ -642,3 +642,101 @@ fn voice_outside_a_window_is_recorded_and_ignored() {
         }
     )));
 }
+
+/// A controller whose alerts a ladder calls for.
+fn calling() -> Controller {
+    let cfg = ControllerConfig {
+        calls: true,
+        ..ControllerConfig::default()
+    };
+    Controller::new(cfg, at(0), 100)
+}
+
+fn ended_by(actions: &[Action]) -> Vec<EndedBy> {
+    records(actions)
+        .into_iter()
+        .filter_map(|r| match r {
+            RecordKind::EpisodeEnded { ended_by, .. } => Some(*ended_by),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn with_a_ladder_the_stay_lasts_as_long_as_the_calling_whatever_the_stay_timeout() {
+    let mut c = calling();
+    let wave = Event::Response {
+        source: ResponseSource::Waving,
+    };
+    let from_broker = Event::Response {
+        source: ResponseSource::Mqtt,
+    };
+    // A day after the alert, after a wave and an "I'm okay" from the
+    // broker's side: still staying, nothing ended.
+    let out = run(
+        &mut c,
+        &[
+            (0, CUE),
+            (30_000, wave.clone()),
+            (40_000, from_broker),
+            (86_400_000, wave),
+        ],
+    );
+    assert_eq!(c.state(), State::Stay);
+    assert_eq!(c.next_deadline(), None, "no stay timeout");
+    assert!(ended_by(&out).is_empty(), "{:?}", records(&out));
+    // An acknowledgement is recorded once; the stay waits for them.
+    let out = run(
+        &mut c,
+        &[
+            (86_401_000, Event::CaregiverAck),
+            (86_402_000, Event::CaregiverAck),
+        ],
+    );
+    let acks = records(&out)
+        .into_iter()
+        .filter(|r| **r == RecordKind::Acknowledged)
+        .count();
+    assert_eq!(acks, 1);
+    assert_eq!(c.state(), State::Stay);
+    // Somebody came: the episode is over.
+    let over = Event::CallingOver {
+        over: CallingOver::HelpArrived,
+    };
+    let out = run(&mut c, &[(86_500_000, over.clone())]);
+    assert_eq!(ended_by(&out), [EndedBy::HelpArrived]);
+    assert_ne!(c.state(), State::Stay);
+    // Outside a stay the ladder's news changes nothing.
+    assert!(run(&mut c, &[(86_600_000, over)]).is_empty());
+}
+
+#[test]
+fn with_a_ladder_the_persons_button_after_the_alert_stops_the_calling_and_giving_up_ends_the_stay()
+{
+    let mut c = calling();
+    let out = run(&mut c, &[(0, CUE), (60_000, BUTTON)]);
+    assert!(records(&out).contains(&&RecordKind::AnsweredAfterAlert {
+        source: ResponseSource::Button
+    }));
+    assert_eq!(ended_by(&out), [EndedBy::Answered]);
+    let gave_up = Event::CallingOver {
+        over: CallingOver::GaveUp,
+    };
+    let out = run(&mut c, &[(100_000, CUE), (10_900_000, gave_up)]);
+    assert_eq!(ended_by(&out), [EndedBy::GaveUp]);
+}
+
+#[test]
+fn without_a_ladder_the_stay_times_out_and_an_ack_ends_it_as_before() {
+    let mut c = ctl();
+    let out = run(
+        &mut c,
+        &[(0, CUE), (30_000, BUTTON), (40_000, Event::CaregiverAck)],
+    );
+    assert_eq!(ended_by(&out), [EndedBy::CaregiverAck]);
+    assert!(
+        records(&out)
+            .iter()
+            .any(|r| matches!(r, RecordKind::ResponseIgnored { .. }))
+    );
+}

@@ -3,8 +3,9 @@
 //! the episode log (off the dispatch path, by the records writer).
 
 use super::counters::DaemonCounters;
-use crate::alert::climb::{Signal, Why};
-use crate::alert::sender::{self, Policy, Target};
+use crate::alert::ack::{Signal, Which};
+use crate::alert::sender;
+use crate::alert::target::{Policy, Target};
 use crate::alert::{self, Outbox};
 use crate::controller::driver::Output;
 use crate::controller::{Action, RecordKind};
@@ -21,7 +22,6 @@ pub(super) struct Edges {
     pub(super) speech: Option<Vec<String>>,
     pub(super) metrics: Arc<DaemonCounters>,
     pub(super) outbox: Outbox,
-    pub(super) wake: Arc<Notify>,
     pub(super) targets: Vec<Target>,
     pub(super) policy: Policy,
     pub(super) device: String,
@@ -36,11 +36,26 @@ pub(super) struct Edges {
     pub(super) client: reqwest::Client,
     /// The broker's feed, when `[mqtt]` is on (never waits).
     pub(super) mqtt: Option<crate::mqtt::Feed>,
-    /// The escalation ladder and its climber's queue, when one is
-    /// configured.
-    pub(super) ladder: Option<(crate::alert::ladder::Ladder, mpsc::Sender<Signal>)>,
+    /// The escalation ladder's climber, when one is configured.
+    pub(super) ladder: Option<LadderEdge>,
     /// The voice path's side of the edges, when `[voice]` is on.
     pub(super) voice: Option<crate::voice::Edge>,
+    /// The daemon's one clock (an alert is stamped with its boot clock
+    /// too).
+    pub(super) clock: crate::clock::SharedClock,
+    /// Alerts delivered from memory (the outbox could not take them):
+    /// owned here, a panic among them logged.
+    pub(super) unpersisted: std::sync::Mutex<tokio::task::JoinSet<()>>,
+}
+
+/// The dispatcher's side of the climber.
+pub(super) struct LadderEdge {
+    /// Step 1's targets: the alert itself goes to them.
+    pub(super) first: Vec<String>,
+    pub(super) signals: mpsc::Sender<Signal>,
+    /// Told when an alert is committed on its ladder: a notification that
+    /// no full queue can drop.
+    pub(super) alerted: Arc<Notify>,
 }
 
 /// What the records writer writes, in order: an episode's records, and
@@ -97,20 +112,24 @@ impl Edges {
         warn!(alert_id = %alert.alert_id, cue = %alert.cue, path = %alert.path, %payload, "ALERT: unresolved distress");
         // With a ladder, the alert is its first step.
         let names: Vec<String> = match &self.ladder {
-            Some((l, _)) => l.steps[0].targets.clone(),
+            Some(l) => l.first.clone(),
             None => self.targets.iter().map(|t| t.name.clone()).collect(),
         };
         let (ob, a, body) = (self.outbox.clone(), alert.clone(), payload.clone());
         // Created when the controller decided, on the daemon's one clock.
-        let created = out.wall;
+        let created = crate::clock::Stamp {
+            wall: out.wall,
+            boot: self.clock.boot(),
+        };
         let climbs = self.ladder.is_some();
-        let committed = offload(move || ob.commit_on(&a, &body, &names, created, climbs)).await;
+        let committed = offload(move || ob.commit_on(&a, &body, &names, &created, climbs)).await;
         let elapsed_ms = out.instant.elapsed().as_secs_f64() * 1000.0;
         match committed {
             Ok(true) => {
                 info!(alert_id = %alert.alert_id, decision_to_commit_ms = elapsed_ms, "alert committed to the outbox");
-                self.wake.notify_one();
-                self.climb(Signal::Alerted);
+                if let Some(l) = &self.ladder {
+                    l.alerted.notify_one();
+                }
             }
             Ok(false) => {
                 // An id already in the outbox: ids are allocated past every
@@ -129,10 +148,19 @@ impl Edges {
     }
 
     fn deliver_unpersisted(&self, alert: &crate::controller::Alert, payload: &str) {
+        let Ok(mut tasks) = self.unpersisted.lock() else {
+            error!("the unpersisted deliveries' set is poisoned; this alert is only in the log");
+            return;
+        };
+        while let Some(done) = tasks.try_join_next() {
+            if let Err(e) = done {
+                error!(error = %e, "an unpersisted alert delivery panicked");
+            }
+        }
         for t in self.targets.clone() {
             let (id, body, policy) = (alert.alert_id.clone(), payload.to_owned(), self.policy);
             let client = self.client.clone();
-            tokio::spawn(sender::deliver_unpersisted(client, t, id, body, policy));
+            tasks.spawn(sender::deliver_unpersisted(client, t, id, body, policy));
         }
     }
 
@@ -175,35 +203,53 @@ impl Edges {
     /// Tells the climber, without waiting (its queue is long; a full one
     /// means it is stuck, and the outbox still holds the ladder).
     fn climb(&self, s: Signal) {
-        if let Some((_, tx)) = &self.ladder
-            && tx.try_send(s).is_err()
+        if let Some(l) = &self.ladder
+            && l.signals.try_send(s).is_err()
         {
-            error!(
-                "the escalation ladder is not keeping up; its next step waits for the next signal"
-            );
+            error!("the escalation ladder is not keeping up; an episode's news for it is lost");
         }
     }
 
-    /// What an episode's record means for its ladder: the person answered
-    /// after the alert, or the episode ended.
+    /// What an episode's record means for its ladder. Only these move it:
+    /// the person's own answer after the alert, an acknowledgement the
+    /// controller took from elsewhere, an "I'm okay" from the broker's
+    /// side (a caregiver's: taken as their acknowledgement), and who is in
+    /// the room. A stay timeout or a wave never ends the calling.
     fn resolve(&self, record: &crate::controller::Record) {
-        use crate::controller::{EndedBy, State};
+        use crate::controller::{ResponseSource, State};
+        if let RecordKind::Company { present } = record.kind {
+            self.climb(Signal::Company { present });
+            return;
+        }
         let Some(ep) = record.episode else { return };
-        let why = match &record.kind {
+        let signal = match &record.kind {
+            RecordKind::AnsweredAfterAlert { source } => Signal::Answered {
+                episode: ep.0,
+                how: match source {
+                    ResponseSource::Button => "the bedside button",
+                    _ => "through the local API",
+                },
+            },
+            RecordKind::Acknowledged => Signal::Ack {
+                which: Which::Episode(ep.0),
+                by: "A caregiver".into(),
+                via: "local".into(),
+                callback_id: None,
+                reply: None,
+            },
             RecordKind::ResponseIgnored {
-                state: State::Stay, ..
-            } => Why::Answered,
-            RecordKind::EpisodeEnded {
-                ended_by: EndedBy::CaregiverAck,
-                ..
-            } => Why::AckedElsewhere,
-            RecordKind::EpisodeEnded {
-                ended_by: EndedBy::StayTimeout,
-                ..
-            } => Why::Ended,
+                source: ResponseSource::Mqtt,
+                state: State::Stay,
+            } => Signal::Ack {
+                which: Which::Episode(ep.0),
+                by: "A caregiver (Home Assistant)".into(),
+                via: "mqtt".into(),
+                callback_id: None,
+                reply: None,
+            },
             _ => return,
         };
-        self.climb(Signal::Resolved { episode: ep.0, why });
+        self.climb(signal);
     }
 
     /// Hands the record to the records writer without waiting: the nightly

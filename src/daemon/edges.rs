@@ -5,7 +5,7 @@
 
 use super::{counters, stoppable};
 use crate::alert::Outbox;
-use crate::alert::sender::Target;
+use crate::alert::target::Target;
 use crate::controller::driver::DriverHandle;
 use crate::store::Store;
 use crate::supervise::{self, OnEnd, Supervisor};
@@ -57,15 +57,16 @@ fn person_of(opts: &RunOptions, t: &Target) -> Option<String> {
 pub(super) struct Climbing {
     pub(super) ladder: crate::alert::ladder::Ladder,
     pub(super) acks: crate::api::Acks,
+    /// Told when an alert is committed on its ladder.
+    pub(super) alerted: Arc<Notify>,
     pub(super) task: (CancellationToken, supervise::Task<()>),
 }
 
 /// What the climber is wired to: the targets (for the callbacks' keys),
-/// the outbox and the sender's wake-up, the clock and the controller.
+/// the outbox, the clock and the controller.
 pub(super) type LadderWiring<'a> = (
     &'a [Target],
     &'a Outbox,
-    &'a Arc<Notify>,
     &'a crate::clock::SharedClock,
     &'a DriverHandle,
     &'a reqwest::Client,
@@ -80,9 +81,10 @@ pub(super) fn start_ladder(
     workers: &mut Supervisor,
 ) -> Option<Climbing> {
     let ladder = crate::alert::ladder::Ladder::from_config(&opts.config.alerts)?;
-    let (targets, outbox, wake, clock, handle, client) = wiring;
+    let (targets, outbox, clock, handle, client) = wiring;
     let (signals, rx) = mpsc::channel(256);
     let (help_tx, help) = tokio::sync::watch::channel(None);
+    let alerted = Arc::new(Notify::new());
     let keys = targets
         .iter()
         .filter_map(|t| t.key.clone().map(|k| (t.name.clone(), Arc::new(k))))
@@ -91,7 +93,7 @@ pub(super) fn start_ladder(
         outbox: outbox.clone(),
         ladder: ladder.clone(),
         clock: clock.clone(),
-        wake: wake.clone(),
+        alerted: alerted.clone(),
         rx,
         help: help_tx,
         handle: handle.clone(),
@@ -149,6 +151,7 @@ pub(super) fn start_ladder(
     }
     Some(Climbing {
         ladder,
+        alerted,
         acks: crate::api::Acks {
             signals,
             keys,

@@ -25,7 +25,8 @@ use edges::{start_ladder, start_mqtt, start_voice, with_replies};
 use signals::{Signals, feed_watchdog, watchdog_interval};
 
 use crate::alert::Outbox;
-use crate::alert::sender::{Counters, Policy, Sender, Target};
+use crate::alert::sender::{Counters, Sender};
+use crate::alert::target::{Policy, Target};
 use crate::clock::SystemClock;
 use crate::config::{Config, Secrets};
 use crate::controller::Event;
@@ -38,7 +39,7 @@ use sd_notify::NotifyState;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::{Notify, mpsc};
+use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, error, info, warn};
@@ -229,7 +230,6 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         notifier,
     } = deps;
     let outbox = Outbox::new(p.store.clone());
-    let wake = Arc::new(Notify::new());
     let counters = Arc::new(Counters::default());
     // Every worker, registered as it is spawned with what its end means
     // (ARCHITECTURE.md, "Tasks and ownership").
@@ -240,7 +240,6 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         targets: p.targets.clone(),
         policy: p.policy,
         clock: clock.clone(),
-        wake: wake.clone(),
         counters: counters.clone(),
     };
     let sender = stoppable("alert sender", |stop| sender.run(stop), &mut workers);
@@ -309,7 +308,7 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
     );
     let ladder = start_ladder(
         &opts,
-        (&p.targets, &outbox, &wake, &clock, &handle, &p.client),
+        (&p.targets, &outbox, &clock, &handle, &p.client),
         &mut workers,
     );
     let api_ctx = crate::api::Context {
@@ -340,7 +339,6 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
             .then(|| opts.config.display.speech_command.clone()),
         metrics: daemon_counters.clone(),
         outbox,
-        wake,
         targets: p.targets,
         policy: p.policy,
         device: opts.config.daemon.device_name.clone(),
@@ -350,9 +348,13 @@ pub async fn serve(p: Prepared, deps: Deps) -> anyhow::Result<()> {
         records_stalled: std::sync::atomic::AtomicBool::new(false),
         client: p.client,
         mqtt: mqtt_feed,
-        ladder: ladder
-            .as_ref()
-            .map(|l| (l.ladder.clone(), l.acks.signals.clone())),
+        ladder: ladder.as_ref().map(|l| dispatch::LadderEdge {
+            first: l.ladder.steps[0].targets.clone(),
+            signals: l.acks.signals.clone(),
+            alerted: l.alerted.clone(),
+        }),
+        clock: clock.clone(),
+        unpersisted: Default::default(),
         voice: voice.map(|v| v.edge),
     };
     let dispatcher = supervise::task(dispatch(outputs, edges));

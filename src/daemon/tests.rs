@@ -1,7 +1,7 @@
 //! The daemon served on paused time with its own clock and notifier.
 
 use super::*;
-use crate::alert::sender::Policy;
+use crate::alert::target::Policy;
 use crate::controller::driver::Output;
 use crate::controller::{Action, RecordKind};
 use crate::controller::{EpisodeId, Record, State};
@@ -66,7 +66,6 @@ fn edges(
         speech,
         metrics: Arc::new(counters::DaemonCounters::default()),
         outbox: Outbox::new(store.clone()),
-        wake: Arc::new(Notify::new()),
         targets: Vec::new(),
         policy: Policy::from_config(&crate::config::Alerts::default()),
         device: "test".into(),
@@ -78,6 +77,8 @@ fn edges(
         mqtt: None,
         ladder: None,
         voice: None,
+        clock: Arc::new(SystemClock::new()),
+        unpersisted: Default::default(),
     }
 }
 
@@ -362,6 +363,8 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
     assert_eq!(notice["type"], "nuni.alert.acknowledged");
     assert_eq!(notice["data"]["message"], "A caregiver is on the way.");
 }
+
+mod calling;
 
 /// `voice.keep_days` holds on a night without speech: the records writer
 /// deletes old recordings when it starts and again each hour, not only

@@ -6,8 +6,9 @@ use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use chrono::{DateTime, TimeZone, Utc};
-use nuni::alert::sender::{Counters, Policy, Sender, Target};
+use nuni::alert::sender::{Counters, Sender};
 use nuni::alert::sign::WebhookKey;
+use nuni::alert::target::{Policy, Target};
 use nuni::alert::{self, Delivery, DeliveryState, Outbox};
 use nuni::clock::{Clock, ManualClock};
 use nuni::config::WebhookKind;
@@ -17,7 +18,6 @@ use nuni::store::Store;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::Notify;
 use tokio_util::sync::CancellationToken;
 
 const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
@@ -75,6 +75,8 @@ impl Receiver {
         let script: Script = Arc::new(script);
         let app = axum::Router::new()
             .route("/hook", axum::routing::post(hook))
+            // ntfy's JSON publishing posts to the server's root.
+            .route("/", axum::routing::post(hook))
             .with_state((hits.clone(), script));
         tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
         Receiver { addr, hits }
@@ -134,7 +136,6 @@ struct Rig {
     store: Store,
     outbox: Outbox,
     clock: ManualClock,
-    wake: Arc<Notify>,
     counters: Arc<Counters>,
     stop: CancellationToken,
     sender: Option<tokio::task::JoinHandle<()>>,
@@ -165,7 +166,6 @@ impl Rig {
             store,
             outbox,
             clock,
-            wake: Arc::new(Notify::new()),
             counters: Arc::new(Counters::default()),
             stop: CancellationToken::new(),
             sender: None,
@@ -185,38 +185,39 @@ impl Rig {
                 targets: self.targets.clone(),
                 policy: self.policy,
                 clock: Arc::new(self.clock.clone()),
-                wake: self.wake.clone(),
                 counters: self.counters.clone(),
             }
             .run(self.stop.clone()),
         ));
     }
 
-    /// The process dies and a new one starts on the same database with a
-    /// fresh clock whose wall time reads `wall`: nothing survives but the
-    /// outbox.
-    async fn restart(&mut self, wall: DateTime<Utc>) {
+    /// The process dies and, `down` later in the same boot, a new one
+    /// starts on the same database with a fresh clock whose wall time
+    /// reads `wall` (however far that is from the last one's): nothing
+    /// survives but the outbox.
+    async fn restart(&mut self, wall: DateTime<Utc>, down: Duration) {
         self.stop.cancel();
         // Dead before the next one starts, as a process is.
         if let Some(s) = self.sender.take() {
             s.await.unwrap();
         }
-        self.stop = CancellationToken::new();
-        self.clock = ManualClock::new(wall);
-        self.wake = Arc::new(Notify::new());
-        self.start();
+        self.new_process(wall, down);
     }
 
     /// The same, but the process is killed: nothing runs at its end.
-    async fn kill_and_restart(&mut self, wall: DateTime<Utc>) {
+    async fn kill_and_restart(&mut self, wall: DateTime<Utc>, down: Duration) {
         if let Some(s) = self.sender.take() {
             s.abort();
             let _ = s.await;
         }
         self.stop.cancel();
+        self.new_process(wall, down);
+    }
+
+    fn new_process(&mut self, wall: DateTime<Utc>, down: Duration) {
+        use nuni::clock::Clock as _;
         self.stop = CancellationToken::new();
-        self.clock = ManualClock::new(wall);
-        self.wake = Arc::new(Notify::new());
+        self.clock = ManualClock::in_boot(wall, self.clock.boot().since + down);
         self.start();
     }
 
@@ -229,7 +230,6 @@ impl Rig {
                 .commit(a, &body, &names, self.clock.now())
                 .unwrap()
         );
-        self.wake.notify_one();
         body
     }
 
@@ -390,7 +390,7 @@ async fn too_many_requests_waits_for_retry_after() {
     assert_eq!(d.next_attempt, t0() + chrono::Duration::seconds(120));
     // Half-way there and poked: still not due.
     rig.advance_to(t0() + chrono::Duration::seconds(60));
-    rig.wake.notify_one();
+    rig.outbox.waker().notify_one();
     rig.advance_to(d.next_attempt);
     let d = rig
         .until("delivery", "family", |d| {
@@ -440,7 +440,7 @@ async fn a_client_error_is_a_permanent_failure_kept_in_the_database() {
     assert_eq!(rig.counters.failed.get(), 1);
     // A day later, poked: nothing more is sent.
     rig.advance_to(t0() + chrono::Duration::days(1));
-    rig.wake.notify_one();
+    rig.outbox.waker().notify_one();
     tokio::task::yield_now().await;
     assert_eq!(rig.delivery("family").state, DeliveryState::Failed);
     assert_eq!(rx.hits().len(), 1);
@@ -530,15 +530,18 @@ async fn an_ntfy_target_gets_a_readable_push_with_its_token() {
     };
     let v = nuni::alert::post::send(&Sender::client(&policy()).unwrap(), &target, &due, t0()).await;
     assert_eq!(v, nuni::alert::post::Verdict::Delivered(200, None));
+    // Published as JSON to the server's root, the topic named in it.
     let hit = &rx.hits()[0];
-    assert_eq!(hit.headers["title"], "Nuni (bedroom): no answer");
-    assert_eq!(hit.headers["priority"], "urgent");
+    assert_eq!(hit.headers["content-type"], "application/json");
     assert_eq!(hit.headers["authorization"], "Bearer tk_abc");
+    let m: serde_json::Value = serde_json::from_str(&hit.body).unwrap();
+    assert_eq!(m["topic"], "hook");
+    assert_eq!(m["title"], "Nuni (bedroom): no answer");
+    assert_eq!(m["priority"], 5);
+    let text = m["message"].as_str().unwrap();
     assert!(
-        hit.body
-            .starts_with("nuni-test asked twice after seeing possible collapse (pose path)"),
-        "{}",
-        hit.body
+        text.starts_with("nuni-test asked twice after seeing possible collapse (pose path)"),
+        "{text}"
     );
 }
 
@@ -558,7 +561,8 @@ async fn a_restart_attempts_a_pending_alert_at_once_whatever_was_planned() {
     rig.publish(&alert(20), &["family"]);
     let d = rig.until("a 503", "family", |d| d.attempts == 1).await;
     assert_eq!(d.next_attempt, t0() + chrono::Duration::hours(1));
-    rig.restart(t0() + chrono::Duration::seconds(5)).await;
+    rig.restart(t0() + chrono::Duration::seconds(5), Duration::from_secs(5))
+        .await;
     // No time passes on the new clock: the attempt is made at once.
     let d = rig
         .until("delivery", "family", |d| {
@@ -585,7 +589,7 @@ async fn a_wall_clock_step_forward_of_days_does_not_expire_an_alert() {
     rig.until("a 503", "family", |d| d.attempts == 1).await;
     // NTP corrects a clock that was three days slow; max_age is one day.
     rig.clock.step_wall(t0() + chrono::Duration::days(3));
-    rig.wake.notify_one();
+    rig.outbox.waker().notify_one();
     tokio::task::yield_now().await;
     assert_eq!(
         rig.delivery("family").attempts,
@@ -618,7 +622,7 @@ async fn a_wall_clock_step_back_neither_parks_an_alert_nor_spins() {
     // The clock goes back a day (a boot in the past corrected the wrong way).
     rig.clock.step_wall(t0() - chrono::Duration::days(1));
     for _ in 0..20 {
-        rig.wake.notify_one();
+        rig.outbox.waker().notify_one();
         tokio::task::yield_now().await;
     }
     assert_eq!(
@@ -654,7 +658,8 @@ async fn an_age_survives_a_restart_and_still_expires_on_monotonic_time() {
     rig.until("a third 503", "family", |d| d.attempts == 3)
         .await;
     // 8 s of age stored; the new process's wall clock is years behind.
-    rig.restart(t0() - chrono::Duration::days(2000)).await;
+    rig.restart(t0() - chrono::Duration::days(2000), Duration::ZERO)
+        .await;
     rig.until("a fourth 503", "family", |d| d.attempts == 4)
         .await;
     assert_eq!(rig.delivery("family").state, DeliveryState::Pending);
@@ -665,6 +670,47 @@ async fn an_age_survives_a_restart_and_still_expires_on_monotonic_time() {
         .until("expiry", "family", |d| d.state == DeliveryState::Expired)
         .await;
     assert_eq!(d.attempts, 4);
+}
+
+/// A pending alert across a restart with the wall clock stepped while nuni
+/// was down (NTP setting a board without an RTC battery): three days
+/// ahead, or a day back, with `max_age` 40 s. The time down is counted on
+/// the boot clock, so neither step expires it, and it is delivered.
+#[tokio::test]
+async fn a_wall_clock_step_while_nuni_is_down_expires_no_pending_alert() {
+    for step in [chrono::Duration::days(3), chrono::Duration::days(-1)] {
+        let up = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let is_up = up.clone();
+        let rx = Receiver::start(move |_| {
+            if is_up.load(std::sync::atomic::Ordering::SeqCst) {
+                Reply::Status(200)
+            } else {
+                Reply::Status(503)
+            }
+        })
+        .await;
+        let mut p = policy();
+        p.max_age = Duration::from_secs(40);
+        let mut rig = Rig::new(&[("family", rx.url())], p);
+        rig.publish(&alert(25), &["family"]);
+        rig.until("a 503", "family", |d| d.attempts == 1).await;
+        rig.clock.advance(Duration::from_secs(1));
+        rig.until("a second 503", "family", |d| d.attempts == 2)
+            .await;
+        // Killed; restarted 2 s later, the wall clock stepped meanwhile.
+        let wall = rig.clock.now() + step;
+        rig.kill_and_restart(wall, Duration::from_secs(2)).await;
+        up.store(true, std::sync::atomic::Ordering::SeqCst);
+        let d = rig
+            .until("delivery", "family", |d| d.state != DeliveryState::Pending)
+            .await;
+        assert_eq!(
+            d.state,
+            DeliveryState::Delivered,
+            "wall clock stepped by {step}: {d:?}"
+        );
+        assert_eq!(rig.counters.expired.get(), 0);
+    }
 }
 
 /// Ten runs of 10 s, 1 s apart, against a receiver that never takes it:
@@ -683,9 +729,9 @@ async fn an_alert_pending_across_ten_short_runs_expires_on_time() {
         if run > 0 {
             let back = rig.clock.now() + chrono::Duration::seconds(1);
             if run % 2 == 0 {
-                rig.restart(back).await;
+                rig.restart(back, Duration::from_secs(1)).await;
             } else {
-                rig.kill_and_restart(back).await;
+                rig.kill_and_restart(back, Duration::from_secs(1)).await;
             }
             age += 1;
         }
@@ -732,14 +778,14 @@ async fn a_delivered_alert_whose_result_cannot_be_stored_is_not_sent_again() {
     rig.store
         .with(|c| c.execute_batch("PRAGMA query_only = ON"))
         .unwrap();
-    rig.wake.notify_one();
+    rig.outbox.waker().notify_one();
     crate::common::until("the delivery", async || {
         (rx.hits().len() == 1).then_some(())
     })
     .await;
     for _ in 0..5 {
         rig.clock.advance(Duration::from_secs(2));
-        rig.wake.notify_one();
+        rig.outbox.waker().notify_one();
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     assert_eq!(
@@ -771,7 +817,7 @@ async fn two_runs_with_equal_start_up_clocks_make_two_alerts_both_delivered() {
     let mut ids = Vec::new();
     for run in 0..2 {
         if run == 1 {
-            rig.restart(t0()).await;
+            rig.restart(t0(), Duration::ZERO).await;
         }
         let first = rig
             .store

@@ -20,7 +20,10 @@ fn check_config_accepts_the_shipped_default() {
         "check-config",
         concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml"),
     ]));
-    assert!(String::from_utf8_lossy(&out.stdout).ends_with("config.toml: valid\n"));
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .starts_with(concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml: valid\n"))
+    );
 }
 
 /// Both `check-config` and `run` refuse the file with exit 78 and exactly
@@ -110,6 +113,64 @@ fn a_missing_secret_fails_the_start_with_exit_78() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(!all.contains("very-secret-value"));
+    // It says what happens after an alert.
+    assert!(
+        all.contains("one message to every [[alerts.webhook]]")
+            && all.contains("controller.stay_timeout_s (600 s)"),
+        "{all}"
+    );
+}
+
+#[test]
+fn check_config_says_when_the_calling_stops_and_what_stay_timeout_means() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("nuni.toml");
+    std::fs::write(
+        &p,
+        "[controller]\nstay_timeout_s = 4\n[alerts]\ngive_up_s = 7200\n\
+         [[alerts.webhook]]\nname = \"anna\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/anna\"\n\
+         [[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 120\n",
+    )
+    .unwrap();
+    let out = nuni()
+        .args(["check-config", p.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    for said in [
+        "until someone acknowledges",
+        "alerts.give_up_s (7200 s)",
+        "alerts.arrive_within_s (1800 s)",
+        "controller.stay_timeout_s (4 s) ends no calling",
+        "a wave does not count",
+    ] {
+        assert!(text.contains(said), "{said:?} not in {text}");
+    }
+    // A give-up before the last step would never call everyone.
+    std::fs::write(
+        &p,
+        "[alerts]\ngive_up_s = 60\n\
+         [[alerts.webhook]]\nname = \"anna\"\nkind = \"ntfy\"\nurl = \"https://ntfy.sh/anna\"\n\
+         [[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 120\n\
+         [[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = 120\n",
+    )
+    .unwrap();
+    let out = nuni()
+        .args(["check-config", p.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("alerts.give_up_s = 60: must be longer than the ladder's steps"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -200,7 +200,10 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
     }
     let state = get(&base, "/api/v1/state");
     assert_eq!(state["help"]["text"], "Ben is on the way.", "{state}");
-    assert_ne!(state["state"], "stay", "the acknowledgement ended the stay");
+    assert_eq!(
+        state["state"], "stay",
+        "acknowledged is not arrived: the stay waits for Ben"
+    );
 
     // Step 3 is never sent: the ladder is acknowledged in the outbox, and
     // `nuni alerts` says by whom.
@@ -291,11 +294,16 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
 /// A server in tests/support on a free port (it prints "listening PORT"):
 /// the child and its base URL.
 fn py_server(script: &str, args: &[&str]) -> (Daemon, String) {
+    py_server_on(script, 0, args)
+}
+
+/// A test server on `port` (0: any).
+fn py_server_on(script: &str, port: u16, args: &[&str]) -> (Daemon, String) {
     use std::io::BufRead as _;
     let path = format!("{}/tests/support/{script}", env!("CARGO_MANIFEST_DIR"));
     let mut child = Command::new(python())
         .arg(path)
-        .arg("0")
+        .arg(port.to_string())
         .args(args)
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -403,7 +411,7 @@ fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
         let s = get(&base, "/api/v1/state");
         (s["help"]["text"] == "Ben is on the way.").then_some(s)
     });
-    assert_ne!(state["state"], "stay");
+    assert_eq!(state["state"], "stay", "acknowledged is not arrived");
     // Both are told, without a button this time.
     for topic in ["anna-alerts", "ben-alerts"] {
         let notice = eventually("the notice", || {
@@ -438,7 +446,11 @@ struct PushoverServer {
 
 impl PushoverServer {
     fn start(token: &str) -> PushoverServer {
-        let (_child, base) = py_server("pushover_server.py", &[token]);
+        PushoverServer::start_on(0, token)
+    }
+
+    fn start_on(port: u16, token: &str) -> PushoverServer {
+        let (_child, base) = py_server_on("pushover_server.py", port, &[token]);
         PushoverServer { _child, base }
     }
 
@@ -491,6 +503,26 @@ fn the_test_servers_speak_the_services_protocols_as_their_clients_know_them() {
     assert_eq!(m["actions"][0]["action"], "http", "{m}");
     assert_eq!(m["actions"][0]["url"], "https://example.org/acks");
     assert_eq!(m["actions"][0]["body"], "hello");
+    // JSON publishing (what nuni uses), through Apprise's ntfy plugin: a
+    // title and a body in any language arrive as they were sent.
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_apprise.py");
+    let host = ntfy.base.trim_start_matches("http://");
+    let out = Command::new(python())
+        .args([
+            script,
+            host,
+            "kueche",
+            "Nuni (Küche): no answer",
+            "Zoë, bitte",
+        ])
+        .output()
+        .unwrap();
+    let v: Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(v["ok"], true, "{v}");
+    let m = ntfy.messages("kueche").pop().expect("published as JSON");
+    assert_eq!(m["title"], "Nuni (Küche): no answer", "{m}");
+    assert_eq!(m["message"], "Zoë, bitte", "{m}");
 }
 
 #[test]
@@ -530,7 +562,7 @@ fn a_pushover_emergency_rings_until_acknowledged_then_it_is_cancelled_and_the_fa
         let s = get(&base, "/api/v1/state");
         (s["help"]["text"] == "Dana is on the way.").then_some(s)
     });
-    assert_ne!(state["state"], "stay");
+    assert_eq!(state["state"], "stay", "acknowledged is not arrived");
     let all = eventually("the notice and the cancel", || {
         let m = po.messages();
         (m.len() == 2 && m[0]["cancelled"] == true).then_some(m)
@@ -553,4 +585,216 @@ fn a_pushover_emergency_rings_until_acknowledged_then_it_is_cancelled_and_the_fa
         .find(|a| a["ladder"].is_object())
         .unwrap();
     assert_eq!(first["ladder"]["acknowledged"]["via"], "family (pushover)");
+}
+
+/// A room, a person and a contact's name in any language reach ntfy as
+/// they are (JSON publishing), and the contact's button (a name with a
+/// space in its token) is taken.
+#[test]
+fn kueche_and_zoe_reach_ntfy_intact_and_her_button_is_taken() {
+    let dir = tempfile::tempdir().unwrap();
+    let ntfy = Ntfy::start();
+    let n = &ntfy.base;
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\nroom = \"Küche\"\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\
+             [controller]\nask_s = 0.3\nwait_s = 1.0\n\
+             [[alerts.webhook]]\nname = \"zoë büro\"\nkind = \"ntfy\"\nurl = \"{n}/zoe-alerts\"\nreply_url = \"{n}/nuni-acks\"\nperson = \"Zoë\"\n\
+             [[alerts.ladder]]\ntargets = [\"zoë büro\"]\nack_within_s = 60\n",
+            dir.path().join("state").display()
+        ),
+    )
+    .unwrap();
+    succeeds(nuni().arg("check-config").arg(&cfg));
+    let (_daemon, base, _log) = start(&cfg);
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+    let alert = eventually("Zoë's alert", || ntfy.messages("zoe-alerts").pop());
+    assert_eq!(alert["title"], "Nuni (Küche): no answer", "{alert}");
+    assert_eq!(alert["priority"], 5, "{alert}");
+    assert_eq!(alert["actions"][0]["label"], "I'm on my way", "{alert}");
+    let pressed = ntfy.phone("zoe-alerts", true);
+    assert!(pressed.iter().any(|m| m["status"] == 200), "{pressed:?}");
+    let state = eventually("the person told", || {
+        let s = get(&base, "/api/v1/state");
+        (s["help"]["text"] == "Zoë is on the way.").then_some(s)
+    });
+    assert_eq!(state["help"]["by"], "Zoë", "{state}");
+    let notice = eventually("the notice", || {
+        ntfy.messages("zoe-alerts")
+            .into_iter()
+            .find(|m| m["message"] == "Zoë is on the way.")
+    });
+    assert_eq!(notice["title"], "Nuni (Küche): update", "{notice}");
+}
+
+/// A daemon whose ladder calls Anna (a signed webhook at `anna_port`,
+/// `step_s`), then the family on Pushover at `pushover`.
+fn anna_then_pushover(
+    dir: &std::path::Path,
+    anna_port: u16,
+    pushover: &str,
+    step_s: f64,
+) -> std::path::PathBuf {
+    let cfg = dir.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nstate_dir = \"{}\"\n[api]\nlisten = \"127.0.0.1:0\"\ntoken = {{ value = \"tok\" }}\n\
+             [controller]\nask_s = 0.3\nwait_s = 1.0\n[alerts]\nretry_initial_s = 0.2\nretry_max_s = 0.5\nladder_repeat_s = 45\n\
+             [[alerts.webhook]]\nname = \"anna\"\nurl = \"http://127.0.0.1:{anna_port}/hook\"\nsecret = {{ value = \"{}\" }}\n\
+             [[alerts.webhook]]\nname = \"family\"\nkind = \"pushover\"\nurl = \"{pushover}/1/messages.json\"\n\
+             secret = {{ value = \"app-token-1\" }}\nuser = \"uFamilyGroup\"\nperson = \"Dana\"\n\
+             [[alerts.ladder]]\ntargets = [\"anna\"]\nack_within_s = {step_s}\n\
+             [[alerts.ladder]]\ntargets = [\"family\"]\nack_within_s = 600\n",
+            dir.join("state").display(),
+            SECRETS[0],
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+/// The seconds curl took for an acknowledgement through the API, and what
+/// it answered.
+fn timed_ack(base: &str, by: &str) -> (f64, u16) {
+    let out = Command::new("curl")
+        .args([
+            "-s",
+            "-o",
+            "/dev/null",
+            "-w",
+            "%{http_code} %{time_total}",
+            "-X",
+            "POST",
+        ])
+        .args([
+            "-H",
+            "Authorization: Bearer tok",
+            "-H",
+            "content-type: application/json",
+        ])
+        .args(["-d", &format!(r#"{{"by":"{by}"}}"#)])
+        .arg(format!("{base}/api/v1/ack"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let (code, secs) = text.split_once(' ').unwrap();
+    (secs.parse().unwrap(), code.parse().unwrap())
+}
+
+#[test]
+fn an_acknowledgement_while_the_pushover_step_is_pending_means_it_never_rings() {
+    let dir = tempfile::tempdir().unwrap();
+    let anna = PyReceiver::start(0, SECRETS[0]);
+    // Pushover unreachable when its step falls due: the step is pending.
+    let port = free_port();
+    let cfg = anna_then_pushover(
+        dir.path(),
+        anna.port,
+        &format!("http://127.0.0.1:{port}"),
+        2.0,
+    );
+    succeeds(nuni().arg("check-config").arg(&cfg));
+    let (_daemon, base, log) = start(&cfg);
+    let mut seen = Vec::new();
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+    let (step1, _) = next(&anna, "step 1 to anna");
+    wait_for(&log, "the next step is sent", &mut seen);
+    wait_for(
+        &log,
+        "alert delivery failed; retrying until delivered",
+        &mut seen,
+    );
+    let (secs, code) = timed_ack(&base, "Anna");
+    assert_eq!(code, 200);
+    // Pushover is back: the emergency step is withdrawn, never sent.
+    let po = PushoverServer::start_on(port, "app-token-1");
+    let (notice, _) = next(&anna, "Anna's notice");
+    assert_eq!(
+        notice["id"],
+        format!("{}-ack", step1["id"].as_str().unwrap())
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let rang: Vec<Value> = po
+        .messages()
+        .into_iter()
+        .filter(|m| m["priority"] == 2)
+        .collect();
+    assert!(rang.is_empty(), "the withdrawn step rang: {rang:?}");
+    let out = succeeds(
+        nuni()
+            .args(["alerts", "--json", "--state-dir"])
+            .arg(dir.path().join("state")),
+    );
+    let alerts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s2 = alerts
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["alert_id"].as_str().unwrap().ends_with("-s2"))
+        .unwrap();
+    assert_eq!(s2["deliveries"][0]["state"], "withdrawn", "{s2}");
+    assert!(secs < 1.0, "{secs}");
+}
+
+#[test]
+fn an_acknowledgement_is_answered_at_once_with_pushover_stalled_and_no_receipt_is_orphaned() {
+    let dir = tempfile::tempdir().unwrap();
+    let anna = PyReceiver::start(0, SECRETS[0]);
+    let po = PushoverServer::start("app-token-1");
+    let cfg = anna_then_pushover(dir.path(), anna.port, &po.base, 1.0);
+    let (_daemon, base, _log) = start(&cfg);
+    // The first emergency message's answer is lost: nuni sends it again,
+    // and knows only the second's receipt.
+    post(&po.base, "/test/lose", "");
+    post(
+        &base,
+        "/api/v1/inject",
+        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
+    );
+    next(&anna, "step 1 to anna");
+    let rang = eventually("both emergency messages", || {
+        let m: Vec<Value> = po
+            .messages()
+            .into_iter()
+            .filter(|m| m["priority"] == 2)
+            .collect();
+        (m.len() == 2).then_some(m)
+    });
+    assert_eq!(
+        rang[0]["tags"], rang[1]["tags"],
+        "each tagged with its message id"
+    );
+    // Pushover stalls: every receipt query and cancel waits 5 s.
+    post(&po.base, "/test/stall?s=5", "");
+    std::thread::sleep(Duration::from_millis(500));
+    let (secs, code) = timed_ack(&base, "Anna");
+    assert_eq!(code, 200);
+    eprintln!(
+        "acknowledged in {:.1} ms with Pushover stalled",
+        secs * 1000.0
+    );
+    assert!(
+        secs < 0.1,
+        "the acknowledgement took {secs} s with Pushover stalled"
+    );
+    let cancelled = eventually("both cancelled once Pushover answers again", || {
+        let m: Vec<Value> = po
+            .messages()
+            .into_iter()
+            .filter(|m| m["priority"] == 2)
+            .collect();
+        m.iter().all(|m| m["cancelled"] == true).then_some(m)
+    });
+    assert_eq!(cancelled.len(), 2);
 }

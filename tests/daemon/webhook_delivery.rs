@@ -3,8 +3,9 @@
 
 use crate::common::*;
 use nuni::alert::post::{self, Verdict};
-use nuni::alert::sender::{Policy, Sender, Target};
+use nuni::alert::sender::Sender;
 use nuni::alert::sign::WebhookKey;
+use nuni::alert::target::{Policy, Target};
 use nuni::alert::{DeliveryState, Due, Outbox};
 use nuni::config::WebhookKind;
 use nuni::store::Store;
@@ -229,4 +230,213 @@ fn an_alert_survives_sigkill_and_is_delivered_exactly_once_after_restart() {
     assert_eq!(nights[0]["episodes"], 1, "{nights}");
     assert_eq!(nights[0]["alerted"], 1, "{nights}");
     assert_eq!(nights[0]["by_cue"]["possible_collapse"], 1, "{nights}");
+}
+
+/// libfaketime, which steps the wall clock of the process it is preloaded
+/// into (and, with `FAKETIME_DONT_FAKE_MONOTONIC`, nothing else).
+fn libfaketime() -> std::path::PathBuf {
+    [
+        "/usr/lib/x86_64-linux-gnu/faketime",
+        "/usr/lib/aarch64-linux-gnu/faketime",
+        "/usr/lib/faketime",
+    ]
+    .iter()
+    .map(|d| std::path::Path::new(d).join("libfaketimeMT.so.1"))
+    .find(|p| p.exists())
+    .expect("libfaketime is missing: scripts/setup installs it (apt-get install faketime)")
+}
+
+/// A daemon whose one receiver is at `port`, alerts expiring after
+/// `max_age_s`, retries every second.
+fn expiring(dir: &std::path::Path, port: u16, max_age_s: u32) -> std::path::PathBuf {
+    let cfg = dir.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+             [alerts]\ntimeout_s = 2\nretry_initial_s = 1\nretry_max_s = 1\nmax_age_s = {max_age_s}\n\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{port}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
+            dir.join("state").display()
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+/// NTP steps the wall clock while nuni is down (a board without an RTC
+/// battery runs with a wrong clock until NTP sets it): three days ahead,
+/// or a day back. The first run's wall clock is the wrong one (libfaketime,
+/// three days behind or a day ahead); the second's is right, as the
+/// receiver's is (it checks the signature's timestamp). The alert pending
+/// from before is delivered, not expired: the time down is counted on the
+/// boot clock, which libfaketime leaves alone.
+#[test]
+fn a_pending_alert_is_delivered_after_a_restart_with_the_wall_clock_stepped() {
+    let faketime = libfaketime();
+    // The first run's clock error: the step NTP makes is its opposite.
+    for (wrong, step) in [("-3d", "+3 days"), ("+1d", "-1 day")] {
+        let dir = tempfile::tempdir().unwrap();
+        let state = dir.path().join("state");
+        let port = free_port();
+        let cfg = expiring(dir.path(), port, 40);
+        let events = a_collapse_at_the_start(dir.path());
+        let mut first = Daemon(
+            nuni()
+                .args([
+                    "run",
+                    "--config",
+                    cfg.to_str().unwrap(),
+                    "--events",
+                    events.to_str().unwrap(),
+                ])
+                .env("NUNI_TEST_WHSEC", SECRET)
+                .env("LD_PRELOAD", &faketime)
+                .env("FAKETIME", wrong)
+                .env("FAKETIME_DONT_FAKE_MONOTONIC", "1")
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        let failed = eventually("a failed first attempt", || {
+            delivery(&state).filter(|d| d.attempts >= 1)
+        });
+        // The first run's wall clock really was wrong.
+        let off = (failed.last_attempt.unwrap() - chrono::Utc::now()).num_minutes() as f64 / 60.0;
+        assert_eq!(
+            off.round(),
+            if wrong == "-3d" { -72.0 } else { 24.0 },
+            "{failed:?}"
+        );
+        first.0.kill().unwrap();
+        first.0.wait().unwrap();
+
+        let rx = PyReceiver::start(port, SECRET);
+        let mut second = Daemon(
+            nuni()
+                .args(["run", "--config", cfg.to_str().unwrap()])
+                .env("NUNI_TEST_WHSEC", SECRET)
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        let got = rx.lines.recv_timeout(Duration::from_secs(60));
+        let d = eventually("a final state", || {
+            delivery(&state).filter(|d| d.state != DeliveryState::Pending)
+        });
+        sigterm(&second.0);
+        second.0.wait().unwrap();
+        assert_eq!(
+            d.state,
+            DeliveryState::Delivered,
+            "wall clock {step}: {d:?}"
+        );
+        let got = got.unwrap_or_else(|_| panic!("wall clock {step}: the alert never arrived"));
+        assert_eq!(got["ok"], true, "{got}");
+        assert_eq!(got["id"], serde_json::json!(failed.alert_id));
+    }
+}
+
+/// An alert pending across many short runs (alternately stopped and
+/// killed, restarted at once) still expires on its summed age: within one
+/// boot the boot clock counts the runs and the time between them exactly.
+#[test]
+fn an_alert_pending_across_ten_short_runs_expires_on_its_summed_age() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    // Nobody listens: every attempt fails.
+    let cfg = expiring(dir.path(), free_port(), 12);
+    let events = a_collapse_at_the_start(dir.path());
+    let started = std::time::Instant::now();
+    let mut expired_in = None;
+    for run in 0..10 {
+        let mut c = nuni();
+        c.args(["run", "--config", cfg.to_str().unwrap()]);
+        if run == 0 {
+            c.args(["--events", events.to_str().unwrap()]);
+        }
+        let mut child = Daemon(
+            c.env("NUNI_TEST_WHSEC", SECRET)
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        std::thread::sleep(Duration::from_secs(2));
+        if run % 2 == 0 {
+            sigterm(&child.0);
+        } else {
+            child.0.kill().unwrap();
+        }
+        child.0.wait().unwrap();
+        if delivery(&state).is_some_and(|d| d.state == DeliveryState::Expired) {
+            expired_in = Some((run, started.elapsed()));
+            break;
+        }
+    }
+    let (run, at) = expired_in.expect("never expired across ten runs");
+    eprintln!("expired in run {run}, {at:?} after the first start");
+    // 12 s of age: not before, and not many runs later.
+    assert!(at >= Duration::from_secs(12), "expired early: {at:?}");
+    assert!(run <= 7, "expired late: run {run}, {at:?}");
+}
+
+/// A contact whose receiver refuses nuni for good (here: a secret that is
+/// not the receiver's, which `standardwebhooks` refuses with a 400) is
+/// said loudly: the log, `/healthz` (503, naming the contact) and
+/// `nuni alerts`.
+#[test]
+fn a_delivery_refused_for_good_is_loud() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    let rx = PyReceiver::start(0, "whsec_AfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw");
+    let cfg = dir.path().join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
+            state.display(),
+            rx.port
+        ),
+    )
+    .unwrap();
+    let events = a_collapse_at_the_start(dir.path());
+    let mut child = json_daemon(&cfg)
+        .args(["--events", events.to_str().unwrap()])
+        .env("NUNI_TEST_WHSEC", SECRET)
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let _daemon = Daemon(child);
+    let mut seen = Vec::new();
+    let l = wait_for(&lines, "local API listening", &mut seen);
+    let v: serde_json::Value = serde_json::from_str(&l).unwrap();
+    let base = format!("http://{}", v["address"].as_str().unwrap());
+    wait_for(
+        &lines,
+        "alert refused by the receiver; not retrying",
+        &mut seen,
+    );
+    let out = std::process::Command::new("curl")
+        .args(["-s", "-w", "\n%{http_code}", &format!("{base}/healthz")])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let (body, code) = text.rsplit_once('\n').unwrap();
+    assert_eq!(code, "503", "{body}");
+    let h: serde_json::Value = serde_json::from_str(body).unwrap();
+    let problems = h["problems"].to_string();
+    assert!(
+        problems.contains("alerts to family are refused (HTTP 400)"),
+        "{h}"
+    );
+    assert_eq!(h["outbox"]["refused"][0]["target"], "family", "{h}");
+    let out = nuni()
+        .args(["alerts", "--state-dir", state.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("family") && text.contains("failed") && text.contains("last HTTP 400"),
+        "{text}"
+    );
 }

@@ -50,7 +50,7 @@ fn mutated_config() -> impl Strategy<Value = String> {
 /// Everything the daemon derives from a valid config, as `run` derives it.
 fn use_config(cfg: &Config) {
     let _ = cfg.controller_config();
-    let _ = nuni::alert::sender::Policy::from_config(&cfg.alerts);
+    let _ = nuni::alert::target::Policy::from_config(&cfg.alerts);
     let _ = nuni::source::Settings::from_config(&cfg.source, None);
     let _ = nuni::perception::pipeline::Settings::from_config(&cfg.perception);
     let _ = nuni::camera::recipe::Recipes::from_config(&cfg.camera);
@@ -121,7 +121,7 @@ proptest! {
         let _ = nuni::alert::post::parse_retry_after(&v, now);
         if let Some(d) = nuni::alert::post::parse_retry_after(&v, now) {
             // Whatever it says, the policy caps it.
-            let p = nuni::alert::sender::Policy::from_config(&nuni::config::Config::default().alerts);
+            let p = nuni::alert::target::Policy::from_config(&nuni::config::Config::default().alerts);
             prop_assert!(p.next_delay(1, 0.5, Some(d)) <= std::time::Duration::from_secs(3600));
         }
     }

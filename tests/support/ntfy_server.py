@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """An ntfy server for nuni's tests, written from ntfy's public API
 documentation (docs.ntfy.sh: publish, subscribe, action buttons): publish
-by POST or PUT to /TOPIC (Title, Priority, Tags, Actions headers), and
+by POST or PUT to /TOPIC (Title, Priority, Tags, Actions headers) or as
+JSON to the root URL ({"topic", "message", "title", "priority", "tags",
+"actions"}), and
 subscribe with GET /TOPIC/json (newline-delimited JSON: an "open" event,
 then messages, and keepalives; `since=` all, a duration like 1h, a unix
 time or a message id; `poll=1` returns what is cached and ends).
@@ -98,10 +100,55 @@ class Handler(BaseHTTPRequestHandler):
     def log_message(self, *args):
         pass
 
+    def publish_json(self, raw):
+        """Publishing as JSON: a POST to the root URL, the topic in the body."""
+        try:
+            p = json.loads(raw)
+        except ValueError:
+            return self.answer(400, {"code": 40001, "http": 400, "error": "invalid request: request body must be message JSON"})
+        if not isinstance(p, dict) or not p.get("topic"):
+            return self.answer(400, {"code": 40009, "http": 400, "error": "invalid request: topic invalid"})
+        msg = {"id": secrets.token_hex(6), "time": int(time.time()), "event": "message",
+               "topic": p["topic"], "message": p.get("message", "triggered")}
+        if p.get("title"):
+            msg["title"] = p["title"]
+        if "priority" in p:
+            msg["priority"] = int(p["priority"])
+        if p.get("tags"):
+            msg["tags"] = list(p["tags"])
+        if p.get("actions"):
+            actions = []
+            for a in p["actions"]:
+                a = dict(a, id=secrets.token_hex(5))
+                if a.get("action") == "http":
+                    a.setdefault("method", "POST")
+                actions.append(a)
+            msg["actions"] = actions
+        return self.store(msg)
+
+    def answer(self, status, obj):
+        data = json.dumps(obj).encode()
+        self.send_response(status)
+        self.send_header("content-type", "application/json")
+        self.send_header("content-length", str(len(data)))
+        self.end_headers()
+        self.wfile.write(data)
+
+    def store(self, msg):
+        if self.headers.get("Authorization"):
+            msg["authorization"] = self.headers["Authorization"]
+        with changed:
+            topics.setdefault(msg["topic"], []).append(msg)
+            changed.notify_all()
+        self.answer(200, msg)
+
     def publish(self):
         topic = urlparse(self.path).path.strip("/")
         length = int(self.headers.get("content-length", "0"))
-        body = self.rfile.read(length).decode()
+        raw = self.rfile.read(length)
+        if topic == "":
+            return self.publish_json(raw.decode())
+        body = raw.decode()
         msg = {"id": secrets.token_hex(6), "time": int(time.time()), "event": "message", "topic": topic, "message": body}
         if self.headers.get("Title"):
             msg["title"] = self.headers["Title"]
@@ -112,17 +159,7 @@ class Handler(BaseHTTPRequestHandler):
             msg["tags"] = [t.strip() for t in self.headers["Tags"].split(",")]
         if self.headers.get("Actions"):
             msg["actions"] = parse_actions(self.headers["Actions"])
-        if self.headers.get("Authorization"):
-            msg["authorization"] = self.headers["Authorization"]
-        with changed:
-            topics.setdefault(topic, []).append(msg)
-            changed.notify_all()
-        data = json.dumps(msg).encode()
-        self.send_response(200)
-        self.send_header("content-type", "application/json")
-        self.send_header("content-length", str(len(data)))
-        self.end_headers()
-        self.wfile.write(data)
+        self.store(msg)
 
     do_POST = publish
     do_PUT = publish

@@ -3,11 +3,17 @@
 documentation (pushover.net/api, /api/receipts): POST /1/messages.json
 (form or JSON; emergency priority 2 needs retry >= 30 and expire <= 10800
 and returns a receipt), GET /1/receipts/RECEIPT.json?token=, POST
-/1/receipts/RECEIPT/cancel.json. Checked against the pushover-complete
-client (tests/support/pushover_check.py).
+/1/receipts/RECEIPT/cancel.json and POST
+/1/receipts/cancel_by_tag/TAG.json (every emergency message sent with that
+tag). Checked against the pushover-complete client
+(tests/support/pushover_check.py).
 
 For the tests: POST /test/ack/RECEIPT?user=KEY acknowledges as that phone
-would; GET /test/messages lists what was received.
+would; GET /test/messages lists what was received; POST /test/stall?s=N makes
+every receipt query and cancel wait N seconds before it is answered (a
+stalled Pushover), POST /test/lose
+answers the next message with a dropped connection after taking it (a
+reply lost on the way back).
 
 Usage: pushover_server.py PORT TOKEN...   -- prints "listening PORT".
 """
@@ -23,6 +29,8 @@ tokens = set()
 messages = []
 receipts = {}
 lock = threading.Lock()
+stalled = [0.0]
+lose_next = threading.Event()
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -48,6 +56,23 @@ class Handler(BaseHTTPRequestHandler):
         url = urlparse(self.path)
         p = self.params()
         parts = url.path.strip("/").split("/")
+        if url.path == "/test/stall":
+            stalled[0] = float(parse_qs(url.query).get("s", ["5"])[0])
+            return self.answer(200, {"status": 1})
+        if url.path == "/test/lose":
+            lose_next.set()
+            return self.answer(200, {"status": 1})
+        if parts[:2] == ["1", "receipts"]:
+            time.sleep(stalled[0])
+        if len(parts) == 4 and parts[:3] == ["1", "receipts", "cancel_by_tag"] and parts[3].endswith(".json"):
+            tag = parts[3][:-5]
+            with lock:
+                hit = [receipts[m["receipt"]] for m in messages
+                       if m.get("receipt") and tag in str(m.get("tags", "")).split(",")
+                       and receipts[m["receipt"]]["token"] == p.get("token")]
+                for r in hit:
+                    r["cancelled"] = True
+            return self.answer(200, {"status": 1, "canceled": len(hit), "request": secrets.token_hex(8)})
         if url.path == "/1/messages.json":
             errors = []
             if p.get("token") not in tokens:
@@ -75,6 +100,10 @@ class Handler(BaseHTTPRequestHandler):
                                    "acknowledged_by_device": "", "expires_at": int(time.time()) + int(p["expire"]),
                                    "cancelled": False, "token": p["token"]}
                 messages.append(msg)
+            if lose_next.is_set():
+                lose_next.clear()
+                self.close_connection = True
+                return
             return self.answer(200, reply)
         if len(parts) == 4 and parts[:2] == ["1", "receipts"] and parts[3] == "cancel.json":
             with lock:
@@ -100,6 +129,7 @@ class Handler(BaseHTTPRequestHandler):
                 out = [dict(m, cancelled=receipts.get(m.get("receipt"), {}).get("cancelled")) for m in messages]
             return self.answer(200, out)
         if len(parts) == 3 and parts[:2] == ["1", "receipts"] and parts[2].endswith(".json"):
+            time.sleep(stalled[0])
             # The token in the query, or (as some clients send it) a form
             # body on the GET.
             token = parse_qs(url.query).get("token", [""])[0] or self.params().get("token", "")
