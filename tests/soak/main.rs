@@ -631,10 +631,11 @@ fn soak() {
     let max = |s: &[&Sample], f: fn(&Sample) -> u64| s.iter().map(|x| f(x)).max().unwrap_or(0);
     let (fd0, fd1) = (max(first, |s| s.fds), max(last, |s| s.fds));
     let (th0, th1) = (max(first, |s| s.threads), max(last, |s| s.threads));
-    let (rss0, rss1) = (
-        first.first().map_or(0, |s| s.rss_mb),
-        last.last().map_or(0, |s| s.rss_mb),
-    );
+    // The highest of each third, as for fds and threads: one early sample
+    // (seen: 186 MB at 60 s in one run, 234 MB in the next, the same
+    // binary) is the allocator's warm-up, not a leak; a leak raises the
+    // whole last third.
+    let (rss0, rss1) = (max(first, |s| s.rss_mb), max(last, |s| s.rss_mb));
     let rss_max = samples.iter().map(|s| s.rss_mb).max().unwrap_or(0);
     if fd1 > fd0 + 4 {
         failures.push(format!("open fds grew: {fd0} -> {fd1}"));
@@ -749,7 +750,7 @@ fn soak() {
         "| episodes logged / in `nuni report` | {} / {reported} |",
         logged.len()
     );
-    println!("| RSS start / end / max (MB) | {rss0} / {rss1} / {rss_max} |");
+    println!("| RSS first / last third (max), max overall (MB) | {rss0} / {rss1} / {rss_max} |");
     println!("| open fds, first / last third (max) | {fd0} / {fd1} |");
     println!("| threads, first / last third (max) | {th0} / {th1} |");
     println!(
