@@ -462,6 +462,57 @@ mod tests {
         Store::open_in(&dir.path().join("state")).unwrap();
     }
 
+    /// A database of the last release (schema 6) with an alert still
+    /// pending and a ladder climbing: migration 7 rebuilds the deliveries
+    /// table and keeps both as they were.
+    #[test]
+    fn a_pending_delivery_and_a_climbing_ladder_survive_migration_7() {
+        let dir = tempfile::tempdir().unwrap();
+        let state = dir.path().join("state");
+        std::fs::create_dir_all(&state).unwrap();
+        {
+            let mut c = rusqlite::Connection::open(state.join(DB_FILE)).unwrap();
+            let tx = c.transaction().unwrap();
+            for sql in &MIGRATIONS[..6] {
+                tx.execute_batch(sql).unwrap();
+            }
+            tx.pragma_update(None, "user_version", 6).unwrap();
+            tx.execute_batch(
+                "INSERT INTO alerts VALUES ('nuni-ep5', 5, 1000, 1000, '{}');
+                 INSERT INTO deliveries (alert_id, target, state, attempts, next_ms, last_ms, last_error, age_ms, age_at_ms)
+                     VALUES ('nuni-ep5', 'anna', 'pending', 3, 9000, 8000, 'HTTP 503', 7000, 8000);
+                 INSERT INTO ladders (alert_id, episode_id, sent, waited_ms, waited_at_ms, state)
+                     VALUES ('nuni-ep5', 5, 2, 500, 8000, 'climbing');",
+            )
+            .unwrap();
+            tx.commit().unwrap();
+        }
+        let s = Store::open_in(&state).unwrap();
+        let row: (String, u32, i64, String, Option<String>, u32) = s
+            .with(|c| {
+                c.query_row(
+                    "SELECT d.state, d.attempts, d.age_ms, d.last_error, d.age_boot, l.round
+                     FROM deliveries d JOIN ladders l ON l.alert_id = d.alert_id",
+                    [],
+                    |r| {
+                        Ok((
+                            r.get(0)?,
+                            r.get(1)?,
+                            r.get(2)?,
+                            r.get(3)?,
+                            r.get(4)?,
+                            r.get(5)?,
+                        ))
+                    },
+                )
+            })
+            .unwrap();
+        assert_eq!(row, ("pending".into(), 3, 7000, "HTTP 503".into(), None, 1));
+        // The new state is taken.
+        s.with(|c| c.execute("UPDATE deliveries SET state = 'withdrawn'", []))
+            .unwrap();
+    }
+
     #[tokio::test(start_paused = true)]
     async fn a_cancelled_job_is_not_a_panic() {
         let job = tokio::spawn(std::future::pending::<u8>());

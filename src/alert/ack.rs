@@ -60,4 +60,6 @@ pub enum Signal {
     /// A second, moving person came into view or left (the controller's
     /// company rule).
     Company { present: bool },
+    /// The person is up again (standing a while), or down again.
+    PersonUp { up: bool },
 }

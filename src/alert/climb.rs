@@ -48,7 +48,7 @@ use tracing::{error, info, warn};
 pub const HELP_SHOWN: Duration = Duration::from_secs(30 * 60);
 
 /// How long a second person must stay in view after an acknowledgement
-/// before nuni takes it that help has come. The company rule already
+/// before nuni takes it that help has come (or the person stay up). The company rule already
 /// needs a person who moves; a minute more lets neither a passer-by in
 /// the doorway nor a figure on the television close an episode, and
 /// anyone who came to help stays far longer.
@@ -106,6 +106,15 @@ enum Wait {
     Coming { overdue: Duration, promise: Acked },
 }
 
+/// What closes an acknowledged episode.
+#[derive(Debug, Clone, Copy)]
+enum Came {
+    /// A second person in view (the company rule).
+    Someone,
+    /// The person is up again.
+    Up,
+}
+
 /// What a task of the climber's comes back with.
 enum Done {
     /// Receipts Pushover says were acknowledged: (the alert, by, via, id).
@@ -119,6 +128,8 @@ struct Book {
     open: HashMap<String, Open>,
     /// Since when a second person has been in view.
     company_since: Option<Duration>,
+    /// Since when the person has been up (standing again).
+    up_since: Option<Duration>,
     tasks: JoinSet<Done>,
     polling: bool,
 }
@@ -164,7 +175,11 @@ impl Climber {
     }
 
     fn next_wake(&self, book: &Book) -> Option<Duration> {
-        let arrival = book.company_since.map(|s| s + ARRIVED_HOLD);
+        let arrival = [book.company_since, book.up_since]
+            .into_iter()
+            .flatten()
+            .map(|s| s + ARRIVED_HOLD)
+            .min();
         book.open
             .values()
             .map(|o| match &o.wait {
@@ -214,7 +229,14 @@ impl Climber {
     /// promise.
     async fn due(&self, book: &mut Book) {
         let mono = self.clock.mono();
-        let arrived = book.company_since.is_some_and(|s| s + ARRIVED_HOLD <= mono);
+        let held = |since: Option<Duration>| since.is_some_and(|s| s + ARRIVED_HOLD <= mono);
+        let came = if held(book.company_since) {
+            Some(Came::Someone)
+        } else if held(book.up_since) {
+            Some(Came::Up)
+        } else {
+            None
+        };
         let ids: Vec<(String, Open)> = book
             .open
             .iter()
@@ -226,7 +248,10 @@ impl Climber {
                 Wait::Calling { next, give_up } if next <= mono => {
                     self.climb(&id, give_up, book).await
                 }
-                Wait::Coming { promise, .. } if arrived => self.arrived(&id, &promise, book).await,
+                Wait::Coming { promise, .. } if came.is_some() => {
+                    let came = came.unwrap_or(Came::Someone);
+                    self.arrived(&id, &promise, came, book).await;
+                }
                 Wait::Coming { overdue, promise } if overdue <= mono => {
                     self.climb_again(&id, &promise, book).await;
                 }
@@ -337,16 +362,28 @@ impl Climber {
         }
     }
 
-    async fn arrived(&self, id: &str, promise: &Acked, book: &mut Book) {
-        let text = format!(
-            "Update: someone is with them now ({} had said they were coming).",
-            promise.by
-        );
+    async fn arrived(&self, id: &str, promise: &Acked, came: Came, book: &mut Book) {
+        let (text, why) = match came {
+            Came::Someone => (
+                format!(
+                    "Update: someone is with them now ({} had said they were coming).",
+                    promise.by
+                ),
+                "arrived",
+            ),
+            Came::Up => (
+                format!(
+                    "Update: they are up and moving again ({} had said they were coming).",
+                    promise.by
+                ),
+                "up",
+            ),
+        };
         if self
-            .resolve(Which::Alert(id.to_owned()), "arrived", &text, book)
+            .resolve(Which::Alert(id.to_owned()), why, &text, book)
             .await
         {
-            info!(alert_id = %id, promised_by = %promise.by, "somebody has come: the episode is over");
+            info!(alert_id = %id, promised_by = %promise.by, why, "somebody has come, or they are up: the episode is over");
             self.help.send_replace(None);
             self.tell(crate::controller::Event::CallingOver {
                 over: crate::controller::CallingOver::HelpArrived,
@@ -396,6 +433,13 @@ impl Climber {
             Signal::Company { present } => {
                 book.company_since = if present {
                     book.company_since.or(Some(self.clock.mono()))
+                } else {
+                    None
+                };
+            }
+            Signal::PersonUp { up } => {
+                book.up_since = if up {
+                    book.up_since.or(Some(self.clock.mono()))
                 } else {
                     None
                 };

@@ -149,6 +149,10 @@ pub enum Event {
     CallingOver {
         over: CallingOver,
     },
+    /// The person is up (standing for a while) or down again.
+    PersonUp {
+        up: bool,
+    },
     /// A second, moving person arrived in the room (`true`) or left:
     /// while they are there, distress cues start no question.
     Company {
@@ -369,6 +373,9 @@ pub struct Controller {
     present: bool,
     absent_since: Option<Mono>,
     company: bool,
+    /// The person is up (perception's `Up`): after an acknowledgement it
+    /// means they need nobody to come.
+    up: bool,
     snooze: Option<Snooze>,
 }
 
@@ -395,6 +402,7 @@ impl Controller {
             present: false,
             absent_since: None,
             company: false,
+            up: false,
             snooze: None,
         }
     }
@@ -445,6 +453,7 @@ impl Controller {
             Event::CaregiverAck => self.on_ack(now, &mut out),
             Event::CallingOver { over } => self.on_calling_over(now, over, &mut out),
             Event::Company { present } => self.on_company(now, present, &mut out),
+            Event::PersonUp { up } => self.on_up(now, up, &mut out),
             Event::Privacy { on: true } => self.on_privacy(now, &mut out),
             Event::Privacy { on: false } => self.end_privacy(now, &mut out),
             Event::Snooze { minutes } => self.on_snooze(now, minutes, &mut out),
@@ -739,6 +748,15 @@ impl Controller {
             CallingOver::GaveUp => EndedBy::GaveUp,
         };
         self.end_episode(now, ended_by, out);
+    }
+
+    fn on_up(&mut self, now: Now, up: bool, out: &mut Vec<Action>) {
+        // Nothing reliable can be seen through a closed lens.
+        if self.state == State::Privacy || self.up == up {
+            return;
+        }
+        self.up = up;
+        self.record(now, RecordKind::PersonUp { up }, out);
     }
 
     fn on_ack(&mut self, now: Now, out: &mut Vec<Action>) {

@@ -188,6 +188,10 @@ pub enum RecordKind {
     Company {
         present: bool,
     },
+    /// The person is up again (standing a while), or down again.
+    PersonUp {
+        up: bool,
+    },
     /// A privacy request (the palm gesture, or privacy switched on from
     /// outside) that has no meaning in the current state.
     GestureIgnored {

@@ -217,9 +217,10 @@ impl Edges {
     /// the room. A stay timeout or a wave never ends the calling.
     fn resolve(&self, record: &crate::controller::Record) {
         use crate::controller::{ResponseSource, State};
-        if let RecordKind::Company { present } = record.kind {
-            self.climb(Signal::Company { present });
-            return;
+        match record.kind {
+            RecordKind::Company { present } => return self.climb(Signal::Company { present }),
+            RecordKind::PersonUp { up } => return self.climb(Signal::PersonUp { up }),
+            _ => {}
         }
         let Some(ep) = record.episode else { return };
         let signal = match &record.kind {

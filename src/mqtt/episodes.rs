@@ -203,22 +203,21 @@ impl Episodes {
                     duplicate: true,
                 });
             }
+            // With a ladder the acknowledgement does not end the episode
+            // (the stay waits for whoever is coming): the alert is
+            // acknowledged all the same.
+            RecordKind::Acknowledged => {
+                let id = ep.id;
+                self.acknowledged(id, r.at, out);
+                return;
+            }
             RecordKind::EpisodeEnded { outcome, ended_by } => {
                 ep.outcome = Some(*outcome);
                 ep.ended_by = Some(*ended_by);
                 ep.ended_at = Some(r.at);
                 if *ended_by == EndedBy::CaregiverAck {
-                    let by = self
-                        .ack_by
-                        .take()
-                        .filter(|(_, sent)| (r.at - *sent).num_milliseconds().abs() <= ACK_MATCH_MS)
-                        .map_or_else(|| "local".into(), |(by, _)| by);
-                    if let Some(a) = self.last_alert.as_mut().filter(|a| a.episode == ep.id) {
-                        a.acknowledged = true;
-                        a.acknowledged_at = Some(r.at);
-                        a.acknowledged_by = Some(by);
-                        out.push(Out::Alert(a.clone()));
-                    }
+                    let id = ep.id;
+                    self.acknowledged(id, r.at, out);
                 }
                 let ended = self.current.take();
                 out.push(Out::Event(message("end", self.sent.take(), ended)));
@@ -231,6 +230,28 @@ impl Episodes {
         let now = self.current.clone();
         let before = std::mem::replace(&mut self.sent, now.clone());
         out.push(Out::Event(message(kind, before, now)));
+    }
+}
+
+impl Episodes {
+    /// The last alert, if it is this episode's, is acknowledged (by the
+    /// broker's side when it asked within `ACK_MATCH_MS`).
+    fn acknowledged(&mut self, episode: EpisodeId, at: DateTime<Utc>, out: &mut Vec<Out>) {
+        let by = self
+            .ack_by
+            .take()
+            .filter(|(_, sent)| (at - *sent).num_milliseconds().abs() <= ACK_MATCH_MS)
+            .map_or_else(|| "local".into(), |(by, _)| by);
+        if let Some(a) = self
+            .last_alert
+            .as_mut()
+            .filter(|a| a.episode == episode && !a.acknowledged)
+        {
+            a.acknowledged = true;
+            a.acknowledged_at = Some(at);
+            a.acknowledged_by = Some(by);
+            out.push(Out::Alert(a.clone()));
+        }
     }
 }
 
@@ -308,6 +329,62 @@ mod tests {
         assert!(!alerts[0].acknowledged);
         assert_eq!(alerts[1].acknowledged_by.as_deref(), Some("mqtt"));
         assert_eq!(alerts[1].acknowledged_at, Some(at(30_000).wall));
+    }
+
+    /// With a ladder the acknowledgement does not end the stay (it waits
+    /// for whoever is coming): Home Assistant still sees the alert
+    /// acknowledged at once, and the episode's end when somebody came.
+    #[test]
+    fn with_a_ladder_the_alert_is_acknowledged_before_the_episode_ends() {
+        let cfg = ControllerConfig {
+            calls: true,
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(cfg, at(0), 7);
+        let mut eps = Episodes::default();
+        let mut outs = Vec::new();
+        let cue = Event::Cue {
+            cue: DistressCue::PossibleCollapse,
+            path: CuePath::Pose,
+        };
+        let feed =
+            |c: &mut Controller, ms: u64, e: Event, eps: &mut Episodes, outs: &mut Vec<Out>| {
+                for a in c.handle(at(ms), e) {
+                    outs.extend(eps.on(&a));
+                }
+            };
+        feed(&mut c, 0, cue, &mut eps, &mut outs);
+        for ms in [2_500, 10_500, 13_000, 21_000] {
+            feed(&mut c, ms, Event::DeadlineReached, &mut eps, &mut outs);
+        }
+        eps.acknowledging("mqtt", at(29_900).wall);
+        feed(&mut c, 30_000, Event::CaregiverAck, &mut eps, &mut outs);
+        let acked: Vec<&LastAlert> = outs
+            .iter()
+            .filter_map(|o| match o {
+                Out::Alert(a) if a.acknowledged => Some(a),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(acked.len(), 1, "acknowledged once, while the stay goes on");
+        assert_eq!(acked[0].acknowledged_by.as_deref(), Some("mqtt"));
+        assert!(
+            !outs
+                .iter()
+                .any(|o| matches!(o, Out::Event(v) if v["type"] == "end"))
+        );
+        let arrived = Event::CallingOver {
+            over: crate::controller::CallingOver::HelpArrived,
+        };
+        feed(&mut c, 90_000, arrived, &mut eps, &mut outs);
+        let end = outs
+            .iter()
+            .find_map(|o| match o {
+                Out::Event(v) if v["type"] == "end" => Some(v.clone()),
+                _ => None,
+            })
+            .expect("the end once somebody came");
+        assert_eq!(end["after"]["ended_by"], "help_arrived");
     }
 
     /// The broker's acknowledgement that ended nothing (it came before any

@@ -287,6 +287,11 @@ impl DownRule {
         self.down.is_some()
     }
 
+    /// When the main person last stood (upright, feet on a footprint).
+    pub fn stood_at(&self) -> Option<f64> {
+        self.standing.back().map(|s| s.0)
+    }
+
     /// Someone else in view (home-view pixels): standing, narrow, their
     /// feet in the picture, they leave a footprint too. The floor is the
     /// floor whoever stood on it.

@@ -92,6 +92,10 @@ pub enum Observed {
     /// A second, moving person arrived (`true`) or left.
     #[serde(skip)]
     Company { t: f64, present: bool },
+    /// The main person is up: standing for [`UP_HOLD_S`] (`true`), or down
+    /// again (`false`).
+    #[serde(skip)]
+    Up { t: f64, up: bool },
     /// Where the main person is, for the camera to keep them in view: the
     /// box's centre and the head, in fractions of the frame. At most every
     /// [`BEARING_EVERY_S`], only while the main person is tracked.
@@ -108,6 +112,10 @@ pub enum Observed {
 /// moves at most about once a second.
 pub const BEARING_EVERY_S: f64 = 0.2;
 
+/// Seconds of the stream the main person must stand to be up again: a
+/// person who got up stays up; the frames of a stagger or a fall do not.
+pub const UP_HOLD_S: f64 = 3.0;
+
 #[derive(Debug)]
 pub struct Pipeline {
     s: Settings,
@@ -120,6 +128,10 @@ pub struct Pipeline {
     /// When `possible_collapse` was last confirmed while the person has
     /// stayed down.
     down_asked: Option<f64>,
+    /// The main person is up (told as `Observed::Up`), and since when they
+    /// have been standing.
+    up: bool,
+    standing_since: Option<f64>,
     others: Others,
     window: VecDeque<Option<Person>>,
     classifier: Box<dyn SkeletonClassifier>,
@@ -177,6 +189,8 @@ impl Pipeline {
             down: DownRule::new(s.down, Floor::default()),
             collapsed: false,
             down_asked: None,
+            up: false,
+            standing_since: None,
             others: Others::new(OthersConfig {
                 company: s.company,
                 collapse: s.collapse,
@@ -285,6 +299,21 @@ impl Pipeline {
             main_body.as_ref().map(|(p, b)| (*p, b.as_ref())),
             &everyone,
         );
+        // Up again: standing for a while (it ends an acknowledged
+        // episode: the person got up); down again: no longer.
+        if self.down.stood_at() == Some(f.t) {
+            let since = *self.standing_since.get_or_insert(f.t);
+            if !self.up && f.t - since >= UP_HOLD_S {
+                self.up = true;
+                out.push(Observed::Up { t: f.t, up: true });
+            }
+        } else {
+            self.standing_since = None;
+            if self.up && self.down.is_down() {
+                self.up = false;
+                out.push(Observed::Up { t: f.t, up: false });
+            }
+        }
         // A fall the motion rule saw, followed by the person staying down,
         // is one fall: the cue holds (and is not confirmed again) while
         // they stay down.

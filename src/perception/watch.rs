@@ -159,6 +159,7 @@ pub fn to_event(o: &Observed) -> Option<Event> {
             Presence::Absent => Event::PersonAbsent,
         }),
         Observed::Company { present, .. } => Some(Event::Company { present: *present }),
+        Observed::Up { up, .. } => Some(Event::PersonUp { up: *up }),
     }
 }
 

@@ -400,3 +400,38 @@ fn the_repeat_is_in_the_streams_seconds_at_any_frame_rate() {
     assert_eq!(cues.len(), 3, "{cues:?}");
     assert!((cues[1] - cues[0] - 300.0).abs() <= 0.2 + 1e-9, "{cues:?}");
 }
+
+#[test]
+fn a_person_who_gets_up_from_the_floor_is_up_once_they_have_stood_a_while() {
+    // Found lying on the floor (8-38 s), then standing where they lay
+    // (38-50 s), then down on the floor again.
+    let scene = found_on_the_floor(300.0);
+    let mut pl = pipeline();
+    let mut ups = Vec::new();
+    for i in 0..(60.0 * FPS) as usize {
+        let t = i as f64 / FPS;
+        let persons = if !(38.0..50.0).contains(&t) {
+            // Lying again as they lay before they got up.
+            scene(if t >= 50.0 { 37.9 } else { t })
+        } else {
+            vec![wobble(person(&STANDING, 430.0, 330.0, 280.0, 0.0), t, 1.0)]
+        };
+        let f = PoseFrame {
+            t,
+            width: W,
+            height: H,
+            persons,
+            camera: None,
+        };
+        for o in pl.push(&f).unwrap() {
+            if let Observed::Up { t, up } = o {
+                ups.push((t, up));
+            }
+        }
+    }
+    // Never up in the first 3 s (not long enough); up 3 s after they
+    // stood; down again once they are on the floor.
+    assert_eq!(ups.len(), 2, "{ups:?}");
+    assert!(ups[0].1 && (ups[0].0 - 41.0).abs() < 1e-6, "{ups:?}");
+    assert!(!ups[1].1 && ups[1].0 >= 50.0 && ups[1].0 < 52.0, "{ups:?}");
+}

@@ -226,3 +226,32 @@ async fn an_im_okay_from_the_brokers_side_during_the_stay_is_a_caregivers_acknow
     );
     assert_eq!(ended, [None], "waiting for them to come");
 }
+
+#[tokio::test(start_paused = true)]
+async fn acknowledged_and_the_person_is_up_again_the_episode_closes() {
+    let script = vec![
+        (100, Event::CaregiverAck),
+        (400, Event::PersonUp { up: true }),
+    ];
+    let (sent, ended) = run(config(), script, 2500).await;
+    assert_eq!(
+        ids(&sent),
+        [("", 22), ("-s2", 82), ("-ack", 100), ("-resolved", 460)]
+    );
+    assert_eq!(
+        sent[3].2["data"]["message"],
+        "Update: they are up and moving again (A caregiver had said they were coming)."
+    );
+    assert_eq!(ended, [Some("help_arrived".into())]);
+}
+
+#[tokio::test(start_paused = true)]
+async fn up_for_a_moment_then_down_again_closes_nothing() {
+    let script = vec![
+        (100, Event::CaregiverAck),
+        (400, Event::PersonUp { up: true }),
+        (420, Event::PersonUp { up: false }),
+    ];
+    let (sent, _) = run(config(), script, 1000).await;
+    assert_eq!(ids(&sent), [("", 22), ("-s2", 82), ("-ack", 100)]);
+}
