@@ -418,12 +418,17 @@ async fn recordings_past_keep_days_go_at_the_start_and_every_hour_after() {
         "the 31-day-old recording outlived the start"
     );
     assert!(kept(2));
-    // Two days on, with nothing said: the other one is past keep_days at
-    // the next hourly look.
-    clock.advance(Duration::from_secs(2 * 86_400 - 1800));
-    tokio::task::yield_now().await;
-    assert!(kept(2), "the hourly look is not due before the hour");
-    clock.advance(Duration::from_secs(1800));
+    // Nearly a day on, with nothing said: an hourly look has run, and the
+    // other recording (29 days and 23.5 hours old) is not past keep_days
+    // yet. (This waited on a single yield before and raced the look's
+    // blocking delete: CI saw it lose.)
+    clock.advance(Duration::from_secs(86_400 - 1800));
+    for _ in 0..10 {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(kept(2), "deleted before it was past keep_days");
+    // An hour on, at the next look, it is.
+    clock.advance(Duration::from_secs(3600));
     assert!(until(|| !kept(2)).await, "no hourly sweep");
     drop(tx);
     writer.await.unwrap();
