@@ -199,6 +199,10 @@ fn proc_status(pid: u32) -> Option<(u64, u64, u64)> {
     Some((field("VmRSS:")? / 1024, fds, field("Threads:")?))
 }
 
+/// The one-time step in the daemon's RSS that is no leak (see where it
+/// is used).
+const RSS_STEP_MB: u64 = 64;
+
 #[derive(Debug, Clone)]
 struct Sample {
     t: f64,
@@ -618,10 +622,12 @@ fn soak() {
         ));
     }
     // Resources: after the first minute (models loaded, pools warm), the
-    // last third against the first.
+    // last third against the first, of the one process that ran until the
+    // restart (a fresh process's RSS is not the old one's: seen 171 MB
+    // before the restart and 231 MB after, 188 and 188 in another run).
     let warm: Vec<&Sample> = samples
         .iter()
-        .filter(|s| s.t >= 60.0_f64.min(total / 3.0))
+        .filter(|s| s.t >= 60.0_f64.min(total / 3.0) && s.t < restart_at)
         .collect();
     let third = (warm.len() / 3).max(1);
     let (first, last) = (
@@ -643,7 +649,12 @@ fn soak() {
     if th1 > th0 + 4 {
         failures.push(format!("threads grew: {th0} -> {th1}"));
     }
-    if rss1 > rss0 + 40 {
+    // The daemon's RSS takes one step of about 55 MB at some point of a
+    // run, or none (one process: 175 MB, then 234 MB 80 s later; another
+    // flat at 187-188 MB; a 20-minute soak's highest 231 MB, the same as
+    // the 3-minute runs'): an allocation of the model's, made once. Growth
+    // beyond that one step is a leak.
+    if rss1 > rss0 + RSS_STEP_MB + 40 {
         failures.push(format!("RSS grew by {} MB: {rss0} -> {rss1}", rss1 - rss0));
     }
     // Health: failing exactly while something it names is down.
@@ -750,9 +761,11 @@ fn soak() {
         "| episodes logged / in `nuni report` | {} / {reported} |",
         logged.len()
     );
-    println!("| RSS first / last third (max), max overall (MB) | {rss0} / {rss1} / {rss_max} |");
-    println!("| open fds, first / last third (max) | {fd0} / {fd1} |");
-    println!("| threads, first / last third (max) | {th0} / {th1} |");
+    println!(
+        "| RSS first / last third before the restart (max), max overall (MB) | {rss0} / {rss1} / {rss_max} |"
+    );
+    println!("| open fds, first / last third before the restart (max) | {fd0} / {fd1} |");
+    println!("| threads, first / last third before the restart (max) | {th0} / {th1} |");
     println!(
         "| question latency (injected cue -> first question, state ask1) p50 / p99 / max | {:.3} / {:.3} / {:.3} s |",
         percentile(&mut latency, 0.5),
