@@ -261,20 +261,17 @@ async fn a_cue_ends_in_one_committed_alert_21_s_later_on_paused_time() {
     );
 }
 
-/// Nobody acknowledges: each step of the ladder at its time, then the last
-/// step again at the repeat; an acknowledgement then stops it and tells
-/// everyone reached. On paused time, with the real outbox.
-#[tokio::test(start_paused = true)]
-async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement() {
+/// A daemon whose contacts `names` nobody answers for (nothing listens on
+/// port 9: every delivery fails and is retried; a ladder waits for
+/// acknowledgements, not deliveries), called in `steps`, the last
+/// repeated every `repeat_s`.
+fn ladder_config(names: &[&str], steps: &[(&[&str], f64)], repeat_s: f64) -> Config {
     use crate::config::{LadderStep, Webhook, WebhookKind};
-    let dir = tempfile::tempdir().unwrap();
     let mut config = Config::default();
     config.api.listen = "127.0.0.1:0".into();
-    // Nothing listens on port 9: every delivery fails and is retried; the
-    // ladder does not wait for deliveries, only for acknowledgements.
-    for name in ["anna", "ben", "carl"] {
+    for name in names {
         config.alerts.webhook.push(Webhook {
-            name: name.into(),
+            name: (*name).into(),
             kind: WebhookKind::Standard,
             url: "http://127.0.0.1:9/hook".into(),
             secret: Some(crate::config::secret::SecretSource::Value(
@@ -285,16 +282,32 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
             user: String::new(),
         });
     }
-    let step = |t: &[&str], s: f64| LadderStep {
-        targets: t.iter().map(|x| x.to_string()).collect(),
-        ack_within_s: s,
-    };
-    config.alerts.ladder = vec![
-        step(&["anna"], 60.0),
-        step(&["ben"], 120.0),
-        step(&["anna", "carl"], 300.0),
-    ];
-    config.alerts.ladder_repeat_s = 30.0;
+    config.alerts.ladder = steps
+        .iter()
+        .map(|(t, s)| LadderStep {
+            targets: t.iter().map(|x| x.to_string()).collect(),
+            ack_within_s: *s,
+        })
+        .collect();
+    config.alerts.ladder_repeat_s = repeat_s;
+    config
+}
+
+/// Nobody acknowledges: each step of the ladder at its time, then the last
+/// step again at the repeat; an acknowledgement then stops it and tells
+/// everyone reached. On paused time, with the real outbox.
+#[tokio::test(start_paused = true)]
+async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = ladder_config(
+        &["anna", "ben", "carl"],
+        &[
+            (&["anna"], 60.0),
+            (&["ben"], 120.0),
+            (&["anna", "carl"], 300.0),
+        ],
+        30.0,
+    );
     let secrets = config
         .resolve_secrets(std::path::Path::new("test.toml"), None)
         .unwrap();

@@ -4,37 +4,20 @@
 //! acknowledgements, not deliveries).
 
 use super::*;
-use crate::config::{LadderStep, Webhook, WebhookKind};
 use crate::controller::ResponseSource;
 
 /// A ladder of anna (60 s), ben (120 s), then both (300 s), repeated every
 /// 300 s; the stay timeout short, to show it ends no calling.
 fn config() -> Config {
-    let mut config = Config::default();
-    config.api.listen = "127.0.0.1:0".into();
-    for name in ["anna", "ben"] {
-        config.alerts.webhook.push(Webhook {
-            name: name.into(),
-            kind: WebhookKind::Standard,
-            url: "http://127.0.0.1:9/hook".into(),
-            secret: Some(crate::config::secret::SecretSource::Value(
-                "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw".into(),
-            )),
-            person: String::new(),
-            reply_url: String::new(),
-            user: String::new(),
-        });
-    }
-    let step = |t: &[&str], s: f64| LadderStep {
-        targets: t.iter().map(|x| x.to_string()).collect(),
-        ack_within_s: s,
-    };
-    config.alerts.ladder = vec![
-        step(&["anna"], 60.0),
-        step(&["ben"], 120.0),
-        step(&["anna", "ben"], 300.0),
-    ];
-    config.alerts.ladder_repeat_s = 300.0;
+    let mut config = ladder_config(
+        &["anna", "ben"],
+        &[
+            (&["anna"], 60.0),
+            (&["ben"], 120.0),
+            (&["anna", "ben"], 300.0),
+        ],
+        300.0,
+    );
     config.controller.stay_timeout_s = 4.0;
     config
 }
