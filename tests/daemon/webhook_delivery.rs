@@ -74,17 +74,7 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("state");
     let rx = PyReceiver::start(0, SECRET);
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
-             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
-            state.display(),
-            rx.port
-        ),
-    )
-    .unwrap();
+    let cfg = one_receiver(dir.path(), rx.port);
     let events = a_collapse_at_the_start(dir.path());
     let mut child = json_daemon(&cfg)
         .args(["--events", events.to_str().unwrap()])
@@ -112,6 +102,22 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
     });
     assert_eq!(rx.lines.try_iter().count(), 0, "delivered more than once");
     sigterm(&daemon.0);
+}
+
+/// A daemon with quick questions whose one receiver is at `port`, its
+/// secret from `NUNI_TEST_WHSEC`.
+fn one_receiver(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    let cfg = dir.join("nuni.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
+             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{port}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
+            dir.join("state").display(),
+        ),
+    )
+    .unwrap();
+    cfg
 }
 
 /// An events file with one `possible_collapse` cue at its start.
@@ -388,17 +394,7 @@ fn a_delivery_refused_for_good_is_loud() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("state");
     let rx = PyReceiver::start(0, "whsec_AfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw");
-    let cfg = dir.path().join("nuni.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[api]\nlisten = \"127.0.0.1:0\"\n[daemon]\nstate_dir = \"{}\"\n\n[controller]\nask_s = 0.05\nwait_s = 0.1\n\n\
-             [[alerts.webhook]]\nname = \"family\"\nurl = \"http://127.0.0.1:{}/hook\"\nsecret = {{ env = \"NUNI_TEST_WHSEC\" }}\n",
-            state.display(),
-            rx.port
-        ),
-    )
-    .unwrap();
+    let cfg = one_receiver(dir.path(), rx.port);
     let events = a_collapse_at_the_start(dir.path());
     let mut child = json_daemon(&cfg)
         .args(["--events", events.to_str().unwrap()])
