@@ -345,6 +345,19 @@ pub fn wait_for(lines: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<Str
     }
 }
 
+/// Waits (up to 60 s for each) until every needle has been seen, in any
+/// order: lines written by different tasks race each other in the log.
+pub fn wait_for_each(lines: &mpsc::Receiver<String>, needles: &[&str], seen: &mut Vec<String>) {
+    let mut left: Vec<&str> = needles.to_vec();
+    while !left.is_empty() {
+        let l = lines
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("never saw {left:?} in\n{}", seen.join("\n")));
+        left.retain(|n| !l.contains(n));
+        seen.push(l);
+    }
+}
+
 /// Keypoints JSONL at 15 fps of a standing person who, from `fall_at`,
 /// tilts to the floor about the feet in 0.8 s (never, for `None`): the
 /// demo's pose generator.

@@ -709,10 +709,12 @@ fn an_acknowledgement_while_the_pushover_step_is_pending_means_it_never_rings() 
         r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
     );
     let (step1, _) = next(&anna, "step 1 to anna");
-    wait_for(&log, "the next step is sent", &mut seen);
-    wait_for(
+    wait_for_each(
         &log,
-        "alert delivery failed; retrying until delivered",
+        &[
+            "the next step is sent",
+            "alert delivery failed; retrying until delivered",
+        ],
         &mut seen,
     );
     let (secs, code) = timed_ack(&base, "Anna");
