@@ -8,8 +8,9 @@
 //! questions must come at the same times (±1 frame).
 //!
 //! `cargo bench --bench budget` (about four minutes on two cores); under
-//! `cargo test` a 10 s recording checks that it runs. With clips named
-//! (`cargo bench --bench budget -- CLIP...`), each clip instead.
+//! `cargo test` a 10 s recording. With clips named (`cargo bench --bench
+//! budget -- CLIP...`), each clip instead. Every mode fails (a panic, or
+//! exit 1 naming the clips) when the budget changes a cue or a state.
 //!
 //! The recording is made here with FFmpeg from the pose fixture's
 //! pedestrian (`tests/fixtures/pose/vtest-510.png`, cut out and scaled):
@@ -176,8 +177,9 @@ fn night(frames: &[Arc<Frame>], budget: BudgetSettings, model: &mut YoloPose) ->
 /// into 640×360), through both modes: the model's runs and whether the
 /// cues and states came at the same times. For the real footage, which
 /// stays outside the repository: `cargo bench --bench budget -- CLIP...`.
-fn clips(paths: &[String], model: &mut YoloPose) {
+fn clips(paths: &[String], model: &mut YoloPose) -> Vec<String> {
     let cfg = Config::default();
+    let mut differ = Vec::new();
     println!(
         "| clip | frames | pose runs, every frame / budget | same cues and states (±1 frame) |"
     );
@@ -207,8 +209,10 @@ fn clips(paths: &[String], model: &mut YoloPose) {
                 "  every frame: {:?}\n  budget:      {:?}",
                 all.states, budget.states
             );
+            differ.push(name.into_owned());
         }
     }
+    differ
 }
 
 /// The same cues and states at the same times, within a frame.
@@ -229,7 +233,16 @@ fn main() {
         let rt = Runtime::cpu(2).unwrap();
         let mut model =
             YoloPose::load(&rt, &root().join("models/yolo11n-pose.onnx"), 0.25, 0.7).unwrap();
-        clips(&named, &mut model);
+        let differ = clips(&named, &mut model);
+        // Every mode fails on a differing cue or state: a table that says
+        // NO and exits 0 is a check nobody sees fail.
+        if !differ.is_empty() {
+            eprintln!(
+                "the budget changed what the controller did on: {}",
+                differ.join(", ")
+            );
+            std::process::exit(1);
+        }
         return;
     }
     let n = if full {
@@ -294,7 +307,5 @@ fn main() {
         "same states at the same times (±1 frame): {}",
         if same { "yes" } else { "NO" }
     );
-    if full {
-        assert!(same, "the budget changed what the controller did");
-    }
+    assert!(same, "the budget changed what the controller did");
 }

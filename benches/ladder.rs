@@ -116,8 +116,19 @@ fn main() {
             }
             eprintln!("ladder bench: round {round}: three steps arrived");
             let t0 = when("").expect("the alert");
-            s2.push(when("-s2").expect("step 2") - t0);
-            s3.push(when("-s3").expect("step 3") - t0);
+            let (d2, d3) = (when("-s2").expect("step 2") - t0, when("-s3").expect("step 3") - t0);
+            // The figures it prints must be the ladder's: a step late by
+            // half its wait, or early, fails the bench (and the test run).
+            assert!(
+                (Duration::from_millis(1_990)..Duration::from_millis(2_500)).contains(&d2),
+                "round {round}: step 2 {d2:?} after the alert, not 2 s"
+            );
+            assert!(
+                (Duration::from_millis(3_990)..Duration::from_millis(4_800)).contains(&d3),
+                "round {round}: step 3 {d3:?} after the alert, not 4 s"
+            );
+            s2.push(d2);
+            s3.push(d3);
             // The page's event stream, then the acknowledgement.
             let mut events = http.get(format!("{base}/api/v1/events")).send().await.expect("events");
             let _first = events.chunk().await;

@@ -4,9 +4,15 @@
 //! - the whole pose path per frame (letterbox + model + decode + tracking +
 //!   rules + classifier + debounce) and its overhead beyond the model;
 //! - `nuni run` end to end on a 640x360 H.264 file read as fast as possible:
-//!   frames through perception per second, CPU %, peak RSS;
+//!   frames through perception per second, CPU % over those seconds (not
+//!   the model's loading or the shutdown), peak RSS;
 //! - the same video through Ultralytics' own Python pipeline with the same
 //!   model, side by side, when its venv exists (scripts/prepare-models).
+//!
+//! Every figure is on frames of people: the pose fixtures' photographs,
+//! each slowly zoomed and panned so that no two frames are alike. It
+//! refuses to run without them, or when the model finds people in fewer
+//! than 9 of 10 frames.
 //!
 //! Goals: overhead <= 10 % of the model time, >= 15 fps, <= 250 MB RSS.
 
@@ -24,8 +30,9 @@ fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// 640x360 frames of people, as the Tapo substream delivers them.
-fn frames(video: &Path, n: usize) -> Vec<(Vec<u8>, usize, usize)> {
+/// 640x360 frames of people, as the Tapo substream delivers them: every
+/// `every`-th frame of the video, at most `n`.
+fn frames(video: &Path, n: usize, every: u64) -> Vec<(Vec<u8>, usize, usize)> {
     let mut s = nuni::source::Settings::for_url(video.to_str().unwrap());
     s.pace = false;
     let src = nuni::source::Source::spawn(s).unwrap();
@@ -35,8 +42,7 @@ fn frames(video: &Path, n: usize) -> Vec<(Vec<u8>, usize, usize)> {
         let Ok(f) = slot.recv_blocking(Duration::from_secs(10)) else {
             break;
         };
-        // Every 15th frame: a second apart, different poses.
-        if f.seq % 15 == 1 {
+        if f.seq % every == 1 {
             out.push((f.rgb.clone(), f.width as usize, f.height as usize));
         }
     }
@@ -59,62 +65,93 @@ fn proc_stat(pid: u32) -> Option<(f64, f64)> {
     Some((cpu, kb / 1024.0))
 }
 
+/// The pose fixtures' photographs of people (pedestrians, an astronaut,
+/// basketball players, a footballer), 5 s each with a slow zoom and pan so
+/// that no two frames are alike, at 640x360 and 15 fps, for `secs`.
+/// Refuses to go on without them: a scene without people is not what
+/// nuni's pose path costs.
 fn bench_video(secs: u32) -> PathBuf {
+    let photos = [
+        "vtest-510.png",
+        "astronaut.png",
+        "basketball1.png",
+        "messi5.png",
+    ];
+    let dir = root().join("tests/fixtures/pose");
+    let missing: Vec<String> = photos
+        .iter()
+        .map(|p| dir.join(p))
+        .filter(|p| !p.exists())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !missing.is_empty() {
+        eprintln!(
+            "pose bench: the photographs of people it measures on are missing: {}",
+            missing.join(", ")
+        );
+        std::process::exit(2);
+    }
     let p = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("people-640x360-{secs}s.mp4"));
     if !p.exists() {
-        let src = "/usr/share/doc/opencv-doc/examples/data/vtest.avi";
-        let input: Vec<String> = if Path::new(src).exists() {
-            vec![
-                "-i".into(),
-                src.into(),
-                "-vf".into(),
-                "scale=640:480,crop=640:360".into(),
-            ]
-        } else {
-            vec![
-                "-f".into(),
-                "lavfi".into(),
-                "-i".into(),
-                "testsrc2=size=640x360:rate=15".into(),
-            ]
-        };
-        let ok = Command::new("ffmpeg")
-            .args(["-v", "error", "-y"])
-            .args(&input)
-            .args([
-                "-t",
-                &secs.to_string(),
-                "-r",
-                "15",
-                "-c:v",
-                "libx264",
-                "-preset",
-                "veryfast",
-                "-g",
-                "15",
-                "-pix_fmt",
-                "yuv420p",
-            ])
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args(["-v", "error", "-y"]);
+        for ph in photos {
+            cmd.args(["-loop", "1", "-framerate", "15", "-t", "5", "-i"])
+                .arg(dir.join(ph));
+        }
+        // Each photograph fitted into 640x360, then zoomed from 1x to
+        // 1.25x about a drifting centre over its 75 frames.
+        let chains: String = (0..photos.len())
+            .map(|i| {
+                format!(
+                    "[{i}:v]scale=640:360:force_original_aspect_ratio=decrease,pad=640:360:(ow-iw)/2:(oh-ih)/2,setsar=1,\
+                     zoompan=z='1+0.25*on/75':x='(iw-iw/zoom)*on/75':y='(ih-ih/zoom)/2':d=1:s=640x360:fps=15[v{i}];"
+                )
+            })
+            .collect();
+        let inputs: String = (0..photos.len()).map(|i| format!("[v{i}]")).collect();
+        let ok = cmd
+            .arg("-filter_complex")
+            .arg(format!(
+                "{chains}{inputs}concat=n={}:v=1:a=0,loop=loop=-1:size={}[out]",
+                photos.len(),
+                photos.len() * 75
+            ))
+            .args(["-map", "[out]", "-t", &secs.to_string()])
+            .args(["-c:v", "libx264", "-preset", "veryfast", "-g", "15"])
+            .args(["-pix_fmt", "yuv420p"])
             .arg(&p)
             .status()
             .unwrap();
-        assert!(ok.success());
+        assert!(ok.success(), "ffmpeg could not make the bench video");
     }
     p
 }
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
-    let rounds = if full { 100 } else { 2 };
+    // 200 distinct frames (every 3rd of 40 s), each timed once per round;
+    // under `cargo test` 8 of them, once.
+    let (rounds, wanted) = if full { (3, 200) } else { (1, 8) };
     let model_path = root().join("models/yolo11n-pose.onnx");
     let rt = Runtime::cpu(2).unwrap();
     let mut model = YoloPose::load(&rt, &model_path, 0.25, 0.7).unwrap();
-    let video = bench_video(if full { 20 } else { 2 });
-    let imgs = frames(&video, 2);
+    let video = bench_video(if full { 40 } else { 20 });
+    let imgs = frames(&video, wanted, if full { 3 } else { 37 });
+    assert_eq!(imgs.len(), wanted, "the bench video is short of frames");
 
-    // Warm up (first calls allocate and tune).
-    for (rgb, w, h) in &imgs {
-        model.detect(rgb, *w, *h).unwrap();
+    // Warm up (first calls allocate and tune), and count the people: the
+    // figures are for frames with people in them, or none at all.
+    let with_people = imgs
+        .iter()
+        .filter(|(rgb, w, h)| !model.detect(rgb, *w, *h).unwrap().is_empty())
+        .count();
+    if with_people * 10 < imgs.len() * 9 {
+        eprintln!(
+            "pose bench: only {with_people} of {} frames have a person in them; it measures people, not an empty scene",
+            imgs.len()
+        );
+        std::process::exit(2);
     }
     let mut model_time = Duration::ZERO;
     let mut path_time = Duration::ZERO;
@@ -142,7 +179,10 @@ fn main() {
         }
     }
     let (m, p) = (ms(model_time) / f64::from(n), ms(path_time) / f64::from(n));
-    println!("model only: {m:.2} ms/frame ({n} frames, 384x640, CPU, 2 threads)");
+    println!(
+        "model only: {m:.2} ms/frame ({n} runs over {} distinct frames, {with_people} with people; 384x640, CPU, 2 threads)",
+        imgs.len()
+    );
     println!(
         "whole pose path: {p:.2} ms/frame; overhead beyond the model {:.2} ms = {:.1} %",
         p - m,
@@ -185,10 +225,12 @@ fn main() {
         }
     });
     let mut frames_done = 0u64;
+    // CPU and wall time from the first frame's way in to the last one's
+    // out: the model's loading and the shutdown are not the stream's cost.
     let mut started = None;
     while let Ok(line) = lines.recv_timeout(Duration::from_secs(120)) {
         if line.contains("camera source started") {
-            started = Some(Instant::now());
+            started = Some((Instant::now(), proc_stat(pid).map_or(0.0, |s| s.0)));
         }
         if line.contains("perception stopped") {
             let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
@@ -196,8 +238,11 @@ fn main() {
             break;
         }
     }
-    let wall = started.map_or(t0.elapsed(), |s| s.elapsed());
-    let (cpu, rss) = proc_stat(pid).unwrap_or((0.0, 0.0));
+    let (cpu_now, rss) = proc_stat(pid).unwrap_or((0.0, 0.0));
+    let (wall, cpu) = match started {
+        Some((at, cpu0)) => (at.elapsed(), cpu_now - cpu0),
+        None => panic!("the daemon never started its source: {:?}", t0.elapsed()),
+    };
     let _ = Command::new("kill")
         .args(["-TERM", &pid.to_string()])
         .status();
@@ -209,12 +254,11 @@ fn main() {
     }
     let _ = child.kill();
     let _ = child.wait();
-    let total = t0.elapsed().as_secs_f64();
     println!(
-        "nuni run end to end: {frames_done} frames through perception in {:.1} s = {:.1} fps; CPU {:.0} % of one core; peak RSS {rss:.0} MB",
+        "nuni run end to end: {frames_done} frames through perception in {:.1} s = {:.1} fps; CPU {:.0} % of one core over those seconds; peak RSS {rss:.0} MB",
         wall.as_secs_f64(),
         frames_done as f64 / wall.as_secs_f64(),
-        100.0 * cpu / total
+        100.0 * cpu / wall.as_secs_f64()
     );
 
     let py = std::env::var_os("NUNI_ULTRALYTICS_PYTHON")

@@ -625,4 +625,37 @@ mod tests {
             crate::alert::target::MAX_RETRY_AFTER
         );
     }
+
+    #[tokio::test]
+    async fn an_attempt_that_panicked_is_due_again_after_panic_and_not_before() {
+        let mut book = Book::default();
+        let key: Key = ("nuni-ep1".into(), "family".into());
+        let other: Key = ("nuni-ep2".into(), "family".into());
+        let plan = |due, in_flight| Plan {
+            due,
+            age_before: Duration::ZERO,
+            seen: Duration::ZERO,
+            in_flight,
+        };
+        book.plan.insert(key.clone(), plan(Duration::ZERO, true));
+        // Another delivery due much later, so the wake is the panic's.
+        book.plan
+            .insert(other, plan(Duration::from_secs(600), false));
+        let task = book
+            .in_flight
+            .spawn(async { panic!("a bug in an attempt") });
+        book.tasks.insert(task.id(), key.clone());
+        let joined = book.in_flight.join_next_with_id().await.unwrap();
+        let now = Duration::from_secs(10);
+        book.settle(joined, now);
+        let p = book.plan[&key];
+        assert!(!p.in_flight);
+        assert_eq!(p.due, now + AFTER_PANIC);
+        assert_eq!(AFTER_PANIC, Duration::from_secs(5));
+        assert_eq!(
+            book.next_wake(now, Duration::from_secs(86_400)),
+            Some(now + AFTER_PANIC)
+        );
+        assert!(book.tasks.is_empty());
+    }
 }

@@ -351,7 +351,7 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
             to.sort();
             (
                 a.alert_id.trim_start_matches(&id).to_owned(),
-                (a.created - start).num_seconds(),
+                (a.created - start).num_milliseconds(),
                 to,
             )
         })
@@ -360,14 +360,14 @@ async fn the_ladder_climbs_at_its_times_repeats_and_stops_at_the_acknowledgement
     assert_eq!(
         sent,
         [
-            ("".to_owned(), 22, v(&["anna"])),
-            ("-s2".to_owned(), 82, v(&["ben"])),
-            ("-s3".to_owned(), 202, v(&["anna", "carl"])),
-            ("-r1".to_owned(), 502, v(&["anna", "carl"])),
-            ("-r2".to_owned(), 532, v(&["anna", "carl"])),
-            ("-ack".to_owned(), 545, v(&["anna", "ben", "carl"])),
+            ("".to_owned(), 22_000, v(&["anna"])),
+            ("-s2".to_owned(), 82_000, v(&["ben"])),
+            ("-s3".to_owned(), 202_000, v(&["anna", "carl"])),
+            ("-r1".to_owned(), 502_000, v(&["anna", "carl"])),
+            ("-r2".to_owned(), 532_000, v(&["anna", "carl"])),
+            ("-ack".to_owned(), 545_000, v(&["anna", "ben", "carl"])),
         ],
-        "every step at its time, the repeat, then only the notice"
+        "every step at its time to the millisecond, the repeat, then only the notice"
     );
     let ladder = alerts[0].ladder.clone().unwrap();
     assert_eq!(ladder.state, "acknowledged");

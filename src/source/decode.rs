@@ -3,8 +3,7 @@
 //! to packed RGB at the perception size and offering them through the slot.
 //! A watchdog on FFmpeg's interrupt callback abandons a read that stalls.
 
-use super::{Cause, Frame, REFUSED_MAX, Settings, SourceError, Stats, Transport, fit, url};
-use crate::backoff::Backoff;
+use super::{Cause, Frame, Retries, Settings, SourceError, Stats, Transport, fit, url};
 use crate::source::Slot;
 use ffmpeg_next as ff;
 use std::sync::Arc;
@@ -49,7 +48,7 @@ impl Worker {
         let _close = CloseOnDrop(self.slot.clone());
         let shown = url::redact(&self.settings.url);
         let file = url::is_file(&self.settings.url);
-        let mut failures = 0u32;
+        let mut retries = Retries::new(&self.settings);
         let mut outage: Option<(Instant, Cause)> = None;
         let result = loop {
             if self.stop.load(Ordering::Relaxed) {
@@ -72,10 +71,7 @@ impl Worker {
                 } => {
                     self.stats.connected.store(false, Ordering::Relaxed);
                     self.stats.set_cause(Some(cause.clone()));
-                    if delivered && up_for >= self.settings.healthy_after {
-                        failures = 0;
-                    }
-                    failures += 1;
+                    let wait = retries.failed(&cause, delivered, up_for, fastrand::f64());
                     match &outage {
                         None => {
                             warn!(url = %shown, cause = %cause, "camera stream lost; reconnecting");
@@ -86,18 +82,10 @@ impl Worker {
                             outage = outage.map(|(t, _)| (t, cause));
                         }
                         Some(_) => {
-                            debug!(url = %shown, cause = %cause, failures, "reconnect failed")
+                            debug!(url = %shown, cause = %cause, failures = retries.failures, "reconnect failed")
                         }
                     }
                     self.stats.counters.reconnects.inc();
-                    let schedule = match outage.as_ref() {
-                        Some((_, c)) if !c.passing() => Backoff {
-                            max: self.settings.reconnect.max.max(REFUSED_MAX),
-                            ..self.settings.reconnect
-                        },
-                        _ => self.settings.reconnect,
-                    };
-                    let wait = schedule.delay(failures, fastrand::f64());
                     if self.sleep(wait) {
                         break Ok(());
                     }

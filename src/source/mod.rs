@@ -176,6 +176,52 @@ impl Cause {
 /// retried at most.
 const REFUSED_MAX: Duration = Duration::from_secs(30);
 
+/// The reconnect loop's memory, without its sleeping: how many attempts
+/// in a row have failed, and so how long to wait before the next.
+#[derive(Debug, Clone)]
+pub(crate) struct Retries {
+    reconnect: Backoff,
+    healthy_after: Duration,
+    pub(crate) failures: u32,
+}
+
+impl Retries {
+    pub(crate) fn new(s: &Settings) -> Retries {
+        Retries {
+            reconnect: s.reconnect,
+            healthy_after: s.healthy_after,
+            failures: 0,
+        }
+    }
+
+    /// An attempt ended with `cause` (after frames, if `delivered`, for
+    /// `up_for`): the wait before the next one, `jitter` in `[0, 1)`. A
+    /// connection that held `healthy_after` starts the backoff over; one
+    /// dropped at once does not, or a camera that accepts and drops asks
+    /// twice a second for ever.
+    pub(crate) fn failed(
+        &mut self,
+        cause: &Cause,
+        delivered: bool,
+        up_for: Duration,
+        jitter: f64,
+    ) -> Duration {
+        if delivered && up_for >= self.healthy_after {
+            self.failures = 0;
+        }
+        self.failures += 1;
+        let schedule = if cause.passing() {
+            self.reconnect
+        } else {
+            Backoff {
+                max: self.reconnect.max.max(REFUSED_MAX),
+                ..self.reconnect
+            }
+        };
+        schedule.delay(self.failures, jitter)
+    }
+}
+
 impl std::fmt::Display for Cause {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -443,6 +489,57 @@ pub fn fit(w: u32, h: u32, max_w: u32, max_h: u32) -> (u32, u32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn ms(v: &[u64]) -> Vec<Duration> {
+        v.iter().map(|m| Duration::from_millis(*m)).collect()
+    }
+
+    #[test]
+    fn a_refused_login_backs_off_doubling_to_thirty_seconds() {
+        let mut r = Retries::new(&Settings::for_url("rtsp://cam/stream2"));
+        let auth = Cause::AuthenticationFailed;
+        let least: Vec<Duration> = (0..8)
+            .map(|_| r.failed(&auth, false, Duration::ZERO, 0.0))
+            .collect();
+        assert_eq!(
+            least,
+            ms(&[250, 500, 1_000, 2_000, 4_000, 8_000, 15_000, 15_000])
+        );
+        assert_eq!(
+            r.failed(&auth, false, Duration::ZERO, 1.0),
+            Duration::from_secs(30)
+        );
+    }
+
+    #[test]
+    fn a_camera_that_blinks_is_retried_within_reconnect_max() {
+        let mut r = Retries::new(&Settings::for_url("rtsp://cam/stream2"));
+        let refused = Cause::ConnectionRefused;
+        let most: Vec<Duration> = (0..5)
+            .map(|_| r.failed(&refused, false, Duration::ZERO, 1.0))
+            .collect();
+        assert_eq!(most, ms(&[500, 1_000, 1_000, 1_000, 1_000]));
+    }
+
+    #[test]
+    fn only_a_connection_that_held_starts_the_backoff_over() {
+        let s = Settings::for_url("rtsp://cam/stream2");
+        let held = s.healthy_after;
+        let mut r = Retries::new(&s);
+        let auth = Cause::AuthenticationFailed;
+        for _ in 0..4 {
+            r.failed(&auth, false, Duration::ZERO, 0.0);
+        }
+        // Frames, but dropped at once: the backoff goes on.
+        assert_eq!(
+            r.failed(&Cause::Timeout, true, held / 2, 1.0),
+            Duration::from_secs(1)
+        );
+        assert_eq!(r.failures, 5);
+        // Up long enough: the next wait is the first one again.
+        assert_eq!(r.failed(&auth, true, held, 0.0), Duration::from_millis(250));
+        assert_eq!(r.failures, 1);
+    }
 
     #[test]
     fn fit_keeps_aspect_and_never_upscales() {

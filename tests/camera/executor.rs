@@ -232,7 +232,8 @@ async fn an_answered_episode_on_the_camera() {
         h.view().borrow().state == State::Attend
     })
     .await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Long enough for a stray move to show (moves come 130 ms apart).
+    tokio::time::sleep(Duration::from_millis(1_000)).await;
 
     assert_eq!(
         commands(&emu),
@@ -300,7 +301,8 @@ async fn privacy_faces_the_wall_masks_the_lens_and_holds_still_until_it_ends() {
     })
     .await
     .unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Long enough for a move the mask must stop to have been tried.
+    tokio::time::sleep(Duration::from_millis(1_000)).await;
     assert!(emu.dev().lens_mask);
     assert_eq!(commands(&emu), ["preset 2", "mask on"]);
     assert!(

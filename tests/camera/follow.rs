@@ -18,6 +18,14 @@ use crate::executor::{camera, commands, recipes, tapo};
 use crate::tapo_emu::Emulator;
 use crate::until;
 
+/// How often a test tells the executor what perception sees.
+const LOOK_EVERY: Duration = Duration::from_millis(40);
+/// How many looks a "nothing moves" check waits: 2 s, several times the
+/// slowest cadence that could move the camera (a follow step every
+/// 130 ms, a sweep's first step 300 ms into an empty room and one every
+/// 100-300 ms after), so that a move the rules forbid has time to show.
+const STILL_LOOKS: usize = 50;
+
 const HFOV: f64 = 100.0;
 const VFOV: f64 = 56.0;
 
@@ -117,7 +125,7 @@ impl Rig {
                 pan_tilt(&self.emu),
                 moves(&self.emu)
             );
-            tokio::time::sleep(Duration::from_millis(40)).await;
+            tokio::time::sleep(LOOK_EVERY).await;
         }
     }
 }
@@ -138,12 +146,12 @@ async fn following_turns_to_a_person_off_to_the_side_and_the_offset_stays_true()
             .all(|&(p, t)| p >= 0 && t <= 0 && p.abs() <= 20 && t.abs() <= 20),
         "right and down only, each within the largest step: {m:?}"
     );
-    // Held in the middle third: no move for the last half second, and
+    // Held in the middle third: no move for the last 2 s, and
     // none while the person keeps still there.
     let before = m.len();
-    for _ in 0..10 {
+    for _ in 0..STILL_LOOKS {
         r.look(world);
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     assert_eq!(moves(&r.emu).len(), before);
     // Where perception is told the camera points (to keep the floor it
@@ -167,7 +175,7 @@ async fn the_camera_stops_at_its_pan_limit_and_holds_there() {
     let end = Instant::now() + Duration::from_secs(3);
     while Instant::now() < end {
         r.look((80.0, 0.0));
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     // Dead reckoning knows where the limit is: 20 + 10, then nothing.
     assert_eq!(moves(&r.emu), [(20, 0), (10, 0)]);
@@ -179,9 +187,9 @@ async fn camera_follow_false_keeps_to_the_behaviours() {
     let r = rig(|r| r.follow.on = false).await;
     r.tx.send(Behaviour::Attending);
     until("the greeting", || moves(&r.emu).len() == 3).await;
-    for _ in 0..15 {
+    for _ in 0..STILL_LOOKS {
         r.look((60.0, 0.0));
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     assert_eq!(moves(&r.emu), [(0, -5), (0, 5), (0, -4)]);
 }
@@ -192,9 +200,9 @@ async fn no_move_under_the_mask_nor_during_a_stand_down() {
     r.tx.send(Behaviour::Privacy);
     until("mask on", || r.emu.dev().lens_mask).await;
     let masked = commands(&r.emu).len();
-    for _ in 0..15 {
+    for _ in 0..STILL_LOOKS {
         r.look((60.0, 0.0));
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     assert_eq!(commands(&r.emu).len(), masked, "{:?}", commands(&r.emu));
     assert!(r.emu.dev().calls.iter().all(|c| c.error_code == 0));
@@ -208,9 +216,9 @@ async fn no_move_under_the_mask_nor_during_a_stand_down() {
     })
     .await;
     let home = commands(&r.emu).len();
-    for _ in 0..15 {
+    for _ in 0..STILL_LOOKS {
         r.look((60.0, 0.0));
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     assert_eq!(commands(&r.emu).len(), home, "{:?}", commands(&r.emu));
 }
@@ -225,9 +233,9 @@ async fn an_empty_room_is_swept_until_someone_is_there_then_a_nod() {
 
     // Someone may be in view: the sweep holds while they are.
     let held = moves(&r.emu).len();
-    for _ in 0..10 {
+    for _ in 0..STILL_LOOKS {
         r.look((0.0, 0.0));
-        tokio::time::sleep(Duration::from_millis(40)).await;
+        tokio::time::sleep(LOOK_EVERY).await;
     }
     assert_eq!(moves(&r.emu).len(), held, "{:?}", moves(&r.emu));
 
@@ -236,7 +244,7 @@ async fn an_empty_room_is_swept_until_someone_is_there_then_a_nod() {
     r.tx.send(Behaviour::Attending);
     until("the greeting", || moves(&r.emu).len() >= held + 3).await;
     assert_eq!(moves(&r.emu)[held..held + 3], [(0, -5), (0, 5), (0, -4)]);
-    tokio::time::sleep(Duration::from_millis(600)).await;
+    tokio::time::sleep(STILL_LOOKS as u32 * LOOK_EVERY).await;
     assert_eq!(moves(&r.emu).len(), held + 3, "{:?}", moves(&r.emu));
 }
 

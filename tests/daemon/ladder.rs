@@ -164,10 +164,24 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
     let (step2, t2) = next(&rx[1], "step 2 to ben");
     assert_eq!(step2["id"], format!("{id}-s2"));
     assert_eq!(step2["body"]["data"]["step"], 2);
+    // As the receivers saw it (a halving or a doubling of the 3 s fails),
+    // and as nuni committed it, to the millisecond.
     let gap = t2 - t1;
     assert!(
-        gap >= Duration::from_millis(2_500) && gap < Duration::from_secs(6),
+        gap >= Duration::from_millis(2_800) && gap < Duration::from_millis(3_800),
         "step 2 {gap:?} after step 1"
+    );
+    let at = committed(&dir.path().join("state"));
+    let when = |suffix: &str| {
+        at.iter()
+            .find(|(i, _)| *i == format!("{id}{suffix}"))
+            .unwrap()
+            .1
+    };
+    let step2_after = (when("-s2") - when("")).num_milliseconds();
+    assert!(
+        (2_990..3_300).contains(&step2_after),
+        "step 2 committed {step2_after} ms after step 1"
     );
 
     // Forged (signed with a key no target has), then stale: refused.
@@ -266,7 +280,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     assert_eq!(step3["id"], format!("{id}-s3"));
     let gap = t3 - t1;
     assert!(
-        gap >= Duration::from_millis(7_500) && gap < Duration::from_secs(11),
+        gap >= Duration::from_millis(7_800) && gap < Duration::from_millis(9_000),
         "step 3 {gap:?} after step 1"
     );
     // Step 2 was committed 4 s after step 1 as the ladder says, not 4 s
@@ -280,7 +294,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     };
     let step2_after = (when("-s2") - when("")).num_milliseconds();
     assert!(
-        (3_900..4_600).contains(&step2_after),
+        (3_990..4_600).contains(&step2_after),
         "step 2 committed {step2_after} ms after step 1"
     );
     // Ben comes back: his step arrives, once, with its id.

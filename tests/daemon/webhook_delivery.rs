@@ -89,12 +89,14 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
     let panicked = std::time::Instant::now();
     let got = rx
         .lines
-        .recv_timeout(Duration::from_secs(60))
+        .recv_timeout(Duration::from_secs(15))
         .expect("the alert never arrived after the panic");
     let after = panicked.elapsed();
+    // Tried again 5 s after the panic (the sender's AFTER_PANIC); the log
+    // line is read a little after the panic, never before it.
     assert!(
-        after >= Duration::from_secs(4),
-        "tried again at once: {after:?}"
+        (Duration::from_millis(4_800)..Duration::from_millis(6_500)).contains(&after),
+        "tried again {after:?} after the panic, not about 5 s"
     );
     assert_eq!(got["ok"], true, "{got}");
     eventually("delivered state", || {

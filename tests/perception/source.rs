@@ -112,16 +112,39 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
     let stats = src.stats();
     eventually("a classified failure", || stats.last_cause());
     assert_eq!(stats.last_cause(), Some(Cause::AuthenticationFailed));
-    let t = Instant::now();
-    let a0 = stats.counters.connect_attempts.get();
-    std::thread::sleep(Duration::from_secs(5));
-    let attempts = stats.counters.connect_attempts.get() - a0;
-    // 0.5 s doubling with jitter: a handful in 5 s, never a busy loop.
-    assert!(
-        (1..=6).contains(&attempts),
-        "{attempts} attempts in {:?}",
-        t.elapsed()
-    );
+    // Each attempt's start, as the counter moves (polled every 5 ms).
+    let attempts = &stats.counters.connect_attempts;
+    let mut seen = vec![(attempts.get(), Instant::now())];
+    let give_up = Instant::now() + Duration::from_secs(20);
+    while seen.len() < 4 && Instant::now() < give_up {
+        std::thread::sleep(Duration::from_millis(5));
+        let n = attempts.get();
+        if n != seen.last().unwrap().0 {
+            seen.push((n, Instant::now()));
+        }
+    }
+    assert_eq!(seen.len(), 4, "the retries stopped: {seen:?}");
+    // After the n-th failure in a row the wait is half to all of
+    // 0.5 s * 2^(n-1) (reconnect_initial_s; a refused login may wait up to
+    // 30 s): each gap must lie there, plus the attempt's own few
+    // milliseconds. A fixed interval, or a doubling or halving of it, fails.
+    let schedule = nuni::backoff::Backoff {
+        initial: Duration::from_millis(500),
+        max: Duration::from_secs(30),
+    };
+    for w in seen[1..].windows(2) {
+        let ((n, a), (m, b)) = (w[0], w[1]);
+        assert_eq!(m, n + 1, "one attempt at a time: {seen:?}");
+        let gap = b - a;
+        let (least, most) = (
+            schedule.delay(n as u32, 0.0),
+            schedule.delay(n as u32, 1.0) + Duration::from_millis(300),
+        );
+        assert!(
+            gap >= least - Duration::from_millis(10) && gap <= most,
+            "after failure {n} the next attempt came {gap:?} later, not within {least:?}..{most:?}"
+        );
+    }
     assert!(!src.is_finished(), "a live source never gives up");
     assert_eq!(
         src.frames().recv_blocking(Duration::ZERO).unwrap_err(),

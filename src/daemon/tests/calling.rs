@@ -68,7 +68,7 @@ async fn run(config: Config, script: Vec<(u64, Event)>, secs: u64) -> (Sent, Vec
         .map(|a| {
             (
                 a.alert_id.trim_start_matches(&id).to_owned(),
-                (a.created - start).num_seconds(),
+                (a.created - start).num_milliseconds(),
                 a.body.clone(),
             )
         })
@@ -84,7 +84,14 @@ async fn run(config: Config, script: Vec<(u64, Event)>, secs: u64) -> (Sent, Vec
 }
 
 fn ids(sent: &Sent) -> Vec<(&str, i64)> {
-    sent.iter().map(|(id, t, _)| (id.as_str(), *t)).collect()
+    // In whole seconds, each exact to the millisecond: on paused time a
+    // step is due at its second, and a late one must not round away.
+    sent.iter()
+        .map(|(id, ms, _)| {
+            assert_eq!(ms % 1000, 0, "{id} committed at {ms} ms, not on its second");
+            (id.as_str(), ms / 1000)
+        })
+        .collect()
 }
 
 #[tokio::test(start_paused = true)]
