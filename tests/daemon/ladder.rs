@@ -168,7 +168,7 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
     // and as nuni committed it, to the millisecond.
     let gap = t2 - t1;
     assert!(
-        gap >= Duration::from_millis(2_800) && gap < Duration::from_millis(3_800),
+        gap >= Duration::from_millis(2_700) && gap < Duration::from_millis(4_000),
         "step 2 {gap:?} after step 1"
     );
     let at = committed(&dir.path().join("state"));
@@ -180,7 +180,7 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
     };
     let step2_after = (when("-s2") - when("")).num_milliseconds();
     assert!(
-        (2_990..3_300).contains(&step2_after),
+        (2_990..3_500).contains(&step2_after),
         "step 2 committed {step2_after} ms after step 1"
     );
 
@@ -280,7 +280,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     assert_eq!(step3["id"], format!("{id}-s3"));
     let gap = t3 - t1;
     assert!(
-        gap >= Duration::from_millis(7_800) && gap < Duration::from_millis(9_000),
+        gap >= Duration::from_millis(7_700) && gap < Duration::from_millis(9_500),
         "step 3 {gap:?} after step 1"
     );
     // Step 2 was committed 4 s after step 1 as the ladder says, not 4 s

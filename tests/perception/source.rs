@@ -112,37 +112,43 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
     let stats = src.stats();
     eventually("a classified failure", || stats.last_cause());
     assert_eq!(stats.last_cause(), Some(Cause::AuthenticationFailed));
-    // Each attempt's start, as the counter moves (polled every 5 ms).
-    let attempts = &stats.counters.connect_attempts;
-    let mut seen = vec![(attempts.get(), Instant::now())];
+    // When each attempt failed (the reconnect counter) and when the next
+    // began (the attempt counter), polled every 2 ms: the wait between is
+    // the backoff alone, whatever the attempt itself took.
+    let (attempts, failed) = (&stats.counters.connect_attempts, &stats.counters.reconnects);
+    let mut failed_at = std::collections::BTreeMap::new();
+    let mut began_at = std::collections::BTreeMap::new();
+    let first = failed.get();
     let give_up = Instant::now() + Duration::from_secs(20);
-    while seen.len() < 4 && Instant::now() < give_up {
-        std::thread::sleep(Duration::from_millis(5));
-        let n = attempts.get();
-        if n != seen.last().unwrap().0 {
-            seen.push((n, Instant::now()));
+    while began_at.len() < 3 && Instant::now() < give_up {
+        let (a, f) = (attempts.get(), failed.get());
+        if f > first {
+            failed_at.entry(f).or_insert_with(Instant::now);
         }
+        if failed_at.contains_key(&(a - 1)) {
+            began_at.entry(a).or_insert_with(Instant::now);
+        }
+        std::thread::sleep(Duration::from_millis(2));
     }
-    assert_eq!(seen.len(), 4, "the retries stopped: {seen:?}");
+    assert_eq!(
+        began_at.len(),
+        3,
+        "the retries stopped: failures {failed_at:?}, attempts {began_at:?}"
+    );
     // After the n-th failure in a row the wait is half to all of
     // 0.5 s * 2^(n-1) (reconnect_initial_s; a refused login may wait up to
-    // 30 s): each gap must lie there, plus the attempt's own few
-    // milliseconds. A fixed interval, or a doubling or halving of it, fails.
+    // 30 s). A fixed interval, or a doubling or halving of it, fails.
     let schedule = nuni::backoff::Backoff {
         initial: Duration::from_millis(500),
         max: Duration::from_secs(30),
     };
-    for w in seen[1..].windows(2) {
-        let ((n, a), (m, b)) = (w[0], w[1]);
-        assert_eq!(m, n + 1, "one attempt at a time: {seen:?}");
-        let gap = b - a;
-        let (least, most) = (
-            schedule.delay(n as u32, 0.0),
-            schedule.delay(n as u32, 1.0) + Duration::from_millis(300),
-        );
+    for (a, began) in &began_at {
+        let n = a - 1;
+        let wait = *began - failed_at[&n];
+        let (least, most) = (schedule.delay(n as u32, 0.0), schedule.delay(n as u32, 1.0));
         assert!(
-            gap >= least - Duration::from_millis(10) && gap <= most,
-            "after failure {n} the next attempt came {gap:?} later, not within {least:?}..{most:?}"
+            wait + Duration::from_millis(5) >= least && wait <= most + Duration::from_millis(150),
+            "after failure {n} the next attempt came {wait:?} later, not within {least:?}..{most:?}"
         );
     }
     assert!(!src.is_finished(), "a live source never gives up");
