@@ -204,15 +204,21 @@ impl Emulator {
 
     /// On a given loopback port (0: any), e.g. to bring a camera "back".
     pub async fn start_on(cfg: Config, port: u16) -> Emulator {
-        let listener = tokio::net::TcpListener::bind(("127.0.0.1", port))
-            .await
-            .unwrap();
-        let addr = listener.local_addr().unwrap();
         let device = Arc::new(Mutex::new(Device {
             led: true,
             next_preset: 1,
             ..Device::default()
         }));
+        Self::start_with(cfg, port, device).await
+    }
+
+    /// The same camera back on the network (its sessions, presets and
+    /// position kept, as after a network outage rather than a reboot).
+    pub async fn start_with(cfg: Config, port: u16, device: Arc<Mutex<Device>>) -> Emulator {
+        let listener = tokio::net::TcpListener::bind(("127.0.0.1", port))
+            .await
+            .unwrap();
+        let addr = listener.local_addr().unwrap();
         let acceptor = Arc::new(acceptor(cfg.tls));
         let d = device.clone();
         let task = serve_tls(

@@ -431,7 +431,6 @@ struct Sample {
 struct Soak {
     start: Instant,
     rt: tokio::runtime::Runtime,
-    dir: PathBuf,
     cfg: PathBuf,
     video: PathBuf,
     fs: PathBuf,
@@ -446,6 +445,8 @@ struct Soak {
     emu: Option<tapo_emu::Emulator>,
     emu_cfg: tapo_emu::Config,
     emu_port: u16,
+    /// The camera's state while it is off the network.
+    emu_device: Option<std::sync::Arc<std::sync::Mutex<tapo_emu::Device>>>,
     filler: Option<PathBuf>,
     received: Vec<Received>,
     cues: Vec<Cue>,
@@ -678,7 +679,10 @@ impl Soak {
                 );
             }
             Kind::CameraOff => {
-                drop(self.emu.take());
+                // Off the network, not rebooted: it comes back as it was.
+                let e = self.emu.take().unwrap();
+                self.emu_device = Some(e.device.clone());
+                drop(e);
                 post(
                     &self.api(),
                     "/api/v1/inject",
@@ -730,11 +734,12 @@ impl Soak {
                 );
             }
             Kind::CameraOff => {
-                let e = self.rt.block_on(tapo_emu::Emulator::start_on(
+                let device = self.emu_device.take().unwrap();
+                let e = self.rt.block_on(tapo_emu::Emulator::start_with(
                     self.emu_cfg.clone(),
                     self.emu_port,
+                    device,
                 ));
-                e.dev().presets = presets();
                 self.emu = Some(e);
                 post(
                     &self.api(),
@@ -905,7 +910,6 @@ fn soak() {
     let mut s = Soak {
         start: Instant::now(),
         rt,
-        dir: dir.path().to_owned(),
         cfg,
         video,
         fs,
@@ -920,6 +924,7 @@ fn soak() {
         emu: Some(emu),
         emu_cfg,
         emu_port,
+        emu_device: None,
         filler: None,
         received: Vec::new(),
         cues: Vec::new(),
@@ -1481,10 +1486,20 @@ fn judge(s: Soak, state: &Path, ran_for: f64, minutes: f64, code: Option<i32>, t
         println!("| {check} | {n} |");
     }
     if !failures.is_empty() {
+        // The whole run's log, kept where the temporary directory is not:
+        // a failure far from the end needs more than the last lines.
+        let kept = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
+            "soak-{}.log",
+            chrono::Utc::now().format("%Y%m%dT%H%M%SZ")
+        ));
+        let all: String = s.log.iter().map(|v| format!("{v}\n")).collect();
+        let kept_note = match std::fs::write(&kept, all) {
+            Ok(()) => format!("the daemon's whole log: {}", kept.display()),
+            Err(e) => format!("the daemon's log could not be kept: {e}"),
+        };
         let tail: Vec<String> = s.log.iter().rev().take(40).map(|v| v.to_string()).collect();
         panic!(
-            "soak failed ({}):\n  {}\nlast log lines:\n{}",
-            s.dir.display(),
+            "soak failed:\n  {}\n{kept_note}\nlast log lines:\n{}",
             failures.join("\n  "),
             tail.into_iter().rev().collect::<Vec<_>>().join("\n")
         );
