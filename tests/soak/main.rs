@@ -336,13 +336,27 @@ fn schedule(total: f64) -> Option<Vec<Phase>> {
     let spaced = middle >= 2 * FAULTS.len();
     let mut phases = vec![Phase::Plain];
     let mut f = 0;
+    let mut logins_refused_at = f64::NEG_INFINITY;
     for i in 0..middle {
+        let slot = FIRST_PHASE_S + (i + 1) as f64 * PHASE_S;
         if spaced && i % 2 == 1 {
             phases.push(Phase::Plain);
-        } else {
-            phases.push(Phase::Fault(FAULTS[f % FAULTS.len()]));
-            f += 1;
+            continue;
         }
+        // The daemon's login breaker allows 8 login requests in 10
+        // minutes (the camera locks its account out for 30 after ten
+        // failures): refused logins again within that, it holds back on
+        // purpose, longer than a recovery's 60 s. So at most one such
+        // fault in any 11 minutes.
+        if FAULTS[f % FAULTS.len()] == Kind::CameraRefusesLogins {
+            if slot - logins_refused_at < 660.0 {
+                f += 1;
+            } else {
+                logins_refused_at = slot;
+            }
+        }
+        phases.push(Phase::Fault(FAULTS[f % FAULTS.len()]));
+        f += 1;
     }
     phases.extend([Phase::Restart, Phase::Plain]);
     Some(phases)
