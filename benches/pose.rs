@@ -136,7 +136,9 @@ fn main() {
     let model_path = root().join("models/yolo11n-pose.onnx");
     let rt = Runtime::cpu(2).unwrap();
     let mut model = YoloPose::load(&rt, &model_path, 0.25, 0.7).unwrap();
-    let video = bench_video(if full { 40 } else { 20 });
+    // A little longer than the frames taken need, in case the encoder
+    // ends a frame short.
+    let video = bench_video(if full { 42 } else { 20 });
     let imgs = frames(&video, wanted, if full { 3 } else { 37 });
     assert_eq!(imgs.len(), wanted, "the bench video is short of frames");
 

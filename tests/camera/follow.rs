@@ -231,7 +231,12 @@ async fn an_empty_room_is_swept_until_someone_is_there_then_a_nod() {
     until("a sweep there and back", || moves(&r.emu).len() >= 4).await;
     assert_eq!(moves(&r.emu)[..4], [(10, 0), (10, 0), (-10, 0), (-10, 0)]);
 
-    // Someone may be in view: the sweep holds while they are.
+    // Someone may be in view: the sweep holds while they are (counted
+    // once the first look has reached it: a step may be on its way).
+    for _ in 0..5 {
+        r.look((0.0, 0.0));
+        tokio::time::sleep(LOOK_EVERY).await;
+    }
     let held = moves(&r.emu).len();
     for _ in 0..STILL_LOOKS {
         r.look((0.0, 0.0));

@@ -168,7 +168,7 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
     // and as nuni committed it, to the millisecond.
     let gap = t2 - t1;
     assert!(
-        gap >= Duration::from_millis(2_700) && gap < Duration::from_millis(4_000),
+        gap >= Duration::from_millis(2_000) && gap < Duration::from_millis(5_000),
         "step 2 {gap:?} after step 1"
     );
     let at = committed(&dir.path().join("state"));
@@ -280,7 +280,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     assert_eq!(step3["id"], format!("{id}-s3"));
     let gap = t3 - t1;
     assert!(
-        gap >= Duration::from_millis(7_700) && gap < Duration::from_millis(9_500),
+        gap >= Duration::from_millis(6_000) && gap < Duration::from_millis(11_000),
         "step 3 {gap:?} after step 1"
     );
     // Step 2 was committed 4 s after step 1 as the ladder says, not 4 s

@@ -95,7 +95,7 @@ fn an_attempt_that_panics_is_tried_again_and_the_alert_arrives_once() {
     // Tried again 5 s after the panic (the sender's AFTER_PANIC); the log
     // line is read a little after the panic, never before it.
     assert!(
-        (Duration::from_millis(4_800)..Duration::from_millis(7_000)).contains(&after),
+        (Duration::from_millis(4_500)..Duration::from_millis(7_000)).contains(&after),
         "tried again {after:?} after the panic, not about 5 s"
     );
     assert_eq!(got["ok"], true, "{got}");

@@ -117,21 +117,33 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
     // the backoff alone, whatever the attempt itself took.
     let (attempts, failed) = (&stats.counters.connect_attempts, &stats.counters.reconnects);
     let mut failed_at = std::collections::BTreeMap::new();
+    // (poll number, when) of each failure seen and each attempt begun.
     let mut began_at = std::collections::BTreeMap::new();
     let first = failed.get();
-    let give_up = Instant::now() + Duration::from_secs(20);
-    while began_at.len() < 3 && Instant::now() < give_up {
+    let give_up = Instant::now() + Duration::from_secs(25);
+    let mut waits = Vec::new();
+    let mut poll = 0u64;
+    while waits.len() < 3 && Instant::now() < give_up {
+        poll += 1;
         let (a, f) = (attempts.get(), failed.get());
         if f > first {
-            failed_at.entry(f).or_insert_with(Instant::now);
+            failed_at.entry(f).or_insert_with(|| (poll, Instant::now()));
         }
-        if failed_at.contains_key(&(a - 1)) {
-            began_at.entry(a).or_insert_with(Instant::now);
+        if let Some(&(p, failed)) = failed_at.get(&(a - 1)) {
+            if !began_at.contains_key(&a) {
+                let now = Instant::now();
+                began_at.insert(a, (poll, now));
+                // A poller held up past the whole wait saw both in one
+                // poll: that wait is not measured.
+                if p != poll {
+                    waits.push((a - 1, now - failed));
+                }
+            }
         }
         std::thread::sleep(Duration::from_millis(2));
     }
     assert_eq!(
-        began_at.len(),
+        waits.len(),
         3,
         "the retries stopped: failures {failed_at:?}, attempts {began_at:?}"
     );
@@ -142,12 +154,12 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
         initial: Duration::from_millis(500),
         max: Duration::from_secs(30),
     };
-    for (a, began) in &began_at {
-        let n = a - 1;
-        let wait = *began - failed_at[&n];
+    // A loaded machine wakes the poller late on either side: 50 ms early,
+    // 400 ms late, still narrower than a doubling over three waits.
+    for (n, wait) in waits {
         let (least, most) = (schedule.delay(n as u32, 0.0), schedule.delay(n as u32, 1.0));
         assert!(
-            wait + Duration::from_millis(5) >= least && wait <= most + Duration::from_millis(150),
+            wait + Duration::from_millis(50) >= least && wait <= most + Duration::from_millis(400),
             "after failure {n} the next attempt came {wait:?} later, not within {least:?}..{most:?}"
         );
     }

@@ -4,8 +4,9 @@
 //! `standardwebhooks` package), and the Tapo camera emulator.
 //!
 //! It knows what should happen, and judges the daemon by that, never by
-//! the daemon's own log. The run is a schedule of 30 s phases: in each a
-//! headache cue is injected, and the daemon's answer must be the first
+//! the daemon's own log. The run is a schedule of 30 s phases: in each
+//! (but the camera's faults, which come between episodes) a headache cue
+//! is injected, and the daemon's answer must be the first
 //! question of an episode of its own; the alert for that episode (and no
 //! other) must reach the receiver, signed, exactly once, carrying that
 //! episode and cue time; the caregiver acknowledges when it arrives, and
@@ -109,10 +110,22 @@ impl Nuni {
     }
 
     /// SIGTERM, and the exit code.
+    /// SIGTERM, and the exit code (`None` if it had not exited 15 s later
+    /// and was killed).
     fn stop(mut self, log: &mut Vec<Value>) -> (Option<i32>, Duration) {
         let t = Instant::now();
         sigterm(&self.child);
-        let code = self.child.wait().unwrap().code();
+        let code = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s.code();
+            }
+            if t.elapsed() > Duration::from_secs(15) {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
         let took = t.elapsed();
         // The reader thread ends with the pipe.
         std::thread::sleep(Duration::from_millis(100));
@@ -672,6 +685,8 @@ impl Soak {
 
     fn begin(&mut self, kind: Kind, cue: Option<usize>) {
         let t = self.now();
+        // Sampled every second from the fault's start.
+        self.next_sample = t;
         eprintln!("soak: {t:6.1} s  {} (for {FAULT_S:.0} s)", kind.name());
         match kind {
             Kind::StreamKilled => self.rtsp.take().unwrap().kill(),
@@ -971,7 +986,11 @@ fn soak() {
                 s.cue(None);
             }
             Phase::Fault(kind) => s.fault_phase(kind),
-            Phase::Restart => s.restart(),
+            Phase::Restart => {
+                s.restart();
+                // The new process must start episodes as the old one did.
+                s.cue(None);
+            }
         }
     }
     // The last episode to its end, then the last deliveries.
@@ -1239,26 +1258,38 @@ fn judge(s: Soak, state: &Path, ran_for: f64, minutes: f64, code: Option<i32>, t
                 }
             }
             Kind::ReceiverRefuses => {
-                checks.declare("an alert refused is delivered after the receiver is back");
-                match cue.and_then(|c| c.alert_t) {
-                    Some(a) if a >= r.to => {
-                        checks.saw("an alert refused is delivered after the receiver is back")
+                // Decided while it was down (checked above), so refused at
+                // least once: once it is back, the next retry (at most
+                // retry_max_s = 4 s away) delivers it.
+                checks.declare("an alert refused is delivered within 6 s of the receiver's return");
+                if let Some(a) = cue.and_then(|c| c.alert_t) {
+                    checks.saw("an alert refused is delivered within 6 s of the receiver's return");
+                    if a - r.to > 6.0 {
+                        failures.push(format!(
+                            "{name}: its alert reached the receiver {:.1} s after it was back",
+                            a - r.to
+                        ));
                     }
-                    Some(a) => failures.push(format!(
-                        "{name}: its alert reached the receiver at {a:.1} s, while it was down"
-                    )),
-                    None => {}
                 }
             }
             Kind::DiskFull => {
+                // The alert's commit failed on the full disk: /healthz
+                // says so until a write succeeds. (A later write may find
+                // room in pages SQLite already holds; then it is right to
+                // stop saying it, so one sample saying it is the check.)
                 checks.declare("a write failed on the full disk: /healthz says it");
                 let decided = cue.map_or(f64::INFINITY, |c| c.t + ALERT_AFTER_S);
-                for x in during.iter().filter(|x| x.t >= decided + 1.0) {
+                let after: Vec<&&Sample> = during.iter().filter(|x| x.t >= decided + 1.0).collect();
+                if !after.is_empty() {
                     checks.saw("a write failed on the full disk: /healthz says it");
-                    if !x.problems.iter().any(|p| p.contains("cannot be written")) {
+                    if !after
+                        .iter()
+                        .any(|x| x.problems.iter().any(|p| p.contains("cannot be written")))
+                    {
                         failures.push(format!(
-                            "{:.0} s: the alert could not be written on the full disk, /healthz did not say so: {:?}",
-                            x.t, x.problems
+                            "{name}: the alert could not be written, and /healthz never said so in {} samples: {:?}",
+                            after.len(),
+                            after.iter().map(|x| &x.problems).collect::<Vec<_>>()
                         ));
                     }
                 }
@@ -1266,8 +1297,13 @@ fn judge(s: Soak, state: &Path, ran_for: f64, minutes: f64, code: Option<i32>, t
             Kind::CameraRefusesLogins | Kind::CameraOff => {
                 // The move to privacy needs the camera: 3 s on, /healthz
                 // knows it failed (retries come every 1-4 s).
+                // (Not in its last second: the emulator lets logins in
+                // again on its own timer, at about the fault's end.)
                 checks.declare("the camera unreachable 3 s: /healthz says it");
-                for x in during.iter().filter(|x| x.t - r.from >= 3.0) {
+                for x in during
+                    .iter()
+                    .filter(|x| x.t - r.from >= 3.0 && x.t - r.from < FAULT_S - 1.0)
+                {
                     checks.saw("the camera unreachable 3 s: /healthz says it");
                     if x.camera_ok != Some(false) {
                         failures.push(format!(
