@@ -130,9 +130,9 @@ fn wrong_credentials_are_classified_and_retried_with_backoff() {
             failed_at.entry(f).or_insert_with(|| (poll, Instant::now()));
         }
         if let Some(&(p, failed)) = failed_at.get(&(a - 1)) {
-            if !began_at.contains_key(&a) {
+            if let std::collections::btree_map::Entry::Vacant(e) = began_at.entry(a) {
                 let now = Instant::now();
-                began_at.insert(a, (poll, now));
+                e.insert((poll, now));
                 // A poller held up past the whole wait saw both in one
                 // poll: that wait is not measured.
                 if p != poll {
