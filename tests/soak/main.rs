@@ -720,6 +720,14 @@ impl Soak {
             }
             Kind::DiskFull => {
                 if self.disk {
+                    // The write-ahead log emptied first: a log that has
+                    // grown keeps room inside it, and a write that fits
+                    // there succeeds on a full disk (seen from the third
+                    // disk-full of an hour on). Then every write must grow
+                    // a file, and fails.
+                    if let Ok(db) = rusqlite::Connection::open(self.fs.join("state/nuni.db")) {
+                        let _ = db.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
+                    }
                     let p = self.fs.join("filler");
                     let _ = Command::new("dd")
                         .args(["if=/dev/zero", "bs=1M", "count=64", "status=none"])
