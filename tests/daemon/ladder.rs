@@ -61,6 +61,19 @@ fn start(cfg: &std::path::Path) -> (Daemon, String, std::sync::mpsc::Receiver<St
     )
 }
 
+/// How long after the alert `id` its message `id{suffix}` was committed,
+/// in milliseconds.
+fn committed_after(state: &std::path::Path, id: &str, suffix: &str) -> i64 {
+    let at = committed(state);
+    let when = |suffix: &str| {
+        at.iter()
+            .find(|(i, _)| *i == format!("{id}{suffix}"))
+            .unwrap()
+            .1
+    };
+    (when(suffix) - when("")).num_milliseconds()
+}
+
 /// When each outbox message was committed, by id (`nuni alerts --json`).
 fn committed(state: &std::path::Path) -> Vec<(String, chrono::DateTime<chrono::Utc>)> {
     let out = succeeds(nuni().args(["alerts", "--json", "--state-dir"]).arg(state));
@@ -171,14 +184,7 @@ fn a_signed_acknowledgement_at_step_2_stops_the_ladder_and_everyone_reached_is_t
         gap >= Duration::from_millis(2_000) && gap < Duration::from_millis(5_000),
         "step 2 {gap:?} after step 1"
     );
-    let at = committed(&dir.path().join("state"));
-    let when = |suffix: &str| {
-        at.iter()
-            .find(|(i, _)| *i == format!("{id}{suffix}"))
-            .unwrap()
-            .1
-    };
-    let step2_after = (when("-s2") - when("")).num_milliseconds();
+    let step2_after = committed_after(&dir.path().join("state"), &id, "-s2");
     assert!(
         (2_990..3_500).contains(&step2_after),
         "step 2 committed {step2_after} ms after step 1"
@@ -285,14 +291,7 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     );
     // Step 2 was committed 4 s after step 1 as the ladder says, not 4 s
     // after the restart (the wait went on across the SIGKILL).
-    let at = committed(&dir.path().join("state"));
-    let when = |suffix: &str| {
-        at.iter()
-            .find(|(i, _)| *i == format!("{id}{suffix}"))
-            .unwrap()
-            .1
-    };
-    let step2_after = (when("-s2") - when("")).num_milliseconds();
+    let step2_after = committed_after(&dir.path().join("state"), &id, "-s2");
     assert!(
         (3_990..4_600).contains(&step2_after),
         "step 2 committed {step2_after} ms after step 1"

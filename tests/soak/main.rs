@@ -524,15 +524,7 @@ impl Soak {
         if let Some(n) = &self.nuni {
             self.log.extend(n.lines.try_iter());
         }
-        if let Some(r) = &self.receiver {
-            for line in r.proc.lines.try_iter() {
-                let body = line["body"]
-                    .as_str()
-                    .and_then(|b| serde_json::from_str(b).ok())
-                    .unwrap_or(Value::Null);
-                self.received.push(Received { t, line, body });
-            }
-        }
+        self.read_receiver(t);
         if let Some(i) = self.open_cue() {
             let id = self.cues[i].alert_id();
             if self.cues[i].alert_t.is_none() {
@@ -1006,15 +998,15 @@ fn soak() {
     s.wait_until(2.0, |_| false);
     let ran_for = s.now();
     let (code, took) = s.nuni.take().unwrap().stop(&mut s.log);
-    s.tick_receiver_only();
+    let t = s.now();
+    s.read_receiver(t);
     drop(s.rtsp.take());
     judge(s, &state, ran_for, minutes, code, took);
 }
 
 impl Soak {
-    /// The receiver's last lines, with the daemon already stopped.
-    fn tick_receiver_only(&mut self) {
-        let t = self.now();
+    /// What the receiver has logged since the last look, as read at `t`.
+    fn read_receiver(&mut self, t: f64) {
         if let Some(r) = &self.receiver {
             for line in r.proc.lines.try_iter() {
                 let body = line["body"]
