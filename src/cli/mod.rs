@@ -10,6 +10,7 @@ mod check_config;
 mod common;
 mod eval;
 mod extract;
+mod hear;
 mod probe_source;
 mod replay;
 mod report;
@@ -50,6 +51,9 @@ pub(crate) enum Command {
     ProbeSource(probe_source::Args),
     /// Run the pose model over a video: keypoints JSONL (SPEC §6), one line per frame.
     Extract(extract::Args),
+    /// What the configured voice recogniser makes of recordings, each heard
+    /// as one answer: help, okay or speech, and the words.
+    Hear(hear::Args),
     /// Measure perception on labelled clips: the paper's Table I (question
     /// triggers, silent misses, unnecessary questions, per-cue counts).
     Eval(eval::Args),
@@ -89,6 +93,7 @@ fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::CheckConfig(a) => check_config::run(a),
         Command::ProbeSource(a) => probe_source::run(a),
         Command::Extract(a) => extract::run(a),
+        Command::Hear(a) => hear::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Annotate(a) => annotate::run(a),
         Command::Replay(a) => replay::run(a),

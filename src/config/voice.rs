@@ -33,11 +33,27 @@ pub struct Voice {
     /// said is an answer (the stream's audio is dated back by
     /// `camera.stream_delay_s` first).
     pub echo_s: f64,
-    /// `pocketsphinx` (built in, any voice, weak), `templates` (the
-    /// person's own recordings), `command` (a program the installer
-    /// provides: `command` below), or `none` (voice activity only: every
-    /// answer is unrecognised speech, which never stands down).
+    /// `whisper` (built in: Whisper tiny.en, any voice), `pocketsphinx`
+    /// (built in, weak on real voices), `templates` (the person's own
+    /// recordings), `command` (a program the installer provides: `command`
+    /// below), or `none` (voice activity only: every answer is
+    /// unrecognised speech, which never stands down).
     pub recogniser: Recogniser,
+    /// `recogniser = "whisper"`: the folder `scripts/prepare-models
+    /// --whisper` fills (the encoder, the decoder and `whisper.json`).
+    pub whisper_model: String,
+    /// `recogniser = "whisper"`: how much less likely (natural log) than
+    /// the model's own transcription an answer may be and still be heard.
+    pub answer_margin: f64,
+    /// `recogniser = "whisper"`: how much less likely than the model's own
+    /// transcription every call for help must be for an "I'm okay" to
+    /// count.
+    pub okay_margin: f64,
+    /// `recogniser = "whisper"`: how many other words an utterance may
+    /// hold besides the answer ("yes, I'm fine, thanks"); more is a
+    /// sentence that happens to contain one (a television's "press 0 for
+    /// help").
+    pub answer_extra_words: u32,
     /// `recogniser = "command"`: the program and its arguments; the
     /// utterance's WAV file (16-bit mono, `rate` Hz) is appended, and the
     /// words heard are read from its standard output.
@@ -75,6 +91,7 @@ pub struct Voice {
 #[serde(rename_all = "snake_case")]
 pub enum Recogniser {
     #[default]
+    Whisper,
     Pocketsphinx,
     /// The person's own voice: recordings of each answer, enrolled at
     /// installation (`templates_dir`), matched by dynamic time warping.
@@ -96,7 +113,11 @@ impl Default for Voice {
             max_utterance_s: 6.0,
             preroll_s: 2.0,
             echo_s: 0.8,
-            recogniser: Recogniser::Pocketsphinx,
+            recogniser: Recogniser::Whisper,
+            whisper_model: "models/whisper-tiny.en".into(),
+            answer_margin: 1.5,
+            okay_margin: 3.0,
+            answer_extra_words: 2,
             command: Vec::new(),
             rate: 16000,
             pocketsphinx_hmm: "/usr/share/pocketsphinx/model/en-us/en-us".into(),
@@ -105,7 +126,7 @@ impl Default for Voice {
             template_threshold: 10.0,
             recognise_timeout_s: 3.0,
             help: s(&["help", "help me", "no", "call someone"]),
-            okay: s(&["i'm okay", "i'm fine", "yes"]),
+            okay: s(&["i'm okay", "i'm fine", "yes", "yeah"]),
             confirm_by_voice: true,
             clip_max_s: 10.0,
             keep_days: 30,
@@ -185,6 +206,27 @@ impl Voice {
             );
         }
         v.int_range("voice.keep_days", self.keep_days, 0, 3650);
+        if self.recogniser == Recogniser::Whisper {
+            if self.whisper_model.trim().is_empty() {
+                v.problem(
+                    "voice.whisper_model",
+                    "must name the folder scripts/prepare-models --whisper fills when voice.recogniser = \"whisper\"",
+                );
+            }
+            for (key, x) in [
+                ("voice.answer_margin", self.answer_margin),
+                ("voice.okay_margin", self.okay_margin),
+            ] {
+                v.range(
+                    key,
+                    x,
+                    0.0,
+                    50.0,
+                    "must be between 0 and 50 (natural log of a likelihood ratio)",
+                );
+            }
+            v.int_range("voice.answer_extra_words", self.answer_extra_words, 0, 20);
+        }
         v.range(
             "voice.template_threshold",
             self.template_threshold,

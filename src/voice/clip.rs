@@ -16,7 +16,12 @@ const GAP_S: f64 = 0.3;
 /// The utterances an episode keeps in memory, newest first (the longest
 /// clip, `voice.clip_max_s`, is 30 s).
 const UTTERANCES_MAX_S: usize = 30;
-pub const PAD_S: f64 = 0.25;
+/// Audio kept around each utterance as the voice-activity model cut it,
+/// for the recogniser and the recording: the model finds a short shouted
+/// word late and loses it early, and a recogniser given only what it found
+/// hears a fragment (with 0.25 s, real shouted "Help!"s were heard as
+/// "you" and "shh": benches/voice_set on scripts/voice-answers-set).
+pub const PAD_S: f64 = 0.5;
 
 /// A piece of 8 kHz mono audio.
 #[derive(Debug, Clone, PartialEq, Eq)]

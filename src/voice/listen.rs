@@ -268,8 +268,8 @@ impl Listener {
                 words: String::new(),
             };
         };
-        match r.recognise(samples) {
-            Ok(words) => self.phrases.classify(&words),
+        match r.hear(samples, &self.phrases) {
+            Ok(heard) => heard,
             Err(e) => {
                 self.counters.recogniser_errors.inc();
                 warn!(recogniser = r.name(), error = %e, "voice: the recogniser failed; heard as unrecognised speech");

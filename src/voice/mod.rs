@@ -23,6 +23,7 @@ pub mod templates;
 #[cfg(any(test, feature = "internals"))]
 pub mod trial;
 pub mod vad;
+pub mod whisper;
 
 pub use crate::controller::Heard;
 pub use start::{Edge, Prepared, Started};
@@ -52,6 +53,14 @@ impl Phrases {
             help: each(help),
             okay: each(okay),
         }
+    }
+
+    pub fn help(&self) -> &[Vec<String>] {
+        &self.help
+    }
+
+    pub fn okay(&self) -> &[Vec<String>] {
+        &self.okay
     }
 
     /// Every word of every phrase (the recogniser's grammar).

@@ -14,6 +14,7 @@
 use super::Phrases;
 pub use super::recogniser::{Recognise, RecogniseError};
 use crate::config::{self, Recogniser as Kind};
+use crate::onnx::Runtime;
 use std::collections::BTreeSet;
 use std::io::Read as _;
 use std::path::Path;
@@ -21,9 +22,10 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The configured recogniser; `None` for `recogniser = "none"`.
-/// `work` is where its grammar goes.
+/// `work` is where its grammar goes; `rt` runs Whisper.
 pub fn from_config(
     c: &config::Voice,
+    rt: &Runtime,
     phrases: &Phrases,
     work: &Path,
 ) -> Result<Option<Box<dyn Recognise>>, RecogniseError> {
@@ -32,6 +34,16 @@ pub fn from_config(
     let _ = std::fs::remove_file(work.join(UTTERANCE_FILE));
     Ok(match c.recogniser {
         Kind::None => None,
+        Kind::Whisper => Some(Box::new(super::whisper::Whisper::load(
+            rt,
+            Path::new(&c.whisper_model),
+            phrases,
+            super::whisper::Tuning {
+                margin: c.answer_margin,
+                okay_margin: c.okay_margin,
+                extra_words: c.answer_extra_words as usize,
+            },
+        )?)),
         Kind::Command => Some(Box::new(Program {
             argv: c.command.clone(),
             limit,
@@ -259,13 +271,14 @@ mod tests {
         let c = config::Voice::default();
         let p = Phrases::new(&c.help, &c.okay);
         let dict = [
-            "help", "me", "no", "call", "someone", "i'm", "okay", "fine", "yes", "the", "a", "news",
+            "help", "me", "no", "call", "someone", "i'm", "okay", "fine", "yes", "yeah", "the",
+            "a", "news",
         ];
         let known: BTreeSet<&str> = dict.into_iter().collect();
         let g = jsgf(&p, &known).unwrap();
         assert!(
             g.contains(
-                "<answer> = help | help me | no | call someone | i'm okay | i'm fine | yes;"
+                "<answer> = help | help me | no | call someone | i'm okay | i'm fine | yes | yeah;"
             ),
             "{g}"
         );

@@ -56,7 +56,7 @@ impl Prepared {
         }
         let vad = vad::Vad::load(rt, Path::new(&cfg.model))?;
         let phrases = Phrases::new(&cfg.help, &cfg.okay);
-        let recogniser = recognise::from_config(cfg, &phrases, state_dir)?;
+        let recogniser = recognise::from_config(cfg, rt, &phrases, state_dir)?;
         let (tap, rx) = crate::tap::Tap::new(Duration::from_secs_f64(cfg.preroll_s), delay);
         Ok(Some(Prepared {
             tap: Arc::new(tap),

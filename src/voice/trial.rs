@@ -75,8 +75,13 @@ impl Ears<'_> {
                 let pad = (super::clip::PAD_S * f64::from(RATE)) as usize;
                 let (a, b) = (u.start as usize * CHUNK, u.end as usize * CHUNK);
                 let s = &padded[a.saturating_sub(pad)..(b + pad).min(padded.len())];
-                let words = self.recogniser.recognise(s).unwrap_or_default();
-                out.push((u, self.phrases.classify(&words)));
+                let heard = self
+                    .recogniser
+                    .hear(s, self.phrases)
+                    .unwrap_or(Heard::Speech {
+                        words: String::new(),
+                    });
+                out.push((u, heard));
             }
         }
         out
@@ -239,9 +244,12 @@ pub fn run(
         // What follows a request to confirm: the person's own "yes"; the
         // television's next line; or the room.
         let then = match clip.kind.as_str() {
+            // (A real voice with no "yes" of its own says its answer again,
+            // as the confirmation asks.)
             "okay" => clips
                 .iter()
-                .find(|c| c.voice == clip.voice && c.snr == clip.snr && c.text == "yes"),
+                .find(|c| c.voice == clip.voice && c.snr == clip.snr && c.text == "yes")
+                .or(Some(clip)),
             "distractor" => {
                 let same: Vec<&Clip> = clips
                     .iter()
