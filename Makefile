@@ -17,6 +17,9 @@ run: build
 	$(CARGO) run --release --locked -- run
 
 test: setup
+	# Two real recorded answers for the voice path's end-to-end test
+	# (Debian packages' voice lines, cached; not needed to run nuni).
+	scripts/real-answers
 	$(CARGO) test --locked --all-targets --no-fail-fast
 
 lint:

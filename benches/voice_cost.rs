@@ -4,7 +4,10 @@
 //! audio on, the tap open the whole time (a window that never closes),
 //! the audio track decoded and the listener's Silero model scoring it,
 //! with a voice talking throughout. Pose frames per second and CPU, audio
-//! off and on. `cargo bench --bench voice_cost`.
+//! off and on; then the same with every utterance the listener cuts also
+//! heard by the default recogniser (Whisper tiny.en, answers scored): its
+//! time per utterance (median, p95) and the memory it adds.
+//! `cargo bench --bench voice_cost`.
 
 mod support;
 use support::cpu_time;
@@ -117,11 +120,28 @@ fn main() {
     let rt = Runtime::cpu(2).unwrap();
     let mut pose = YoloPose::load(&rt, &root.join("models/yolo11n-pose.onnx"), 0.25, 0.45).unwrap();
     let vad_rt = Runtime::cpu(1).unwrap();
+    let vad_rt2 = Runtime::cpu(2).unwrap();
     println!("pose path on every frame it can take, {secs} s each, 640x360 at 15 fps from RTSP\n");
     println!(
         "| audio | pose fps | process CPU (cores) | source thread | voice listener |\n|---|---|---|---|---|"
     );
-    for audio in [false, true] {
+    let times = Arc::new(std::sync::Mutex::new(Vec::<f64>::new()));
+    let mut added_mb = 0.0;
+    for (audio, hear) in [(false, false), (true, false), (true, true)] {
+        let recogniser = hear.then(|| {
+            let before = support::rss_mb();
+            let cfg = nuni::config::Voice {
+                whisper_model: root.join("models/whisper-tiny.en").display().to_string(),
+                ..nuni::config::Voice::default()
+            };
+            let phrases = nuni::voice::Phrases::new(&cfg.help, &cfg.okay);
+            let r = nuni::voice::recognise::from_config(&cfg, &vad_rt2, &phrases, dir)
+                .unwrap()
+                .unwrap();
+            added_mb = support::rss_mb() - before;
+            (r, phrases)
+        });
+        let times = times.clone();
         let url = format!("rtsp://127.0.0.1:{port}/stream2");
         let mut s = Settings::for_url(&url);
         let stop = Arc::new(AtomicBool::new(false));
@@ -136,9 +156,11 @@ fn main() {
             std::thread::Builder::new()
                 .name("nuni-voice".into())
                 .spawn(move || {
+                    let mut recogniser = recogniser;
                     let cfg = nuni::config::Voice::default();
                     let mut seg = Segmenter::new(SegSettings::from_config(&cfg, 0.032));
                     let mut pending = Vec::new();
+                    let mut heard = Vec::new();
                     while !stop.load(Ordering::Relaxed) {
                         let Ok(b) = rx.recv_timeout(Duration::from_millis(50)) else {
                             continue;
@@ -146,9 +168,16 @@ fn main() {
                         pending.extend(b.samples);
                         while pending.len() >= CHUNK {
                             let c: Vec<i16> = pending.drain(..CHUNK).collect();
+                            heard.extend_from_slice(&c);
                             let p = vad.score(&c).unwrap();
-                            seg.push(p);
+                            let u = seg.push(p);
                             chunks.fetch_add(1, Ordering::Relaxed);
+                            if let (Some(u), Some((r, phrases))) = (u, recogniser.as_mut()) {
+                                let (a, b) = (u.start as usize * CHUNK, u.end as usize * CHUNK);
+                                let t0 = Instant::now();
+                                let _ = r.hear(&heard[a..b.min(heard.len())], phrases);
+                                times.lock().unwrap().push(t0.elapsed().as_secs_f64());
+                            }
                         }
                     }
                 })
@@ -182,10 +211,10 @@ fn main() {
         let scored = chunks.load(Ordering::Relaxed) - c0;
         println!(
             "| {} | {:.1} | {cpu:.2} | {src_cpu:.3} | {} |",
-            if audio {
-                "on (tap open throughout)"
-            } else {
-                "off"
+            match (audio, hear) {
+                (false, _) => "off",
+                (true, false) => "on (tap open throughout)",
+                (true, true) => "on, every utterance heard by Whisper",
             },
             frames as f64 / wall,
             if audio {
@@ -205,4 +234,15 @@ fn main() {
     }
     let _ = server.kill();
     let _ = server.wait();
+    let mut t = times.lock().unwrap().clone();
+    t.sort_by(f64::total_cmp);
+    if let (Some(_), Some(worst)) = (t.first(), t.last()) {
+        let at = |q: f64| t[((t.len() as f64 - 1.0) * q).round() as usize];
+        println!(
+            "\nWhisper beside the pose path: {} utterances, {:.3} s median, {:.3} s p95, {worst:.3} s worst per utterance; {added_mb:.0} MB resident added by loading it",
+            t.len(),
+            at(0.5),
+            at(0.95)
+        );
+    }
 }

@@ -5,7 +5,8 @@
 //! the real Silero model and each recogniser, its answers given to the
 //! real controller. Also the listening path's cost per second of audio.
 //!
-//!   cargo bench --bench voice_set [-- DIR]   # DIR: an already built set
+//!   cargo bench --bench voice_set [-- DIR] [--whisper-only]
+//!                                  # DIR: an already built set
 //!
 //! DIR can be any set in that layout: scripts/voice-real-set builds one of
 //! real recorded voices that say no answers (no templates to enrol, so
@@ -64,9 +65,34 @@ fn main() {
     println!("{} clips, voices: {voices:?}\n", clips.len());
 
     let work = tempfile::tempdir().unwrap();
+    println!("## Whisper tiny.en (the default recogniser, answers scored)\n");
+    let whisper = recognise::from_config(&cfg, &rt, &phrases, work.path())
+        .unwrap()
+        .unwrap();
+    let shared = Shared::new(whisper);
+    let mut whisper = |_: &str| -> Box<dyn Recognise> { Box::new(shared.clone()) };
+    let t0 = Instant::now();
+    let rows = trial::run(&clips, &mut vad, segment, &phrases, &mut whisper, true);
+    println!(
+        "{}\n({:.1} s)\n\n{}\n",
+        trial::table(&rows),
+        t0.elapsed().as_secs_f64(),
+        shared.times()
+    );
+    if full {
+        by_group(&clips, &mut vad, segment, &phrases, &mut whisper);
+    }
+    if std::env::args().any(|a| a == "--whisper-only") {
+        return;
+    }
+
     println!("## PocketSphinx (Debian's en-us model, the configured grammar)\n");
+    let sphinx_cfg = Voice {
+        recogniser: nuni::config::Recogniser::Pocketsphinx,
+        ..cfg.clone()
+    };
     let mut sphinx = |_: &str| -> Box<dyn Recognise> {
-        recognise::from_config(&cfg, &phrases, work.path())
+        recognise::from_config(&sphinx_cfg, &rt, &phrases, work.path())
             .unwrap()
             .unwrap()
     };
@@ -149,5 +175,68 @@ fn by_group(
         let mine: Vec<trial::Clip> = clips.iter().filter(|c| group(c) == g).cloned().collect();
         let rows = trial::run(&mine, vad, segment, phrases, recogniser, true);
         println!("### {g} ({} clips)\n\n{}", mine.len(), trial::table(&rows));
+    }
+}
+
+/// One recogniser heard by every voice (Whisper loads once), timing each
+/// utterance.
+#[derive(Clone)]
+struct Shared {
+    inner: std::sync::Arc<std::sync::Mutex<Timed>>,
+}
+
+/// The recogniser and each utterance's time.
+type Timed = (Box<dyn Recognise>, Vec<f64>);
+
+impl Shared {
+    fn new(r: Box<dyn Recognise>) -> Shared {
+        Shared {
+            inner: std::sync::Arc::new(std::sync::Mutex::new((r, Vec::new()))),
+        }
+    }
+
+    /// The time per utterance: median, 95th percentile, worst.
+    fn times(&self) -> String {
+        let mut t = self.inner.lock().unwrap().1.clone();
+        t.sort_by(f64::total_cmp);
+        let at = |q: f64| t[((t.len() as f64 - 1.0) * q).round() as usize];
+        if t.is_empty() {
+            return "no utterance".into();
+        }
+        format!(
+            "time per utterance ({} utterances): median {:.3} s, p95 {:.3} s, worst {:.3} s",
+            t.len(),
+            at(0.5),
+            at(0.95),
+            at(1.0)
+        )
+    }
+}
+
+impl Recognise for Shared {
+    fn recognise(&mut self, samples: &[i16]) -> Result<String, recognise::RecogniseError> {
+        self.inner.lock().unwrap().0.recognise(samples)
+    }
+
+    fn hear(
+        &mut self,
+        samples: &[i16],
+        phrases: &Phrases,
+    ) -> Result<nuni::voice::Heard, recognise::RecogniseError> {
+        let mut g = self.inner.lock().unwrap();
+        let t0 = Instant::now();
+        let h = g.0.hear(samples, phrases);
+        g.1.push(t0.elapsed().as_secs_f64());
+        if std::env::var_os("NUNI_BENCH_VERBOSE").is_some() {
+            eprintln!(
+                "{:.2} s of audio: {h:?}",
+                samples.len() as f64 / f64::from(RATE)
+            );
+        }
+        h
+    }
+
+    fn name(&self) -> &str {
+        "shared"
     }
 }

@@ -56,3 +56,13 @@ pub fn decode(video: &std::path::Path) -> Vec<std::sync::Arc<nuni::source::Frame
     }
     out
 }
+
+/// This process's resident memory now, in MB.
+pub fn rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}

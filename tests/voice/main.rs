@@ -21,6 +21,14 @@ use std::time::{Duration, Instant};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
+/// The tests that time an answer run one at a time: two daemons hearing
+/// at once on two cores would time each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn alone() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// espeak-ng saying `text` at `speed` words a minute, as 8 kHz samples.
 fn say(dir: &Path, text: &str, speed: u32) -> Vec<i16> {
     let wav = dir.join("say.wav");
@@ -273,6 +281,7 @@ fn rfc3339(v: &Value) -> f64 {
 
 #[test]
 fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording() {
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // The person's own answers, enrolled once (slower, through the
@@ -405,12 +414,126 @@ fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording
     );
 }
 
+/// A real recorded answer (a person, not a synthesizer): `scripts/
+/// real-answers` takes them from Debian packages into the cache (scripts/
+/// setup runs it), as 8 kHz samples, the trailing quiet cut so the file's
+/// end is the word's.
+fn real_answer(name: &str) -> Vec<i16> {
+    let dir = std::env::var_os("NUNI_REAL_ANSWERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/nuni/real-answers")
+        });
+    let path = dir.join(format!("{name}.wav"));
+    let out = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-i"])
+        .arg(&path)
+        .args(["-ar", "8000", "-ac", "1", "-f", "s16le", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success() && !out.stdout.is_empty(),
+        "{}: run scripts/real-answers",
+        path.display()
+    );
+    let mut x: Vec<i16> = out
+        .stdout
+        .chunks_exact(2)
+        .map(|b| i16::from_le_bytes([b[0], b[1]]))
+        .collect();
+    let peak = x.iter().map(|s| s.unsigned_abs()).max().unwrap_or(0);
+    let last = x
+        .iter()
+        .rposition(|s| s.unsigned_abs() > peak / 20)
+        .unwrap();
+    x.truncate(last + 1);
+    x
+}
+
+/// The default recogniser (Whisper) on real recorded voices over the
+/// camera's two tracks: a person's "help" alerts within a second of the
+/// word's end; a person's "yes", said again after the confirmation
+/// question, stands nuni down with no alert.
+#[test]
+fn a_real_help_alerts_at_once_and_a_real_yes_said_twice_stands_down() {
+    let _alone = alone();
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let help = real_answer("help");
+    let yes = real_answer("yes");
+    let video = camera_video(d);
+    let mut server = AvServer::start(&video);
+    let receiver = PyReceiver::start(0, SECRET);
+    let (_daemon, lines, mut seen, api) = daemon(
+        d,
+        server.port,
+        &receiver,
+        &format!(
+            "[controller]\nask_s = 1.5\nwait_s = 6.0\nalert_cooldown_s = 1.0\n\
+             [voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\n\
+             whisper_model = \"{ROOT}/models/whisper-tiny.en\"\n"
+        ),
+    );
+    let cue = r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#;
+    api.post("/api/v1/inject", cue);
+    api.until_window();
+    std::thread::sleep(Duration::from_millis(1200));
+    let said_at = server.play(d, &help);
+    let a = alert(&receiver);
+    let data = &a["data"];
+    let said = (
+        &data["reason"],
+        &data["voice_answer"]["heard"],
+        &data["voice_answer"]["words"],
+    );
+    assert_eq!(data["reason"], "voice_help", "{said:?}");
+    assert_eq!(data["voice_answer"]["heard"], "help", "{said:?}");
+    let late = rfc3339(&data["alert_at"]) - said_at;
+    assert!(late < 1.0, "the alert {late:.2} s after the word's end");
+    println!("a real help: alert decided {late:.3} s after the end of the word");
+    api.post("/api/v1/ack", "{}");
+    common::eventually("idle", || (api.state()["episode"].is_null()).then_some(()));
+
+    // "Yes": asked to confirm; "yes" again: stood down, nobody called.
+    api.post("/api/v1/inject", cue);
+    api.until_window();
+    std::thread::sleep(Duration::from_millis(1200));
+    server.play(d, &yes);
+    wait_for(&lines, "Did you say", &mut seen);
+    // The confirmation is said (ask_s) before an answer to it counts.
+    std::thread::sleep(Duration::from_millis(2500));
+    server.play(d, &yes);
+    common::eventually("stood down", || {
+        (api.state()["episode"].is_null()).then_some(())
+    });
+    let db = rusqlite::Connection::open(d.join("state/nuni.db")).unwrap();
+    let (source, prompt, alert_id): (Option<String>, Option<String>, Option<String>) =
+        common::eventually("the episode stored", || {
+            db.query_row(
+                "SELECT response_source, response_prompt, alert_id FROM episodes ORDER BY id DESC LIMIT 1",
+                [],
+                |r| <_>::try_from(r),
+            )
+            .ok()
+            .filter(|(s, _, _): &(Option<String>, Option<String>, Option<String>)| s.is_some())
+        });
+    // A spoken answer to the first question, confirmed.
+    assert_eq!(source.as_deref(), Some("voice"));
+    assert_eq!(prompt.as_deref(), Some("ask1"));
+    assert_eq!(alert_id, None, "nobody was called");
+    assert!(
+        receiver.lines.recv_timeout(Duration::from_secs(2)).is_err(),
+        "no alert after the stand-down"
+    );
+}
+
 /// The question's own words heard later than `echo_s` (a speech command
 /// that returns before the loudspeaker is done): nuni's own voice, dropped
 /// (not an answer, not the person's speech in the alert); what the person
 /// says after it is heard.
 #[test]
 fn the_questions_own_words_heard_late_are_dropped_and_the_person_after_them_heard() {
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let mut server = AvServer::start(&camera_video(d));
@@ -472,6 +595,7 @@ fn the_questions_own_words_heard_late_are_dropped_and_the_person_after_them_hear
 /// the voice activity and "help" figures docs/voice.md reports hold here.
 #[test]
 fn the_labelled_set_has_no_false_okay_and_hears_help_with_templates() {
+    let _alone = alone();
     use nuni::voice::trial;
     let dir = tempfile::tempdir().unwrap();
     let ok = Command::new(common::python())
@@ -520,8 +644,12 @@ fn the_labelled_set_has_no_false_okay_and_hears_help_with_templates() {
         quiet.help
     );
     let work = tempfile::tempdir().unwrap();
+    let sphinx_cfg = nuni::config::Voice {
+        recogniser: nuni::config::Recogniser::Pocketsphinx,
+        ..cfg.clone()
+    };
     let mut sphinx = |_: &str| {
-        nuni::voice::recognise::from_config(&cfg, &phrases, work.path())
+        nuni::voice::recognise::from_config(&sphinx_cfg, &rt, &phrases, work.path())
             .unwrap()
             .unwrap()
     };
@@ -541,6 +669,9 @@ fn a_bad_voice_section_names_its_key_and_exits_78() {
         ("okay = [\"help\"]", "voice.okay"),
         ("threshold = 2.0", "voice.threshold"),
         ("rate = 44100", "voice.rate"),
+        ("answer_margin = -1.0", "voice.answer_margin"),
+        ("okay_margin = 99.0", "voice.okay_margin"),
+        ("whisper_model = \" \"", "voice.whisper_model"),
     ] {
         let cfg = common::daemon_config(dir.path(), &format!("[voice]\nenabled = true\n{rest}\n"));
         let err = common::fails_with(common::nuni().args(["check-config"]).arg(&cfg), 78, key);
@@ -559,4 +690,30 @@ fn a_bad_voice_section_names_its_key_and_exits_78() {
         err.contains("voice.model") && err.contains("/nonexistent/vad.onnx"),
         "{err}"
     );
+    // So does a speech model that is not there, or not Whisper's graphs.
+    let bad = dir.path().join("not-whisper");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::write(bad.join("whisper.json"), "{\"eot\": 1}").unwrap();
+    for (folder, says) in [
+        (
+            "/nonexistent/whisper".to_owned(),
+            "make it with `scripts/prepare-models --whisper`",
+        ),
+        (bad.display().to_string(), "missing field"),
+    ] {
+        let cfg = common::daemon_config(
+            dir.path(),
+            &format!(
+                "[source]\nurl = \"rtsp://127.0.0.1:9/stream2\"\n[inference]\nproviders = [\"cpu\"]\n[voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\nwhisper_model = \"{folder}\"\n"
+            ),
+        );
+        let mut run = common::nuni();
+        run.args(["run", "--config"]).arg(&cfg);
+        let (code, err) = common::exit_and_stderr(&mut run);
+        assert_ne!(code, Some(0));
+        assert!(
+            err.contains("voice.whisper_model") && err.contains(says),
+            "{err}"
+        );
+    }
 }
