@@ -39,13 +39,22 @@ fn say(dir: &Path, text: &str, speed: u32) -> Vec<i16> {
         .status()
         .expect("espeak-ng (scripts/setup installs it)");
     assert!(ok.success());
+    samples_8k(&wav)
+}
+
+/// Any recording FFmpeg reads, as 8 kHz mono samples.
+fn samples_8k(path: &Path) -> Vec<i16> {
     let out = Command::new("ffmpeg")
         .args(["-loglevel", "error", "-i"])
-        .arg(&wav)
+        .arg(path)
         .args(["-ar", "8000", "-ac", "1", "-f", "s16le", "-"])
         .output()
         .unwrap();
-    assert!(out.status.success());
+    assert!(
+        out.status.success() && !out.stdout.is_empty(),
+        "{}: no audio",
+        path.display()
+    );
     out.stdout
         .chunks_exact(2)
         .map(|b| i16::from_le_bytes([b[0], b[1]]))
@@ -279,6 +288,45 @@ fn rfc3339(v: &Value) -> f64 {
     t.timestamp_millis() as f64 / 1000.0
 }
 
+/// The cue every episode here starts with.
+const CUE: &str = r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#;
+
+/// The controller's quick timings and `[voice]` on, with `rest` of it.
+fn voice_on(rest: &str) -> String {
+    format!(
+        "[controller]\nask_s = 1.5\nwait_s = 6.0\nalert_cooldown_s = 1.0\n\
+         [voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\n{rest}"
+    )
+}
+
+/// A call for help said in the first window: the alert at once, saying
+/// why, within a second of the word's end; how long after it.
+fn help_alerts_at_once(
+    server: &mut AvServer,
+    d: &Path,
+    api: &Api,
+    receiver: &PyReceiver,
+    help: &[i16],
+) -> f64 {
+    api.post("/api/v1/inject", CUE);
+    api.until_window();
+    std::thread::sleep(Duration::from_millis(1200));
+    let said_at = server.play(d, help);
+    let a = alert(receiver);
+    let data = &a["data"];
+    let said = (
+        &data["reason"],
+        &data["voice_answer"]["heard"],
+        &data["voice_answer"]["words"],
+    );
+    assert_eq!(data["reason"], "voice_help", "{said:?}");
+    assert_eq!(data["voice_answer"]["heard"], "help", "{said:?}");
+    let late = rfc3339(&data["alert_at"]) - said_at;
+    assert!(late < 1.0, "the alert {late:.2} s after the word's end");
+    assert!(late > 0.0, "before the word ended? {late}");
+    late
+}
+
 #[test]
 fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording() {
     let _alone = alone();
@@ -311,33 +359,21 @@ fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording
         d,
         server.port,
         &receiver,
-        &format!(
-            "[controller]\nask_s = 1.5\nwait_s = 6.0\nalert_cooldown_s = 1.0\n\
-             [voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\nrecogniser = \"templates\"\ntemplates_dir = \"{}\"\n",
-            d.join("templates").display(),
-        ),
+        &voice_on(&format!(
+            "recogniser = \"templates\"\ntemplates_dir = \"{}\"\n",
+            d.join("templates").display()
+        )),
     );
 
     // "Help me" in the first window: the alert at once, saying why.
-    let cue = r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#;
-    api.post("/api/v1/inject", cue);
-    api.until_window();
-    std::thread::sleep(Duration::from_millis(1200));
-    let said_at = server.play(d, &help);
-    let a = alert(&receiver);
-    let data = &a["data"];
-    assert_eq!(data["reason"], "voice_help", "{a}");
-    assert_eq!(data["voice_answer"]["heard"], "help", "{a}");
-    let late = rfc3339(&data["alert_at"]) - said_at;
-    assert!(late < 1.0, "the alert {late:.2} s after the word's end");
-    assert!(late > 0.0, "before the word ended? {late}");
+    let late = help_alerts_at_once(&mut server, d, &api, &receiver, &help);
     println!("spoken help: alert decided {late:.3} s after the end of the word");
     api.post("/api/v1/ack", "{}");
     common::eventually("idle", || (api.state()["episode"].is_null()).then_some(()));
 
     // Words that are no answer: nuni goes on and the alert is on time.
     let cue_at = Instant::now();
-    api.post("/api/v1/inject", cue);
+    api.post("/api/v1/inject", CUE);
     api.until_window();
     std::thread::sleep(Duration::from_millis(1200));
     server.play(d, &mumble);
@@ -425,22 +461,12 @@ fn real_answer(name: &str) -> Vec<i16> {
             PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/nuni/real-answers")
         });
     let path = dir.join(format!("{name}.wav"));
-    let out = Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-i"])
-        .arg(&path)
-        .args(["-ar", "8000", "-ac", "1", "-f", "s16le", "-"])
-        .output()
-        .unwrap();
     assert!(
-        out.status.success() && !out.stdout.is_empty(),
+        path.exists(),
         "{}: run scripts/real-answers",
         path.display()
     );
-    let mut x: Vec<i16> = out
-        .stdout
-        .chunks_exact(2)
-        .map(|b| i16::from_le_bytes([b[0], b[1]]))
-        .collect();
+    let mut x = samples_8k(&path);
     let peak = x.iter().map(|s| s.unsigned_abs()).max().unwrap_or(0);
     let last = x
         .iter()
@@ -468,34 +494,17 @@ fn a_real_help_alerts_at_once_and_a_real_yes_said_twice_stands_down() {
         d,
         server.port,
         &receiver,
-        &format!(
-            "[controller]\nask_s = 1.5\nwait_s = 6.0\nalert_cooldown_s = 1.0\n\
-             [voice]\nenabled = true\nmodel = \"{ROOT}/models/silero_vad.onnx\"\n\
-             whisper_model = \"{ROOT}/models/whisper-tiny.en\"\n"
-        ),
+        &voice_on(&format!(
+            "whisper_model = \"{ROOT}/models/whisper-tiny.en\"\n"
+        )),
     );
-    let cue = r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#;
-    api.post("/api/v1/inject", cue);
-    api.until_window();
-    std::thread::sleep(Duration::from_millis(1200));
-    let said_at = server.play(d, &help);
-    let a = alert(&receiver);
-    let data = &a["data"];
-    let said = (
-        &data["reason"],
-        &data["voice_answer"]["heard"],
-        &data["voice_answer"]["words"],
-    );
-    assert_eq!(data["reason"], "voice_help", "{said:?}");
-    assert_eq!(data["voice_answer"]["heard"], "help", "{said:?}");
-    let late = rfc3339(&data["alert_at"]) - said_at;
-    assert!(late < 1.0, "the alert {late:.2} s after the word's end");
+    let late = help_alerts_at_once(&mut server, d, &api, &receiver, &help);
     println!("a real help: alert decided {late:.3} s after the end of the word");
     api.post("/api/v1/ack", "{}");
     common::eventually("idle", || (api.state()["episode"].is_null()).then_some(()));
 
     // "Yes": asked to confirm; "yes" again: stood down, nobody called.
-    api.post("/api/v1/inject", cue);
+    api.post("/api/v1/inject", CUE);
     api.until_window();
     std::thread::sleep(Duration::from_millis(1200));
     server.play(d, &yes);
@@ -559,10 +568,7 @@ fn the_questions_own_words_heard_late_are_dropped_and_the_person_after_them_hear
         ),
     );
 
-    api.post(
-        "/api/v1/inject",
-        r#"{"event":"cue","cue":"possible_collapse","path":"injected"}"#,
-    );
+    api.post("/api/v1/inject", CUE);
     api.until_window();
     std::thread::sleep(Duration::from_millis(1200));
     server.play(d, &say(d, "one two three", 165));
