@@ -4,14 +4,14 @@
 //! my mother?") and for checking a model on another machine.
 
 use super::common::config_or_default;
-use anyhow::Context as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
-    /// WAV files (16-bit PCM, mono or the first channel, 8 or 16 kHz).
+    /// WAV files (16-bit mono PCM, 8 or 16 kHz), read as the templates
+    /// recogniser reads its recordings.
     #[arg(required = true)]
     pub(crate) wav: Vec<PathBuf>,
     /// The `[voice]` and `[inference]` settings from this file.
@@ -49,7 +49,8 @@ fn hear_all(
 ) -> anyhow::Result<ExitCode> {
     use crate::voice::Heard;
     for path in files {
-        let samples = read_8k(path)?;
+        let samples = crate::voice::templates::read_8k(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let t0 = Instant::now();
         let heard = r.hear(&samples, phrases)?;
         let took = t0.elapsed().as_secs_f64();
@@ -71,30 +72,4 @@ fn hear_all(
         }
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// A WAV file as 8 kHz samples (a 16 kHz one halved, as the camera's
-/// audio would reach nuni).
-fn read_8k(path: &std::path::Path) -> anyhow::Result<Vec<i16>> {
-    let mut r =
-        hound::WavReader::open(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let spec = r.spec();
-    if spec.bits_per_sample != 16 || spec.sample_format != hound::SampleFormat::Int {
-        anyhow::bail!("{}: 16-bit PCM expected", path.display());
-    }
-    let channels = usize::from(spec.channels.max(1));
-    let all: Vec<i16> = r
-        .samples::<i16>()
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let mono: Vec<i16> = all.iter().step_by(channels).copied().collect();
-    match spec.sample_rate {
-        8000 => Ok(mono),
-        // Each pair averaged: a crude low-pass, enough for speech.
-        16000 => Ok(mono
-            .chunks(2)
-            .map(|p| ((i32::from(p[0]) + i32::from(*p.last().unwrap_or(&p[0]))) / 2) as i16)
-            .collect()),
-        other => anyhow::bail!("{}: {other} Hz; 8 or 16 kHz expected", path.display()),
-    }
 }

@@ -339,7 +339,7 @@ impl Recognise for Templates {
 }
 
 /// A 16-bit mono WAV at 8 kHz (16 kHz is halved).
-fn read_8k(path: &Path) -> Result<Vec<i16>, String> {
+pub fn read_8k(path: &Path) -> Result<Vec<i16>, String> {
     let mut r = hound::WavReader::open(path).map_err(|e| e.to_string())?;
     let spec = r.spec();
     if spec.channels != 1

@@ -68,7 +68,8 @@ pub struct Tuning {
 struct Candidate {
     help: bool,
     words: Vec<String>,
-    written: Vec<Vec<u32>>,
+    /// How many of `Whisper::forms` are this answer's (in order).
+    forms: usize,
 }
 
 pub struct Whisper {
@@ -77,6 +78,8 @@ pub struct Whisper {
     bpe: tiktoken_rs::CoreBPE,
     info: Info,
     candidates: Vec<Candidate>,
+    /// Every candidate's written forms, laid end to end: one batch.
+    forms: Vec<Vec<u32>>,
     /// ".", "!", "?": how a written answer may end before the end token.
     stops: [u32; 3],
     tuning: Tuning,
@@ -187,13 +190,14 @@ impl Whisper {
             }
         };
         let stops = [one(".")?, one("!")?, one("?")?];
-        let candidates = candidates(&bpe, phrases);
+        let (candidates, forms) = candidates(&bpe, phrases);
         let mut w = Whisper {
             encoder,
             decoder,
             bpe,
             info,
             candidates,
+            forms,
             stops,
             tuning,
             vocab,
@@ -364,13 +368,11 @@ impl Whisper {
             .bpe
             .decode(&tokens)
             .map_err(|e| RecogniseError::Model(format!("the words written: {e}")))?;
-        let forms: Vec<Vec<u32>> = self
-            .candidates
-            .iter()
-            .flat_map(|c| c.written.iter().cloned())
-            .collect();
+        let forms = std::mem::take(&mut self.forms);
         let refs: Vec<&[u32]> = forms.iter().map(Vec::as_slice).collect();
-        let mut scores = self.score(&cross, &refs)?.into_iter();
+        let scored = self.score(&cross, &refs);
+        self.forms = forms;
+        let mut scores = scored?.into_iter();
         let answers = self
             .candidates
             .iter()
@@ -379,7 +381,7 @@ impl Whisper {
                 words: c.words.clone(),
                 score: scores
                     .by_ref()
-                    .take(c.written.len())
+                    .take(c.forms)
                     .fold(f64::NEG_INFINITY, f64::max),
             })
             .collect();
@@ -404,8 +406,9 @@ fn argmax(row: &[f32]) -> (usize, f32) {
 }
 
 /// Each configured answer as Whisper writes it: a capital first, "I" and
-/// its contractions capital, "okay" also as "OK".
-fn candidates(bpe: &tiktoken_rs::CoreBPE, phrases: &Phrases) -> Vec<Candidate> {
+/// its contractions capital, "okay" also as "OK"; the answers and their
+/// forms' tokens, laid end to end.
+fn candidates(bpe: &tiktoken_rs::CoreBPE, phrases: &Phrases) -> (Vec<Candidate>, Vec<Vec<u32>>) {
     let written = |words: &[String], ok: &str| -> String {
         let mut out = String::new();
         for (i, w) in words.iter().enumerate() {
@@ -426,24 +429,24 @@ fn candidates(bpe: &tiktoken_rs::CoreBPE, phrases: &Phrases) -> Vec<Candidate> {
         }
         out
     };
-    let each = |list: &[Vec<String>], help: bool| -> Vec<Candidate> {
-        list.iter()
-            .map(|words| {
-                let mut forms = vec![written(words, "okay")];
-                if words.iter().any(|w| w == "okay") {
-                    forms.push(written(words, "OK"));
-                }
-                Candidate {
-                    help,
-                    words: words.clone(),
-                    written: forms.iter().map(|f| bpe.encode_ordinary(f)).collect(),
-                }
-            })
-            .collect()
-    };
-    let mut all = each(phrases.help(), true);
-    all.extend(each(phrases.okay(), false));
-    all
+    let mut all = Vec::new();
+    let mut tokens = Vec::new();
+    let lists = [(phrases.help(), true), (phrases.okay(), false)];
+    for (list, help) in lists {
+        for words in list {
+            let mut forms = vec![written(words, "okay")];
+            if words.iter().any(|w| w == "okay") {
+                forms.push(written(words, "OK"));
+            }
+            tokens.extend(forms.iter().map(|f| bpe.encode_ordinary(f)));
+            all.push(Candidate {
+                help,
+                words: words.clone(),
+                forms: forms.len(),
+            });
+        }
+    }
+    (all, tokens)
 }
 
 /// Words ordinary speech is full of: an answer made only of them is heard

@@ -668,6 +668,8 @@ fn the_labelled_set_has_no_false_okay_and_hears_help_with_templates() {
 
 #[test]
 fn a_bad_voice_section_names_its_key_and_exits_78() {
+    // (It starts daemons too: not beside one being timed.)
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     for (rest, key) in [
         ("input = \"mic\"", "voice.input"),
