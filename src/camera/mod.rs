@@ -5,6 +5,7 @@
 pub(crate) mod breaker;
 pub mod cli;
 pub mod crypto;
+pub mod discovery;
 pub mod executor;
 pub mod follow;
 pub mod onvif;

@@ -8,6 +8,7 @@ mod annotate;
 mod camera;
 mod check_config;
 mod common;
+mod discover;
 mod eval;
 mod extract;
 mod hear;
@@ -69,6 +70,8 @@ pub(crate) enum Command {
     Report(report::Args),
     /// Talk to the configured pan-tilt camera: probe it, move it, privacy, presets.
     Camera(camera::Args),
+    /// Find the cameras on the local network (ONVIF WS-Discovery).
+    Discover(discover::Args),
     /// Run the paper's 13 controller trials (Table III) on the real clock.
     Trials(trials::Args),
 }
@@ -100,6 +103,7 @@ fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Alerts(a) => alerts::run(a),
         Command::Report(a) => report::run(a),
         Command::Camera(a) => camera::run(a),
+        Command::Discover(a) => discover::run(a),
         Command::Trials(a) => trials::run(a),
     }
 }

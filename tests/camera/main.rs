@@ -7,6 +7,7 @@ mod cli;
 #[path = "../common/mod.rs"]
 mod common;
 mod daemon;
+mod discovery;
 mod executor;
 mod follow;
 mod onvif;
@@ -16,5 +17,6 @@ mod pytapo;
 mod tapo;
 mod tapo_emu;
 mod tapo_fuzz;
+mod wsd_emu;
 
 pub use common::until_true as until;
