@@ -248,6 +248,7 @@ pub struct Posing {
     budget: Budget,
     rate: Rate,
     last: Vec<Person>,
+    closer: super::closer::Closer,
 }
 
 /// A frame's poses, and whether the model found them on it.
@@ -264,6 +265,7 @@ impl Posing {
             budget: Budget::new(s),
             rate: Rate::default(),
             last: Vec::new(),
+            closer: Default::default(),
         }
     }
 
@@ -288,7 +290,10 @@ impl Posing {
             self.rate.per_s(t);
             return Ok(Poses::Reused(self.last.clone()));
         }
-        let found = model.detect(rgb, w, h)?;
+        let mut found = model.detect(rgb, w, h)?;
+        self.closer.see(t, (rgb, w, h), &mut found, |c, cw, ch| {
+            model.look_closer(c, cw, ch)
+        })?;
         self.budget.ran(t, thumb);
         self.rate.ran(t);
         self.last.clone_from(&found);

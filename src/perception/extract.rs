@@ -1,12 +1,13 @@
 //! Every frame of a video through the pose model, in order: the poses of
 //! `nuni extract` and of `nuni eval`'s cache.
 
+use super::closer::Closer;
 use super::pose::{PoseFrame, TIMESTAMP_SLACK_S};
 use super::yolo::{Letterbox, YoloPose, preprocess};
 use crate::onnx::RuntimeError;
 use crate::source::Frame;
 use ndarray::Array4;
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
@@ -80,8 +81,8 @@ struct Prepared {
     input: Array4<f32>,
     lb: Letterbox,
     t: f64,
-    width: u32,
-    height: u32,
+    /// The frame itself, for a closer look where someone was lost.
+    frame: Arc<Frame>,
 }
 
 /// Input buffers in flight: the model runs on one while the next frame is
@@ -164,7 +165,7 @@ fn sent_frames(
     slot: &crate::slot::Slot<Frame>,
     video: &str,
     mut pace: Option<Pace>,
-    mut each: impl FnMut(f64, &Frame) -> bool,
+    mut each: impl FnMut(f64, &Arc<Frame>) -> bool,
 ) -> Result<(), ExtractError> {
     let mut decoded = 0u64;
     let mut last_t = 0.0f64;
@@ -231,8 +232,7 @@ fn prepare(
             input,
             lb,
             t,
-            width: frame.width,
-            height: frame.height,
+            frame: frame.clone(),
         };
         ready.send(Ok(prepared)).is_ok()
     });
@@ -250,14 +250,22 @@ fn infer(
     sink: &mut impl FnMut(PoseFrame) -> Result<(), String>,
 ) -> Result<u64, ExtractError> {
     let mut n = 0u64;
+    let mut closer = Closer::default();
     for prepared in ready {
         let p = prepared?;
-        let persons =
-            model.detect_prepared(&p.input, &p.lb, p.width as usize, p.height as usize)?;
+        let (width, height) = (p.frame.width, p.frame.height);
+        let size = (width as usize, height as usize);
+        let mut persons = model.detect_prepared(&p.input, &p.lb, size.0, size.1)?;
+        closer.see(
+            p.t,
+            (&p.frame.rgb, size.0, size.1),
+            &mut persons,
+            |c, w, h| model.look_closer(c, w, h),
+        )?;
         sink(PoseFrame {
             t: (p.t * 10_000.0).round() / 10_000.0,
-            width: p.width,
-            height: p.height,
+            width,
+            height,
             persons,
             camera: None,
         })

@@ -7,6 +7,7 @@ pub mod budget;
 pub mod build;
 pub mod classifier;
 pub mod clip;
+pub(crate) mod closer;
 pub mod counters;
 pub mod down;
 pub mod extract;

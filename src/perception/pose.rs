@@ -15,6 +15,17 @@ pub trait PoseModel: Send + std::fmt::Debug {
         w: usize,
         h: usize,
     ) -> Result<Vec<Person>, crate::onnx::RuntimeError>;
+
+    /// The people in a crop of a frame where someone falling was lost
+    /// ([`super::closer`]): the model's lower threshold for a closer look.
+    fn look_closer(
+        &mut self,
+        rgb: &[u8],
+        w: usize,
+        h: usize,
+    ) -> Result<Vec<Person>, crate::onnx::RuntimeError> {
+        self.detect(rgb, w, h)
+    }
 }
 
 /// COCO keypoint order (17 points).

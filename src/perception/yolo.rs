@@ -12,6 +12,10 @@ use std::path::Path;
 const PAD: f32 = 114.0 / 255.0;
 const KEYPOINTS: usize = 17;
 const ROWS: usize = 4 + 1 + KEYPOINTS * 3;
+/// A closer look's score threshold, in shares of the box threshold: a
+/// person found where someone falling was just lost needs less evidence
+/// than one found anywhere (0.15 at the default 0.25).
+const CLOSER_CONF_SHARE: f32 = 0.6;
 
 /// How a frame was fitted into the model input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -301,8 +305,33 @@ impl YoloPose {
 
     /// Frame in, people out (frame pixels).
     pub fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
+        self.detect_at(rgb, w, h, self.conf)
+    }
+
+    /// As [`YoloPose::detect`], with the lower score threshold of a closer
+    /// look ([`super::closer`]).
+    pub fn look_closer(
+        &mut self,
+        rgb: &[u8],
+        w: usize,
+        h: usize,
+    ) -> Result<Vec<Person>, RuntimeError> {
+        self.detect_at(rgb, w, h, self.conf * CLOSER_CONF_SHARE)
+    }
+
+    fn detect_at(
+        &mut self,
+        rgb: &[u8],
+        w: usize,
+        h: usize,
+        conf: f32,
+    ) -> Result<Vec<Person>, RuntimeError> {
         let lb = preprocess(rgb, w, h, &mut self.input);
-        let (th, anchors) = (self.thresholds(), self.anchors);
+        let th = Thresholds {
+            conf,
+            ..self.thresholds()
+        };
+        let anchors = self.anchors;
         run_session(&mut self.session, &self.input, |out| {
             decode(out, anchors, &lb, w, h, th)
         })
@@ -325,6 +354,10 @@ fn run_session<T>(
 impl super::pose::PoseModel for YoloPose {
     fn detect(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
         YoloPose::detect(self, rgb, w, h)
+    }
+
+    fn look_closer(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, RuntimeError> {
+        YoloPose::look_closer(self, rgb, w, h)
     }
 }
 

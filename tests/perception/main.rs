@@ -3,6 +3,7 @@
 //! perception thread in the daemon, `nuni eval` and `nuni annotate`.
 
 mod annotate;
+mod closer_look;
 #[path = "../common/mod.rs"]
 mod common;
 mod eval;
