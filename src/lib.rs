@@ -109,6 +109,11 @@ pub mod script;
 pub(crate) mod script;
 #[cfg(feature = "internals")]
 #[doc(hidden)]
+pub mod setup;
+#[cfg(not(feature = "internals"))]
+pub(crate) mod setup;
+#[cfg(feature = "internals")]
+#[doc(hidden)]
 pub mod slot;
 #[cfg(not(feature = "internals"))]
 pub(crate) mod slot;

@@ -16,6 +16,7 @@ mod probe_source;
 mod replay;
 mod report;
 mod run;
+mod setup;
 mod trials;
 
 use crate::config::{self, ConfigError};
@@ -72,6 +73,9 @@ pub(crate) enum Command {
     Camera(camera::Args),
     /// Find the cameras on the local network (ONVIF WS-Discovery).
     Discover(discover::Args),
+    /// The guided first run, in a browser: the camera, the room; writes
+    /// /etc/nuni and starts the service.
+    Setup(setup::Args),
     /// Run the paper's 13 controller trials (Table III) on the real clock.
     Trials(trials::Args),
 }
@@ -104,6 +108,7 @@ fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Report(a) => report::run(a),
         Command::Camera(a) => camera::run(a),
         Command::Discover(a) => discover::run(a),
+        Command::Setup(a) => setup::run(a),
         Command::Trials(a) => trials::run(a),
     }
 }

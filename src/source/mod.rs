@@ -18,14 +18,14 @@ mod settings;
 mod stats;
 pub mod url;
 
-pub use cause::SourceError;
+pub use cause::{Cause, SourceError};
 pub use frame::Frame;
 pub use probe::probe;
 pub use settings::Settings;
 pub use stats::Stats;
 // What only the tests and benches name from here.
 #[cfg(any(test, feature = "internals"))]
-pub use {cause::Cause, frame::fit, settings::Transport, stats::SourceCounters};
+pub use {frame::fit, settings::Transport, stats::SourceCounters};
 
 use decode::{Worker, init_ffmpeg};
 

@@ -14,6 +14,7 @@ mod onvif;
 mod onvif_emu;
 mod pyclient;
 mod pytapo;
+mod setup;
 mod tapo;
 mod tapo_emu;
 mod tapo_fuzz;

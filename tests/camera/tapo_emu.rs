@@ -76,6 +76,9 @@ pub struct Config {
     /// TPAP: refuse the first pake_share after a session ended (C200 fw
     /// 1.4.6), accepting the next.
     pub refuse_first_share_after_expiry: bool,
+    /// Third-Party Compatibility off in the Tapo app: every login is
+    /// refused with -40211.
+    pub third_party_off: bool,
 }
 
 impl Config {
@@ -93,6 +96,7 @@ impl Config {
             user_hash_type: 0,
             sha256_passcode: false,
             refuse_first_share_after_expiry: false,
+            third_party_off: false,
         }
     }
 }
@@ -405,6 +409,9 @@ impl Device {
         self.login_requests += 1;
         if let Some(b) = self.blocked() {
             return b;
+        }
+        if cfg.third_party_off {
+            return json!({"error_code": -40211});
         }
         let p = &v["params"];
         let hash = if cfg.md5_hash {

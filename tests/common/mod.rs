@@ -274,13 +274,23 @@ pub struct RtspServer {
 
 impl RtspServer {
     pub fn start(video: &Path, port: u16, auth: Option<(&str, &str)>) -> RtspServer {
+        RtspServer::start_as(video, port, auth, false)
+    }
+
+    /// With the camera's microphone track too (G.711 A-law, silent).
+    pub fn start_with_sound(video: &Path, auth: Option<(&str, &str)>) -> RtspServer {
+        RtspServer::start_as(video, 0, auth, true)
+    }
+
+    fn start_as(video: &Path, port: u16, auth: Option<(&str, &str)>, sound: bool) -> RtspServer {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rtsp_server.py");
         // Debian's interpreter: it has the `gi` bindings.
         let mut cmd = Command::new("/usr/bin/python3");
-        cmd.arg(script)
-            .arg(video)
-            .arg(port.to_string())
-            .arg("/stream2");
+        cmd.arg(script);
+        if sound {
+            cmd.arg("--audio");
+        }
+        cmd.arg(video).arg(port.to_string()).arg("/stream2");
         if let Some((u, p)) = auth {
             cmd.args([u, p]);
         }

@@ -1,0 +1,260 @@
+//! The configuration file, changed one part at a time: what `nuni setup`
+//! writes into `/etc/nuni/config.toml`. Edited as a TOML document
+//! (`toml_edit`), never re-serialised from the typed config, so the
+//! shipped comments and the user's own edits outside the part changed are
+//! kept byte for byte. Pure: text in, text out.
+
+use toml_edit::{DocumentMut, InlineTable, Item, Table, value};
+
+#[derive(Debug, thiserror::Error)]
+pub enum EditError {
+    #[error("the configuration is not TOML: {0}")]
+    Parse(String),
+    #[error("[{0}] is not a table in the configuration")]
+    NotATable(String),
+}
+
+/// The systemd credential a secret file in `/etc/nuni/credentials/NAME`
+/// becomes (the unit's `LoadCredential=nuni:/etc/nuni/credentials`).
+pub fn credential(file: &str) -> String {
+    format!("nuni_{file}")
+}
+
+/// Where the camera's secrets are kept, under `/etc/nuni/credentials/`.
+pub const RTSP_PASSWORD: &str = "rtsp-password";
+pub const CAMERA_PASSWORD: &str = "camera-password";
+
+/// What the camera step decided.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CameraAnswer {
+    pub host: String,
+    /// The camera account (Tapo app → camera → Advanced Settings → Camera
+    /// Account): the RTSP stream's user, and ONVIF's.
+    pub user: String,
+    /// Turned through the Tapo local API (the owner's `admin` login, with
+    /// privacy mode), or through ONVIF with the camera account.
+    pub control: Control,
+    /// The RTSP port and path of the substream.
+    pub rtsp_port: u16,
+    pub stream: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    Tapo,
+    Onvif,
+}
+
+/// The document, or why it is not one.
+pub fn parse(text: &str) -> Result<DocumentMut, EditError> {
+    text.parse::<DocumentMut>()
+        .map_err(|e| EditError::Parse(e.to_string()))
+}
+
+fn table<'a>(doc: &'a mut DocumentMut, name: &str) -> Result<&'a mut Table, EditError> {
+    let item = doc
+        .as_table_mut()
+        .entry(name)
+        .or_insert_with(|| Item::Table(Table::new()));
+    item.as_table_mut()
+        .ok_or_else(|| EditError::NotATable(name.to_owned()))
+}
+
+fn credential_source(file: &str) -> Item {
+    let mut t = InlineTable::new();
+    t.insert("credential", credential(file).into());
+    value(t)
+}
+
+/// Sets `key` in `t`, keeping the comment above it when it was there.
+fn set(t: &mut Table, key: &str, v: Item) {
+    match t.get_mut(key) {
+        Some(old) => {
+            // An existing value keeps its place and its comments.
+            if let (Some(old_v), Item::Value(mut new_v)) = (old.as_value_mut(), v.clone()) {
+                *new_v.decor_mut() = old_v.decor().clone();
+                *old_v = new_v;
+            } else {
+                *old = v;
+            }
+        }
+        None => {
+            t.insert(key, v);
+        }
+    }
+}
+
+/// `[source]` reads the camera's substream as the camera account, and
+/// `[camera]` turns it as `a.control` says; the passwords come from the
+/// credentials `RTSP_PASSWORD` and `CAMERA_PASSWORD`.
+pub fn set_camera(doc: &mut DocumentMut, a: &CameraAnswer) -> Result<(), EditError> {
+    let host = if a.host.contains(':') {
+        format!("[{}]", a.host)
+    } else {
+        a.host.clone()
+    };
+    let user = percent_encoding::utf8_percent_encode(&a.user, USERINFO).to_string();
+    let url = format!("rtsp://{user}@{host}:{}/{}", a.rtsp_port, a.stream);
+    let source = table(doc, "source")?;
+    set(source, "url", value(url));
+    set(source, "password", credential_source(RTSP_PASSWORD));
+    let camera = table(doc, "camera")?;
+    let (backend, username) = match a.control {
+        Control::Tapo => ("tapo", "admin".to_owned()),
+        Control::Onvif => ("onvif", a.user.clone()),
+    };
+    set(camera, "backend", value(backend));
+    set(camera, "host", value(a.host.clone()));
+    set(camera, "username", value(username));
+    set(camera, "password", credential_source(CAMERA_PASSWORD));
+    Ok(())
+}
+
+/// Characters a URL's user part cannot hold as they are.
+const USERINFO: &percent_encoding::AsciiSet = &percent_encoding::NON_ALPHANUMERIC
+    .remove(b'-')
+    .remove(b'.')
+    .remove(b'_')
+    .remove(b'~');
+
+/// `[daemon] room`: the room's name, in every alert and in Home Assistant.
+pub fn set_room(doc: &mut DocumentMut, room: &str) -> Result<(), EditError> {
+    set(table(doc, "daemon")?, "room", value(room));
+    Ok(())
+}
+
+/// What is set already, for a second run to show.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Current {
+    pub camera_host: Option<String>,
+    pub camera_backend: Option<String>,
+    pub stream: Option<String>,
+    pub room: Option<String>,
+    pub contacts: usize,
+}
+
+pub fn current(doc: &DocumentMut) -> Current {
+    let s = |t: &str, k: &str| {
+        doc.get(t)
+            .and_then(|t| t.get(k))
+            .and_then(|v| v.as_str())
+            .filter(|v| !v.is_empty())
+            .map(str::to_owned)
+    };
+    Current {
+        camera_host: s("camera", "host"),
+        camera_backend: s("camera", "backend").filter(|b| b != "none"),
+        stream: s("source", "url").map(|u| crate::source::url::redact(&u)),
+        room: s("daemon", "room"),
+        contacts: doc
+            .get("alerts")
+            .and_then(|a| a.get("webhook"))
+            .and_then(|w| w.as_array_of_tables())
+            .map_or(0, |w| w.len()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::config::secret::SecretSource;
+    use std::path::Path;
+
+    const SHIPPED: &str = include_str!("../../config.toml");
+
+    fn camera(control: Control) -> CameraAnswer {
+        CameraAnswer {
+            host: "192.168.1.20".into(),
+            user: "cam user".into(),
+            control,
+            rtsp_port: 554,
+            stream: "stream2".into(),
+        }
+    }
+
+    #[test]
+    fn the_camera_is_written_into_the_shipped_file_and_its_comments_kept() {
+        let mut doc = parse(SHIPPED).unwrap();
+        set_camera(&mut doc, &camera(Control::Tapo)).unwrap();
+        set_room(&mut doc, "Mum's room").unwrap();
+        let text = doc.to_string();
+        let cfg = Config::parse(Path::new("config.toml"), &text).unwrap();
+        assert_eq!(cfg.source.url, "rtsp://cam%20user@192.168.1.20:554/stream2");
+        assert_eq!(
+            cfg.source.password,
+            Some(SecretSource::Credential("nuni_rtsp-password".into()))
+        );
+        assert_eq!(cfg.camera.host.as_deref(), Some("192.168.1.20"));
+        assert_eq!(cfg.camera.username.as_deref(), Some("admin"));
+        assert_eq!(
+            cfg.camera.password,
+            Some(SecretSource::Credential("nuni_camera-password".into()))
+        );
+        assert_eq!(cfg.daemon.room, "Mum's room");
+        // Every comment of the shipped file is still there, in order.
+        let comments = |t: &str| -> Vec<String> {
+            t.lines()
+                .filter(|l| l.trim_start().starts_with('#'))
+                .map(String::from)
+                .collect()
+        };
+        assert_eq!(comments(&text), comments(SHIPPED));
+        // Only the lines of what changed differ.
+        let changed: Vec<_> = text
+            .lines()
+            .filter(|l| !SHIPPED.lines().any(|s| s == *l))
+            .collect();
+        assert_eq!(changed.len(), 7, "{changed:#?}");
+    }
+
+    #[test]
+    fn a_second_run_changes_one_part_and_keeps_the_users_own_edits() {
+        let mut doc = parse(SHIPPED).unwrap();
+        set_camera(&mut doc, &camera(Control::Tapo)).unwrap();
+        // The user's own edits, comment and all.
+        let edited = doc
+            .to_string()
+            .replace("ask_s = 2.5", "# slower for Mum\nask_s = 3.5")
+            .replace("room = \"bedroom\"", "room = \"upstairs\" # the big one");
+        let mut doc = parse(&edited).unwrap();
+        assert_eq!(current(&doc).room.as_deref(), Some("upstairs"));
+        set_camera(
+            &mut doc,
+            &CameraAnswer {
+                host: "10.0.0.7".into(),
+                ..camera(Control::Onvif)
+            },
+        )
+        .unwrap();
+        let text = doc.to_string();
+        assert!(text.contains("# slower for Mum\nask_s = 3.5"), "{text}");
+        assert!(text.contains("room = \"upstairs\" # the big one"));
+        let cfg = Config::parse(Path::new("config.toml"), &text).unwrap();
+        assert_eq!(cfg.camera.host.as_deref(), Some("10.0.0.7"));
+        assert_eq!(cfg.camera.username.as_deref(), Some("cam user"));
+        assert_eq!(cfg.source.url, "rtsp://cam%20user@10.0.0.7:554/stream2");
+        let now = current(&doc);
+        assert_eq!(now.camera_host.as_deref(), Some("10.0.0.7"));
+        assert_eq!(now.camera_backend.as_deref(), Some("onvif"));
+        assert_eq!(now.contacts, 0);
+        assert_eq!(
+            now.stream.as_deref(),
+            Some("rtsp://cam%20user@10.0.0.7:554/stream2")
+        );
+    }
+
+    #[test]
+    fn an_empty_file_gets_the_tables_and_a_broken_one_is_refused() {
+        let mut doc = parse("").unwrap();
+        set_camera(&mut doc, &camera(Control::Onvif)).unwrap();
+        let cfg = Config::parse(Path::new("c.toml"), &doc.to_string()).unwrap();
+        assert_eq!(cfg.camera.host.as_deref(), Some("192.168.1.20"));
+        assert!(matches!(parse("[camera\nhost ="), Err(EditError::Parse(_))));
+        let mut doc = parse("camera = 3").unwrap();
+        assert!(matches!(
+            set_camera(&mut doc, &camera(Control::Tapo)),
+            Err(EditError::NotATable(t)) if t == "source" || t == "camera"
+        ));
+    }
+}

@@ -1,0 +1,17 @@
+//! How `nuni setup` was started.
+
+use crate::camera::discovery::Discover;
+use std::path::PathBuf;
+
+/// How setup was started.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub root: PathBuf,
+    /// The configuration to start from when there is none yet (the
+    /// shipped `config.toml`).
+    pub template: String,
+    /// What starts the service once the files are written
+    /// (`NUNI_CONFIG` in its environment names the configuration).
+    pub start: Vec<String>,
+    pub discover: Discover,
+}

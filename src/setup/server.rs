@@ -1,0 +1,304 @@
+//! The setup page and its API: what `nuni setup` serves until the person
+//! has finished. Every `/api/setup/` request carries the one-time code
+//! (`X-Nuni-Setup-Code`); the page itself shows the code only to the
+//! device's own display (a request from loopback).
+
+use super::camera::{self, CameraForm, CameraSeen};
+use super::code::Code;
+use super::edit::{self, CameraAnswer};
+use super::files::Root;
+use super::options::Options;
+use crate::camera::discovery;
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{ConnectInfo, DefaultBodyLimit, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use tokio_util::sync::CancellationToken;
+
+const PAGE: &str = include_str!("page.html");
+const CODE_HEADER: &str = "x-nuni-setup-code";
+/// Wrong codes before a fresh one is drawn (six digits: a guesser's odds
+/// stay one in a hundred thousand per code).
+const WRONG_CODES: u32 = 10;
+const MAX_BODY: usize = 16 * 1024;
+
+/// What the person did so far.
+#[derive(Debug)]
+struct Session {
+    code: Code,
+    wrong: u32,
+    camera: Option<(CameraAnswer, [String; 2], CameraSeen)>,
+    room: Option<String>,
+    done: bool,
+}
+
+#[derive(Clone)]
+struct Ctx {
+    opts: Arc<Options>,
+    session: Arc<Mutex<Session>>,
+    /// Told when setup is done, so `nuni setup` can end.
+    finished: CancellationToken,
+    /// A fresh code drawn after too many wrong ones: the terminal says it.
+    announce: Arc<dyn Fn(&str) + Send + Sync>,
+}
+
+impl Ctx {
+    fn session(&self) -> std::sync::MutexGuard<'_, Session> {
+        self.session.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+fn error(status: StatusCode, field: Option<&str>, message: impl Into<String>) -> Response {
+    let body = serde_json::json!({ "error": message.into(), "field": field });
+    (
+        status,
+        [(header::CONTENT_TYPE, "application/json")],
+        body.to_string(),
+    )
+        .into_response()
+}
+
+fn json(value: &impl serde::Serialize) -> Response {
+    let body = serde_json::to_string(value).unwrap_or_else(|_| "{}".into());
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+/// Refuses a request without the code (or once setup is done).
+fn admitted(ctx: &Ctx, headers: &HeaderMap) -> Result<(), Response> {
+    let given = headers
+        .get(CODE_HEADER)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let mut s = ctx.session();
+    if s.done {
+        return Err(error(
+            StatusCode::GONE,
+            None,
+            "setup is done; run `nuni setup` again to change something",
+        ));
+    }
+    if s.code.admits(given) {
+        s.wrong = 0;
+        return Ok(());
+    }
+    if !given.is_empty() {
+        s.wrong += 1;
+        if s.wrong >= WRONG_CODES {
+            if let Ok(fresh) = Code::new() {
+                s.code = fresh;
+                s.wrong = 0;
+                (ctx.announce)(s.code.shown());
+            }
+        }
+    }
+    Err(error(
+        StatusCode::UNAUTHORIZED,
+        Some("code"),
+        "the one-time code shown on the bedside display (or in the terminal) is needed",
+    ))
+}
+
+fn body<T: serde::de::DeserializeOwned>(b: Result<Bytes, BytesRejection>) -> Result<T, Response> {
+    let b = b.map_err(|e| error(StatusCode::BAD_REQUEST, None, e.body_text()))?;
+    serde_json::from_slice(&b)
+        .map_err(|e| error(StatusCode::BAD_REQUEST, None, format!("invalid JSON: {e}")))
+}
+
+async fn page(State(ctx): State<Ctx>, ConnectInfo(peer): ConnectInfo<SocketAddr>) -> Response {
+    // The display is the device's own screen: it shows the code, and its
+    // page sends it; a phone types it.
+    let code = if peer.ip().is_loopback() {
+        ctx.session().code.shown().to_owned()
+    } else {
+        String::new()
+    };
+    let html = PAGE.replace("{{CODE}}", &code);
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], html).into_response()
+}
+
+/// What is set already (a second run shows it) and what this run did.
+async fn state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let root = Root::new(&ctx.opts.root);
+    let current = match root.read_config() {
+        Ok(Some(t)) => edit::parse(&t)
+            .map(|d| edit::current(&d))
+            .unwrap_or_default(),
+        Ok(None) => edit::Current::default(),
+        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    };
+    let s = ctx.session();
+    json(&serde_json::json!({
+        "current": current,
+        "config": root.config(),
+        "camera": s.camera.as_ref().map(|c| (&c.0.host, &c.2)),
+        "room": s.room,
+    }))
+}
+
+async fn cameras(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    match discovery::discover(ctx.opts.discover).await {
+        Ok(found) => json(&serde_json::json!({
+            "cameras": found.iter().map(|c| serde_json::json!({
+                "host": c.host(), "name": c.name, "model": c.hardware,
+            })).collect::<Vec<_>>()
+        })),
+        Err(e) => error(StatusCode::SERVICE_UNAVAILABLE, None, e.to_string()),
+    }
+}
+
+async fn set_camera(
+    State(ctx): State<Ctx>,
+    headers: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let form: CameraForm = match body(b) {
+        Ok(f) => f,
+        Err(r) => return r,
+    };
+    match camera::check(&form).await {
+        Ok((answer, secrets, seen)) => {
+            let r = json(&seen);
+            ctx.session().camera = Some((answer, secrets, seen));
+            r
+        }
+        Err(refusal) => error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some(refusal.field),
+            refusal.words,
+        ),
+    }
+}
+
+#[derive(serde::Deserialize)]
+struct RoomForm {
+    room: String,
+}
+
+async fn set_room(
+    State(ctx): State<Ctx>,
+    headers: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let form: RoomForm = match body(b) {
+        Ok(f) => f,
+        Err(r) => return r,
+    };
+    let room = form.room.trim();
+    if room.is_empty() || room.len() > 64 || room.chars().any(char::is_control) {
+        return error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("room"),
+            "the room's name, as the family calls it (at most 64 characters)",
+        );
+    }
+    ctx.session().room = Some(room.to_owned());
+    json(&serde_json::json!({ "room": room }))
+}
+
+async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let (camera, room) = {
+        let s = ctx.session();
+        (s.camera.clone(), s.room.clone())
+    };
+    let configured = Root::new(&ctx.opts.root)
+        .read_config()
+        .ok()
+        .flatten()
+        .and_then(|t| edit::parse(&t).ok())
+        .is_some_and(|d| edit::current(&d).camera_host.is_some());
+    if camera.is_none() && !configured {
+        return error(
+            StatusCode::CONFLICT,
+            Some("camera"),
+            "connect the camera first",
+        );
+    }
+    let opts = ctx.opts.clone();
+    let done = tokio::task::spawn_blocking(move || {
+        let camera = camera.as_ref().map(|(a, s, _)| (a, s));
+        super::write::write(&opts, camera, room.as_deref())
+    })
+    .await;
+    match done {
+        Ok(Ok(written)) => {
+            ctx.session().done = true;
+            ctx.session().code.spend();
+            ctx.finished.cancel();
+            json(&written)
+        }
+        Ok(Err(e)) => error(StatusCode::UNPROCESSABLE_ENTITY, None, e.to_string()),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+async fn not_found() -> Response {
+    error(StatusCode::NOT_FOUND, None, "no such page")
+}
+
+/// The setup page on `listener` until setup is done (then `finished` is
+/// cancelled, and the server ends once its last answer is sent) or
+/// `stop`.
+pub fn serve(
+    listener: tokio::net::TcpListener,
+    opts: Options,
+    code: Code,
+    announce: Arc<dyn Fn(&str) + Send + Sync>,
+    stop: CancellationToken,
+) -> (CancellationToken, tokio::task::JoinHandle<()>) {
+    let finished = CancellationToken::new();
+    let ctx = Ctx {
+        opts: Arc::new(opts),
+        session: Arc::new(Mutex::new(Session {
+            code,
+            wrong: 0,
+            camera: None,
+            room: None,
+            done: false,
+        })),
+        finished: finished.clone(),
+        announce,
+    };
+    let app = Router::new()
+        .route("/", get(page))
+        .route("/api/setup/state", get(state))
+        .route("/api/setup/cameras", get(cameras))
+        .route("/api/setup/camera", post(set_camera))
+        .route("/api/setup/room", post(set_room))
+        .route("/api/setup/finish", post(finish))
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .with_state(ctx)
+        .into_make_service_with_connect_info::<SocketAddr>();
+    let end = finished.clone();
+    let task = tokio::spawn(async move {
+        let _ = axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                tokio::select! {
+                    () = end.cancelled() => {}
+                    () = stop.cancelled() => {}
+                }
+            })
+            .await;
+    });
+    (finished, task)
+}
