@@ -18,6 +18,8 @@ mod setup;
 mod tapo;
 mod tapo_emu;
 mod tapo_fuzz;
+#[path = "../common/webdriver.rs"]
+mod webdriver;
 mod wsd_emu;
 
 pub use common::until_true as until;

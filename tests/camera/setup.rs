@@ -30,11 +30,15 @@ struct Setup {
 
 impl Setup {
     fn start(root: &Path) -> Setup {
+        Setup::start_on(root, "127.0.0.1:0")
+    }
+
+    fn start_on(root: &Path, listen: &str) -> Setup {
         let mut child = common::nuni()
             .args([
                 "setup",
                 "--listen",
-                "127.0.0.1:0",
+                listen,
                 "--discover-from",
                 "127.0.0.1",
                 "--root",
@@ -59,9 +63,10 @@ impl Setup {
         let code = second.rsplit(' ').next().unwrap().to_owned();
         assert_eq!(code.len(), 6, "{second}");
         std::thread::spawn(move || lines.for_each(drop));
+        let port = addr.rsplit(':').next().unwrap();
         Setup {
             child,
-            base: format!("http://{addr}"),
+            base: format!("http://127.0.0.1:{port}"),
             code,
             http: reqwest::Client::new(),
         }
@@ -448,4 +453,172 @@ async fn a_camera_with_third_party_access_off_is_named_and_nothing_is_written() 
         "{b}"
     );
     assert!(!dir.path().join("etc/nuni/config.toml").exists());
+}
+
+/// This machine's address on its network (not loopback): where a phone
+/// would open the page. The route's source address; nothing is sent.
+fn lan_address() -> std::net::IpAddr {
+    let s = std::net::UdpSocket::bind("0.0.0.0:0").unwrap();
+    s.connect("192.0.2.1:9")
+        .expect("no network route: the phone's view needs one");
+    let ip = s.local_addr().unwrap().ip();
+    assert!(!ip.is_loopback(), "{ip}");
+    ip
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_service() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let emu = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
+    let video = common::test_video("setup-h264.mp4", "libx264", 30);
+    let rtsp = common::RtspServer::start_with_sound(&video, Some((CAM_USER, CAM_PW)));
+    let _found = Responder::start(
+        &format!("http://127.0.0.1:{}/onvif/device_service", emu.port()),
+        "Mum's camera",
+        "C220",
+    );
+    let setup = Setup::start_on(root, "0.0.0.0:0");
+    let port = setup.base.rsplit(':').next().unwrap().to_owned();
+    let (wd, display) = crate::webdriver::Driver::start().await;
+    let open = |s: String, url: String| {
+        let wd = &wd;
+        async move {
+            wd.cmd(
+                reqwest::Method::POST,
+                &format!("/session/{s}/url"),
+                json!({ "url": url }),
+            )
+            .await;
+        }
+    };
+
+    // The bedside display (the device itself) shows the code.
+    open(display.clone(), format!("http://127.0.0.1:{port}/")).await;
+    wd.until_contains(&display, "#code-value", &setup.code)
+        .await;
+    wd.until_contains(&display, "#current", "No camera is set yet")
+        .await;
+    wd.screenshot(&display, "setup-0-display.png").await;
+
+    // A phone on the network does not see it, and must type it.
+    let phone = wd
+        .cmd(reqwest::Method::POST, "/session", json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
+            "binary": "/usr/bin/chromium",
+            "args": ["--headless", "--no-sandbox", "--disable-gpu", "--window-size=420,900",
+                     format!("--user-data-dir={}", tempfile::tempdir().unwrap().keep().display())]}}}}))
+        .await["sessionId"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    open(phone.clone(), format!("http://{}:{port}/", lan_address())).await;
+    let shown = wd.element(&phone, "#code-value").await;
+    assert_eq!(
+        wd.text(&phone, &shown).await,
+        "",
+        "the code is not shown off the device"
+    );
+    wd.screenshot(&phone, "setup-1-code.png").await;
+    wd.type_into(&phone, "#code", "000 000").await;
+    wd.click(&phone, "#code-go").await;
+    if setup.code != "000000" {
+        wd.until_contains(&phone, "#code-error", "one-time code")
+            .await;
+    }
+    wd.type_into(&phone, "#code", &setup.code).await;
+    wd.click(&phone, "#code-go").await;
+    wd.until_contains(&phone, "#current", "No camera is set yet")
+        .await;
+
+    // The camera, found and picked.
+    wd.click(&phone, "#find").await;
+    let pick = crate::common::until("the camera in the list", async || {
+        let el = wd.find(&phone, "button.pick").await?;
+        wd.text(&phone, &el)
+            .await
+            .contains("Mum's camera — C220 at 127.0.0.1")
+            .then_some(el)
+    })
+    .await;
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{phone}/element/{pick}/click"),
+        json!({}),
+    )
+    .await;
+    let host = wd.element(&phone, "#host").await;
+    let value = wd
+        .cmd(
+            reqwest::Method::GET,
+            &format!("/session/{phone}/element/{host}/property/value"),
+            Value::Null,
+        )
+        .await;
+    assert_eq!(value, "127.0.0.1");
+    wd.type_into(&phone, "#user", CAM_USER).await;
+    wd.type_into(&phone, "#password", CAM_PW).await;
+    wd.type_into(&phone, "#tapo_password", "not-it").await;
+    wd.click(&phone, "details summary").await;
+    wd.type_into(&phone, "#rtsp_port", &rtsp.port.to_string())
+        .await;
+    wd.type_into(&phone, "#control_port", &emu.port().to_string())
+        .await;
+    wd.screenshot(&phone, "setup-2-camera.png").await;
+    wd.click(&phone, "#connect").await;
+    wd.until_contains(&phone, "#camera-error", "refused the Tapo app password")
+        .await;
+    wd.screenshot(&phone, "setup-3-wrong-password.png").await;
+    // What was typed is still there; only the wrong one is changed.
+    let user = wd.element(&phone, "#user").await;
+    let kept = wd
+        .cmd(
+            reqwest::Method::GET,
+            &format!("/session/{phone}/element/{user}/property/value"),
+            Value::Null,
+        )
+        .await;
+    assert_eq!(kept, CAM_USER);
+    wd.type_into(&phone, "#tapo_password", TAPO_PW).await;
+    wd.click(&phone, "#connect").await;
+    let ok = wd
+        .until_contains(&phone, "#camera-ok", "Connected: C220")
+        .await;
+    assert!(
+        ok.contains("h264 640×360") && ok.contains("sound pcm_alaw 8000 Hz"),
+        "{ok}"
+    );
+    wd.screenshot(&phone, "setup-4-connected.png").await;
+
+    // The room, then write and start.
+    wd.type_into(&phone, "#room", "Mum's room").await;
+    wd.click(&phone, "#room-go").await;
+    crate::common::until("the room saved", async || {
+        let el = wd.find(&phone, "#step-room.done").await;
+        el.map(|_| ())
+    })
+    .await;
+    wd.click(&phone, "#finish").await;
+    wd.until_contains(&phone, "#finished", "Done. nuni is starting")
+        .await;
+    let scroll =
+        json!({"script": "document.getElementById('finished').scrollIntoView()", "args": []});
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{phone}/execute/sync"),
+        scroll,
+    )
+    .await;
+    wd.screenshot(&phone, "setup-5-done.png").await;
+
+    let checked = check_config(root);
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    let text = std::fs::read_to_string(root.join("etc/nuni/config.toml")).unwrap();
+    assert!(text.contains("room = \"Mum's room\"") && text.contains("backend = \"tapo\""));
+    assert!(root.join("started").exists());
+    let mut setup = setup;
+    assert!(setup.child.wait().unwrap().success());
 }

@@ -1,129 +1,15 @@
 //! The bedside page in a real browser (Debian's headless Chromium, driven
 //! over WebDriver by chromedriver) against a real controller and API.
 
+use crate::webdriver::Driver;
 use nuni::api;
 use nuni::clock::SystemClock;
 use nuni::controller::ControllerConfig;
 use nuni::controller::driver;
 use serde_json::{Value, json};
-use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
-
-struct Driver {
-    http: reqwest::Client,
-    base: String,
-    child: std::process::Child,
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        let group = format!("-{}", self.child.id());
-        let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Driver {
-    async fn start() -> (Driver, String) {
-        assert!(
-            std::path::Path::new("/usr/bin/chromium").exists(),
-            "/usr/bin/chromium not found: run scripts/setup"
-        );
-        let port = crate::common::free_port();
-        use std::os::unix::process::CommandExt as _;
-        // Its own process group, so the browser it starts dies with it.
-        let child = Command::new("chromedriver")
-            .arg(format!("--port={port}"))
-            .process_group(0)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("chromedriver not found: run scripts/setup");
-        let d = Driver {
-            http: reqwest::Client::new(),
-            base: format!("http://127.0.0.1:{port}"),
-            child,
-        };
-        let profile = tempfile::tempdir().unwrap().keep();
-        let caps = json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
-            "binary": "/usr/bin/chromium",
-            "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                     "--window-size=1280,800", format!("--user-data-dir={}", profile.display())]}}}});
-        let mut session = Value::Null;
-        for _ in 0..100 {
-            if let Ok(r) = d
-                .http
-                .post(format!("{}/session", d.base))
-                .body(caps.to_string())
-                .send()
-                .await
-            {
-                session = serde_json::from_str(&r.text().await.unwrap()).unwrap();
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-        let id = session["value"]["sessionId"]
-            .as_str()
-            .expect("no WebDriver session")
-            .to_owned();
-        (d, id)
-    }
-
-    async fn cmd(&self, method: reqwest::Method, path: &str, body: Value) -> Value {
-        let mut req = self
-            .http
-            .request(method.clone(), format!("{}{path}", self.base));
-        if method != reqwest::Method::GET {
-            req = req
-                .header("content-type", "application/json")
-                .body(body.to_string());
-        }
-        let text = req.send().await.unwrap().text().await.unwrap();
-        serde_json::from_str::<Value>(&text).unwrap()["value"].clone()
-    }
-
-    async fn element(&self, s: &str, css: &str) -> String {
-        let v = self
-            .cmd(
-                reqwest::Method::POST,
-                &format!("/session/{s}/element"),
-                json!({"using": "css selector", "value": css}),
-            )
-            .await;
-        v.as_object()
-            .unwrap()
-            .values()
-            .next()
-            .unwrap()
-            .as_str()
-            .unwrap()
-            .to_owned()
-    }
-
-    async fn text(&self, s: &str, el: &str) -> String {
-        self.cmd(
-            reqwest::Method::GET,
-            &format!("/session/{s}/element/{el}/text"),
-            Value::Null,
-        )
-        .await
-        .as_str()
-        .unwrap_or_default()
-        .to_owned()
-    }
-
-    async fn until_text(&self, s: &str, el: &str, want: &str) {
-        crate::common::until(&format!("the page to show {want:?}"), async || {
-            (self.text(s, el).await == want).then_some(())
-        })
-        .await
-    }
-}
 
 struct Page {
     wd: Driver,
@@ -185,23 +71,7 @@ impl Page {
     }
 
     async fn screenshot(&self, name: &str) {
-        use base64::Engine as _;
-        let png = self
-            .wd
-            .cmd(
-                reqwest::Method::GET,
-                &format!("/session/{}/screenshot", self.s),
-                Value::Null,
-            )
-            .await;
-        let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-        std::fs::write(
-            &path,
-            base64::engine::general_purpose::STANDARD
-                .decode(png.as_str().unwrap())
-                .unwrap(),
-        )
-        .unwrap();
+        self.wd.screenshot(&self.s, name).await;
     }
 
     async fn cue(&self) {

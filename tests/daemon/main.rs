@@ -15,4 +15,6 @@ mod lifecycle;
 mod store_failures;
 mod systemd;
 mod thread_death;
+#[path = "../common/webdriver.rs"]
+mod webdriver;
 mod webhook_delivery;
