@@ -36,6 +36,11 @@ const CROP_BOXES: f32 = 2.0;
 const CROP_MIN_PX: f32 = 96.0;
 /// Boxes at or above this overlap are one person seen twice.
 const SAME: f32 = 0.3;
+/// A person found by a closer look overlaps where the one lost was last
+/// seen by at least this share of the smaller box: they are found where
+/// they went down. (A low threshold finds shapes anywhere in a crop; one
+/// above the fallen person, taken for them standing, ended a lost fall.)
+const NEAR: f32 = 0.2;
 /// At most this many regions looked at at once, and boxes kept per person
 /// (a stream repeating one timestamp would otherwise never age any out).
 const MAX_LOOKS: usize = 2;
@@ -153,6 +158,7 @@ impl Closer {
                 .into_iter()
                 .map(|p| crop.into_frame(p))
                 .filter(|p| !found.iter().any(|f| iou(&f.bbox, &p.bbox) >= SAME))
+                .filter(|p| overlap(&p.bbox, &l.last) >= NEAR)
                 .max_by(|a, b| {
                     let near = |p: &Person| iou(&p.bbox, &l.last) + p.score;
                     near(a).total_cmp(&near(b))
@@ -212,6 +218,19 @@ impl Closer {
     }
 }
 
+/// The area two boxes share, in shares of the smaller one.
+fn overlap(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let area = |r: &[f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let smaller = area(a).min(area(b));
+    if smaller <= 0.0 {
+        0.0
+    } else {
+        iw * ih / smaller
+    }
+}
+
 /// Whether a person's boxes went from standing to falling: the first
 /// upright, the last tipped over or its top come down by `DROP_SHARE` of
 /// the tallest.
@@ -240,8 +259,8 @@ mod tests {
         }
     }
 
-    /// The person the closer look finds, in crop pixels, and the crops it
-    /// was asked to look at.
+    /// The person the closer look finds, in pixels from the crop's
+    /// centre, and the crops it was asked to look at.
     struct Looker {
         finds: Option<[f32; 4]>,
         crops: Vec<(usize, usize)>,
@@ -251,7 +270,12 @@ mod tests {
         fn look(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<Person>, ()> {
             assert_eq!(rgb.len(), w * h * 3, "the crop's own pixels");
             self.crops.push((w, h));
-            Ok(self.finds.iter().map(|b| person(*b, 0.18)).collect())
+            let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
+            Ok(self
+                .finds
+                .iter()
+                .map(|b| person([cx + b[0], cy + b[1], cx + b[2], cy + b[3]], 0.18))
+                .collect())
         }
     }
 
@@ -296,9 +320,9 @@ mod tests {
     #[test]
     fn where_a_falling_person_was_lost_the_crop_is_looked_at_and_they_are_found() {
         let mut c = Closer::default();
-        // Found lying in the crop at (40, 120)-(200, 170) of its pixels.
+        // Found lying a little below the crop's centre.
         let mut looker = Looker {
-            finds: Some([40.0, 120.0, 200.0, 170.0]),
+            finds: Some([-80.0, -5.0, 80.0, 45.0]),
             crops: vec![],
         };
         let frames = run(&mut c, &mut looker, 0.0, 12.0, falling_at);
@@ -313,16 +337,12 @@ mod tests {
         let crop = Crop::around(&falling_at(5.49)[0].bbox, W, H).unwrap();
         assert_eq!((crop.w, crop.h), looker.crops[0]);
         assert!(crop.h < H && crop.w < W, "a closer look: {crop:?}");
-        assert_eq!(
-            first[0].bbox,
-            [
-                40.0 + crop.x as f32,
-                120.0 + crop.y as f32,
-                200.0 + crop.x as f32,
-                170.0 + crop.y as f32
-            ]
+        let (cx, cy) = (
+            crop.x as f32 + crop.w as f32 / 2.0,
+            crop.y as f32 + crop.h as f32 / 2.0,
         );
-        assert_eq!(first[0].keypoints[0][0], 40.0 + crop.x as f32);
+        assert_eq!(first[0].bbox, [cx - 80.0, cy - 5.0, cx + 80.0, cy + 45.0]);
+        assert_eq!(first[0].keypoints[0][0], cx - 80.0);
         // Found every frame, so still looked at after LOOK_S.
         assert_eq!(looker.crops.len(), after.len());
     }
@@ -388,13 +408,12 @@ mod tests {
         // nobody.
         let mut c = Closer::default();
         let crop = Crop::around(&falling_at(5.49)[0].bbox, W, H).unwrap();
-        let other = [150.0, 200.0, 190.0, 300.0];
-        let in_crop = [
-            other[0] - crop.x as f32,
-            other[1] - crop.y as f32,
-            other[2] - crop.x as f32,
-            other[3] - crop.y as f32,
-        ];
+        let other = [330.0, 230.0, 370.0, 300.0];
+        let (cx, cy) = (
+            crop.x as f32 + crop.w as f32 / 2.0,
+            crop.y as f32 + crop.h as f32 / 2.0,
+        );
+        let in_crop = [other[0] - cx, other[1] - cy, other[2] - cx, other[3] - cy];
         let mut looker = Looker {
             finds: Some(in_crop),
             crops: vec![],
@@ -408,6 +427,23 @@ mod tests {
         });
         assert!(!looker.crops.is_empty());
         assert!(frames.iter().all(|(t, p)| *t < 5.5 || p.len() == 1));
+    }
+
+    #[test]
+    fn a_shape_the_closer_look_finds_away_from_where_they_went_down_is_not_them() {
+        let mut c = Closer::default();
+        // Above the last box (its top at 200), not touching it: the
+        // crop's top rows.
+        let mut looker = Looker {
+            finds: Some([-25.0, -120.0, 25.0, -60.0]),
+            crops: vec![],
+        };
+        let frames = run(&mut c, &mut looker, 0.0, 8.0, falling_at);
+        assert!(!looker.crops.is_empty(), "looked");
+        assert!(
+            frames.iter().all(|(t, p)| *t < 5.5 || p.is_empty()),
+            "nobody found"
+        );
     }
 
     #[test]

@@ -103,6 +103,16 @@ fn admitted(ctx: &Ctx, headers: &HeaderMap) -> Result<(), Response> {
     ))
 }
 
+/// An admitted request's JSON body.
+fn admitted_body<T: serde::de::DeserializeOwned>(
+    ctx: &Ctx,
+    headers: &HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Result<T, Response> {
+    admitted(ctx, headers)?;
+    body(b)
+}
+
 fn body<T: serde::de::DeserializeOwned>(b: Result<Bytes, BytesRejection>) -> Result<T, Response> {
     let b = b.map_err(|e| error(StatusCode::BAD_REQUEST, None, e.body_text()))?;
     serde_json::from_slice(&b)
@@ -162,10 +172,7 @@ async fn set_camera(
     headers: HeaderMap,
     b: Result<Bytes, BytesRejection>,
 ) -> Response {
-    if let Err(r) = admitted(&ctx, &headers) {
-        return r;
-    }
-    let form: CameraForm = match body(b) {
+    let form: CameraForm = match admitted_body(&ctx, &headers, b) {
         Ok(f) => f,
         Err(r) => return r,
     };
@@ -193,10 +200,7 @@ async fn set_room(
     headers: HeaderMap,
     b: Result<Bytes, BytesRejection>,
 ) -> Response {
-    if let Err(r) = admitted(&ctx, &headers) {
-        return r;
-    }
-    let form: RoomForm = match body(b) {
+    let form: RoomForm = match admitted_body(&ctx, &headers, b) {
         Ok(f) => f,
         Err(r) => return r,
     };

@@ -145,18 +145,25 @@ fn camera(port: u16, rtsp: u16, password: &str, tapo: &str, stream: &str) -> Val
     })
 }
 
-#[tokio::test(flavor = "multi_thread")]
-async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
-    let dir = tempfile::tempdir().unwrap();
-    let root = dir.path();
+/// A Tapo C220 on the network: the emulator (secure login), its substream
+/// with sound as the camera account, announced by WS-Discovery.
+async fn a_camera() -> (Emulator, common::RtspServer, Responder) {
     let emu = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
     let video = common::test_video("setup-h264.mp4", "libx264", 30);
     let rtsp = common::RtspServer::start_with_sound(&video, Some((CAM_USER, CAM_PW)));
-    let _found = Responder::start(
+    let found = Responder::start(
         &format!("http://127.0.0.1:{}/onvif/device_service", emu.port()),
         "Mum's camera",
         "C220",
     );
+    (emu, rtsp, found)
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let (emu, rtsp, _found) = a_camera().await;
     let setup = Setup::start(root);
 
     // The code: the display's own page shows it; nothing answers without it.
@@ -470,14 +477,7 @@ fn lan_address() -> std::net::IpAddr {
 async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_service() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    let emu = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
-    let video = common::test_video("setup-h264.mp4", "libx264", 30);
-    let rtsp = common::RtspServer::start_with_sound(&video, Some((CAM_USER, CAM_PW)));
-    let _found = Responder::start(
-        &format!("http://127.0.0.1:{}/onvif/device_service", emu.port()),
-        "Mum's camera",
-        "C220",
-    );
+    let (emu, rtsp, _found) = a_camera().await;
     let setup = Setup::start_on(root, "0.0.0.0:0");
     let port = setup.base.rsplit(':').next().unwrap().to_owned();
     let (wd, display) = crate::webdriver::Driver::start().await;
@@ -546,15 +546,7 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
         json!({}),
     )
     .await;
-    let host = wd.element(&phone, "#host").await;
-    let value = wd
-        .cmd(
-            reqwest::Method::GET,
-            &format!("/session/{phone}/element/{host}/property/value"),
-            Value::Null,
-        )
-        .await;
-    assert_eq!(value, "127.0.0.1");
+    assert_eq!(wd.value(&phone, "#host").await, "127.0.0.1");
     wd.type_into(&phone, "#user", CAM_USER).await;
     wd.type_into(&phone, "#password", CAM_PW).await;
     wd.type_into(&phone, "#tapo_password", "not-it").await;
@@ -569,15 +561,7 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
         .await;
     wd.screenshot(&phone, "setup-3-wrong-password.png").await;
     // What was typed is still there; only the wrong one is changed.
-    let user = wd.element(&phone, "#user").await;
-    let kept = wd
-        .cmd(
-            reqwest::Method::GET,
-            &format!("/session/{phone}/element/{user}/property/value"),
-            Value::Null,
-        )
-        .await;
-    assert_eq!(kept, CAM_USER);
+    assert_eq!(wd.value(&phone, "#user").await, CAM_USER);
     wd.type_into(&phone, "#tapo_password", TAPO_PW).await;
     wd.click(&phone, "#connect").await;
     let ok = wd

@@ -84,21 +84,9 @@ impl Driver {
     }
 
     pub async fn element(&self, s: &str, css: &str) -> String {
-        let v = self
-            .cmd(
-                reqwest::Method::POST,
-                &format!("/session/{s}/element"),
-                json!({"using": "css selector", "value": css}),
-            )
-            .await;
-        v.as_object()
-            .unwrap()
-            .values()
-            .next()
-            .unwrap()
-            .as_str()
-            .unwrap()
-            .to_owned()
+        self.find(s, css)
+            .await
+            .unwrap_or_else(|| panic!("no element {css}"))
     }
 
     pub async fn text(&self, s: &str, el: &str) -> String {
@@ -176,6 +164,17 @@ impl Driver {
             let t = self.text(s, &el).await;
             t.contains(want).then_some(t)
         })
+        .await
+    }
+
+    /// What the input found by `css` holds now.
+    pub async fn value(&self, s: &str, css: &str) -> Value {
+        let el = self.element(s, css).await;
+        self.cmd(
+            reqwest::Method::GET,
+            &format!("/session/{s}/element/{el}/property/value"),
+            Value::Null,
+        )
         .await
     }
 

@@ -4,7 +4,7 @@
 use image::{Rgb, RgbImage, imageops};
 use nuni::onnx::Runtime;
 use nuni::perception::budget::{BudgetSettings, Poses, Posing};
-use nuni::perception::pose::{Person, iou};
+use nuni::perception::pose::Person;
 use nuni::perception::yolo::YoloPose;
 
 const W: u32 = 640;
@@ -60,7 +60,7 @@ fn fall(model: &mut YoloPose, fell: bool) -> Vec<(Vec<Person>, Vec<Person>, [f32
                     1.0 - k as f32 * 0.5,
                 )
             } else {
-                frame(&lying, (290, 290), 40, 0.5)
+                frame(&lying, (250, 262), 40, 0.5)
             };
             let size = (W as usize, H as usize);
             let own = model.detect(f.as_raw(), size.0, size.1).unwrap();
@@ -91,11 +91,11 @@ fn a_person_lost_falling_far_off_in_the_dark_is_found_by_a_closer_look() {
     // (looked at again as long as they are found), where they are.
     for (_, handed, at) in lying {
         assert_eq!(handed.len(), 1, "{handed:?}");
-        assert!(
-            iou(&handed[0].bbox, at) > 0.5,
-            "{:?} vs {at:?}",
-            handed[0].bbox
-        );
+        let b = handed[0].bbox;
+        let inside = (b[2].min(at[2]) - b[0].max(at[0])).max(0.0)
+            * (b[3].min(at[3]) - b[1].max(at[1])).max(0.0)
+            / ((b[2] - b[0]) * (b[3] - b[1]));
+        assert!(inside > 0.9, "{b:?} is not where they lie, {at:?}");
         assert!(handed[0].width() > handed[0].height(), "found lying");
     }
 
