@@ -49,7 +49,7 @@ impl Origin {
 }
 
 /// Bump when what is cached changes meaning.
-const CACHE_FORMAT: &str = "nuni-eval-keypoints-3";
+const CACHE_FORMAT: &str = "nuni-eval-keypoints-4";
 
 /// `$XDG_CACHE_HOME/nuni/eval` (or `~/.cache/nuni/eval`).
 pub fn default_cache() -> PathBuf {

@@ -21,10 +21,11 @@ use std::collections::VecDeque;
 /// window).
 const WINDOW_S: f64 = 1.5;
 /// How far the top of the box must have come down, in shares of its
-/// tallest, or how wide it must have grown, for its loss to be a fall's
-/// (the lost-fall rule's thresholds): walking out keeps the top level.
+/// tallest, for its loss to be a fall's (the lost-fall rule's threshold).
+/// A box that only grew wide is not enough here, unlike for that rule: a
+/// person walking across the far side of a room widens too as they turn,
+/// and a closer look there finds shapes that are asked about.
 const DROP_SHARE: f32 = 0.25;
-const TIPPED: f32 = 0.8;
 /// Seconds a region is looked at after the person was last seen there: a
 /// little longer than `perception.down_s` (4 s), so a person found lying
 /// is seen for long enough to be asked about.
@@ -232,16 +233,16 @@ fn overlap(a: &[f32; 4], b: &[f32; 4]) -> f32 {
 }
 
 /// Whether a person's boxes went from standing to falling: the first
-/// upright, the last tipped over or its top come down by `DROP_SHARE` of
-/// the tallest.
+/// upright, the last one's top come down by `DROP_SHARE` of the tallest.
 fn falling(tr: &VecDeque<(f64, [f32; 4])>) -> bool {
     let (Some((_, first)), Some((_, last))) = (tr.front(), tr.back()) else {
         return false;
     };
-    let h = |b: &[f32; 4]| (b[3] - b[1]).max(1.0);
-    let tallest = tr.iter().map(|(_, b)| h(b)).fold(0.0, f32::max);
-    let tipped = (last[2] - last[0]) >= TIPPED * h(last);
-    upright_box(first) && (tipped || last[1] - first[1] >= DROP_SHARE * tallest)
+    let tallest = tr
+        .iter()
+        .map(|(_, b)| (b[3] - b[1]).max(1.0))
+        .fold(0.0, f32::max);
+    upright_box(first) && last[1] - first[1] >= DROP_SHARE * tallest
 }
 
 #[cfg(test)]
@@ -362,7 +363,7 @@ mod tests {
     }
 
     #[test]
-    fn walking_out_of_the_picture_or_a_box_missed_while_standing_is_no_look() {
+    fn walking_out_turning_on_the_far_side_or_a_box_missed_while_standing_is_no_look() {
         let mut c = Closer::default();
         let mut looker = Looker {
             finds: Some([0.0, 0.0, 50.0, 150.0]),
@@ -375,6 +376,16 @@ mod tests {
                 vec![]
             } else {
                 vec![person([x - 40.0, 60.0, x.min(640.0), 300.0], 0.9)]
+            }
+        });
+        // Turning on the far side: the box widens as wide as tall, its
+        // top level, then the model loses them.
+        run(&mut c, &mut looker, 20.0, 25.0, |t| {
+            if t < 22.0 {
+                let w = 30.0 + (t - 20.0) as f32 * 15.0;
+                vec![person([300.0, 110.0, 300.0 + w, 172.0], 0.8)]
+            } else {
+                vec![]
             }
         });
         // Standing, with missed frames.
