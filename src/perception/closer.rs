@@ -13,7 +13,7 @@
 //! Only the model's own view decides when to look (no rule's state), so
 //! `nuni extract` and the daemon look at the same frames.
 
-use super::pose::{Person, iou, upright_box};
+use super::pose::{Person, inside, iou};
 use std::collections::VecDeque;
 
 /// Seconds of a person's boxes looked at before they were lost: a fall
@@ -205,10 +205,10 @@ impl Closer {
             next.push(tr);
         }
         for (i, tr) in self.tracks.iter().enumerate() {
-            if taken[i] || !falling(tr) {
+            if taken[i] || !super::lost::came_down(tr, DROP_SHARE) {
                 continue;
             }
-            let &(at, last) = tr.back().expect("falling has boxes");
+            let &(at, last) = tr.back().expect("came_down has boxes");
             if self.looks.len() < MAX_LOOKS
                 && !self.looks.iter().any(|l| iou(&l.last, &last) >= SAME)
             {
@@ -221,28 +221,7 @@ impl Closer {
 
 /// The area two boxes share, in shares of the smaller one.
 fn overlap(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let area = |r: &[f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let smaller = area(a).min(area(b));
-    if smaller <= 0.0 {
-        0.0
-    } else {
-        iw * ih / smaller
-    }
-}
-
-/// Whether a person's boxes went from standing to falling: the first
-/// upright, the last one's top come down by `DROP_SHARE` of the tallest.
-fn falling(tr: &VecDeque<(f64, [f32; 4])>) -> bool {
-    let (Some((_, first)), Some((_, last))) = (tr.front(), tr.back()) else {
-        return false;
-    };
-    let tallest = tr
-        .iter()
-        .map(|(_, b)| (b[3] - b[1]).max(1.0))
-        .fold(0.0, f32::max);
-    upright_box(first) && last[1] - first[1] >= DROP_SHARE * tallest
+    inside(a, b).max(inside(b, a))
 }
 
 #[cfg(test)]

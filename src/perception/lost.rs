@@ -173,12 +173,22 @@ impl LostFall {
         let (Some((_, first)), Some((_, last))) = (self.recent.front(), self.recent.back()) else {
             return false;
         };
-        let h = |b: &[f32; 4]| (b[3] - b[1]).max(1.0);
-        let upright = upright_box(first);
-        let tallest = self.recent.iter().map(|(_, b)| h(b)).fold(0.0, f32::max);
-        let tipped = (last[2] - last[0]) >= TIPPED * h(last);
-        upright && (tipped || last[1] - first[1] >= self.cfg.drop_share * tallest)
+        let tipped = (last[2] - last[0]) >= TIPPED * (last[3] - last[1]).max(1.0);
+        upright_box(first) && (tipped || came_down(&self.recent, self.cfg.drop_share))
     }
+}
+
+/// Whether the boxes (oldest first) went from standing to their top come
+/// down by `share` of the tallest: a fall, not a walk out of the picture.
+pub(super) fn came_down(boxes: &VecDeque<(f64, [f32; 4])>, share: f32) -> bool {
+    let (Some((_, first)), Some((_, last))) = (boxes.front(), boxes.back()) else {
+        return false;
+    };
+    let tallest = boxes
+        .iter()
+        .map(|(_, b)| (b[3] - b[1]).max(1.0))
+        .fold(0.0, f32::max);
+    upright_box(first) && last[1] - first[1] >= share * tallest
 }
 
 #[cfg(test)]

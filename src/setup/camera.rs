@@ -182,12 +182,7 @@ async fn onvif_model(host: &str, f: &CameraForm) -> Result<String, Refusal> {
 
 /// Opens the substream once (on a blocking thread: FFmpeg's calls block).
 async fn stream(a: &CameraAnswer, password: &str) -> Result<CameraSeen, Refusal> {
-    let mut edited = toml_edit::DocumentMut::new();
-    super::edit::set_camera(&mut edited, a).map_err(|e| refuse("host", e.to_string()))?;
-    let url = edited["source"]["url"]
-        .as_str()
-        .expect("set_camera writes the url")
-        .to_owned();
+    let url = super::edit::rtsp_url(a);
     let mut settings = crate::source::Settings::for_url(&url);
     settings.password = Some(password.to_owned());
     let probed = tokio::task::spawn_blocking(move || crate::source::probe(&settings))

@@ -88,15 +88,8 @@ fn set(t: &mut Table, key: &str, v: Item) {
 /// `[camera]` turns it as `a.control` says; the passwords come from the
 /// credentials `RTSP_PASSWORD` and `CAMERA_PASSWORD`.
 pub fn set_camera(doc: &mut DocumentMut, a: &CameraAnswer) -> Result<(), EditError> {
-    let host = if a.host.contains(':') {
-        format!("[{}]", a.host)
-    } else {
-        a.host.clone()
-    };
-    let user = percent_encoding::utf8_percent_encode(&a.user, USERINFO).to_string();
-    let url = format!("rtsp://{user}@{host}:{}/{}", a.rtsp_port, a.stream);
     let source = table(doc, "source")?;
-    set(source, "url", value(url));
+    set(source, "url", value(rtsp_url(a)));
     set(source, "password", credential_source(RTSP_PASSWORD));
     let camera = table(doc, "camera")?;
     let (backend, username) = match a.control {
@@ -108,6 +101,18 @@ pub fn set_camera(doc: &mut DocumentMut, a: &CameraAnswer) -> Result<(), EditErr
     set(camera, "username", value(username));
     set(camera, "password", credential_source(CAMERA_PASSWORD));
     Ok(())
+}
+
+/// The substream's URL, the camera account's user in it (never a
+/// password: that is a secret source).
+pub fn rtsp_url(a: &CameraAnswer) -> String {
+    let host = if a.host.contains(':') {
+        format!("[{}]", a.host)
+    } else {
+        a.host.clone()
+    };
+    let user = percent_encoding::utf8_percent_encode(&a.user, USERINFO).to_string();
+    format!("rtsp://{user}@{host}:{}/{}", a.rtsp_port, a.stream)
 }
 
 /// Characters a URL's user part cannot hold as they are.

@@ -224,19 +224,6 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
         let s = ctx.session();
         (s.camera.clone(), s.room.clone())
     };
-    let configured = Root::new(&ctx.opts.root)
-        .read_config()
-        .ok()
-        .flatten()
-        .and_then(|t| edit::parse(&t).ok())
-        .is_some_and(|d| edit::current(&d).camera_host.is_some());
-    if camera.is_none() && !configured {
-        return error(
-            StatusCode::CONFLICT,
-            Some("camera"),
-            "connect the camera first",
-        );
-    }
     let opts = ctx.opts.clone();
     let done = tokio::task::spawn_blocking(move || {
         let camera = camera.as_ref().map(|(a, s, _)| (a, s));
@@ -249,6 +236,9 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
             ctx.session().code.spend();
             ctx.finished.cancel();
             json(&written)
+        }
+        Ok(Err(e @ super::write::SetupError::NoCamera)) => {
+            error(StatusCode::CONFLICT, Some("camera"), e.to_string())
         }
         Ok(Err(e)) => error(StatusCode::UNPROCESSABLE_ENTITY, None, e.to_string()),
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
+    #[error("connect the camera first")]
+    NoCamera,
     #[error(transparent)]
     Edit(#[from] edit::EditError),
     #[error(transparent)]
@@ -42,8 +44,11 @@ pub fn write(
     let root = files::Root::new(&opts.root);
     let text = root.read_config()?.unwrap_or_else(|| opts.template.clone());
     let mut doc = edit::parse(&text)?;
-    if let Some((camera, _)) = camera {
-        edit::set_camera(&mut doc, camera)?;
+    match camera {
+        Some((camera, _)) => edit::set_camera(&mut doc, camera)?,
+        // Only a file that has a camera already can go without one.
+        None if edit::current(&doc).camera_host.is_none() => return Err(SetupError::NoCamera),
+        None => {}
     }
     if let Some(r) = room {
         edit::set_room(&mut doc, r)?;

@@ -4,7 +4,7 @@
 use image::{Rgb, RgbImage, imageops};
 use nuni::onnx::Runtime;
 use nuni::perception::budget::{BudgetSettings, Poses, Posing};
-use nuni::perception::pose::Person;
+use nuni::perception::pose::{Person, inside};
 use nuni::perception::yolo::YoloPose;
 
 const W: u32 = 640;
@@ -92,10 +92,7 @@ fn a_person_lost_falling_far_off_in_the_dark_is_found_by_a_closer_look() {
     for (_, handed, at) in lying {
         assert_eq!(handed.len(), 1, "{handed:?}");
         let b = handed[0].bbox;
-        let inside = (b[2].min(at[2]) - b[0].max(at[0])).max(0.0)
-            * (b[3].min(at[3]) - b[1].max(at[1])).max(0.0)
-            / ((b[2] - b[0]) * (b[3] - b[1]));
-        assert!(inside > 0.9, "{b:?} is not where they lie, {at:?}");
+        assert!(inside(&b, at) > 0.9, "{b:?} is not where they lie, {at:?}");
         assert!(handed[0].width() > handed[0].height(), "found lying");
     }
 
