@@ -96,6 +96,27 @@ pub fn as_sent(stored: &str, audio: Option<&str>) -> String {
     stored.replacen(&kept, &with, 1)
 }
 
+/// A test of the alerts (`nuni setup`'s "Send a test alert"), as every
+/// kind of receiver gets it: its own event type, `test: true`, and words
+/// that say nobody needs help.
+pub fn test_body(alert_id: &str, device: &str, room: &str, at: DateTime<Utc>) -> String {
+    serde_json::json!({
+        "type": "nuni.alert.test",
+        "timestamp": at,
+        "data": {
+            "alert_id": alert_id,
+            "test": true,
+            "device": device,
+            "room": room,
+            "message": format!(
+                "This is a TEST of nuni's alerts, sent while {device} in the {room} is being set up: nobody needs help. \
+                 Press \"I'm on my way\" so whoever is setting it up sees that it reached you and that you would come."
+            ),
+        }
+    })
+    .to_string()
+}
+
 /// The event type in the body, for receivers that route on it.
 const EVENT_TYPE: &str = "nuni.alert.unresolved_distress";
 

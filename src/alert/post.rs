@@ -202,6 +202,12 @@ fn ntfy_text(body: &str) -> (String, String, bool) {
     let v: serde_json::Value = serde_json::from_str(body).unwrap_or_default();
     let d = &v["data"];
     let s = |k: &str| d[k].as_str().unwrap_or("?").to_owned();
+    // A test (`nuni setup`): said in the title as well as the text, and
+    // with the button, as a real call would have it.
+    if d["test"] == true {
+        let title = format!("Nuni ({}): TEST, nobody needs help", s("room"));
+        return (title, s("message"), false);
+    }
     // The ladder's notices ("Anna is on the way.", a resolution).
     if let Some(m) = d["message"].as_str() {
         return (format!("Nuni ({}): update", s("room")), m.to_owned(), true);
@@ -298,6 +304,14 @@ mod tests {
         let mumble =
             r#"{"data":{"room":"bedroom","reason":"no_answer","voice_answer":{"heard":"speech"}}}"#;
         assert!(ntfy_text(mumble).1.contains("could not make out"));
+        let test = crate::alert::payload::test_body("nuni-test-1", "nuni", "Küche", Utc::now());
+        let (title, msg, notice) = ntfy_text(&test);
+        assert!(!notice, "a test has the button a real call has");
+        assert_eq!(title, "Nuni (Küche): TEST, nobody needs help");
+        assert!(
+            msg.starts_with("This is a TEST") && msg.contains("nobody needs help"),
+            "{msg}"
+        );
         let again = r#"{"data":{"room":"Küche","nobody_came":{"promised_by":"Zoë","promised_at":"2026-12-23T03:00:00Z"}}}"#;
         let (title, msg, notice) = ntfy_text(again);
         assert!(!notice);

@@ -25,26 +25,16 @@ pub(super) async fn poll(
     };
     let asks = receipts.into_iter().filter_map(|(alert, target, receipt)| {
         let (t, person) = pushover.iter().find(|(t, _)| t.name == target)?;
-        let mut url = t.url.join(&format!("receipts/{receipt}.json")).ok()?;
-        let token = t.token.as_ref().map(|s| s.expose().to_owned()).unwrap_or_default();
-        url.query_pairs_mut().append_pair("token", &token);
-        let (client, person) = (client.clone(), person.clone());
+        let (client, person, t) = (client.clone(), person.clone(), t.clone());
         Some(async move {
-            let v: serde_json::Value = match client.get(url).send().await {
-                Ok(r) if r.status().is_success() => {
-                    serde_json::from_str(&r.text().await.unwrap_or_default()).unwrap_or_default()
-                }
-                Ok(r) => {
-                    warn!(target = %target, status = r.status().as_u16(), "Pushover refused a receipt query");
-                    return None;
-                }
-                Err(e) => {
-                    warn!(target = %target, error = %e.without_url(), "cannot ask Pushover about a receipt");
-                    return None;
-                }
-            };
-            (v["acknowledged"].as_i64() == Some(1))
-                .then(|| (alert, person, format!("{target} (pushover)"), format!("pushover:{receipt}")))
+            acknowledged(&client, &t, &receipt).await.then(|| {
+                (
+                    alert,
+                    person,
+                    format!("{target} (pushover)"),
+                    format!("pushover:{receipt}"),
+                )
+            })
         })
     });
     futures_util::future::join_all(asks)
@@ -52,6 +42,30 @@ pub(super) async fn poll(
         .into_iter()
         .flatten()
         .collect()
+}
+
+/// Whether Pushover says `receipt`'s emergency message was acknowledged
+/// (false when it cannot be asked: asked again at the next poll).
+pub(crate) async fn acknowledged(client: &reqwest::Client, t: &Target, receipt: &str) -> bool {
+    let Ok(mut url) = t.url.join(&format!("receipts/{receipt}.json")) else {
+        return false;
+    };
+    let token = t.token.as_ref().map(|s| s.expose()).unwrap_or_default();
+    url.query_pairs_mut().append_pair("token", token);
+    let v: serde_json::Value = match client.get(url).send().await {
+        Ok(r) if r.status().is_success() => {
+            serde_json::from_str(&r.text().await.unwrap_or_default()).unwrap_or_default()
+        }
+        Ok(r) => {
+            warn!(target = %t.name, status = r.status().as_u16(), "Pushover refused a receipt query");
+            return false;
+        }
+        Err(e) => {
+            warn!(target = %t.name, error = %e.without_url(), "cannot ask Pushover about a receipt");
+            return false;
+        }
+    };
+    v["acknowledged"].as_i64() == Some(1)
 }
 
 /// Cancels every Pushover message of an alert's episode, by receipt and by

@@ -60,6 +60,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
                 interface: args.discover_from,
                 ..Discover::default()
             },
+            policy: crate::alert::target::Policy::from_config(&crate::config::Alerts::default()),
         };
         let announce: Arc<dyn Fn(&str) + Send + Sync> = Arc::new(|c: &str| {
             println!("too many wrong codes: the new code is {c}");

@@ -102,6 +102,11 @@ pub enum SecretError {
 pub struct Secret(String);
 
 impl Secret {
+    /// A secret typed in (`nuni setup`), not read from its source.
+    pub fn typed(s: String) -> Secret {
+        Secret(s)
+    }
+
     pub fn expose(&self) -> &str {
         &self.0
     }

@@ -49,13 +49,13 @@ pub struct CameraSeen {
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, thiserror::Error)]
 #[error("{field}: {words}")]
 pub struct Refusal {
-    pub field: &'static str,
+    pub field: String,
     pub words: String,
 }
 
 fn refuse(field: &'static str, words: impl Into<String>) -> Refusal {
     Refusal {
-        field,
+        field: field.into(),
         words: words.into(),
     }
 }
@@ -91,6 +91,7 @@ pub async fn check(f: &CameraForm) -> Result<(CameraAnswer, [String; 2], CameraS
             Control::Tapo
         },
         rtsp_port: if f.rtsp_port == 0 { 554 } else { f.rtsp_port },
+        control_port: f.control_port,
         stream: match f.stream.trim().trim_start_matches('/') {
             "" => "stream2".to_owned(),
             s => s.to_owned(),

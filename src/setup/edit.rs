@@ -4,7 +4,8 @@
 //! shipped comments and the user's own edits outside the part changed are
 //! kept byte for byte. Pure: text in, text out.
 
-use toml_edit::{DocumentMut, InlineTable, Item, Table, value};
+use crate::config::WebhookKind;
+use toml_edit::{Array, ArrayOfTables, DocumentMut, InlineTable, Item, Table, value};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EditError {
@@ -34,6 +35,8 @@ pub struct CameraAnswer {
     /// Turned through the Tapo local API (the owner's `admin` login, with
     /// privacy mode), or through ONVIF with the camera account.
     pub control: Control,
+    /// The control port (0: the backend's own, Tapo 443, ONVIF 2020).
+    pub control_port: u16,
     /// The RTSP port and path of the substream.
     pub rtsp_port: u16,
     pub stream: String,
@@ -98,6 +101,7 @@ pub fn set_camera(doc: &mut DocumentMut, a: &CameraAnswer) -> Result<(), EditErr
     };
     set(camera, "backend", value(backend));
     set(camera, "host", value(a.host.clone()));
+    set(camera, "port", value(i64::from(a.control_port)));
     set(camera, "username", value(username));
     set(camera, "password", credential_source(CAMERA_PASSWORD));
     Ok(())
@@ -125,6 +129,67 @@ const USERINFO: &percent_encoding::AsciiSet = &percent_encoding::NON_ALPHANUMERI
 /// `[daemon] room`: the room's name, in every alert and in Home Assistant.
 pub fn set_room(doc: &mut DocumentMut, room: &str) -> Result<(), EditError> {
     set(table(doc, "daemon")?, "room", value(room));
+    Ok(())
+}
+
+/// One person who comes, as the file has them: an `[[alerts.webhook]]`
+/// and a ladder step of its own, in the order they are called.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Contact {
+    /// The webhook's name (a plain word made from the person's).
+    pub name: String,
+    pub person: String,
+    pub kind: WebhookKind,
+    pub url: String,
+    /// ntfy: where the "I'm on my way" button publishes.
+    pub reply_url: String,
+    /// Pushover: the user or group key.
+    pub user: String,
+    /// The credentials file holding its secret, if it has one.
+    pub secret: Option<String>,
+    /// How long the ladder waits for them before calling the next.
+    pub wait_s: f64,
+}
+
+/// `[[alerts.webhook]]` and `[[alerts.ladder]]` replaced by `contacts`,
+/// one step each, in order; the rest of `[alerts]` kept.
+pub fn set_contacts(doc: &mut DocumentMut, contacts: &[Contact]) -> Result<(), EditError> {
+    let alerts = table(doc, "alerts")?;
+    // Right after `[alerts]`'s own keys (a table without a position would
+    // go to the end of the file, under another section's comments).
+    let at = alerts.position();
+    let mut hooks = ArrayOfTables::new();
+    let mut ladder = ArrayOfTables::new();
+    for c in contacts {
+        let mut t = Table::new();
+        t.set_position(at);
+        t.insert("name", value(&c.name));
+        let kind = match c.kind {
+            WebhookKind::Standard => "standard",
+            WebhookKind::Ntfy => "ntfy",
+            WebhookKind::Pushover => "pushover",
+        };
+        t.insert("kind", value(kind));
+        t.insert("url", value(&c.url));
+        if let Some(file) = &c.secret {
+            t.insert("secret", credential_source(file));
+        }
+        t.insert("person", value(&c.person));
+        if !c.reply_url.is_empty() {
+            t.insert("reply_url", value(&c.reply_url));
+        }
+        if !c.user.is_empty() {
+            t.insert("user", value(&c.user));
+        }
+        hooks.push(t);
+        let mut step = Table::new();
+        step.set_position(at);
+        step.insert("targets", value(Array::from_iter([c.name.as_str()])));
+        step.insert("ack_within_s", value(c.wait_s));
+        ladder.push(step);
+    }
+    alerts.insert("webhook", Item::ArrayOfTables(hooks));
+    alerts.insert("ladder", Item::ArrayOfTables(ladder));
     Ok(())
 }
 
@@ -173,6 +238,7 @@ mod tests {
             host: "192.168.1.20".into(),
             user: "cam user".into(),
             control,
+            control_port: 0,
             rtsp_port: 554,
             stream: "stream2".into(),
         }
@@ -247,6 +313,73 @@ mod tests {
             now.stream.as_deref(),
             Some("rtsp://cam%20user@10.0.0.7:554/stream2")
         );
+    }
+
+    fn contact(name: &str, kind: WebhookKind, wait_s: f64) -> Contact {
+        Contact {
+            name: name.into(),
+            person: name.to_uppercase(),
+            kind,
+            url: format!("https://ntfy.sh/{name}"),
+            reply_url: if kind == WebhookKind::Ntfy {
+                format!("https://ntfy.sh/{name}-acks")
+            } else {
+                String::new()
+            },
+            user: String::new(),
+            secret: (kind == WebhookKind::Standard).then(|| format!("webhook-{name}")),
+            wait_s,
+        }
+    }
+
+    #[test]
+    fn contacts_replace_the_webhooks_and_the_ladder_under_alerts() {
+        let mut doc = parse(SHIPPED).unwrap();
+        let two = [
+            contact("anna", WebhookKind::Ntfy, 60.0),
+            contact("desk", WebhookKind::Standard, 120.0),
+        ];
+        set_contacts(&mut doc, &two).unwrap();
+        let text = doc.to_string();
+        let cfg = Config::parse(Path::new("config.toml"), &text).unwrap();
+        let hooks = &cfg.alerts.webhook;
+        assert_eq!(hooks.len(), 2);
+        assert_eq!(
+            (hooks[0].person(), hooks[0].kind),
+            ("ANNA", WebhookKind::Ntfy)
+        );
+        assert_eq!(hooks[0].reply_url, "https://ntfy.sh/anna-acks");
+        assert_eq!(
+            hooks[1].secret,
+            Some(SecretSource::Credential("nuni_webhook-desk".into()))
+        );
+        let steps: Vec<_> = cfg
+            .alerts
+            .ladder
+            .iter()
+            .map(|s| (s.targets.clone(), s.ack_within_s))
+            .collect();
+        assert_eq!(
+            steps,
+            [
+                (vec!["anna".to_owned()], 60.0),
+                (vec!["desk".to_owned()], 120.0)
+            ]
+        );
+        // Under [alerts], before the next section, the comments kept.
+        let at = |t: &str| text.find(t).unwrap();
+        assert!(at("[alerts]") < at("[[alerts.webhook]]"));
+        assert!(at("[[alerts.ladder]]") < at("[mqtt]"), "{text}");
+        assert_eq!(
+            text.lines().filter(|l| l.starts_with('#')).count(),
+            SHIPPED.lines().filter(|l| l.starts_with('#')).count()
+        );
+        // Saved again, they replace what was there.
+        set_contacts(&mut doc, &two[..1]).unwrap();
+        let cfg = Config::parse(Path::new("config.toml"), &doc.to_string()).unwrap();
+        assert_eq!(cfg.alerts.webhook.len(), 1);
+        assert_eq!(cfg.alerts.ladder.len(), 1);
+        assert_eq!(current(&doc).contacts, 1);
     }
 
     #[test]

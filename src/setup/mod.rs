@@ -12,6 +12,8 @@
 
 pub mod camera;
 pub mod code;
+pub mod contacts;
+pub mod drill;
 pub mod edit;
 pub mod files;
 pub mod options;

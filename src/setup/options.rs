@@ -14,4 +14,6 @@ pub struct Options {
     /// (`NUNI_CONFIG` in its environment names the configuration).
     pub start: Vec<String>,
     pub discover: Discover,
+    /// How test alerts are sent (`[alerts]`' timeouts and backoff).
+    pub policy: crate::alert::target::Policy,
 }

@@ -5,6 +5,8 @@
 
 use super::camera::{self, CameraForm, CameraSeen};
 use super::code::Code;
+use super::contacts::{self, Checked, ContactForm};
+use super::drill::{self, Drill};
 use super::edit::{self, CameraAnswer};
 use super::files::Root;
 use super::options::Options;
@@ -34,6 +36,8 @@ struct Session {
     wrong: u32,
     camera: Option<(CameraAnswer, [String; 2], CameraSeen)>,
     room: Option<String>,
+    contacts: Option<Vec<Checked>>,
+    drill: Option<Drill>,
     done: bool,
 }
 
@@ -184,7 +188,7 @@ async fn set_camera(
         }
         Err(refusal) => error(
             StatusCode::UNPROCESSABLE_ENTITY,
-            Some(refusal.field),
+            Some(&refusal.field),
             refusal.words,
         ),
     }
@@ -220,29 +224,161 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     if let Err(r) = admitted(&ctx, &headers) {
         return r;
     }
-    let (camera, room) = {
+    let (camera, room, contacts) = {
         let s = ctx.session();
-        (s.camera.clone(), s.room.clone())
+        (s.camera.clone(), s.room.clone(), s.contacts.clone())
     };
     let opts = ctx.opts.clone();
     let done = tokio::task::spawn_blocking(move || {
-        let camera = camera.as_ref().map(|(a, s, _)| (a, s));
-        super::write::write(&opts, camera, room.as_deref())
+        let answers = super::write::Answers {
+            camera: camera.as_ref().map(|(a, s, _)| (a, s)),
+            room: room.as_deref(),
+            contacts: contacts.as_deref(),
+        };
+        super::write::write(&opts, answers)
     })
     .await;
     match done {
         Ok(Ok(written)) => {
-            ctx.session().done = true;
-            ctx.session().code.spend();
+            let mut s = ctx.session();
+            s.done = true;
+            s.code.spend();
+            drop(s);
             ctx.finished.cancel();
             json(&written)
         }
         Ok(Err(e @ super::write::SetupError::NoCamera)) => {
             error(StatusCode::CONFLICT, Some("camera"), e.to_string())
         }
+        Ok(Err(e @ super::write::SetupError::NoContacts)) => {
+            error(StatusCode::CONFLICT, Some("contacts"), e.to_string())
+        }
         Ok(Err(e)) => error(StatusCode::UNPROCESSABLE_ENTITY, None, e.to_string()),
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
     }
+}
+
+#[derive(serde::Deserialize)]
+struct ContactsForm {
+    contacts: Vec<ContactForm>,
+}
+
+/// A word nobody can guess, for an ntfy reply topic.
+fn random_word() -> String {
+    let mut b = [0u8; 6];
+    if getrandom::fill(&mut b).is_err() {
+        b = fastrand::u64(..).to_le_bytes()[..6]
+            .try_into()
+            .unwrap_or_default();
+    }
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+/// The people who come, in ladder order: checked one by one, then as the
+/// file they go into (as `check-config` checks it).
+async fn set_contacts(
+    State(ctx): State<Ctx>,
+    headers: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Response {
+    let form: ContactsForm = match admitted_body(&ctx, &headers, b) {
+        Ok(f) => f,
+        Err(r) => return r,
+    };
+    let checked = match contacts::check(&form.contacts, random_word) {
+        Ok(c) => c,
+        Err(refusal) => {
+            return error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some(&refusal.field),
+                refusal.words,
+            );
+        }
+    };
+    let answers = super::write::Answers {
+        contacts: Some(&checked),
+        ..Default::default()
+    };
+    if let Err(e) = super::write::candidate(&ctx.opts, answers) {
+        return error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("contacts"),
+            e.to_string(),
+        );
+    }
+    let shown: Vec<_> = checked.iter().map(|c| &c.contact).collect();
+    let r = json(&serde_json::json!({ "contacts": shown }));
+    let mut s = ctx.session();
+    s.contacts = Some(checked);
+    // A test of the contacts as they were is not a test of these.
+    if let Some(d) = s.drill.take() {
+        d.stop();
+    }
+    r
+}
+
+/// "Send a test alert": the saved contacts called, in ladder order.
+async fn start_drill(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let mut s = ctx.session();
+    let Some(contacts) = s.contacts.clone() else {
+        return error(
+            StatusCode::CONFLICT,
+            Some("contacts"),
+            "save the people who come first",
+        );
+    };
+    if s.drill.as_ref().is_some_and(|d| !d.task.is_finished()) {
+        return error(
+            StatusCode::CONFLICT,
+            Some("drill"),
+            "a test alert is still going: wait for it to end",
+        );
+    }
+    let room = s.room.clone().unwrap_or_else(|| "bedroom".into());
+    let clock: crate::clock::SharedClock = Arc::new(crate::clock::SystemClock::new());
+    match drill::start(
+        contacts,
+        "nuni".into(),
+        room,
+        ctx.opts.policy,
+        clock,
+        ctx.finished.child_token(),
+    ) {
+        Ok(d) => {
+            let view = d.view.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            s.drill = Some(d);
+            json(&view)
+        }
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, Some("drill"), e),
+    }
+}
+
+/// Where the test alert is.
+async fn drill_state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let s = ctx.session();
+    let Some(d) = &s.drill else {
+        return error(
+            StatusCode::NOT_FOUND,
+            Some("drill"),
+            "no test alert was sent",
+        );
+    };
+    let view = d.view.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    // Its task is its owner: one that ended without finishing died.
+    if d.task.is_finished() && !view.over {
+        return error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            Some("drill"),
+            "the test alert stopped before it was over; send it again",
+        );
+    }
+    json(&view)
 }
 
 async fn not_found() -> Response {
@@ -267,6 +403,8 @@ pub fn serve(
             wrong: 0,
             camera: None,
             room: None,
+            contacts: None,
+            drill: None,
             done: false,
         })),
         finished: finished.clone(),
@@ -278,6 +416,8 @@ pub fn serve(
         .route("/api/setup/cameras", get(cameras))
         .route("/api/setup/camera", post(set_camera))
         .route("/api/setup/room", post(set_room))
+        .route("/api/setup/contacts", post(set_contacts))
+        .route("/api/setup/drill", post(start_drill).get(drill_state))
         .route("/api/setup/finish", post(finish))
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(MAX_BODY))

@@ -1,6 +1,7 @@
 //! The last step: the configuration and its secrets written, checked as
 //! the service reads them, and the service started.
 
+use super::contacts::Checked;
 use super::edit::{self, CAMERA_PASSWORD, CameraAnswer, RTSP_PASSWORD};
 use super::files;
 use super::options::Options;
@@ -11,6 +12,8 @@ use std::path::{Path, PathBuf};
 pub enum SetupError {
     #[error("connect the camera first")]
     NoCamera,
+    #[error("add at least one person who would come: nuni calls them when nobody answers")]
+    NoContacts,
     #[error(transparent)]
     Edit(#[from] edit::EditError),
     #[error(transparent)]
@@ -31,43 +34,71 @@ pub struct Written {
     pub started: String,
 }
 
-/// Writes the camera's (and the room's) part into the root's
-/// configuration, the secrets beside it, and starts the service; the file
-/// is written only once it and its secrets check as the daemon reads them.
-/// A run that changes only the room keeps the camera (and its secrets) as
-/// they are.
-pub fn write(
+/// What this run of setup was told, part by part (a part left out is kept
+/// as the file has it).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Answers<'a> {
+    pub camera: Option<(&'a CameraAnswer, &'a [String; 2])>,
+    pub room: Option<&'a str>,
+    pub contacts: Option<&'a [Checked]>,
+}
+
+/// The configuration with `answers` in it, checked as `check-config`
+/// checks it (its secrets not yet).
+pub fn candidate(
     opts: &Options,
-    camera: Option<(&CameraAnswer, &[String; 2])>,
-    room: Option<&str>,
-) -> Result<Written, SetupError> {
+    answers: Answers<'_>,
+) -> Result<(String, crate::config::Config), SetupError> {
     let root = files::Root::new(&opts.root);
     let text = root.read_config()?.unwrap_or_else(|| opts.template.clone());
     let mut doc = edit::parse(&text)?;
-    match camera {
-        Some((camera, _)) => edit::set_camera(&mut doc, camera)?,
-        // Only a file that has a camera already can go without one.
-        None if edit::current(&doc).camera_host.is_none() => return Err(SetupError::NoCamera),
-        None => {}
+    if let Some((camera, _)) = answers.camera {
+        edit::set_camera(&mut doc, camera)?;
     }
-    if let Some(r) = room {
+    if let Some(r) = answers.room {
         edit::set_room(&mut doc, r)?;
     }
+    if let Some(c) = answers.contacts {
+        let contacts: Vec<_> = c.iter().map(|c| c.contact.clone()).collect();
+        edit::set_contacts(&mut doc, &contacts)?;
+    }
     let new = doc.to_string();
+    let cfg = crate::config::Config::parse(&root.config(), &new)?;
+    Ok((new, cfg))
+}
+
+/// Writes this run's answers into the root's configuration, the secrets
+/// beside it, and starts the service; the file is written only once it
+/// and its secrets check as the daemon reads them. A part not answered
+/// this run is kept as it is (and its secrets with it), but the camera and
+/// at least one contact must be set, here or before.
+pub fn write(opts: &Options, answers: Answers<'_>) -> Result<Written, SetupError> {
+    let root = files::Root::new(&opts.root);
+    let (new, cfg) = candidate(opts, answers)?;
+    if cfg.camera.host.is_none() {
+        return Err(SetupError::NoCamera);
+    }
+    if cfg.alerts.webhook.is_empty() {
+        return Err(SetupError::NoContacts);
+    }
     let path = root.config();
-    let cfg = crate::config::Config::parse(&path, &new)?;
-    if let Some((_, [rtsp, control])) = camera {
+    let mut secrets = Vec::new();
+    if let Some((_, [rtsp, control])) = answers.camera {
         root.write_secret(RTSP_PASSWORD, rtsp)?;
         root.write_secret(CAMERA_PASSWORD, control)?;
+        secrets.extend([RTSP_PASSWORD, CAMERA_PASSWORD].map(|n| root.credentials().join(n)));
+    }
+    for c in answers.contacts.unwrap_or_default() {
+        if let (Some(file), Some(secret)) = (&c.contact.secret, &c.secret) {
+            root.write_secret(file, secret)?;
+            secrets.push(root.credentials().join(file));
+        }
     }
     check_secrets(&cfg, &path, &root.credentials())?;
     root.write_config(&new)?;
     let started = start(&opts.start, &path)?;
     Ok(Written {
-        secrets: [RTSP_PASSWORD, CAMERA_PASSWORD]
-            .iter()
-            .map(|n| root.credentials().join(n))
-            .collect(),
+        secrets,
         config: path,
         started,
     })

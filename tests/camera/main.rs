@@ -10,6 +10,8 @@ mod daemon;
 mod discovery;
 mod executor;
 mod follow;
+#[path = "../common/ntfy.rs"]
+mod ntfy;
 mod onvif;
 mod onvif_emu;
 mod pyclient;

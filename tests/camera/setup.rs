@@ -18,6 +18,8 @@ use std::process::{Child, Stdio};
 const TAPO_PW: &str = "cloud-Pass-123";
 const CAM_USER: &str = "camuser";
 const CAM_PW: &str = "cam-Pass-9";
+const TOM_KEY: &str = "gznej3rKEVAvPUxu9vvNnqpmZpokzF";
+const TOM_APP: &str = "azGDORePK8gMaC0QOYAMyEEuzJnyUi";
 
 /// `nuni setup` on a free port under `root`, its start command writing
 /// the configuration's path to `root/started`.
@@ -34,6 +36,12 @@ impl Setup {
     }
 
     fn start_on(root: &Path, listen: &str) -> Setup {
+        let started = format!("echo \"$NUNI_CONFIG\" > {}/started", root.display());
+        Setup::start_with(root, listen, &["sh", "-c", &started])
+    }
+
+    /// With `start` as its start command.
+    fn start_with(root: &Path, listen: &str, start: &[&str]) -> Setup {
         let mut child = common::nuni()
             .args([
                 "setup",
@@ -44,11 +52,8 @@ impl Setup {
                 "--root",
             ])
             .arg(root)
-            .args(["--start-command", "sh", "-c"])
-            .arg(format!(
-                "echo \"$NUNI_CONFIG\" > {}/started",
-                root.display()
-            ))
+            .arg("--start-command")
+            .args(start)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -292,6 +297,23 @@ async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
         )
         .await;
     assert_eq!(s, 200);
+    // Nobody to call: not started.
+    let (s, b) = setup.ask("POST", "/api/setup/finish", None).await;
+    assert_eq!((s, &b["field"]), (409, &json!("contacts")), "{b}");
+    assert!(!root.join("etc/nuni/config.toml").exists());
+    let mut pushover = json!({"person": "Tom", "channel": "pushover",
+        "key": "gznej3rKEVAvPUxu9vvNnqpmZpokzF", "secret": "azGDORePK8gMaC0QOYAMyEEuzJnyUi", "wait_s": 300});
+    let (s, b) = setup
+        .ask(
+            "POST",
+            "/api/setup/contacts",
+            Some(json!({"contacts": [
+                {"person": "Maria", "channel": "ntfy", "address": "maria-nuni-7f3k"},
+                pushover.take(),
+            ]})),
+        )
+        .await;
+    assert_eq!(s, 200, "{b}");
     let (s, done) = setup.ask("POST", "/api/setup/finish", None).await;
     assert_eq!(s, 200, "{done}");
 
@@ -325,6 +347,41 @@ async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
     assert_eq!(
         (mode(&creds), mode(&creds.join("camera-password"))),
         (0o700, 0o600)
+    );
+    // The people who come, in order, each a step of the ladder; Tom's
+    // Pushover token a secret beside the others.
+    let cfg: toml::Value = toml::from_str(&text).unwrap();
+    let hooks = cfg["alerts"]["webhook"].as_array().unwrap();
+    assert_eq!(hooks[0]["name"].as_str(), Some("maria"));
+    assert_eq!(
+        hooks[0]["url"].as_str(),
+        Some("https://ntfy.sh/maria-nuni-7f3k")
+    );
+    assert!(
+        hooks[0]["reply_url"]
+            .as_str()
+            .unwrap()
+            .starts_with("https://ntfy.sh/maria-nuni-7f3k-acks-")
+    );
+    assert_eq!(hooks[1]["kind"].as_str(), Some("pushover"));
+    assert_eq!(
+        hooks[1]["user"].as_str(),
+        Some("gznej3rKEVAvPUxu9vvNnqpmZpokzF")
+    );
+    let ladder = cfg["alerts"]["ladder"].as_array().unwrap();
+    assert_eq!(ladder.len(), 2);
+    assert_eq!(
+        ladder[1]["targets"].as_array().unwrap()[0].as_str(),
+        Some("tom")
+    );
+    assert_eq!(ladder[1]["ack_within_s"].as_float(), Some(300.0));
+    assert_eq!(
+        std::fs::read_to_string(creds.join("webhook-tom")).unwrap(),
+        "azGDORePK8gMaC0QOYAMyEEuzJnyUi"
+    );
+    assert!(
+        !text.contains("azGDORePK8gMaC0QOYAMyEEuzJnyUi"),
+        "no secret in the file"
     );
     let checked = check_config(root);
     assert!(
@@ -387,6 +444,15 @@ async fn a_second_run_changes_one_part_and_a_second_setup_at_once_is_refused() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another nuni setup is running"));
+    let maria =
+        json!({"contacts": [{"person": "Maria", "channel": "ntfy", "address": "maria-nuni-7f3k"}]});
+    assert_eq!(
+        first
+            .ask("POST", "/api/setup/contacts", Some(maria))
+            .await
+            .0,
+        200
+    );
     assert_eq!(first.ask("POST", "/api/setup/finish", None).await.0, 200);
     drop(first);
     let config = root.join("etc/nuni/config.toml");
@@ -478,7 +544,21 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     let (emu, rtsp, _found) = a_camera().await;
-    let setup = Setup::start_on(root, "0.0.0.0:0");
+    let ntfy = crate::ntfy::Ntfy::start();
+    let n = ntfy.base.clone();
+    // Started as systemd starts the service: the daemon runs in the
+    // background once setup is done.
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/support/start_like_systemd.sh"
+    );
+    let root_s = root.to_str().unwrap();
+    let setup = Setup::start_with(
+        root,
+        "0.0.0.0:0",
+        &["sh", script, root_s, env!("CARGO_BIN_EXE_nuni")],
+    );
+    let _daemon = Started(root.join("daemon.pid"));
     let port = setup.base.rsplit(':').next().unwrap().to_owned();
     let (wd, display) = crate::webdriver::Driver::start().await;
     let open = |s: String, url: String| {
@@ -581,6 +661,68 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
         el.map(|_| ())
     })
     .await;
+
+    // The people who come: Anna, then Ben; a mistyped topic refused in
+    // words, with what was typed kept.
+    wd.type_into(&phone, "#c0-person", "Anna").await;
+    wd.type_into(&phone, "#c0-address", &format!("{n}/anna-alerts"))
+        .await;
+    wd.click(&phone, "#contact-add").await;
+    wd.type_into(&phone, "#c1-person", "Ben").await;
+    wd.type_into(&phone, "#c1-address", "ben alerts!").await;
+    wd.type_into(&phone, "#c1-wait_s", "10").await;
+    wd.click(&phone, "#contacts-go").await;
+    wd.until_contains(
+        &phone,
+        "#contacts-error",
+        "the ntfy topic their phone follows",
+    )
+    .await;
+    assert_eq!(
+        wd.value(&phone, "#c0-address").await,
+        format!("{n}/anna-alerts")
+    );
+    wd.screenshot(&phone, "setup-5-contact-refused.png").await;
+    wd.type_into(&phone, "#c1-address", &format!("{n}/ben-alerts"))
+        .await;
+    wd.click(&phone, "#contacts-go").await;
+    wd.until_contains(&phone, "#contacts-ok", "Saved: Anna, then Ben")
+        .await;
+
+    // The test alert: Anna presses on her phone (python-ntfy), Ben never does.
+    wd.click(&phone, "#drill-go").await;
+    wd.until_contains(&phone, "#drill-words", "Testing").await;
+    crate::common::until("Anna's test", async || ntfy.messages("anna-alerts").pop()).await;
+    let scroll =
+        json!({"script": "document.getElementById('drill-go').scrollIntoView()", "args": []});
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{phone}/execute/sync"),
+        scroll,
+    )
+    .await;
+    wd.until_contains(&phone, "#drill-0", "waiting").await;
+    wd.screenshot(&phone, "setup-6-testing.png").await;
+    let pressed = ntfy.phone("anna-alerts", true);
+    assert_eq!(pressed.last().unwrap()["status"], 200, "{pressed:?}");
+    wd.until_contains(&phone, "#drill-0", "pressed \"I'm on my way\"")
+        .await;
+    wd.until_contains(&phone, "#drill-words", "not everyone was reached")
+        .await;
+    let ben = wd.until_contains(&phone, "#drill-1", "unanswered").await;
+    assert!(
+        ben.contains("nobody pressed") && ben.contains("ben-alerts"),
+        "{ben}"
+    );
+    let scroll = json!({"script": "document.getElementById('drill').scrollIntoView()", "args": []});
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{phone}/execute/sync"),
+        scroll,
+    )
+    .await;
+    wd.screenshot(&phone, "setup-7-tested.png").await;
+
     wd.click(&phone, "#finish").await;
     wd.until_contains(&phone, "#finished", "Done. nuni is starting")
         .await;
@@ -592,7 +734,7 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
         scroll,
     )
     .await;
-    wd.screenshot(&phone, "setup-5-done.png").await;
+    wd.screenshot(&phone, "setup-8-done.png").await;
 
     let checked = check_config(root);
     assert!(
@@ -602,7 +744,246 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     );
     let text = std::fs::read_to_string(root.join("etc/nuni/config.toml")).unwrap();
     assert!(text.contains("room = \"Mum's room\"") && text.contains("backend = \"tapo\""));
-    assert!(root.join("started").exists());
     let mut setup = setup;
     assert!(setup.child.wait().unwrap().success());
+
+    // The daemon runs on what setup wrote: its API answers, healthy, the
+    // camera's substream coming in, and the camera itself answering.
+    let log = root.join("daemon.log");
+    let address = crate::common::until("the daemon's API", async || {
+        let text = std::fs::read_to_string(&log).ok()?;
+        let line = text.lines().find(|l| l.contains("local API listening"))?;
+        let v: Value = serde_json::from_str(line).ok()?;
+        v["address"].as_str().map(str::to_owned)
+    })
+    .await;
+    let health = crate::common::until("a healthy daemon", async || {
+        let r = reqwest::get(format!("http://{address}/healthz"))
+            .await
+            .ok()?;
+        let v: Value = serde_json::from_str(&r.text().await.ok()?).ok()?;
+        (v["ok"] == true
+            && v["source"]["connected"] == true
+            && v["source"]["last_frame_age_s"]
+                .as_f64()
+                .is_some_and(|a| a < 2.0))
+        .then_some(v)
+    })
+    .await;
+    assert_eq!(health["problems"], json!([]), "{health}");
+    let daemon_log = std::fs::read_to_string(&log).unwrap();
+    assert!(!daemon_log.contains("\"level\":\"ERROR\""), "{daemon_log}");
+}
+
+/// The daemon a start command left running (its pid in the file), stopped
+/// at the end of the test however it ends.
+struct Started(std::path::PathBuf);
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if let Ok(pid) = std::fs::read_to_string(&self.0) {
+            let _ = std::process::Command::new("kill").arg(pid.trim()).status();
+        }
+    }
+}
+
+/// The drill's view once `done` holds for it.
+async fn drill_until(setup: &Setup, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+    crate::common::until(what, async || {
+        let (s, v) = setup.ask("GET", "/api/setup/drill", None).await;
+        assert_eq!(s, 200, "{v}");
+        done(&v).then_some(v)
+    })
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_people_who_come_are_tested_in_ladder_order_and_each_is_waited_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let ntfy = crate::ntfy::Ntfy::start();
+    let n = ntfy.base.clone();
+    let setup = Setup::start(dir.path());
+    let contact = |person: &str, channel: &str, address: String, wait: f64| json!({"person": person, "channel": channel, "address": address, "wait_s": wait});
+    // Bad answers, each named in words; nothing saved, nothing tested.
+    let (s, b) = setup
+        .ask("POST", "/api/setup/contacts", Some(json!({"contacts": []})))
+        .await;
+    assert_eq!((s, &b["field"]), (422, &json!("contacts")), "{b}");
+    let mut pushover = contact("Tom", "pushover", String::new(), 60.0);
+    pushover["key"] = json!("too-short");
+    let (s, b) = setup
+        .ask(
+            "POST",
+            "/api/setup/contacts",
+            Some(json!({"contacts": [contact("Anna", "ntfy", format!("{n}/anna-alerts"), 60.0), pushover]})),
+        )
+        .await;
+    assert_eq!((s, &b["field"]), (422, &json!("contacts.1.key")), "{b}");
+    assert!(
+        b["error"]
+            .as_str()
+            .unwrap()
+            .contains("Pushover user or group key")
+    );
+    let (s, b) = setup.ask("POST", "/api/setup/drill", None).await;
+    assert_eq!((s, &b["field"]), (409, &json!("contacts")), "{b}");
+
+    // Anna, then Ben (who never presses), then a care service's receiver
+    // nobody can reach.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let nowhere = format!("http://{}/hooks/nuni", closed.local_addr().unwrap());
+    drop(closed);
+    let mut hook = contact("Care desk", "webhook", nowhere, 10.0);
+    hook["secret"] = json!("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw");
+    let po = crate::ntfy::PushoverServer::start(TOM_APP);
+    let mut tom = contact(
+        "Tom",
+        "pushover",
+        format!("{}/1/messages.json", po.base),
+        60.0,
+    );
+    tom["key"] = json!(TOM_KEY);
+    tom["secret"] = json!(TOM_APP);
+    let (s, b) = setup
+        .ask(
+            "POST",
+            "/api/setup/contacts",
+            Some(json!({"contacts": [
+                contact("Anna", "ntfy", format!("{n}/anna-alerts"), 60.0),
+                tom,
+                contact("Ben", "ntfy", format!("{n}/ben-alerts"), 10.0),
+                hook,
+            ]})),
+        )
+        .await;
+    assert_eq!(s, 200, "{b}");
+    let reply = b["contacts"][0]["reply_url"].as_str().unwrap().to_owned();
+    assert!(
+        reply.starts_with(&format!("{n}/anna-alerts-acks-")),
+        "{reply}"
+    );
+    let (s, v) = setup.ask("POST", "/api/setup/drill", None).await;
+    assert_eq!(s, 200, "{v}");
+
+    // Anna's phone gets a test, says so, with the button; Ben's step waits for her.
+    let anna =
+        crate::common::until("Anna's test", async || ntfy.messages("anna-alerts").pop()).await;
+    assert_eq!(
+        anna["title"], "Nuni (bedroom): TEST, nobody needs help",
+        "{anna}"
+    );
+    assert!(
+        anna["message"]
+            .as_str()
+            .unwrap()
+            .contains("nobody needs help")
+    );
+    assert_eq!(anna["actions"][0]["label"], "I'm on my way");
+    let (s, again) = setup.ask("POST", "/api/setup/drill", None).await;
+    assert_eq!(
+        (s, &again["field"]),
+        (409, &json!("drill")),
+        "one test at a time: {again}"
+    );
+    let v = drill_until(&setup, "Anna's test delivered", |v| {
+        v["contacts"][0]["state"] == "delivered"
+    })
+    .await;
+    assert_eq!(v["contacts"][1]["state"], "queued", "{v}");
+    assert!(
+        ntfy.messages("ben-alerts").is_empty(),
+        "Ben is called only after Anna"
+    );
+    let pressed = ntfy.phone("anna-alerts", true);
+    assert_eq!(pressed.last().unwrap()["status"], 200, "{pressed:?}");
+    let v = drill_until(&setup, "Anna's press", |v| {
+        v["contacts"][0]["state"] == "acknowledged"
+    })
+    .await;
+    assert!(
+        v["contacts"][0]["words"]
+            .as_str()
+            .unwrap()
+            .starts_with("pressed \"I'm on my way\""),
+        "{v}"
+    );
+
+    // Tom's Pushover rings as an emergency, marked as a test, for no longer
+    // than he is waited for; he acknowledges in the app.
+    let rung = crate::common::until("Tom's test", async || po.messages().into_iter().next()).await;
+    assert_eq!(
+        rung["title"], "Nuni (bedroom): TEST, nobody needs help",
+        "{rung}"
+    );
+    assert_eq!(
+        (rung["priority"].as_i64(), rung["expire"].as_i64()),
+        (Some(2), Some(60)),
+        "{rung}"
+    );
+    assert!(
+        ntfy.messages("ben-alerts").is_empty(),
+        "Ben is called only after Tom"
+    );
+    let receipt = rung["receipt"].as_str().unwrap();
+    let acked = reqwest::Client::new()
+        .post(format!("{}/test/ack/{receipt}?user={TOM_KEY}", po.base))
+        .send()
+        .await
+        .unwrap();
+    assert!(acked.status().is_success());
+    let v = drill_until(&setup, "Tom's acknowledgement", |v| {
+        v["contacts"][1]["state"] == "acknowledged"
+    })
+    .await;
+    assert!(
+        v["contacts"][1]["words"]
+            .as_str()
+            .unwrap()
+            .contains("in the Pushover app"),
+        "{v}"
+    );
+
+    // Ben gets his test and never presses: after his 10 s, said in words,
+    // with the topic to check; the receiver nobody reaches, likewise.
+    let ben = crate::common::until("Ben's test", async || ntfy.messages("ben-alerts").pop()).await;
+    assert!(ben["title"].as_str().unwrap().contains("TEST"), "{ben}");
+    let v = drill_until(&setup, "the test over", |v| v["over"] == true).await;
+    let c = &v["contacts"];
+    assert_eq!(c[0]["state"], "acknowledged", "{v}");
+    assert_eq!(c[1]["state"], "acknowledged", "{v}");
+    assert_eq!(c[2]["state"], "unanswered", "{v}");
+    let words = c[2]["words"].as_str().unwrap();
+    assert!(
+        words.contains("nobody pressed \"I'm on my way\" within 10 s")
+            && words.contains(&format!("{n}/ben-alerts"))
+            && words.contains("not silenced"),
+        "{words}"
+    );
+    assert_eq!(c[3]["state"], "unreachable", "{v}");
+    assert!(
+        c[3]["words"]
+            .as_str()
+            .unwrap()
+            .contains("never delivered in 10 s"),
+        "{v}"
+    );
+    // Everyone reached is told the test is over, and how it went.
+    let over = crate::common::until("the end of the test", async || {
+        ntfy.messages("ben-alerts").into_iter().find(|m| {
+            m["message"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("TEST over"))
+        })
+    })
+    .await;
+    let text = over["message"].as_str().unwrap();
+    assert!(
+        text.contains("Anna pressed") && text.contains("Ben did not answer"),
+        "{text}"
+    );
+    assert!(over["actions"].is_null(), "the end needs no button: {over}");
+    // Nothing is written before the camera is set.
+    let (s, b) = setup.ask("POST", "/api/setup/finish", None).await;
+    assert_eq!((s, &b["field"]), (409, &json!("camera")), "{b}");
+    assert!(!dir.path().join("etc/nuni/config.toml").exists());
 }

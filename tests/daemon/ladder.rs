@@ -5,6 +5,7 @@
 //! whole step.
 
 use crate::common::*;
+use crate::ntfy::{Ntfy, PushoverServer};
 use serde_json::Value;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -332,68 +333,6 @@ fn sigkill_between_steps_resumes_the_ladder_on_time_and_a_receiver_down_for_a_st
     assert!(anna.lines.try_recv().is_err(), "anna got step 1 twice");
 }
 
-/// A server in tests/support on a free port (it prints "listening PORT"):
-/// the child and its base URL.
-fn py_server(script: &str, args: &[&str]) -> (Daemon, String) {
-    py_server_on(script, 0, args)
-}
-
-/// A test server on `port` (0: any).
-fn py_server_on(script: &str, port: u16, args: &[&str]) -> (Daemon, String) {
-    use std::io::BufRead as _;
-    let path = format!("{}/tests/support/{script}", env!("CARGO_MANIFEST_DIR"));
-    let mut child = Command::new(python())
-        .arg(path)
-        .arg(port.to_string())
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut first)
-        .unwrap();
-    let port = first.trim().strip_prefix("listening ").unwrap().to_owned();
-    (Daemon(child), format!("http://127.0.0.1:{port}"))
-}
-
-/// The ntfy server in tests/support, as a child process.
-struct Ntfy {
-    /// Killed when dropped.
-    _child: Daemon,
-    base: String,
-}
-
-impl Ntfy {
-    fn start() -> Ntfy {
-        let (_child, base) = py_server("ntfy_server.py", &[]);
-        Ntfy { _child, base }
-    }
-
-    /// What a phone subscribed to `topic` has (python-ntfy), and with
-    /// `tap`, the newest button pressed.
-    fn phone(&self, topic: &str, tap: bool) -> Vec<Value> {
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/ntfy_phone.py");
-        let mut c = Command::new(python());
-        c.args([script, &self.base, topic]);
-        if tap {
-            c.arg("--tap");
-        }
-        let out = c.output().unwrap();
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect()
-    }
-
-    fn messages(&self, topic: &str) -> Vec<Value> {
-        self.phone(topic, false)
-            .into_iter()
-            .filter(|m| m["event"] == "message")
-            .collect()
-    }
-}
-
 #[test]
 fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
     let dir = tempfile::tempdir().unwrap();
@@ -454,31 +393,6 @@ fn an_ntfy_contact_presses_on_my_way_and_a_forged_press_is_refused() {
     let first = ladder_alert(&dir.path().join("state"));
     assert_eq!(first["ladder"]["acknowledged"]["by"], "Ben");
     assert_eq!(first["ladder"]["acknowledged"]["via"], "ben (ntfy)");
-}
-
-/// The Pushover server in tests/support, as a child process.
-struct PushoverServer {
-    /// Killed when dropped.
-    _child: Daemon,
-    base: String,
-}
-
-impl PushoverServer {
-    fn start(token: &str) -> PushoverServer {
-        PushoverServer::start_on(0, token)
-    }
-
-    fn start_on(port: u16, token: &str) -> PushoverServer {
-        let (_child, base) = py_server_on("pushover_server.py", port, &[token]);
-        PushoverServer { _child, base }
-    }
-
-    fn messages(&self) -> Vec<Value> {
-        get(&self.base, "/test/messages")
-            .as_array()
-            .cloned()
-            .unwrap_or_default()
-    }
 }
 
 #[test]

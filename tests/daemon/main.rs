@@ -12,6 +12,8 @@ mod common;
 mod demo;
 mod ladder;
 mod lifecycle;
+#[path = "../common/ntfy.rs"]
+mod ntfy;
 mod store_failures;
 mod systemd;
 mod thread_death;
