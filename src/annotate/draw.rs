@@ -41,6 +41,25 @@ impl Canvas<'_> {
         self.rgb[i..i + 3].copy_from_slice(&c);
     }
 
+    /// The floor as the person-down rule knows it: a short line under each
+    /// footprint, a fifth of the standing height wide, in a frame taken
+    /// with the camera at `camera`.
+    pub fn floor(
+        &mut self,
+        floor: &crate::perception::down::Floor,
+        camera: Option<[f64; 2]>,
+        fov: (f64, f64),
+        thick: i64,
+        c: Rgb,
+    ) {
+        let frame = (self.width, self.height);
+        for p in floor.footprints() {
+            let at = |x: f32| crate::perception::down::in_picture((x, p.y), frame, camera, fov);
+            let half = 0.1 * p.height;
+            self.line(at(p.x - half), at(p.x + half), thick, c);
+        }
+    }
+
     /// A filled square of side `2r + 1` around a point.
     pub fn dot(&mut self, (x, y): (f32, f32), r: i64, c: Rgb) {
         let (w, h) = (self.width as f32, self.height as f32);

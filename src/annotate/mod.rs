@@ -235,15 +235,8 @@ fn paint(c: &mut Canvas<'_>, f: &PoseFrame, replay: &ClipRun, cues: &[(f64, Cue)
     if let Some(m) = main {
         c.person(m, min_conf, 2 * unit + 1, MAIN);
     }
-    // The floor as the person-down rule knows it: a short line under each
-    // footprint, a fifth of the standing height wide.
     let pl = replay.pipeline();
-    let frame = (f.width, f.height);
-    for p in pl.floor().footprints() {
-        let at = |x: f32| crate::perception::down::in_picture((x, p.y), frame, f.camera, pl.fov());
-        let half = 0.1 * p.height;
-        c.line(at(p.x - half), at(p.x + half), unit, FLOOR);
-    }
+    c.floor(pl.floor(), f.camera, pl.fov(), unit, FLOOR);
     let view = replay.view();
     let mut line = format!("{:6.2} s  {}", f.t, view.state);
     if pl.down() {

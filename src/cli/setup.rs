@@ -25,13 +25,14 @@ pub(crate) struct Args {
     #[arg(long, value_name = "IP", default_value_t = Ipv4Addr::UNSPECIFIED)]
     pub(crate) discover_from: Ipv4Addr,
     /// What starts the service once the configuration is written; the
-    /// rest of the line is its arguments.
+    /// rest of the line is its arguments. The default restarts a service
+    /// already running, so a second run's changes take effect.
     #[arg(
         long,
         value_name = "COMMAND",
         num_args = 1..,
         allow_hyphen_values = true,
-        default_values = ["systemctl", "enable", "--now", "--no-block", "nuni.service"]
+        default_values = ["sh", "-c", "systemctl enable nuni.service && systemctl restart --no-block nuni.service"]
     )]
     pub(crate) start_command: Vec<String>,
 }

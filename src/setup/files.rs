@@ -107,6 +107,42 @@ impl Root {
     }
 }
 
+impl Root {
+    /// The daemon's state directory under the root: `state_dir` when the
+    /// configuration names one, else systemd's `StateDirectory=nuni`.
+    pub fn state(&self, state_dir: &str) -> PathBuf {
+        let dir = if state_dir.is_empty() {
+            "/var/lib/nuni"
+        } else {
+            state_dir
+        };
+        self.root.join(dir.trim_start_matches('/'))
+    }
+
+    /// Writes `name` into the daemon's state directory `dir` (made 0700 if
+    /// missing), owned as the folder is: the service runs as systemd's
+    /// dynamic user, who owns its state directory once it has run, and
+    /// must be able to replace the file.
+    pub fn write_state(&self, dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FileError> {
+        if !dir.is_dir() {
+            mkdir(dir, 0o700)?;
+        }
+        let path = dir.join(name);
+        replace(&path, bytes, 0o600)?;
+        let owner = std::fs::metadata(dir).map(|m| {
+            use std::os::unix::fs::MetadataExt as _;
+            (m.uid(), m.gid())
+        });
+        owner
+            .and_then(|(uid, gid)| std::os::unix::fs::chown(&path, Some(uid), Some(gid)))
+            .map_err(|source| FileError {
+                path,
+                what: "cannot give it to the state directory's owner",
+                source,
+            })
+    }
+}
+
 /// Held by a running `nuni setup`.
 #[derive(Debug)]
 pub struct SetupLock {
@@ -220,5 +256,30 @@ mod tests {
         );
         drop(held);
         assert!(root.lock().is_ok());
+    }
+
+    #[test]
+    fn the_daemons_state_is_written_for_its_owner() {
+        use std::os::unix::fs::MetadataExt as _;
+        let dir = tempfile::tempdir().unwrap();
+        let root = Root::new(dir.path());
+        assert_eq!(root.state(""), dir.path().join("var/lib/nuni"));
+        assert_eq!(root.state("/srv/nuni"), dir.path().join("srv/nuni"));
+        // A fresh install: the folder made, root's alone.
+        let state = root.state("");
+        root.write_state(&state, "floor.json", b"[]").unwrap();
+        assert_eq!(
+            (mode(&state), mode(&state.join("floor.json"))),
+            (0o700, 0o600)
+        );
+        // After the service ran, its dynamic user owns the folder: the file
+        // setup writes is given to it (only root can give a file away).
+        if rustix::process::geteuid().is_root() {
+            std::os::unix::fs::chown(&state, Some(61_234), Some(61_234)).unwrap();
+            root.write_state(&state, "floor.json", b"[1]").unwrap();
+            let m = std::fs::metadata(state.join("floor.json")).unwrap();
+            assert_eq!((m.uid(), m.gid()), (61_234, 61_234));
+            assert_eq!(std::fs::read(state.join("floor.json")).unwrap(), b"[1]");
+        }
     }
 }

@@ -38,6 +38,7 @@ struct Session {
     room: Option<String>,
     contacts: Option<Vec<Checked>>,
     drill: Option<Drill>,
+    look: Option<super::look::Look>,
     done: bool,
 }
 
@@ -224,9 +225,10 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     if let Err(r) = admitted(&ctx, &headers) {
         return r;
     }
-    let (camera, room, contacts) = {
+    let (camera, room, contacts, floor) = {
         let s = ctx.session();
-        (s.camera.clone(), s.room.clone(), s.contacts.clone())
+        let floor = s.look.as_ref().map(|l| l.floor()).filter(|f| !f.is_empty());
+        (s.camera.clone(), s.room.clone(), s.contacts.clone(), floor)
     };
     let opts = ctx.opts.clone();
     let done = tokio::task::spawn_blocking(move || {
@@ -234,6 +236,7 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
             camera: camera.as_ref().map(|(a, s, _)| (a, s)),
             room: room.as_deref(),
             contacts: contacts.as_deref(),
+            floor: floor.as_deref(),
         };
         super::write::write(&opts, answers)
     })
@@ -243,7 +246,10 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
             let mut s = ctx.session();
             s.done = true;
             s.code.spend();
+            // The camera's stream is the daemon's now.
+            let look = s.look.take();
             drop(s);
+            tokio::task::spawn_blocking(move || drop(look));
             ctx.finished.cancel();
             json(&written)
         }
@@ -381,6 +387,83 @@ async fn drill_state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     json(&view)
 }
 
+/// The live picture starts (again) on the camera just connected.
+async fn start_look(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let Some((answer, secrets, _)) = ctx.session().camera.clone() else {
+        return error(
+            StatusCode::CONFLICT,
+            Some("camera"),
+            "connect the camera first",
+        );
+    };
+    let opts = ctx.opts.clone();
+    let started = tokio::task::spawn_blocking(move || {
+        let answers = super::write::Answers {
+            camera: Some((&answer, &secrets)),
+            ..Default::default()
+        };
+        let (_, cfg) = super::write::candidate(&opts, answers).map_err(|e| e.to_string())?;
+        super::look::Look::start(cfg, Some(secrets[0].clone()))
+    })
+    .await;
+    let look = match started {
+        Ok(Ok(l)) => l,
+        Ok(Err(e)) => return error(StatusCode::UNPROCESSABLE_ENTITY, Some("look"), e),
+        Err(e) => {
+            return error(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                Some("look"),
+                e.to_string(),
+            );
+        }
+    };
+    let status = look.status();
+    let old = ctx.session().look.replace(look);
+    tokio::task::spawn_blocking(move || drop(old));
+    json(&status)
+}
+
+/// What the picture shows: people, the floor learned, or why nothing.
+async fn look_state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    match &ctx.session().look {
+        Some(l) => json(&l.status()),
+        None => error(
+            StatusCode::NOT_FOUND,
+            Some("look"),
+            "the picture is not open",
+        ),
+    }
+}
+
+/// The newest picture, as a JPEG (never cached: it is live).
+async fn look_picture(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let jpeg = ctx.session().look.as_ref().and_then(|l| l.jpeg());
+    match jpeg {
+        Some(j) => (
+            [
+                (header::CONTENT_TYPE, "image/jpeg"),
+                (header::CACHE_CONTROL, "no-store"),
+            ],
+            j.as_ref().clone(),
+        )
+            .into_response(),
+        None => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            Some("look"),
+            "no picture yet",
+        ),
+    }
+}
+
 async fn not_found() -> Response {
     error(StatusCode::NOT_FOUND, None, "no such page")
 }
@@ -405,6 +488,7 @@ pub fn serve(
             room: None,
             contacts: None,
             drill: None,
+            look: None,
             done: false,
         })),
         finished: finished.clone(),
@@ -417,6 +501,8 @@ pub fn serve(
         .route("/api/setup/camera", post(set_camera))
         .route("/api/setup/room", post(set_room))
         .route("/api/setup/contacts", post(set_contacts))
+        .route("/api/setup/look", post(start_look).get(look_state))
+        .route("/api/setup/look.jpg", get(look_picture))
         .route("/api/setup/drill", post(start_drill).get(drill_state))
         .route("/api/setup/finish", post(finish))
         .fallback(not_found)

@@ -31,6 +31,8 @@ pub enum SetupError {
 pub struct Written {
     pub config: PathBuf,
     pub secrets: Vec<PathBuf>,
+    /// The floor learned from the live picture, where the daemon reads it.
+    pub floor: Option<PathBuf>,
     pub started: String,
 }
 
@@ -41,6 +43,8 @@ pub struct Answers<'a> {
     pub camera: Option<(&'a CameraAnswer, &'a [String; 2])>,
     pub room: Option<&'a str>,
     pub contacts: Option<&'a [Checked]>,
+    /// The floor learned from the live picture, for the daemon to start with.
+    pub floor: Option<&'a [crate::perception::down::Footprint]>,
 }
 
 /// The configuration with `answers` in it, checked as `check-config`
@@ -96,10 +100,19 @@ pub fn write(opts: &Options, answers: Answers<'_>) -> Result<Written, SetupError
     }
     check_secrets(&cfg, &path, &root.credentials())?;
     root.write_config(&new)?;
+    let mut floor_file = None;
+    if let Some(floor) = answers.floor {
+        // The daemon's own file (`floor.json`), in its own format.
+        let text = serde_json::to_vec(floor).unwrap_or_default();
+        let dir = root.state(&cfg.daemon.state_dir);
+        root.write_state(&dir, "floor.json", &text)?;
+        floor_file = Some(dir.join("floor.json"));
+    }
     let started = start(&opts.start, &path)?;
     Ok(Written {
         secrets,
         config: path,
+        floor: floor_file,
         started,
     })
 }

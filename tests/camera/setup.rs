@@ -153,9 +153,14 @@ fn camera(port: u16, rtsp: u16, password: &str, tapo: &str, stream: &str) -> Val
 /// A Tapo C220 on the network: the emulator (secure login), its substream
 /// with sound as the camera account, announced by WS-Discovery.
 async fn a_camera() -> (Emulator, common::RtspServer, Responder) {
-    let emu = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
     let video = common::test_video("setup-h264.mp4", "libx264", 30);
-    let rtsp = common::RtspServer::start_with_sound(&video, Some((CAM_USER, CAM_PW)));
+    a_camera_showing(&video).await
+}
+
+/// `a_camera`, its substream `video`.
+async fn a_camera_showing(video: &Path) -> (Emulator, common::RtspServer, Responder) {
+    let emu = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
+    let rtsp = common::RtspServer::start_with_sound(video, Some((CAM_USER, CAM_PW)));
     let found = Responder::start(
         &format!("http://127.0.0.1:{}/onvif/device_service", emu.port()),
         "Mum's camera",
@@ -267,6 +272,12 @@ async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
     assert!(!root.join("etc/nuni/credentials").exists());
     let (s, b) = setup.ask("POST", "/api/setup/finish", None).await;
     assert_eq!((s, &b["field"]), (409, &json!("camera")), "{b}");
+    let (s, b) = setup.ask("POST", "/api/setup/look", None).await;
+    assert_eq!(
+        (s, &b["field"]),
+        (409, &json!("camera")),
+        "no picture before the camera: {b}"
+    );
 
     // The right answers.
     let (s, seen) = setup
@@ -289,6 +300,37 @@ async fn setup_finds_and_checks_the_camera_and_writes_what_the_service_reads() {
     );
     assert_eq!(seen["audio"], "pcm_alaw 8000 Hz");
     assert_eq!(seen["warnings"], json!([]));
+    // The live picture: the substream through the pose model, a JPEG of
+    // the camera's size; nobody in the test pattern, so no floor.
+    let (s, b) = setup.ask("POST", "/api/setup/look", None).await;
+    assert_eq!(s, 200, "{b}");
+    let status = crate::common::until("the first picture", async || {
+        let (_, v) = setup.ask("GET", "/api/setup/look", None).await;
+        (v["frames"].as_u64() > Some(2)).then_some(v)
+    })
+    .await;
+    assert_eq!(
+        (status["persons"].as_u64(), status["footprints"].as_u64()),
+        (Some(0), Some(0)),
+        "{status}"
+    );
+    assert_eq!(status["problem"], Value::Null);
+    let picture = setup
+        .http
+        .get(format!("{}/api/setup/look.jpg", setup.base))
+        .header("X-Nuni-Setup-Code", &setup.code)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(picture.headers()["content-type"], "image/jpeg");
+    assert_eq!(picture.headers()["cache-control"], "no-store");
+    let img = image::load_from_memory(&picture.bytes().await.unwrap()).unwrap();
+    assert_eq!((img.width(), img.height()), (640, 360));
+    assert_eq!(
+        setup.call("GET", "/api/setup/look.jpg", None, None).await.0,
+        401,
+        "the picture needs the code too"
+    );
     let (s, _) = setup
         .ask(
             "POST",
@@ -543,7 +585,10 @@ fn lan_address() -> std::net::IpAddr {
 async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_service() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    let (emu, rtsp, _found) = a_camera().await;
+    // People standing in the picture (OpenCV's pedestrians), as the camera frames them.
+    let media = tempfile::tempdir().unwrap();
+    let street = common::camera_video(media.path(), "vtest-510.png", 90);
+    let (emu, rtsp, _found) = a_camera_showing(&street).await;
     let ntfy = crate::ntfy::Ntfy::start();
     let n = ntfy.base.clone();
     // Started as systemd starts the service: the daemon runs in the
@@ -652,6 +697,22 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
         "{ok}"
     );
     wd.screenshot(&phone, "setup-4-connected.png").await;
+
+    // The live picture, and the floor learned where the people stand.
+    wd.click(&phone, "#look-go").await;
+    let words = wd
+        .until_contains(&phone, "#look-words", "The floor is learned at")
+        .await;
+    assert!(words.contains("people in view"), "{words}");
+    let scroll =
+        json!({"script": "document.getElementById('look-words').scrollIntoView()", "args": []});
+    wd.cmd(
+        reqwest::Method::POST,
+        &format!("/session/{phone}/execute/sync"),
+        scroll,
+    )
+    .await;
+    wd.screenshot(&phone, "setup-4-floor.png").await;
 
     // The room, then write and start.
     wd.type_into(&phone, "#room", "Mum's room").await;
@@ -771,6 +832,23 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     })
     .await;
     assert_eq!(health["problems"], json!([]), "{health}");
+    // It starts with the floor setup learned.
+    let floor: Vec<Value> = serde_json::from_str(
+        &std::fs::read_to_string(root.join("var/lib/nuni/floor.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(!floor.is_empty());
+    let loaded = crate::common::until("the floor loaded", async || {
+        let text = std::fs::read_to_string(&log).ok()?;
+        let line = text.lines().find(|l| l.contains("floor loaded"))?;
+        serde_json::from_str::<Value>(line).ok()
+    })
+    .await;
+    assert_eq!(
+        loaded["footprints"].as_u64(),
+        Some(floor.len() as u64),
+        "{loaded}"
+    );
     let daemon_log = std::fs::read_to_string(&log).unwrap();
     assert!(!daemon_log.contains("\"level\":\"ERROR\""), "{daemon_log}");
 }

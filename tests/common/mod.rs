@@ -233,6 +233,37 @@ pub fn person_video(dir: &Path, seconds: u32) -> PathBuf {
     still_video(dir, "astronaut.png", seconds)
 }
 
+/// `seconds` at 15 fps of a pose reference photograph as the camera's
+/// substream frames it: 640x360, the photograph whole in the middle.
+pub fn camera_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
+    let png = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/pose")
+        .join(photo);
+    let out = dir.join(Path::new(photo).with_extension("640x360.mp4"));
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-loop", "1", "-i"])
+        .arg(&png)
+        .arg("-t")
+        .arg(seconds.to_string())
+        .args([
+            "-vf",
+            "scale=640:360:force_original_aspect_ratio=decrease,pad=640:360:(ow-iw)/2:(oh-ih)/2",
+            "-r",
+            "15",
+            "-c:v",
+            "libx264",
+            "-g",
+            "15",
+            "-pix_fmt",
+            "yuv420p",
+        ])
+        .arg(&out)
+        .status()
+        .expect("ffmpeg not found: run scripts/setup");
+    assert!(status.success());
+    out
+}
+
 /// `seconds` at 15 fps of one of the pose reference's photographs
 /// (tests/fixtures/pose), in `dir`.
 pub fn still_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
