@@ -193,6 +193,12 @@ pub fn set_contacts(doc: &mut DocumentMut, contacts: &[Contact]) -> Result<(), E
     Ok(())
 }
 
+/// `[voice] enabled`: answers heard in the answer windows.
+pub fn set_voice(doc: &mut DocumentMut, enabled: bool) -> Result<(), EditError> {
+    set(table(doc, "voice")?, "enabled", value(enabled));
+    Ok(())
+}
+
 /// What is set already, for a second run to show.
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Current {

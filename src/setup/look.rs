@@ -7,7 +7,8 @@
 //! state directory), so the first night already knows where the floor is.
 //!
 //! One thread ("nuni-setup-look") owns the model and the pipeline; the
-//! source thread under it is the daemon's own. Nothing of the picture is
+//! source thread under it is the daemon's own, and the stream's sound goes
+//! to the ear ([`super::hear`]). Nothing of the picture is
 //! stored or leaves the device: the page asks for the newest one.
 
 use crate::annotate::draw::{Canvas, Rgb};
@@ -42,12 +43,14 @@ struct Seen {
     floor: Vec<Footprint>,
 }
 
-/// The running picture; stopped when dropped.
+/// The running picture, and the ear on the same stream's sound; stopped
+/// when dropped.
 #[derive(Debug)]
 pub struct Look {
     seen: Arc<Mutex<Seen>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
+    pub ear: super::hear::Ear,
 }
 
 impl Look {
@@ -56,11 +59,18 @@ impl Look {
     pub fn start(cfg: crate::config::Config, password: Option<String>) -> Result<Look, String> {
         let seen = Arc::new(Mutex::new(Seen::default()));
         let stop = Arc::new(AtomicBool::new(false));
+        // The camera's microphone comes in the same RTSP session.
+        let (tap, rx) = crate::tap::Tap::new(
+            Duration::from_secs_f64(cfg.voice.preroll_s),
+            Duration::from_secs_f64(cfg.camera.stream_delay_s),
+        );
+        let tap = Arc::new(tap);
+        let ear = super::hear::Ear::start(&cfg, tap.clone(), rx)?;
         let (s, st) = (seen.clone(), stop.clone());
         let thread = std::thread::Builder::new()
             .name("nuni-setup-look".into())
             .spawn(move || {
-                if let Err(problem) = watch(&cfg, password, &s, &st) {
+                if let Err(problem) = watch(&cfg, password, tap, &s, &st) {
                     lock(&s).status.problem = Some(problem);
                 }
             })
@@ -69,6 +79,7 @@ impl Look {
             seen,
             stop,
             thread: Some(thread),
+            ear,
         })
     }
 
@@ -107,6 +118,7 @@ fn lock(s: &Mutex<Seen>) -> std::sync::MutexGuard<'_, Seen> {
 fn watch(
     cfg: &crate::config::Config,
     password: Option<String>,
+    tap: Arc<crate::tap::Tap>,
     seen: &Mutex<Seen>,
     stop: &AtomicBool,
 ) -> Result<(), String> {
@@ -121,9 +133,9 @@ fn watch(
         .map_err(|e| e.to_string())?;
     let mut model = build::pose_model(cfg, &rt).map_err(|e| e.to_string())?;
     let mut pl = build::pipeline(cfg, Some(&rt)).map_err(|e| e.to_string())?;
-    let source =
-        crate::source::Source::spawn(crate::source::Settings::from_config(&cfg.source, password))
-            .map_err(|e| e.to_string())?;
+    let mut settings = crate::source::Settings::from_config(&cfg.source, password);
+    settings.audio = Some(tap);
+    let source = crate::source::Source::spawn(settings).map_err(|e| e.to_string())?;
     let frames = source.frames();
     let start = Instant::now();
     let mut last = None::<Instant>;

@@ -16,6 +16,7 @@ pub mod contacts;
 pub mod drill;
 pub mod edit;
 pub mod files;
+pub mod hear;
 pub mod look;
 pub mod options;
 pub mod server;

@@ -228,8 +228,20 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     let (camera, room, contacts, floor) = {
         let s = ctx.session();
         let floor = s.look.as_ref().map(|l| l.floor()).filter(|f| !f.is_empty());
-        (s.camera.clone(), s.room.clone(), s.contacts.clone(), floor)
+        // Answers by voice are turned on once both were heard here.
+        let voice = s
+            .look
+            .as_ref()
+            .map(|l| l.ear.status())
+            .filter(|h| h.help && h.okay);
+        (
+            s.camera.clone(),
+            s.room.clone(),
+            s.contacts.clone(),
+            (floor, voice.is_some()),
+        )
     };
+    let (floor, voice) = floor;
     let opts = ctx.opts.clone();
     let done = tokio::task::spawn_blocking(move || {
         let answers = super::write::Answers {
@@ -237,6 +249,7 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
             room: room.as_deref(),
             contacts: contacts.as_deref(),
             floor: floor.as_deref(),
+            voice: voice.then_some(true),
         };
         super::write::write(&opts, answers)
     })
@@ -464,6 +477,41 @@ async fn look_picture(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     }
 }
 
+/// "Can you hear me?": the ear listens for a while on the camera's sound.
+async fn start_hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let s = ctx.session();
+    let Some(look) = &s.look else {
+        return error(
+            StatusCode::CONFLICT,
+            Some("look"),
+            "show the picture first: the microphone is the camera's",
+        );
+    };
+    look.ear.check(HEAR_S);
+    json(&look.ear.status())
+}
+
+/// Listen this long for "help" and "I'm okay" (the question included).
+const HEAR_S: f64 = 20.0;
+
+/// What the ear heard so far.
+async fn hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    match &ctx.session().look {
+        Some(l) => json(&l.ear.status()),
+        None => error(
+            StatusCode::NOT_FOUND,
+            Some("look"),
+            "the picture is not open",
+        ),
+    }
+}
+
 async fn not_found() -> Response {
     error(StatusCode::NOT_FOUND, None, "no such page")
 }
@@ -503,6 +551,7 @@ pub fn serve(
         .route("/api/setup/contacts", post(set_contacts))
         .route("/api/setup/look", post(start_look).get(look_state))
         .route("/api/setup/look.jpg", get(look_picture))
+        .route("/api/setup/hear", post(start_hearing).get(hearing))
         .route("/api/setup/drill", post(start_drill).get(drill_state))
         .route("/api/setup/finish", post(finish))
         .fallback(not_found)

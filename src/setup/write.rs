@@ -45,6 +45,8 @@ pub struct Answers<'a> {
     pub contacts: Option<&'a [Checked]>,
     /// The floor learned from the live picture, for the daemon to start with.
     pub floor: Option<&'a [crate::perception::down::Footprint]>,
+    /// `[voice] enabled`, once "help" and "I'm okay" were heard.
+    pub voice: Option<bool>,
 }
 
 /// The configuration with `answers` in it, checked as `check-config`
@@ -61,6 +63,9 @@ pub fn candidate(
     }
     if let Some(r) = answers.room {
         edit::set_room(&mut doc, r)?;
+    }
+    if let Some(on) = answers.voice {
+        edit::set_voice(&mut doc, on)?;
     }
     if let Some(c) = answers.contacts {
         let contacts: Vec<_> = c.iter().map(|c| c.contact.clone()).collect();

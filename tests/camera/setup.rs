@@ -714,6 +714,19 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     .await;
     wd.screenshot(&phone, "setup-4-floor.png").await;
 
+    // The speaker and the microphone: a real person's "help" and "yes"
+    // come through the camera's audio track while nuni listens.
+    wd.click(&phone, "#hear-go").await;
+    wd.until_contains(&phone, "#hear-words", "Listening").await;
+    let mut rtsp = rtsp;
+    rtsp.play(media.path(), "help", &common::real_answer_8k("help"));
+    tokio::time::sleep(std::time::Duration::from_secs(3)).await;
+    rtsp.play(media.path(), "yes", &common::real_answer_8k("yes"));
+    wd.until_contains(&phone, "#hear-words", "Both heard").await;
+    let heard = wd.until_contains(&phone, "#heard", "I'm okay").await;
+    assert!(heard.contains(": help"), "{heard}");
+    wd.screenshot(&phone, "setup-4-heard.png").await;
+
     // The room, then write and start.
     wd.type_into(&phone, "#room", "Mum's room").await;
     wd.click(&phone, "#room-go").await;
@@ -805,6 +818,12 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     );
     let text = std::fs::read_to_string(root.join("etc/nuni/config.toml")).unwrap();
     assert!(text.contains("room = \"Mum's room\"") && text.contains("backend = \"tapo\""));
+    let cfg: toml::Value = toml::from_str(&text).unwrap();
+    assert_eq!(
+        cfg["voice"]["enabled"].as_bool(),
+        Some(true),
+        "both answers were heard"
+    );
     let mut setup = setup;
     assert!(setup.child.wait().unwrap().success());
 

@@ -233,6 +233,34 @@ pub fn person_video(dir: &Path, seconds: u32) -> PathBuf {
     still_video(dir, "astronaut.png", seconds)
 }
 
+/// A real recorded answer (a person, not a synthesizer) as 8 kHz
+/// samples: `scripts/real-answers` takes them from Debian packages into
+/// the cache (scripts/setup runs it).
+pub fn real_answer_8k(name: &str) -> Vec<i16> {
+    let dir = std::env::var_os("NUNI_REAL_ANSWERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/nuni/real-answers")
+        });
+    let path = dir.join(format!("{name}.wav"));
+    assert!(
+        path.exists(),
+        "{}: run scripts/real-answers",
+        path.display()
+    );
+    let out = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(&path)
+        .args(["-ac", "1", "-ar", "8000", "-f", "s16le", "-"])
+        .output()
+        .expect("ffmpeg not found: run scripts/setup");
+    assert!(out.status.success());
+    out.stdout
+        .chunks_exact(2)
+        .map(|b| i16::from_le_bytes([b[0], b[1]]))
+        .collect()
+}
+
 /// `seconds` at 15 fps of a pose reference photograph as the camera's
 /// substream frames it: 640x360, the photograph whole in the middle.
 pub fn camera_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
@@ -301,6 +329,8 @@ pub fn listening<R: BufRead>(out: &mut std::io::Lines<R>, silent: &str) -> u16 {
 pub struct RtspServer {
     child: Child,
     pub port: u16,
+    /// Where "play FILE.raw" goes, with sound.
+    stdin: Option<std::process::ChildStdin>,
 }
 
 impl RtspServer {
@@ -326,13 +356,30 @@ impl RtspServer {
             cmd.args([u, p]);
         }
         let mut child = cmd
+            .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
         let mut out = BufReader::new(child.stdout.take().unwrap()).lines();
         let port = listening(&mut out, "RTSP server said nothing");
-        RtspServer { child, port }
+        // What it says after (each sound played) is read, so it never
+        // writes into a closed pipe.
+        std::thread::spawn(move || out.for_each(drop));
+        let stdin = child.stdin.take();
+        RtspServer { child, port, stdin }
+    }
+
+    /// With sound: `samples` (8 kHz) go out on the audio track now, as the
+    /// camera's microphone would hear them.
+    pub fn play(&mut self, dir: &Path, name: &str, samples: &[i16]) {
+        use std::io::Write as _;
+        let raw = dir.join(format!("{name}.raw"));
+        let bytes: Vec<u8> = samples.iter().flat_map(|s| s.to_le_bytes()).collect();
+        std::fs::write(&raw, bytes).unwrap();
+        let stdin = self.stdin.as_mut().expect("started with sound");
+        writeln!(stdin, "play {}", raw.display()).unwrap();
+        stdin.flush().unwrap();
     }
 
     pub fn url(&self, user: Option<&str>) -> String {
