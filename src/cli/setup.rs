@@ -35,6 +35,10 @@ pub(crate) struct Args {
         default_values = ["sh", "-c", "systemctl enable nuni.service && systemctl restart --no-block nuni.service"]
     )]
     pub(crate) start_command: Vec<String>,
+    /// The script that installs a missing model (the package's; it is
+    /// told where with NUNI_MODEL_DEST).
+    #[arg(long, value_name = "PROGRAM", default_value = "nuni-prepare-models")]
+    pub(crate) prepare_command: String,
 }
 
 pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -62,6 +66,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<ExitCode> {
                 ..Discover::default()
             },
             policy: crate::alert::target::Policy::from_config(&crate::config::Alerts::default()),
+            prepare: vec![args.prepare_command.clone()],
         };
         let announce: Arc<dyn Fn(&str) + Send + Sync> = Arc::new(|c: &str| {
             println!("too many wrong codes: the new code is {c}");

@@ -18,6 +18,7 @@ pub mod edit;
 pub mod files;
 pub mod hear;
 pub mod look;
+pub mod needs;
 pub mod options;
 pub mod server;
 pub mod write;

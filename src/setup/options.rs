@@ -16,4 +16,6 @@ pub struct Options {
     pub discover: Discover,
     /// How test alerts are sent (`[alerts]`' timeouts and backoff).
     pub policy: crate::alert::target::Policy,
+    /// The script that installs a missing model (`nuni-prepare-models`).
+    pub prepare: Vec<String>,
 }

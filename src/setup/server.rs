@@ -39,6 +39,7 @@ struct Session {
     contacts: Option<Vec<Checked>>,
     drill: Option<Drill>,
     look: Option<super::look::Look>,
+    install: Option<super::needs::Install>,
     done: bool,
 }
 
@@ -512,6 +513,95 @@ async fn hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     }
 }
 
+/// The configuration this run would write (the camera as answered so far).
+fn candidate_config(ctx: &Ctx) -> Result<crate::config::Config, Response> {
+    let camera = ctx.session().camera.clone();
+    let answers = super::write::Answers {
+        camera: camera.as_ref().map(|(a, s, _)| (a, s)),
+        ..Default::default()
+    };
+    super::write::candidate(&ctx.opts, answers)
+        .map(|(_, cfg)| cfg)
+        .map_err(|e| error(StatusCode::UNPROCESSABLE_ENTITY, None, e.to_string()))
+}
+
+/// What the daemon needs, each found (and loaded) or not.
+async fn needs(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    let cfg = match candidate_config(&ctx) {
+        Ok(c) => c,
+        Err(r) => return r,
+    };
+    match tokio::task::spawn_blocking(move || super::needs::check(&cfg)).await {
+        Ok(n) => json(&serde_json::json!({ "needs": n })),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+#[derive(serde::Deserialize)]
+struct InstallForm {
+    id: String,
+}
+
+/// Installs one missing model with the packaged script.
+async fn start_install(
+    State(ctx): State<Ctx>,
+    headers: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Response {
+    let form: InstallForm = match admitted_body(&ctx, &headers, b) {
+        Ok(f) => f,
+        Err(r) => return r,
+    };
+    let cfg = match candidate_config(&ctx) {
+        Ok(c) => c,
+        Err(r) => return r,
+    };
+    let need = super::needs::check(&cfg)
+        .into_iter()
+        .find(|n| n.id == form.id);
+    let (Some(need), Some(args)) = (need, super::needs::prepare_args(&form.id)) else {
+        return error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some("id"),
+            "nothing setup can install by that name",
+        );
+    };
+    let mut s = ctx.session();
+    if s.install.as_ref().is_some_and(|i| i.progress().running) {
+        return error(
+            StatusCode::CONFLICT,
+            Some("id"),
+            "an install is still going: wait for it to end",
+        );
+    }
+    match super::needs::Install::start(&form.id, &ctx.opts.prepare, args, &need.path) {
+        Ok(i) => {
+            let p = i.progress();
+            s.install = Some(i);
+            json(&p)
+        }
+        Err(e) => error(StatusCode::UNPROCESSABLE_ENTITY, Some("id"), e),
+    }
+}
+
+/// How the install goes.
+async fn install_state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
+    if let Err(r) = admitted(&ctx, &headers) {
+        return r;
+    }
+    match &ctx.session().install {
+        Some(i) => json(&i.progress()),
+        None => error(
+            StatusCode::NOT_FOUND,
+            Some("id"),
+            "nothing is being installed",
+        ),
+    }
+}
+
 async fn not_found() -> Response {
     error(StatusCode::NOT_FOUND, None, "no such page")
 }
@@ -537,6 +627,7 @@ pub fn serve(
             contacts: None,
             drill: None,
             look: None,
+            install: None,
             done: false,
         })),
         finished: finished.clone(),
@@ -552,6 +643,8 @@ pub fn serve(
         .route("/api/setup/look", post(start_look).get(look_state))
         .route("/api/setup/look.jpg", get(look_picture))
         .route("/api/setup/hear", post(start_hearing).get(hearing))
+        .route("/api/setup/needs", get(needs))
+        .route("/api/setup/install", post(start_install).get(install_state))
         .route("/api/setup/drill", post(start_drill).get(drill_state))
         .route("/api/setup/finish", post(finish))
         .fallback(not_found)

@@ -42,16 +42,29 @@ impl Setup {
 
     /// With `start` as its start command.
     fn start_with(root: &Path, listen: &str, start: &[&str]) -> Setup {
-        let mut child = common::nuni()
-            .args([
-                "setup",
-                "--listen",
-                listen,
-                "--discover-from",
-                "127.0.0.1",
-                "--root",
-            ])
-            .arg(root)
+        Setup::start_more(root, listen, start, |_| {})
+    }
+
+    /// `start_with`, `more` adding to its command line and environment.
+    fn start_more(
+        root: &Path,
+        listen: &str,
+        start: &[&str],
+        more: impl FnOnce(&mut std::process::Command),
+    ) -> Setup {
+        let mut cmd = common::nuni();
+        cmd.args([
+            "setup",
+            "--listen",
+            listen,
+            "--discover-from",
+            "127.0.0.1",
+            "--root",
+        ])
+        .arg(root);
+        // Before the start command, which takes the rest of the line.
+        more(&mut cmd);
+        let mut child = cmd
             .arg("--start-command")
             .args(start)
             .stdout(Stdio::piped())
@@ -654,6 +667,13 @@ async fn the_setup_page_in_a_browser_takes_a_phone_from_the_code_to_a_started_se
     wd.click(&phone, "#code-go").await;
     wd.until_contains(&phone, "#current", "No camera is set yet")
         .await;
+    // What the daemon needs: all here on this machine.
+    let needs = wd
+        .until_contains(&phone, "#need-pose", "loads, the shape nuni expects")
+        .await;
+    assert!(needs.starts_with('\u{2713}'), "{needs}");
+    wd.until_contains(&phone, "#need-runtime", "loads").await;
+    wd.screenshot(&phone, "setup-1-needs.png").await;
 
     // The camera, found and picked.
     wd.click(&phone, "#find").await;
@@ -1083,4 +1103,93 @@ async fn the_people_who_come_are_tested_in_ladder_order_and_each_is_waited_for()
     let (s, b) = setup.ask("POST", "/api/setup/finish", None).await;
     assert_eq!((s, &b["field"]), (409, &json!("camera")), "{b}");
     assert!(!dir.path().join("etc/nuni/config.toml").exists());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn what_the_daemon_needs_is_checked_and_a_missing_model_installed_by_the_packaged_script() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    // The packaged paths, nothing there yet; the shipped script, with a
+    // cache holding the exported model (as CI's and an installer's have).
+    let dest = root.join("usr/local/share/nuni/yolo11n-pose.onnx");
+    let shipped =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml")).unwrap();
+    let text = shipped.replace(
+        "pose_model = \"models/yolo11n-pose.onnx\"",
+        &format!("pose_model = \"{}\"", dest.display()),
+    );
+    assert_ne!(text, shipped);
+    std::fs::create_dir_all(root.join("etc/nuni")).unwrap();
+    std::fs::write(root.join("etc/nuni/config.toml"), &text).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/models/yolo11n-pose.onnx"),
+        cache.path().join("yolo11n-pose-384x640.onnx"),
+    )
+    .unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/prepare-models");
+    let setup = Setup::start_more(root, "127.0.0.1:0", &["true"], |c| {
+        c.args(["--prepare-command", script])
+            .env("NUNI_MODEL_CACHE", cache.path());
+    });
+    let need = |v: &Value, id: &str| {
+        v["needs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {id} in {v}"))
+    };
+    let (s, v) = setup.ask("GET", "/api/setup/needs", None).await;
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(need(&v, "runtime")["ok"], true, "{v}");
+    let pose = need(&v, "pose");
+    assert_eq!(
+        (pose["ok"].as_bool(), pose["words"].as_str()),
+        (Some(false), Some("missing")),
+        "{v}"
+    );
+    assert_eq!(pose["path"], dest.to_str().unwrap());
+    assert!(
+        pose["takes"].as_str().unwrap().contains("minutes"),
+        "{pose}"
+    );
+    // ONNX Runtime is JetPack's, copied by hand: not installed from here.
+    let (s, b) = setup
+        .ask("POST", "/api/setup/install", Some(json!({"id": "runtime"})))
+        .await;
+    assert_eq!((s, &b["field"]), (422, &json!("id")), "{b}");
+
+    // A model file that is no model: said in words, with the shape expected.
+    std::fs::create_dir_all(dest.parent().unwrap()).unwrap();
+    std::fs::write(&dest, b"not an ONNX model").unwrap();
+    let (_, v) = setup.ask("GET", "/api/setup/needs", None).await;
+    let bad = need(&v, "pose");
+    assert_eq!(bad["ok"], false, "{v}");
+    assert_ne!(bad["words"], "missing", "{v}");
+    std::fs::remove_file(&dest).unwrap();
+
+    // Installed by the script, its lines and time on the way.
+    let (s, p) = setup
+        .ask("POST", "/api/setup/install", Some(json!({"id": "pose"})))
+        .await;
+    assert_eq!(s, 200, "{p}");
+    let done = crate::common::until("the install", async || {
+        let (_, p) = setup.ask("GET", "/api/setup/install", None).await;
+        (p["running"] == false).then_some(p)
+    })
+    .await;
+    assert_eq!(done["ok"], true, "{done}");
+    let lines = done["lines"].to_string();
+    assert!(
+        lines.contains("prepare-models:") && lines.contains("yolo11n-pose"),
+        "{lines}"
+    );
+    assert!(done["elapsed_s"].as_f64().unwrap() > 0.0);
+    let (_, v) = setup.ask("GET", "/api/setup/needs", None).await;
+    let pose = need(&v, "pose");
+    assert_eq!(pose["ok"], true, "{v}");
+    assert_eq!(pose["words"], "loads, the shape nuni expects");
+    assert!(dest.is_file());
 }
