@@ -125,7 +125,7 @@ impl Root {
     /// must be able to replace the file.
     pub fn write_state(&self, dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FileError> {
         if !dir.is_dir() {
-            mkdir(dir, 0o700)?;
+            mkdir_owned(dir)?;
         }
         let path = dir.join(name);
         replace(&path, bytes, 0o600)?;
@@ -156,6 +156,34 @@ fn mkdir_keeping(dir: &Path) -> Result<(), FileError> {
         what: "cannot create the folder",
         source,
     })
+}
+
+/// The folder and those above it that are missing, made 0700 and given to
+/// the owner of the nearest one that was there (the state directory's
+/// owner, for a folder inside it).
+fn mkdir_owned(dir: &Path) -> Result<(), FileError> {
+    use std::os::unix::fs::MetadataExt as _;
+    let mut missing = Vec::new();
+    let mut at = dir;
+    while !at.exists() {
+        missing.push(at.to_owned());
+        match at.parent() {
+            Some(p) => at = p,
+            None => break,
+        }
+    }
+    let owner = std::fs::metadata(at).map(|m| (m.uid(), m.gid())).ok();
+    for d in missing.iter().rev() {
+        mkdir(d, 0o700)?;
+        if let Some((uid, gid)) = owner {
+            std::os::unix::fs::chown(d, Some(uid), Some(gid)).map_err(|source| FileError {
+                path: d.clone(),
+                what: "cannot give the folder to its parent's owner",
+                source,
+            })?;
+        }
+    }
+    Ok(())
 }
 
 fn mkdir(dir: &Path, mode: u32) -> Result<(), FileError> {
@@ -280,6 +308,18 @@ mod tests {
             let m = std::fs::metadata(state.join("floor.json")).unwrap();
             assert_eq!((m.uid(), m.gid()), (61_234, 61_234));
             assert_eq!(std::fs::read(state.join("floor.json")).unwrap(), b"[1]");
+            // A folder made inside it is the owner's too, and its file.
+            let deep = state.join("voice-templates/help");
+            root.write_state(&deep, "setup.wav", b"RIFF").unwrap();
+            for p in [
+                state.join("voice-templates"),
+                deep.clone(),
+                deep.join("setup.wav"),
+            ] {
+                let m = std::fs::metadata(&p).unwrap();
+                assert_eq!((m.uid(), m.gid()), (61_234, 61_234), "{}", p.display());
+            }
+            assert_eq!(mode(&deep), 0o700);
         }
     }
 }

@@ -226,31 +226,42 @@ async fn finish(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     if let Err(r) = admitted(&ctx, &headers) {
         return r;
     }
-    let (camera, room, contacts, floor) = {
+    // What this run learned besides the answers typed: the floor, and
+    // what the ear heard (both answers turn voice on; with the templates
+    // recogniser, their recordings are the person's own).
+    struct Learned {
+        floor: Option<Vec<crate::perception::down::Footprint>>,
+        voice: bool,
+        recorded: Option<super::hear::Recorded>,
+    }
+    let (camera, room, contacts, learned) = {
         let s = ctx.session();
-        let floor = s.look.as_ref().map(|l| l.floor()).filter(|f| !f.is_empty());
-        // Answers by voice are turned on once both were heard here.
-        let voice = s
-            .look
-            .as_ref()
-            .map(|l| l.ear.status())
-            .filter(|h| h.help && h.okay);
+        let look = s.look.as_ref();
+        let heard = look.map(|l| l.ear.status()).filter(|h| h.help && h.okay);
+        let learned = Learned {
+            floor: look.map(|l| l.floor()).filter(|f| !f.is_empty()),
+            voice: heard.is_some(),
+            recorded: heard
+                .filter(|h| h.templates)
+                .and(look)
+                .map(|l| l.ear.recorded()),
+        };
         (
             s.camera.clone(),
             s.room.clone(),
             s.contacts.clone(),
-            (floor, voice.is_some()),
+            learned,
         )
     };
-    let (floor, voice) = floor;
     let opts = ctx.opts.clone();
     let done = tokio::task::spawn_blocking(move || {
         let answers = super::write::Answers {
             camera: camera.as_ref().map(|(a, s, _)| (a, s)),
             room: room.as_deref(),
             contacts: contacts.as_deref(),
-            floor: floor.as_deref(),
-            voice: voice.then_some(true),
+            floor: learned.floor.as_deref(),
+            voice: learned.voice.then_some(true),
+            templates: learned.recorded.as_deref(),
         };
         super::write::write(&opts, answers)
     })
@@ -478,11 +489,23 @@ async fn look_picture(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
     }
 }
 
+#[derive(Default, serde::Deserialize)]
+#[serde(default)]
+struct HearForm {
+    /// With the templates recogniser: which answer is recorded now.
+    answer: String,
+}
+
 /// "Can you hear me?": the ear listens for a while on the camera's sound.
-async fn start_hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
-    if let Err(r) = admitted(&ctx, &headers) {
-        return r;
-    }
+async fn start_hearing(
+    State(ctx): State<Ctx>,
+    headers: HeaderMap,
+    b: Result<Bytes, BytesRejection>,
+) -> Response {
+    let form: HearForm = match admitted_body(&ctx, &headers, b) {
+        Ok(f) => f,
+        Err(r) => return r,
+    };
     let s = ctx.session();
     let Some(look) = &s.look else {
         return error(
@@ -491,7 +514,7 @@ async fn start_hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
             "show the picture first: the microphone is the camera's",
         );
     };
-    look.ear.check(HEAR_S);
+    look.ear.check(HEAR_S, &form.answer);
     json(&look.ear.status())
 }
 

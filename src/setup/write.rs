@@ -33,6 +33,8 @@ pub struct Written {
     pub secrets: Vec<PathBuf>,
     /// The floor learned from the live picture, where the daemon reads it.
     pub floor: Option<PathBuf>,
+    /// The person's own recordings of the answers (templates recogniser).
+    pub recordings: Vec<PathBuf>,
     pub started: String,
 }
 
@@ -47,6 +49,9 @@ pub struct Answers<'a> {
     pub floor: Option<&'a [crate::perception::down::Footprint]>,
     /// `[voice] enabled`, once "help" and "I'm okay" were heard.
     pub voice: Option<bool>,
+    /// The person's own recordings of the answers, for the templates
+    /// recogniser.
+    pub templates: Option<&'a [(&'static str, Vec<i16>)]>,
 }
 
 /// The configuration with `answers` in it, checked as `check-config`
@@ -105,6 +110,20 @@ pub fn write(opts: &Options, answers: Answers<'_>) -> Result<Written, SetupError
     }
     check_secrets(&cfg, &path, &root.credentials())?;
     root.write_config(&new)?;
+    let mut recordings = Vec::new();
+    for (answer, samples) in answers.templates.unwrap_or_default() {
+        // One folder per phrase (the first of each list), as the
+        // recogniser reads them.
+        let phrase = match *answer {
+            "okay" => cfg.voice.okay.first(),
+            _ => cfg.voice.help.first(),
+        };
+        let Some(phrase) = phrase else { continue };
+        let dir = root.state(&cfg.voice.templates_dir).join(phrase);
+        let wav = crate::voice::clip::wav(samples, crate::voice::RATE);
+        root.write_state(&dir, "setup.wav", &wav)?;
+        recordings.push(dir.join("setup.wav"));
+    }
     let mut floor_file = None;
     if let Some(floor) = answers.floor {
         // The daemon's own file (`floor.json`), in its own format.
@@ -118,6 +137,7 @@ pub fn write(opts: &Options, answers: Answers<'_>) -> Result<Written, SetupError
         secrets,
         config: path,
         floor: floor_file,
+        recordings,
         started,
     })
 }

@@ -12,7 +12,7 @@ use crate::wsd_emu::Responder;
 use serde_json::{Value, json};
 use std::io::BufRead as _;
 use std::os::unix::fs::PermissionsExt as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 
 const TAPO_PW: &str = "cloud-Pass-123";
@@ -1192,4 +1192,146 @@ async fn what_the_daemon_needs_is_checked_and_a_missing_model_installed_by_the_p
     assert_eq!(pose["ok"], true, "{v}");
     assert_eq!(pose["words"], "loads, the shape nuni expects");
     assert!(dest.is_file());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn with_the_templates_recogniser_the_answers_are_recorded_as_the_persons_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let shipped =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml")).unwrap();
+    let text = shipped.replace("recogniser = \"whisper\"", "recogniser = \"templates\"");
+    assert_ne!(text, shipped);
+    std::fs::create_dir_all(root.join("etc/nuni")).unwrap();
+    std::fs::write(root.join("etc/nuni/config.toml"), &text).unwrap();
+    let media = tempfile::tempdir().unwrap();
+    let video = common::test_video("setup-h264.mp4", "libx264", 30);
+    let (emu, mut rtsp, _found) = a_camera_showing(&video).await;
+    let setup = Setup::start_with(root, "127.0.0.1:0", &["true"]);
+    let (s, b) = setup
+        .ask(
+            "POST",
+            "/api/setup/camera",
+            Some(camera(emu.port(), rtsp.port, CAM_PW, TAPO_PW, "")),
+        )
+        .await;
+    assert_eq!(s, 200, "{b}");
+    assert_eq!(setup.ask("POST", "/api/setup/look", None).await.0, 200);
+    // The stream is open (its sound comes with its pictures).
+    crate::common::until("the picture", async || {
+        let (_, v) = setup.ask("GET", "/api/setup/look", None).await;
+        (v["frames"].as_u64() > Some(2)).then_some(())
+    })
+    .await;
+    let hear = async |answer: &str| {
+        let (s, v) = setup
+            .ask("POST", "/api/setup/hear", Some(json!({ "answer": answer })))
+            .await;
+        assert_eq!(s, 200, "{v}");
+        assert_eq!(
+            (v["templates"].as_bool(), v["recording"].as_str()),
+            (Some(true), Some(answer)),
+            "{v}"
+        );
+        crate::common::until("nuni done asking", async || {
+            let (_, v) = setup.ask("GET", "/api/setup/hear", None).await;
+            assert_eq!(v["problem"], Value::Null, "{v}");
+            (v["listening"] == true && v["asking"] == false).then_some(())
+        })
+        .await;
+    };
+    let status = async |want: &str| {
+        crate::common::until(want, async || {
+            let (_, v) = setup.ask("GET", "/api/setup/hear", None).await;
+            (v[want] == true).then_some(v)
+        })
+        .await
+    };
+    // One answer at a time, each recorded as said.
+    hear("help").await;
+    rtsp.play(media.path(), "help", &common::real_answer_8k("help"));
+    let v = status("help").await;
+    assert_eq!(v["okay"], false, "{v}");
+    assert_eq!(v["said"][0]["heard"], "help", "{v}");
+    hear("okay").await;
+    rtsp.play(media.path(), "yes", &common::real_answer_8k("yes"));
+    let v = status("okay").await;
+    assert_eq!(v["help"], true, "the recording of help is kept: {v}");
+
+    let maria =
+        json!({"contacts": [{"person": "Maria", "channel": "ntfy", "address": "maria-nuni-7f3k"}]});
+    assert_eq!(
+        setup
+            .ask("POST", "/api/setup/contacts", Some(maria))
+            .await
+            .0,
+        200
+    );
+    let (s, done) = setup.ask("POST", "/api/setup/finish", None).await;
+    assert_eq!(s, 200, "{done}");
+    let templates = root.join("var/lib/nuni/voice-templates");
+    let help = templates.join("help/setup.wav");
+    let okay = templates.join("i'm okay/setup.wav");
+    assert_eq!(
+        done["recordings"],
+        json!([help.to_str().unwrap(), okay.to_str().unwrap()]),
+        "{done}"
+    );
+    let written = std::fs::read_to_string(root.join("etc/nuni/config.toml")).unwrap();
+    let cfg: toml::Value = toml::from_str(&written).unwrap();
+    assert_eq!(cfg["voice"]["enabled"].as_bool(), Some(true));
+
+    // The templates recogniser, on what setup kept, hears the person's
+    // own recordings as their answers.
+    let hear_cfg = root.join("hear.toml");
+    std::fs::write(
+        &hear_cfg,
+        text.replace(
+            "templates_dir = \"/var/lib/nuni/voice-templates\"",
+            &format!("templates_dir = \"{}\"", templates.display()),
+        ),
+    )
+    .unwrap();
+    // The same person's answers again, as the camera's microphone brings
+    // them (G.711 A-law at 8 kHz, and back).
+    let real = |n: &str| {
+        let home = std::env::var("HOME").unwrap();
+        let src = std::env::var_os("NUNI_REAL_ANSWERS")
+            .map_or_else(
+                || PathBuf::from(home).join(".cache/nuni/real-answers"),
+                PathBuf::from,
+            )
+            .join(format!("{n}.wav"));
+        let alaw = media.path().join(format!("{n}-alaw.wav"));
+        let back = media.path().join(format!("{n}-8k.wav"));
+        for (from, to, codec) in [(&src, &alaw, "pcm_alaw"), (&alaw, &back, "pcm_s16le")] {
+            let ok = std::process::Command::new("ffmpeg")
+                .args(["-v", "error", "-y", "-i"])
+                .arg(from)
+                .args(["-ac", "1", "-ar", "8000", "-c:a", codec])
+                .arg(to)
+                .status()
+                .unwrap();
+            assert!(ok.success());
+        }
+        back
+    };
+    let out = common::nuni()
+        .args(["hear", "--json", "--config"])
+        .arg(&hear_cfg)
+        .arg(real("help"))
+        .arg(real("yes"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let heard: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(heard[0]["heard"], "help", "{heard:?}");
+    assert_eq!(heard[1]["heard"], "okay", "{heard:?}");
 }
