@@ -12,7 +12,7 @@ use crate::wsd_emu::Responder;
 use serde_json::{Value, json};
 use std::io::BufRead as _;
 use std::os::unix::fs::PermissionsExt as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Stdio};
 
 const TAPO_PW: &str = "cloud-Pass-123";
@@ -1295,13 +1295,7 @@ async fn with_the_templates_recogniser_the_answers_are_recorded_as_the_persons_o
     // The same person's answers again, as the camera's microphone brings
     // them (G.711 A-law at 8 kHz, and back).
     let real = |n: &str| {
-        let home = std::env::var("HOME").unwrap();
-        let src = std::env::var_os("NUNI_REAL_ANSWERS")
-            .map_or_else(
-                || PathBuf::from(home).join(".cache/nuni/real-answers"),
-                PathBuf::from,
-            )
-            .join(format!("{n}.wav"));
+        let src = common::real_answer_path(n);
         let alaw = media.path().join(format!("{n}-alaw.wav"));
         let back = media.path().join(format!("{n}-8k.wav"));
         for (from, to, codec) in [(&src, &alaw, "pcm_alaw"), (&alaw, &back, "pcm_s16le")] {

@@ -233,10 +233,10 @@ pub fn person_video(dir: &Path, seconds: u32) -> PathBuf {
     still_video(dir, "astronaut.png", seconds)
 }
 
-/// A real recorded answer (a person, not a synthesizer) as 8 kHz
-/// samples: `scripts/real-answers` takes them from Debian packages into
-/// the cache (scripts/setup runs it).
-pub fn real_answer_8k(name: &str) -> Vec<i16> {
+/// A real recorded answer (a person, not a synthesizer): `scripts/
+/// real-answers` takes them from Debian packages into the cache (scripts/
+/// setup runs it), or `NUNI_REAL_ANSWERS` names the folder.
+pub fn real_answer_path(name: &str) -> PathBuf {
     let dir = std::env::var_os("NUNI_REAL_ANSWERS")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
@@ -248,9 +248,14 @@ pub fn real_answer_8k(name: &str) -> Vec<i16> {
         "{}: run scripts/real-answers",
         path.display()
     );
+    path
+}
+
+/// [`real_answer_path`]'s recording as 8 kHz samples.
+pub fn real_answer_8k(name: &str) -> Vec<i16> {
     let out = Command::new("ffmpeg")
         .args(["-v", "error", "-i"])
-        .arg(&path)
+        .arg(real_answer_path(name))
         .args(["-ac", "1", "-ar", "8000", "-f", "s16le", "-"])
         .output()
         .expect("ffmpeg not found: run scripts/setup");
@@ -264,54 +269,46 @@ pub fn real_answer_8k(name: &str) -> Vec<i16> {
 /// `seconds` at 15 fps of a pose reference photograph as the camera's
 /// substream frames it: 640x360, the photograph whole in the middle.
 pub fn camera_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
-    let png = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/pose")
-        .join(photo);
     let out = dir.join(Path::new(photo).with_extension("640x360.mp4"));
-    let status = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-loop", "1", "-i"])
-        .arg(&png)
-        .arg("-t")
-        .arg(seconds.to_string())
-        .args([
+    photo_video(
+        photo,
+        seconds,
+        &[
             "-vf",
             "scale=640:360:force_original_aspect_ratio=decrease,pad=640:360:(ow-iw)/2:(oh-ih)/2",
-            "-r",
-            "15",
-            "-c:v",
-            "libx264",
             "-g",
             "15",
-            "-pix_fmt",
-            "yuv420p",
-        ])
-        .arg(&out)
-        .status()
-        .expect("ffmpeg not found: run scripts/setup");
-    assert!(status.success());
+        ],
+        &out,
+    );
     out
 }
 
 /// `seconds` at 15 fps of one of the pose reference's photographs
 /// (tests/fixtures/pose), in `dir`.
 pub fn still_video(dir: &Path, photo: &str, seconds: u32) -> PathBuf {
+    let out = dir.join(Path::new(photo).with_extension("mp4"));
+    photo_video(photo, seconds, &["-crf", "12"], &out);
+    out
+}
+
+/// A photograph of tests/fixtures/pose looped into `out` (H.264, 15 fps),
+/// with `more` of FFmpeg's output options.
+fn photo_video(photo: &str, seconds: u32, more: &[&str], out: &Path) {
     let png = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/pose")
         .join(photo);
-    let out = dir.join(Path::new(photo).with_extension("mp4"));
     let status = Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-loop", "1", "-i"])
         .arg(&png)
         .arg("-t")
         .arg(seconds.to_string())
-        .args([
-            "-r", "15", "-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p",
-        ])
-        .arg(&out)
+        .args(["-r", "15", "-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .args(more)
+        .arg(out)
         .status()
         .expect("ffmpeg not found: run scripts/setup");
     assert!(status.success());
-    out
 }
 
 /// The port a test server says it listens on: its first line,

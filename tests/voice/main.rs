@@ -455,17 +455,7 @@ fn a_spoken_help_alerts_at_once_and_a_mumble_goes_out_on_time_with_its_recording
 /// setup runs it), as 8 kHz samples, the trailing quiet cut so the file's
 /// end is the word's.
 fn real_answer(name: &str) -> Vec<i16> {
-    let dir = std::env::var_os("NUNI_REAL_ANSWERS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var("HOME").unwrap()).join(".cache/nuni/real-answers")
-        });
-    let path = dir.join(format!("{name}.wav"));
-    assert!(
-        path.exists(),
-        "{}: run scripts/real-answers",
-        path.display()
-    );
+    let path = common::real_answer_path(name);
     let mut x = samples_8k(&path);
     let peak = x.iter().map(|s| s.unsigned_abs()).max().unwrap_or(0);
     let last = x
