@@ -287,7 +287,6 @@ impl Listen {
             while pending.len() >= CHUNK {
                 let chunk: Vec<i16> = pending.drain(..CHUNK).collect();
                 let p = m.vad.score(&chunk).unwrap_or(0.0);
-
                 samples.extend_from_slice(&chunk);
                 let Some(u) = sg.push(p) else { continue };
                 let (a, b) = (u.start as usize * CHUNK, u.end as usize * CHUNK);

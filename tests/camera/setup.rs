@@ -580,6 +580,24 @@ async fn a_camera_with_third_party_access_off_is_named_and_nothing_is_written() 
             .contains("no camera answers ONVIF at 127.0.0.1"),
         "{b}"
     );
+    // A stream path that carries sound and no picture: said so.
+    let mute = common::RtspServer::start_sound_only(Some((CAM_USER, CAM_PW)));
+    let ok = Emulator::start(Config::new(Login::Secure, TAPO_PW)).await;
+    let (s, b) = setup
+        .ask(
+            "POST",
+            "/api/setup/camera",
+            Some(camera(ok.port(), mute.port, CAM_PW, TAPO_PW, "")),
+        )
+        .await;
+    assert_eq!((s, &b["field"]), (422, &json!("stream")), "{b}");
+    assert!(
+        b["error"]
+            .as_str()
+            .unwrap()
+            .ends_with("/stream2 sends no video"),
+        "{b}"
+    );
     assert!(!dir.path().join("etc/nuni/config.toml").exists());
 }
 

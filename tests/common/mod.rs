@@ -332,15 +332,26 @@ pub struct RtspServer {
 
 impl RtspServer {
     pub fn start(video: &Path, port: u16, auth: Option<(&str, &str)>) -> RtspServer {
-        RtspServer::start_as(video, port, auth, false)
+        RtspServer::start_as(Some(video), port, auth, false)
     }
 
     /// With the camera's microphone track too (G.711 A-law, silent).
     pub fn start_with_sound(video: &Path, auth: Option<(&str, &str)>) -> RtspServer {
-        RtspServer::start_as(video, 0, auth, true)
+        RtspServer::start_as(Some(video), 0, auth, true)
     }
 
-    fn start_as(video: &Path, port: u16, auth: Option<(&str, &str)>, sound: bool) -> RtspServer {
+    /// The microphone's track alone: a stream with no picture.
+    pub fn start_sound_only(auth: Option<(&str, &str)>) -> RtspServer {
+        RtspServer::start_as(None, 0, auth, true)
+    }
+
+    /// `video` none: no picture (with `sound`, the microphone alone).
+    fn start_as(
+        video: Option<&Path>,
+        port: u16,
+        auth: Option<(&str, &str)>,
+        sound: bool,
+    ) -> RtspServer {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rtsp_server.py");
         // Debian's interpreter: it has the `gi` bindings.
         let mut cmd = Command::new("/usr/bin/python3");
@@ -348,7 +359,12 @@ impl RtspServer {
         if sound {
             cmd.arg("--audio");
         }
-        cmd.arg(video).arg(port.to_string()).arg("/stream2");
+        match video {
+            Some(v) => cmd.arg(v),
+            // No file is read; the script still takes one.
+            None => cmd.arg("--no-video").arg("/dev/null"),
+        };
+        cmd.arg(port.to_string()).arg("/stream2");
         if let Some((u, p)) = auth {
             cmd.args([u, p]);
         }

@@ -4,7 +4,7 @@ gir1.2-gst-rtsp-server-1.0) serving an H.264 MP4 on 127.0.0.1, and with
 --audio the camera's second track beside it: G.711 A-law at 8 kHz
 (PCMA/8000, the Tapo C220's) from a live source the test drives.
 
-Usage: rtsp_server.py [--audio] FILE PORT [MOUNT] [USER PASSWORD]
+Usage: rtsp_server.py [--audio [--no-video]] FILE PORT [MOUNT] [USER PASSWORD]
 PORT 0 picks a free port. Prints "listening PORT" once ready, then runs
 until killed. Run it with Debian's /usr/bin/python3 (it has `gi`).
 
@@ -103,6 +103,11 @@ def main() -> None:
     audio = bool(args) and args[0] == "--audio"
     if audio:
         args = args[1:]
+    # --no-video (after --audio): the microphone's track alone, as a
+    # stream path that carries no picture.
+    video = not (bool(args) and args[0] == "--no-video")
+    if not video:
+        args = args[1:]
     path, port = args[0], args[1]
     mount = args[2] if len(args) > 2 else "/stream2"
     user, password = (args[3], args[4]) if len(args) > 4 else (None, None)
@@ -114,12 +119,12 @@ def main() -> None:
     launch = (
         f"filesrc location={path} ! qtdemux ! h264parse config-interval=-1 "
         "! rtph264pay name=pay0 pt=96"
-    )
+    ) if video else ""
     if audio:
         launch += (
             " appsrc name=mic is-live=true do-timestamp=true format=time "
             f"caps=audio/x-alaw,rate={RATE},channels=1 "
-            "! rtppcmapay name=pay1 pt=8"
+            f"! rtppcmapay name=pay{1 if video else 0} pt=8"
         )
         factory.connect("media-configure", configure)
         threading.Thread(target=commands, daemon=True).start()
