@@ -92,6 +92,16 @@ pub fn check(cfg: &crate::config::Config) -> Vec<Need> {
     needs
 }
 
+/// Where `cfg` puts the installable thing `id`.
+pub fn path_of(cfg: &crate::config::Config, id: &str) -> Option<String> {
+    match id {
+        "pose" => Some(cfg.inference.pose_model.clone()),
+        "vad" => Some(cfg.voice.model.clone()),
+        "whisper" => Some(cfg.voice.whisper_model.clone()),
+        _ => None,
+    }
+}
+
 /// The arguments of `nuni-prepare-models` that install `id`.
 pub fn prepare_args(id: &str) -> Option<&'static [&'static str]> {
     match id {

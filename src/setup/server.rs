@@ -453,11 +453,20 @@ async fn start_look(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
 
 /// What the picture shows: people, the floor learned, or why nothing.
 async fn look_state(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
-    if let Err(r) = admitted(&ctx, &headers) {
+    with_look(&ctx, &headers, |l| json(&l.status()))
+}
+
+/// `answer` of the open picture, for an admitted request.
+fn with_look(
+    ctx: &Ctx,
+    headers: &HeaderMap,
+    answer: impl FnOnce(&super::look::Look) -> Response,
+) -> Response {
+    if let Err(r) = admitted(ctx, headers) {
         return r;
     }
     match &ctx.session().look {
-        Some(l) => json(&l.status()),
+        Some(l) => answer(l),
         None => error(
             StatusCode::NOT_FOUND,
             Some("look"),
@@ -523,17 +532,7 @@ const HEAR_S: f64 = 20.0;
 
 /// What the ear heard so far.
 async fn hearing(State(ctx): State<Ctx>, headers: HeaderMap) -> Response {
-    if let Err(r) = admitted(&ctx, &headers) {
-        return r;
-    }
-    match &ctx.session().look {
-        Some(l) => json(&l.ear.status()),
-        None => error(
-            StatusCode::NOT_FOUND,
-            Some("look"),
-            "the picture is not open",
-        ),
-    }
+    with_look(&ctx, &headers, |l| json(&l.ear.status()))
 }
 
 /// The configuration this run would write (the camera as answered so far).
@@ -582,10 +581,12 @@ async fn start_install(
         Ok(c) => c,
         Err(r) => return r,
     };
-    let need = super::needs::check(&cfg)
-        .into_iter()
-        .find(|n| n.id == form.id);
-    let (Some(need), Some(args)) = (need, super::needs::prepare_args(&form.id)) else {
+    // Where it goes, from the configuration alone: checking it would load
+    // the runtime and the model for nothing.
+    let (Some(dest), Some(args)) = (
+        super::needs::path_of(&cfg, &form.id),
+        super::needs::prepare_args(&form.id),
+    ) else {
         return error(
             StatusCode::UNPROCESSABLE_ENTITY,
             Some("id"),
@@ -600,7 +601,7 @@ async fn start_install(
             "an install is still going: wait for it to end",
         );
     }
-    match super::needs::Install::start(&form.id, &ctx.opts.prepare, args, &need.path) {
+    match super::needs::Install::start(&form.id, &ctx.opts.prepare, args, &dest) {
         Ok(i) => {
             let p = i.progress();
             s.install = Some(i);
